@@ -1,0 +1,70 @@
+# lander: two commands on a fresh machine with Python 3.11:
+#   make book   # build the rendered book from the shipped artifacts (PRESET=smoke for a quick one)
+#   make test   # lint, unit tests, smoke-run every notebook, build the book, check it in a browser
+SHELL := /bin/bash
+PYTHON ?= python3.11
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+PRESET ?= book
+JOBS ?= 2
+
+.PHONY: book test unit lint format bench notebooks smoke-book browser-deps verify clean help
+
+help:
+	@echo "make book [PRESET=book|smoke|paper]  execute the notebooks with papermill, build the book"
+	@echo "make test                            lint + unit tests + smoke book + browser check"
+	@echo "make lint | format | bench | verify | clean"
+
+# The install step: create the venv when missing, (re)install when pyproject.toml changed.
+# pip finds the local torch 2.13.0 CPU wheel on the project's machines.
+$(STAMP): pyproject.toml
+	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "error: $(PYTHON) not found (Python 3.11 is required)"; exit 1; }
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e ".[dev]"
+	@touch $(STAMP)
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check lander tests bench notebooks
+	$(VENV)/bin/ruff format --check lander tests bench notebooks
+
+format: $(STAMP)
+	$(VENV)/bin/ruff format lander tests bench notebooks
+	$(VENV)/bin/ruff check --fix lander tests bench notebooks
+
+unit: $(STAMP)
+	$(PY) -m pytest
+
+# Chromium for the browser check (Debian package); installed only when missing.
+browser-deps:
+	@command -v chromium >/dev/null 2>&1 || { \
+	  if [ "$$(id -u)" = 0 ]; then apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; \
+	  else echo "error: the browser check needs Chromium: sudo apt-get install chromium"; exit 1; fi; }
+
+# Execute every notebook under PRESET with papermill, then build the HTML with warnings as errors.
+notebooks: $(STAMP)
+	$(PY) -m lander book-notebooks --preset $(PRESET)
+
+book: notebooks
+	$(VENV)/bin/jupyter-book build book --warningiserror --keep-going --quiet
+	$(PY) -m lander.book_checks offline book/_build/html
+	@echo "book built: book/_build/html/index.html ($(PRESET) preset)"
+
+# CI's smoke book: every stage recomputed from an empty data/smoke.
+smoke-book: $(STAMP)
+	rm -rf data/smoke
+	$(PY) -m lander reproduce --preset smoke --quiet
+	$(MAKE) book PRESET=smoke
+
+verify: $(STAMP)
+	$(PY) -m lander verify --preset book
+
+test: lint unit smoke-book browser-deps
+	$(PY) -m lander.book_checks browser book/_build/html
+
+bench: $(STAMP)
+	$(PY) bench/run_all.py
+
+clean:
+	rm -rf book/_build book/notebooks data/smoke .pytest_cache .ruff_cache

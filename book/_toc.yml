@@ -1,0 +1,14 @@
+# Table of contents. The notebooks are written to book/notebooks/ by papermill during the
+# build (that folder is generated, not committed).
+format: jb-book
+root: intro
+chapters:
+  - file: notebooks/01_environment
+  - file: notebooks/02_demonstrations
+  - file: notebooks/03_pretraining
+  - file: notebooks/04_eqlm_selection
+  - file: notebooks/05_pareto
+  - file: notebooks/06_offline_online
+  - file: notebooks/07_timing
+  - file: notebooks/08_report
+  - file: notebooks/09_provenance

@@ -1,0 +1,916 @@
+"""Checks that the built Jupyter Book works offline.
+
+Two checks, both run against a built HTML folder (normally ``book/_build/html``)::
+
+    python -m lander.book_checks offline BUILD_HTML_DIR
+    python -m lander.book_checks browser BUILD_HTML_DIR
+
+``offline`` is a static scan; it needs nothing beyond the standard library.
+
+``browser`` serves the folder on 127.0.0.1 and opens every page in headless Chromium, driven
+through the Chrome DevTools Protocol (CDP) with the ``websocket-client`` package. It needs
+``/usr/bin/chromium`` (Debian: ``apt-get install chromium``).
+
+Exit status: 0 when the check passes, 1 when it finds problems (each one is listed), 2 when
+it cannot run (missing folder, browser or Python package).
+
+The offline rule
+================
+
+A *resource* is something a browser fetches by itself while showing a page, without the
+reader clicking anything. Every resource URL must stay inside the book: it must be a relative
+URL (``_static/x.css``, ``../_images/y.png``), a root-relative path (``/x.css``), a fragment,
+or use one of the schemes ``data:``, ``blob:`` or ``about:``. Any other URL is *external*:
+one with a scheme such as ``http:``, ``https:``, ``ws:``, ``ftp:`` or ``file:``, or a
+protocol-relative one (``//host/...``). An external resource URL is an error.
+
+Where resource URLs are looked for:
+
+* HTML (``.html``, ``.htm``, ``.xhtml``, ``.svg``), parsed as markup:
+
+  - ``src`` of ``script``, ``img``, ``iframe``, ``frame``, ``embed``, ``audio``, ``video``,
+    ``source``, ``track`` and ``input``; ``srcset`` of ``img`` and ``source`` (every
+    candidate); ``poster`` of ``video``; ``data`` of ``object``;
+  - ``href`` of ``link``, whatever its ``rel`` (stylesheets, icons, preload, prefetch,
+    preconnect, dns-prefetch, manifests all make the browser connect), except when every
+    ``rel`` token is purely navigational: ``canonical``, ``next``, ``prev``, ``previous``,
+    ``index``, ``author``, ``license``, ``help``, ``up``, ``first``, ``last``, ``contents``,
+    ``start``, ``bookmark``;
+  - ``href`` / ``xlink:href`` of SVG ``image``, ``use`` and ``feImage``;
+  - the target of ``<meta http-equiv="refresh" content="N; url=...">`` (an automatic load);
+  - CSS in ``<style>`` elements and ``style`` attributes, and JavaScript in inline
+    ``<script>`` elements, with the CSS and JavaScript rules below.
+
+  Hyperlinks are *not* resources: ``<a href>``, ``<area href>`` and ``<form action>`` load
+  nothing until a reader follows them, so prose may link to papers and websites.
+
+* CSS (``.css`` files and the CSS inside HTML, comments removed): every ``url(...)``, quoted
+  or not, and every ``@import "..."`` / ``@import url(...)``.
+
+* JavaScript (``.js``, ``.mjs`` files and inline scripts): a static scan can only see URLs
+  that are written out, so it looks for
+
+  - HTML tags written inside strings (``'<script src="https://...">'``), judged by the HTML
+    rule above (so an ``<a href>`` in a template stays allowed);
+  - CSS ``url(...)`` and ``@import`` inside strings;
+  - ``.src = "..."`` / ``.srcset = "..."`` assignments and ``setAttribute("src", "...")``
+    with a literal URL;
+  - ``import("...")``, ``import ... from "..."``, ``importScripts("...")`` and
+    ``new Worker("...")`` / ``new SharedWorker("...")`` with a literal URL.
+
+  Other URL strings in scripts (XML namespaces such as ``http://www.w3.org/2000/svg``,
+  licence links, fallback locations that are never used in a browser) are not resources and
+  are ignored. URLs built at run time cannot be seen statically; the ``browser`` check
+  catches those, because it records every request that a page really makes.
+
+The browser check
+=================
+
+For every page (every ``.html`` file outside ``_static/`` and ``_sources/``, which hold theme
+template fragments and downloadable sources), in a fresh tab with the cache disabled, after
+the page has loaded and gone quiet (no request in flight and no navigation for half a
+second):
+
+* no console error: ``console.error`` / ``console.assert`` calls, uncaught exceptions, and
+  browser log entries of level ``error`` (failed loads, blocked content, ...);
+* no HTTP error (status 400 or above) and no failed load for any request;
+* every ``<img>`` has decoded with ``naturalWidth > 0`` (lazy images are switched to eager
+  loading first);
+* if the page has math (elements with the class ``math``, which Sphinx and myst-nb put
+  around every equation), MathJax has finished its first typeset, every math element holds
+  an ``mjx-container``, and none shows a TeX error (``data-mjx-error`` / ``mjx-merror``);
+* every request (including WebSockets) goes to 127.0.0.1, localhost or [::1], or uses
+  ``data:`` / ``blob:`` / ``about:``. As a guard, Chromium is also pointed at a proxy address
+  on 127.0.0.1 where nothing listens, so a request for another host is recorded but can
+  never leave the machine.
+
+The browser's own request for ``/favicon.ico`` (made when a page names no icon) is answered
+with "204 No Content" when the book has no such file, since it is not the book's request.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import functools
+import http.server
+import json
+import re
+import shutil
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections import deque
+from collections.abc import Iterable, Iterator, Sequence
+from dataclasses import dataclass, field
+from html.parser import HTMLParser
+from pathlib import Path
+from typing import Any
+from urllib.parse import urljoin, urlsplit
+
+# ---------------------------------------------------------------------------------------------
+# Offline scan
+# ---------------------------------------------------------------------------------------------
+
+HTML_SUFFIXES = frozenset({".html", ".htm", ".xhtml", ".svg"})
+CSS_SUFFIXES = frozenset({".css"})
+JS_SUFFIXES = frozenset({".js", ".mjs"})
+SCANNED_SUFFIXES = HTML_SUFFIXES | CSS_SUFFIXES | JS_SUFFIXES
+
+LOCAL_SCHEMES = frozenset({"data", "blob", "about"})
+"""URL schemes whose content never comes from the network."""
+
+SRC_TAGS = frozenset(
+    {"script", "img", "iframe", "frame", "embed", "audio", "video", "source", "track", "input"}
+)
+SRCSET_TAGS = frozenset({"img", "source"})
+SVG_HREF_TAGS = frozenset({"image", "use", "feimage"})
+NAVIGATION_RELS = frozenset(
+    {
+        "canonical",
+        "next",
+        "prev",
+        "previous",
+        "index",
+        "author",
+        "license",
+        "help",
+        "up",
+        "first",
+        "last",
+        "contents",
+        "start",
+        "bookmark",
+    }
+)
+
+_SCHEME_RE = re.compile(r"^([a-zA-Z][a-zA-Z0-9+.\-]*):")
+_CSS_COMMENT_RE = re.compile(r"/\*.*?\*/", re.DOTALL)
+_CSS_URL_RE = re.compile(r"""url\(\s*(?:"([^"]*)"|'([^']*)'|([^)'"\s]*))\s*\)""", re.IGNORECASE)
+_CSS_IMPORT_RE = re.compile(r"""@import\s+(?:"([^"]*)"|'([^']*)')""", re.IGNORECASE)
+_META_REFRESH_URL_RE = re.compile(r"""url\s*=\s*['"]?([^'"\s;]+)""", re.IGNORECASE)
+_JS_TAG_RE = re.compile(
+    r"<(?:script|link|img|iframe|frame|embed|audio|video|source|track|input|object|image|use)"
+    r"\b[^<>]*>",
+    re.IGNORECASE,
+)
+_JS_STRING = r"""(?:"([^"\\\n]*)"|'([^'\\\n]*)'|`([^`\\$]*)`)"""
+_JS_LOADER_RES = (
+    re.compile(r"\.(?:src|srcset)\s*=\s*" + _JS_STRING),
+    re.compile(r"""setAttribute\(\s*["'](?:src|srcset)["']\s*,\s*""" + _JS_STRING),
+    re.compile(r"\bimport\s*\(\s*" + _JS_STRING),
+    re.compile(r"\bimport\b[^;()\"'`]*?\bfrom\s*" + _JS_STRING),
+    re.compile(r"\bimportScripts\s*\(\s*" + _JS_STRING),
+    re.compile(r"\bnew\s+(?:Shared)?Worker\s*\(\s*" + _JS_STRING),
+)
+
+
+@dataclass(frozen=True, order=True)
+class ExternalResource:
+    """One external resource URL found by the offline scan."""
+
+    path: str
+    """File it was found in, relative to the scanned folder."""
+    line: int
+    """1-based line number in that file."""
+    context: str
+    """Where it was found, e.g. ``<script src>`` or ``css url()``."""
+    url: str
+
+    def __str__(self) -> str:
+        return f"{self.path}:{self.line}: {self.context}: {self.url}"
+
+
+def is_external_url(url: str) -> bool:
+    """Tell whether ``url``, used as a resource, would be fetched from outside the book.
+
+    Relative and root-relative URLs, fragments and the ``data:``, ``blob:`` and ``about:``
+    schemes are local; a protocol-relative URL (``//host/x``) or any other scheme is external.
+    """
+    url = url.strip()
+    if url.startswith(("//", "\\\\", "/\\", "\\/")):
+        return True
+    match = _SCHEME_RE.match(url)
+    if match is None:
+        return False
+    return match.group(1).lower() not in LOCAL_SCHEMES
+
+
+def _line_of(text: str, offset: int) -> int:
+    """1-based line number of character ``offset`` in ``text``."""
+    return text.count("\n", 0, offset) + 1
+
+
+def _first_group(match: re.Match[str]) -> str:
+    """The first non-None capture group of ``match`` (the URL in the alternation regexes)."""
+    return next((g for g in match.groups() if g is not None), "")
+
+
+def scan_css(text: str) -> Iterator[tuple[int, str, str]]:
+    """Yield ``(line, context, url)`` for each external URL that CSS ``text`` would load."""
+    # Blank out comments but keep their newlines, so line numbers stay right.
+    text = _CSS_COMMENT_RE.sub(lambda m: re.sub(r"[^\n]", " ", m.group(0)), text)
+    for regex, context in ((_CSS_URL_RE, "css url()"), (_CSS_IMPORT_RE, "css @import")):
+        for match in regex.finditer(text):
+            url = _first_group(match)
+            if is_external_url(url):
+                yield _line_of(text, match.start()), context, url
+
+
+def _srcset_urls(value: str) -> list[str]:
+    """The URLs of the candidates in a ``srcset`` attribute value."""
+    return [part.split()[0] for part in value.split(",") if part.strip()]
+
+
+def resource_urls_of_tag(tag: str, attrs: dict[str, str]) -> Iterator[tuple[str, str]]:
+    """Yield ``(context, url)`` for every URL that the tag ``tag`` makes the browser load.
+
+    ``attrs`` maps lower-case attribute names to values. Hyperlinks (``a``, ``area``,
+    ``form``) yield nothing.
+    """
+    tag = tag.lower()
+    if tag in SRC_TAGS and attrs.get("src"):
+        yield f"<{tag} src>", attrs["src"]
+    if tag in SRCSET_TAGS and attrs.get("srcset"):
+        for url in _srcset_urls(attrs["srcset"]):
+            yield f"<{tag} srcset>", url
+    if tag == "video" and attrs.get("poster"):
+        yield "<video poster>", attrs["poster"]
+    if tag == "object" and attrs.get("data"):
+        yield "<object data>", attrs["data"]
+    if tag == "link" and attrs.get("href"):
+        rels = set(attrs.get("rel", "").lower().split())
+        if not rels or not rels <= NAVIGATION_RELS:
+            yield f"<link rel={attrs.get('rel', '')!r} href>", attrs["href"]
+    if tag in SVG_HREF_TAGS:
+        for name in ("href", "xlink:href"):
+            if attrs.get(name):
+                yield f"<{tag} {name}>", attrs[name]
+    if tag == "meta" and attrs.get("http-equiv", "").lower() == "refresh":
+        match = _META_REFRESH_URL_RE.search(attrs.get("content", ""))
+        if match:
+            yield "<meta refresh>", match.group(1)
+
+
+def scan_js(text: str) -> Iterator[tuple[int, str, str]]:
+    """Yield ``(line, context, url)`` for each external resource URL written out in JS ``text``.
+
+    See the module docstring for the patterns that are recognised.
+    """
+    for match in _JS_TAG_RE.finditer(text):
+        for context, url, _ in _scan_html_fragment(match.group(0)):
+            if is_external_url(url):
+                yield _line_of(text, match.start()), f"js string {context}", url
+    for line, context, url in scan_css(text):
+        yield line, f"js string {context}", url
+    for regex in _JS_LOADER_RES:
+        for match in regex.finditer(text):
+            url = _first_group(match)
+            if is_external_url(url):
+                context = "js " + re.sub(r"\s+", " ", match.group(0).split("(")[0].split("=")[0])
+                yield _line_of(text, match.start()), context.strip(), url
+
+
+def _scan_html_fragment(fragment: str) -> list[tuple[str, str, int]]:
+    """Parse a small piece of markup; return ``(context, url, line)`` for its resource URLs."""
+    parser = _ResourceParser()
+    parser.feed(fragment)
+    parser.close()
+    return [(context, url, line) for line, context, url in parser.found]
+
+
+class _ResourceParser(HTMLParser):
+    """Collects resource URLs (external or not) from markup, plus inline CSS and scripts."""
+
+    def __init__(self) -> None:
+        super().__init__(convert_charrefs=True)
+        self.found: list[tuple[int, str, str]] = []
+        self._raw_tag: str | None = None
+        self._raw_line = 0
+        self._raw_parts: list[str] = []
+
+    def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
+        line = self.getpos()[0]
+        values = {name.lower(): value or "" for name, value in attrs}
+        for context, url in resource_urls_of_tag(tag, values):
+            self.found.append((line, context, url))
+        if values.get("style"):
+            for offset, context, url in scan_css(values["style"]):
+                self.found.append((line + offset - 1, f"style attribute {context}", url))
+        if tag in ("style", "script"):
+            self._raw_tag = tag
+            self._raw_line = line
+            self._raw_parts = []
+
+    def handle_startendtag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
+        self.handle_starttag(tag, attrs)
+        if tag in ("style", "script"):
+            self._raw_tag = None
+
+    def handle_data(self, data: str) -> None:
+        if self._raw_tag is not None:
+            self._raw_parts.append(data)
+
+    def handle_endtag(self, tag: str) -> None:
+        if tag != self._raw_tag:
+            return
+        body = "".join(self._raw_parts)
+        scanner = scan_css if tag == "style" else scan_js
+        for offset, context, url in scanner(body):
+            self.found.append((self._raw_line + offset - 1, f"inline <{tag}> {context}", url))
+        self._raw_tag = None
+
+
+def scan_html(text: str) -> Iterator[tuple[int, str, str]]:
+    """Yield ``(line, context, url)`` for each external resource URL in HTML ``text``."""
+    parser = _ResourceParser()
+    parser.feed(text)
+    parser.close()
+    for line, context, url in parser.found:
+        if is_external_url(url):
+            yield line, context, url
+
+
+def scan_file(path: Path, root: Path) -> list[ExternalResource]:
+    """Scan one file (chosen by suffix) and return its external resources."""
+    text = path.read_text(encoding="utf-8", errors="replace")
+    suffix = path.suffix.lower()
+    if suffix in HTML_SUFFIXES:
+        hits: Iterable[tuple[int, str, str]] = scan_html(text)
+    elif suffix in CSS_SUFFIXES:
+        hits = scan_css(text)
+    elif suffix in JS_SUFFIXES:
+        hits = scan_js(text)
+    else:
+        return []
+    rel = path.relative_to(root).as_posix()
+    return sorted({ExternalResource(rel, line, context, url) for line, context, url in hits})
+
+
+def scanned_files(root: Path) -> list[Path]:
+    """All files under ``root`` that the offline scan reads, in a stable order."""
+    return sorted(
+        p for p in root.rglob("*") if p.is_file() and p.suffix.lower() in SCANNED_SUFFIXES
+    )
+
+
+def scan_tree(root: Path) -> tuple[int, list[ExternalResource]]:
+    """Scan every HTML, CSS and JS file under ``root``.
+
+    Returns the number of files scanned and the external resources found.
+    """
+    files = scanned_files(root)
+    found: list[ExternalResource] = []
+    for path in files:
+        found.extend(scan_file(path, root))
+    return len(files), found
+
+
+def run_offline(root: Path) -> int:
+    """The ``offline`` command: print the findings and return the exit status."""
+    count, found = scan_tree(root)
+    if count == 0:
+        print(f"offline: no HTML, CSS or JS files under {root}", file=sys.stderr)
+        return 1
+    if found:
+        print(f"offline: {len(found)} external resource URL(s) in {root}:")
+        for item in found:
+            print(f"  {item}")
+        return 1
+    print(f"offline: OK, {count} HTML/CSS/JS files under {root} load nothing from outside")
+    return 0
+
+
+# ---------------------------------------------------------------------------------------------
+# Browser check
+# ---------------------------------------------------------------------------------------------
+
+DEFAULT_CHROMIUM = "/usr/bin/chromium"
+LOCAL_HOSTS = frozenset({"127.0.0.1", "localhost", "::1"})
+CHROMIUM_FLAGS = (
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--no-default-browser-check",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--disable-extensions",
+    "--disable-dev-shm-usage",
+    "--remote-debugging-address=127.0.0.1",
+    "--remote-debugging-port=0",
+)
+SETTLE_SECONDS = 0.5
+
+_INSPECT_PAGE_JS = """
+(async () => {
+  const timeout = (ms) => new Promise((resolve) => setTimeout(() => resolve('timeout'), ms));
+  const mathNodes = [...document.querySelectorAll('.math')];
+  let mathjax = 'absent';
+  if (window.MathJax && window.MathJax.startup && window.MathJax.startup.promise) {
+    mathjax = await Promise.race([
+      window.MathJax.startup.promise.then(() => 'done', (e) => 'failed: ' + e),
+      timeout(%(timeout_ms)d),
+    ]);
+  } else if (window.MathJax) {
+    mathjax = 'not started';
+  }
+  const images = [...document.images];
+  for (const img of images) { img.loading = 'eager'; }
+  await Promise.race([
+    Promise.all(images.map((img) => img.decode().catch(() => null))),
+    timeout(%(timeout_ms)d),
+  ]);
+  return {
+    url: location.href,
+    mathjax: mathjax,
+    math: mathNodes.length,
+    mathRendered: mathNodes.filter((n) => n.querySelector('mjx-container')).length,
+    mjxContainers: document.querySelectorAll('mjx-container').length,
+    mathErrors: document.querySelectorAll('[data-mjx-error], mjx-merror').length,
+    images: images.map((img) => ({src: img.currentSrc || img.src, width: img.naturalWidth})),
+  };
+})()
+"""
+
+
+class BrowserCheckError(RuntimeError):
+    """The browser check could not run (as opposed to finding problems in the book)."""
+
+
+class CDPError(RuntimeError):
+    """A DevTools Protocol command returned an error."""
+
+
+class CDPConnection:
+    """A minimal synchronous Chrome DevTools Protocol client over one WebSocket.
+
+    Uses flattened sessions: commands for a page carry its ``sessionId``. Events that arrive
+    while waiting for a command's reply are queued and handed out by :meth:`next_event`.
+    """
+
+    def __init__(self, ws_url: str, timeout: float) -> None:
+        import websocket  # the websocket-client package
+
+        self._websocket = websocket
+        self._ws = websocket.create_connection(ws_url, timeout=timeout, suppress_origin=True)
+        self._timeout = timeout
+        self._next_id = 0
+        self._events: deque[dict[str, Any]] = deque()
+
+    def close(self) -> None:
+        """Close the WebSocket."""
+        with contextlib.suppress(Exception):
+            self._ws.close()
+
+    def _receive(self, deadline: float) -> dict[str, Any] | None:
+        """One message, or None if none arrives before ``deadline`` (a ``time.monotonic``)."""
+        remaining = deadline - time.monotonic()
+        if remaining <= 0:
+            return None
+        self._ws.settimeout(remaining)
+        try:
+            raw = self._ws.recv()
+        except self._websocket.WebSocketTimeoutException:
+            return None
+        return json.loads(raw)
+
+    def send(
+        self, method: str, params: dict[str, Any] | None = None, session_id: str | None = None
+    ) -> dict[str, Any]:
+        """Send a command and wait for its result."""
+        self._next_id += 1
+        message: dict[str, Any] = {"id": self._next_id, "method": method, "params": params or {}}
+        if session_id is not None:
+            message["sessionId"] = session_id
+        self._ws.send(json.dumps(message))
+        deadline = time.monotonic() + self._timeout
+        while True:
+            reply = self._receive(deadline)
+            if reply is None:
+                raise CDPError(f"{method}: no reply within {self._timeout:.0f} s")
+            if reply.get("id") == self._next_id:
+                if "error" in reply:
+                    raise CDPError(f"{method}: {reply['error'].get('message', reply['error'])}")
+                return reply.get("result", {})
+            if "method" in reply:
+                self._events.append(reply)
+
+    def next_event(self, timeout: float) -> dict[str, Any] | None:
+        """The next queued or incoming event, or None after ``timeout`` seconds."""
+        if self._events:
+            return self._events.popleft()
+        message = self._receive(time.monotonic() + timeout)
+        while message is not None and "method" not in message:
+            message = self._receive(time.monotonic() + timeout)
+        return message
+
+
+@dataclass
+class PageReport:
+    """What the browser check saw on one page."""
+
+    page: str
+    problems: list[str] = field(default_factory=list)
+    requests: int = 0
+    images: int = 0
+    math: int = 0
+
+    @property
+    def ok(self) -> bool:
+        """True when the page passed every check."""
+        return not self.problems
+
+
+def is_local_request(url: str) -> bool:
+    """Tell whether a request for ``url`` stays on this machine (or needs no network)."""
+    parts = urlsplit(url)
+    scheme = parts.scheme.lower()
+    if scheme in LOCAL_SCHEMES:
+        return True
+    if scheme in ("http", "https", "ws", "wss"):
+        return (parts.hostname or "").lower() in LOCAL_HOSTS
+    return False
+
+
+class _PageRecorder:
+    """Turns the CDP events of one page's session into problems and counts."""
+
+    def __init__(self, session_id: str, report: PageReport) -> None:
+        self.session_id = session_id
+        self.report = report
+        self.pending: set[str] = set()
+        self.request_urls: dict[str, str] = {}
+        self.request_loaders: dict[str, str] = {}
+        self.loaded = False
+        self.main_frame: str | None = None
+        self.last_activity = time.monotonic()
+
+    def handle(self, event: dict[str, Any]) -> None:
+        """Record one event (events of other sessions are ignored)."""
+        if event.get("sessionId") != self.session_id:
+            return
+        method = event["method"]
+        params = event.get("params", {})
+        problems = self.report.problems
+        self.last_activity = time.monotonic()
+        if method == "Network.requestWillBeSent":
+            url = params["request"]["url"]
+            self.report.requests += 1
+            self.request_urls[params["requestId"]] = url
+            self.request_loaders[params["requestId"]] = params.get("loaderId", "")
+            # The browser's own favicon request may never report that it finished.
+            if not url.startswith(("data:", "blob:")) and not url.endswith("/favicon.ico"):
+                self.pending.add(params["requestId"])
+            if not is_local_request(url):
+                problems.append(f"request leaves localhost: {url}")
+        elif method == "Network.webSocketCreated":
+            if not is_local_request(params["url"]):
+                problems.append(f"WebSocket leaves localhost: {params['url']}")
+        elif method == "Network.responseReceived":
+            status = params["response"].get("status", 0)
+            if status >= 400:
+                problems.append(f"HTTP {status} for {params['response']['url']}")
+        elif method == "Network.loadingFinished":
+            self.pending.discard(params["requestId"])
+        elif method == "Network.loadingFailed":
+            self.pending.discard(params["requestId"])
+            url = self.request_urls.get(params["requestId"], "?")
+            if not params.get("canceled"):
+                problems.append(f"load failed ({params.get('errorText', '')}): {url}")
+        elif method == "Runtime.consoleAPICalled":
+            if params.get("type") in ("error", "assert"):
+                problems.append("console error: " + _console_text(params.get("args", [])))
+        elif method == "Runtime.exceptionThrown":
+            details = params.get("exceptionDetails", {})
+            text = details.get("exception", {}).get("description") or details.get("text", "")
+            problems.append(f"uncaught exception: {text.splitlines()[0] if text else details}")
+        elif method == "Log.entryAdded":
+            entry = params.get("entry", {})
+            if entry.get("level") == "error":
+                problems.append(f"browser error: {entry.get('text', '')} {entry.get('url', '')}")
+        elif method == "Page.loadEventFired":
+            self.loaded = True
+        elif method == "Page.frameNavigated":
+            frame = params.get("frame", {})
+            if frame.get("id") == self.main_frame:
+                # Requests of the document that was replaced (a redirect) no longer count.
+                loader = frame.get("loaderId")
+                self.pending = {r for r in self.pending if self.request_loaders.get(r) == loader}
+        elif method == "Page.frameStartedLoading":
+            if params.get("frameId") == self.main_frame:
+                self.loaded = False
+
+    def settled(self) -> bool:
+        """Loaded, nothing in flight, and quiet for :data:`SETTLE_SECONDS`."""
+        quiet = time.monotonic() - self.last_activity >= SETTLE_SECONDS
+        return self.loaded and not self.pending and quiet
+
+
+def _console_text(args: Sequence[dict[str, Any]]) -> str:
+    """Readable text of the arguments of a console call."""
+    parts = []
+    for arg in args:
+        if "value" in arg:
+            parts.append(str(arg["value"]))
+        else:
+            parts.append(arg.get("description", arg.get("type", "?")))
+    return " ".join(parts)
+
+
+class _QuietHandler(http.server.SimpleHTTPRequestHandler):
+    """Static file handler that does not log every request to stderr.
+
+    Browsers ask for ``/favicon.ico`` on their own when a page names no icon; if the book has
+    none, that request is answered with "204 No Content" instead of a 404 that would show up
+    as a console error the book did not cause.
+    """
+
+    def do_GET(self) -> None:
+        """Serve a file, or an empty answer for the browser's own favicon request."""
+        if (
+            urlsplit(self.path).path == "/favicon.ico"
+            and not Path(self.translate_path(self.path)).exists()
+        ):
+            self.send_response(204)
+            self.end_headers()
+            return
+        super().do_GET()
+
+    def log_message(self, format: str, *args: Any) -> None:
+        """Drop the access log."""
+
+
+@contextlib.contextmanager
+def serve_directory(root: Path) -> Iterator[str]:
+    """Serve ``root`` over HTTP on 127.0.0.1 (a free port) in a thread; yield its base URL."""
+    handler = functools.partial(_QuietHandler, directory=str(root))
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
+    server.daemon_threads = True
+    thread = threading.Thread(target=server.serve_forever, name="book-server", daemon=True)
+    thread.start()
+    try:
+        yield f"http://127.0.0.1:{server.server_address[1]}/"
+    finally:
+        server.shutdown()
+        server.server_close()
+        thread.join(timeout=5)
+
+
+@contextlib.contextmanager
+def _dead_port() -> Iterator[int]:
+    """Reserve a port on 127.0.0.1 with nothing listening on it (connections are refused)."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    try:
+        sock.bind(("127.0.0.1", 0))
+        yield sock.getsockname()[1]
+    finally:
+        sock.close()
+
+
+@contextlib.contextmanager
+def launch_chromium(executable: str, timeout: float) -> Iterator[CDPConnection]:
+    """Start headless Chromium with a fresh profile; yield a CDP connection to the browser."""
+    with tempfile.TemporaryDirectory(prefix="lander-chromium-") as tmp, _dead_port() as port:
+        profile = Path(tmp) / "profile"
+        log_path = Path(tmp) / "chromium.log"
+        command = [
+            executable,
+            *CHROMIUM_FLAGS,
+            f"--user-data-dir={profile}",
+            # Everything not on loopback goes to a proxy that refuses connections, so no
+            # request can leave the machine even if a page asks for one.
+            f"--proxy-server=http://127.0.0.1:{port}",
+            "about:blank",
+        ]
+        with log_path.open("wb") as log:
+            process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT)
+        connection: CDPConnection | None = None
+        try:
+            ws_url = _wait_for_devtools(profile, process, timeout, log_path)
+            connection = CDPConnection(ws_url, timeout)
+            yield connection
+        finally:
+            if connection is not None:
+                with contextlib.suppress(Exception):
+                    connection.send("Browser.close")
+                connection.close()
+            try:
+                process.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                process.kill()
+                process.wait(timeout=10)
+
+
+def _wait_for_devtools(
+    profile: Path, process: subprocess.Popen[bytes], timeout: float, log_path: Path
+) -> str:
+    """Wait for Chromium's ``DevToolsActivePort`` file; return the browser's WebSocket URL."""
+    marker = profile / "DevToolsActivePort"
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if process.poll() is not None:
+            log = log_path.read_text(errors="replace")[-2000:]
+            raise BrowserCheckError(f"chromium exited with status {process.returncode}:\n{log}")
+        if marker.is_file():
+            lines = marker.read_text().split()
+            if len(lines) >= 2:
+                return f"ws://127.0.0.1:{lines[0]}{lines[1]}"
+        time.sleep(0.05)
+    raise BrowserCheckError(f"chromium did not open its DevTools port within {timeout:.0f} s")
+
+
+def check_page(cdp: CDPConnection, url: str, page: str, timeout: float) -> PageReport:
+    """Open ``url`` in a fresh tab and check it (see the module docstring)."""
+    report = PageReport(page)
+    target = cdp.send("Target.createTarget", {"url": "about:blank"})["targetId"]
+    try:
+        session = cdp.send("Target.attachToTarget", {"targetId": target, "flatten": True})
+        session_id = session["sessionId"]
+        recorder = _PageRecorder(session_id, report)
+        for domain in ("Page", "Runtime", "Log", "Network"):
+            cdp.send(f"{domain}.enable", session_id=session_id)
+        cdp.send("Network.setCacheDisabled", {"cacheDisabled": True}, session_id=session_id)
+        tree = cdp.send("Page.getFrameTree", session_id=session_id)
+        recorder.main_frame = tree["frameTree"]["frame"]["id"]
+        recorder.loaded = False
+        result = cdp.send("Page.navigate", {"url": url}, session_id=session_id)
+        if result.get("errorText"):
+            report.problems.append(f"navigation failed: {result['errorText']}")
+            return report
+        _wait_until_settled(cdp, recorder, timeout)
+        inspection = _inspect(cdp, recorder, session_id, timeout)
+        while (event := cdp.next_event(0)) is not None:
+            recorder.handle(event)
+        _judge(report, inspection)
+    finally:
+        with contextlib.suppress(CDPError):
+            cdp.send("Target.closeTarget", {"targetId": target})
+    return report
+
+
+def _wait_until_settled(cdp: CDPConnection, recorder: _PageRecorder, timeout: float) -> None:
+    """Feed events to ``recorder`` until the page has settled or ``timeout`` has passed."""
+    deadline = time.monotonic() + timeout
+    while not recorder.settled():
+        if time.monotonic() > deadline:
+            state = "loading" if not recorder.loaded else f"{len(recorder.pending)} requests open"
+            recorder.report.problems.append(f"page did not settle in {timeout:.0f} s ({state})")
+            return
+        event = cdp.next_event(0.1)
+        if event is not None:
+            recorder.handle(event)
+
+
+def _inspect(
+    cdp: CDPConnection, recorder: _PageRecorder, session_id: str, timeout: float
+) -> dict[str, Any] | None:
+    """Run the in-page inspection script; None (with a problem recorded) if it fails."""
+    expression = _INSPECT_PAGE_JS % {"timeout_ms": int(timeout * 1000)}
+    params = {"expression": expression, "awaitPromise": True, "returnByValue": True}
+    last_error = ""
+    for _ in range(3):  # a late navigation (e.g. a redirect page) destroys the context
+        try:
+            result = cdp.send("Runtime.evaluate", params, session_id=session_id)
+        except CDPError as error:
+            last_error = str(error)
+            _wait_until_settled(cdp, recorder, timeout)
+            continue
+        if "exceptionDetails" in result:
+            last_error = result["exceptionDetails"].get("text", "exception")
+            _wait_until_settled(cdp, recorder, timeout)
+            continue
+        return result["result"]["value"]
+    recorder.report.problems.append(f"could not inspect the page: {last_error}")
+    return None
+
+
+def _judge(report: PageReport, inspection: dict[str, Any] | None) -> None:
+    """Add the problems that the in-page inspection shows to ``report``."""
+    if inspection is None:
+        return
+    if not is_local_request(inspection["url"]):
+        report.problems.append(f"page ended up outside the book: {inspection['url']}")
+    report.images = len(inspection["images"])
+    for image in inspection["images"]:
+        if not image["width"]:
+            report.problems.append(f"image did not decode (naturalWidth 0): {image['src']}")
+    report.math = inspection["math"]
+    if inspection["math"]:
+        if inspection["mathjax"] != "done":
+            report.problems.append(f"MathJax did not finish typesetting: {inspection['mathjax']}")
+        missing = inspection["math"] - inspection["mathRendered"]
+        if missing:
+            report.problems.append(
+                f"{missing} of {inspection['math']} math elements have no mjx-container"
+            )
+        if inspection["mathErrors"]:
+            report.problems.append(f"{inspection['mathErrors']} math element(s) show TeX errors")
+
+
+def find_chromium(executable: str | None) -> str:
+    """Path of the Chromium executable, or raise :class:`BrowserCheckError` saying how to get it."""
+    candidate = executable or DEFAULT_CHROMIUM
+    found = shutil.which(candidate)
+    if found is None:
+        raise BrowserCheckError(
+            f"chromium not found at {candidate}; install it with: apt-get install chromium"
+        )
+    return found
+
+
+NOT_PAGES = ("_static/", "_sources/")
+"""Folders whose ``.html`` files are not pages: themes copy Jinja template fragments into
+``_static/``, and ``_sources/`` holds the page sources offered for download."""
+
+
+def html_pages(root: Path) -> list[str]:
+    """The pages under ``root``: its ``.html`` files outside :data:`NOT_PAGES`, relative."""
+    pages = (p.relative_to(root).as_posix() for p in root.rglob("*.html") if p.is_file())
+    return sorted(page for page in pages if not page.startswith(NOT_PAGES))
+
+
+def run_browser(root: Path, executable: str | None = None, timeout: float = 30.0) -> int:
+    """The ``browser`` command: check every page, print a line per page, return the status."""
+    pages = html_pages(root)
+    if not pages:
+        print(f"browser: no .html files under {root}", file=sys.stderr)
+        return 1
+    try:
+        chromium = find_chromium(executable)
+        import websocket  # noqa: F401 - fail early with a clear message
+    except ImportError:
+        print(
+            "browser: the websocket-client package is missing; "
+            "install it with: pip install 'websocket-client>=1.7,<2'",
+            file=sys.stderr,
+        )
+        return 2
+    except BrowserCheckError as error:
+        print(f"browser: {error}", file=sys.stderr)
+        return 2
+    start = time.monotonic()
+    reports: list[PageReport] = []
+    try:
+        with serve_directory(root) as base, launch_chromium(chromium, timeout) as cdp:
+            for page in pages:
+                report = check_page(cdp, urljoin(base, page), page, timeout)
+                reports.append(report)
+                status = "ok  " if report.ok else "FAIL"
+                print(
+                    f"{status} {page} ({report.requests} requests, {report.images} images, "
+                    f"{report.math} math)"
+                )
+                for problem in report.problems:
+                    print(f"       {problem}")
+    except (BrowserCheckError, CDPError, OSError) as error:
+        print(f"browser: could not run the check: {error}", file=sys.stderr)
+        return 2
+    failed = [r for r in reports if not r.ok]
+    elapsed = time.monotonic() - start
+    if failed:
+        print(f"browser: {len(failed)} of {len(reports)} pages failed ({elapsed:.1f} s)")
+        return 1
+    print(f"browser: OK, {len(reports)} pages checked in {elapsed:.1f} s")
+    return 0
+
+
+# ---------------------------------------------------------------------------------------------
+# Command line
+# ---------------------------------------------------------------------------------------------
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``python -m lander.book_checks``."""
+    parser = argparse.ArgumentParser(
+        prog="python -m lander.book_checks",
+        description="Check that the built book loads nothing from outside and renders offline.",
+    )
+    commands = parser.add_subparsers(dest="command", required=True)
+    offline = commands.add_parser("offline", help="static scan for external resource URLs")
+    offline.add_argument("html_dir", type=Path, help="built HTML folder (book/_build/html)")
+    browser = commands.add_parser("browser", help="open every page in headless Chromium")
+    browser.add_argument("html_dir", type=Path, help="built HTML folder (book/_build/html)")
+    browser.add_argument(
+        "--chromium", default=None, help=f"Chromium executable (default {DEFAULT_CHROMIUM})"
+    )
+    browser.add_argument(
+        "--timeout", type=float, default=30.0, help="seconds allowed per page (default 30)"
+    )
+    args = parser.parse_args(argv)
+    root: Path = args.html_dir
+    if not root.is_dir():
+        print(f"{args.command}: {root} is not a folder (build the book first)", file=sys.stderr)
+        return 2
+    if args.command == "offline":
+        return run_offline(root)
+    return run_browser(root, args.chromium, args.timeout)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,125 @@
+"""Command line: ``lander run STAGE --preset NAME``, ``status``, ``reproduce``, ``verify``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+from lander.config import ConfigError, load_config, preset_names
+
+
+def _config(args: argparse.Namespace):
+    return load_config(args.preset, args.set or [])
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from lander import experiments
+
+    cfg = _config(args)
+    stage = experiments.STAGES[args.stage]
+    kwargs: dict[str, Any] = {"resume": args.resume, "progress": not args.quiet}
+    if args.seed:
+        kwargs["seeds"] = args.seed
+    if args.stop_after is not None:
+        kwargs["stop_after"] = args.stop_after
+    result = stage.run(cfg, **kwargs)
+    if not args.quiet:
+        brief = {k: v for k, v in result.items() if k not in ("config", "versions", "hardware")}
+        print(json.dumps(brief, indent=2, default=str)[:4000])
+    return 0
+
+
+def _cmd_status(args: argparse.Namespace) -> int:
+    from lander import experiments
+
+    cfg = _config(args)
+    rows = [experiments.stage_status(cfg, s) for s in experiments.STAGES]
+    print(f"preset {cfg.preset}: {cfg.scale_note}")
+    for r in rows:
+        mark = "current" if r["current"] else ("STALE" if r["exists"] else "missing")
+        print(f"  {r['stage']:<11} {mark:<8} hash={r.get('config_hash', '-')!s:<17} {r['reason']}")
+    return 0
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from lander import experiments
+
+    cfg = _config(args)
+    for name, stage in experiments.STAGES.items():
+        if experiments.stage_status(cfg, name)["current"]:
+            if not args.quiet:
+                print(f"{name}: current, skipped")
+            continue
+        if not args.quiet:
+            print(f"{name}: running ({stage.description})", flush=True)
+        stage.run(cfg, resume=True, progress=not args.quiet)
+    return 0
+
+
+def _cmd_verify(args: argparse.Namespace) -> int:
+    from lander import verify
+
+    cfg = _config(args)
+    ok = verify.verify(cfg, quiet=args.quiet)
+    return 0 if ok else 1
+
+
+def _cmd_book_notebooks(args: argparse.Namespace) -> int:
+    from lander import bookbuild
+
+    cfg = _config(args)
+    return bookbuild.execute_notebooks(cfg, overrides=args.set or [])
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from lander import experiments
+
+    p = argparse.ArgumentParser(prog="lander", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+
+    def common(sp):
+        sp.add_argument("--preset", default="book", help=f"one of {preset_names()}")
+        sp.add_argument("--set", action="append", metavar="KEY=VALUE",
+                        help="override a config leaf, e.g. dqn.episodes=200 (repeatable)")
+        sp.add_argument("--quiet", action="store_true", help="no progress output")
+
+    r = sub.add_parser("run", help="run one stage")
+    r.add_argument("stage", choices=list(experiments.STAGES))
+    common(r)
+    r.add_argument("--seed", type=int, action="append", help="only these seeds (repeatable)")
+    r.add_argument("--resume", action="store_true", help="continue from checkpoints")
+    r.add_argument("--stop-after", type=int, default=None,
+                   help="stop each seed after this many episodes in total (resumable pieces)")
+    r.set_defaults(fn=_cmd_run)
+    s = sub.add_parser("status", help="which artifacts exist and whether they are current")
+    common(s)
+    s.set_defaults(fn=_cmd_status)
+    rp = sub.add_parser("reproduce", help="run every stage that is missing or stale")
+    common(rp)
+    rp.set_defaults(fn=_cmd_reproduce)
+    v = sub.add_parser("verify", help="re-run short prefixes and compare with shipped records")
+    common(v)
+    v.set_defaults(fn=_cmd_verify)
+    b = sub.add_parser("book-notebooks", help="execute the notebooks with papermill")
+    common(b)
+    b.set_defaults(fn=_cmd_book_notebooks)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``lander`` console script and ``python -m lander``."""
+    args = build_parser().parse_args(argv)
+    try:
+        return args.fn(args)
+    except ConfigError as exc:
+        print(f"lander: configuration error: {exc}", file=sys.stderr)
+        return 2
+    except Exception as exc:
+        from lander.artifacts import ArtifactError
+
+        if isinstance(exc, ArtifactError):
+            print(f"lander: {exc}", file=sys.stderr)
+            return 3
+        raise

@@ -1,0 +1,598 @@
+"""Every constant of the paper and every knob of the replication, in one place.
+
+The configuration is a tree of frozen dataclasses. Each leaf carries its unit in the
+docstring of its dataclass. Named *presets* (``smoke``, ``book``, ``paper``) are complete
+configurations; dotted overrides (``dqn.episodes=200``) change single leaves and are
+validated (unknown key, wrong type, out-of-range value all raise :class:`ConfigError`).
+
+Every resolved :class:`Config` has a stable hash (:func:`config_hash`) over its content,
+used by :mod:`lander.artifacts` to refuse stale artifacts. Each stage also has a hash of
+only the sections it depends on (:func:`section_hash`), so that changing, say, the Pareto
+grid does not make the pretraining stale.
+
+Choices where the paper is silent are made *here* and nowhere else; each is marked
+"(choice)" in its docstring and listed in the book's environment chapter.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import types
+import typing
+from dataclasses import dataclass, field, fields, replace
+from typing import Any
+
+
+class ConfigError(ValueError):
+    """An unknown preset or key, a value of the wrong type, or a value out of range."""
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """The 3-DOF Mars powered-descent environment (paper section 3.1, eqs 15-26, Table 1).
+
+    Units: metres, seconds, kilograms, newtons; accelerations in N/kg (= m/s^2).
+    """
+
+    gravity: float = -3.72
+    """k-component of Mars gravity g (N/kg); i and j components are zero (eq 16)."""
+    isp: float = 210.0
+    """Specific impulse of each thruster I_sp (s) (eq 17)."""
+    g0: float = 9.81
+    """Reference gravity g_0 (N/kg) (eq 17)."""
+    dt: float = 0.2
+    """Control period / sampling time (s)."""
+    thrust_max: tuple[float, float, float] = (10_000.0, 10_000.0, 13_000.0)
+    """F_max per axis (N): i and j in [-F, F], k in [0, F]."""
+    thrust_levels: tuple[int, int, int] = (7, 7, 3)
+    """Discrete levels per axis; 7 x 7 x 3 = 147 actions."""
+    disturbance_std: float = 100.0
+    """Standard deviation of each component of F_env (N); 0 gives nominal conditions."""
+    disturbance_period: int = 5
+    """F_env is drawn every this many control steps and linearly interpolated between draws."""
+    rk4_substeps: int = 1
+    """(choice) RK4 substeps per control step. One RK4 step per 0.2 s is already accurate
+    to micrometres over 50 s because the dynamics are smooth within a step (thrust constant,
+    disturbance linear); see tests/test_env_physics.py."""
+    # reward, eq 18
+    alpha: float = -0.01
+    """Weight of the velocity-tracking error ||v - v_targ|| (per m/s)."""
+    beta: float = -0.05
+    """Weight of the control effort ||F / F_max|| (dimensionless)."""
+    eta: float = 0.01
+    """Constant reward per step."""
+    kappa: float = 10.0
+    """Landing bonus."""
+    landing_altitude: float = 0.01
+    """Altitude below which the lander is on the ground for the kappa term, r_z (m)."""
+    x_lim: float = 5.0
+    """Landing position limit on ||x|| (m)."""
+    v_lim: float = 2.0
+    """Landing speed limit on ||v|| (m/s)."""
+    # target velocity, eqs 19-24
+    v0: float = 70.0
+    """Target speed scale v_0 (m/s) (eq 20)."""
+    switch_altitude: float = 15.0
+    """Altitude where the target velocity switches to vertical (m) (eqs 22-24)."""
+    v_hat_offset_high: float = -2.0
+    """k-offset of v-hat above the switch altitude (m/s) (eq 23)."""
+    v_hat_offset_low: float = -1.0
+    """k-offset of v-hat below the switch altitude (m/s) (eq 23)."""
+    tau_high: float = 20.0
+    """Time constant tau above the switch altitude (s) (eq 24)."""
+    tau_low: float = 100.0
+    """Time constant tau below the switch altitude (s) (eq 24)."""
+    tgo_eps: float = 1e-6
+    """(choice) Guard on ||v-hat|| in t_go = ||r-hat|| / max(||v-hat||, eps) (m/s) (eq 21)."""
+    # observation, eqs 25-26
+    state_scale: tuple[float, float, float, float, float, float, float] = (
+        0.01,
+        0.01,
+        0.01,
+        0.1,
+        0.1,
+        0.1,
+        0.005,
+    )
+    """s_scale of eq 26, applied to (x, v, m)."""
+    # starting state, Table 1
+    init_low: tuple[float, float, float, float, float, float, float] = (
+        400.0,
+        -1100.0,
+        2400.0,
+        -75.0,
+        -35.0,
+        -95.0,
+        2000.0,
+    )
+    """Lower bounds of the uniform initial state (m, m/s, kg) (Table 1)."""
+    init_high: tuple[float, float, float, float, float, float, float] = (
+        1100.0,
+        1100.0,
+        2600.0,
+        -5.0,
+        35.0,
+        -65.0,
+        2000.0,
+    )
+    """Upper bounds of the uniform initial state (m, m/s, kg) (Table 1)."""
+    # episode end (all choices: the paper is silent)
+    max_steps: int = 600
+    """(choice) Time limit as truncation: 600 steps = 120 s, following Gaudet et al.'s
+    3-DOF environment. Set at registration (gymnasium TimeLimit)."""
+    dry_mass: float = 1000.0
+    """(choice) Dry mass (kg): the episode terminates when the mass reaches it. The paper's
+    landings use about 440 kg of the 2000 kg, so 1000 kg of propellant is ample and is only
+    reached by an agent that burns at full thrust for a minute or more."""
+    climb_margin: float = 500.0
+    """(choice) Terminate when the range ||x|| grows this far (m) beyond its minimum so far
+    in the episode: the lander is flying away from the site."""
+
+
+@dataclass(frozen=True)
+class DemoConfig:
+    """Optimal-control demonstrations (paper section 2.2) and the random-action memory."""
+
+    n_demos: int = 100
+    """Number of Table 1 initial conditions solved (one demonstration each)."""
+    objective: str = "shaped"
+    """'shaped' (continuous analogue of eq 18) or 'min_fuel'."""
+    n_intervals: int = 60
+    """Multiple-shooting intervals of the transcription."""
+    tf_bounds: tuple[float, float] = (20.0, 110.0)
+    """Bounds on the free final time (s)."""
+    eps_track: float = 0.05
+    """Smoothing of ||v - v_targ|| in the shaped cost (m/s)."""
+    eps_effort: float = 0.01
+    """Smoothing of ||F / F_max|| in the shaped cost (dimensionless)."""
+    touchdown_speed: float = 1.0
+    """Downward speed at touchdown required of the plan (m/s)."""
+    thrust_margin: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    """Fraction of F_max the plan may use per axis (feedback keeps the rest)."""
+    max_retries: int = 1
+    """Retries of a failed solve (with a perturbed initial guess) before skipping it."""
+    random_memory_size: int = 20_000
+    """Transitions in the uniformly-random-action memory used by EQLM."""
+    seed: int = 0
+    """Seed of the initial conditions and of the random-action memory."""
+
+
+@dataclass(frozen=True)
+class DQNConfig:
+    """DQN pretraining with demonstrations (paper section 2.2, Table 2)."""
+
+    hidden: tuple[int, int, int] = (300, 200, 300)
+    """Hidden units; tanh activations (Table 2)."""
+    learning_rate: float = 1e-5
+    """RMSProp learning rate (Table 2)."""
+    rmsprop_alpha: float = 0.9
+    """(choice) RMSProp smoothing constant, TensorFlow's default (the authors used TF)."""
+    rmsprop_eps: float = 1e-7
+    """(choice) RMSProp epsilon, TensorFlow's default."""
+    epsilon_start: float = 0.6
+    """Initial exploration rate epsilon_0 (Table 2)."""
+    epsilon_end: float = 0.0
+    """Final exploration rate after n_epsilon episodes."""
+    epsilon_ratio: float = 0.4
+    """n_epsilon / episodes; the paper's 4000 / 10000. Scales with reduced presets."""
+    episodes: int = 10_000
+    """Pretraining episodes per seed."""
+    gamma: float = 0.926
+    """Discount factor (Table 2)."""
+    batch_agent: int = 100
+    """k: samples from the agent's own memory per update (Table 2)."""
+    batch_demo: int = 100
+    """k_demo: samples from the demonstration memory per update (Table 2)."""
+    target_sync: int = 65
+    """n_T: updates between target-network copies (Table 2)."""
+    buffer_size: int = 100_000
+    """(choice) Capacity of the agent's replay memory (transitions)."""
+    learning_starts: int = 200
+    """(choice) Environment steps before the first update (one full minibatch available)."""
+    margin_loss: float = 0.0
+    """Weight of an optional DQfD large-margin loss on demonstrations; 0 = off (paper)."""
+    margin: float = 0.8
+    """Margin of the optional large-margin loss."""
+    seeds: tuple[int, ...] = (0, 1, 2, 3)
+    """Pretraining seeds."""
+    checkpoint_every: int = 50
+    """Episodes between checkpoints."""
+
+    @property
+    def epsilon_episodes(self) -> int:
+        """n_epsilon: episodes over which epsilon decays linearly (4000 at paper scale)."""
+        return max(1, round(self.epsilon_ratio * self.episodes))
+
+
+@dataclass(frozen=True)
+class EQLMConfig:
+    """Extreme Q-Learning Machine updates (paper sections 2.3, 2.4, 3.2)."""
+
+    gamma: float = 0.9
+    """Discount factor for initialisation and online updates."""
+    k0_demo: int = 1000
+    """Initialisation experiences from the demonstration memory."""
+    k0_random: int = 1000
+    """Initialisation experiences from the random-action memory (k0 = 2000 in all)."""
+    minibatch: int = 80
+    """k: minibatch of an online update (selected pair)."""
+    steps_per_update: int = 4
+    """n_step: environment steps between updates (selected pair)."""
+    dtype: str = "float64"
+    """Precision of A and beta: 'float64' or 'float32'."""
+    target_refresh: str = "update"
+    """(choice) Which output weights give max Q(s', a') in the targets: 'update' uses the
+    current beta, refreshed at every EQLM update (the authors' EQLM code has no target net)."""
+
+
+@dataclass(frozen=True)
+class SelectConfig:
+    """Selection of the best pretrained agent and A-matrix seed (sections 3.2, 4.1; Table 3)."""
+
+    init_seeds: int = 5
+    """A-initialisation seeds per pretrained agent."""
+    episodes: int = 500
+    """EQLM-updated episodes per (agent, init seed) run."""
+    best_agent_seeds: int = 32
+    """A-initialisation seeds tried for the best agent."""
+
+
+@dataclass(frozen=True)
+class ParetoConfig:
+    """Hyperparameter selection by Pareto front (sections 3.2, 4.2; Table 4)."""
+
+    steps_per_update: tuple[int, ...] = (2, 4, 8, 16, 32, 64, 128)
+    """Grid of n_step."""
+    minibatch: tuple[int, ...] = (40, 80, 120, 160, 200)
+    """Grid of k; pairs with n_step > k are excluded (31 pairs)."""
+    episodes: int = 200
+    """Episodes per pair."""
+    max_pairs: int = 0
+    """Use only the first this many pairs (0 = all); the smoke preset reduces it."""
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """Offline updating, evaluation, trajectory and timing (sections 3.2, 4.3; Table 5)."""
+
+    offline_episodes: int = 500
+    """Episodes of offline EQLM updates (carried across episodes)."""
+    eval_episodes: int = 500
+    """Evaluation episodes per agent (pretrained, offline updated, online updated)."""
+    timing_updates: int = 500
+    """Online updates timed for Figure 11."""
+    trajectory_state: tuple[float, float, float, float, float, float, float] = (
+        530.0,
+        -890.0,
+        2450.0,
+        -15.6,
+        -30.7,
+        -76.2,
+        2000.0,
+    )
+    """Initial state of the sample trajectory (m, m/s, kg) (section 4.3)."""
+    seed: int = 12345
+    """Seed of the evaluation episodes' initial conditions and disturbances."""
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """How the stages run (not part of any result's hash)."""
+
+    workers: int = 2
+    """Parallel worker processes (one thread each)."""
+
+
+@dataclass(frozen=True)
+class Config:
+    """A complete, resolved configuration."""
+
+    preset: str
+    """Name of the preset this came from (recorded; part of the hash)."""
+    scale_note: str
+    """Human-readable statement of the scale, printed on every page and figure."""
+    env: EnvConfig = field(default_factory=EnvConfig)
+    demos: DemoConfig = field(default_factory=DemoConfig)
+    dqn: DQNConfig = field(default_factory=DQNConfig)
+    eqlm: EQLMConfig = field(default_factory=EQLMConfig)
+    select: SelectConfig = field(default_factory=SelectConfig)
+    pareto: ParetoConfig = field(default_factory=ParetoConfig)
+    evaluate: EvalConfig = field(default_factory=EvalConfig)
+    run: RunConfig = field(default_factory=RunConfig)
+
+    @property
+    def is_paper_scale(self) -> bool:
+        """True only for the paper's full scale of every stage."""
+        return self.preset == "paper"
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain nested dict (JSON-serialisable)."""
+        return dataclasses.asdict(self)
+
+
+# ---------------------------------------------------------------------------------------
+# Presets
+# ---------------------------------------------------------------------------------------
+
+
+def _paper() -> Config:
+    return Config(
+        preset="paper",
+        scale_note="paper scale: 32 seeds x 10,000 pretraining episodes",
+        dqn=DQNConfig(episodes=10_000, seeds=tuple(range(32))),
+    )
+
+
+def _book() -> Config:
+    return Config(
+        preset="book",
+        scale_note=(
+            "REDUCED SCALE (book preset): pretraining 4 seeds x 2,500 episodes "
+            "(paper: 32 x 10,000); later stages at the paper's scale"
+        ),
+        dqn=DQNConfig(episodes=2_500, seeds=(0, 1, 2, 3)),
+    )
+
+
+def _smoke() -> Config:
+    return Config(
+        preset="smoke",
+        scale_note="SMOKE RUN: a handful of episodes per stage, for CI only; numbers mean nothing",
+        demos=DemoConfig(n_demos=4, n_intervals=30, random_memory_size=3_000),
+        dqn=DQNConfig(
+            episodes=4,
+            seeds=(0, 1),
+            buffer_size=5_000,
+            checkpoint_every=2,
+        ),
+        eqlm=EQLMConfig(k0_demo=200, k0_random=200),
+        select=SelectConfig(init_seeds=2, episodes=2, best_agent_seeds=3),
+        pareto=ParetoConfig(episodes=2, max_pairs=3),
+        evaluate=EvalConfig(offline_episodes=2, eval_episodes=3, timing_updates=20),
+    )
+
+
+PRESETS: dict[str, typing.Callable[[], Config]] = {
+    "smoke": _smoke,
+    "book": _book,
+    "paper": _paper,
+}
+
+
+# ---------------------------------------------------------------------------------------
+# Validation of ranges (beyond types)
+# ---------------------------------------------------------------------------------------
+
+_POSITIVE = {
+    "env.isp",
+    "env.g0",
+    "env.dt",
+    "env.disturbance_period",
+    "env.rk4_substeps",
+    "env.v0",
+    "env.tau_high",
+    "env.tau_low",
+    "env.tgo_eps",
+    "env.max_steps",
+    "env.dry_mass",
+    "env.climb_margin",
+    "env.x_lim",
+    "env.v_lim",
+    "demos.n_demos",
+    "demos.n_intervals",
+    "demos.eps_track",
+    "demos.eps_effort",
+    "demos.random_memory_size",
+    "dqn.learning_rate",
+    "dqn.episodes",
+    "dqn.batch_agent",
+    "dqn.batch_demo",
+    "dqn.target_sync",
+    "dqn.buffer_size",
+    "dqn.checkpoint_every",
+    "eqlm.k0_demo",
+    "eqlm.k0_random",
+    "eqlm.minibatch",
+    "eqlm.steps_per_update",
+    "select.init_seeds",
+    "select.episodes",
+    "select.best_agent_seeds",
+    "pareto.episodes",
+    "evaluate.offline_episodes",
+    "evaluate.eval_episodes",
+    "evaluate.timing_updates",
+    "run.workers",
+}
+_NON_NEGATIVE = {
+    "env.disturbance_std",
+    "demos.max_retries",
+    "dqn.learning_starts",
+    "dqn.margin_loss",
+    "pareto.max_pairs",
+}
+_UNIT_INTERVAL = {
+    "dqn.gamma",
+    "eqlm.gamma",
+    "dqn.epsilon_start",
+    "dqn.epsilon_end",
+    "dqn.epsilon_ratio",
+}
+_CHOICES = {
+    "demos.objective": ("shaped", "min_fuel"),
+    "eqlm.dtype": ("float32", "float64"),
+    "eqlm.target_refresh": ("update",),
+}
+
+
+def _check_leaf(key: str, value: Any) -> None:
+    if key in _CHOICES and value not in _CHOICES[key]:
+        raise ConfigError(f"{key}={value!r} is not one of {_CHOICES[key]}")
+    numbers = value if isinstance(value, tuple) else (value,)
+    for v in numbers:
+        if not isinstance(v, int | float) or isinstance(v, bool):
+            continue
+        if key in _POSITIVE and not v > 0:
+            raise ConfigError(f"{key}={value!r} must be > 0")
+        if key in _NON_NEGATIVE and not v >= 0:
+            raise ConfigError(f"{key}={value!r} must be >= 0")
+        if key in _UNIT_INTERVAL and not 0 <= v <= 1:
+            raise ConfigError(f"{key}={value!r} must lie in [0, 1]")
+
+
+def validate(cfg: Config) -> Config:
+    """Check every leaf's range and the cross-field rules; return ``cfg`` unchanged."""
+    for section in fields(cfg):
+        sub = getattr(cfg, section.name)
+        if not dataclasses.is_dataclass(sub):
+            continue
+        for f in fields(sub):
+            _check_leaf(f"{section.name}.{f.name}", getattr(sub, f.name))
+    if cfg.eqlm.steps_per_update > cfg.eqlm.minibatch:
+        raise ConfigError("eqlm.steps_per_update must not exceed eqlm.minibatch")
+    if (cfg.eqlm.minibatch - cfg.eqlm.steps_per_update) % 2:
+        raise ConfigError(
+            "eqlm.minibatch - eqlm.steps_per_update must be even (split equally between the "
+            "demonstration and random-action memories)"
+        )
+    if cfg.env.init_low[6] <= cfg.env.dry_mass:
+        raise ConfigError("env.dry_mass must be below the initial mass")
+    if any(lo > hi for lo, hi in zip(cfg.env.init_low, cfg.env.init_high, strict=True)):
+        raise ConfigError("env.init_low must not exceed env.init_high")
+    if cfg.dqn.batch_agent + cfg.dqn.batch_demo > cfg.dqn.buffer_size:
+        raise ConfigError("dqn.buffer_size must hold at least one minibatch")
+    return cfg
+
+
+# ---------------------------------------------------------------------------------------
+# Presets and overrides
+# ---------------------------------------------------------------------------------------
+
+
+def preset_names() -> list[str]:
+    """The valid preset names."""
+    return sorted(PRESETS)
+
+
+def valid_keys() -> list[str]:
+    """Every dotted key that an override may name."""
+    cfg = PRESETS["paper"]()
+    keys = []
+    for section in fields(cfg):
+        sub = getattr(cfg, section.name)
+        if dataclasses.is_dataclass(sub):
+            keys += [f"{section.name}.{f.name}" for f in fields(sub)]
+    return keys
+
+
+def _coerce(key: str, annotation: Any, raw: Any) -> Any:
+    """Turn ``raw`` (a string from the command line, or a Python value) into the leaf's type."""
+    if isinstance(annotation, str):
+        annotation = eval(annotation, vars(typing), {})  # noqa: S307 - annotations are ours
+    origin = typing.get_origin(annotation)
+    if origin is tuple:
+        args = typing.get_args(annotation)
+        if isinstance(raw, str):
+            raw = [p for p in raw.strip("()[] ").split(",") if p.strip()]
+        if not isinstance(raw, list | tuple):
+            raise ConfigError(f"{key} expects a tuple, got {raw!r}")
+        elem = args[0]
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_coerce(key, elem, r) for r in raw)
+        if len(raw) != len(args):
+            raise ConfigError(f"{key} expects {len(args)} values, got {len(raw)}")
+        return tuple(_coerce(key, a, r) for a, r in zip(args, raw, strict=True))
+    if annotation is bool:
+        if isinstance(raw, bool):
+            return raw
+        if isinstance(raw, str) and raw.lower() in ("true", "false"):
+            return raw.lower() == "true"
+        raise ConfigError(f"{key} expects true/false, got {raw!r}")
+    if annotation is int:
+        if isinstance(raw, bool):
+            raise ConfigError(f"{key} expects an integer, got {raw!r}")
+        if isinstance(raw, int):
+            return raw
+        if isinstance(raw, str):
+            try:
+                return int(raw.strip())
+            except ValueError:
+                pass
+        raise ConfigError(f"{key} expects an integer, got {raw!r}")
+    if annotation is float:
+        if isinstance(raw, int | float) and not isinstance(raw, bool):
+            return float(raw)
+        if isinstance(raw, str):
+            try:
+                return float(raw.strip())
+            except ValueError:
+                pass
+        raise ConfigError(f"{key} expects a number, got {raw!r}")
+    if annotation is str:
+        if isinstance(raw, str):
+            return raw.strip()
+        raise ConfigError(f"{key} expects a string, got {raw!r}")
+    if isinstance(annotation, types.UnionType):
+        raise ConfigError(f"{key}: union types are not overridable")
+    raise ConfigError(f"{key}: unsupported type {annotation!r}")
+
+
+def apply_overrides(cfg: Config, overrides: dict[str, Any] | list[str] | None) -> Config:
+    """Return ``cfg`` with dotted overrides applied and validated.
+
+    ``overrides`` is a mapping ``{"dqn.episodes": 200}`` or a list of ``"key=value"``
+    strings as given on the command line.
+    """
+    if not overrides:
+        return validate(cfg)
+    if isinstance(overrides, list | tuple):
+        parsed: dict[str, Any] = {}
+        for item in overrides:
+            if "=" not in item:
+                raise ConfigError(f"override {item!r} is not of the form key=value")
+            k, v = item.split("=", 1)
+            parsed[k.strip()] = v
+        overrides = parsed
+    keys = valid_keys()
+    for key, raw in overrides.items():
+        if key not in keys:
+            near = [k for k in keys if k.split(".")[-1] == key.split(".")[-1]]
+            hint = f" Did you mean {near}?" if near else ""
+            raise ConfigError(
+                f"unknown config key {key!r}.{hint} Valid keys: {', '.join(keys)}"
+            )
+        section_name, leaf = key.split(".")
+        section = getattr(cfg, section_name)
+        ftype = {f.name: f.type for f in fields(section)}[leaf]
+        value = _coerce(key, ftype, raw)
+        _check_leaf(key, value)
+        cfg = replace(cfg, **{section_name: replace(section, **{leaf: value})})
+    return validate(cfg)
+
+
+def load_config(
+    preset: str, overrides: dict[str, Any] | list[str] | None = None
+) -> Config:
+    """Resolve a named preset plus dotted overrides into a validated :class:`Config`."""
+    if preset not in PRESETS:
+        raise ConfigError(f"unknown preset {preset!r}; valid presets: {preset_names()}")
+    return apply_overrides(PRESETS[preset](), overrides)
+
+
+def _canonical(obj: Any) -> str:
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), default=str)
+
+
+def config_hash(cfg: Config) -> str:
+    """Stable 16-hex-digit hash of the whole configuration except ``run`` (how it runs)."""
+    d = cfg.to_dict()
+    d.pop("run")
+    return hashlib.sha256(_canonical(d).encode()).hexdigest()[:16]
+
+
+def section_hash(cfg: Config, sections: tuple[str, ...]) -> str:
+    """Stable hash of the named sections only (what one stage depends on)."""
+    d = cfg.to_dict()
+    sub = {s: d[s] for s in sorted(sections)}
+    return hashlib.sha256(_canonical(sub).encode()).hexdigest()[:16]

@@ -1,0 +1,335 @@
+"""DQN pretraining with optimal-control demonstrations (paper section 2.2, Table 2).
+
+Read :func:`train_seed` top to bottom: it is the whole algorithm. Each minibatch holds
+k = 100 transitions from the agent's own replay memory and k_demo = 100 from the
+demonstration memory; targets follow equation 1 with a target network copied every
+n_T = 65 updates, and the loss is the mean squared temporal-difference error of
+equation 2, minimised by RMSProp (learning rate 1e-5), one update per environment step.
+Epsilon decays linearly from 0.6 to 0 over n_epsilon = 0.4 x episodes (4000 of 10,000).
+
+Long runs write a checkpoint (weights, target, optimiser, replay memory, every RNG
+state, episode and update counters, the per-episode log) atomically every
+``checkpoint_every`` episodes; ``resume=True`` continues from it and ends bitwise equal
+to an uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from lander import artifacts
+from lander.config import Config, DQNConfig, section_hash
+from lander.env import END_REASONS, MarsLanderEnv
+from lander.qnet import QNetwork
+from lander.replay import ReplayBuffer, Transitions
+
+CHECKPOINT_FORMAT = 1
+#: The sections of the config a pretraining run depends on (its hash refuses stale files).
+PRETRAIN_SECTIONS = ("env", "demos", "dqn")
+LOG_FIELDS = (
+    "reward",
+    "steps",
+    "epsilon",
+    "fuel_used",
+    "ij_position",
+    "ij_velocity",
+    "k_velocity",
+    "landed",
+    "end_reason",
+    "updates",
+)
+
+
+def epsilon_at(episode: int, cfg: DQNConfig) -> float:
+    """Exploration rate of episode ``episode`` (0-based): linear from epsilon_0 to the end
+    value over n_epsilon episodes, then constant (Table 2; the authors' code decays
+    linearly to a final value)."""
+    frac = min(1.0, episode / cfg.epsilon_episodes)
+    return cfg.epsilon_start + (cfg.epsilon_end - cfg.epsilon_start) * frac
+
+
+def td_targets(
+    reward: torch.Tensor, next_q_max: torch.Tensor, terminal: torch.Tensor, gamma: float
+) -> torch.Tensor:
+    """Equation 1: y = r + gamma max_a' Q_target(s', a') for non-terminal s', y = r if terminal."""
+    return reward + gamma * (1.0 - terminal) * next_q_max
+
+
+def episode_seed(seed: int, episode: int) -> int:
+    """The environment seed of one episode, so that a resumed run needs no env RNG state."""
+    return int(np.random.SeedSequence([seed, episode]).generate_state(1)[0])
+
+
+def make_env(cfg: Config) -> gym.Env:
+    """The registered environment (with its 600-step time limit) built from ``cfg.env``."""
+    return gym.make("lander/MarsLander-v0", config=cfg.env)
+
+
+@dataclass
+class Learner:
+    """The trainable state of one seed: networks, optimiser, memory and RNGs."""
+
+    online: QNetwork
+    target: QNetwork
+    optimizer: torch.optim.Optimizer
+    memory: ReplayBuffer
+    explore_rng: np.random.Generator
+    demo_rng: np.random.Generator
+    updates: int = 0
+
+
+def make_learner(cfg: DQNConfig, seed: int) -> Learner:
+    """Fresh networks (Glorot init from ``torch.Generator(seed)``) and seeded RNGs."""
+    gen = torch.Generator().manual_seed(seed)
+    online = QNetwork(cfg.hidden, generator=gen)
+    target = QNetwork(cfg.hidden)
+    target.load_state_dict(online.state_dict())
+    for p in target.parameters():
+        p.requires_grad_(False)
+    optimizer = torch.optim.RMSprop(
+        online.parameters(), lr=cfg.learning_rate, alpha=cfg.rmsprop_alpha, eps=cfg.rmsprop_eps
+    )
+    return Learner(
+        online=online,
+        target=target,
+        optimizer=optimizer,
+        memory=ReplayBuffer(cfg.buffer_size, np.random.default_rng([seed, 2])),
+        explore_rng=np.random.default_rng([seed, 1]),
+        demo_rng=np.random.default_rng([seed, 3]),
+    )
+
+
+def dqn_update(learner: Learner, demos: Transitions, cfg: DQNConfig) -> float:
+    """One gradient step on k agent + k_demo demonstration samples; returns the loss.
+
+    The loss is the mean over the minibatch of the squared TD error (eq 2), plus, only
+    when ``cfg.margin_loss > 0``, a DQfD large-margin loss on the demonstration part.
+    """
+    agent = learner.memory.sample(cfg.batch_agent)
+    demo = demos.sample(cfg.batch_demo, learner.demo_rng)
+    obs = torch.from_numpy(np.concatenate([agent.obs, demo.obs]))
+    action = torch.from_numpy(np.concatenate([agent.action, demo.action]))
+    reward = torch.from_numpy(np.concatenate([agent.reward, demo.reward]))
+    next_obs = torch.from_numpy(np.concatenate([agent.next_obs, demo.next_obs]))
+    terminal = torch.from_numpy(np.concatenate([agent.terminal, demo.terminal]))
+
+    with torch.no_grad():
+        y = td_targets(reward, learner.target(next_obs).max(dim=1).values, terminal, cfg.gamma)
+    q_all = learner.online(obs)
+    q = q_all.gather(1, action[:, None]).squeeze(1)
+    loss = torch.mean((y - q) ** 2)
+    if cfg.margin_loss > 0:
+        qd = q_all[cfg.batch_agent :]
+        ad = action[cfg.batch_agent :]
+        margins = torch.full_like(qd, cfg.margin)
+        margins.scatter_(1, ad[:, None], 0.0)
+        expert_q = qd.gather(1, ad[:, None]).squeeze(1)
+        loss = loss + cfg.margin_loss * torch.mean((qd + margins).max(dim=1).values - expert_q)
+
+    learner.optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    learner.optimizer.step()
+    learner.updates += 1
+    if learner.updates % cfg.target_sync == 0:
+        learner.target.load_state_dict(learner.online.state_dict())
+    return float(loss.detach())
+
+
+def greedy_action(net: QNetwork, obs: np.ndarray) -> int:
+    """argmax_a Q(s, a) for one scaled observation."""
+    with torch.no_grad():
+        return int(net(torch.from_numpy(obs)[None]).argmax(dim=1))
+
+
+# ---------------------------------------------------------------------------------------
+# Checkpoints
+# ---------------------------------------------------------------------------------------
+
+
+def _rng_state(g: np.random.Generator) -> dict[str, Any]:
+    return g.bit_generator.state
+
+
+def _set_rng_state(g: np.random.Generator, state: dict[str, Any]) -> None:
+    g.bit_generator.state = state
+
+
+def save_checkpoint(path: Path, learner: Learner, log: dict[str, list], episode: int, h: str,
+                    seed: int) -> None:
+    """Write everything needed to continue bit for bit, atomically."""
+    buf = learner.memory.state_dict()
+    rngs = {
+        "explore": _rng_state(learner.explore_rng),
+        "demo": _rng_state(learner.demo_rng),
+        "memory": _rng_state(learner.memory.rng),
+    }
+    artifacts.save_torch(
+        path,
+        {
+            "format": CHECKPOINT_FORMAT,
+            "config_hash": h,
+            "seed": seed,
+            "episode": episode,
+            "updates": learner.updates,
+            "online": learner.online.state_dict(),
+            "target": learner.target.state_dict(),
+            "optimizer": learner.optimizer.state_dict(),
+            "memory": {k: torch.from_numpy(v) for k, v in buf.items() if isinstance(v, np.ndarray)},
+            "memory_pos": buf["pos"],
+            "memory_size": buf["size"],
+            "rng": json.dumps(rngs),
+            "log": {k: torch.tensor(np.asarray(v, dtype=np.float64)) for k, v in log.items()},
+        },
+    )
+
+
+def load_checkpoint(path: Path, learner: Learner, h: str, seed: int) -> tuple[int, dict[str, list]]:
+    """Restore ``learner`` from ``path``; returns (episodes done, log). Refuses a stale file."""
+    ck = artifacts.load_torch(path)
+    if not isinstance(ck, dict) or ck.get("format") != CHECKPOINT_FORMAT:
+        raise artifacts.ArtifactError(f"{path} is not a lander DQN checkpoint (format 1)")
+    if ck["config_hash"] != h:
+        raise artifacts.ArtifactError(
+            f"checkpoint {path} was written with config hash {ck['config_hash']}, but this run "
+            f"has {h}: the configuration changed. Delete the checkpoint or restore the config."
+        )
+    if ck["seed"] != seed:
+        raise artifacts.ArtifactError(f"checkpoint {path} is for seed {ck['seed']}, not {seed}")
+    learner.online.load_state_dict(ck["online"])
+    learner.target.load_state_dict(ck["target"])
+    learner.optimizer.load_state_dict(ck["optimizer"])
+    mem = {k: v.numpy() for k, v in ck["memory"].items()}
+    mem["pos"], mem["size"] = ck["memory_pos"], ck["memory_size"]
+    learner.memory.load_state_dict(mem)
+    rngs = json.loads(ck["rng"])
+    _set_rng_state(learner.explore_rng, rngs["explore"])
+    _set_rng_state(learner.demo_rng, rngs["demo"])
+    _set_rng_state(learner.memory.rng, rngs["memory"])
+    learner.updates = int(ck["updates"])
+    log = {k: v.numpy().tolist() for k, v in ck["log"].items()}
+    return int(ck["episode"]), log
+
+
+# ---------------------------------------------------------------------------------------
+# The training loop
+# ---------------------------------------------------------------------------------------
+
+
+def seed_dir(out_dir: Path, seed: int) -> Path:
+    """Folder of one seed's files inside the pretraining stage folder."""
+    return Path(out_dir) / f"seed_{seed:03d}"
+
+
+def train_seed(
+    cfg: Config,
+    seed: int,
+    demos: Transitions,
+    out_dir: Path,
+    *,
+    resume: bool = False,
+    stop_after: int | None = None,
+    progress: bool | None = None,
+) -> dict[str, np.ndarray]:
+    """Pretrain one seed for ``cfg.dqn.episodes`` episodes; returns the per-episode log.
+
+    Writes ``seed_XXX/checkpoint.pt`` every ``checkpoint_every`` episodes, and at the end
+    ``seed_XXX/qnet.pt`` (final weights) and ``seed_XXX/log.npz``. ``stop_after`` ends
+    the run early after that many episodes in total (after checkpointing), for resumable
+    pieces and tests.
+    """
+    d = cfg.dqn
+    torch.set_num_threads(1)
+    h = section_hash(cfg, PRETRAIN_SECTIONS)
+    sdir = seed_dir(out_dir, seed)
+    ckpt = sdir / "checkpoint.pt"
+    if len(demos) == 0:
+        raise ValueError("the demonstration memory is empty")
+
+    learner = make_learner(d, seed)
+    log: dict[str, list] = {k: [] for k in LOG_FIELDS}
+    start = 0
+    if resume and ckpt.exists():
+        start, log = load_checkpoint(ckpt, learner, h, seed)
+    elif ckpt.exists() and not resume:
+        raise artifacts.ArtifactError(
+            f"{ckpt} exists; pass resume=True (--resume) to continue it, or delete it"
+        )
+    env = make_env(cfg)
+    end = d.episodes if stop_after is None else min(d.episodes, stop_after)
+    show = sys.stderr.isatty() if progress is None else progress
+    bar = None
+    if show:
+        from tqdm import tqdm
+
+        bar = tqdm(total=d.episodes, initial=start, desc=f"pretrain seed {seed}", unit="ep")
+    wall = time.perf_counter()
+
+    for episode in range(start, end):
+        epsilon = epsilon_at(episode, d)
+        obs, _ = env.reset(seed=episode_seed(seed, episode))
+        total, steps, done = 0.0, 0, False
+        while not done:
+            if learner.explore_rng.random() < epsilon:
+                action = int(learner.explore_rng.integers(0, 147))
+            else:
+                action = greedy_action(learner.online, obs)
+            next_obs, reward, terminated, truncated, info = env.step(action)
+            learner.memory.add(obs, action, reward, next_obs, terminated)
+            if len(learner.memory) >= max(d.learning_starts, d.batch_agent):
+                dqn_update(learner, demos, d)
+            obs, total, steps = next_obs, total + reward, steps + 1
+            done = terminated or truncated
+        for key, value in (
+            ("reward", total),
+            ("steps", steps),
+            ("epsilon", epsilon),
+            ("fuel_used", info["fuel_used"]),
+            ("ij_position", info["ij_position"]),
+            ("ij_velocity", info["ij_velocity"]),
+            ("k_velocity", info["k_velocity"]),
+            ("landed", float(info["landed"])),
+            ("end_reason", float(END_REASONS.index(info["end_reason"]))),
+            ("updates", learner.updates),
+        ):
+            log[key].append(value)
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(mean100=f"{np.mean(log['reward'][-100:]):.1f}", eps=f"{epsilon:.2f}")
+        if (episode + 1) % d.checkpoint_every == 0 or episode + 1 == end:
+            save_checkpoint(ckpt, learner, log, episode + 1, h, seed)
+
+    if bar is not None:
+        bar.close()
+    arrays = {k: np.asarray(v, dtype=np.float64) for k, v in log.items()}
+    if len(arrays["reward"]) == d.episodes:
+        artifacts.save_torch(sdir / "qnet.pt", learner.online.state_dict())
+        artifacts.save_npz(sdir / "log.npz", arrays)
+        artifacts.save_json(
+            sdir / "seed.json",
+            {"seed": seed, "config_hash": h, "episodes": d.episodes,
+             "epsilon_episodes": d.epsilon_episodes, "updates": learner.updates,
+             "wall_time_s_last_piece": time.perf_counter() - wall},
+        )
+    return arrays
+
+
+def load_qnet(path: Path, hidden: tuple[int, ...] = (300, 200, 300)) -> QNetwork:
+    """Load pretrained weights saved by :func:`train_seed` (``weights_only=True``)."""
+    net = QNetwork(hidden)
+    state = artifacts.load_torch(path)
+    try:
+        net.load_state_dict(state)
+    except (RuntimeError, KeyError, TypeError) as exc:
+        raise artifacts.ArtifactError(f"{path} does not hold QNetwork weights: {exc}") from exc
+    net.eval()
+    return net
+

@@ -1,0 +1,91 @@
+"""The Q-network of Table 2: 7 -> 300 -> 200 -> 300 -> 147 with tanh hidden layers.
+
+It is split in two so that EQLM can take over the last layer:
+
+* :meth:`QNetwork.features` is the final hidden layer output y of equation 3 (shape
+  (n, 300)), the rows of H in equations 4 and 10;
+* :attr:`QNetwork.head` is a linear layer *without bias*, whose weight transposed is the
+  output-weight matrix beta (300 x 147) of equation 6, so that Q = H beta exactly. A bias
+  would be an extra constant column of H; leaving it out keeps the pretrained network and
+  the EQLM model the same function with no bookkeeping (a documented choice: the paper
+  does not say).
+
+Initialisation (a choice; the authors used TensorFlow/Keras): Glorot-uniform weights and
+zero biases, drawn from an explicit ``torch.Generator``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch import nn
+
+N_OBS = 7
+N_ACTIONS = 147
+
+
+class QNetwork(nn.Module):
+    """Multilayer Q-network with a bias-free linear head (beta of eq 6)."""
+
+    def __init__(
+        self,
+        hidden: tuple[int, ...] = (300, 200, 300),
+        n_obs: int = N_OBS,
+        n_actions: int = N_ACTIONS,
+        generator: torch.Generator | None = None,
+    ):
+        super().__init__()
+        layers: list[nn.Module] = []
+        width = n_obs
+        for h in hidden:
+            layers += [nn.Linear(width, h), nn.Tanh()]
+            width = h
+        self.body = nn.Sequential(*layers)
+        self.head = nn.Linear(width, n_actions, bias=False)
+        self.n_features = width
+        self.n_actions = n_actions
+        self.reset_parameters(generator)
+
+    @torch.no_grad()
+    def reset_parameters(self, generator: torch.Generator | None) -> None:
+        """Glorot-uniform weights, zero biases, from ``generator``."""
+        for m in self.modules():
+            if isinstance(m, nn.Linear):
+                fan_out, fan_in = m.weight.shape
+                bound = (6.0 / (fan_in + fan_out)) ** 0.5
+                m.weight.uniform_(-bound, bound, generator=generator)
+                if m.bias is not None:
+                    m.bias.zero_()
+
+    def features(self, obs: torch.Tensor) -> torch.Tensor:
+        """Final hidden layer output y (eq 3), shape (n, 300), for scaled observations."""
+        return self.body(obs)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """Q-values for all 147 actions, shape (n, 147)."""
+        return self.head(self.body(obs))
+
+    def beta(self) -> np.ndarray:
+        """The output weights beta (n_features x n_actions) as a float64 numpy array."""
+        return self.head.weight.detach().double().numpy().T.copy()
+
+    @torch.no_grad()
+    def set_beta(self, beta: np.ndarray) -> None:
+        """Assign output weights beta (n_features x n_actions)."""
+        b = np.asarray(beta)
+        if b.shape != (self.n_features, self.n_actions):
+            raise ValueError(f"beta must be {(self.n_features, self.n_actions)}, got {b.shape}")
+        if not np.all(np.isfinite(b)):
+            raise ValueError("beta has non-finite entries")
+        self.head.weight.copy_(torch.from_numpy(b.T.astype(np.float32)))
+
+
+def feature_function(net: QNetwork):
+    """A numpy -> numpy function computing features (float64) of scaled observations."""
+
+    @torch.no_grad()
+    def f(obs: np.ndarray) -> np.ndarray:
+        x = torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32))
+        return net.features(x).double().numpy()
+
+    return f

@@ -1,0 +1,167 @@
+"""Experience memories: fixed transition sets and preallocated ring buffers.
+
+A transition is (s, a, r, s', terminal) with s the scaled float32 observation of eq 25.
+``terminal`` is 1 only for a true termination (touchdown, out of fuel, climb away); a
+time-limit truncation is stored with terminal = 0 so its target still bootstraps.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+OBS_DIM = 7
+_FIELDS = ("obs", "action", "reward", "next_obs", "terminal")
+
+
+@dataclass(frozen=True)
+class Transitions:
+    """A batch or a whole memory of transitions, as numpy arrays of equal length."""
+
+    obs: np.ndarray  # (n, 7) float32
+    action: np.ndarray  # (n,) int64
+    reward: np.ndarray  # (n,) float32
+    next_obs: np.ndarray  # (n, 7) float32
+    terminal: np.ndarray  # (n,) float32, 1.0 where the episode terminated
+
+    def __post_init__(self) -> None:
+        n = len(self.action)
+        for name in _FIELDS:
+            arr = getattr(self, name)
+            if len(arr) != n:
+                raise ValueError(f"Transitions.{name} has length {len(arr)}, expected {n}")
+        if self.obs.ndim != 2 or self.obs.shape[1] != OBS_DIM:
+            raise ValueError(f"Transitions.obs must be (n, {OBS_DIM}), got {self.obs.shape}")
+
+    def __len__(self) -> int:
+        return len(self.action)
+
+    @staticmethod
+    def from_lists(obs, action, reward, next_obs, terminal) -> Transitions:
+        """Build from per-step Python lists."""
+        return Transitions(
+            obs=np.asarray(obs, dtype=np.float32).reshape(-1, OBS_DIM),
+            action=np.asarray(action, dtype=np.int64),
+            reward=np.asarray(reward, dtype=np.float32),
+            next_obs=np.asarray(next_obs, dtype=np.float32).reshape(-1, OBS_DIM),
+            terminal=np.asarray(terminal, dtype=np.float32),
+        )
+
+    @staticmethod
+    def concat(parts: list[Transitions]) -> Transitions:
+        """Concatenate memories in order."""
+        if not parts:
+            raise ValueError("nothing to concatenate")
+        return Transitions(
+            *(np.concatenate([getattr(p, f) for p in parts]) for f in _FIELDS)  # type: ignore[arg-type]
+        )
+
+    def take(self, idx: np.ndarray) -> Transitions:
+        """The transitions at integer indices ``idx``."""
+        return Transitions(*(getattr(self, f)[idx] for f in _FIELDS))  # type: ignore[arg-type]
+
+    def sample(self, n: int, rng: np.random.Generator) -> Transitions:
+        """``n`` transitions drawn uniformly with replacement using ``rng``."""
+        if len(self) == 0:
+            raise ValueError("cannot sample from an empty memory")
+        return self.take(rng.integers(0, len(self), size=n))
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """Field name to array (for npz artifacts)."""
+        return {f: getattr(self, f) for f in _FIELDS}
+
+    @staticmethod
+    def from_arrays(arrays) -> Transitions:
+        """Inverse of :meth:`to_arrays`; checks that every field is present."""
+        missing = [f for f in _FIELDS if f not in arrays]
+        if missing:
+            raise ValueError(f"transition arrays lack fields {missing}")
+        return Transitions(
+            obs=np.asarray(arrays["obs"], dtype=np.float32),
+            action=np.asarray(arrays["action"], dtype=np.int64),
+            reward=np.asarray(arrays["reward"], dtype=np.float32),
+            next_obs=np.asarray(arrays["next_obs"], dtype=np.float32),
+            terminal=np.asarray(arrays["terminal"], dtype=np.float32),
+        )
+
+    def save(self, path: Path) -> None:
+        """Write as a compressed npz (atomically, through lander.artifacts)."""
+        from lander.artifacts import save_npz
+
+        save_npz(path, self.to_arrays())
+
+    @staticmethod
+    def load(path: Path) -> Transitions:
+        """Read an npz written by :meth:`save`."""
+        with np.load(path, allow_pickle=False) as z:
+            return Transitions.from_arrays(dict(z))
+
+
+class ReplayBuffer:
+    """A preallocated ring buffer of transitions with its own ``numpy.random.Generator``.
+
+    Once full, the oldest transition is overwritten. Sampling is uniform with replacement
+    over the filled part.
+    """
+
+    def __init__(self, capacity: int, rng: np.random.Generator):
+        if capacity <= 0:
+            raise ValueError(f"capacity must be positive, got {capacity}")
+        self.capacity = int(capacity)
+        self.rng = rng
+        self.obs = np.zeros((capacity, OBS_DIM), dtype=np.float32)
+        self.action = np.zeros(capacity, dtype=np.int64)
+        self.reward = np.zeros(capacity, dtype=np.float32)
+        self.next_obs = np.zeros((capacity, OBS_DIM), dtype=np.float32)
+        self.terminal = np.zeros(capacity, dtype=np.float32)
+        self.pos = 0
+        self.size = 0
+
+    def __len__(self) -> int:
+        return self.size
+
+    def add(self, obs, action: int, reward: float, next_obs, terminal: bool) -> None:
+        """Store one transition at the ring index."""
+        i = self.pos
+        self.obs[i] = obs
+        self.action[i] = action
+        self.reward[i] = reward
+        self.next_obs[i] = next_obs
+        self.terminal[i] = float(terminal)
+        self.pos = (i + 1) % self.capacity
+        self.size = min(self.size + 1, self.capacity)
+
+    def sample(self, n: int) -> Transitions:
+        """``n`` transitions uniformly with replacement, drawn with the buffer's Generator."""
+        if self.size == 0:
+            raise ValueError("cannot sample from an empty replay buffer")
+        idx = self.rng.integers(0, self.size, size=n)
+        return Transitions(
+            self.obs[idx], self.action[idx], self.reward[idx], self.next_obs[idx],
+            self.terminal[idx],
+        )
+
+    def state_dict(self) -> dict[str, np.ndarray | int]:
+        """Everything needed to restore the buffer bit for bit (not the Generator)."""
+        n = self.size
+        return {
+            "obs": self.obs[:n].copy(),
+            "action": self.action[:n].copy(),
+            "reward": self.reward[:n].copy(),
+            "next_obs": self.next_obs[:n].copy(),
+            "terminal": self.terminal[:n].copy(),
+            "pos": self.pos,
+            "size": self.size,
+        }
+
+    def load_state_dict(self, d) -> None:
+        """Restore from :meth:`state_dict`."""
+        n = int(d["size"])
+        if n > self.capacity:
+            raise ValueError(f"checkpoint buffer holds {n} > capacity {self.capacity}")
+        for f in _FIELDS:
+            getattr(self, f)[:n] = np.asarray(d[f])
+        self.size = n
+        self.pos = int(d["pos"])

@@ -1,0 +1,103 @@
+"""Presets, overrides, validation and hashes; and that pyproject and environment.yml agree."""
+
+import re
+import tomllib
+from pathlib import Path
+
+import pytest
+import yaml
+
+from lander.config import (
+    ConfigError,
+    config_hash,
+    load_config,
+    preset_names,
+    section_hash,
+    valid_keys,
+)
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_presets_and_paper_constants():
+    assert preset_names() == ["book", "paper", "smoke"]
+    p = load_config("paper")
+    assert p.dqn.episodes == 10_000 and len(p.dqn.seeds) == 32
+    assert p.dqn.epsilon_episodes == 4000  # n_epsilon of Table 2
+    assert (p.dqn.learning_rate, p.dqn.gamma, p.dqn.batch_agent, p.dqn.batch_demo,
+            p.dqn.target_sync, p.dqn.hidden) == (1e-5, 0.926, 100, 100, 65, (300, 200, 300))
+    assert p.eqlm.k0_demo + p.eqlm.k0_random == 2000 and p.eqlm.gamma == 0.9
+    assert (p.eqlm.minibatch, p.eqlm.steps_per_update) == (80, 4)
+    assert p.env.thrust_max == (10_000.0, 10_000.0, 13_000.0) and p.env.dt == 0.2
+    b = load_config("book")
+    assert b.dqn.episodes == 2_500 and b.dqn.epsilon_episodes == 1_000  # ratio 0.4 kept
+    assert "REDUCED" in b.scale_note and "SMOKE" in load_config("smoke").scale_note
+
+
+def test_unknown_preset_and_key_name_the_choices():
+    with pytest.raises(ConfigError, match="valid presets"):
+        load_config("nope")
+    with pytest.raises(ConfigError, match="dqn.episodes"):
+        load_config("smoke", {"dqn.episode": 3})
+    with pytest.raises(ConfigError, match="not of the form"):
+        load_config("smoke", ["dqn.episodes"])
+
+
+@pytest.mark.parametrize(
+    "override",
+    [
+        {"dqn.episodes": "ten"},
+        {"dqn.episodes": 2.5},
+        {"dqn.episodes": 0},
+        {"dqn.gamma": 1.5},
+        {"env.disturbance_std": -1},
+        {"demos.objective": "fastest"},
+        {"eqlm.dtype": "float16"},
+        {"eqlm.steps_per_update": 128, "eqlm.minibatch": 80},
+        {"env.thrust_max": "1,2"},
+    ],
+)
+def test_bad_values_raise(override):
+    with pytest.raises(ConfigError):
+        load_config("smoke", override)
+
+
+def test_overrides_from_strings_are_typed():
+    cfg = load_config("smoke", ["dqn.episodes=7", "dqn.seeds=3,4", "env.disturbance_std=0",
+                                "eqlm.dtype=float32"])
+    assert cfg.dqn.episodes == 7 and cfg.dqn.seeds == (3, 4)
+    assert cfg.env.disturbance_std == 0.0 and cfg.eqlm.dtype == "float32"
+    assert "dqn.episodes" in valid_keys()
+
+
+def test_hash_is_stable_and_sensitive():
+    a, b = load_config("smoke"), load_config("smoke")
+    assert config_hash(a) == config_hash(b) and len(config_hash(a)) == 16
+    c = load_config("smoke", {"dqn.episodes": 5})
+    assert config_hash(c) != config_hash(a)
+    assert section_hash(c, ("env", "demos")) == section_hash(a, ("env", "demos"))
+    assert section_hash(c, ("dqn",)) != section_hash(a, ("dqn",))
+    # how a stage runs (workers) is not part of what it computes
+    assert config_hash(load_config("smoke", {"run.workers": 1})) == config_hash(a)
+
+
+def _names(reqs):
+    out = set()
+    for r in reqs:
+        name = re.split(r"[<>=!~\[ ;]", r.strip(), maxsplit=1)[0].lower().replace("_", "-")
+        if name and name not in ("python", "pip"):
+            out.add(name)
+    return out
+
+
+def test_pyproject_and_environment_yml_agree():
+    py = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    wanted = _names(py["dependencies"]) | _names(py["optional-dependencies"]["dev"])
+    deps = yaml.safe_load((ROOT / "environment.yml").read_text())["dependencies"]
+    conda = [d for d in deps if isinstance(d, str)]
+    pip = [p for d in deps if isinstance(d, dict) for p in d.get("pip", [])]
+    listed = _names([c for c in conda + pip if not c.startswith("-e")])
+    missing = wanted - listed
+    assert not missing, f"environment.yml lacks {sorted(missing)}"
+    extra = listed - wanted
+    assert not extra, f"environment.yml has packages pyproject.toml does not: {sorted(extra)}"

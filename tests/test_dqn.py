@@ -1,0 +1,170 @@
+"""DQN pretraining: targets, schedule, target sync, minibatches, checkpoints, determinism."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import torch
+
+from lander import artifacts
+from lander.config import load_config
+from lander.dqn import (
+    dqn_update,
+    epsilon_at,
+    load_checkpoint,
+    make_learner,
+    seed_dir,
+    td_targets,
+    train_seed,
+)
+from lander.replay import ReplayBuffer, Transitions
+
+TINY = {"dqn.hidden": (16, 16, 16), "dqn.episodes": 3, "dqn.checkpoint_every": 1,
+        "dqn.buffer_size": 2000}
+
+
+def _demos(n=500, seed=0):
+    rng = np.random.default_rng(seed)
+    return Transitions.from_lists(rng.normal(size=(n, 7)), rng.integers(0, 147, n),
+                                  rng.normal(size=n), rng.normal(size=(n, 7)),
+                                  (rng.random(n) < 0.05).astype(float))
+
+
+def test_td_targets_terminal_and_non_terminal():
+    y = td_targets(torch.tensor([1.0, -2.0]), torch.tensor([10.0, 10.0]),
+                   torch.tensor([0.0, 1.0]), 0.926)
+    np.testing.assert_allclose(y.numpy(), [1.0 + 9.26, -2.0], rtol=1e-6)
+
+
+def test_epsilon_schedule_linear_and_scaled():
+    paper = load_config("paper").dqn
+    assert epsilon_at(0, paper) == 0.6
+    assert epsilon_at(2000, paper) == pytest.approx(0.3)
+    assert epsilon_at(4000, paper) == 0.0 and epsilon_at(9999, paper) == 0.0
+    book = load_config("book").dqn
+    assert epsilon_at(500, book) == pytest.approx(0.3)  # 1000 of 2500: ratio 0.4 kept
+    assert epsilon_at(1000, book) == 0.0
+
+
+def _learner_with_memory(cfg, seed=0):
+    learner = make_learner(cfg, seed)
+    rng = np.random.default_rng(1)
+    for _ in range(300):
+        learner.memory.add(rng.normal(size=7), int(rng.integers(147)), 0.1, rng.normal(size=7),
+                           False)
+    return learner
+
+
+def test_target_network_synced_every_65_updates():
+    cfg = load_config("smoke", {"dqn.hidden": (16, 16, 16), "dqn.learning_rate": 1e-2}).dqn
+    learner = _learner_with_memory(cfg)
+    demos = _demos()
+    w0 = learner.target.head.weight.clone()
+    for i in range(1, 131):
+        dqn_update(learner, demos, cfg)
+        same = torch.equal(learner.target.head.weight, learner.online.head.weight)
+        if i % 65 == 0:
+            assert same, f"target not synced at update {i}"
+            w0 = learner.target.head.weight.clone()
+        else:
+            assert not same and torch.equal(learner.target.head.weight, w0)
+
+
+def test_minibatch_is_k_agent_plus_k_demo(monkeypatch):
+    cfg = load_config("smoke", {"dqn.hidden": (16, 16, 16)}).dqn
+    learner = _learner_with_memory(cfg)
+    seen = {}
+    orig_agent = ReplayBuffer.sample
+    orig_demo = Transitions.sample
+
+    def spy_agent(self, n):
+        seen["agent"] = n
+        return orig_agent(self, n)
+
+    def spy_demo(self, n, rng):
+        seen["demo"] = n
+        return orig_demo(self, n, rng)
+
+    monkeypatch.setattr(ReplayBuffer, "sample", spy_agent)
+    monkeypatch.setattr(Transitions, "sample", spy_demo)
+    dqn_update(learner, _demos(), cfg)
+    assert seen == {"agent": 100, "demo": 100}
+
+
+def test_same_seed_same_run_and_resume_equals_uninterrupted(tmp_path):
+    cfg = load_config("smoke", TINY)
+    demos = _demos()
+    full = train_seed(cfg, 0, demos, tmp_path / "a", progress=False)
+    again = train_seed(cfg, 0, demos, tmp_path / "b", progress=False)
+    for k in full:
+        np.testing.assert_array_equal(full[k], again[k])
+    train_seed(cfg, 0, demos, tmp_path / "c", stop_after=1, progress=False)
+    resumed = train_seed(cfg, 0, demos, tmp_path / "c", resume=True, progress=False)
+    for k in full:
+        np.testing.assert_array_equal(full[k], resumed[k])
+    wa = artifacts.load_torch(seed_dir(tmp_path / "a", 0) / "qnet.pt")
+    wc = artifacts.load_torch(seed_dir(tmp_path / "c", 0) / "qnet.pt")
+    for k in wa:
+        assert torch.equal(wa[k], wc[k])
+    other = train_seed(cfg, 1, demos, tmp_path / "d", progress=False)
+    assert not np.array_equal(full["reward"], other["reward"])
+
+
+def test_checkpoint_refuses_changed_config_and_corruption(tmp_path):
+    cfg = load_config("smoke", TINY)
+    demos = _demos()
+    train_seed(cfg, 0, demos, tmp_path, stop_after=1, progress=False)
+    changed = load_config("smoke", {**TINY, "dqn.gamma": 0.5})
+    with pytest.raises(artifacts.ArtifactError, match="config hash"):
+        train_seed(changed, 0, demos, tmp_path, resume=True, progress=False)
+    with pytest.raises(artifacts.ArtifactError, match="exists"):
+        train_seed(cfg, 0, demos, tmp_path, progress=False)
+    ck = seed_dir(tmp_path, 0) / "checkpoint.pt"
+    ck.write_bytes(ck.read_bytes()[:1000])
+    with pytest.raises(artifacts.ArtifactError, match="corrupt"):
+        load_checkpoint(ck, make_learner(cfg.dqn, 0), "x", 0)
+
+
+_KILL_SCRIPT = """
+import sys, numpy as np
+from pathlib import Path
+from lander.config import load_config
+from lander.dqn import train_seed
+from lander.replay import Transitions
+cfg = load_config("smoke", {tiny!r})
+rng = np.random.default_rng(0); n = 500
+demos = Transitions.from_lists(rng.normal(size=(n, 7)), rng.integers(0, 147, n),
+    rng.normal(size=n), rng.normal(size=(n, 7)), (rng.random(n) < 0.05).astype(float))
+train_seed(cfg, 0, demos, Path(sys.argv[1]), resume=True, progress=False)
+"""
+
+
+def test_sigkill_then_resume_is_bitwise_identical(tmp_path):
+    tiny = {**TINY, "dqn.episodes": 6}
+    cfg = load_config("smoke", tiny)
+    ref = train_seed(cfg, 0, _demos(), tmp_path / "ref", progress=False)
+    script = tmp_path / "run.py"
+    script.write_text(_KILL_SCRIPT.format(tiny=tiny))
+    out = tmp_path / "killed"
+    ck = seed_dir(out, 0) / "checkpoint.pt"
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    proc = subprocess.Popen([sys.executable, str(script), str(out)], env=env)
+    deadline = time.time() + 120
+    while not ck.exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert ck.exists()
+    subprocess.run([sys.executable, str(script), str(out)], env=env, check=True)
+    log = artifacts.load_npz(seed_dir(out, 0) / "log.npz")
+    for k in ref:
+        np.testing.assert_array_equal(ref[k], log[k])
+    wa = artifacts.load_torch(seed_dir(tmp_path / "ref", 0) / "qnet.pt")
+    wb = artifacts.load_torch(seed_dir(out, 0) / "qnet.pt")
+    for k in wa:
+        assert torch.equal(wa[k], wb[k])
