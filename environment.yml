@@ -19,6 +19,7 @@ dependencies:
   - pytest>=8,<10
   - ruff>=0.6,<1
   - hypothesis>=6.100,<7
+  - websocket-client>=1.7,<2
   - pip
   - pip:
       - torch==2.13.0

@@ -62,7 +62,9 @@ def write_bytes(path: Path, data: bytes) -> None:
 
 def save_json(path: Path, obj: Any) -> None:
     """Atomically write ``obj`` as indented, key-sorted JSON."""
-    write_bytes(path, (json.dumps(obj, indent=2, sort_keys=True, default=_json_default) + "\n").encode())
+    write_bytes(
+        path, (json.dumps(obj, indent=2, sort_keys=True, default=_json_default) + "\n").encode()
+    )
 
 
 def load_json(path: Path) -> Any:
@@ -144,13 +146,19 @@ def git_state() -> dict[str, Any]:
     """Current commit and whether the tree has uncommitted changes (None outside git)."""
     try:
         commit = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=REPO_ROOT, capture_output=True, text=True,
+            ["git", "rev-parse", "HEAD"],
+            cwd=REPO_ROOT,
+            capture_output=True,
+            text=True,
             check=True,
         ).stdout.strip()
         dirty = bool(
             subprocess.run(
                 ["git", "status", "--porcelain", "--untracked-files=no", "--", "lander"],
-                cwd=REPO_ROOT, capture_output=True, text=True, check=True,
+                cwd=REPO_ROOT,
+                capture_output=True,
+                text=True,
+                check=True,
             ).stdout.strip()
         )
         return {"commit": commit, "dirty": dirty}
@@ -224,3 +232,33 @@ def provenance(
         "wall_time_s": round(float(wall_time_s), 3),
         **(extra or {}),
     }
+
+
+# ---------------------------------------------------------------------------------------
+# Per-episode records
+# ---------------------------------------------------------------------------------------
+
+
+def save_records(path: Path, df) -> None:
+    """Write a per-episode table (pandas DataFrame) as an npz of columns, exactly.
+
+    String columns (such as ``end_reason``) are stored as fixed-width unicode arrays, so
+    no pickle is needed to read them back.
+    """
+    arrays = {}
+    for col in df.columns:
+        values = df[col].to_numpy()
+        if values.dtype == object:
+            values = values.astype(str)
+        arrays[col] = values
+    arrays["__columns__"] = np.array(list(df.columns), dtype=str)
+    save_npz(path, arrays)
+
+
+def load_records(path: Path):
+    """Read a table written by :func:`save_records` (column order preserved)."""
+    import pandas as pd
+
+    arrays = load_npz(path)
+    cols = [str(c) for c in arrays.pop("__columns__")]
+    return pd.DataFrame({c: arrays[c] for c in cols})

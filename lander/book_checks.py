@@ -771,7 +771,8 @@ def _inspect(
     cdp: CDPConnection, recorder: _PageRecorder, session_id: str, timeout: float
 ) -> dict[str, Any] | None:
     """Run the in-page inspection script; None (with a problem recorded) if it fails."""
-    expression = _INSPECT_PAGE_JS % {"timeout_ms": int(timeout * 1000)}
+    # Two waits inside the script, each capped, so the reply comes well within the CDP timeout.
+    expression = _INSPECT_PAGE_JS % {"timeout_ms": int(timeout * 1000 / 3)}
     params = {"expression": expression, "awaitPromise": True, "returnByValue": True}
     last_error = ""
     for _ in range(3):  # a late navigation (e.g. a redirect page) destroys the context

@@ -81,8 +81,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     def common(sp):
         sp.add_argument("--preset", default="book", help=f"one of {preset_names()}")
-        sp.add_argument("--set", action="append", metavar="KEY=VALUE",
-                        help="override a config leaf, e.g. dqn.episodes=200 (repeatable)")
+        sp.add_argument(
+            "--set",
+            action="append",
+            metavar="KEY=VALUE",
+            help="override a config leaf, e.g. dqn.episodes=200 (repeatable)",
+        )
         sp.add_argument("--quiet", action="store_true", help="no progress output")
 
     r = sub.add_parser("run", help="run one stage")
@@ -90,8 +94,12 @@ def build_parser() -> argparse.ArgumentParser:
     common(r)
     r.add_argument("--seed", type=int, action="append", help="only these seeds (repeatable)")
     r.add_argument("--resume", action="store_true", help="continue from checkpoints")
-    r.add_argument("--stop-after", type=int, default=None,
-                   help="stop each seed after this many episodes in total (resumable pieces)")
+    r.add_argument(
+        "--stop-after",
+        type=int,
+        default=None,
+        help="stop each seed after this many episodes in total (resumable pieces)",
+    )
     r.set_defaults(fn=_cmd_run)
     s = sub.add_parser("status", help="which artifacts exist and whether they are current")
     common(s)

@@ -559,9 +559,7 @@ def apply_overrides(cfg: Config, overrides: dict[str, Any] | list[str] | None) -
         if key not in keys:
             near = [k for k in keys if k.split(".")[-1] == key.split(".")[-1]]
             hint = f" Did you mean {near}?" if near else ""
-            raise ConfigError(
-                f"unknown config key {key!r}.{hint} Valid keys: {', '.join(keys)}"
-            )
+            raise ConfigError(f"unknown config key {key!r}.{hint} Valid keys: {', '.join(keys)}")
         section_name, leaf = key.split(".")
         section = getattr(cfg, section_name)
         ftype = {f.name: f.type for f in fields(section)}[leaf]
@@ -571,9 +569,7 @@ def apply_overrides(cfg: Config, overrides: dict[str, Any] | list[str] | None) -
     return validate(cfg)
 
 
-def load_config(
-    preset: str, overrides: dict[str, Any] | list[str] | None = None
-) -> Config:
+def load_config(preset: str, overrides: dict[str, Any] | list[str] | None = None) -> Config:
     """Resolve a named preset plus dotted overrides into a validated :class:`Config`."""
     if preset not in PRESETS:
         raise ConfigError(f"unknown preset {preset!r}; valid presets: {preset_names()}")

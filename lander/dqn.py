@@ -28,8 +28,8 @@ import torch
 
 from lander import artifacts
 from lander.config import Config, DQNConfig, section_hash
-from lander.env import END_REASONS, MarsLanderEnv
-from lander.qnet import QNetwork
+from lander.env import END_REASONS
+from lander.qnet import QNetwork, squared_td_loss_backward
 from lander.replay import ReplayBuffer, Transitions
 
 CHECKPOINT_FORMAT = 1
@@ -124,24 +124,31 @@ def dqn_update(learner: Learner, demos: Transitions, cfg: DQNConfig) -> float:
 
     with torch.no_grad():
         y = td_targets(reward, learner.target(next_obs).max(dim=1).values, terminal, cfg.gamma)
-    q_all = learner.online(obs)
-    q = q_all.gather(1, action[:, None]).squeeze(1)
-    loss = torch.mean((y - q) ** 2)
     if cfg.margin_loss > 0:
-        qd = q_all[cfg.batch_agent :]
-        ad = action[cfg.batch_agent :]
-        margins = torch.full_like(qd, cfg.margin)
-        margins.scatter_(1, ad[:, None], 0.0)
-        expert_q = qd.gather(1, ad[:, None]).squeeze(1)
-        loss = loss + cfg.margin_loss * torch.mean((qd + margins).max(dim=1).values - expert_q)
-
-    learner.optimizer.zero_grad(set_to_none=True)
-    loss.backward()
+        loss = _autograd_loss_backward(learner, obs, action, y, cfg)
+    else:
+        loss = squared_td_loss_backward(learner.online, obs, action, y)
     learner.optimizer.step()
     learner.updates += 1
     if learner.updates % cfg.target_sync == 0:
         learner.target.load_state_dict(learner.online.state_dict())
     return float(loss.detach())
+
+
+def _autograd_loss_backward(learner: Learner, obs, action, y, cfg: DQNConfig) -> torch.Tensor:
+    """Eq 2 plus the DQfD large-margin loss on the demonstration part, through autograd."""
+    q_all = learner.online(obs)
+    q = q_all.gather(1, action[:, None]).squeeze(1)
+    loss = torch.mean((y - q) ** 2)
+    qd = q_all[cfg.batch_agent :]
+    ad = action[cfg.batch_agent :]
+    margins = torch.full_like(qd, cfg.margin)
+    margins.scatter_(1, ad[:, None], 0.0)
+    expert_q = qd.gather(1, ad[:, None]).squeeze(1)
+    loss = loss + cfg.margin_loss * torch.mean((qd + margins).max(dim=1).values - expert_q)
+    learner.optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    return loss.detach()
 
 
 def greedy_action(net: QNetwork, obs: np.ndarray) -> int:
@@ -163,8 +170,9 @@ def _set_rng_state(g: np.random.Generator, state: dict[str, Any]) -> None:
     g.bit_generator.state = state
 
 
-def save_checkpoint(path: Path, learner: Learner, log: dict[str, list], episode: int, h: str,
-                    seed: int) -> None:
+def save_checkpoint(
+    path: Path, learner: Learner, log: dict[str, list], episode: int, h: str, seed: int
+) -> None:
     """Write everything needed to continue bit for bit, atomically."""
     buf = learner.memory.state_dict()
     rngs = {
@@ -238,13 +246,14 @@ def train_seed(
     resume: bool = False,
     stop_after: int | None = None,
     progress: bool | None = None,
+    log_lines: bool = False,
 ) -> dict[str, np.ndarray]:
     """Pretrain one seed for ``cfg.dqn.episodes`` episodes; returns the per-episode log.
 
     Writes ``seed_XXX/checkpoint.pt`` every ``checkpoint_every`` episodes, and at the end
     ``seed_XXX/qnet.pt`` (final weights) and ``seed_XXX/log.npz``. ``stop_after`` ends
     the run early after that many episodes in total (after checkpointing), for resumable
-    pieces and tests.
+    pieces and tests. ``log_lines`` prints one line per checkpoint (for background logs).
     """
     d = cfg.dqn
     torch.set_num_threads(1)
@@ -306,6 +315,15 @@ def train_seed(
             bar.set_postfix(mean100=f"{np.mean(log['reward'][-100:]):.1f}", eps=f"{epsilon:.2f}")
         if (episode + 1) % d.checkpoint_every == 0 or episode + 1 == end:
             save_checkpoint(ckpt, learner, log, episode + 1, h, seed)
+            if log_lines:
+                print(
+                    f"pretrain seed {seed}: episode {episode + 1}/{d.episodes} "
+                    f"mean100 {np.mean(log['reward'][-100:]):.1f} "
+                    f"landed100 {np.mean(log['landed'][-100:]):.2f} eps {epsilon:.3f} "
+                    f"updates {learner.updates} wall {time.perf_counter() - wall:.0f}s",
+                    file=sys.stderr,
+                    flush=True,
+                )
 
     if bar is not None:
         bar.close()
@@ -315,9 +333,14 @@ def train_seed(
         artifacts.save_npz(sdir / "log.npz", arrays)
         artifacts.save_json(
             sdir / "seed.json",
-            {"seed": seed, "config_hash": h, "episodes": d.episodes,
-             "epsilon_episodes": d.epsilon_episodes, "updates": learner.updates,
-             "wall_time_s_last_piece": time.perf_counter() - wall},
+            {
+                "seed": seed,
+                "config_hash": h,
+                "episodes": d.episodes,
+                "epsilon_episodes": d.epsilon_episodes,
+                "updates": learner.updates,
+                "wall_time_s_last_piece": time.perf_counter() - wall,
+            },
         )
     return arrays
 
@@ -332,4 +355,3 @@ def load_qnet(path: Path, hidden: tuple[int, ...] = (300, 200, 300)) -> QNetwork
         raise artifacts.ArtifactError(f"{path} does not hold QNetwork weights: {exc}") from exc
     net.eval()
     return net
-

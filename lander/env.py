@@ -96,54 +96,54 @@ _TOUCHDOWN_NEWTON_ITERATIONS = 4
 class MarsLanderEnv(gym.Env):
     """Three-degree-of-freedom Mars powered descent (Wilson & Riccardi, section 3.1).
 
-    ## Description
-    A point-mass lander with body-axis thrusters descends to a site at the origin under
-    Mars gravity g = (0, 0, -3.72) N/kg and random disturbance forces. Equations 15-17 are
-    integrated with classical RK4 over each 0.2 s control period, the thrust held and the
-    disturbance varying linearly within the step.
+        ## Description
+        A point-mass lander with body-axis thrusters descends to a site at the origin under
+        Mars gravity g = (0, 0, -3.72) N/kg and random disturbance forces. Equations 15-17 are
+        integrated with classical RK4 over each 0.2 s control period, the thrust held and the
+        disturbance varying linearly within the step.
 
-    ## Action Space
-    ``Discrete(147)``: 7 x 7 x 3 thrust levels, evenly spaced over [-10, 10] kN (i),
-    [-10, 10] kN (j) and [0, 13] kN (k). Action a maps to levels
-    (i, j, k) = (a // 21, (a // 3) % 7, a % 3); see :func:`action_to_thrust`, e.g.
-    ``action_to_thrust(73)`` is (0, 0, 6500) N and ``action_to_thrust(146)`` is
-    (10000, 10000, 13000) N.
+        ## Action Space
+        ``Discrete(147)``: 7 x 7 x 3 thrust levels, evenly spaced over [-10, 10] kN (i),
+        [-10, 10] kN (j) and [0, 13] kN (k). Action a maps to levels
+        (i, j, k) = (a // 21, (a // 3) % 7, a % 3); see :func:`action_to_thrust`, e.g.
+        ``action_to_thrust(73)`` is (0, 0, 6500) N and ``action_to_thrust(146)`` is
+        (10000, 10000, 13000) N.
 
-    ## Observation Space
-    ``Box(-1e6, 1e6, (7,), float32)``: (x_i, x_j, x_k, v_i, v_j, v_k, m) times
-    s_scale = (0.01, 0.01, 0.01, 0.1, 0.1, 0.1, 0.005) (eqs 25-26), with position (m)
-    relative to the landing site, velocity (m/s), mass (kg). The unscaled float64 state is
-    ``info["state"]``.
+        ## Observation Space
+        ``Box(-1e6, 1e6, (7,), float32)``: (x_i, x_j, x_k, v_i, v_j, v_k, m) times
+        s_scale = (0.01, 0.01, 0.01, 0.1, 0.1, 0.1, 0.005) (eqs 25-26), with position (m)
+        relative to the landing site, velocity (m/s), mass (kg). The unscaled float64 state is
+        ``info["state"]``.
 
-    ## Rewards
-    Equation 18, from the state after the step and the thrust applied during it:
-    r = -0.01 ||v - v_targ|| - 0.05 ||F / F_max|| + 0.01 + 10 [landed], with the target
-    velocity of equations 19-24 and F / F_max per component, F_max = (10, 10, 13) kN.
-    The terms are in ``info["reward_terms"]``.
+        ## Rewards
+        Equation 18, from the state after the step and the thrust applied during it:
+        r = -0.01 ||v - v_targ|| - 0.05 ||F / F_max|| + 0.01 + 10 [landed], with the target
+        velocity of equations 19-24 and F / F_max per component, F_max = (10, 10, 13) kN.
+        The terms are in ``info["reward_terms"]``.
 
-    ## Starting State
-    Uniform over Table 1: x_i in [0.4, 1.1] km, x_j in [-1.1, 1.1] km, x_k in
-    [2.4, 2.6] km, v_i in [-75, -5] m/s, v_j in [-35, 35] m/s, v_k in [-95, -65] m/s,
-    m = 2000 kg; or ``reset(options={"state": [x_i, x_j, x_k, v_i, v_j, v_k, m]})``.
+        ## Starting State
+        Uniform over Table 1: x_i in [0.4, 1.1] km, x_j in [-1.1, 1.1] km, x_k in
+        [2.4, 2.6] km, v_i in [-75, -5] m/s, v_j in [-35, 35] m/s, v_k in [-95, -65] m/s,
+        m = 2000 kg; or ``reset(options={"state": [x_i, x_j, x_k, v_i, v_j, v_k, m]})``.
 
-    ## Episode End
-    Termination: *touchdown*, when the altitude crosses zero inside a step; the state is
-    interpolated to the crossing (Newton on the RK4 step length) so the terminal position
-    and velocity are those at the ground. *out_of_fuel*, when the mass reaches the dry mass
-    (1000 kg, a documented choice). *climb_away*, when the range ||x|| exceeds its minimum
-    so far by 500 m (a choice). Truncation: the 600-step (120 s) time limit set at
-    registration (the environment truncates at ``config.max_steps`` too, so the raw class
-behaves the same). ``info["end_reason"]`` names the reason. At the end of an episode,
-    ``info`` also has ``fuel_used`` (kg), ``ij_position`` and ``ij_velocity`` (norms, m and
-    m/s), ``k_velocity`` (signed, m/s) and ``landed`` (||x|| < 5 m and ||v|| < 2 m/s at
-    touchdown, the kappa criterion of eq 18). The paper's own sample landing ends 9 m from
-    the site and would fail this criterion, so ``landed`` is reported separately from the
-    terminal metrics, which the paper's tables use.
+        ## Episode End
+        Termination: *touchdown*, when the altitude crosses zero inside a step; the state is
+        interpolated to the crossing (Newton on the RK4 step length) so the terminal position
+        and velocity are those at the ground. *out_of_fuel*, when the mass reaches the dry mass
+        (1000 kg, a documented choice). *climb_away*, when the range ||x|| exceeds its minimum
+        so far by 500 m (a choice). Truncation: the 600-step (120 s) time limit set at
+        registration (the environment truncates at ``config.max_steps`` too, so the raw class
+    behaves the same). ``info["end_reason"]`` names the reason. At the end of an episode,
+        ``info`` also has ``fuel_used`` (kg), ``ij_position`` and ``ij_velocity`` (norms, m and
+        m/s), ``k_velocity`` (signed, m/s) and ``landed`` (||x|| < 5 m and ||v|| < 2 m/s at
+        touchdown, the kappa criterion of eq 18). The paper's own sample landing ends 9 m from
+        the site and would fail this criterion, so ``landed`` is reported separately from the
+        terminal metrics, which the paper's tables use.
 
-    ## Arguments
-    ``disturbance_std`` (N): standard deviation of each F_env component, drawn every
-    5 steps and linearly interpolated; 0 gives nominal conditions. ``config``: an
-    :class:`lander.config.EnvConfig` for every other constant.
+        ## Arguments
+        ``disturbance_std`` (N): standard deviation of each F_env component, drawn every
+        5 steps and linearly interpolated; 0 gives nominal conditions. ``config``: an
+        :class:`lander.config.EnvConfig` for every other constant.
     """
 
     metadata = {"render_modes": []}
@@ -418,7 +418,9 @@ class BatchedLanders:
         climb = running & ~down & ~fuel_out & (rng_ > self.min_range + cfg.climb_margin)
         self.min_range = np.where(running & ~down, np.minimum(self.min_range, rng_), self.min_range)
         s1 = np.where(running[:, None], s1, s0)
-        vt = dyn.target_velocity(tuple(s1[:, :3].T), tuple(s1[:, 3:6].T), dyn.NUMPY_OPS, **self._tkw)
+        vt = dyn.target_velocity(
+            tuple(s1[:, :3].T), tuple(s1[:, 3:6].T), dyn.NUMPY_OPS, **self._tkw
+        )
         terms = dyn.reward_terms(
             tuple(s1[:, 3:6].T), vt, T, landed.astype(float), dyn.NUMPY_OPS, **self._rkw
         )
@@ -442,8 +444,9 @@ class BatchedLanders:
         for _ in range(_TOUCHDOWN_NEWTON_ITERATIONS):
             fe = tuple((f0 + (f1 - f0) * theta[:, None]).T)
             s = np.array(
-                _integrate(S0, T, F0, fe, theta * cfg.dt, cfg.rk4_substeps, cfg.gravity,
-                           self._isp_g0)
+                _integrate(
+                    S0, T, F0, fe, theta * cfg.dt, cfg.rk4_substeps, cfg.gravity, self._isp_g0
+                )
             ).T
             slope = s[:, 5] * cfg.dt
             active &= slope < 0.0

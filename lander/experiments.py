@@ -76,22 +76,48 @@ def stage_status(cfg: Config, stage: str, root: Path | None = None) -> dict[str,
     prov = artifacts.load_json(prov_path)
     want = stage_hash(cfg, stage)
     if prov.get("config_hash") != want:
-        return {"stage": stage, "exists": True, "current": False, "config_hash": prov.get(
-            "config_hash"), "reason": f"config hash {prov.get('config_hash')} != current {want}"}
+        return {
+            "stage": stage,
+            "exists": True,
+            "current": False,
+            "config_hash": prov.get("config_hash"),
+            "reason": f"config hash {prov.get('config_hash')} != current {want}",
+        }
     for name in STAGES[stage].inputs:
         ip = stage_path(cfg, name, root) / "provenance.json"
         if not ip.exists():
-            return {"stage": stage, "exists": True, "current": False, "config_hash": want,
-                    "reason": f"input {name!r} is missing"}
+            return {
+                "stage": stage,
+                "exists": True,
+                "current": False,
+                "config_hash": want,
+                "reason": f"input {name!r} is missing",
+            }
         if prov.get("inputs", {}).get(name) != artifacts.file_hash(ip):
-            return {"stage": stage, "exists": True, "current": False, "config_hash": want,
-                    "reason": f"input {name!r} changed since this stage ran"}
+            return {
+                "stage": stage,
+                "exists": True,
+                "current": False,
+                "config_hash": want,
+                "reason": f"input {name!r} changed since this stage ran",
+            }
         upstream = stage_status(cfg, name, root)
         if not upstream["current"]:
-            return {"stage": stage, "exists": True, "current": False, "config_hash": want,
-                    "reason": f"input {name!r} is stale ({upstream['reason']})"}
-    return {"stage": stage, "exists": True, "current": True, "config_hash": want,
-            "reason": "current", "wall_time_s": prov.get("wall_time_s")}
+            return {
+                "stage": stage,
+                "exists": True,
+                "current": False,
+                "config_hash": want,
+                "reason": f"input {name!r} is stale ({upstream['reason']})",
+            }
+    return {
+        "stage": stage,
+        "exists": True,
+        "current": True,
+        "config_hash": want,
+        "reason": "current",
+        "wall_time_s": prov.get("wall_time_s"),
+    }
 
 
 def require_current(cfg: Config, stage: str, root: Path | None = None) -> Path:
@@ -105,8 +131,16 @@ def require_current(cfg: Config, stage: str, root: Path | None = None) -> Path:
     return stage_path(cfg, stage, root)
 
 
-def _write_provenance(cfg: Config, stage: str, root: Path | None, started: str, t0: float,
-                      inputs: dict[str, str], **kw: Any) -> dict[str, Any]:
+def _write_provenance(
+    cfg: Config,
+    stage: str,
+    root: Path | None,
+    started: str,
+    t0: float,
+    inputs: dict[str, str],
+    extra: dict[str, Any] | None = None,
+    **kw: Any,
+) -> dict[str, Any]:
     prov = artifacts.provenance(
         stage=stage,
         preset=cfg.preset,
@@ -115,7 +149,7 @@ def _write_provenance(cfg: Config, stage: str, root: Path | None, started: str, 
         inputs=inputs,
         started=started,
         wall_time_s=time.perf_counter() - t0,
-        extra={"scale_note": cfg.scale_note},
+        extra={"scale_note": cfg.scale_note, **(extra or {})},
         **kw,
     )
     artifacts.save_json(stage_path(cfg, stage, root) / "provenance.json", prov)
@@ -143,9 +177,18 @@ def run_demos(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]
     random_memory.save(out / "random_memory.npz")
     artifacts.save_json(out / "demo_stats.json", {"demonstrations": stats, "random": rstats})
     return _write_provenance(
-        cfg, "demos", root, started, t0, inputs, seeds=[cfg.demos.seed],
-        episodes={"initial_conditions": cfg.demos.n_demos, "demo_transitions": len(memory),
-                  "random_transitions": len(random_memory)},
+        cfg,
+        "demos",
+        root,
+        started,
+        t0,
+        inputs,
+        seeds=[cfg.demos.seed],
+        episodes={
+            "initial_conditions": cfg.demos.n_demos,
+            "demo_transitions": len(memory),
+            "random_transitions": len(random_memory),
+        },
     )
 
 
@@ -162,22 +205,47 @@ def load_memories(cfg: Config, root: Path | None = None):
 # ---------------------------------------------------------------------------------------
 
 
-def _pretrain_one(cfg: Config, seed: int, out_dir: str, demos_path: str, resume: bool,
-                  stop_after: int | None, progress: bool) -> dict[str, Any]:
+def _pretrain_one(
+    cfg: Config,
+    seed: int,
+    out_dir: str,
+    demos_path: str,
+    resume: bool,
+    stop_after: int | None,
+    progress: bool,
+) -> dict[str, Any]:
     from lander.dqn import train_seed
     from lander.replay import Transitions
 
     t0 = time.perf_counter()
-    log = train_seed(cfg, seed, Transitions.load(Path(demos_path)), Path(out_dir),
-                     resume=resume, stop_after=stop_after, progress=progress)
-    return {"seed": seed, "episodes_done": len(log["reward"]),
-            "wall_time_s": time.perf_counter() - t0}
+    log = train_seed(
+        cfg,
+        seed,
+        Transitions.load(Path(demos_path)),
+        Path(out_dir),
+        resume=resume,
+        stop_after=stop_after,
+        progress=progress,
+        log_lines=not progress,
+    )
+    return {
+        "seed": seed,
+        "episodes_done": len(log["reward"]),
+        "wall_time_s": time.perf_counter() - t0,
+    }
 
 
 @_stage("pretrain", ("env", "demos", "dqn"), ("demos",), "DQN pretraining with demonstrations")
-def run_pretrain(cfg: Config, root: Path | None = None, *, seeds: list[int] | None = None,
-                 resume: bool = False, stop_after: int | None = None, progress: bool = False,
-                 **_: Any) -> dict[str, Any]:
+def run_pretrain(
+    cfg: Config,
+    root: Path | None = None,
+    *,
+    seeds: list[int] | None = None,
+    resume: bool = False,
+    stop_after: int | None = None,
+    progress: bool = False,
+    **_: Any,
+) -> dict[str, Any]:
     """Pretrain every seed (parallel processes, one thread each). The stage is complete,
     and gets its provenance, when every seed of ``cfg.dqn.seeds`` has finished."""
     from lander.dqn import PRETRAIN_SECTIONS, seed_dir
@@ -199,8 +267,17 @@ def run_pretrain(cfg: Config, root: Path | None = None, *, seeds: list[int] | No
             meta = artifacts.load_json(seed_dir(out, s) / "seed.json")
             if meta["config_hash"] == section_hash(cfg, PRETRAIN_SECTIONS):
                 continue  # this seed is finished
-        tasks.append(dict(cfg=cfg, seed=s, out_dir=str(out), demos_path=demos_path,
-                          resume=resume, stop_after=stop_after, progress=progress))
+        tasks.append(
+            dict(
+                cfg=cfg,
+                seed=s,
+                out_dir=str(out),
+                demos_path=demos_path,
+                resume=resume,
+                stop_after=stop_after,
+                progress=progress,
+            )
+        )
     results = run_tasks(_pretrain_one, tasks, cfg.run.workers)
     finished = [s for s in cfg.dqn.seeds if (seed_dir(out, s) / "qnet.pt").exists()]
     summary = {"ran": results, "finished_seeds": finished}
@@ -208,11 +285,21 @@ def run_pretrain(cfg: Config, root: Path | None = None, *, seeds: list[int] | No
         walls = {}
         for s in finished:
             walls[s] = artifacts.load_json(seed_dir(out, s) / "seed.json").get(
-                "wall_time_s_last_piece")
+                "wall_time_s_last_piece"
+            )
         summary["provenance"] = _write_provenance(
-            cfg, "pretrain", root, started, t0, inputs, seeds=list(cfg.dqn.seeds),
-            episodes={"per_seed": cfg.dqn.episodes, "epsilon_episodes": cfg.dqn.epsilon_episodes,
-                      "epsilon_ratio": cfg.dqn.epsilon_ratio},
+            cfg,
+            "pretrain",
+            root,
+            started,
+            t0,
+            inputs,
+            seeds=list(cfg.dqn.seeds),
+            episodes={
+                "per_seed": cfg.dqn.episodes,
+                "epsilon_episodes": cfg.dqn.epsilon_episodes,
+                "epsilon_ratio": cfg.dqn.epsilon_ratio,
+            },
         )
     return summary
 
@@ -223,3 +310,515 @@ def load_pretrain_logs(cfg: Config, root: Path | None = None) -> dict[int, dict[
 
     d = require_current(cfg, "pretrain", root)
     return {s: artifacts.load_npz(seed_dir(d, s) / "log.npz") for s in cfg.dqn.seeds}
+
+
+# ---------------------------------------------------------------------------------------
+# EQLM runs (shared by select, pareto, offline, evaluate, trajectory, timing)
+# ---------------------------------------------------------------------------------------
+
+#: Stage tags mixed into episode seeds, so each stage sees its own initial conditions.
+_SEED_TAGS = {
+    "select": 1,
+    "pareto": 2,
+    "offline": 3,
+    "evaluate": 4,
+    "trajectory": 5,
+    "timing": 6,
+    "eqlm-smoke": 7,
+}
+
+#: How a selection run is scored (lower is better); stated in the book.
+SELECTION_RULE = (
+    "run score = median over the run's episodes of ||x_ij||/5 m + ||v_ij||/2 m/s + "
+    "|v_k|/2 m/s (the terminal errors scaled by the landing limits of eq 18); an agent's "
+    "score is the median of its init-seed runs' scores; the best agent has the lowest agent "
+    "score, and the best A seed is the lowest-scoring of the best agent's init seeds"
+)
+
+
+def eval_episode_seed(cfg: Config, stage: str, episode: int) -> int:
+    """Environment seed of one evaluation episode: the same for every agent and A seed of a
+    stage (common random numbers make the comparison between runs fairer)."""
+    ss = np.random.SeedSequence([cfg.evaluate.seed, _SEED_TAGS[stage], episode])
+    return int(ss.generate_state(1)[0])
+
+
+def run_score(records) -> float:
+    """Score of one run (see :data:`SELECTION_RULE`)."""
+    e = (
+        records["ij_position"] / 5.0
+        + records["ij_velocity"] / 2.0
+        + np.abs(records["k_velocity"]) / 2.0
+    )
+    return float(np.median(e))
+
+
+def _make_agent(
+    cfg: Config,
+    qnet_path: str,
+    demos_dir: str,
+    init_seed: int,
+    agent_seed: int,
+    minibatch: int | None = None,
+    steps_per_update: int | None = None,
+    state_path: str | None = None,
+):
+    from dataclasses import replace
+
+    from lander.dqn import load_qnet
+    from lander.eqlm import EQLMAgent
+    from lander.replay import Transitions
+
+    ecfg = cfg.eqlm
+    if minibatch is not None:
+        ecfg = replace(ecfg, minibatch=minibatch, steps_per_update=steps_per_update)
+    net = load_qnet(Path(qnet_path), cfg.dqn.hidden)
+    demo = Transitions.load(Path(demos_dir) / "demonstrations.npz")
+    rand = Transitions.load(Path(demos_dir) / "random_memory.npz")
+    agent = EQLMAgent(net, demo, rand, ecfg, np.random.default_rng([agent_seed, init_seed]))
+    if state_path is not None:
+        st = artifacts.load_npz(Path(state_path))
+        agent.restore((st["beta"].astype(agent.dtype), st["A"].astype(agent.dtype)))
+    else:
+        agent.initialise()
+    return agent
+
+
+def _eqlm_run(
+    cfg: Config,
+    stage: str,
+    qnet_path: str,
+    demos_dir: str,
+    agent_seed: int,
+    init_seed: int,
+    episodes: int,
+    mode: str,
+    minibatch: int | None = None,
+    steps_per_update: int | None = None,
+    state_path: str | None = None,
+    labels: dict | None = None,
+    save_state: str | None = None,
+) -> list[dict]:
+    """Episodes of one (agent, A seed, hyperparameter) run; mode is 'online', 'offline'
+    (updates carried across episodes) or 'fixed' (no updates)."""
+    import gymnasium as gym
+
+    from lander.eqlm import run_episode
+
+    env = gym.make("lander/MarsLander-v0", config=cfg.env)
+    agent = _make_agent(
+        cfg, qnet_path, demos_dir, init_seed, agent_seed, minibatch, steps_per_update, state_path
+    )
+    start = agent.snapshot()
+    out = []
+    for ep in range(episodes):
+        if mode == "online":
+            agent.restore(start)
+        rec = run_episode(
+            env, agent, eval_episode_seed(cfg, stage, ep), update=mode in ("online", "offline")
+        )
+        out.append({**(labels or {}), "episode": ep, **rec})
+    if save_state is not None:
+        artifacts.save_npz(Path(save_state), {"beta": agent.beta, "A": agent.A})
+    return out
+
+
+def _records_frame(rows: list[dict]):
+    import pandas as pd
+
+    return pd.DataFrame(rows)
+
+
+def _qnet_path(cfg: Config, agent_seed: int, root: Path | None) -> str:
+    from lander.dqn import seed_dir
+
+    return str(seed_dir(stage_path(cfg, "pretrain", root), agent_seed) / "qnet.pt")
+
+
+# ---------------------------------------------------------------------------------------
+# select (Table 3)
+# ---------------------------------------------------------------------------------------
+
+
+@_stage(
+    "select",
+    ("env", "demos", "dqn", "eqlm", "select", "evaluate"),
+    ("pretrain",),
+    "every pretrained agent x A seeds of EQLM episodes; the best agent and A seed",
+)
+def run_select(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
+    """Every pretrained agent x ``select.init_seeds`` A seeds, ``select.episodes`` online
+    EQLM episodes each; then ``select.best_agent_seeds`` A seeds for the best agent."""
+    started, t0 = artifacts.now_iso(), time.perf_counter()
+    inputs = _input_fingerprints(cfg, "select", root)
+    require_current(cfg, "pretrain", root)
+    demos_dir = str(require_current(cfg, "demos", root))
+    from lander.parallel import run_tasks
+
+    sc = cfg.select
+
+    def task(agent_seed, init_seed):
+        return dict(
+            cfg=cfg,
+            stage="select",
+            qnet_path=_qnet_path(cfg, agent_seed, root),
+            demos_dir=demos_dir,
+            agent_seed=agent_seed,
+            init_seed=init_seed,
+            episodes=sc.episodes,
+            mode="online",
+            labels={"agent_seed": agent_seed, "init_seed": init_seed},
+        )
+
+    first = [task(a, i) for a in cfg.dqn.seeds for i in range(sc.init_seeds)]
+    rows = [r for run in run_tasks(_eqlm_run, first, cfg.run.workers) for r in run]
+    df = _records_frame(rows)
+    scores = {(a, i): run_score(g) for (a, i), g in df.groupby(["agent_seed", "init_seed"])}
+    agent_scores = {
+        a: float(np.median([scores[(a, i)] for i in range(sc.init_seeds)])) for a in cfg.dqn.seeds
+    }
+    best_agent = min(agent_scores, key=lambda a: (agent_scores[a], a))
+    more = [task(best_agent, i) for i in range(sc.init_seeds, sc.best_agent_seeds)]
+    rows2 = [r for run in run_tasks(_eqlm_run, more, cfg.run.workers) for r in run]
+    best_runs = _records_frame(rows2)
+    if len(best_runs):
+        df = _records_frame(rows + rows2)
+        for (a, i), g in best_runs.groupby(["agent_seed", "init_seed"]):
+            scores[(a, i)] = run_score(g)
+    best_scores = {i: scores[(best_agent, i)] for i in range(sc.best_agent_seeds)}
+    best_init = min(best_scores, key=lambda i: (best_scores[i], i))
+    out = stage_path(cfg, "select", root)
+    artifacts.save_records(out / "episodes.npz", df)
+    summary = {
+        "rule": SELECTION_RULE,
+        "best_agent": int(best_agent),
+        "best_init_seed": int(best_init),
+        "agent_scores": {str(k): v for k, v in agent_scores.items()},
+        "run_scores": [
+            {"agent_seed": int(a), "init_seed": int(i), "score": s}
+            for (a, i), s in sorted(scores.items())
+        ],
+    }
+    artifacts.save_json(out / "selection.json", summary)
+    return _write_provenance(
+        cfg,
+        "select",
+        root,
+        started,
+        t0,
+        inputs,
+        seeds=[int(s) for s in cfg.dqn.seeds],
+        episodes={
+            "per_run": sc.episodes,
+            "init_seeds": sc.init_seeds,
+            "best_agent_seeds": sc.best_agent_seeds,
+            "total": len(df),
+        },
+    )
+
+
+def load_selection(cfg: Config, root: Path | None = None) -> dict[str, Any]:
+    """The selection summary of a current select stage."""
+    return artifacts.load_json(require_current(cfg, "select", root) / "selection.json")
+
+
+# ---------------------------------------------------------------------------------------
+# pareto (Table 4)
+# ---------------------------------------------------------------------------------------
+
+
+def pareto_pairs(cfg: Config) -> list[tuple[int, int]]:
+    """(minibatch, steps per update) pairs of the grid with steps <= minibatch; the
+    difference must be even to split equally between the two memories (all grid pairs are)."""
+    pairs = [(k, n) for k in cfg.pareto.minibatch for n in cfg.pareto.steps_per_update if n <= k]
+    return pairs[: cfg.pareto.max_pairs] if cfg.pareto.max_pairs else pairs
+
+
+@_stage(
+    "pareto",
+    ("env", "demos", "dqn", "eqlm", "select", "pareto", "evaluate"),
+    ("select",),
+    "hyperparameter pairs x episodes; the Pareto front and the chosen pair",
+)
+def run_pareto(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
+    """``pareto.episodes`` online episodes per (minibatch, n_step) pair from the best agent
+    and A seed; the non-dominated episodes over (||x_ij||, ||v_ij||, |v_k|)."""
+    from lander.parallel import run_tasks
+    from lander.pareto import non_dominated, pair_frequencies, paper_objectives
+
+    started, t0 = artifacts.now_iso(), time.perf_counter()
+    inputs = _input_fingerprints(cfg, "pareto", root)
+    sel = load_selection(cfg, root)
+    demos_dir = str(require_current(cfg, "demos", root))
+    tasks = [
+        dict(
+            cfg=cfg,
+            stage="pareto",
+            qnet_path=_qnet_path(cfg, sel["best_agent"], root),
+            demos_dir=demos_dir,
+            agent_seed=sel["best_agent"],
+            init_seed=sel["best_init_seed"],
+            episodes=cfg.pareto.episodes,
+            mode="online",
+            minibatch=k,
+            steps_per_update=n,
+            labels={"minibatch": k, "steps_per_update": n},
+        )
+        for k, n in pareto_pairs(cfg)
+    ]
+    rows = [r for run in run_tasks(_eqlm_run, tasks, cfg.run.workers) for r in run]
+    df = _records_frame(rows)
+    mask = non_dominated(paper_objectives(df))
+    df["pareto_optimal"] = mask
+    labels = list(zip(df["minibatch"], df["steps_per_update"], strict=True))
+    freq = pair_frequencies(mask, labels)
+    top = freq.index[:2].tolist()
+
+    # tie-break between the two most frequent pairs as the paper does: lower medians
+    def med_sum(pair):
+        g = df[(df["minibatch"] == pair[0]) & (df["steps_per_update"] == pair[1])]
+        return float(
+            g["ij_position"].median() / 5
+            + g["ij_velocity"].median() / 2
+            + g["k_velocity"].abs().median() / 2
+        )
+
+    chosen = min(top, key=lambda p: (med_sum(p), p))
+    out = stage_path(cfg, "pareto", root)
+    artifacts.save_records(out / "episodes.npz", df)
+    artifacts.save_json(
+        out / "pareto.json",
+        {
+            "n_episodes": len(df),
+            "n_pareto_optimal": int(mask.sum()),
+            "frequencies": [
+                {"minibatch": int(k), "steps_per_update": int(n), "count": int(c)}
+                for (k, n), c in freq.items()
+            ],
+            "top_two": [[int(k), int(n)] for k, n in top],
+            "selected": {"minibatch": int(chosen[0]), "steps_per_update": int(chosen[1])},
+            "rule": "most frequent pairs among the non-dominated episodes; between the two most "
+            "frequent, the lower sum of scaled terminal medians (as Table 4 compares them)",
+        },
+    )
+    return _write_provenance(
+        cfg,
+        "pareto",
+        root,
+        started,
+        t0,
+        inputs,
+        seeds=[sel["best_agent"], sel["best_init_seed"]],
+        episodes={"per_pair": cfg.pareto.episodes, "pairs": len(tasks), "total": len(df)},
+    )
+
+
+def load_pareto(cfg: Config, root: Path | None = None) -> dict[str, Any]:
+    """The Pareto summary of a current pareto stage."""
+    return artifacts.load_json(require_current(cfg, "pareto", root) / "pareto.json")
+
+
+# ---------------------------------------------------------------------------------------
+# offline, evaluate (Table 5, Figures 5-7), trajectory (Figures 8-10), timing (Figure 11)
+# ---------------------------------------------------------------------------------------
+
+_EQLM_SECTIONS = ("env", "demos", "dqn", "eqlm", "select", "pareto", "evaluate")
+
+
+def _selected(cfg: Config, root: Path | None) -> dict[str, int]:
+    sel = load_selection(cfg, root)
+    par = load_pareto(cfg, root)["selected"]
+    return {"agent_seed": sel["best_agent"], "init_seed": sel["best_init_seed"], **par}
+
+
+@_stage("offline", _EQLM_SECTIONS, ("pareto",), "EQLM updates carried across episodes")
+def run_offline(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
+    """``evaluate.offline_episodes`` episodes of EQLM updates carried from episode to
+    episode, from the best agent and A seed with the selected pair; saves beta and A."""
+    started, t0 = artifacts.now_iso(), time.perf_counter()
+    inputs = _input_fingerprints(cfg, "offline", root)
+    s = _selected(cfg, root)
+    out = stage_path(cfg, "offline", root)
+    rows = _eqlm_run(
+        cfg,
+        "offline",
+        _qnet_path(cfg, s["agent_seed"], root),
+        str(require_current(cfg, "demos", root)),
+        s["agent_seed"],
+        s["init_seed"],
+        cfg.evaluate.offline_episodes,
+        "offline",
+        s["minibatch"],
+        s["steps_per_update"],
+        save_state=str(out / "offline_state.npz"),
+    )
+    artifacts.save_records(out / "episodes.npz", _records_frame(rows))
+    return _write_provenance(
+        cfg,
+        "offline",
+        root,
+        started,
+        t0,
+        inputs,
+        seeds=[s["agent_seed"], s["init_seed"]],
+        episodes={"offline": cfg.evaluate.offline_episodes},
+        extra={"selected": s},
+    )
+
+
+@_stage("evaluate", _EQLM_SECTIONS, ("offline",), "pretrained, offline- and online-updated agents")
+def run_evaluate(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
+    """Three agents on the same ``evaluate.eval_episodes`` episodes: pretrained (no
+    updates), offline updated (no online updates), online updated (each episode restarts
+    from the offline-updated beta and A)."""
+    from lander.parallel import run_tasks
+
+    started, t0 = artifacts.now_iso(), time.perf_counter()
+    inputs = _input_fingerprints(cfg, "evaluate", root)
+    s = _selected(cfg, root)
+    demos_dir = str(require_current(cfg, "demos", root))
+    state = str(require_current(cfg, "offline", root) / "offline_state.npz")
+    common = dict(
+        cfg=cfg,
+        stage="evaluate",
+        qnet_path=_qnet_path(cfg, s["agent_seed"], root),
+        demos_dir=demos_dir,
+        agent_seed=s["agent_seed"],
+        init_seed=s["init_seed"],
+        episodes=cfg.evaluate.eval_episodes,
+        minibatch=s["minibatch"],
+        steps_per_update=s["steps_per_update"],
+    )
+    tasks = [
+        {**common, "mode": "fixed", "labels": {"agent": "pretrained"}},
+        {**common, "mode": "fixed", "state_path": state, "labels": {"agent": "offline_updated"}},
+        {**common, "mode": "online", "state_path": state, "labels": {"agent": "online_updated"}},
+    ]
+    rows = [r for run in run_tasks(_eqlm_run, tasks, cfg.run.workers) for r in run]
+    out = stage_path(cfg, "evaluate", root)
+    artifacts.save_records(out / "episodes.npz", _records_frame(rows))
+    return _write_provenance(
+        cfg,
+        "evaluate",
+        root,
+        started,
+        t0,
+        inputs,
+        seeds=[s["agent_seed"], s["init_seed"]],
+        episodes={"per_agent": cfg.evaluate.eval_episodes},
+    )
+
+
+@_stage("trajectory", _EQLM_SECTIONS, ("offline",), "the online agent from the paper's state")
+def run_trajectory(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
+    """One online-updating episode from the paper's initial condition (Figures 8-10)."""
+    import gymnasium as gym
+
+    from lander.eqlm import run_episode
+
+    started, t0 = artifacts.now_iso(), time.perf_counter()
+    inputs = _input_fingerprints(cfg, "trajectory", root)
+    s = _selected(cfg, root)
+    agent = _make_agent(
+        cfg,
+        _qnet_path(cfg, s["agent_seed"], root),
+        str(require_current(cfg, "demos", root)),
+        s["init_seed"],
+        s["agent_seed"],
+        s["minibatch"],
+        s["steps_per_update"],
+        str(require_current(cfg, "offline", root) / "offline_state.npz"),
+    )
+    env = gym.make("lander/MarsLander-v0", config=cfg.env)
+    rec = run_episode(
+        env,
+        agent,
+        eval_episode_seed(cfg, "trajectory", 0),
+        update=True,
+        state=np.array(cfg.evaluate.trajectory_state),
+        record_trajectory=True,
+    )
+    out = stage_path(cfg, "trajectory", root)
+    t = np.arange(len(rec["states"])) * cfg.env.dt
+    artifacts.save_npz(
+        out / "trajectory.npz", {"t": t, "states": rec.pop("states"), "thrusts": rec.pop("thrusts")}
+    )
+    artifacts.save_json(out / "summary.json", rec)
+    return _write_provenance(
+        cfg,
+        "trajectory",
+        root,
+        started,
+        t0,
+        inputs,
+        seeds=[s["agent_seed"], s["init_seed"]],
+        episodes={"episodes": 1},
+    )
+
+
+@_stage("timing", _EQLM_SECTIONS, ("offline",), "online update times as measured onboard")
+def run_timing(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
+    """``evaluate.timing_updates`` online updates, each timed from adding the latest
+    experience to assigning the new weights (the paper's definition, Figure 11)."""
+    import gymnasium as gym
+
+    from lander.eqlm import run_episode
+
+    started, t0 = artifacts.now_iso(), time.perf_counter()
+    inputs = _input_fingerprints(cfg, "timing", root)
+    s = _selected(cfg, root)
+    agent = _make_agent(
+        cfg,
+        _qnet_path(cfg, s["agent_seed"], root),
+        str(require_current(cfg, "demos", root)),
+        s["init_seed"],
+        s["agent_seed"],
+        s["minibatch"],
+        s["steps_per_update"],
+        str(require_current(cfg, "offline", root) / "offline_state.npz"),
+    )
+    import torch
+
+    torch.set_num_threads(1)
+    env = gym.make("lander/MarsLander-v0", config=cfg.env)
+    start = agent.snapshot()
+    ep = 0
+    while len(agent.timing.total) < cfg.evaluate.timing_updates:
+        agent.restore(start)
+        run_episode(env, agent, eval_episode_seed(cfg, "timing", ep), update=True)
+        ep += 1
+    n = cfg.evaluate.timing_updates
+    total = np.array(agent.timing.total[:n])
+    algebra = np.array(agent.timing.algebra[:n])
+    out = stage_path(cfg, "timing", root)
+    artifacts.save_npz(out / "timing.npz", {"total_s": total, "algebra_s": algebra})
+    artifacts.save_json(
+        out / "summary.json",
+        {
+            "updates": n,
+            "episodes": ep,
+            "dtype": cfg.eqlm.dtype,
+            "median_s": float(np.median(total)),
+            "p99_s": float(np.quantile(total, 0.99)),
+            "max_s": float(total.max()),
+            "over_sampling_time": int((total > cfg.env.dt).sum()),
+            "memory_bytes": agent.memory_bytes(),
+            "hardware": artifacts.hardware(),
+            "threads": 1,
+        },
+    )
+    return _write_provenance(
+        cfg,
+        "timing",
+        root,
+        started,
+        t0,
+        inputs,
+        seeds=[s["agent_seed"], s["init_seed"]],
+        episodes={"updates": n, "episodes": ep},
+    )
+
+
+def load_records(cfg: Config, stage: str, root: Path | None = None):
+    """Per-episode records of a current stage as a DataFrame."""
+    return artifacts.load_records(require_current(cfg, stage, root) / "episodes.npz")

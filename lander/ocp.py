@@ -58,17 +58,26 @@ FUEL_SCALE = 100.0
 
 OBJECTIVES = ("shaped", "min_fuel")
 
-#: IPOPT options (choice): MUMPS, 2000 iterations, tolerance 1e-6, silent.
+#: IPOPT options (choice): MUMPS, at most 2000 iterations, tolerance 1e-6, silent. The
+#: barrier parameter starts small (mu_init 1e-2, monotone decrease) so that the first
+#: iterates stay near the straight-line guess: on 16 Table 1 states with 60 intervals the
+#: default (mu_init 0.1) solved 7/16 (adaptive mu: 6/16), mu_init 1e-2 solved 16/16 in
+#: about 0.5 s each. The cost is discontinuous where the target velocity switches at 15 m
+#: (eqs 22-24), and a large initial barrier lets the iterates wander across that switch.
 DEFAULT_IPOPT: dict[str, Any] = {
     "linear_solver": "mumps",
     "max_iter": 2000,
     "tol": 1e-6,
     "acceptable_tol": 1e-4,
     "acceptable_iter": 15,
-    "mu_strategy": "adaptive",
+    "mu_strategy": "monotone",
+    "mu_init": 1e-2,
     "print_level": 0,
     "sb": "yes",
 }
+#: Options changed on the retries (cycled), together with a perturbed initial guess;
+#: mu_init 1e-3 solved the one 20-interval case that 1e-2 missed.
+RETRY_IPOPT: tuple[dict[str, Any], ...] = ({"mu_init": 1e-3}, {"mu_init": 1e-2})
 
 
 @dataclass
@@ -466,20 +475,22 @@ def solve_ocp(
 
     The first attempt uses the straight-line guess; each of up to ``max_retries`` retries
     (default ``demo_cfg.max_retries``) perturbs it with draws from ``rng`` (default
-    ``numpy.random.default_rng(0)``, so a call is deterministic). Returns the first
+    ``numpy.random.default_rng(0)``, so a call is deterministic) and changes the barrier
+    start (:data:`RETRY_IPOPT`; options given in ``ipopt`` take precedence). Returns the first
     successful result, or the last failure; ``attempts`` counts the solves.
     """
     env_cfg = EnvConfig() if env_cfg is None else env_cfg
     demo_cfg = DemoConfig() if demo_cfg is None else demo_cfg
     retries = demo_cfg.max_retries if max_retries is None else max_retries
     rng = np.random.default_rng(0) if rng is None else rng
-    problem = get_problem(env_cfg, demo_cfg, objective, substeps, ipopt)
     total = 0.0
-    result = problem.solve(x0)
+    result = get_problem(env_cfg, demo_cfg, objective, substeps, ipopt).solve(x0)
     for attempt in range(1, retries + 2):
         total += result.solve_time
         if result.success or attempt == retries + 1:
             break
+        retry_opts = {**RETRY_IPOPT[(attempt - 1) % len(RETRY_IPOPT)], **(ipopt or {})}
+        problem = get_problem(env_cfg, demo_cfg, objective, substeps, retry_opts)
         result = problem.solve(x0, rng=rng)
     result.solve_time = total
     result.attempts = attempt

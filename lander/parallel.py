@@ -31,8 +31,9 @@ def run_tasks(fn: Callable[..., Any], tasks: Sequence[dict[str, Any]], workers: 
     os.environ.update({k: "1" for k in _THREAD_VARS})  # inherited by spawned workers
     try:
         ctx = mp.get_context("spawn")
-        with ProcessPoolExecutor(min(workers, len(tasks)), mp_context=ctx,
-                                 initializer=_init_worker) as pool:
+        with ProcessPoolExecutor(
+            min(workers, len(tasks)), mp_context=ctx, initializer=_init_worker
+        ) as pool:
             futures = [pool.submit(fn, **t) for t in tasks]
             return [f.result() for f in futures]
     finally:

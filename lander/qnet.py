@@ -89,3 +89,40 @@ def feature_function(net: QNetwork):
         return net.features(x).double().numpy()
 
     return f
+
+
+@torch.no_grad()
+def squared_td_loss_backward(
+    net: QNetwork, obs: torch.Tensor, action: torch.Tensor, y: torch.Tensor
+) -> torch.Tensor:
+    """Mean squared TD error (eq 2) of Q(s, a) against targets y, with its gradient written
+    into every parameter's ``.grad``; returns the loss.
+
+    A hand-written backward pass for the tanh MLP: only Q(s, a) of the taken action enters
+    the loss, so the head's forward and backward products shrink to gathers of the taken
+    actions' rows (a (k, 300) product instead of two (k, 300, 147) matrix products), and
+    there is no autograd graph to build. ``tests/test_dqn.py`` checks it against autograd.
+    """
+    linears = [m for m in net.body if isinstance(m, nn.Linear)]
+    acts = [obs]
+    for lin in linears:
+        acts.append(torch.tanh(torch.addmm(lin.bias, acts[-1], lin.weight.T)))
+    top = acts[-1]
+    w_rows = net.head.weight[action]  # (k, n_features): the taken actions' output weights
+    q = (top * w_rows).sum(dim=1)
+    err = q - y
+    loss = torch.mean(err * err)
+    g = (2.0 / err.numel()) * err  # dL/dQ(s, a)
+
+    head_grad = torch.zeros_like(net.head.weight)
+    head_grad.index_add_(0, action, g[:, None] * top)
+    net.head.weight.grad = head_grad
+    delta = (g[:, None] * w_rows) * (1.0 - top * top)  # dL/dz of the last hidden layer
+    for i in range(len(linears) - 1, -1, -1):
+        lin = linears[i]
+        lin.weight.grad = delta.T @ acts[i]
+        lin.bias.grad = delta.sum(dim=0)
+        if i > 0:
+            a = acts[i]
+            delta = (delta @ lin.weight) * (1.0 - a * a)
+    return loss

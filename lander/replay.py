@@ -139,7 +139,10 @@ class ReplayBuffer:
             raise ValueError("cannot sample from an empty replay buffer")
         idx = self.rng.integers(0, self.size, size=n)
         return Transitions(
-            self.obs[idx], self.action[idx], self.reward[idx], self.next_obs[idx],
+            self.obs[idx],
+            self.action[idx],
+            self.reward[idx],
+            self.next_obs[idx],
             self.terminal[idx],
         )
 

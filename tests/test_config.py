@@ -24,8 +24,14 @@ def test_presets_and_paper_constants():
     p = load_config("paper")
     assert p.dqn.episodes == 10_000 and len(p.dqn.seeds) == 32
     assert p.dqn.epsilon_episodes == 4000  # n_epsilon of Table 2
-    assert (p.dqn.learning_rate, p.dqn.gamma, p.dqn.batch_agent, p.dqn.batch_demo,
-            p.dqn.target_sync, p.dqn.hidden) == (1e-5, 0.926, 100, 100, 65, (300, 200, 300))
+    assert (
+        p.dqn.learning_rate,
+        p.dqn.gamma,
+        p.dqn.batch_agent,
+        p.dqn.batch_demo,
+        p.dqn.target_sync,
+        p.dqn.hidden,
+    ) == (1e-5, 0.926, 100, 100, 65, (300, 200, 300))
     assert p.eqlm.k0_demo + p.eqlm.k0_random == 2000 and p.eqlm.gamma == 0.9
     assert (p.eqlm.minibatch, p.eqlm.steps_per_update) == (80, 4)
     assert p.env.thrust_max == (10_000.0, 10_000.0, 13_000.0) and p.env.dt == 0.2
@@ -63,8 +69,9 @@ def test_bad_values_raise(override):
 
 
 def test_overrides_from_strings_are_typed():
-    cfg = load_config("smoke", ["dqn.episodes=7", "dqn.seeds=3,4", "env.disturbance_std=0",
-                                "eqlm.dtype=float32"])
+    cfg = load_config(
+        "smoke", ["dqn.episodes=7", "dqn.seeds=3,4", "env.disturbance_std=0", "eqlm.dtype=float32"]
+    )
     assert cfg.dqn.episodes == 7 and cfg.dqn.seeds == (3, 4)
     assert cfg.env.disturbance_std == 0.0 and cfg.eqlm.dtype == "float32"
     assert "dqn.episodes" in valid_keys()

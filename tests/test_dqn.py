@@ -23,20 +23,29 @@ from lander.dqn import (
 )
 from lander.replay import ReplayBuffer, Transitions
 
-TINY = {"dqn.hidden": (16, 16, 16), "dqn.episodes": 3, "dqn.checkpoint_every": 1,
-        "dqn.buffer_size": 2000}
+TINY = {
+    "dqn.hidden": (16, 16, 16),
+    "dqn.episodes": 3,
+    "dqn.checkpoint_every": 1,
+    "dqn.buffer_size": 2000,
+}
 
 
 def _demos(n=500, seed=0):
     rng = np.random.default_rng(seed)
-    return Transitions.from_lists(rng.normal(size=(n, 7)), rng.integers(0, 147, n),
-                                  rng.normal(size=n), rng.normal(size=(n, 7)),
-                                  (rng.random(n) < 0.05).astype(float))
+    return Transitions.from_lists(
+        rng.normal(size=(n, 7)),
+        rng.integers(0, 147, n),
+        rng.normal(size=n),
+        rng.normal(size=(n, 7)),
+        (rng.random(n) < 0.05).astype(float),
+    )
 
 
 def test_td_targets_terminal_and_non_terminal():
-    y = td_targets(torch.tensor([1.0, -2.0]), torch.tensor([10.0, 10.0]),
-                   torch.tensor([0.0, 1.0]), 0.926)
+    y = td_targets(
+        torch.tensor([1.0, -2.0]), torch.tensor([10.0, 10.0]), torch.tensor([0.0, 1.0]), 0.926
+    )
     np.testing.assert_allclose(y.numpy(), [1.0 + 9.26, -2.0], rtol=1e-6)
 
 
@@ -54,8 +63,9 @@ def _learner_with_memory(cfg, seed=0):
     learner = make_learner(cfg, seed)
     rng = np.random.default_rng(1)
     for _ in range(300):
-        learner.memory.add(rng.normal(size=7), int(rng.integers(147)), 0.1, rng.normal(size=7),
-                           False)
+        learner.memory.add(
+            rng.normal(size=7), int(rng.integers(147)), 0.1, rng.normal(size=7), False
+        )
     return learner
 
 
@@ -168,3 +178,31 @@ def test_sigkill_then_resume_is_bitwise_identical(tmp_path):
     wb = artifacts.load_torch(seed_dir(out, 0) / "qnet.pt")
     for k in wa:
         assert torch.equal(wa[k], wb[k])
+
+
+def test_hand_written_backward_equals_autograd():
+    from lander.qnet import QNetwork, squared_td_loss_backward
+
+    net = QNetwork(generator=torch.Generator().manual_seed(3))
+    g = torch.Generator().manual_seed(4)
+    obs = torch.randn(64, 7, generator=g)
+    action = torch.randint(0, 147, (64,), generator=g)
+    action[:8] = 5  # repeated actions accumulate into the same head row
+    y = torch.randn(64, generator=g)
+    q = net(obs).gather(1, action[:, None]).squeeze(1)
+    loss = torch.mean((y - q) ** 2)
+    net.zero_grad()
+    loss.backward()
+    expected = [p.grad.clone() for p in net.parameters()]
+    manual = squared_td_loss_backward(net, obs, action, y)
+    assert float(manual) == pytest.approx(float(loss.detach()), rel=1e-6)
+    for e, p in zip(expected, net.parameters(), strict=True):
+        torch.testing.assert_close(p.grad, e, rtol=1e-5, atol=1e-7)
+
+
+def test_margin_loss_option_runs_through_autograd():
+    cfg = load_config("smoke", {"dqn.hidden": (16, 16, 16), "dqn.margin_loss": 1.0}).dqn
+    learner = _learner_with_memory(cfg)
+    before = learner.online.head.weight.clone()
+    loss = dqn_update(learner, _demos(), cfg)
+    assert np.isfinite(loss) and not torch.equal(before, learner.online.head.weight)

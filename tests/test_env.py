@@ -94,8 +94,9 @@ def test_constant_thrust_with_linear_mass_matches_closed_form():
 
 
 def test_mass_flow_equation_17():
-    d = dyn.derivatives((0, 0, 100, 0, 0, 0, 1500.0), (-3000.0, 2000.0, 6500.0), (0, 0, 0),
-                        CFG.gravity, ISP_G0)
+    d = dyn.derivatives(
+        (0, 0, 100, 0, 0, 0, 1500.0), (-3000.0, 2000.0, 6500.0), (0, 0, 0), CFG.gravity, ISP_G0
+    )
     assert d[6] == pytest.approx(-(3000 + 2000 + 6500) / (210 * 9.81))
     assert d[5] == pytest.approx(6500 / 1500 - 3.72)
 
@@ -155,8 +156,9 @@ def test_target_velocity_above_and_below_15m():
     x, v = (3.0, -2.0, 10.0), (0.5, 0.0, -3.0)
     vh = math.sqrt(0.25 + 4.0)
     expected_k = -70.0 * (1 - math.exp(-(10.0 / vh) / 100.0))
-    np.testing.assert_allclose(dyn.target_velocity(x, v, dyn.SCALAR_OPS), [0, 0, expected_k],
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        dyn.target_velocity(x, v, dyn.SCALAR_OPS), [0, 0, expected_k], atol=1e-12
+    )
     # guards: on the ground the target is zero; zero v_hat does not divide by zero
     assert dyn.target_velocity((1.0, 1.0, 0.0), (0, 0, -1.0), dyn.SCALAR_OPS) == (0, 0, 0)
     vt = dyn.target_velocity((0, 0, 100.0), (0, 0, -2.0), dyn.SCALAR_OPS)
@@ -169,8 +171,9 @@ def test_numpy_target_velocity_equals_scalar():
     v = rng.uniform(-30, 30, size=(50, 3))
     got = np.array(dyn.target_velocity(tuple(x.T), tuple(v.T), dyn.NUMPY_OPS)).T
     for i in range(50):
-        np.testing.assert_allclose(got[i], dyn.target_velocity(x[i], v[i], dyn.SCALAR_OPS),
-                                   atol=1e-12)
+        np.testing.assert_allclose(
+            got[i], dyn.target_velocity(x[i], v[i], dyn.SCALAR_OPS), atol=1e-12
+        )
 
 
 def test_reward_terms_at_hand_computed_state():
@@ -299,8 +302,12 @@ def test_invalid_inputs_raise():
     for bad in (-1, 147, 2.5, "a", None):
         with pytest.raises(ValueError):
             env.unwrapped.step(bad)
-    for bad_state in ([0, 0, 100], [0, 0, -5, 0, 0, 0, 2000], [0, 0, 5, 0, 0, 0, 10.0],
-                      [0, 0, np.nan, 0, 0, 0, 2000]):
+    for bad_state in (
+        [0, 0, 100],
+        [0, 0, -5, 0, 0, 0, 2000],
+        [0, 0, 5, 0, 0, 0, 10.0],
+        [0, 0, np.nan, 0, 0, 0, 2000],
+    ):
         with pytest.raises(ValueError):
             env.reset(options={"state": bad_state})
     with pytest.raises(ValueError):

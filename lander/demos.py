@@ -1,0 +1,470 @@
+"""Discrete closed-loop demonstrations and the two replay memories of EQLM (section 2.2).
+
+An optimal plan (:mod:`lander.ocp`) has continuous, piecewise-constant thrust; the agent
+has 147 discrete actions (7 x 7 x 3 levels, 3.3 kN apart in i and j and 6.5 kN in k). Flying
+the plan's thrust rounded to the nearest action open loop lands only about one time in
+eleven: the rounding error integrates into kilometres of drift. A demonstration is
+therefore the plan *tracked* in closed loop in the nominal environment (F_env = 0):
+
+    F_des(t) = F_plan(t) + m (K_p (x_plan(t) - x) + K_d (v_plan(t) - v)) + e(t - dt),
+    a(t) = nearest action to clip(F_des(t)),   e(t) = clip(F_des(t)) - F(a(t)),
+
+a PD correction of the state error (acceleration gains times the current mass give N) and
+first-order sigma-delta modulation: the quantisation error e is carried to the next step so
+that the applied thrust equals the desired one on average. The transitions are recorded as
+the environment produces them (eq 18 rewards, eq 25-26 observations) and only landings by
+the kappa criterion of eq 18 (info["landed"]) are kept.
+
+:func:`velocity_tracker_rollout` is the baseline "track the eq 19 target velocity
+directly", F = m (K (v_targ - v) - g), with the same quantisation carry.
+
+:func:`build_random_memory` fills the random-action memory: uniformly random actions from
+Table 1 initial conditions in the *disturbed* environment.
+
+Every random draw comes from an explicit ``numpy.random.Generator`` derived from
+``cfg.demos.seed``; results do not depend on the number of worker processes.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import Counter
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from lander import dynamics as dyn
+from lander.config import Config, DemoConfig, EnvConfig
+from lander.env import (
+    LEVELS_K,
+    N_ACTIONS,
+    THRUST_TABLE,
+    MarsLanderEnv,
+    episode_end_info,
+    thrust_to_action,
+)
+from lander.ocp import OCPResult, solve_ocp
+from lander.replay import Transitions
+
+#: Position gain of the plan tracker K_p (1/s^2), times the mass (kg) -> N/m. (choice)
+TRACK_KP = 0.09
+#: Velocity gain of the plan tracker K_d (1/s), times the mass (kg) -> N s/m. (choice)
+TRACK_KD = 0.6
+#: Altitude (m) below which the plan tracker picks the k level by one-step velocity
+#: prediction (the touchdown guard of :func:`plan_tracker`). (choice)
+GUARD_ALTITUDE = 5.0
+#: Gain of the eq 19 velocity tracker K (1/s). (choice: on 12 Table 1 states K = 0.5 landed
+#: 6, K = 1 and 2 all 12, with 2 ending closer to the site, 0.4 m against 1.5 m)
+VT_GAIN = 2.0
+
+#: Stream labels of the Generators derived from cfg.demos.seed: np.random.default_rng([seed,
+#: label, ...]). 0 is the initial conditions' stream (default_rng(seed) itself).
+_RANDOM_MEMORY_STREAM = 1
+_RETRY_STREAM = 2
+
+
+# ---------------------------------------------------------------------------------------
+# Rollouts
+# ---------------------------------------------------------------------------------------
+
+
+@dataclass
+class Rollout:
+    """One episode: its transitions, the unscaled trajectory and its end-of-episode metrics.
+
+    ``states`` (steps + 1, 7) in m, m/s, kg; ``thrusts`` (steps, 3) in N (the applied,
+    discrete thrust). ``end_reason`` is one of the environment's reasons or 'time_limit'.
+    """
+
+    transitions: Transitions
+    states: np.ndarray
+    thrusts: np.ndarray
+    total_reward: float
+    landed: bool
+    end_reason: str
+    fuel_used: float
+    ij_position: float
+    ij_velocity: float
+    k_velocity: float
+    reward_terms: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def steps(self) -> int:
+        """Number of control steps (0.2 s each)."""
+        return len(self.transitions)
+
+    def metrics(self) -> dict[str, Any]:
+        """JSON-ready scalars: reward, landing, fuel (kg) and terminal state norms (m, m/s)."""
+        return {
+            "total_reward": self.total_reward,
+            "landed": self.landed,
+            "end_reason": self.end_reason,
+            "steps": self.steps,
+            "fuel_used": self.fuel_used,
+            "ij_position": self.ij_position,
+            "ij_velocity": self.ij_velocity,
+            "k_velocity": self.k_velocity,
+            "reward_terms": dict(self.reward_terms),
+        }
+
+
+Controller = Callable[[float, np.ndarray], int]
+"""A policy: (time t in s, unscaled state) -> action index."""
+
+
+def rollout(
+    x0: np.ndarray | tuple[float, ...],
+    controller: Controller,
+    env_cfg: EnvConfig,
+    *,
+    disturbance_std: float = 0.0,
+    seed: int | None = None,
+    max_steps: int | None = None,
+) -> Rollout:
+    """Run ``controller`` from ``x0`` until termination or ``max_steps`` (truncation).
+
+    A directly constructed :class:`MarsLanderEnv` has no gymnasium time limit, so the limit
+    (default ``env_cfg.max_steps``, 120 s) is applied here; a truncated final transition is
+    stored with terminal = 0 so that its target still bootstraps.
+    """
+    env = MarsLanderEnv(disturbance_std=disturbance_std, config=env_cfg)
+    limit = env_cfg.max_steps if max_steps is None else int(max_steps)
+    obs, info = env.reset(seed=seed, options={"state": list(np.asarray(x0, dtype=float))})
+    state = info["state"]
+    obs_l, act_l, rew_l, next_l, term_l = [], [], [], [], []
+    states, thrusts = [state], []
+    terms = Counter()
+    end_info: dict[str, Any] = {}
+    end_reason = "time_limit"
+    for k in range(limit):
+        a = int(controller(k * env_cfg.dt, state))
+        next_obs, reward, terminated, truncated, info = env.step(a)
+        obs_l.append(obs)
+        act_l.append(a)
+        rew_l.append(reward)
+        next_l.append(next_obs)
+        term_l.append(float(terminated))
+        terms.update(info["reward_terms"])
+        state = info["state"]
+        states.append(state)
+        thrusts.append(info["thrust"])
+        obs = next_obs
+        if terminated or truncated:
+            end_info = info
+            end_reason = info.get("end_reason", "truncated")
+            break
+    if not end_info:
+        # time limit: the environment gives its end metrics only on termination
+        end_info = episode_end_info(tuple(state), float(x0[6]), False, "time_limit")
+    return Rollout(
+        transitions=Transitions.from_lists(obs_l, act_l, rew_l, next_l, term_l),
+        states=np.asarray(states),
+        thrusts=np.asarray(thrusts).reshape(-1, 3),
+        total_reward=float(np.sum(rew_l)),
+        landed=bool(end_info.get("landed", False)),
+        end_reason=str(end_reason),
+        fuel_used=float(end_info["fuel_used"]),
+        ij_position=float(end_info["ij_position"]),
+        ij_velocity=float(end_info["ij_velocity"]),
+        k_velocity=float(end_info["k_velocity"]),
+        reward_terms={k: float(v) for k, v in terms.items()},
+    )
+
+
+class SigmaDelta:
+    """Quantiser with error carry: nearest discrete action to (desired + previous error).
+
+    The desired thrust is clipped to the actuator range (F_i, F_j in [-F_max, F_max],
+    F_k in [0, F_max]) *before* the error is formed, so a saturated demand cannot wind up
+    the carried error; with the clip, |e| is at most half a level spacing per axis.
+    """
+
+    def __init__(self, env_cfg: EnvConfig, carry: bool = True):
+        fm = np.asarray(env_cfg.thrust_max, dtype=float)
+        self.lo = np.array([-fm[0], -fm[1], 0.0])
+        self.hi = fm
+        self.carry = carry
+        self.error = np.zeros(3)
+
+    def __call__(self, desired: np.ndarray, k_thrust: float | None = None) -> int:
+        """Action index for ``desired`` thrust (N); updates the carried error.
+
+        ``k_thrust`` (N), when given, is a k level chosen by the caller (the touchdown
+        guard); the k axis then carries no error.
+        """
+        d = np.clip(np.asarray(desired, dtype=float) + self.error, self.lo, self.hi)
+        if k_thrust is not None:
+            d[2] = k_thrust
+        a = thrust_to_action(d)
+        if self.carry:
+            self.error = d - THRUST_TABLE[a]
+        return a
+
+
+def plan_tracker(
+    plan: OCPResult,
+    env_cfg: EnvConfig,
+    *,
+    kp: float = TRACK_KP,
+    kd: float = TRACK_KD,
+    feedback: bool = True,
+    carry: bool = True,
+    guard_altitude: float = GUARD_ALTITUDE,
+) -> Controller:
+    """The closed-loop plan tracker (module docstring) as a controller.
+
+    Feed-forward: the plan's thrust averaged over the coming step [t, t + dt] (a 0.2 s step
+    straddles the plan's interval boundaries). Reference: the plan's state at t. Beyond t_f
+    the reference continues at the touchdown velocity and the feed-forward is the thrust
+    that holds it, -m g. ``feedback=False, carry=False`` is the open-loop nearest action.
+    """
+    quantise = SigmaDelta(env_cfg, carry=carry)
+    dt = env_cfg.dt
+    g = np.array([0.0, 0.0, env_cfg.gravity])
+
+    def control(t: float, state: np.ndarray) -> int:
+        m = state[6]
+        if t < plan.tf:
+            f = plan.mean_thrust(t, t + dt)
+        else:
+            f = -m * g
+        if not feedback:
+            return quantise(f)
+        ref = plan.state_at(t)
+        f = f + m * (kp * (ref[0:3] - state[0:3]) + kd * (ref[3:6] - state[3:6]))
+        k_level = None
+        if state[2] < guard_altitude:
+            # touchdown guard: the k levels are 6.5 kN apart, so one step at the wrong level
+            # changes v_k by ~0.75 m/s; near the ground pick the level whose next-step
+            # velocity is nearest the plan's instead of letting the carry decide
+            v_next = state[5] + (LEVELS_K / m + env_cfg.gravity) * dt
+            k_level = float(LEVELS_K[int(np.argmin(np.abs(v_next - ref[5])))])
+        return quantise(f, k_level)
+
+    return control
+
+
+def track_plan(
+    plan: OCPResult,
+    env_cfg: EnvConfig,
+    *,
+    kp: float = TRACK_KP,
+    kd: float = TRACK_KD,
+    feedback: bool = True,
+    carry: bool = True,
+    max_steps: int | None = None,
+) -> Rollout:
+    """Fly ``plan`` with discrete actions in the nominal environment (disturbance_std = 0).
+
+    Args:
+        plan: a successful :class:`lander.ocp.OCPResult`; its first state is the start.
+        env_cfg: the environment constants (its disturbance is overridden to 0).
+        kp, kd: PD gains on the plan's position (1/s^2) and velocity (1/s) error, times the
+            current mass, in N.
+        feedback, carry: switch off the PD correction / the sigma-delta carry.
+        max_steps: episode limit (default env_cfg.max_steps).
+    """
+    if not plan.success:
+        raise ValueError(f"cannot track a failed plan (status {plan.status})")
+    control = plan_tracker(plan, env_cfg, kp=kp, kd=kd, feedback=feedback, carry=carry)
+    return rollout(plan.states[0], control, env_cfg, disturbance_std=0.0, max_steps=max_steps)
+
+
+def open_loop_rollout(plan: OCPResult, env_cfg: EnvConfig) -> Rollout:
+    """The plan's thrust rounded to the nearest action, open loop, no carry (a baseline)."""
+    return track_plan(plan, env_cfg, feedback=False, carry=False)
+
+
+def velocity_tracker_rollout(
+    x0: np.ndarray | tuple[float, ...],
+    env_cfg: EnvConfig,
+    *,
+    gain: float = VT_GAIN,
+    carry: bool = True,
+    disturbance_std: float = 0.0,
+    seed: int | None = None,
+) -> Rollout:
+    """Track the target velocity of eqs 19-24 directly: F = m (K (v_targ - v) - g).
+
+    The commanded acceleration K (v_targ - v) (K in 1/s) is turned into thrust with the
+    current mass and gravity compensation, clipped to the actuator range and quantised with
+    the sigma-delta carry of :class:`SigmaDelta`. No plan: this is the comparison for "the
+    shaped optimum behaves much like a velocity tracker of eq 19".
+    """
+    quantise = SigmaDelta(env_cfg, carry=carry)
+    g = np.array([0.0, 0.0, env_cfg.gravity])
+    tkw = dict(
+        v0=env_cfg.v0,
+        switch_altitude=env_cfg.switch_altitude,
+        v_hat_offset_high=env_cfg.v_hat_offset_high,
+        v_hat_offset_low=env_cfg.v_hat_offset_low,
+        tau_high=env_cfg.tau_high,
+        tau_low=env_cfg.tau_low,
+        tgo_eps=env_cfg.tgo_eps,
+    )
+
+    def control(t: float, state: np.ndarray) -> int:
+        s = tuple(float(c) for c in state)
+        vt = np.asarray(dyn.target_velocity(s[0:3], s[3:6], dyn.SCALAR_OPS, **tkw))
+        return quantise(s[6] * (gain * (vt - state[3:6]) - g))
+
+    return rollout(x0, control, env_cfg, disturbance_std=disturbance_std, seed=seed)
+
+
+# ---------------------------------------------------------------------------------------
+# The memories
+# ---------------------------------------------------------------------------------------
+
+
+def draw_initial_states(env_cfg: EnvConfig, n: int, rng: np.random.Generator) -> np.ndarray:
+    """``n`` initial states (n, 7) uniform over Table 1 (m, m/s, kg)."""
+    return rng.uniform(env_cfg.init_low, env_cfg.init_high, size=(n, 7))
+
+
+def _demonstrate(
+    task: tuple[int, np.ndarray, EnvConfig, DemoConfig, int, float, float],
+) -> tuple[dict[str, Any], Transitions | None]:
+    """Solve, track and judge one initial condition (a process-pool task; never raises)."""
+    index, x0, env_cfg, demo_cfg, seed, kp, kd = task
+    record: dict[str, Any] = {"index": index, "x0": [float(c) for c in x0]}
+    rng = np.random.default_rng([seed, _RETRY_STREAM, index])
+    try:
+        plan = solve_ocp(x0, env_cfg, demo_cfg, rng=rng)
+    except Exception as exc:  # noqa: BLE001 - a demo must be skipped, never crash the stage
+        record.update(solved=False, status=f"exception: {type(exc).__name__}: {exc}"[:300])
+        return record, None
+    record.update(solved=plan.success, solve=plan.summary(), status=plan.status)
+    if not plan.success:
+        return record, None
+    run = track_plan(plan, env_cfg, kp=kp, kd=kd)
+    record.update(run.metrics())
+    return record, (run.transitions if run.landed else None)
+
+
+def build_demonstration_memory(
+    cfg: Config,
+    *,
+    workers: int | None = None,
+    kp: float = TRACK_KP,
+    kd: float = TRACK_KD,
+) -> tuple[Transitions, dict[str, Any]]:
+    """The demonstration memory: ``cfg.demos.n_demos`` tracked optimal landings.
+
+    Initial conditions are drawn uniformly over Table 1 with
+    ``numpy.random.default_rng(cfg.demos.seed)``; each is solved (with up to
+    ``cfg.demos.max_retries`` perturbed retries, drawn from its own Generator
+    ``default_rng([seed, 2, index])``), tracked with discrete actions in the nominal
+    environment and kept only if it lands by the kappa criterion. Failed solves are counted,
+    recorded with their reason and skipped. With ``workers > 1`` (default
+    ``cfg.run.workers``) the initial conditions are spread over a process pool; results are
+    collected in input order, so the memory is the same for any number of workers.
+
+    Returns:
+        The concatenated transitions of the landed demonstrations (in initial-condition
+        order), and statistics: attempted, solved, solve_failures (index, status), landed,
+        success_rate (landed / attempted), landing_rate_of_solved, per_demo records
+        (reward, fuel, terminal metrics, solve time), objective and gains.
+    """
+    demo_cfg, env_cfg = cfg.demos, cfg.env
+    workers = cfg.run.workers if workers is None else int(workers)
+    start = time.perf_counter()
+    x0s = draw_initial_states(env_cfg, demo_cfg.n_demos, np.random.default_rng(demo_cfg.seed))
+    tasks = [(i, x0s[i], env_cfg, demo_cfg, demo_cfg.seed, kp, kd) for i in range(len(x0s))]
+    if workers > 1 and len(tasks) > 1:
+        import multiprocessing as mp
+
+        # spawn: a forked child would inherit the parent's threads (torch, casadi) mid-state
+        ctx = mp.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            results = list(pool.map(_demonstrate, tasks))
+    else:
+        results = [_demonstrate(t) for t in tasks]
+    records = [r for r, _ in results]
+    parts = [t for _, t in results if t is not None]
+    memory = Transitions.concat(parts) if parts else _empty_transitions()
+    solved = [r for r in records if r["solved"]]
+    landed = [r for r in records if r.get("landed")]
+    stats: dict[str, Any] = {
+        "objective": demo_cfg.objective,
+        "attempted": len(records),
+        "solved": len(solved),
+        "solve_failures": [
+            {"index": r["index"], "status": r["status"], "x0": r["x0"]}
+            for r in records
+            if not r["solved"]
+        ],
+        "landed": len(landed),
+        "success_rate": len(landed) / max(1, len(records)),
+        "landing_rate_of_solved": len(landed) / max(1, len(solved)),
+        "transitions": len(memory),
+        "mean_reward_landed": _mean([r["total_reward"] for r in landed]),
+        "mean_fuel_landed": _mean([r["fuel_used"] for r in landed]),
+        "mean_solve_time": _mean([r["solve"]["solve_time"] for r in solved]),
+        "end_reasons": dict(Counter(r.get("end_reason", "unsolved") for r in records)),
+        "gains": {"kp": kp, "kd": kd},
+        "workers": workers,
+        "wall_time_s": time.perf_counter() - start,
+        "per_demo": records,
+    }
+    return memory, stats
+
+
+def build_random_memory(cfg: Config) -> tuple[Transitions, dict[str, Any]]:
+    """The random-action memory: uniformly random actions in the disturbed environment.
+
+    Episodes start from Table 1 draws (the environment's own, seeded per episode) in the
+    environment exactly as ``cfg.env`` configures it (disturbance included) and run until
+    termination or the time limit, until ``cfg.demos.random_memory_size`` transitions have
+    been collected (the last episode is cut there). One Generator,
+    ``default_rng([cfg.demos.seed, 1])``, draws the actions and the reset seeds.
+    """
+    env_cfg = cfg.env
+    size = cfg.demos.random_memory_size
+    rng = np.random.default_rng([cfg.demos.seed, _RANDOM_MEMORY_STREAM])
+    env = MarsLanderEnv(config=env_cfg)
+    obs_l, act_l, rew_l, next_l, term_l = [], [], [], [], []
+    reasons: Counter[str] = Counter()
+    lengths = []
+    while len(act_l) < size:
+        obs, _ = env.reset(seed=int(rng.integers(0, 2**63 - 1)))
+        for k in range(env_cfg.max_steps):
+            a = int(rng.integers(0, N_ACTIONS))
+            next_obs, reward, terminated, _, info = env.step(a)
+            obs_l.append(obs)
+            act_l.append(a)
+            rew_l.append(reward)
+            next_l.append(next_obs)
+            term_l.append(float(terminated))
+            obs = next_obs
+            if terminated or len(act_l) >= size:
+                break
+        lengths.append(k + 1)
+        if terminated:
+            reasons[info["end_reason"]] += 1
+        elif len(act_l) >= size:
+            reasons["cut"] += 1  # the memory is full mid-episode
+        else:
+            reasons["time_limit"] += 1
+    memory = Transitions.from_lists(obs_l, act_l, rew_l, next_l, term_l)
+    stats = {
+        "transitions": len(memory),
+        "episodes": len(lengths),
+        "mean_episode_steps": _mean(lengths),
+        "end_reasons": dict(reasons),
+        "mean_reward": float(np.mean(memory.reward)) if len(memory) else math.nan,
+        "disturbance_std": env_cfg.disturbance_std,
+        "seed": [cfg.demos.seed, _RANDOM_MEMORY_STREAM],
+    }
+    return memory, stats
+
+
+def _empty_transitions() -> Transitions:
+    return Transitions.from_lists([], [], [], [], [])
+
+
+def _mean(values: list[float]) -> float:
+    return float(np.mean(values)) if values else math.nan

@@ -1,0 +1,239 @@
+"""The EQLM agent: a pretrained network whose output weights are updated by recursive
+least squares (paper sections 2.3-2.4, equations 3-14).
+
+The hidden layers are frozen after pretraining, so y = features(s) (eq 3) never changes
+for a stored state. The agent therefore caches the features of every state in the
+demonstration and random-action memories once (``cache_features=True``, the default):
+an update then only gathers rows. The other choice, recomputing features of the sampled
+states at every update, is kept for the measurement in ``bench/bench_eqlm.py``.
+
+Targets (eq 1 with gamma = 0.9, eqs 5 and 11): T is the current Q-values of all actions
+with the taken action's entry replaced by r + gamma max_a' Q(s', a'). max_a' Q(s', a') is
+computed with the *current* output weights beta, refreshed at every EQLM update: EQLM
+has no target network (as in the authors' EQLM code), a documented choice since the paper
+does not say.
+
+Modes (section 3.2): *offline* updating carries beta and A from episode to episode;
+*online* updating starts every episode from the same beta and A.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from lander import eqlm_algebra as alg
+from lander.config import EQLMConfig
+from lander.qnet import QNetwork
+from lander.replay import Transitions
+
+
+@dataclass
+class UpdateTiming:
+    """Per-update wall times (s) of the onboard update as the paper defines it."""
+
+    total: list[float] = field(default_factory=list)
+    algebra: list[float] = field(default_factory=list)
+
+
+class EQLMAgent:
+    """Greedy agent with EQLM-updated output weights beta and matrix A.
+
+    Args:
+        net: the pretrained Q-network (its hidden layers are used frozen).
+        demo_memory, random_memory: the demonstration and random-action memories.
+        cfg: EQLM settings (gamma, k0 split, minibatch k, n_step, dtype).
+        rng: the Generator of every minibatch draw (initialisation and updates).
+        cache_features: precompute features of all memory states (see module docstring).
+    """
+
+    def __init__(
+        self,
+        net: QNetwork,
+        demo_memory: Transitions,
+        random_memory: Transitions,
+        cfg: EQLMConfig,
+        rng: np.random.Generator,
+        cache_features: bool = True,
+    ):
+        self.net = net
+        self.cfg = cfg
+        self.dtype = np.dtype(cfg.dtype)
+        self.rng = rng
+        self.demo = demo_memory
+        self.random = random_memory
+        self.cache_features = cache_features
+        self.beta = net.beta().astype(self.dtype)
+        self.A: np.ndarray | None = None
+        if cache_features:
+            self._demo_h = self.features(demo_memory.obs)
+            self._demo_hn = self.features(demo_memory.next_obs)
+            self._rand_h = self.features(random_memory.obs)
+            self._rand_hn = self.features(random_memory.next_obs)
+        self._recent: list[tuple[np.ndarray, int, float, np.ndarray, float]] = []
+        self.timing = UpdateTiming()
+        self.n_updates = 0
+
+    # -- network pieces ---------------------------------------------------------------
+    @torch.no_grad()
+    def features(self, obs: np.ndarray) -> np.ndarray:
+        """Final hidden layer outputs y (eq 3) of scaled observations, (n, 300)."""
+        x = torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32).reshape(-1, 7))
+        return self.net.features(x).numpy().astype(self.dtype)
+
+    def act(self, h: np.ndarray) -> int:
+        """Greedy action for one state's features ``h`` (300,)."""
+        return int(np.argmax(h @ self.beta))
+
+    # -- minibatches --------------------------------------------------------------------
+    def _memory_rows(self, mem: Transitions, which: str, idx: np.ndarray):
+        if self.cache_features:
+            h = getattr(self, f"_{which}_h")[idx]
+            hn = getattr(self, f"_{which}_hn")[idx]
+        else:
+            h = self.features(mem.obs[idx])
+            hn = self.features(mem.next_obs[idx])
+        return h, hn, mem.action[idx], mem.reward[idx], mem.terminal[idx]
+
+    def _sample(self, n_demo: int, n_random: int):
+        di = self.rng.integers(0, len(self.demo), size=n_demo)
+        ri = self.rng.integers(0, len(self.random), size=n_random)
+        return self._memory_rows(self.demo, "demo", di), self._memory_rows(self.random, "rand", ri)
+
+    def _targets(self, h, hn, a, r, term) -> np.ndarray:
+        """T of eqs 5 / 11 with the current beta (no target network)."""
+        q = h @ self.beta
+        q_next = (hn @ self.beta).max(axis=1)
+        return alg.q_targets(q, a, r, q_next, term, self.cfg.gamma)
+
+    # -- initialisation (section 2.3) -----------------------------------------------------
+    def initialise(self) -> None:
+        """A from equation 9 on k0 = k0_demo + k0_random experiences drawn with ``rng``."""
+        d, r = self._sample(self.cfg.k0_demo, self.cfg.k0_random)
+        h = np.concatenate([d[0], r[0]])
+        hn = np.concatenate([d[1], r[1]])
+        a = np.concatenate([d[2], r[2]])
+        rew = np.concatenate([d[3], r[3]]).astype(self.dtype)
+        term = np.concatenate([d[4], r[4]])
+        T = self._targets(h, hn, a, rew, term)
+        self.A = alg.pretrained_init(self.beta, h, T)
+
+    # -- online updates (section 2.4) ---------------------------------------------------
+    def observe(self, h, action: int, reward: float, hn, terminal: bool) -> bool:
+        """Add the latest experience; run an EQLM update every n_step experiences.
+
+        Returns True when an update ran. The time from adding the experience to assigning
+        the new weights is recorded in :attr:`timing` (the paper's definition, Fig. 11).
+        """
+        t0 = time.perf_counter()
+        self._recent.append((h, action, reward, hn, float(terminal)))
+        if len(self._recent) < self.cfg.steps_per_update:
+            return False
+        self._update(t0)
+        return True
+
+    def _update(self, t0: float) -> None:
+        if self.A is None:
+            raise RuntimeError("initialise() the agent (equation 9) before updating it")
+        n_step = len(self._recent)
+        n_each = (self.cfg.minibatch - n_step) // 2
+        d, r = self._sample(n_each, n_each)
+        h = np.concatenate([np.stack([e[0] for e in self._recent]), d[0], r[0]])
+        hn = np.concatenate([np.stack([e[3] for e in self._recent]), d[1], r[1]])
+        a = np.concatenate([np.array([e[1] for e in self._recent], dtype=np.int64), d[2], r[2]])
+        rew = np.concatenate([np.array([e[2] for e in self._recent]), d[3], r[3]])
+        term = np.concatenate([np.array([e[4] for e in self._recent]), d[4], r[4]])
+        self._recent.clear()
+        T = self._targets(h, hn, a, rew.astype(self.dtype), term)
+        t1 = time.perf_counter()
+        self.A, self.beta = alg.update(self.A, self.beta, h, T)
+        t2 = time.perf_counter()
+        self.n_updates += 1
+        self.timing.algebra.append(t2 - t1)
+        self.timing.total.append(t2 - t0)
+
+    def flush_recent(self) -> None:
+        """Drop experiences that did not fill an update at the end of an episode."""
+        self._recent.clear()
+
+    # -- state ------------------------------------------------------------------------------
+    def snapshot(self) -> tuple[np.ndarray, np.ndarray]:
+        """Copies of (beta, A), to restart online episodes from."""
+        if self.A is None:
+            raise RuntimeError("initialise() first")
+        return self.beta.copy(), self.A.copy()
+
+    def restore(self, snap: tuple[np.ndarray, np.ndarray]) -> None:
+        """Set (beta, A) from :meth:`snapshot`."""
+        self.beta, self.A = snap[0].copy(), snap[1].copy()
+        self._recent.clear()
+
+    def memory_bytes(self) -> dict[str, int]:
+        """Bytes of the onboard state: A, beta, memories and cached features."""
+        out = {
+            "A": 0 if self.A is None else self.A.nbytes,
+            "beta": self.beta.nbytes,
+            "memories": sum(
+                a.nbytes for m in (self.demo, self.random) for a in m.to_arrays().values()
+            ),
+            "network": sum(p.numel() * p.element_size() for p in self.net.parameters()),
+        }
+        out["cached_features"] = (
+            sum(getattr(self, n).nbytes for n in ("_demo_h", "_demo_hn", "_rand_h", "_rand_hn"))
+            if self.cache_features
+            else 0
+        )
+        return out
+
+
+def run_episode(
+    env,
+    agent: EQLMAgent,
+    seed: int,
+    *,
+    update: bool,
+    state: np.ndarray | None = None,
+    record_trajectory: bool = False,
+) -> dict:
+    """One greedy episode; EQLM updates every n_step steps when ``update``.
+
+    Returns the end-of-episode metrics, cumulative reward, steps, number of updates and,
+    with ``record_trajectory``, the per-step states and thrusts (Figures 8-10).
+    """
+    options = {"state": list(state)} if state is not None else None
+    obs, info = env.reset(seed=seed, options=options)
+    h = agent.features(obs)[0]
+    total, steps, done, n_up = 0.0, 0, False, 0
+    states, thrusts = [info["state"]], []
+    while not done:
+        a = agent.act(h)
+        obs, reward, terminated, truncated, info = env.step(a)
+        hn = agent.features(obs)[0]
+        if update and agent.observe(h, a, reward, hn, terminated):
+            n_up += 1
+        h = hn
+        total += reward
+        steps += 1
+        done = terminated or truncated
+        if record_trajectory:
+            states.append(info["state"])
+            thrusts.append(info["thrust"])
+    agent.flush_recent()
+    rec = {
+        "reward": total,
+        "steps": steps,
+        "updates": n_up,
+        "fuel_used": info["fuel_used"],
+        "ij_position": info["ij_position"],
+        "ij_velocity": info["ij_velocity"],
+        "k_velocity": info["k_velocity"],
+        "landed": bool(info["landed"]),
+        "end_reason": info["end_reason"],
+    }
+    if record_trajectory:
+        rec["states"] = np.array(states)
+        rec["thrusts"] = np.array(thrusts)
+    return rec

@@ -1,0 +1,269 @@
+"""Tests of the built-book checks in :mod:`lander.book_checks` (no browser needed)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from lander import book_checks
+from lander.book_checks import ExternalResource, is_external_url, is_local_request, scan_tree
+
+CLEAN_PAGE = """<!DOCTYPE html>
+<html lang="en">
+<head>
+  <link rel="stylesheet" href="_static/styles/theme.css?digest=abc" />
+  <link rel="icon" href="data:image/png;base64,iVBORw0KGgo=" />
+  <link rel="next" title="Next" href="https://example.org/next-page.html" />
+  <link rel="canonical" href="https://example.org/book/intro.html" />
+  <script src="_static/doctools.js"></script>
+  <script defer src="mathjax/tex-svg-full.js?v=1"></script>
+  <script>window.MathJax = {"options": {"processHtmlClass": "math"}};</script>
+  <style>body { background: url("_static/bg.png"); }</style>
+</head>
+<body>
+  <p>See the <a href="https://arxiv.org/abs/0000.00000">paper</a> and
+     <a href="//example.org/protocol-relative-link">this</a>.</p>
+  <img src="_images/figure.png" srcset="_images/figure@2x.png 2x" alt="figure" />
+  <svg xmlns="http://www.w3.org/2000/svg"><image href="_images/inline.png" /></svg>
+  <div style="background-image: url(data:image/gif;base64,R0lGODlhAQABAAAAACw=)"></div>
+  <form action="https://example.org/search"><input type="text" /></form>
+</body>
+</html>
+"""
+
+
+def write(root: Path, name: str, text: str) -> Path:
+    """Write ``text`` to ``root / name`` (creating folders) and return the path."""
+    path = root / name
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def urls(found: list[ExternalResource]) -> list[str]:
+    """The URLs of the findings, in order."""
+    return [item.url for item in found]
+
+
+def test_clean_page_passes(tmp_path: Path) -> None:
+    """A page that loads only relative and data: resources has no findings."""
+    write(tmp_path, "intro.html", CLEAN_PAGE)
+    count, found = scan_tree(tmp_path)
+    assert count == 1
+    assert found == []
+
+
+def test_prose_hyperlink_is_allowed(tmp_path: Path) -> None:
+    """Plain hyperlinks to other sites load nothing, so they are not findings."""
+    write(
+        tmp_path,
+        "notebooks/01_environment.html",
+        '<p>Read <a href="https://example.org/paper.pdf">the paper</a> or '
+        '<a href="http://example.org/">the site</a>.</p>'
+        '<map><area href="https://example.org/area" /></map>',
+    )
+    assert scan_tree(tmp_path)[1] == []
+
+
+def test_external_script_is_flagged(tmp_path: Path) -> None:
+    """An external ``<script src>`` is reported with its file, line and URL."""
+    page = CLEAN_PAGE.replace(
+        "</head>", '<script src="https://cdn.example.invalid/lib.js"></script>\n</head>'
+    )
+    write(tmp_path, "notebooks/02_demonstrations.html", page)
+    _, found = scan_tree(tmp_path)
+    assert found == [
+        ExternalResource(
+            "notebooks/02_demonstrations.html",
+            page[: page.index("cdn.example.invalid")].count("\n") + 1,
+            "<script src>",
+            "https://cdn.example.invalid/lib.js",
+        )
+    ]
+    assert "notebooks/02_demonstrations.html:" in str(found[0])
+
+
+def test_css_url_is_flagged(tmp_path: Path) -> None:
+    """``url(https://...)`` in a CSS file is reported, quoted or not; comments are ignored."""
+    write(
+        tmp_path,
+        "_static/custom.css",
+        "/* fonts from url(https://fonts.example.invalid/ignored.css) */\n"
+        "body { background: url(https://img.example.invalid/bg.png); }\n"
+        "h1 { background: url( 'https://img.example.invalid/h1.png' ); }\n"
+        'p { background: url("data:image/svg+xml;utf8,'
+        "<svg xmlns='http://www.w3.org/2000/svg'/>\"); }\n",
+    )
+    _, found = scan_tree(tmp_path)
+    assert urls(found) == [
+        "https://img.example.invalid/bg.png",
+        "https://img.example.invalid/h1.png",
+    ]
+    assert [item.line for item in found] == [2, 3]
+    assert all(item.context == "css url()" for item in found)
+
+
+def test_css_import_and_protocol_relative_are_flagged(tmp_path: Path) -> None:
+    """``@import`` of another site and ``//host`` URLs count as external."""
+    write(
+        tmp_path,
+        "_static/fonts.css",
+        '@import "https://fonts.example.invalid/css?family=X";\n'
+        "@import url(//fonts.example.invalid/other.css);\n"
+        '@import "basic.css";\n',
+    )
+    _, found = scan_tree(tmp_path)
+    assert sorted(urls(found)) == [
+        "//fonts.example.invalid/other.css",
+        "https://fonts.example.invalid/css?family=X",
+    ]
+
+
+@pytest.mark.parametrize(
+    ("markup", "url"),
+    [
+        (
+            '<link rel="stylesheet" href="https://cdn.example.invalid/a.css">',
+            "https://cdn.example.invalid/a.css",
+        ),
+        (
+            '<link rel="preconnect" href="https://fonts.example.invalid">',
+            "https://fonts.example.invalid",
+        ),
+        ('<img src="http://img.example.invalid/a.png">', "http://img.example.invalid/a.png"),
+        (
+            '<img srcset="a.png 1x, https://img.example.invalid/b.png 2x">',
+            "https://img.example.invalid/b.png",
+        ),
+        (
+            '<iframe src="https://www.example.invalid/embed"></iframe>',
+            "https://www.example.invalid/embed",
+        ),
+        (
+            '<meta http-equiv="refresh" content="0; url=https://example.invalid/">',
+            "https://example.invalid/",
+        ),
+        (
+            '<div style="background:url(https://img.example.invalid/c.png)"></div>',
+            "https://img.example.invalid/c.png",
+        ),
+        (
+            '<svg><use xlink:href="https://example.invalid/s.svg#i"/></svg>',
+            "https://example.invalid/s.svg#i",
+        ),
+        (
+            '<script>var s = document.createElement("script"); s.src = "https://x.example.invalid/y.js";</script>',
+            "https://x.example.invalid/y.js",
+        ),
+        (
+            "<script>document.write("
+            "'<script src=\"https://x.example.invalid/z.js\"></scr' + 'ipt>');</script>",
+            "https://x.example.invalid/z.js",
+        ),
+    ],
+)
+def test_html_resources_are_flagged(tmp_path: Path, markup: str, url: str) -> None:
+    """Each kind of resource-loading markup is reported."""
+    write(tmp_path, "page.html", f"<html><body>{markup}</body></html>")
+    assert urls(scan_tree(tmp_path)[1]) == [url]
+
+
+def test_js_file_rules(tmp_path: Path) -> None:
+    """In a script, written-out loads are flagged; namespaces and anchors are not."""
+    write(
+        tmp_path,
+        "_static/app.js",
+        'const NS = "http://www.w3.org/2000/svg";\n'
+        'const home = "https://www.mathjax.org";\n'
+        "el.innerHTML = '<a href=\"https://example.org/\">link</a>';\n"
+        'import("https://esm.example.invalid/mod.js");\n'
+        'img.setAttribute("src", "https://img.example.invalid/p.png");\n'
+        'const css = "body{background:url(https://img.example.invalid/q.png)}";\n',
+    )
+    _, found = scan_tree(tmp_path)
+    assert urls(found) == [
+        "https://esm.example.invalid/mod.js",
+        "https://img.example.invalid/p.png",
+        "https://img.example.invalid/q.png",
+    ]
+    assert [item.line for item in found] == [4, 5, 6]
+
+
+def test_other_files_are_not_scanned(tmp_path: Path) -> None:
+    """Only HTML, CSS and JS files are read (e.g. not objects.inv or text files)."""
+    write(tmp_path, "notes.txt", '<script src="https://cdn.example.invalid/x.js"></script>')
+    assert scan_tree(tmp_path) == (0, [])
+
+
+@pytest.mark.parametrize(
+    ("url", "external"),
+    [
+        ("_static/a.js", False),
+        ("../_images/b.png", False),
+        ("/root-relative.css", False),
+        ("#fragment", False),
+        ("data:image/png;base64,AAAA", False),
+        ("blob:http://127.0.0.1/uuid", False),
+        ("about:blank", False),
+        ("https://example.org/a.js", True),
+        ("HTTP://EXAMPLE.ORG/A.JS", True),
+        ("//example.org/a.js", True),
+        ("ws://example.org/socket", True),
+        ("file:///etc/passwd", True),
+        ("  https://example.org/padded.js  ", True),
+    ],
+)
+def test_is_external_url(url: str, external: bool) -> None:
+    """The URL rule of the module docstring."""
+    assert is_external_url(url) is external
+
+
+@pytest.mark.parametrize(
+    ("url", "local"),
+    [
+        ("http://127.0.0.1:8000/intro.html", True),
+        ("http://localhost:8000/intro.html", True),
+        ("http://[::1]:8000/intro.html", True),
+        ("data:text/plain,hi", True),
+        ("https://cdn.example.invalid/x.js", False),
+        ("chrome-extension://abc/x.js", False),
+    ],
+)
+def test_is_local_request(url: str, local: bool) -> None:
+    """Requests the browser check accepts."""
+    assert is_local_request(url) is local
+
+
+def test_offline_command_exit_status(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``offline`` exits 0 on a clean tree and 1 (listing file and URL) on a bad one."""
+    write(tmp_path, "intro.html", CLEAN_PAGE)
+    assert book_checks.main(["offline", str(tmp_path)]) == 0
+    assert "OK" in capsys.readouterr().out
+
+    write(tmp_path, "_static/x.css", "@import url(https://fonts.example.invalid/x.css);")
+    assert book_checks.main(["offline", str(tmp_path)]) == 1
+    out = capsys.readouterr().out
+    assert "_static/x.css:1: css url(): https://fonts.example.invalid/x.css" in out
+
+
+def test_missing_folder_exit_status(tmp_path: Path) -> None:
+    """A folder that does not exist is a usage error (exit 2)."""
+    assert book_checks.main(["offline", str(tmp_path / "nope")]) == 2
+
+
+def test_browser_without_chromium(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Without Chromium the browser check exits 2 and says how to install it."""
+    write(tmp_path, "intro.html", CLEAN_PAGE)
+    status = book_checks.main(
+        ["browser", str(tmp_path), "--chromium", str(tmp_path / "no-chromium")]
+    )
+    assert status == 2
+    assert "apt-get install chromium" in capsys.readouterr().err
+
+
+def test_pages_skip_theme_fragments(tmp_path: Path) -> None:
+    """The browser check opens pages, not the template fragments in ``_static``."""
+    for name in ("intro.html", "notebooks/01_environment.html", "_static/webpack-macros.html"):
+        write(tmp_path, name, CLEAN_PAGE)
+    assert book_checks.html_pages(tmp_path) == ["intro.html", "notebooks/01_environment.html"]
