@@ -16,6 +16,7 @@ dependencies:
   - papermill>=2.5,<3
   - jupyter-book>=1.0.4,<2
   - ipykernel>=6.25,<8
+  - jupytext>=1.16,<2
   - pytest>=8,<10
   - ruff>=0.6,<1
   - hypothesis>=6.100,<7

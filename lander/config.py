@@ -222,6 +222,14 @@ class EQLMConfig:
     """n_step: environment steps between updates (selected pair)."""
     dtype: str = "float64"
     """Precision of A and beta: 'float64' or 'float32'."""
+    init: str = "eq9"
+    """How A is initialised: 'eq9' (the paper: A = beta0 (H^T T)^+, equation 9) or
+    'ridge_prior' (A = (I / gamma_reg + H^T H)^-1 of equation 7 with the pretrained beta0
+    kept, i.e. recursive least squares continued from the pretrained weights; symmetric
+    positive definite, offered because equation 9's A has rank at most 147 < 300)."""
+    gamma_reg: float = 0.001
+    """Regularisation gamma-tilde of equation 7 (used by 'ridge_prior'; the authors' EQLM
+    code defaults to 0.001)."""
     target_refresh: str = "update"
     """(choice) Which output weights give max Q(s', a') in the targets: 'update' uses the
     current beta, refreshed at every EQLM update (the authors' EQLM code has no target net)."""
@@ -396,6 +404,7 @@ _POSITIVE = {
     "eqlm.k0_random",
     "eqlm.minibatch",
     "eqlm.steps_per_update",
+    "eqlm.gamma_reg",
     "select.init_seeds",
     "select.episodes",
     "select.best_agent_seeds",
@@ -423,6 +432,7 @@ _CHOICES = {
     "demos.objective": ("shaped", "min_fuel"),
     "eqlm.dtype": ("float32", "float64"),
     "eqlm.target_refresh": ("update",),
+    "eqlm.init": ("eq9", "ridge_prior"),
 }
 
 
@@ -592,3 +602,40 @@ def section_hash(cfg: Config, sections: tuple[str, ...]) -> str:
     d = cfg.to_dict()
     sub = {s: d[s] for s in sorted(sections)}
     return hashlib.sha256(_canonical(sub).encode()).hexdigest()[:16]
+
+
+def field_docs() -> dict[str, str]:
+    """Dotted key -> the docstring written under that field in this module."""
+    import ast
+    import inspect
+    import sys
+
+    tree = ast.parse(inspect.getsource(sys.modules[__name__]))
+    sections = {f.type if isinstance(f.type, str) else f.type.__name__: f.name
+                for f in fields(Config) if f.name not in ("preset", "scale_note")}
+    out: dict[str, str] = {}
+    for node in tree.body:
+        if not (isinstance(node, ast.ClassDef) and node.name in sections):
+            continue
+        body = node.body
+        for a, b in zip(body, body[1:], strict=False):
+            if (isinstance(a, ast.AnnAssign) and isinstance(a.target, ast.Name)
+                    and isinstance(b, ast.Expr) and isinstance(b.value, ast.Constant)
+                    and isinstance(b.value.value, str)):
+                out[f"{sections[node.name]}.{a.target.id}"] = " ".join(b.value.value.split())
+    return out
+
+
+def documented_choices(cfg: Config | None = None) -> list[dict[str, Any]]:
+    """Every leaf marked "(choice)": where the paper is silent and this project chose.
+
+    Returns dicts with ``key``, ``value`` (in ``cfg``, default the paper preset) and ``doc``.
+    """
+    cfg = cfg or load_config("paper")
+    rows = []
+    for key, doc in field_docs().items():
+        if "(choice)" in doc:
+            section, leaf = key.split(".")
+            rows.append({"key": key, "value": getattr(getattr(cfg, section), leaf),
+                         "doc": doc.replace("(choice) ", "")})
+    return rows

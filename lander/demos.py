@@ -54,9 +54,6 @@ from lander.replay import Transitions
 TRACK_KP = 0.09
 #: Velocity gain of the plan tracker K_d (1/s), times the mass (kg) -> N s/m. (choice)
 TRACK_KD = 0.6
-#: Altitude (m) below which the plan tracker picks the k level by one-step velocity
-#: prediction (the touchdown guard of :func:`plan_tracker`). (choice)
-GUARD_ALTITUDE = 5.0
 #: Gain of the eq 19 velocity tracker K (1/s). (choice: on 12 Table 1 states K = 0.5 landed
 #: 6, K = 1 and 2 all 12, with 2 ending closer to the site, 0.4 m against 1.5 m)
 VT_GAIN = 2.0
@@ -176,11 +173,16 @@ def rollout(
 
 
 class SigmaDelta:
-    """Quantiser with error carry: nearest discrete action to (desired + previous error).
+    """First-order sigma-delta quantiser: nearest action to (desired + carried error).
 
-    The desired thrust is clipped to the actuator range (F_i, F_j in [-F_max, F_max],
-    F_k in [0, F_max]) *before* the error is formed, so a saturated demand cannot wind up
-    the carried error; with the clip, |e| is at most half a level spacing per axis.
+    The *demand* is clipped to the actuator range (F_i, F_j in [-F_max, F_max], F_k in
+    [0, F_max]) before the carried error is added, so an unreachable demand cannot wind the
+    error up; the sum itself is not clipped, so none of the carried error is lost (clipping
+    the sum dropped part of it every time it exceeded a bound, a systematic thrust deficit:
+    30 m of altitude over 40 s of an 11 kN braking arc). With the levels spanning the range
+    the error stays within half a level spacing. An axis whose demand is at or beyond a
+    bound gets the bound and its carry is cleared: a carried surplus must not turn a
+    full-thrust demand into the next level down.
     """
 
     def __init__(self, env_cfg: EnvConfig, carry: bool = True):
@@ -190,18 +192,14 @@ class SigmaDelta:
         self.carry = carry
         self.error = np.zeros(3)
 
-    def __call__(self, desired: np.ndarray, k_thrust: float | None = None) -> int:
-        """Action index for ``desired`` thrust (N); updates the carried error.
-
-        ``k_thrust`` (N), when given, is a k level chosen by the caller (the touchdown
-        guard); the k axis then carries no error.
-        """
-        d = np.clip(np.asarray(desired, dtype=float) + self.error, self.lo, self.hi)
-        if k_thrust is not None:
-            d[2] = k_thrust
-        a = thrust_to_action(d)
+    def __call__(self, desired: np.ndarray) -> int:
+        """Action index for ``desired`` thrust (N); updates the carried error."""
+        demand = np.clip(np.asarray(desired, dtype=float), self.lo, self.hi)
+        saturated = (demand >= self.hi) | (demand <= self.lo)
+        total = demand + np.where(saturated, 0.0, self.error)
+        a = thrust_to_action(total)
         if self.carry:
-            self.error = d - THRUST_TABLE[a]
+            self.error = np.where(saturated, 0.0, total - THRUST_TABLE[a])
         return a
 
 
@@ -213,7 +211,7 @@ def plan_tracker(
     kd: float = TRACK_KD,
     feedback: bool = True,
     carry: bool = True,
-    guard_altitude: float = GUARD_ALTITUDE,
+    hold_full_brake: bool = True,
 ) -> Controller:
     """The closed-loop plan tracker (module docstring) as a controller.
 
@@ -225,6 +223,7 @@ def plan_tracker(
     quantise = SigmaDelta(env_cfg, carry=carry)
     dt = env_cfg.dt
     g = np.array([0.0, 0.0, env_cfg.gravity])
+    k_max = float(env_cfg.thrust_max[2])
 
     def control(t: float, state: np.ndarray) -> int:
         m = state[6]
@@ -232,18 +231,16 @@ def plan_tracker(
             f = plan.mean_thrust(t, t + dt)
         else:
             f = -m * g
-        if not feedback:
-            return quantise(f)
-        ref = plan.state_at(t)
-        f = f + m * (kp * (ref[0:3] - state[0:3]) + kd * (ref[3:6] - state[3:6]))
-        k_level = None
-        if state[2] < guard_altitude:
-            # touchdown guard: the k levels are 6.5 kN apart, so one step at the wrong level
-            # changes v_k by ~0.75 m/s; near the ground pick the level whose next-step
-            # velocity is nearest the plan's instead of letting the carry decide
-            v_next = state[5] + (LEVELS_K / m + env_cfg.gravity) * dt
-            k_level = float(LEVELS_K[int(np.argmin(np.abs(v_next - ref[5])))])
-        return quantise(f, k_level)
+        if feedback:
+            ref = plan.state_at(t)
+            full_brake = f[2] >= k_max - 1.0
+            f = f + m * (kp * (ref[0:3] - state[0:3]) + kd * (ref[3:6] - state[3:6]))
+            if full_brake and hold_full_brake:
+                # braking at full k thrust: a deficit of braking cannot be made up later
+                # (there is no more thrust), a surplus can (the lander just falls), so the
+                # feedback may not take thrust off a saturated braking arc
+                f[2] = k_max
+        return quantise(f)
 
     return control
 

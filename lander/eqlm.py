@@ -111,7 +111,8 @@ class EQLMAgent:
 
     # -- initialisation (section 2.3) -----------------------------------------------------
     def initialise(self) -> None:
-        """A from equation 9 on k0 = k0_demo + k0_random experiences drawn with ``rng``."""
+        """A from equation 9 on k0 = k0_demo + k0_random experiences drawn with ``rng``
+        (or, with ``init='ridge_prior'``, A of equation 7 with beta0 kept)."""
         d, r = self._sample(self.cfg.k0_demo, self.cfg.k0_random)
         h = np.concatenate([d[0], r[0]])
         hn = np.concatenate([d[1], r[1]])
@@ -119,7 +120,10 @@ class EQLMAgent:
         rew = np.concatenate([d[3], r[3]]).astype(self.dtype)
         term = np.concatenate([d[4], r[4]])
         T = self._targets(h, hn, a, rew, term)
-        self.A = alg.pretrained_init(self.beta, h, T)
+        if self.cfg.init == "ridge_prior":
+            self.A = alg.ridge_init(h, T, self.cfg.gamma_reg)[0]
+        else:
+            self.A = alg.pretrained_init(self.beta, h, T)
 
     # -- online updates (section 2.4) ---------------------------------------------------
     def observe(self, h, action: int, reward: float, hn, terminal: bool) -> bool:

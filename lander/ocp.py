@@ -224,10 +224,8 @@ class LandingOCP:
         self.u_hi = margin * self.f_max
         self.u_lo = np.array([-self.u_hi[0], -self.u_hi[1], 0.0])
 
-        interval, stage_cost = self._interval_functions(ca)
         # map over all intervals at once: one call node in the graph instead of n
-        interval_all = interval.map(n)
-        cost_all = stage_cost.map(n)
+        interval_all = self._interval_functions(ca).map(n)
 
         opti = ca.Opti()
         X = opti.variable(7, n + 1)  # scaled states
@@ -237,7 +235,8 @@ class LandingOCP:
         dt = T * TIME_SCALE / n
         dt_row = ca.repmat(dt, 1, n)
 
-        opti.subject_to(X[:, 1:] == interval_all(X[:, :-1], U, dt_row))
+        x_next, costs = interval_all(X[:, :-1], U, dt_row)
+        opti.subject_to(X[:, 1:] == x_next)
         opti.subject_to(X[:, 0] == P)
         # touchdown at the site: x = 0, v_ij = 0, v_k = -touchdown_speed (m/s)
         td = -demo_cfg.touchdown_speed / STATE_SCALE[5]
@@ -251,7 +250,7 @@ class LandingOCP:
                 opti.bounded(self.u_lo[a] / THRUST_SCALE, U[a, :], self.u_hi[a] / THRUST_SCALE)
             )
         opti.subject_to(opti.bounded(lo / TIME_SCALE, T, hi / TIME_SCALE))
-        opti.minimize(ca.sum2(cost_all(X[:, 1:], U, dt_row)))
+        opti.minimize(ca.sum2(costs))
 
         options = {**DEFAULT_IPOPT, **(ipopt or {})}
         # expand: evaluate the NLP as SX (scalar graph), several times faster than MX
@@ -260,8 +259,13 @@ class LandingOCP:
 
     # -- construction -------------------------------------------------------------------
     def _interval_functions(self, ca):
-        """CasADi Functions of one interval: scaled state propagation and its stage cost."""
-        env, demo = self.env_cfg, self.demo_cfg
+        """CasADi Function of one interval: (scaled state, scaled thrust, dt) -> (next, cost).
+
+        The running cost is sampled at the end of every RK4 substep (the environment
+        rewards the state *after* a step, with the thrust held during it) and averaged, so
+        the quadrature resolves the interval as finely as the integration does.
+        """
+        env = self.env_cfg
         isp_g0 = env.isp * env.g0
         xs = ca.SX.sym("xs", 7)
         us = ca.SX.sym("us", 3)
@@ -269,53 +273,52 @@ class LandingOCP:
         s = tuple(xs[i] * STATE_SCALE[i] for i in range(7))
         u = tuple(us[i] * THRUST_SCALE for i in range(3))
         zero = (0.0, 0.0, 0.0)
-        # nominal conditions: F_env = 0 (eq 16) in both knots of the linear disturbance
+        rate = 0.0
         for _ in range(self.substeps):
+            # nominal conditions: F_env = 0 (eq 16) in both knots of the linear disturbance
             s = dyn.rk4_step(s, u, zero, zero, h / self.substeps, env.gravity, isp_g0)
+            rate = rate + self._cost_rate(ca, s, u)
         x_next = ca.vertcat(*[s[i] / STATE_SCALE[i] for i in range(7)])
-        interval = ca.Function("interval", [xs, us, h], [x_next])
+        cost = h * rate / self.substeps
+        return ca.Function("interval", [xs, us, h], [x_next, cost])
 
-        # the stage cost is evaluated at the interval's end state (as the environment's
-        # reward uses the state after the step) with the thrust held during it
-        xe = ca.SX.sym("xe", 7)
-        se = tuple(xe[i] * STATE_SCALE[i] for i in range(7))
-        if self.objective == "shaped":
-            vt = dyn.target_velocity(
-                se[0:3],
-                se[3:6],
-                dyn.casadi_ops(),
-                v0=env.v0,
-                switch_altitude=env.switch_altitude,
-                v_hat_offset_high=env.v_hat_offset_high,
-                v_hat_offset_low=env.v_hat_offset_low,
-                tau_high=env.tau_high,
-                tau_low=env.tau_low,
-                tgo_eps=env.tgo_eps,
-                norm_eps=demo.eps_track,
-            )
-            tracking, effort, _, _ = dyn.reward_terms(
-                se[3:6],
-                vt,
-                u,
-                0.0,
-                dyn.casadi_ops(),
-                alpha=env.alpha,
-                beta=env.beta,
-                eta=env.eta,
-                kappa=env.kappa,
-                thrust_max=env.thrust_max,
-                eps_track=demo.eps_track,
-                eps_effort=demo.eps_effort,
-            )
-            # reward per 0.2 s step -> per second -> times the interval length; the signs
-            # of alpha and beta are negative (penalties), the cost is their magnitude
-            rate = -(tracking + effort) / env.dt
-        else:
+    def _cost_rate(self, ca, s, u):
+        """Running cost per second at state ``s`` (SI) with thrust ``u`` (N)."""
+        env, demo = self.env_cfg, self.demo_cfg
+        if self.objective == "min_fuel":
             e = [demo.eps_effort * fm for fm in env.thrust_max]
-            rate = sum(ca.sqrt(u[a] * u[a] + e[a] * e[a]) for a in range(3)) / isp_g0
-            rate = rate / FUEL_SCALE
-        stage = ca.Function("stage", [xe, us, h], [h * rate])
-        return interval, stage
+            fuel_rate = sum(ca.sqrt(u[a] * u[a] + e[a] * e[a]) for a in range(3))
+            return fuel_rate / (env.isp * env.g0) / FUEL_SCALE  # eq 17, smoothed abs
+        vt = dyn.target_velocity(
+            s[0:3],
+            s[3:6],
+            dyn.casadi_ops(),
+            v0=env.v0,
+            switch_altitude=env.switch_altitude,
+            v_hat_offset_high=env.v_hat_offset_high,
+            v_hat_offset_low=env.v_hat_offset_low,
+            tau_high=env.tau_high,
+            tau_low=env.tau_low,
+            tgo_eps=env.tgo_eps,
+            norm_eps=demo.eps_track,
+        )
+        tracking, effort, _, _ = dyn.reward_terms(
+            s[3:6],
+            vt,
+            u,
+            0.0,
+            dyn.casadi_ops(),
+            alpha=env.alpha,
+            beta=env.beta,
+            eta=env.eta,
+            kappa=env.kappa,
+            thrust_max=env.thrust_max,
+            eps_track=demo.eps_track,
+            eps_effort=demo.eps_effort,
+        )
+        # reward per 0.2 s step -> per second; alpha and beta are negative (penalties) and
+        # the cost is their magnitude
+        return -(tracking + effort) / env.dt
 
     # -- solving ------------------------------------------------------------------------
     def initial_guess(

@@ -129,3 +129,12 @@ def test_float32_agent_keeps_float32_state():
     for _ in range(4):
         agent.observe(h, 1, 0.0, h, False)
     assert agent.A.dtype == np.float32 and agent.beta.dtype == np.float32
+
+
+def test_ridge_prior_init_keeps_beta0_and_gives_spd_a():
+    agent = _agent(init="ridge_prior")
+    beta0 = agent.beta.copy()
+    agent.initialise()
+    np.testing.assert_array_equal(agent.beta, beta0)
+    np.testing.assert_allclose(agent.A, agent.A.T, atol=1e-12)
+    assert np.linalg.eigvalsh(agent.A).min() > 0

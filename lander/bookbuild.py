@@ -1,0 +1,186 @@
+"""Executing the notebooks for the book, and the helpers each notebook starts with.
+
+Notebook sources are jupytext percent files (``notebooks/NN_topic.py``): they diff well
+and hold no outputs. ``make book PRESET=...`` converts each to ``.ipynb`` and executes it
+with papermill into ``book/notebooks/``, then Jupyter Book renders those (execution off).
+
+Parameters are validated: papermill by default only warns about an unknown parameter,
+here an unknown or mistyped one stops the build (:func:`validate_parameters`), and the
+notebook's first cell checks the preset and the staleness of what it reads
+(:func:`notebook_setup`).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+from lander import artifacts
+from lander.config import Config, ConfigError, load_config
+
+NOTEBOOK_DIR = artifacts.REPO_ROOT / "notebooks"
+BOOK_DIR = artifacts.REPO_ROOT / "book"
+EXECUTED_DIR = BOOK_DIR / "notebooks"
+
+#: The parameters every notebook accepts, with their types.
+PARAMETERS: dict[str, type] = {"preset": str, "recompute": bool}
+
+#: Presets whose missing stages `make book` computes on its own (seconds, not hours).
+AUTO_COMPUTE_PRESETS = ("smoke",)
+
+
+def notebook_sources() -> list[Path]:
+    """The ordered notebook sources."""
+    return sorted(NOTEBOOK_DIR.glob("[0-9][0-9]_*.py"))
+
+
+def validate_parameters(params: dict[str, Any]) -> None:
+    """Refuse unknown or mistyped notebook parameters, naming the valid ones."""
+    for key, value in params.items():
+        if key not in PARAMETERS:
+            raise ConfigError(
+                f"unknown notebook parameter {key!r}; valid parameters: {sorted(PARAMETERS)}"
+            )
+        if not isinstance(value, PARAMETERS[key]):
+            raise ConfigError(
+                f"notebook parameter {key!r} must be {PARAMETERS[key].__name__}, "
+                f"got {value!r}"
+            )
+
+
+def notebook_setup(preset: str, recompute: bool = False, stages: tuple[str, ...] = ()) -> Config:
+    """First call of every notebook: resolve the preset, check that the stages it reads are
+    current (or recompute them when ``recompute``), and return the config."""
+    validate_parameters({"preset": preset, "recompute": recompute})
+    cfg = load_config(preset)
+    from lander import experiments
+
+    for stage in stages:
+        st = experiments.stage_status(cfg, stage)
+        if st["current"]:
+            continue
+        if not recompute:
+            raise artifacts.ArtifactError(
+                f"stage {stage!r} of preset {preset!r} is {st['reason']}; run "
+                f"`lander run {stage} --preset {preset}` or execute with recompute=True"
+            )
+        experiments.STAGES[stage].run(cfg, resume=True)
+    return cfg
+
+
+def scale_banner(cfg: Config) -> str:
+    """The scale statement printed at the top of every page."""
+    return f"**Preset `{cfg.preset}`.** {cfg.scale_note}."
+
+
+def _estimate_seconds(cfg: Config, stage: str) -> float:
+    """Rough recomputation time from measured per-unit rates on the 2-core machine."""
+    # Rates measured on the project's 2-core machine (bench/ and the book run): one DQN
+    # update ~4.3 ms with ~330 steps per episode; an EQLM episode ~0.2 s.
+    workers = max(1, cfg.run.workers)
+    if stage == "demos":
+        return cfg.demos.n_demos * 0.8 / workers + 10
+    if stage == "pretrain":
+        return len(cfg.dqn.seeds) * cfg.dqn.episodes * 330 * 4.3e-3 / min(workers,
+                                                                            len(cfg.dqn.seeds))
+    per_ep = 0.2
+    sc = cfg.select
+    counts = {
+        "select": (len(cfg.dqn.seeds) * sc.init_seeds + sc.best_agent_seeds - sc.init_seeds)
+        * sc.episodes / workers,
+        "pareto": 31 * cfg.pareto.episodes / workers,
+        "offline": cfg.evaluate.offline_episodes,
+        "evaluate": cfg.evaluate.eval_episodes,
+        "trajectory": 1,
+        "timing": cfg.evaluate.timing_updates / 70,
+    }
+    return counts.get(stage, 0) * per_ep
+
+
+def check_or_compute(cfg: Config) -> list[str]:
+    """Stages that are missing or stale; computed here for the quick presets."""
+    from lander import experiments
+
+    bad = [s for s in experiments.STAGES if not experiments.stage_status(cfg, s)["current"]]
+    if bad and cfg.preset in AUTO_COMPUTE_PRESETS:
+        for s in experiments.STAGES:
+            if not experiments.stage_status(cfg, s)["current"]:
+                print(f"[{cfg.preset}] computing stage {s}", flush=True)
+                experiments.STAGES[s].run(cfg, resume=True)
+        return []
+    return bad
+
+
+def execute_notebooks(cfg: Config, overrides: list[str] | None = None) -> int:
+    """Convert and execute every notebook under ``cfg.preset`` into ``book/notebooks``."""
+    if overrides:
+        raise ConfigError(
+            "the book is built from a named preset only; --set overrides would make its "
+            "artifacts disagree with the preset's hash"
+        )
+    bad = check_or_compute(cfg)
+    if bad:
+        from lander import experiments
+
+        lines = [f"the {cfg.preset!r} artifacts of these stages are missing or stale:"]
+        total = 0.0
+        for s in bad:
+            st = experiments.stage_status(cfg, s)
+            est = _estimate_seconds(cfg, s)
+            total += est
+            lines.append(f"  {s:<11} {st['reason']}  (recompute ~{est / 3600:.1f} h)")
+        lines.append(
+            f"recomputing would take about {total / 3600:.1f} h on a 2-core machine: "
+            f"`.venv/bin/python -m lander reproduce --preset {cfg.preset}`; "
+            "or build the quick smoke book with `make book PRESET=smoke`"
+        )
+        print("\n".join(lines))
+        return 4
+    import jupytext
+    import papermill as pm
+
+    EXECUTED_DIR.mkdir(parents=True, exist_ok=True)
+    params = {"preset": cfg.preset, "recompute": False}
+    validate_parameters(params)
+    timings = []
+    for src in notebook_sources():
+        nb = jupytext.read(src)
+        declared = _declared_parameters(nb)
+        missing = set(PARAMETERS) - declared
+        if missing:
+            raise ConfigError(f"{src.name}: its parameters cell lacks {sorted(missing)}")
+        raw = EXECUTED_DIR / f".{src.stem}.source.ipynb"
+        jupytext.write(nb, raw)
+        out = EXECUTED_DIR / f"{src.stem}.ipynb"
+        t0 = time.perf_counter()
+        print(f"executing {src.name} (preset {cfg.preset})", flush=True)
+        pm.execute_notebook(str(raw), str(out), parameters=params, kernel_name="python3",
+                            progress_bar=False, cwd=str(EXECUTED_DIR))
+        raw.unlink()
+        timings.append({"notebook": src.name, "parameters": params,
+                        "duration_s": round(time.perf_counter() - t0, 2)})
+        # written after every notebook, so the provenance chapter sees those before it
+        artifacts.save_json(EXECUTED_DIR / "execution.json",
+                            {"preset": cfg.preset, "notebooks": timings,
+                             "finished": artifacts.now_iso()})
+    return 0
+
+
+def _declared_parameters(nb) -> set[str]:
+    for cell in nb.cells:
+        if cell.cell_type == "code" and "parameters" in cell.metadata.get("tags", []):
+            names = set()
+            for line in cell.source.splitlines():
+                line = line.split("#", 1)[0].strip()
+                if "=" in line:
+                    names.add(line.split("=", 1)[0].strip())
+            return names
+    return set()
+
+
+def execution_record() -> dict[str, Any]:
+    """Durations and parameters of the notebooks of the last build (provenance chapter)."""
+    p = EXECUTED_DIR / "execution.json"
+    return json.loads(p.read_text()) if p.exists() else {"notebooks": []}

@@ -1,0 +1,1102 @@
+"""The figures of the book: one function per figure, each returning a matplotlib Figure.
+
+Every function takes data (arrays, DataFrames, dicts of per-seed logs, rollouts) plus the
+``scale_note`` of the configuration that produced them, and writes that note on the figure
+itself, in small grey text in the bottom-left corner, so that a figure copied out of the
+book still says at what scale it was made. Nothing here trains, updates or selects: the
+numbers come from :mod:`lander.experiments` artifacts; the only equations evaluated here
+are those of :mod:`lander.dynamics` (the target velocity of eqs 19-24), to draw them.
+
+Figures 1-3 of the paper are method schematics; :func:`schematic_pretraining`,
+:func:`schematic_initialisation` and :func:`schematic_onboard` redraw them as box-and-arrow
+diagrams from the text of its section 2.
+
+Figures are made with ``plt.subplots`` / ``plt.figure`` and never shown: the Agg backend
+(or a notebook's inline backend) renders them. In a notebook, :func:`show` displays a
+figure with its caption and closes it; elsewhere :func:`save_figure` writes a PNG.
+"""
+
+from __future__ import annotations
+
+import textwrap
+import warnings
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle, FancyArrowPatch, FancyBboxPatch, Rectangle
+
+from lander import dynamics as dyn
+from lander.config import EnvConfig
+from lander.metrics import moving_average
+
+__all__ = [
+    "AGENTS",
+    "AGENT_LABELS",
+    "SCALE_NOTE_GID",
+    "SCHEMATIC_NOTE",
+    "artifact_label",
+    "caption",
+    "demo_comparison",
+    "learning_curve",
+    "pareto_scatter",
+    "save_figure",
+    "schematic_initialisation",
+    "schematic_onboard",
+    "schematic_pretraining",
+    "show",
+    "target_velocity_field",
+    "terminal_k_velocity",
+    "terminal_positions",
+    "terminal_velocities",
+    "trajectory_positions",
+    "trajectory_thrusts",
+    "trajectory_velocities",
+    "update_time_histogram",
+]
+
+#: The three agents of section 4.3, in the paper's order (the ``agent`` column of
+#: ``evaluate/episodes.npz``).
+AGENTS: tuple[str, ...] = ("pretrained", "offline_updated", "online_updated")
+#: Their names as the paper prints them.
+AGENT_LABELS: dict[str, str] = {
+    "pretrained": "Pretrained",
+    "offline_updated": "Offline updated",
+    "online_updated": "Online updated",
+}
+#: ``gid`` of the text artist that carries the scale note (tests look for it).
+SCALE_NOTE_GID = "scale_note"
+#: Scale note of the method schematics, which show no data.
+SCHEMATIC_NOTE = "METHOD SCHEMATIC: redrawn from the paper's section 2; no data"
+
+_AGENT_COLORS = {"pretrained": "C0", "offline_updated": "C1", "online_updated": "C2"}
+_AXIS_COLORS = ("C0", "C1", "C2")
+_GREY = "0.45"
+
+
+# ---------------------------------------------------------------------------------------
+# Shared helpers
+# ---------------------------------------------------------------------------------------
+
+
+def _stamp(fig: Figure, scale_note: str, *, layout: bool = True) -> Figure:
+    """Write ``scale_note`` in the bottom-left corner, below the axes, and lay out the rest.
+
+    The note is wrapped to the figure width; ``tight_layout`` keeps a strip free for it.
+    """
+    width_chars = max(40, int(fig.get_figwidth() * 15))
+    lines = textwrap.wrap(str(scale_note), width_chars) or [""]
+    strip = (len(lines) * 8.5 + 6.0) / 72.0 / fig.get_figheight()
+    if layout:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)
+            fig.tight_layout(rect=(0.0, strip, 1.0, 1.0))
+    fig.text(
+        0.005,
+        0.004,
+        "\n".join(lines),
+        ha="left",
+        va="bottom",
+        fontsize=7,
+        color=_GREY,
+        gid=SCALE_NOTE_GID,
+    )
+    return fig
+
+
+def _get(obj: Any, name: str, default: Any = None) -> Any:
+    """Attribute ``name`` of a rollout-like object, or key ``name`` of a mapping."""
+    if isinstance(obj, Mapping):
+        return obj.get(name, default)
+    return getattr(obj, name, default)
+
+
+def _target_kwargs(env_cfg: EnvConfig) -> dict[str, float]:
+    return dict(
+        v0=env_cfg.v0,
+        switch_altitude=env_cfg.switch_altitude,
+        v_hat_offset_high=env_cfg.v_hat_offset_high,
+        v_hat_offset_low=env_cfg.v_hat_offset_low,
+        tau_high=env_cfg.tau_high,
+        tau_low=env_cfg.tau_low,
+        tgo_eps=env_cfg.tgo_eps,
+    )
+
+
+def _target_along(states: np.ndarray, env_cfg: EnvConfig) -> np.ndarray:
+    """Eq 19-24 target velocity (n, 3) in m/s at each state (n, 7) of a trajectory."""
+    s = np.asarray(states, dtype=float)
+    vt = dyn.target_velocity(
+        tuple(s[:, 0:3].T), tuple(s[:, 3:6].T), dyn.NUMPY_OPS, **_target_kwargs(env_cfg)
+    )
+    return np.stack(vt, axis=1)
+
+
+def _agents_in(df: pd.DataFrame, agents: Sequence[str] | None) -> list[str]:
+    if agents is not None:
+        return list(agents)
+    present = list(dict.fromkeys(df["agent"].astype(str))) if "agent" in df else []
+    ordered = [a for a in AGENTS if a in present]
+    return ordered + [a for a in present if a not in ordered]
+
+
+def _agent_rows(df: pd.DataFrame, agent: str) -> pd.DataFrame:
+    return df[df["agent"].astype(str) == agent]
+
+
+def _symmetric_limit(values: Sequence[np.ndarray], floor: float) -> float:
+    finite = [np.abs(v[np.isfinite(v)]) for v in values if np.size(v)]
+    top = max((float(v.max()) for v in finite if v.size), default=0.0)
+    return max(floor, 1.08 * top)
+
+
+def save_figure(fig: Figure, path: str | Path, dpi: int = 110) -> Path:
+    """Write ``fig`` as a PNG (``dpi`` dots per inch); returns the path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=dpi, format="png")
+    return path
+
+
+def artifact_label(path: str | Path) -> str:
+    """A stage artifact's path as a caption shows it: relative to the repository."""
+    from lander.artifacts import REPO_ROOT
+
+    p = Path(path)
+    try:
+        return p.resolve().relative_to(REPO_ROOT).as_posix()
+    except ValueError:
+        return p.as_posix()
+
+
+def caption(
+    paper_figure: str,
+    text: str,
+    *,
+    preset: str,
+    scale_note: str,
+    artifact: str,
+    function: str,
+) -> str:
+    """Markdown caption naming what a figure reproduces, its scale, data and drawing code.
+
+    Args:
+        paper_figure: e.g. "Figure 4" (the paper's figure it reproduces) or "Our figure".
+        text: what the reader sees.
+        preset, scale_note: the configuration's preset name and :attr:`Config.scale_note`.
+        artifact: the stage artifact(s) the data come from, e.g. ``data/book/evaluate/...``.
+        function: the :mod:`lander.plots` function that drew it.
+    """
+    return (
+        f"**{paper_figure}.** {text} *Preset `{preset}`: {scale_note}.* "
+        f"Data: `{artifact}`. Drawn by `lander.plots.{function}`."
+    )
+
+
+def show(fig: Figure, caption_markdown: str) -> None:
+    """In a notebook: display ``fig``, close it, and display its caption under it."""
+    from IPython.display import Markdown, display
+
+    display(fig)
+    plt.close(fig)
+    display(Markdown(caption_markdown))
+
+
+# ---------------------------------------------------------------------------------------
+# Figures 1-3: schematics of the method (section 2)
+# ---------------------------------------------------------------------------------------
+
+_BOX_COLORS = {
+    "env": "#dbe9f6",
+    "agent": "#fde7c8",
+    "memory": "#e3f1dc",
+    "compute": "#efe3f5",
+    "matrix": "#fbe0e0",
+    "output": "#f2f2f2",
+}
+
+
+class _Box:
+    """A rounded box of a schematic, with anchor points on its sides."""
+
+    def __init__(self, ax: Axes, x: float, y: float, w: float, h: float, text: str, kind: str):
+        self.x, self.y, self.w, self.h = x, y, w, h
+        ax.add_patch(
+            FancyBboxPatch(
+                (x, y),
+                w,
+                h,
+                boxstyle="round,pad=0.02,rounding_size=0.15",
+                fc=_BOX_COLORS[kind],
+                ec="0.3",
+                lw=1.1,
+            )
+        )
+        ax.text(x + w / 2, y + h / 2, text, ha="center", va="center", fontsize=8.3)
+
+    def left(self, f: float = 0.5) -> tuple[float, float]:
+        return (self.x, self.y + f * self.h)
+
+    def right(self, f: float = 0.5) -> tuple[float, float]:
+        return (self.x + self.w, self.y + f * self.h)
+
+    def top(self, f: float = 0.5) -> tuple[float, float]:
+        return (self.x + f * self.w, self.y + self.h)
+
+    def bottom(self, f: float = 0.5) -> tuple[float, float]:
+        return (self.x + f * self.w, self.y)
+
+
+def _arrow(
+    ax: Axes,
+    start: tuple[float, float],
+    end: tuple[float, float],
+    label: str | None = None,
+    *,
+    rad: float = 0.0,
+    offset: tuple[float, float] = (0.0, 0.0),
+    color: str = "0.2",
+    style: str = "-|>",
+    ls: str = "-",
+) -> None:
+    ax.add_patch(
+        FancyArrowPatch(
+            start,
+            end,
+            arrowstyle=style,
+            mutation_scale=13,
+            lw=1.2,
+            color=color,
+            ls=ls,
+            connectionstyle=f"arc3,rad={rad}",
+            shrinkA=3,
+            shrinkB=3,
+        )
+    )
+    if label:
+        mx = (start[0] + end[0]) / 2 + offset[0]
+        my = (start[1] + end[1]) / 2 + offset[1]
+        ax.text(
+            mx,
+            my,
+            label,
+            ha="center",
+            va="center",
+            fontsize=7.3,
+            color="0.15",
+            bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.85),
+        )
+
+
+def _canvas(width: float, height: float, title: str) -> tuple[Figure, Axes]:
+    fig, ax = plt.subplots(figsize=(width, height))
+    ax.set_xlim(0, 14)
+    ax.set_ylim(-0.6, 7.0)
+    ax.set_axis_off()
+    ax.set_title(title, fontsize=10.5)
+    return fig, ax
+
+
+def schematic_pretraining(scale_note: str = SCHEMATIC_NOTE) -> Figure:
+    """Figure 1: pretraining the Q-network with DQN and optimal-control demonstrations.
+
+    Section 2.2: demonstrations derived by optimisation are stored in a separate
+    demonstration replay memory; minibatches drawn from it and from the agent's own replay
+    memory update the Q-network by gradient descent on the TD error of eqs 1-2, with a
+    target network; the output is a pretrained Q-network.
+    """
+    fig, ax = _canvas(11.5, 6.0, "Offline pretraining with optimal-control demonstrations")
+    ocp = _Box(
+        ax,
+        0.3,
+        5.0,
+        2.9,
+        1.5,
+        "Optimal control problems\n(nominal dynamics,\nTable 1 initial states)",
+        "compute",
+    )
+    demo = _Box(ax, 4.0, 5.0, 2.7, 1.5, "Demonstration\nreplay memory", "memory")
+    env = _Box(
+        ax, 0.3, 0.9, 2.9, 1.6, "Environment\nMars descent, eqs 15-26\n(random $F_{env}$)", "env"
+    )
+    mem = _Box(ax, 4.0, 0.9, 2.7, 1.6, "Agent's replay\nmemory", "memory")
+    batch = _Box(
+        ax, 7.5, 5.0, 3.0, 1.5, "Minibatch\n$k$ = 100 agent\n+ $k_{demo}$ = 100 demos", "compute"
+    )
+    grad = _Box(
+        ax,
+        7.5,
+        2.95,
+        3.0,
+        1.4,
+        "TD targets (eq 1), error (eq 2)\nRMSProp step on $\\theta$",
+        "compute",
+    )
+    qnet = _Box(
+        ax, 7.5, 0.9, 3.0, 1.6, "Agent: Q-network $Q_\\theta$\n(300, 200, 300) tanh", "agent"
+    )
+    target = _Box(
+        ax, 11.2, 3.6, 2.5, 1.4, "Target network $\\theta^T$\ncopied every\n$n_T$ = 65", "agent"
+    )
+    out = _Box(ax, 11.2, 0.9, 2.5, 1.6, "Pretrained\nQ-network\n(output)", "output")
+
+    _arrow(ax, ocp.right(), demo.left(), "tracked with\ndiscrete actions", offset=(0, 0.45))
+    _arrow(ax, demo.right(), batch.left(), "$k_{demo}$", offset=(0, 0.22))
+    _arrow(ax, mem.top(0.8), batch.left(0.25), "$k$", offset=(-0.25, 0.0))
+    _arrow(ax, batch.bottom(), grad.top())
+    _arrow(ax, grad.bottom(), qnet.top(), "update $\\theta$", offset=(0.55, 0.0))
+    _arrow(ax, qnet.top(0.9), target.bottom(0.2), "copy", offset=(0.3, -0.1))
+    _arrow(ax, target.left(0.3), grad.right(0.7), "$\\max_a Q_{\\theta^T}$", offset=(0, 0.3))
+    _arrow(ax, env.right(0.5), mem.left(0.5), "$(s, a, r, s')$", offset=(0, 0.22))
+    _arrow(
+        ax,
+        qnet.bottom(0.3),
+        env.bottom(0.7),
+        "action $a$ ($\\epsilon$-greedy, 147)",
+        rad=-0.28,
+        offset=(0, -0.85),
+    )
+    _arrow(ax, env.top(0.75), qnet.left(0.8), "state $s$, reward $r$", rad=-0.35, offset=(0, 0.6))
+    _arrow(ax, qnet.right(), out.left(), "after all\nepisodes", offset=(0.0, 0.35))
+    return _stamp(fig, scale_note)
+
+
+def schematic_initialisation(scale_note: str = SCHEMATIC_NOTE) -> Figure:
+    """Figure 2: the offline initialisation of the EQLM matrix A-dagger (eqs 3-9).
+
+    Section 2.3: k0 experiences from the demonstration and random-action memories pass
+    through the frozen hidden layers (eq 3) into H (eq 4); their eq 1 targets form T (eq 5);
+    with the pretrained output weights beta_0, A-dagger = beta_0 [H^T T]^dagger (eq 9).
+    """
+    fig, ax = _canvas(11.5, 5.6, "Offline EQLM initialisation of $A^\\dagger$")
+    demo = _Box(ax, 0.2, 4.6, 2.6, 1.5, "Demonstration\nreplay memory", "memory")
+    rand = _Box(ax, 0.2, 1.0, 2.6, 1.5, "Random-action\nreplay memory", "memory")
+    batch = _Box(
+        ax,
+        3.5,
+        2.7,
+        2.6,
+        1.8,
+        "Initial minibatch\n$k_0$ = 2000:\n1000 demos + 1000 random\n$(s, a, r, s')$",
+        "compute",
+    )
+    hidden = _Box(
+        ax,
+        6.8,
+        4.6,
+        2.9,
+        1.5,
+        "Pretrained hidden layers\n(frozen), eq 3\n$y = (f_3 \\circ f_2 \\circ f_1)(s)$",
+        "agent",
+    )
+    targets = _Box(
+        ax,
+        6.8,
+        1.0,
+        2.9,
+        1.5,
+        "Targets $t_j$, eq 1\n($\\gamma$ = 0.9, current $\\beta_0$)",
+        "compute",
+    )
+    beta = _Box(ax, 6.8, 2.95, 2.9, 1.3, "Pretrained output\nweights $\\beta_0$", "agent")
+    hmat = _Box(ax, 10.4, 4.6, 1.5, 1.5, "$H$\n$k_0 \\times \\tilde N$\neq 4", "matrix")
+    tmat = _Box(ax, 10.4, 1.0, 1.5, 1.5, "$T$\n$k_0 \\times m$\neq 5", "matrix")
+    amat = _Box(
+        ax,
+        12.3,
+        2.7,
+        1.6,
+        1.8,
+        "$A^\\dagger_{t=0}$\n$= \\beta_0 [H^T T]^\\dagger$\neq 9",
+        "matrix",
+    )
+    _arrow(ax, demo.right(0.3), batch.left(0.75), "1000", offset=(0, 0.25))
+    _arrow(ax, rand.right(0.7), batch.left(0.25), "1000", offset=(0, -0.25))
+    _arrow(ax, batch.right(0.8), hidden.left(0.4), "states $s$", offset=(0, 0.2))
+    _arrow(ax, batch.right(0.2), targets.left(0.6), "$a, r, s'$", offset=(0, -0.2))
+    _arrow(ax, hidden.right(), hmat.left())
+    _arrow(ax, targets.right(), tmat.left())
+    _arrow(ax, beta.bottom(), targets.top(), "Q-values")
+    _arrow(ax, beta.right(), amat.left(0.5), offset=(0, 0.2))
+    _arrow(ax, hmat.right(0.3), amat.top(0.5), rad=-0.2)
+    _arrow(ax, tmat.right(0.7), amat.bottom(0.5), rad=0.2)
+    ax.text(
+        7.0,
+        0.35,
+        "No gradient step: only $A^\\dagger$ is computed; the output weights stay $\\beta_0$.",
+        fontsize=7.5,
+        color="0.3",
+        ha="center",
+    )
+    return _stamp(fig, scale_note)
+
+
+def schematic_onboard(scale_note: str = SCHEMATIC_NOTE) -> Figure:
+    """Figure 3: the onboard agent with online EQLM updates (eqs 10-14).
+
+    Section 2.4: every n_step environment steps the agent's last n_step experiences and
+    (k - n_step) / 2 samples from each of the demonstration and random-action memories
+    form H_IC and T_IC (eqs 10-11); eqs 12-14 give new output weights beta and A-dagger.
+    """
+    fig, ax = _canvas(11.5, 6.0, "Onboard agent with online EQLM updates")
+    ax.add_patch(
+        Rectangle((3.0, -0.35), 10.9, 7.1, fc="none", ec="0.35", lw=1.2, ls="--", zorder=0)
+    )
+    ax.text(3.15, 6.45, "Onboard computer (the paper: Jetson Nano 2 GB)", fontsize=8, color="0.3")
+    env = _Box(ax, 0.2, 2.3, 2.4, 1.8, "Spacecraft in\nthe environment\n(disturbed)", "env")
+    qnet = _Box(
+        ax,
+        3.4,
+        4.5,
+        3.0,
+        1.6,
+        "Q-network: frozen hidden\nlayers + output weights $\\beta$\ngreedy action",
+        "agent",
+    )
+    update = _Box(
+        ax,
+        10.2,
+        4.5,
+        3.5,
+        1.7,
+        "EQLM update (eqs 12-14)\n$\\beta_{t+1} = K_t\\beta_t + K_t A_t^\\dagger H_{IC}^T T_{IC}$\n"
+        "$A^\\dagger_{t+1} = K_t A^\\dagger_t$ (carried)",
+        "compute",
+    )
+    batch = _Box(
+        ax,
+        6.6,
+        2.3,
+        3.0,
+        1.6,
+        "Minibatch $k$ = 80:\n$n_{step}$ observed\n+ $(k - n_{step})/2$ from each memory",
+        "compute",
+    )
+    hmats = _Box(ax, 10.2, 2.3, 3.5, 1.4, "$H_{IC}$, $T_{IC}$\n(eqs 10-11)", "matrix")
+    recent = _Box(ax, 3.4, 0.0, 2.8, 1.4, "Observed experiences\n(last $n_{step}$ = 4)", "memory")
+    demo = _Box(ax, 6.6, 0.0, 1.45, 1.4, "Demonstration\nmemory", "memory")
+    rand = _Box(ax, 8.15, 0.0, 1.45, 1.4, "Random-action\nmemory", "memory")
+    _arrow(ax, qnet.left(0.6), env.top(0.6), "thrust action $a$\nevery 0.2 s", rad=0.3)
+    _arrow(ax, env.right(0.7), qnet.bottom(0.15), "state $s$", offset=(-0.1, 0.0))
+    _arrow(ax, env.bottom(0.6), recent.left(0.5), "$(s, a, r, s')$", rad=0.3, offset=(-0.3, -0.25))
+    _arrow(ax, recent.top(0.8), batch.left(0.3), "$n_{step}$", offset=(-0.1, 0.2))
+    _arrow(ax, demo.top(), batch.bottom(0.25), "38", offset=(0.2, 0.0))
+    _arrow(ax, rand.top(), batch.bottom(0.75), "38", offset=(0.2, 0.0))
+    _arrow(ax, batch.right(0.6), hmats.left())
+    _arrow(ax, hmats.top(), update.bottom())
+    _arrow(ax, update.left(), qnet.right(), "new $\\beta$ every $n_{step}$ steps", offset=(0, 0.25))
+    return _stamp(fig, scale_note)
+
+
+# ---------------------------------------------------------------------------------------
+# The environment and the demonstrations
+# ---------------------------------------------------------------------------------------
+
+
+def _on_target_velocity(
+    env_cfg: EnvConfig, xi: np.ndarray, xj: np.ndarray, xk: np.ndarray, iterations: int = 80
+) -> np.ndarray:
+    """Velocity (3, ...) of a lander flying exactly at the eq 19 target at each position.
+
+    The target depends on the lander's own velocity through t_go (eq 21), so a field over
+    positions needs a velocity; this is the fixed point v = v_targ(x, v), found by damped
+    iteration from rest. Its direction is that of eq 19 at any velocity.
+    """
+    v = [np.zeros_like(xi), np.zeros_like(xi), np.zeros_like(xi)]
+    kw = _target_kwargs(env_cfg)
+    for _ in range(iterations):
+        vt = dyn.target_velocity((xi, xj, xk), tuple(v), dyn.NUMPY_OPS, **kw)
+        v = [0.5 * (a + b) for a, b in zip(v, vt, strict=True)]
+    return np.stack(v)
+
+
+def target_velocity_field(
+    env_cfg: EnvConfig,
+    trajectory: np.ndarray | None = None,
+    *,
+    scale_note: str,
+    i_range: tuple[float, float] = (-150.0, 1200.0),
+    j_range: tuple[float, float] = (-1200.0, 1200.0),
+    k_range: tuple[float, float] = (0.0, 2700.0),
+    zoom: float = 40.0,
+    trajectory_label: str = "demonstration",
+) -> Figure:
+    """The eq 19-24 target velocity as streamlines in the (i, k) and (j, k) planes.
+
+    Panels: the (i, k) plane at x_j = 0, the (j, k) plane at x_i = 0 and a close-up of the
+    last ``zoom`` metres of the (i, k) plane, where the target turns vertical below the
+    15 m switch altitude (eqs 22-24). Colour is the target speed for a lander flying at the
+    target (see :func:`_on_target_velocity`). ``trajectory`` (n, 7) states in m, m/s, kg
+    are overlaid, projected on each plane.
+    """
+    fig, axes = plt.subplots(1, 3, figsize=(12.5, 4.6), width_ratios=(1.0, 1.25, 0.9))
+    planes = (
+        ("i", i_range, 0, "x_j = 0"),
+        ("j", j_range, 1, "x_i = 0"),
+        ("i", (-zoom, zoom), 0, f"x_j = 0, last {zoom:g} m"),
+    )
+    stream = None
+    for n, (ax, (axis, hrange, col, where)) in enumerate(zip(axes, planes, strict=True)):
+        kr = (0.0, 2.5 * zoom) if n == 2 else k_range
+        h = np.linspace(*hrange, 41)
+        k = np.linspace(max(kr[0], 0.05), kr[1], 41)
+        H, K = np.meshgrid(h, k)
+        zeros = np.zeros_like(H)
+        pos = (H, zeros, K) if col == 0 else (zeros, H, K)
+        v = _on_target_velocity(env_cfg, *pos)
+        speed = np.hypot(v[col], v[2])
+        stream = ax.streamplot(
+            h, k, v[col], v[2], color=speed, cmap="viridis", density=1.1, linewidth=0.9
+        )
+        ax.axhline(env_cfg.switch_altitude, color="0.4", ls=":", lw=1.0)
+        ax.plot([0], [0], marker="*", ms=12, color="crimson", ls="none", label="landing site")
+        if trajectory is not None:
+            tr = np.asarray(trajectory, dtype=float)
+            sel = tr[:, 2] <= kr[1] if n == 2 else slice(None)
+            ax.plot(tr[sel, col], tr[sel, 2], color="crimson", lw=1.8, label=trajectory_label)
+            if n < 2:
+                ax.plot(tr[0, col], tr[0, 2], "o", color="crimson", ms=5)
+        ax.set_xlim(*hrange)
+        ax.set_ylim(*kr)
+        ax.set_xlabel(f"$x_{axis}$ (m)")
+        ax.set_ylabel("altitude $x_k$ (m)")
+        ax.set_title(f"target velocity, {where}", fontsize=9.5)
+    axes[2].text(
+        -0.95 * zoom,
+        env_cfg.switch_altitude + 1.5,
+        f"switch altitude {env_cfg.switch_altitude:g} m",
+        fontsize=7,
+        color="0.3",
+    )
+    axes[0].legend(fontsize=7.5, loc="upper left")
+    if stream is not None:
+        cbar = fig.colorbar(stream.lines, ax=axes, shrink=0.85, pad=0.015)
+        cbar.set_label("target speed (m/s)")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        fig.subplots_adjust(left=0.06, right=0.9, bottom=0.2, top=0.92, wspace=0.3)
+    return _stamp(fig, scale_note, layout=False)
+
+
+def demo_comparison(
+    runs: Mapping[str, Sequence[Any]],
+    env_cfg: EnvConfig,
+    *,
+    scale_note: str,
+    ic_labels: Sequence[str] | None = None,
+) -> Figure:
+    """Demonstrations from different objectives (and the velocity tracker) side by side.
+
+    Args:
+        runs: method label (e.g. "shaped OCP", "min-fuel OCP", "velocity tracker") to a
+            sequence of rollouts, one per initial condition, in the same order for every
+            method. A rollout is a :class:`lander.demos.Rollout` or a mapping with
+            ``states`` (n + 1, 7), ``thrusts`` (n, 3) in N, ``total_reward``, ``landed``,
+            ``fuel_used`` (kg) and optionally ``reward_terms`` (dict of eq 18 terms).
+        env_cfg: environment constants (dt, F_max, target velocity).
+        ic_labels: names of the initial conditions (default IC 1, IC 2, ...).
+
+    Top row, first initial condition: altitude, speed error to the eq 19 target and
+    normalised control effort against time. Bottom row: the eq 18 episode reward per
+    initial condition, its four terms for the first one, and fuel per initial condition
+    (hatched bars did not land by the kappa criterion).
+    """
+    methods = list(runs)
+    n_ic = min(len(runs[m]) for m in methods)
+    labels = list(ic_labels) if ic_labels is not None else [f"IC {i + 1}" for i in range(n_ic)]
+    fmax = np.asarray(env_cfg.thrust_max, dtype=float)
+    fig, axes = plt.subplots(2, 3, figsize=(12.5, 7.0))
+    for m_i, method in enumerate(methods):
+        run = runs[method][0]
+        states = np.asarray(_get(run, "states"), dtype=float)
+        thrusts = np.asarray(_get(run, "thrusts"), dtype=float)
+        t = np.arange(len(states)) * env_cfg.dt
+        color = f"C{m_i}"
+        axes[0, 0].plot(t, states[:, 2], color=color, label=method)
+        err = np.linalg.norm(states[:, 3:6] - _target_along(states, env_cfg), axis=1)
+        axes[0, 1].plot(t, err, color=color, label=method)
+        effort = np.linalg.norm(thrusts / fmax, axis=1)
+        axes[0, 2].step(t[1:], effort, where="pre", color=color, lw=0.9, label=method)
+    axes[0, 0].set(xlabel="time (s)", ylabel="altitude $x_k$ (m)", title=f"{labels[0]}: altitude")
+    axes[0, 1].set(
+        xlabel="time (s)",
+        ylabel="$\\|v - v_{targ}\\|$ (m/s)",
+        title=f"{labels[0]}: error to the eq 19 target",
+    )
+    axes[0, 2].set(
+        xlabel="time (s)",
+        ylabel="$\\|F / F_{max}\\|$",
+        title=f"{labels[0]}: control effort (eq 18)",
+    )
+    axes[0, 0].legend(fontsize=7.5)
+
+    width = 0.8 / max(1, len(methods))
+    x = np.arange(n_ic)
+    for m_i, method in enumerate(methods):
+        rolls = list(runs[method])[:n_ic]
+        rewards = [float(_get(r, "total_reward", np.nan)) for r in rolls]
+        fuels = [float(_get(r, "fuel_used", np.nan)) for r in rolls]
+        landed = [bool(_get(r, "landed", False)) for r in rolls]
+        hatches = ["" if ok else "//" for ok in landed]
+        pos = x + (m_i - (len(methods) - 1) / 2) * width
+        for ax, vals in ((axes[1, 0], rewards), (axes[1, 2], fuels)):
+            bars = ax.bar(pos, vals, width, color=f"C{m_i}", label=method, edgecolor="0.2")
+            for bar, hatch in zip(bars, hatches, strict=True):
+                bar.set_hatch(hatch)
+        terms = _get(rolls[0], "reward_terms") or {}
+        names = ("tracking", "effort", "constant", "landing_bonus")
+        tpos = np.arange(len(names)) + (m_i - (len(methods) - 1) / 2) * width
+        axes[1, 1].bar(tpos, [float(terms.get(nm, 0.0)) for nm in names], width, color=f"C{m_i}")
+    for ax in (axes[1, 0], axes[1, 2]):
+        ax.set_xticks(x, labels[:n_ic])
+    axes[1, 0].axhline(0.0, color="0.3", lw=0.8)
+    axes[1, 0].set(ylabel="episode reward (eq 18)", title="total reward per initial condition")
+    axes[1, 1].axhline(0.0, color="0.3", lw=0.8)
+    axes[1, 1].set_xticks(np.arange(4), ["tracking", "effort", "constant", "landing"])
+    axes[1, 1].set(ylabel="summed over the episode", title=f"{labels[0]}: eq 18 terms")
+    axes[1, 2].set(ylabel="fuel used (kg)", title="fuel per initial condition")
+    axes[1, 2].bar([], [], color="white", edgecolor="0.2", hatch="//", label="no landing")
+    axes[1, 2].legend(fontsize=7.5, loc="lower right")
+    return _stamp(fig, scale_note)
+
+
+# ---------------------------------------------------------------------------------------
+# Figure 4: the learning curve
+# ---------------------------------------------------------------------------------------
+
+
+def learning_curve(
+    logs_by_seed: Mapping[int, Mapping[str, np.ndarray]],
+    best_seed: int,
+    window: int = 200,
+    *,
+    scale_note: str,
+    paper_last100: float | None = None,
+) -> Figure:
+    """Figure 4: moving average of the cumulative episode reward during pretraining.
+
+    Args:
+        logs_by_seed: seed to its pretraining log (``reward``; optionally ``landed`` and
+            ``epsilon``, one value per episode), as :func:`lander.experiments.
+            load_pretrain_logs` returns.
+        best_seed: the seed drawn bold; the others are drawn faint.
+        window: moving-average window in episodes (the paper's is 200).
+        paper_last100: the paper's mean reward over the last 100 episodes (-28.5), drawn as
+            a dashed reference line.
+
+    The lower panel shows the best seed's landing rate (same moving average) and its
+    exploration rate epsilon.
+    """
+    fig, (ax, ax2) = plt.subplots(2, 1, figsize=(9.0, 6.2), sharex=True, height_ratios=(2.2, 1.0))
+    for seed, log in sorted(logs_by_seed.items()):
+        if seed == best_seed:
+            continue
+        r = np.asarray(log["reward"], dtype=float)
+        ax.plot(np.arange(1, r.size + 1), moving_average(r, window), color="0.6", lw=0.8)
+    ax.plot([], [], color="0.6", lw=0.8, label="other seeds")
+    best = logs_by_seed[best_seed]
+    r = np.asarray(best["reward"], dtype=float)
+    ep = np.arange(1, r.size + 1)
+    ax.plot(ep, r, ".", ms=1.5, color="C0", alpha=0.25, label=f"seed {best_seed}: each episode")
+    ax.plot(ep, moving_average(r, window), color="C0", lw=2.0, label=f"seed {best_seed}: average")
+    if paper_last100 is not None:
+        ax.axhline(paper_last100, color="crimson", ls="--", lw=1.1)
+        ax.text(
+            ep[-1],
+            paper_last100,
+            f"paper: last-100 mean {paper_last100:g}",
+            color="crimson",
+            fontsize=7.5,
+            ha="right",
+            va="bottom",
+        )
+    ax.set_ylabel("cumulative reward")
+    ax.set_title(f"Pretraining: {window}-episode moving average of the episode reward")
+    ax.legend(fontsize=7.5, loc="lower right")
+    if "landed" in best:
+        landed = np.asarray(best["landed"], dtype=float)
+        ax2.plot(ep, moving_average(landed, window), color="C2", label="landing rate (eq 18)")
+    if "epsilon" in best:
+        ax2.plot(
+            ep, np.asarray(best["epsilon"], dtype=float), color="0.3", ls="--", label="epsilon"
+        )
+    ax2.set_ylim(-0.03, 1.03)
+    ax2.set_xlabel("episode")
+    ax2.set_ylabel(f"seed {best_seed}")
+    ax2.legend(fontsize=7.5, loc="upper right")
+    return _stamp(fig, scale_note)
+
+
+# ---------------------------------------------------------------------------------------
+# Figures 5-7: terminal states of the three agents
+# ---------------------------------------------------------------------------------------
+
+
+def _terminal_planar(
+    df: pd.DataFrame,
+    cols: tuple[str, str],
+    norm_col: str,
+    limit: float,
+    what: str,
+    unit: str,
+    scale_note: str,
+    agents: Sequence[str] | None,
+) -> Figure:
+    names = _agents_in(df, agents)
+    fig, axes = plt.subplots(1, len(names), figsize=(3.9 * len(names), 4.3), squeeze=False)
+    have = all(c in df.columns for c in cols)
+    if have:
+        lim = _symmetric_limit(
+            [_agent_rows(df, a)[c].to_numpy(dtype=float) for a in names for c in cols],
+            2.0 * limit,
+        )
+    for ax, agent in zip(axes[0], names, strict=True):
+        rows = _agent_rows(df, agent)
+        color = _AGENT_COLORS.get(agent, "C3")
+        title = f"{AGENT_LABELS.get(agent, agent)} ({len(rows)} episodes)"
+        if have:
+            ax.scatter(rows[cols[0]], rows[cols[1]], s=9, color=color, alpha=0.6, lw=0)
+            ax.add_patch(Circle((0, 0), limit, fill=False, ec="crimson", ls="--", lw=1.0))
+            ax.axhline(0, color="0.7", lw=0.6)
+            ax.axvline(0, color="0.7", lw=0.6)
+            ax.set_xlim(-lim, lim)
+            ax.set_ylim(-lim, lim)
+            ax.set_aspect("equal")
+            ax.set_xlabel(f"terminal i-{what} ({unit})")
+            ax.set_ylabel(f"terminal j-{what} ({unit})")
+        else:
+            vals = rows[norm_col].to_numpy(dtype=float)
+            ax.hist(vals, bins=30, color=color, alpha=0.8)
+            ax.axvline(limit, color="crimson", ls="--", lw=1.0)
+            ax.set_xlabel(f"norm of terminal ij-{what} ({unit})")
+            ax.set_ylabel("episodes")
+            title += "\n(i, j components not recorded: norm shown)"
+        ax.set_title(title, fontsize=9.5)
+    axes[0, 0].plot([], [], color="crimson", ls="--", label=f"eq 18 limit {limit:g} {unit}")
+    axes[0, 0].legend(fontsize=7.5, loc="upper left")
+    return _stamp(fig, scale_note)
+
+
+def terminal_positions(
+    df: pd.DataFrame,
+    *,
+    scale_note: str,
+    agents: Sequence[str] | None = None,
+    x_lim: float = 5.0,
+) -> Figure:
+    """Figure 5: terminal i/j positions of each agent, one panel per agent.
+
+    ``df`` holds one row per episode with an ``agent`` column (``evaluate/episodes.npz``).
+    With columns ``x_i`` and ``x_j`` (terminal position, m) the panels are scatter plots
+    with the eq 18 landing radius ``x_lim``; without them, histograms of ``ij_position``.
+    """
+    return _terminal_planar(
+        df, ("x_i", "x_j"), "ij_position", x_lim, "position", "m", scale_note, agents
+    )
+
+
+def terminal_velocities(
+    df: pd.DataFrame,
+    *,
+    scale_note: str,
+    agents: Sequence[str] | None = None,
+    v_lim: float = 2.0,
+) -> Figure:
+    """Figure 6: terminal i/j velocities of each agent, one panel per agent.
+
+    As :func:`terminal_positions`, with columns ``v_i`` and ``v_j`` (m/s) or, without them,
+    histograms of ``ij_velocity``; the circle is the eq 18 speed limit ``v_lim``.
+    """
+    return _terminal_planar(
+        df, ("v_i", "v_j"), "ij_velocity", v_lim, "velocity", "m/s", scale_note, agents
+    )
+
+
+def terminal_k_velocity(
+    df: pd.DataFrame,
+    *,
+    scale_note: str,
+    agents: Sequence[str] | None = None,
+    v_lim: float = 2.0,
+) -> Figure:
+    """Figure 7: histograms of the terminal k-velocity (signed, m/s) of each agent.
+
+    Dashed lines at -``v_lim`` (the paper: "the majority ... less than 2 m/s") and at
+    -3 m/s (its "more than 3 m/s" outliers); shared bins across agents.
+    """
+    names = _agents_in(df, agents)
+    fig, axes = plt.subplots(
+        1, len(names), figsize=(3.9 * len(names), 3.8), squeeze=False, sharey=True
+    )
+    all_v = df["k_velocity"].to_numpy(dtype=float)
+    lo = min(float(np.nanmin(all_v)) if all_v.size else -4.0, -4.0)
+    hi = max(float(np.nanmax(all_v)) if all_v.size else 0.5, 0.5)
+    bins = np.linspace(lo, hi, 41)
+    for ax, agent in zip(axes[0], names, strict=True):
+        rows = _agent_rows(df, agent)
+        vk = rows["k_velocity"].to_numpy(dtype=float)
+        ax.hist(vk, bins=bins, color=_AGENT_COLORS.get(agent, "C3"), alpha=0.85)
+        ax.axvline(-v_lim, color="crimson", ls="--", lw=1.0)
+        ax.axvline(-3.0, color="0.35", ls=":", lw=1.0)
+        share = float(np.mean(np.abs(vk) < v_lim)) if vk.size else float("nan")
+        ax.set_title(
+            f"{AGENT_LABELS.get(agent, agent)}: {100 * share:.0f}% with |v_k| < {v_lim:g} m/s",
+            fontsize=9.5,
+        )
+        ax.set_xlabel("terminal k-velocity (m/s)")
+    axes[0, 0].set_ylabel("episodes")
+    axes[0, 0].plot([], [], color="crimson", ls="--", label=f"-{v_lim:g} m/s")
+    axes[0, 0].plot([], [], color="0.35", ls=":", label="-3 m/s")
+    axes[0, 0].legend(fontsize=7.5, loc="upper left")
+    return _stamp(fig, scale_note)
+
+
+# ---------------------------------------------------------------------------------------
+# Figures 8-10: the sample trajectory
+# ---------------------------------------------------------------------------------------
+
+
+def trajectory_positions(t: np.ndarray, states: np.ndarray, *, scale_note: str) -> Figure:
+    """Figure 8: positions x_i, x_j, x_k (m) against time (s), and the ground track.
+
+    ``t`` (n,) and ``states`` (n, 7) as in ``trajectory/trajectory.npz``.
+    """
+    t = np.asarray(t, dtype=float)
+    s = np.asarray(states, dtype=float)
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11.0, 4.2), width_ratios=(1.6, 1.0))
+    for c, name in enumerate("ijk"):
+        ax.plot(t, s[:, c], color=_AXIS_COLORS[c], label=f"$x_{name}$")
+    ax.axhline(0, color="0.6", lw=0.7)
+    ax.set(xlabel="time (s)", ylabel="position (m)", title="positions over the trajectory")
+    ax.legend(fontsize=8)
+    end = s[-1]
+    ax.text(
+        0.98,
+        0.97,
+        f"end: x = ({end[0]:.2f}, {end[1]:.2f}, {end[2]:.2f}) m",
+        transform=ax.transAxes,
+        ha="right",
+        va="top",
+        fontsize=7.5,
+    )
+    ax2.plot(s[:, 0], s[:, 1], color="0.25")
+    ax2.plot(s[0, 0], s[0, 1], "o", color="C0", label="start")
+    ax2.plot(s[-1, 0], s[-1, 1], "s", color="C3", label="end")
+    ax2.plot([0], [0], marker="*", ms=11, color="crimson", ls="none", label="site")
+    ax2.set(xlabel="$x_i$ (m)", ylabel="$x_j$ (m)", title="ground track")
+    ax2.set_aspect("equal", adjustable="datalim")
+    ax2.legend(fontsize=7.5)
+    return _stamp(fig, scale_note)
+
+
+def trajectory_velocities(
+    t: np.ndarray,
+    states: np.ndarray,
+    *,
+    scale_note: str,
+    env_cfg: EnvConfig | None = None,
+) -> Figure:
+    """Figure 9: velocities v_i, v_j, v_k (m/s) against time (s).
+
+    With ``env_cfg`` the eq 19-24 target velocity along the trajectory is drawn dashed in
+    the same colours, which shows the policy following it.
+    """
+    t = np.asarray(t, dtype=float)
+    s = np.asarray(states, dtype=float)
+    fig, ax = plt.subplots(figsize=(9.0, 4.2))
+    target = _target_along(s, env_cfg) if env_cfg is not None else None
+    for c, name in enumerate("ijk"):
+        ax.plot(t, s[:, 3 + c], color=_AXIS_COLORS[c], label=f"$v_{name}$")
+        if target is not None:
+            ax.plot(t, target[:, c], color=_AXIS_COLORS[c], ls="--", lw=0.9)
+    if target is not None:
+        ax.plot([], [], color="0.3", ls="--", lw=0.9, label="target (eq 19)")
+    ax.axhline(0, color="0.6", lw=0.7)
+    end = s[-1]
+    ax.text(
+        0.98,
+        0.04,
+        f"end: v = ({end[3]:.2f}, {end[4]:.2f}, {end[5]:.2f}) m/s",
+        transform=ax.transAxes,
+        ha="right",
+        va="bottom",
+        fontsize=7.5,
+    )
+    ax.set(xlabel="time (s)", ylabel="velocity (m/s)", title="velocities over the trajectory")
+    ax.legend(fontsize=8, ncols=2)
+    return _stamp(fig, scale_note)
+
+
+def trajectory_thrusts(
+    t: np.ndarray,
+    thrusts: np.ndarray,
+    *,
+    scale_note: str,
+    env_cfg: EnvConfig | None = None,
+) -> Figure:
+    """Figure 10: thrusts F_i, F_j, F_k (kN) held over each 0.2 s step, one panel each.
+
+    ``thrusts`` (n - 1, 3) in N for the steps starting at ``t[:-1]``. With ``env_cfg`` the
+    discrete thrust levels are drawn as faint grid lines.
+    """
+    t = np.asarray(t, dtype=float)
+    f = np.asarray(thrusts, dtype=float) / 1000.0
+    fig, axes = plt.subplots(3, 1, figsize=(9.0, 6.0), sharex=True)
+    edges = np.append(t[: len(f)], t[len(f)] if len(t) > len(f) else t[-1])
+    for c, (ax, name) in enumerate(zip(axes, "ijk", strict=True)):
+        if env_cfg is not None:
+            fm = env_cfg.thrust_max[c] / 1000.0
+            lo = 0.0 if c == 2 else -fm
+            for level in np.linspace(lo, fm, env_cfg.thrust_levels[c]):
+                ax.axhline(level, color="0.85", lw=0.7, zorder=0)
+        ax.stairs(f[:, c], edges, color=_AXIS_COLORS[c], lw=1.0, baseline=None)
+        ax.set_ylabel(f"$F_{name}$ (kN)")
+    axes[0].set_title("thrusts over the trajectory (one discrete action per 0.2 s)")
+    axes[-1].set_xlabel("time (s)")
+    return _stamp(fig, scale_note)
+
+
+# ---------------------------------------------------------------------------------------
+# Figure 11: update times
+# ---------------------------------------------------------------------------------------
+
+
+def update_time_histogram(
+    total_s: np.ndarray,
+    sampling_time: float,
+    scale_note: str,
+    paper_note: str,
+    *,
+    paper_typical: tuple[float, float] = (0.05, 0.10),
+    paper_max: float = 0.276,
+    algebra_s: np.ndarray | None = None,
+) -> Figure:
+    """Figure 11: histogram of the time (s) of each online update, on a log time axis.
+
+    Our updates take about a millisecond and the paper's Jetson Nano updates 50-100 ms, so
+    the axis is logarithmic to show both: our histogram, the paper's typical range
+    ``paper_typical`` (shaded), its longest update ``paper_max`` and the control
+    ``sampling_time``. ``algebra_s`` (optional) is the part spent in eqs 12-14 alone.
+    ``paper_note`` is printed in a box (e.g. the paper's hardware and counts).
+    """
+    total = np.asarray(total_s, dtype=float)
+    lo = min(float(total.min()) if total.size else 1e-3, paper_typical[0]) / 2.0
+    hi = max(float(total.max()) if total.size else 0.0, paper_max, sampling_time) * 2.0
+    bins = np.geomspace(lo, hi, 70)
+    fig, ax = plt.subplots(figsize=(9.0, 4.4))
+    ax.axvspan(*paper_typical, color="C1", alpha=0.18, label="paper: most updates (Jetson)")
+    ax.hist(total, bins=bins, color="C0", alpha=0.85, label=f"ours: {total.size} updates")
+    if algebra_s is not None:
+        alg = np.asarray(algebra_s, dtype=float)
+        ax.hist(alg, bins=bins, histtype="step", color="C4", lw=1.2, label="ours: eqs 12-14 only")
+    ax.axvline(paper_max, color="C3", ls=":", lw=1.4, label=f"paper: max {paper_max:g} s")
+    ax.axvline(
+        sampling_time, color="0.1", ls="--", lw=1.3, label=f"sampling time {sampling_time:g} s"
+    )
+    ax.set_xscale("log")
+    ax.set_xlim(lo, hi)
+    ax.set(xlabel="time of one update (s, log scale)", ylabel="updates")
+    ax.set_title("Time to update the output weights online")
+    ax.legend(fontsize=7.5, loc="upper center")
+    ax.text(
+        0.99,
+        0.97,
+        "\n".join(textwrap.wrap(paper_note, 38)),
+        transform=ax.transAxes,
+        ha="right",
+        va="top",
+        fontsize=7.3,
+        bbox=dict(boxstyle="round,pad=0.3", fc="white", ec="0.7"),
+    )
+    return _stamp(fig, scale_note)
+
+
+# ---------------------------------------------------------------------------------------
+# Pareto front of the hyperparameter pairs (section 4.2)
+# ---------------------------------------------------------------------------------------
+
+
+def pareto_scatter(
+    df: pd.DataFrame,
+    mask: np.ndarray,
+    frequencies: Mapping[tuple[int, int], int] | None = None,
+    *,
+    scale_note: str,
+    selected: tuple[int, int] | None = None,
+    paper_pairs: Sequence[tuple[int, int]] = ((80, 4), (160, 16)),
+) -> Figure:
+    """The non-dominated episodes among all pair episodes, and how often each pair is on it.
+
+    Args:
+        df: one row per episode with ``minibatch``, ``steps_per_update``, ``ij_position``
+            (m), ``ij_velocity`` (m/s) and ``k_velocity`` (m/s; its absolute value is the
+            third objective), as in ``pareto/episodes.npz``.
+        mask: True for the non-dominated episodes (:func:`lander.pareto.non_dominated`).
+        frequencies: (minibatch, steps per update) to the number of non-dominated episodes;
+            by default counted from ``mask``.
+        selected: the pair chosen (highlighted); paper_pairs: the paper's two most frequent
+            pairs, marked with an asterisk.
+
+    Top: the three pairwise projections of the objectives (grey: all episodes; coloured:
+    non-dominated, by pair). Bottom: non-dominated episodes per pair over the whole grid.
+    """
+    mask = np.asarray(mask, dtype=bool)
+    obj = np.column_stack(
+        [
+            df["ij_position"].to_numpy(dtype=float),
+            df["ij_velocity"].to_numpy(dtype=float),
+            np.abs(df["k_velocity"].to_numpy(dtype=float)),
+        ]
+    )
+    names = ("ij-position (m)", "ij-velocity (m/s)", "|k-velocity| (m/s)")
+    pairs = list(zip(df["minibatch"].astype(int), df["steps_per_update"].astype(int), strict=True))
+    grid = sorted(set(pairs))
+    if frequencies is None:
+        counts = dict.fromkeys(grid, 0)
+        for p, m in zip(pairs, mask, strict=True):
+            counts[p] += int(m)
+    else:
+        counts = {tuple(int(v) for v in k): int(c) for k, c in dict(frequencies).items()}
+    front_pairs = sorted({p for p, m in zip(pairs, mask, strict=True) if m})
+    color_of = {p: plt.get_cmap("tab20")(i % 20) for i, p in enumerate(front_pairs)}
+
+    fig = plt.figure(figsize=(12.5, 7.6))
+    gs = fig.add_gridspec(2, 3, height_ratios=(1.15, 1.0))
+    for n, (a, b) in enumerate(((0, 1), (0, 2), (1, 2))):
+        ax = fig.add_subplot(gs[0, n])
+        ax.scatter(obj[~mask, a], obj[~mask, b], s=5, color="0.72", lw=0, label="all episodes")
+        for p in front_pairs:
+            sel = mask & np.array([q == p for q in pairs])
+            ax.scatter(
+                obj[sel, a], obj[sel, b], s=28, color=color_of[p], ec="0.1", lw=0.5, label=str(p)
+            )
+        for axis, col in (("x", a), ("y", b)):
+            v = obj[:, col]
+            if v.size and np.all(v > 0) and v.max() / v.min() > 50:
+                getattr(ax, f"set_{axis}scale")("log")
+        ax.set_xlabel(names[a])
+        ax.set_ylabel(names[b])
+    fig.axes[0].set_title(f"{int(mask.sum())} non-dominated of {len(df)} episodes", fontsize=9.5)
+    handles, labels = fig.axes[0].get_legend_handles_labels()
+    fig.axes[2].legend(
+        handles, labels, fontsize=6.5, title="(k, $n_{step}$)", title_fontsize=7, loc="best"
+    )
+    axb = fig.add_subplot(gs[1, :])
+    all_pairs = sorted(set(grid) | set(counts))
+    heights = [counts.get(p, 0) for p in all_pairs]
+    colors = ["C3" if p == selected else "C0" for p in all_pairs]
+    axb.bar(np.arange(len(all_pairs)), heights, color=colors, edgecolor="0.2")
+    ticks = [f"{p[0]},{p[1]}" + ("*" if tuple(p) in set(paper_pairs) else "") for p in all_pairs]
+    axb.set_xticks(np.arange(len(all_pairs)), ticks, rotation=60, fontsize=7.5)
+    axb.set_xlabel("(minibatch k, steps per update $n_{step}$); * = the paper's two most frequent")
+    axb.set_ylabel("non-dominated episodes")
+    title = "Pareto-optimal episodes per hyperparameter pair"
+    if selected is not None:
+        title += f" (red: selected {selected[0]}, {selected[1]})"
+    axb.set_title(title, fontsize=9.5)
+    return _stamp(fig, scale_note)

@@ -1,0 +1,146 @@
+# ---
+# jupyter:
+#   jupytext:
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # 8. Reproduction report
+#
+# This chapter sets every quantitative result of the paper beside ours: the cells of
+# Tables 3, 4 and 5, the pretraining reward of Section 4.1, the Pareto search of Section 4.2,
+# the statements about Figure 7, the update times of Figure 11 and the sample trajectory of
+# Section 4.3. Each row gets a verdict by one stated rule, and every verdict says the scale
+# it was reached at. All numbers below are computed from the stage artifacts when this page is
+# built; none is typed in by hand.
+
+# %% tags=["parameters"]
+preset = "book"
+recompute = False
+
+# %%
+# ruff: noqa: E402 (papermill needs the parameters cell before the imports)
+from IPython.display import Markdown, display
+
+from lander.bookbuild import notebook_setup, scale_banner
+
+cfg = notebook_setup(
+    preset,
+    recompute,
+    stages=(
+        "demos",
+        "pretrain",
+        "select",
+        "pareto",
+        "offline",
+        "evaluate",
+        "trajectory",
+        "timing",
+    ),
+)
+display(Markdown(scale_banner(cfg)))
+
+# %%
+import pandas as pd
+
+from lander import paper, report
+
+pd.set_option("display.max_rows", 200)
+pd.set_option("display.max_colwidth", 80)
+
+# %% [markdown]
+# ## The verdict rule
+#
+# The rule is fixed in `lander.report.VERDICT_RULE` before any number is looked at, and is
+# printed here from the code:
+
+# %%
+display(Markdown(report.VERDICT_RULE))
+display(
+    Markdown(
+        f"**Table 3 rows** are mapped {report.TABLE3_MAPPING}.\n\n"
+        f"**Table 4 rows** are mapped {report.TABLE4_MAPPING}."
+    )
+)
+
+# %% [markdown]
+# ## The report table
+#
+# One row per claim. `paper` and `ours` are in the unit of the `unit` column (SI);
+# `difference` is ours minus the paper's; `ci_low`/`ci_high` bound our 95 % bootstrap
+# interval where one applies; `n` is the number of episodes (or timed updates) behind our
+# value; `graded_at` is the scale of this run.
+
+# %%
+rep = report.build_report(cfg, rng_seed=0)
+columns = ["key", "ref", "unit", "paper", "ours", "difference", "ci_low", "ci_high", "n"]
+display(report.display_frame(rep[[*columns, "verdict", "note"]]))
+display(Markdown(f"All rows graded at: *{rep['graded_at'].iloc[0]}*"))
+
+# %% [markdown]
+# ## Summary
+
+# %%
+display(Markdown(report.summary_sentence(rep, cfg)))
+counts = rep.assign(group=rep["key"].map(report.claim_group)).pivot_table(
+    index="group", columns="verdict", values="key", aggfunc="count", fill_value=0, sort=False
+)
+display(counts)
+
+# %% [markdown]
+# ## Across seeds: how much does the seed picking matter?
+#
+# The paper reports only the best of its seeded runs (Section 4: "for brevity we only show
+# results of the best performing run"), and its conclusion asks for an assessment that does
+# not depend on picking seeds. The table below gives, for each terminal metric of the select
+# stage, the median and the interquartile mean (IQM, the mean of the middle 50 %) over three
+# scopes, each with a stratified-bootstrap 95 % interval (strata = runs):
+#
+# * `all`: every pretrained agent with its first A-dagger seeds (equal weight per agent);
+# * `best_agent`: the best pretrained agent with all of its A-dagger seeds;
+# * `best_seed`: the single selected run, as in the paper's Table 3 "Best A seed" row.
+#
+# `run_min`/`run_max` are the lowest and highest per-run values, and `selection_gap` is
+# `best_seed - all`: how far picking the best seed moves the number. The last two rows do the
+# same for the mean reward of the last 100 pretraining episodes across pretraining seeds.
+
+# %%
+seeds = report.across_seeds(cfg, rng_seed=0)
+display(report.display_frame(seeds))
+
+# %%
+gaps = seeds.dropna(subset=["selection_gap"])
+lines = []
+for _, r in gaps.iterrows():
+    spread = r["run_max"] - r["run_min"]
+    lines.append(
+        f"- {r['quantity']} ({r['statistic']}): all seeds {r['all']:.4g} "
+        f"[{r['all_ci_low']:.4g}, {r['all_ci_high']:.4g}], selected seed {r['best_seed']:.4g}; "
+        f"per-run values span {spread:.4g} {r['unit']}"
+    )
+display(Markdown("\n".join(lines)))
+
+# %% [markdown]
+# ## What this run supports and what it does not
+#
+# Generated from the report table above: for each table, figure or section, how many claims
+# agree with the paper, how many differ, and which.
+
+# %%
+display(Markdown(report.supports_markdown(rep, cfg)))
+
+# %% [markdown]
+# ## The paper's own inconsistencies
+#
+# Some published numbers disagree with each other or with the paper's own definitions. They
+# are listed in `lander.paper.KNOWN_ISSUES` so that a difference caused by them is not blamed
+# on the replication:
+
+# %%
+display(Markdown("\n".join(f"{i}. {issue}" for i, issue in enumerate(paper.KNOWN_ISSUES, 1))))

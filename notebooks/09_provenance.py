@@ -1,0 +1,130 @@
+# ---
+# jupyter:
+#   jupytext:
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # 9. Provenance
+#
+# Where every number in this book comes from: which artifact of which stage, made from which
+# configuration, at which commit, with which packages, on which computer, and how long it
+# took. Each stage writes a `provenance.json` beside its artifacts in
+# `data/<preset>/<stage>/`; a stage is *current* only while its configuration hash and the
+# provenance of its inputs still match.
+
+# %% tags=["parameters"]
+preset = "book"
+recompute = False
+
+# %%
+# ruff: noqa: E402 (papermill needs the parameters cell before the imports)
+from IPython.display import Markdown, display
+
+from lander.bookbuild import notebook_setup, scale_banner
+
+cfg = notebook_setup(
+    preset,
+    recompute,
+    stages=(
+        "demos",
+        "pretrain",
+        "select",
+        "pareto",
+        "offline",
+        "evaluate",
+        "trajectory",
+        "timing",
+    ),
+)
+display(Markdown(scale_banner(cfg)))
+
+# %%
+import pandas as pd
+
+from lander import report
+from lander.config import config_hash
+
+pd.set_option("display.max_colwidth", 120)
+
+# %% [markdown]
+# ## Stage artifacts
+#
+# One row per stage: whether it is current, the preset and the hash of the configuration
+# sections it depends on, the fingerprints of its inputs, its seeds and episode counts, the
+# git commit it was computed at (`git_dirty`: uncommitted changes under `lander/`), the key
+# package versions, the hardware and the wall time in seconds.
+
+# %%
+prov = report.provenance_table(cfg)
+display(prov)
+total = prov["wall_time_s"].sum()
+display(
+    Markdown(
+        f"Full configuration hash of preset `{cfg.preset}`: `{config_hash(cfg)}`. "
+        f"{(prov['status'] == 'current').sum()} of {len(prov)} stages current; "
+        f"recorded wall time of the last run of each stage: {total:,.1f} s in all "
+        f"({total / 3600:.2f} h)."
+    )
+)
+
+# %% [markdown]
+# ## Notebooks
+#
+# The papermill parameters and execution time of each notebook of the last book build
+# (`book/notebooks/execution.json`). The record is written after each notebook finishes, so
+# this chapter's own run is not in it yet; outside a book build the table may be empty or
+# describe an earlier build.
+
+# %%
+nbs = report.notebook_table()
+if nbs.empty:
+    display(Markdown("*No book build recorded yet (`make book` writes the record).*"))
+else:
+    display(nbs)
+    if set(nbs["preset"]) != {cfg.preset}:
+        display(
+            Markdown(f"*Note: the recorded build used preset(s) {sorted(set(nbs['preset']))}.*")
+        )
+
+# %% [markdown]
+# ## Environment
+#
+# The package versions and hardware of the machine building this page, beside those the
+# stages recorded when they ran (`same` is false where a stage ran elsewhere or with other
+# versions; timings in chapter 7 then describe that other machine).
+
+# %%
+env = report.environment_table(cfg)
+display(env)
+if not env["same"].all():
+    display(
+        Markdown("Differs from the recording machine: " + ", ".join(env.loc[~env["same"], "item"]))
+    )
+
+# %% [markdown]
+# ## Re-running
+#
+# Every stage is one command (the console script `lander`, or `python -m lander`). A stage
+# refuses to run on missing or stale inputs and says which command to run first.
+# `lander status --preset NAME` lists every stage as current, stale (with the reason) or
+# missing; `lander reproduce --preset NAME` runs every stage that is missing or stale, in
+# order; `make book PRESET=NAME` executes the notebooks and builds this book.
+
+# %%
+display(report.rerun_table(cfg))
+display(
+    Markdown(
+        "```\n"
+        f"lander status --preset {cfg.preset}\n"
+        f"lander reproduce --preset {cfg.preset}\n"
+        f"make book PRESET={cfg.preset}\n"
+        "```"
+    )
+)

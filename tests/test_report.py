@@ -1,0 +1,362 @@
+"""Tests for lander.report: the verdict logic on synthetic inputs, and the report, the
+across-seeds table and the provenance tables on the smoke artifacts when they are current.
+
+CI runs the smoke stages before the notebooks, so the smoke-artifact tests skip only in a
+local unit run on a fresh checkout.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from lander import artifacts, experiments, paper, report
+from lander.config import load_config
+from lander.paper import PaperValue
+
+SMOKE = load_config("smoke")
+BOOK = load_config("book")
+PAPER = load_config("paper")
+
+
+def _smoke_current() -> bool:
+    return all(experiments.stage_status(SMOKE, s)["current"] for s in report.REPORT_STAGES)
+
+
+needs_smoke = pytest.mark.skipif(
+    not _smoke_current(),
+    reason="data/smoke is missing or stale (run `lander reproduce --preset smoke`)",
+)
+
+
+def _claim(value: float) -> PaperValue:
+    return PaperValue("test.claim", value, "m", "Table 0", "a synthetic claim")
+
+
+# ------------------------------------------------------------------------------------------
+# Scale and grading
+# ------------------------------------------------------------------------------------------
+
+
+def test_scale_of_presets() -> None:
+    assert report.scale_of(PAPER) == "paper"
+    assert report.scale_of(BOOK) == "reduced"
+    assert report.scale_of(SMOKE) == "smoke"
+
+
+def test_paper_preset_with_overrides_is_not_paper_scale() -> None:
+    cfg = load_config("paper", {"dqn.episodes": 100})
+    assert cfg.is_paper_scale  # the name alone says paper...
+    assert report.scale_of(cfg) == "reduced"  # ...but the report does not believe it
+    assert "NOT paper scale" in report.graded_at(cfg)
+    # how it runs (workers) is not part of the scale
+    assert report.scale_of(load_config("paper", {"run.workers": 1})) == "paper"
+
+
+@pytest.mark.parametrize("outcome", [*report.AGREE, *report.DIFFER])
+def test_grade_marks_reduced_scale_and_smoke(outcome: str) -> None:
+    assert report.grade(outcome, "paper") == outcome
+    assert report.grade(outcome, "reduced") == outcome + " (reduced scale)"
+    assert report.grade(outcome, "smoke") == "not graded (smoke)"
+
+
+def test_grade_leaves_non_grades_alone() -> None:
+    for outcome in ("not available", "not graded (hardware-specific)"):
+        assert report.grade(outcome, "paper") == outcome
+        assert report.grade(outcome, "reduced") == outcome
+        assert report.grade(outcome, "smoke") == "not graded (smoke)"
+    with pytest.raises(ValueError):
+        report.grade("consistent", "huge")
+
+
+# ------------------------------------------------------------------------------------------
+# Outcome rules
+# ------------------------------------------------------------------------------------------
+
+
+def test_interval_outcome() -> None:
+    assert report.interval_outcome(1.0, 0.5, 1.5) == "consistent"
+    assert report.interval_outcome(0.5, 0.5, 1.5) == "consistent"  # closed interval
+    assert report.interval_outcome(2.0, 0.5, 1.5) == "differs"
+    assert report.interval_outcome(1.0, math.nan, math.nan) == "not available"
+
+
+def test_exact_outcome() -> None:
+    assert report.exact_outcome(23, 23) == "matches"
+    assert report.exact_outcome(23, 22) == "differs"
+    assert report.exact_outcome({(80, 4), (160, 16)}, {(160, 16), (80, 4)}) == "matches"
+    assert report.exact_outcome({(80, 4), (160, 16)}, {(80, 4), (40, 4)}) == "differs"
+    assert report.exact_outcome((80, 4), None) == "not available"
+
+
+def test_timing_outcome() -> None:
+    assert report.timing_outcome(0.15) == "supports"
+    assert report.timing_outcome(0.276) == "does not support"
+    assert report.timing_outcome(0.2) == "does not support"  # strictly below
+    assert report.timing_outcome(0.3, sampling_time_s=0.8) == "supports"
+
+
+def test_tolerance_outcome() -> None:
+    assert report.tolerance_outcome(-9.011, -5.0, 5.0) == "consistent"
+    assert report.tolerance_outcome(-9.011, 0.0, 5.0) == "differs"
+    assert report.tolerance_outcome(455.5, math.nan, 45.55) == "not available"
+
+
+# ------------------------------------------------------------------------------------------
+# compare_claim on synthetic episodes
+# ------------------------------------------------------------------------------------------
+
+
+@pytest.fixture
+def episodes() -> np.ndarray:
+    return np.random.default_rng(1).normal(10.0, 2.0, size=500)
+
+
+def test_compare_claim_consistent_and_differs(episodes: np.ndarray) -> None:
+    rng = np.random.default_rng(0)
+    row = report.compare_claim(_claim(10.0), episodes, "median", rng, PAPER, n_resamples=500)
+    assert row["verdict"] == "consistent"
+    assert row["ci_low"] <= 10.0 <= row["ci_high"]
+    assert row["n"] == 500
+    assert row["difference"] == pytest.approx(row["ours"] - 10.0)
+    far = report.compare_claim(_claim(12.0), episodes, "median", rng, PAPER, n_resamples=500)
+    assert far["verdict"] == "differs"
+
+
+def test_compare_claim_sd_uses_the_sd_interval(episodes: np.ndarray) -> None:
+    rng = np.random.default_rng(0)
+    sd = float(np.std(episodes, ddof=1))
+    row = report.compare_claim(_claim(sd), episodes, "sd", rng, PAPER, n_resamples=500)
+    assert row["verdict"] == "consistent"
+    assert row["ours"] == pytest.approx(sd)
+    assert report.compare_claim(_claim(2 * sd), episodes, "sd", rng, PAPER)["verdict"] == "differs"
+    # the median (10) is far outside the SD's interval
+    assert report.compare_claim(_claim(10.0), episodes, "sd", rng, PAPER)["verdict"] == "differs"
+
+
+def test_compare_claim_scale_marking(episodes: np.ndarray) -> None:
+    rng = np.random.default_rng(0)
+    book = report.compare_claim(_claim(10.0), episodes, "median", rng, BOOK, n_resamples=200)
+    assert book["verdict"] == "consistent (reduced scale)"
+    assert book["graded_at"] == BOOK.scale_note
+    smoke = report.compare_claim(_claim(10.0), episodes, "median", rng, SMOKE, n_resamples=200)
+    assert smoke["verdict"] == "not graded (smoke)"
+
+
+def test_compare_claim_without_episodes_is_not_available() -> None:
+    row = report.compare_claim(_claim(1.0), [], "median", np.random.default_rng(0), PAPER)
+    assert row["verdict"] == "not available"
+    assert math.isnan(row["ours"])
+
+
+def test_compare_claim_is_deterministic(episodes: np.ndarray) -> None:
+    a = report.compare_claim(_claim(10.0), episodes, "median", np.random.default_rng(3), PAPER)
+    b = report.compare_claim(_claim(10.0), episodes, "median", np.random.default_rng(3), PAPER)
+    assert a == b
+
+
+# ------------------------------------------------------------------------------------------
+# Summaries
+# ------------------------------------------------------------------------------------------
+
+
+def _synthetic_report(verdicts: list[str]) -> pd.DataFrame:
+    return pd.DataFrame(
+        {
+            "key": [f"table5.x{i}" for i in range(len(verdicts))],
+            "ref": "Table 5",
+            "paper": 1.0,
+            "ours": 2.0,
+            "ci_low": 0.0,
+            "ci_high": 3.0,
+            "verdict": verdicts,
+        }
+    )
+
+
+def test_verdict_counts_and_sentence() -> None:
+    rep = _synthetic_report(
+        [
+            "consistent (reduced scale)",
+            "matches (reduced scale)",
+            "supports (reduced scale)",
+            "differs (reduced scale)",
+            "does not support (reduced scale)",
+            "not available",
+            "not graded (hardware-specific)",
+        ]
+    )
+    assert report.verdict_counts(rep) == {"consistent": 3, "differ": 2, "not graded": 2}
+    text = report.summary_sentence(rep, BOOK)
+    assert "3 consistent" in text and "2 differ" in text and "2 not graded" in text
+    assert "reduced scale" in text
+    md = report.supports_markdown(rep, BOOK)
+    assert md.startswith("*All statements below are at reduced scale")
+    assert "Table 5" in md
+    assert "reduced scale" not in report.summary_sentence(_synthetic_report(["consistent"]), PAPER)
+    assert "nothing" in report.supports_markdown(_synthetic_report(["not graded (smoke)"]), SMOKE)
+
+
+def test_claim_groups_cover_report_prefixes() -> None:
+    assert report.claim_group("table3.best_a_seed.fuel_used.sd").startswith("Table 3")
+    assert report.claim_group("sec4_3.fuel_difference_pretrained_vs_online").startswith("Table 5")
+    assert report.claim_group("sec4_3.updates_within_sampling_time").startswith("Update times")
+    assert report.claim_group("sec4_3.sample.fuel_used").startswith("Sample trajectory")
+
+
+def test_verdict_rule_states_every_rule() -> None:
+    rule = report.VERDICT_RULE
+    for phrase in ("median", "SD", "95 %", "matches", "supports", "0.2 s", "reduced scale",
+                   "not graded (smoke)", "5 m", "1 m/s", "10 %"):  # fmt: skip
+        assert phrase in rule
+
+
+def test_display_frame_formats_numbers() -> None:
+    df = pd.DataFrame({"a": [1.23456789, math.nan], "b": ["x", None], "n": [3, 4]})
+    out = report.display_frame(df)
+    assert out.loc[0, "a"] == "1.235" and out.loc[1, "a"] == ""
+    assert out.loc[0, "b"] == "x" and out.loc[1, "b"] == ""
+
+
+def test_notebook_table_from_record() -> None:
+    record = {
+        "preset": "smoke",
+        "notebooks": [
+            {
+                "notebook": "01_x.py",
+                "parameters": {"preset": "smoke", "recompute": False},
+                "duration_s": 1.5,
+            },
+        ],  # fmt: skip
+    }
+    nbs = report.notebook_table(record)
+    assert list(nbs.columns) == ["notebook", "preset", "parameters", "duration_s"]
+    assert nbs.loc[0, "duration_s"] == 1.5
+    assert '"preset": "smoke"' in nbs.loc[0, "parameters"]
+    assert report.notebook_table({"notebooks": []}).empty
+
+
+# ------------------------------------------------------------------------------------------
+# Missing artifacts
+# ------------------------------------------------------------------------------------------
+
+
+def test_missing_stages_raise_artifact_error(tmp_path) -> None:
+    with pytest.raises(artifacts.ArtifactError, match="lander run demos --preset smoke"):
+        report.build_report(SMOKE, root=tmp_path)
+    with pytest.raises(artifacts.ArtifactError, match="select"):
+        report.across_seeds(SMOKE, root=tmp_path)
+    with pytest.raises(artifacts.ArtifactError, match="no artifacts"):
+        report.provenance_table(SMOKE, root=tmp_path)
+    table = report.provenance_table(SMOKE, root=tmp_path, allow_missing=True)
+    assert (table["status"] == "missing").all()
+
+
+# ------------------------------------------------------------------------------------------
+# The smoke artifacts
+# ------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def smoke_report() -> pd.DataFrame:
+    return report.build_report(SMOKE, rng_seed=0, n_resamples=200)
+
+
+@needs_smoke
+def test_build_report_on_smoke(smoke_report: pd.DataFrame) -> None:
+    rep = smoke_report
+    assert tuple(rep.columns) == report.REPORT_COLUMNS
+    assert rep["key"].is_unique
+    assert (rep["verdict"] == "not graded (smoke)").all()
+    assert (rep["graded_at"] == SMOKE.scale_note).all()
+    keys = set(rep["key"])
+    # every cell of Tables 3, 4 and 5 is there
+    for table, frame in (("table3", paper.table3()), ("table4", paper.table4()),
+                         ("table5", paper.table5())):  # fmt: skip
+        n_cells = frame.size
+        assert sum(k.startswith(f"{table}.") for k in keys) == n_cells
+    for key in (
+        "sec4_1.best_pretrained_last100_mean_reward",
+        "sec4_2.n_pareto_points",
+        "sec4_2.n_pareto_candidate_episodes",
+        "sec4_2.top_two_pairs",
+        "sec4_2.selected_pair",
+        "fig11.max_update_time",
+        "fig11.n_updates_over_sampling_time",
+        "sec4_3.updates_within_sampling_time",
+        "sec4_3.sample.x_final_j",
+        "sec4_3.sample.fuel_used",
+    ):
+        assert key in keys
+    # the paper's numbers are the registered ones
+    claims = {c.key: c.value for c in paper.all_claims()}
+    for _, r in rep[rep["key"].isin(list(claims))].iterrows():
+        if isinstance(r["paper"], float | int):
+            assert r["paper"] == pytest.approx(claims[r["key"]])
+
+
+@needs_smoke
+def test_build_report_values_match_artifacts(smoke_report: pd.DataFrame) -> None:
+    rep = smoke_report.set_index("key")
+    ev = experiments.load_records(SMOKE, "evaluate")
+    online = ev[ev["agent"] == "online_updated"]
+    assert rep.loc["table5.online_updated.fuel_used.median", "ours"] == pytest.approx(
+        online["fuel_used"].median()
+    )
+    timing = artifacts.load_npz(experiments.stage_path(SMOKE, "timing") / "timing.npz")
+    assert rep.loc["fig11.max_update_time", "ours"] == pytest.approx(timing["total_s"].max())
+    par = experiments.load_pareto(SMOKE)
+    assert rep.loc["sec4_2.n_pareto_points", "ours"] == par["n_pareto_optimal"]
+
+
+@needs_smoke
+def test_build_report_is_deterministic(smoke_report: pd.DataFrame) -> None:
+    again = report.build_report(SMOKE, rng_seed=0, n_resamples=200)
+    pd.testing.assert_frame_equal(smoke_report, again)
+
+
+@needs_smoke
+def test_build_report_reduced_scale_marks_every_grade(monkeypatch) -> None:
+    monkeypatch.setattr(report, "scale_of", lambda cfg: "reduced")
+    rep = report.build_report(SMOKE, n_resamples=100)
+    graded = rep["verdict"].str.startswith(report.AGREE + report.DIFFER)
+    assert graded.any()
+    assert rep.loc[graded, "verdict"].str.endswith("(reduced scale)").all()
+    assert set(rep.loc[~graded, "verdict"]) <= {"not available", "not graded (hardware-specific)"}
+    monkeypatch.setattr(report, "scale_of", lambda cfg: "paper")
+    paper_rep = report.build_report(SMOKE, n_resamples=100)
+    assert not paper_rep["verdict"].str.contains("reduced scale").any()
+
+
+@needs_smoke
+def test_across_seeds_on_smoke() -> None:
+    seeds = report.across_seeds(SMOKE, n_resamples=200)
+    assert set(seeds["quantity"]) == {*paper.METRICS, "pretrain_last100_reward"}
+    for scope in ("all", "best_seed"):
+        ok = seeds[f"{scope}_ci_low"] <= seeds[scope] + 1e-9
+        ok &= seeds[scope] <= seeds[f"{scope}_ci_high"] + 1e-9
+        assert ok.all()
+    assert (seeds["run_min"] <= seeds["run_max"]).all()
+    assert seeds["selection_gap"].to_numpy() == pytest.approx(
+        (seeds["best_seed"] - seeds["all"]).to_numpy()
+    )
+    med = seeds[(seeds["quantity"] == "fuel_used") & (seeds["statistic"] == "median")].iloc[0]
+    sel = experiments.load_records(SMOKE, "select")
+    grid = sel[sel["init_seed"] < SMOKE.select.init_seeds]
+    assert med["all"] == pytest.approx(grid["fuel_used"].median())
+    assert med["paper_best_seed"] == paper.TABLE3["Best A seed"]["fuel_used"].median
+
+
+@needs_smoke
+def test_provenance_tables_on_smoke() -> None:
+    prov = report.provenance_table(SMOKE)
+    assert list(prov["stage"]) == list(experiments.STAGES)
+    assert (prov["status"] == "current").all()
+    assert (prov["preset"] == "smoke").all()
+    env = report.environment_table(SMOKE)
+    assert {"numpy", "torch", "hardware.cpu"} <= set(env["item"])
+    rerun = report.rerun_table(SMOKE)
+    assert rerun.loc[0, "command"] == "lander run demos --preset smoke"
