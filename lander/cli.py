@@ -18,7 +18,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from lander import experiments
 
     cfg = _config(args)
-    stage = experiments.STAGES[args.stage]
+    stage = experiments.ALL_STAGES[args.stage]
     kwargs: dict[str, Any] = {"resume": args.resume, "progress": not args.quiet}
     if args.seed:
         kwargs["seeds"] = args.seed
@@ -90,7 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
         sp.add_argument("--quiet", action="store_true", help="no progress output")
 
     r = sub.add_parser("run", help="run one stage")
-    r.add_argument("stage", choices=list(experiments.STAGES))
+    r.add_argument("stage", choices=list(experiments.ALL_STAGES))
     common(r)
     r.add_argument("--seed", type=int, action="append", help="only these seeds (repeatable)")
     r.add_argument("--resume", action="store_true", help="continue from checkpoints")

@@ -312,8 +312,8 @@ class Config:
 
     @property
     def is_paper_scale(self) -> bool:
-        """True only for the paper's full scale of every stage."""
-        return self.preset == "paper"
+        """True only for the paper preset without overrides (the paper's full scale)."""
+        return self.preset == "paper" and config_hash(self) == config_hash(_paper())
 
     def to_dict(self) -> dict[str, Any]:
         """Plain nested dict (JSON-serialisable)."""
@@ -357,7 +357,8 @@ def _smoke() -> Config:
         ),
         eqlm=EQLMConfig(k0_demo=200, k0_random=200),
         select=SelectConfig(init_seeds=2, episodes=2, best_agent_seeds=3),
-        pareto=ParetoConfig(episodes=2, max_pairs=3),
+        # the two pairs the paper compares in Table 4, and their cross terms
+        pareto=ParetoConfig(steps_per_update=(4, 16), minibatch=(80, 160), episodes=2),
         evaluate=EvalConfig(offline_episodes=2, eval_episodes=3, timing_updates=20),
     )
 

@@ -2,18 +2,25 @@
 
 An optimal plan (:mod:`lander.ocp`) has continuous, piecewise-constant thrust; the agent
 has 147 discrete actions (7 x 7 x 3 levels, 3.3 kN apart in i and j and 6.5 kN in k). Flying
-the plan's thrust rounded to the nearest action open loop lands only about one time in
-eleven: the rounding error integrates into kilometres of drift. A demonstration is
-therefore the plan *tracked* in closed loop in the nominal environment (F_env = 0):
+the plan's thrust rounded to the nearest action open loop almost never lands (0 of 20 in
+bench/bench_demos.py): the rounding error integrates into tens of metres of drift. A
+demonstration is therefore the plan *tracked* in closed loop in the nominal environment
+(F_env = 0):
 
-    F_des(t) = F_plan(t) + m (K_p (x_plan(t) - x) + K_d (v_plan(t) - v)) + e(t - dt),
-    a(t) = nearest action to clip(F_des(t)),   e(t) = clip(F_des(t)) - F(a(t)),
+    F_des(t) = F_plan(t) + m (K_p (x_plan(t) - x) + K_d (v_plan(t) - v)),
+    D(t) = clip(F_des(t)),   a(t) = nearest action to D(t) + e(t - dt),
+    e(t) = D(t) + e(t - dt) - F(a(t)),
 
 a PD correction of the state error (acceleration gains times the current mass give N) and
-first-order sigma-delta modulation: the quantisation error e is carried to the next step so
-that the applied thrust equals the desired one on average. The transitions are recorded as
-the environment produces them (eq 18 rewards, eq 25-26 observations) and only landings by
-the kappa criterion of eq 18 (info["landed"]) are kept.
+first-order sigma-delta modulation (:class:`SigmaDelta`): the quantisation error e is
+carried to the next step so that the applied thrust equals the demanded one on average.
+Three rules guard the touchdown, where the plans brake hard at the end and one 6.5 kN
+step too little costs 0.8 m/s: an axis demanding its bound gets it with the carry cleared;
+while the plan brakes at full k thrust the feedback may not reduce it (a braking deficit
+cannot be made up, a surplus can); and below 5 m the k thrust is at least the constant
+deceleration that reaches the plan's touchdown speed at the ground. The transitions are
+recorded as the environment produces them (eq 18 rewards, eq 25-26 observations) and only
+landings by the kappa criterion of eq 18 (info["landed"]) are kept.
 
 :func:`velocity_tracker_rollout` is the baseline "track the eq 19 target velocity
 directly", F = m (K (v_targ - v) - g), with the same quantisation carry.
@@ -40,7 +47,6 @@ import numpy as np
 from lander import dynamics as dyn
 from lander.config import Config, DemoConfig, EnvConfig
 from lander.env import (
-    LEVELS_K,
     N_ACTIONS,
     THRUST_TABLE,
     MarsLanderEnv,
@@ -50,12 +56,21 @@ from lander.env import (
 from lander.ocp import OCPResult, solve_ocp
 from lander.replay import Transitions
 
-#: Position gain of the plan tracker K_p (1/s^2), times the mass (kg) -> N/m. (choice)
-TRACK_KP = 0.09
+#: Position gain of the plan tracker K_p (1/s^2), times the mass (kg) -> N/m. (choice:
+#: natural frequency 0.22 rad/s, damping 0.67; of the pairs tried, (0.05, 0.3), (0.09, 0.6),
+#: (0.2, 1.0), (0.4, 1.5), this one had the lowest worst touchdown speed and the best mean
+#: reward over 120 shaped plans)
+TRACK_KP = 0.05
 #: Velocity gain of the plan tracker K_d (1/s), times the mass (kg) -> N s/m. (choice)
-TRACK_KD = 0.6
-#: Gain of the eq 19 velocity tracker K (1/s). (choice: on 12 Table 1 states K = 0.5 landed
-#: 6, K = 1 and 2 all 12, with 2 ending closer to the site, 0.4 m against 1.5 m)
+TRACK_KD = 0.3
+#: Altitude (m) below which the plan tracker's k thrust is at least the constant-deceleration
+#: braking to the touchdown speed (the braking floor of :func:`plan_tracker`). (choice: on
+#: 40 Table 1 states the worst touchdown speed was 2.03 m/s without the floor (one miss),
+#: 1.18 m/s with it from 5 m and 1.43 m/s from 15 m, where braking early also cost 2 in
+#: mean reward; from 5 m, 120 of 120 shaped plans from three seeds landed, worst 1.27 m/s)
+BRAKE_FLOOR_ALTITUDE = 5.0
+#: Gain of the eq 19 velocity tracker K (1/s). (choice: on 40 Table 1 states K = 0.5 landed
+#: 30, K = 1, 2 and 3 all 40; K = 2 had the best mean reward, -13.3)
 VT_GAIN = 2.0
 
 #: Stream labels of the Generators derived from cfg.demos.seed: np.random.default_rng([seed,
@@ -212,6 +227,7 @@ def plan_tracker(
     feedback: bool = True,
     carry: bool = True,
     hold_full_brake: bool = True,
+    brake_floor_altitude: float = BRAKE_FLOOR_ALTITUDE,
 ) -> Controller:
     """The closed-loop plan tracker (module docstring) as a controller.
 
@@ -219,11 +235,18 @@ def plan_tracker(
     straddles the plan's interval boundaries). Reference: the plan's state at t. Beyond t_f
     the reference continues at the touchdown velocity and the feed-forward is the thrust
     that holds it, -m g. ``feedback=False, carry=False`` is the open-loop nearest action.
+
+    Args:
+        kp, kd: PD gains (1/s^2, 1/s), times the current mass (kg), in N per m and m/s.
+        hold_full_brake: keep full k thrust wherever the plan uses it.
+        brake_floor_altitude: below this altitude (m) the k thrust is at least
+            m ((v_k^2 - v_td^2) / (2 x_k) - g_k) (N); a negative value switches it off.
     """
     quantise = SigmaDelta(env_cfg, carry=carry)
     dt = env_cfg.dt
     g = np.array([0.0, 0.0, env_cfg.gravity])
     k_max = float(env_cfg.thrust_max[2])
+    v_td = max(0.0, -float(plan.states[-1, 5]))  # the plan's touchdown speed (m/s)
 
     def control(t: float, state: np.ndarray) -> int:
         m = state[6]
@@ -240,6 +263,11 @@ def plan_tracker(
                 # (there is no more thrust), a surplus can (the lander just falls), so the
                 # feedback may not take thrust off a saturated braking arc
                 f[2] = k_max
+            if 0.0 < state[2] < brake_floor_altitude and state[5] < -v_td:
+                # braking floor: never brake less than the constant deceleration that
+                # reaches the touchdown speed at the ground, (v_k^2 - v_td^2) / (2 x_k)
+                a_req = (state[5] ** 2 - v_td**2) / (2.0 * state[2])
+                f[2] = max(f[2], m * (a_req - env_cfg.gravity))
         return quantise(f)
 
     return control
@@ -428,7 +456,9 @@ def build_random_memory(cfg: Config) -> tuple[Transitions, dict[str, Any]]:
     lengths = []
     while len(act_l) < size:
         obs, _ = env.reset(seed=int(rng.integers(0, 2**63 - 1)))
-        for k in range(env_cfg.max_steps):
+        steps = 0
+        while steps < env_cfg.max_steps:
+            steps += 1
             a = int(rng.integers(0, N_ACTIONS))
             next_obs, reward, terminated, _, info = env.step(a)
             obs_l.append(obs)
@@ -439,7 +469,7 @@ def build_random_memory(cfg: Config) -> tuple[Transitions, dict[str, Any]]:
             obs = next_obs
             if terminated or len(act_l) >= size:
                 break
-        lengths.append(k + 1)
+        lengths.append(steps)
         if terminated:
             reasons[info["end_reason"]] += 1
         elif len(act_l) >= size:

@@ -85,6 +85,7 @@ class Learner:
     explore_rng: np.random.Generator
     demo_rng: np.random.Generator
     updates: int = 0
+    wall_s: float = 0.0  # wall time of all pieces of the run so far (not part of the results)
 
 
 def make_learner(cfg: DQNConfig, seed: int) -> Learner:
@@ -171,7 +172,12 @@ def _set_rng_state(g: np.random.Generator, state: dict[str, Any]) -> None:
 
 
 def save_checkpoint(
-    path: Path, learner: Learner, log: dict[str, list], episode: int, h: str, seed: int
+    path: Path,
+    learner: Learner,
+    log: dict[str, list],
+    episode: int,
+    h: str,
+    seed: int,
 ) -> None:
     """Write everything needed to continue bit for bit, atomically."""
     buf = learner.memory.state_dict()
@@ -196,6 +202,7 @@ def save_checkpoint(
             "memory_size": buf["size"],
             "rng": json.dumps(rngs),
             "log": {k: torch.tensor(np.asarray(v, dtype=np.float64)) for k, v in log.items()},
+            "wall_s": float(learner.wall_s),
         },
     )
 
@@ -223,6 +230,7 @@ def load_checkpoint(path: Path, learner: Learner, h: str, seed: int) -> tuple[in
     _set_rng_state(learner.demo_rng, rngs["demo"])
     _set_rng_state(learner.memory.rng, rngs["memory"])
     learner.updates = int(ck["updates"])
+    learner.wall_s = float(ck.get("wall_s", 0.0))  # absent in checkpoints before 0.1.0
     log = {k: v.numpy().tolist() for k, v in ck["log"].items()}
     return int(ck["episode"]), log
 
@@ -280,7 +288,7 @@ def train_seed(
         from tqdm import tqdm
 
         bar = tqdm(total=d.episodes, initial=start, desc=f"pretrain seed {seed}", unit="ep")
-    wall = time.perf_counter()
+    wall, prior_wall = time.perf_counter(), learner.wall_s
 
     for episode in range(start, end):
         epsilon = epsilon_at(episode, d)
@@ -314,6 +322,7 @@ def train_seed(
             bar.update(1)
             bar.set_postfix(mean100=f"{np.mean(log['reward'][-100:]):.1f}", eps=f"{epsilon:.2f}")
         if (episode + 1) % d.checkpoint_every == 0 or episode + 1 == end:
+            learner.wall_s = prior_wall + time.perf_counter() - wall
             save_checkpoint(ckpt, learner, log, episode + 1, h, seed)
             if log_lines:
                 print(
@@ -339,7 +348,7 @@ def train_seed(
                 "episodes": d.episodes,
                 "epsilon_episodes": d.epsilon_episodes,
                 "updates": learner.updates,
-                "wall_time_s_last_piece": time.perf_counter() - wall,
+                "wall_time_s": prior_wall + time.perf_counter() - wall,
             },
         )
     return arrays

@@ -34,12 +34,19 @@ class Stage:
     description: str
 
 
+#: The pipeline's stages, in order.
 STAGES: dict[str, Stage] = {}
+#: Every runnable stage: the pipeline plus stand-alone ones (``eqlm-init``, ``online``).
+ALL_STAGES: dict[str, Stage] = {}
 
 
-def _stage(name: str, sections: tuple[str, ...], inputs: tuple[str, ...], description: str):
+def _stage(name: str, sections: tuple[str, ...], inputs: tuple[str, ...], description: str,
+           pipeline: bool = True):
     def deco(fn):
-        STAGES[name] = Stage(name, sections, inputs, fn, description)
+        stage = Stage(name, sections, inputs, fn, description)
+        ALL_STAGES[name] = stage
+        if pipeline:
+            STAGES[name] = stage
         return fn
 
     return deco
@@ -52,12 +59,12 @@ def stage_path(cfg: Config, stage: str, root: Path | None = None) -> Path:
 
 def stage_hash(cfg: Config, stage: str) -> str:
     """Hash of the config sections the stage depends on."""
-    return section_hash(cfg, STAGES[stage].sections)
+    return section_hash(cfg, ALL_STAGES[stage].sections)
 
 
 def _input_fingerprints(cfg: Config, stage: str, root: Path | None) -> dict[str, str]:
     out = {}
-    for name in STAGES[stage].inputs:
+    for name in ALL_STAGES[stage].inputs:
         prov = stage_path(cfg, name, root) / "provenance.json"
         if not prov.exists():
             raise artifacts.ArtifactError(
@@ -83,7 +90,7 @@ def stage_status(cfg: Config, stage: str, root: Path | None = None) -> dict[str,
             "config_hash": prov.get("config_hash"),
             "reason": f"config hash {prov.get('config_hash')} != current {want}",
         }
-    for name in STAGES[stage].inputs:
+    for name in ALL_STAGES[stage].inputs:
         ip = stage_path(cfg, name, root) / "provenance.json"
         if not ip.exists():
             return {
@@ -145,7 +152,7 @@ def _write_provenance(
         stage=stage,
         preset=cfg.preset,
         config_hash=stage_hash(cfg, stage),
-        config={s: cfg.to_dict()[s] for s in STAGES[stage].sections},
+        config={s: cfg.to_dict()[s] for s in ALL_STAGES[stage].sections},
         inputs=inputs,
         started=started,
         wall_time_s=time.perf_counter() - t0,
@@ -282,11 +289,10 @@ def run_pretrain(
     finished = [s for s in cfg.dqn.seeds if (seed_dir(out, s) / "qnet.pt").exists()]
     summary = {"ran": results, "finished_seeds": finished}
     if len(finished) == len(cfg.dqn.seeds):
-        walls = {}
-        for s in finished:
-            walls[s] = artifacts.load_json(seed_dir(out, s) / "seed.json").get(
-                "wall_time_s_last_piece"
-            )
+        walls = {
+            int(s): artifacts.load_json(seed_dir(out, s) / "seed.json").get("wall_time_s")
+            for s in finished
+        }
         summary["provenance"] = _write_provenance(
             cfg,
             "pretrain",
@@ -295,6 +301,8 @@ def run_pretrain(
             t0,
             inputs,
             seeds=list(cfg.dqn.seeds),
+            extra={"seed_wall_time_s": walls,
+                   "core_seconds": float(sum(w or 0.0 for w in walls.values()))},
             episodes={
                 "per_seed": cfg.dqn.episodes,
                 "epsilon_episodes": cfg.dqn.epsilon_episodes,
@@ -822,3 +830,49 @@ def run_timing(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any
 def load_records(cfg: Config, stage: str, root: Path | None = None):
     """Per-episode records of a current stage as a DataFrame."""
     return artifacts.load_records(require_current(cfg, stage, root) / "episodes.npz")
+
+
+# ---------------------------------------------------------------------------------------
+# Stand-alone EQLM stages for trying the agent on any pretrained network
+# ---------------------------------------------------------------------------------------
+
+
+@_stage("eqlm-init", ("env", "demos", "dqn", "eqlm"), ("pretrain",),
+        "equation 9 initialisation of A for one pretrained agent", pipeline=False)
+def run_eqlm_init(cfg: Config, root: Path | None = None, *, seeds: list[int] | None = None,
+                  **_: Any) -> dict[str, Any]:
+    """Initialise A (eq 9, k0 = 2000) for pretrained agent ``seeds[0]`` (default the first
+    pretraining seed) with A seed 0; saves beta0 and A to ``eqlm-init/state.npz``."""
+    started, t0 = artifacts.now_iso(), time.perf_counter()
+    inputs = _input_fingerprints(cfg, "eqlm-init", root)
+    agent_seed = int((seeds or [cfg.dqn.seeds[0]])[0])
+    agent = _make_agent(cfg, _qnet_path(cfg, agent_seed, root),
+                        str(require_current(cfg, "demos", root)), 0, agent_seed)
+    out = stage_path(cfg, "eqlm-init", root)
+    artifacts.save_npz(out / "state.npz", {"beta": agent.beta, "A": agent.A})
+    return _write_provenance(cfg, "eqlm-init", root, started, t0, inputs,
+                             seeds=[agent_seed, 0], episodes={"k0": cfg.eqlm.k0_demo
+                                                              + cfg.eqlm.k0_random},
+                             extra={"agent_seed": agent_seed})
+
+
+@_stage("online", ("env", "demos", "dqn", "eqlm", "evaluate"), ("eqlm-init",),
+        "online EQLM episodes from the eqlm-init state", pipeline=False)
+def run_online(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
+    """``evaluate.eval_episodes`` online episodes (each restarting from the eqlm-init beta
+    and A), then as many offline episodes (carried); records in ``online/episodes.npz``."""
+    started, t0 = artifacts.now_iso(), time.perf_counter()
+    inputs = _input_fingerprints(cfg, "online", root)
+    prov = artifacts.load_json(require_current(cfg, "eqlm-init", root) / "provenance.json")
+    agent_seed = prov["agent_seed"]
+    common = dict(cfg=cfg, stage="eqlm-smoke", qnet_path=_qnet_path(cfg, agent_seed, root),
+                  demos_dir=str(require_current(cfg, "demos", root)), agent_seed=agent_seed,
+                  init_seed=0, episodes=cfg.evaluate.eval_episodes,
+                  state_path=str(stage_path(cfg, "eqlm-init", root) / "state.npz"))
+    rows = (_eqlm_run(**common, mode="online", labels={"mode": "online"})
+            + _eqlm_run(**common, mode="offline", labels={"mode": "offline"}))
+    artifacts.save_records(stage_path(cfg, "online", root) / "episodes.npz",
+                           _records_frame(rows))
+    return _write_provenance(cfg, "online", root, started, t0, inputs, seeds=[agent_seed, 0],
+                             episodes={"online": cfg.evaluate.eval_episodes,
+                                       "offline": cfg.evaluate.eval_episodes})

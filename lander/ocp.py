@@ -15,10 +15,13 @@ Two objectives are available:
       J = sum_n dt_n / dt_env * ( |alpha| sqrt(||v - v_targ||^2 + eps_t^2)
                                 + |beta| sqrt(||F / F_max||^2 + eps_e^2) ),
 
-  with v_targ of eqs 19-24 (:func:`lander.dynamics.target_velocity`) evaluated at the end
-  of each interval (the environment rewards the state *after* a step and the thrust held
-  during it). The smoothing eps_t (m/s) and eps_e make the norms differentiable at zero;
-  with 1e-3 only about half of the Table 1 problems converged, with 0.05 / 0.01 all did.
+  with v_targ of eqs 19-24 (:func:`lander.dynamics.target_velocity`) and the terms of
+  :func:`lander.dynamics.reward_terms`, sampled at the end of each RK4 substep and averaged
+  over the interval (the environment rewards the state *after* a step with the thrust held
+  during it). The constant eta and the bonus kappa are not part of the cost: t_f is bounded
+  and the touchdown is a constraint. The smoothing eps_t (m/s, also the norm smoothing of
+  eqs 19-21) and eps_e make the norms differentiable at zero; with 1e-3 only about half of
+  the Table 1 problems converged, with 0.05 / 0.01 all did.
 * ``'min_fuel'``: J = (1 / 100 kg) * sum_n dt_n * sum_axes sqrt(F^2 + (eps_e F_max)^2) /
   (I_sp g_0), the fuel of eq 17 with a smoothed absolute value. Its plans are bang-bang.
 
@@ -185,7 +188,8 @@ class LandingOCP:
 
     The initial state is a parameter of the CasADi ``Opti`` problem, so the NLP (its
     expression graph, derivatives and IPOPT instance) is built once and reused for every
-    initial condition; building costs about as much as a solve.
+    initial condition. Results do not depend on what was solved before: every solve sets
+    the full primal initial guess and IPOPT computes its own initial multipliers.
 
     Args:
         env_cfg: constants of the dynamics, target velocity and reward (eqs 15-24).

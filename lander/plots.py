@@ -28,8 +28,11 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 from matplotlib.axes import Axes
+from matplotlib.cm import ScalarMappable
+from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
-from matplotlib.patches import Circle, FancyArrowPatch, FancyBboxPatch, Rectangle
+from matplotlib.patches import Circle, FancyArrowPatch, FancyBboxPatch, Patch, Rectangle
+from matplotlib.ticker import MaxNLocator
 
 from lander import dynamics as dyn
 from lander.config import EnvConfig
@@ -536,11 +539,11 @@ def target_velocity_field(
     """
     fig, axes = plt.subplots(1, 3, figsize=(12.5, 4.6), width_ratios=(1.0, 1.25, 0.9))
     planes = (
-        ("i", i_range, 0, "x_j = 0"),
-        ("j", j_range, 1, "x_i = 0"),
-        ("i", (-zoom, zoom), 0, f"x_j = 0, last {zoom:g} m"),
+        ("i", i_range, 0, "$x_j$ = 0"),
+        ("j", j_range, 1, "$x_i$ = 0"),
+        ("i", (-zoom, zoom), 0, f"$x_j$ = 0, last {zoom:g} m"),
     )
-    stream = None
+    norm = Normalize(0.0, env_cfg.v0)
     for n, (ax, (axis, hrange, col, where)) in enumerate(zip(axes, planes, strict=True)):
         kr = (0.0, 2.5 * zoom) if n == 2 else k_range
         h = np.linspace(*hrange, 41)
@@ -550,8 +553,8 @@ def target_velocity_field(
         pos = (H, zeros, K) if col == 0 else (zeros, H, K)
         v = _on_target_velocity(env_cfg, *pos)
         speed = np.hypot(v[col], v[2])
-        stream = ax.streamplot(
-            h, k, v[col], v[2], color=speed, cmap="viridis", density=1.1, linewidth=0.9
+        ax.streamplot(
+            h, k, v[col], v[2], color=speed, cmap="viridis", norm=norm, density=1.1, linewidth=0.9
         )
         ax.axhline(env_cfg.switch_altitude, color="0.4", ls=":", lw=1.0)
         ax.plot([0], [0], marker="*", ms=12, color="crimson", ls="none", label="landing site")
@@ -574,12 +577,10 @@ def target_velocity_field(
         color="0.3",
     )
     axes[0].legend(fontsize=7.5, loc="upper left")
-    if stream is not None:
-        cbar = fig.colorbar(stream.lines, ax=axes, shrink=0.85, pad=0.015)
-        cbar.set_label("target speed (m/s)")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UserWarning)
-        fig.subplots_adjust(left=0.06, right=0.9, bottom=0.2, top=0.92, wspace=0.3)
+    fig.subplots_adjust(left=0.06, right=0.9, bottom=0.2, top=0.92, wspace=0.3)
+    cax = fig.add_axes((0.915, 0.2, 0.012, 0.72))
+    cbar = fig.colorbar(ScalarMappable(norm=norm, cmap="viridis"), cax=cax)
+    cbar.set_label("target speed (m/s)")
     return _stamp(fig, scale_note, layout=False)
 
 
@@ -621,7 +622,7 @@ def demo_comparison(
         err = np.linalg.norm(states[:, 3:6] - _target_along(states, env_cfg), axis=1)
         axes[0, 1].plot(t, err, color=color, label=method)
         effort = np.linalg.norm(thrusts / fmax, axis=1)
-        axes[0, 2].step(t[1:], effort, where="pre", color=color, lw=0.9, label=method)
+        axes[0, 2].step(t[1:], effort, where="pre", color=color, lw=0.7, alpha=0.8, label=method)
     axes[0, 0].set(xlabel="time (s)", ylabel="altitude $x_k$ (m)", title=f"{labels[0]}: altitude")
     axes[0, 1].set(
         xlabel="time (s)",
@@ -660,8 +661,10 @@ def demo_comparison(
     axes[1, 1].set_xticks(np.arange(4), ["tracking", "effort", "constant", "landing"])
     axes[1, 1].set(ylabel="summed over the episode", title=f"{labels[0]}: eq 18 terms")
     axes[1, 2].set(ylabel="fuel used (kg)", title="fuel per initial condition")
-    axes[1, 2].bar([], [], color="white", edgecolor="0.2", hatch="//", label="no landing")
-    axes[1, 2].legend(fontsize=7.5, loc="lower right")
+    handles, names = axes[1, 2].get_legend_handles_labels()
+    handles.append(Patch(fc="white", ec="0.2", hatch="//"))
+    names.append("no landing (eq 18)")
+    axes[1, 2].legend(handles, names, fontsize=7.5, loc="lower right")
     return _stamp(fig, scale_note)
 
 
@@ -698,7 +701,8 @@ def learning_curve(
             continue
         r = np.asarray(log["reward"], dtype=float)
         ax.plot(np.arange(1, r.size + 1), moving_average(r, window), color="0.6", lw=0.8)
-    ax.plot([], [], color="0.6", lw=0.8, label="other seeds")
+    if len(logs_by_seed) > 1:
+        ax.plot([], [], color="0.6", lw=0.8, label="other seeds")
     best = logs_by_seed[best_seed]
     r = np.asarray(best["reward"], dtype=float)
     ep = np.arange(1, r.size + 1)
@@ -728,7 +732,8 @@ def learning_curve(
     ax2.set_ylim(-0.03, 1.03)
     ax2.set_xlabel("episode")
     ax2.set_ylabel(f"seed {best_seed}")
-    ax2.legend(fontsize=7.5, loc="upper right")
+    if ax2.get_legend_handles_labels()[0]:
+        ax2.legend(fontsize=7.5, loc="upper right")
     return _stamp(fig, scale_note)
 
 
@@ -845,7 +850,7 @@ def terminal_k_velocity(
         ax.axvline(-3.0, color="0.35", ls=":", lw=1.0)
         share = float(np.mean(np.abs(vk) < v_lim)) if vk.size else float("nan")
         ax.set_title(
-            f"{AGENT_LABELS.get(agent, agent)}: {100 * share:.0f}% with |v_k| < {v_lim:g} m/s",
+            f"{AGENT_LABELS.get(agent, agent)}: {100 * share:.0f}% with $|v_k|$ < {v_lim:g} m/s",
             fontsize=9.5,
         )
         ax.set_xlabel("terminal k-velocity (m/s)")
@@ -1004,11 +1009,11 @@ def update_time_histogram(
     ax.set_title("Time to update the output weights online")
     ax.legend(fontsize=7.5, loc="upper center")
     ax.text(
-        0.99,
-        0.97,
-        "\n".join(textwrap.wrap(paper_note, 38)),
+        0.5,
+        0.56,
+        "\n".join(textwrap.wrap(paper_note, 60)),
         transform=ax.transAxes,
-        ha="right",
+        ha="center",
         va="top",
         fontsize=7.3,
         bbox=dict(boxstyle="round,pad=0.3", fc="white", ec="0.7"),
@@ -1062,18 +1067,26 @@ def pareto_scatter(
             counts[p] += int(m)
     else:
         counts = {tuple(int(v) for v in k): int(c) for k, c in dict(frequencies).items()}
-    front_pairs = sorted({p for p, m in zip(pairs, mask, strict=True) if m})
-    color_of = {p: plt.get_cmap("tab20")(i % 20) for i, p in enumerate(front_pairs)}
-
-    fig = plt.figure(figsize=(12.5, 7.6))
+    is_sel = np.array([p == selected for p in pairs], dtype=bool)
+    fig = plt.figure(figsize=(12.5, 7.2))
     gs = fig.add_gridspec(2, 3, height_ratios=(1.15, 1.0))
     for n, (a, b) in enumerate(((0, 1), (0, 2), (1, 2))):
         ax = fig.add_subplot(gs[0, n])
         ax.scatter(obj[~mask, a], obj[~mask, b], s=5, color="0.72", lw=0, label="all episodes")
-        for p in front_pairs:
-            sel = mask & np.array([q == p for q in pairs])
+        front = mask & ~is_sel
+        ax.scatter(
+            obj[front, a], obj[front, b], s=26, color="C0", ec="0.1", lw=0.5, label="non-dominated"
+        )
+        if selected is not None:
             ax.scatter(
-                obj[sel, a], obj[sel, b], s=28, color=color_of[p], ec="0.1", lw=0.5, label=str(p)
+                obj[mask & is_sel, a],
+                obj[mask & is_sel, b],
+                s=70,
+                marker="*",
+                color="C3",
+                ec="0.1",
+                lw=0.5,
+                label=f"non-dominated, selected {selected}",
             )
         for axis, col in (("x", a), ("y", b)):
             v = obj[:, col]
@@ -1082,10 +1095,7 @@ def pareto_scatter(
         ax.set_xlabel(names[a])
         ax.set_ylabel(names[b])
     fig.axes[0].set_title(f"{int(mask.sum())} non-dominated of {len(df)} episodes", fontsize=9.5)
-    handles, labels = fig.axes[0].get_legend_handles_labels()
-    fig.axes[2].legend(
-        handles, labels, fontsize=6.5, title="(k, $n_{step}$)", title_fontsize=7, loc="best"
-    )
+    fig.axes[0].legend(fontsize=7, loc="best")
     axb = fig.add_subplot(gs[1, :])
     all_pairs = sorted(set(grid) | set(counts))
     heights = [counts.get(p, 0) for p in all_pairs]
@@ -1095,6 +1105,7 @@ def pareto_scatter(
     axb.set_xticks(np.arange(len(all_pairs)), ticks, rotation=60, fontsize=7.5)
     axb.set_xlabel("(minibatch k, steps per update $n_{step}$); * = the paper's two most frequent")
     axb.set_ylabel("non-dominated episodes")
+    axb.yaxis.set_major_locator(MaxNLocator(integer=True))
     title = "Pareto-optimal episodes per hyperparameter pair"
     if selected is not None:
         title += f" (red: selected {selected[0]}, {selected[1]})"

@@ -96,6 +96,19 @@ def test_unknown_objective_is_rejected() -> None:
         ocp.solve_ocp(X0_PAPER, ENV, SMALL, objective="fastest")
 
 
+def test_sigma_delta_delivers_the_demanded_mean_thrust() -> None:
+    from lander.env import THRUST_TABLE
+
+    quantise = demos.SigmaDelta(ENV)
+    demand = np.array([1234.0, -4321.0, 11_000.0])  # N, between the discrete levels
+    applied = np.array([THRUST_TABLE[quantise(demand)] for _ in range(200)])
+    # the carried error is bounded by half a level spacing, so the mean converges as 1/n
+    np.testing.assert_allclose(applied.mean(axis=0), demand, atol=6500.0 / 200)
+    # a demand beyond a bound is applied at the bound with no wind-up of the carry
+    assert tuple(THRUST_TABLE[quantise(np.array([0.0, 0.0, 20_000.0]))]) == (0.0, 0.0, 13_000.0)
+    assert np.all(np.abs(quantise.error) <= 3250.0)
+
+
 @pytest.mark.parametrize("index", range(len(X0_FIXED)))
 def test_closed_loop_tracking_lands(index: int) -> None:
     plan = ocp.solve_ocp(X0_FIXED[index], ENV, SMALL)

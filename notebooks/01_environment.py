@@ -1,0 +1,265 @@
+# ---
+# jupyter:
+#   jupytext:
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # 1. The environment
+#
+# This chapter states the Mars powered-descent environment of the paper's section 3.1 as it
+# is implemented in `lander.env` and `lander.dynamics`, puts our constants beside the paper's,
+# lists every choice we made where the paper is silent, and draws the target velocity that
+# shapes the reward.
+
+# %% tags=["parameters"]
+preset = "book"
+recompute = False
+
+# %%
+# ruff: noqa: E402 (imports follow papermill's parameters cell)
+import inspect
+import re
+from functools import partial
+
+import numpy as np
+import pandas as pd
+from IPython.display import Markdown, display
+
+from lander import demos, ocp, paper, plots
+from lander.bookbuild import notebook_setup, scale_banner
+from lander.config import documented_choices
+from lander.env import LEVELS_I, LEVELS_J, LEVELS_K, N_ACTIONS, THRUST_TABLE
+from lander.experiments import load_memories, stage_path
+
+cfg = notebook_setup(preset, recompute, stages=("demos",))
+pd.set_option("display.max_colwidth", None)
+cap = partial(plots.caption, preset=cfg.preset, scale_note=cfg.scale_note)
+display(Markdown(scale_banner(cfg)))
+
+# %% [markdown]
+# ## The model
+#
+# The lander is a point mass with thrusters along its body axes, which never rotate (three
+# degrees of freedom). Its position $\mathbf{x}$ (m) is measured from the landing site, with
+# $k$ pointing up. The equations of motion (paper eqs 15-17) are
+#
+# $$
+# \frac{d}{dt}\mathbf{x} = \dot{\mathbf{x}}, \qquad
+# \frac{d}{dt}\dot{\mathbf{x}} = \frac{\mathbf{F}_{thrust} + \mathbf{F}_{env}}{m} + \mathbf{g},
+# \qquad
+# \frac{d}{dt} m = -\frac{\sum \mathrm{abs}(\mathbf{F}_{thrust})}{I_{sp}\, g_0},
+# $$
+#
+# with $\mathbf{g} = (0, 0, -3.72)$ N/kg, $I_{sp} = 210$ s and $g_0 = 9.81$ N/kg. The
+# disturbance $\mathbf{F}_{env}$ is drawn from $\mathcal{N}(0, 100^2)$ N per component every
+# 5 control steps and interpolated linearly in between. The agent picks a thrust every
+# 0.2 s; we integrate each step with one classical Runge-Kutta step, holding the thrust and
+# letting the disturbance vary linearly inside the step.
+#
+# The reward of one step (eq 18) is
+#
+# $$
+# r = \alpha \|\dot{\mathbf{x}} - \dot{\mathbf{x}}_{targ}\|
+#   + \beta \left\| \frac{\mathbf{F}_{thrust}}{\mathbf{F}^{max}_{thrust}} \right\|
+#   + \eta
+#   + \kappa\,[\,r_z < 0.01 \wedge \|\mathbf{x}\| < x_{lim} \wedge
+#     \|\dot{\mathbf{x}}\| < \dot{x}_{lim}\,],
+# $$
+#
+# with $\alpha = -0.01$, $\beta = -0.05$, $\eta = 0.01$, $\kappa = 10$, $x_{lim} = 5$ m and
+# $\dot{x}_{lim} = 2$ m/s. The paper does not define $r_z$; we read it as the altitude, and the
+# bonus is paid at touchdown. The target velocity (eqs 19-24) is
+#
+# $$
+# \dot{\mathbf{x}}_{targ} = -v_0 \frac{\hat{\mathbf{r}}}{\|\hat{\mathbf{r}}\|}
+#   \left(1 - e^{-t_{go}/\tau}\right), \qquad
+# v_0 = 70, \qquad t_{go} = \frac{\|\hat{\mathbf{r}}\|}{\|\hat{\mathbf{v}}\|},
+# $$
+#
+# $$
+# \hat{\mathbf{r}} = \begin{cases} \mathbf{x} - (0, 0, 15) & x_3 > 15 \\
+#   (0, 0, x_3) & \text{otherwise} \end{cases}, \qquad
+# \hat{\mathbf{v}} = \begin{cases} \dot{\mathbf{x}} - (0, 0, -2) & x_3 > 15 \\
+#   \dot{\mathbf{x}} - (0, 0, -1) & \text{otherwise} \end{cases}, \qquad
+# \tau = \begin{cases} 20 & x_3 > 15 \\ 100 & \text{otherwise.} \end{cases}
+# $$
+#
+# Above 15 m the target points at a spot 15 m above the site; below it, straight down. The
+# network sees the scaled state (eqs 25-26)
+#
+# $$
+# \mathbf{s} = \{\mathbf{x}, \dot{\mathbf{x}}, m\} \cdot \mathbf{s}_{scale}, \qquad
+# \mathbf{s}_{scale} = \{0.01, 0.01, 0.01, 0.1, 0.1, 0.1, 0.005\}.
+# $$
+#
+# Each equation is written once, in `lander.dynamics`, and used by the environment, the
+# batched environment and the optimal-control problem of chapter 2 alike.
+
+# %% [markdown]
+# ## The actions
+#
+# Thrust is discretised per axis: 7 levels in $i$ and $j$ over $[-10, 10]$ kN and 3 levels
+# in $k$ over $[0, 13]$ kN, $7 \times 7 \times 3 = 147$ actions. Action $a$ has levels
+# $(a \,//\, 21,\ (a \,//\, 3) \bmod 7,\ a \bmod 3)$.
+
+# %%
+pd.DataFrame(
+    {
+        "levels": [len(LEVELS_I), len(LEVELS_J), len(LEVELS_K)],
+        "paper": [paper.SCALARS[f"sec3_1.n_actions_{a}"].value for a in "ijk"],
+        "values (kN)": [
+            ", ".join(f"{v / 1000:.2f}" for v in lv) for lv in (LEVELS_I, LEVELS_J, LEVELS_K)
+        ],
+    },
+    index=pd.Index(["i", "j", "k"], name="axis"),
+)
+
+# %%
+excerpt = [0, 1, 2, 3, 72, 73, 74, 144, 145, 146]
+actions = pd.DataFrame(THRUST_TABLE[excerpt] / 1000, columns=["F_i (kN)", "F_j (kN)", "F_k (kN)"])
+actions.index = pd.Index(excerpt, name="action")
+display(
+    Markdown(
+        f"Actions: **{N_ACTIONS}** (paper: {paper.SCALARS['sec3_1.n_actions'].value:g}). "
+        "An excerpt of the action table:"
+    )
+)
+display(actions)
+
+# %% [markdown]
+# ## Table 1: the initial conditions
+#
+# Every episode starts from a state drawn uniformly from the ranges of the paper's Table 1
+# (printed there in km; here in m).
+
+# %%
+t1 = paper.table1().rename(columns={"min": "paper min", "max": "paper max"})
+t1["ours min"] = cfg.env.init_low
+t1["ours max"] = cfg.env.init_high
+t1["difference"] = (t1["ours min"] - t1["paper min"]).abs() + (
+    t1["ours max"] - t1["paper max"]
+).abs()
+display(t1[["unit", "paper min", "ours min", "paper max", "ours max", "difference"]])
+
+# %% [markdown]
+# ## The constants of section 3.1 beside ours
+
+# %%
+e = cfg.env
+constants = [
+    ("gravity, k (N/kg)", "sec3_1.gravity_k", e.gravity),
+    ("I_sp (s)", "sec3_1.isp", e.isp),
+    ("g_0 (N/kg)", "sec3_1.g0", e.g0),
+    ("sampling time (s)", "sec3_1.dt", e.dt),
+    ("F_i max (N)", "sec3_1.f_max_i", e.thrust_max[0]),
+    ("F_j max (N)", "sec3_1.f_max_j", e.thrust_max[1]),
+    ("F_k max (N)", "sec3_1.f_max_k", e.thrust_max[2]),
+    ("disturbance SD (N)", "sec3_1.disturbance_sd", e.disturbance_std),
+    ("disturbance interval (steps)", "sec3_1.disturbance_interval", e.disturbance_period),
+    ("alpha", "eq18.alpha", e.alpha),
+    ("beta", "eq18.beta", e.beta),
+    ("eta", "eq18.eta", e.eta),
+    ("kappa", "eq18.kappa", e.kappa),
+    ("x_lim (m)", "eq18.x_lim", e.x_lim),
+    ("v_lim (m/s)", "eq18.v_lim", e.v_lim),
+    ("r_z threshold (m, read as altitude)", "eq18.r_z_threshold", e.landing_altitude),
+    ("v_0 (m/s)", "eq20.v0", e.v0),
+    ("switch altitude (m)", "eq22.target_altitude", e.switch_altitude),
+    ("v-hat k offset above (m/s)", "eq23.v_offset_high", e.v_hat_offset_high),
+    ("v-hat k offset below (m/s)", "eq23.v_offset_low", e.v_hat_offset_low),
+    ("tau above (s)", "eq24.tau_high", e.tau_high),
+    ("tau below (s)", "eq24.tau_low", e.tau_low),
+] + [
+    (f"s_scale {n}", f"eq26.s_scale_{n}", s)
+    for n, s in zip(("x_i", "x_j", "x_k", "v_i", "v_j", "v_k", "m"), e.state_scale, strict=True)
+]
+consts = pd.DataFrame(
+    [
+        {
+            "quantity": q,
+            "paper": paper.SCALARS[k].value,
+            "ours": float(v),
+            "where": paper.SCALARS[k].ref,
+        }
+        for q, k, v in constants
+    ]
+).set_index("quantity")
+consts["difference"] = consts["ours"] - consts["paper"]
+display(consts[["paper", "ours", "difference", "where"]])
+
+# %% [markdown]
+# ## Where the paper is silent
+#
+# An episode has to end somehow, and the paper does not say how except by touchdown. These
+# are the choices we made, each marked "(choice)" in `lander/config.py` (the single place
+# where they are set), with the value of this preset:
+
+# %%
+choices = pd.DataFrame(documented_choices(cfg)).set_index("key")
+display(choices.assign(value=choices["value"].map(str)))
+
+# %% [markdown]
+# The demonstrations of chapter 2 add choices of their own, module constants marked
+# "(choice)" in the `#:` comment above them in `lander/demos.py` and `lander/ocp.py`; this
+# table is read from those comments, so it cannot drift from the code:
+
+# %%
+module_choices = [
+    {
+        "constant": f"{mod.__name__}.{m[2]}",
+        "value": str(getattr(mod, m[2])),
+        "doc": " ".join(m[1].replace("#:", " ").split()),
+    }
+    for mod in (demos, ocp)
+    for m in re.finditer(r"((?:^#:.*\n)+)^([A-Z_]+) *[:=]", inspect.getsource(mod), re.M)
+    if "(choice" in m[1]
+]
+display(pd.DataFrame(module_choices).set_index("constant"))
+
+# %% [markdown]
+# ## The target velocity
+#
+# The reward pays for following $\dot{\mathbf{x}}_{targ}$: it points from the lander at a
+# spot 15 m above the site, and its magnitude falls as the lander closes in,
+# $v_0 (1 - e^{-t_{go}/\tau})$. Since $t_{go}$ divides the distance by the lander's own
+# speed, the field depends on the velocity too; the figure colours it for a lander that
+# flies exactly at the target (the fixed point $\dot{\mathbf{x}} = \dot{\mathbf{x}}_{targ}$),
+# which is what a perfect tracker would do. The direction does not depend on the velocity.
+# Over the last 15 m the target turns vertical, $\tau$ becomes 100 s, and the lander is asked
+# to sink slowly onto the site. The red line is the first demonstration of our
+# demonstration memory (chapter 2), a tracked optimal landing.
+
+# %%
+demo_memory, random_memory = load_memories(cfg)
+end = int(np.flatnonzero(demo_memory.terminal)[0])
+demo_states = np.vstack([demo_memory.obs[: end + 1], demo_memory.next_obs[end]])
+demo_states = demo_states / np.asarray(cfg.env.state_scale)
+fig = plots.target_velocity_field(cfg.env, demo_states, scale_note=cfg.scale_note)
+plots.show(
+    fig,
+    cap(
+        "Our figure (the paper has none)",
+        "The target velocity of eqs 19-24 in the (i, k) plane at $x_j = 0$, the (j, k) plane "
+        "at $x_i = 0$ and the last 40 m, coloured by the target speed of a lander flying at "
+        f"the target; the red line is the first stored demonstration ({end + 1} steps of "
+        "0.2 s), projected on each plane. The dotted line is the 15 m switch altitude.",
+        artifact=plots.artifact_label(stage_path(cfg, "demos") / "demonstrations.npz"),
+        function="target_velocity_field",
+    ),
+)
+
+# %% [markdown]
+# ## The method, in three parts
+#
+# The paper's Figures 1-3 draw the method as three schematics: pretraining with
+# demonstrations (Figure 1), the offline initialisation of the EQLM matrix (Figure 2), and
+# the onboard agent that updates its output weights online (Figure 3). We redraw each one in
+# the chapter where that part is used: Figure 1 in chapter 3, Figure 2 in chapter 4 and
+# Figure 3 in chapter 6.

@@ -1,0 +1,220 @@
+# ---
+# jupyter:
+#   jupytext:
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # 3. Pretraining with demonstrations
+#
+# The first part of the method (paper section 2.2) trains the whole Q-network by gradient
+# descent, with DQN, from two replay memories: the agent's own experience and the
+# demonstrations of chapter 2. EQLM later updates only the output layer, so this part is
+# what gives the hidden layers a useful representation. This chapter reproduces Table 2 and
+# Figure 4.
+
+# %% tags=["parameters"]
+preset = "book"
+recompute = False
+
+# %%
+# ruff: noqa: E402 (imports follow papermill's parameters cell)
+from functools import partial
+
+import numpy as np
+import pandas as pd
+from IPython.display import Markdown, display
+
+from lander import paper, plots
+from lander.bookbuild import notebook_setup, scale_banner
+from lander.dqn import seed_dir
+from lander.env import END_REASONS
+from lander.experiments import load_pretrain_logs, load_selection, stage_path, stage_status
+from lander.metrics import moving_average
+
+cfg = notebook_setup(preset, recompute, stages=("demos", "pretrain"))
+cap = partial(plots.caption, preset=cfg.preset, scale_note=cfg.scale_note)
+display(Markdown(scale_banner(cfg)))
+
+# %% [markdown]
+# ## The algorithm
+#
+# Each environment step the agent acts $\epsilon$-greedily, stores the transition in its
+# replay memory and makes one gradient step on a minibatch of $k = 100$ of its own
+# transitions and $k_{demo} = 100$ demonstrations. The target of a transition is (eq 1)
+#
+# $$
+# t_j = \begin{cases} r_j & s_{j+1} \text{ terminal} \\
+#   r_j + \gamma \max_a Q_{\theta^T}(s_{j+1}, a) & \text{otherwise,} \end{cases}
+# $$
+#
+# with a target network $\theta^T$ copied from $\theta$ every $n_T$ updates, and the loss is
+# the mean squared temporal-difference error $e_j = Q_\theta(s_j, a_j) - t_j$ (eq 2),
+# minimised with RMSProp. The whole loop is `lander.dqn.train_seed`.
+
+# %%
+plots.show(
+    plots.schematic_pretraining(),
+    cap(
+        "Figure 1",
+        "Pretraining with optimal-control demonstrations, redrawn from section 2.2: both "
+        "replay memories feed the minibatch of each gradient step; the output is the "
+        "pretrained Q-network.",
+        artifact="none (method schematic)",
+        function="schematic_pretraining",
+    ),
+)
+
+# %% [markdown]
+# ## Table 2: the pretraining hyperparameters
+
+# %%
+dq = cfg.dqn
+ours = {
+    "hidden_units": dq.hidden,
+    "learning_rate": dq.learning_rate,
+    "epsilon_0": dq.epsilon_start,
+    "n_epsilon": dq.epsilon_episodes,
+    "gamma": dq.gamma,
+    "k": dq.batch_agent,
+    "k_demo": dq.batch_demo,
+    "n_T": dq.target_sync,
+}
+t2 = paper.table2().rename(columns={"value": "paper"})
+t2.insert(1, "ours", pd.Series(ours, dtype=object))
+t2.insert(
+    2,
+    "difference",
+    [
+        "same" if p == o else (o - p if np.isscalar(o) else "differs")
+        for p, o in zip(t2["paper"], t2["ours"], strict=True)
+    ],
+)
+extra = pd.DataFrame(
+    {
+        "paper": [paper.SCALARS["sec3_2.pretraining_episodes"].value, 32],
+        "ours": [dq.episodes, len(dq.seeds)],
+        "description": ["episodes per pretraining run", "pretraining runs (seeds)"],
+    },
+    index=["episodes", "seeds"],
+)
+extra.insert(2, "difference", extra["ours"] - extra["paper"])
+display(pd.concat([t2, extra]))
+
+# %% [markdown]
+# The paper's $\epsilon$ decays from $\epsilon_0 = 0.6$ over $n_\epsilon = 4000$ of its
+# 10,000 episodes. A reduced preset keeps that *ratio*, 0.4, rather than the 4000 episodes,
+# so that exploration ends at the same fraction of training:
+
+# %%
+display(
+    Markdown(
+        f"Epsilon falls linearly from {dq.epsilon_start} to {dq.epsilon_end} over "
+        f"**{dq.epsilon_episodes}** of **{dq.episodes}** episodes (ratio "
+        f"{dq.epsilon_ratio}; paper: 4000 of 10,000). Other choices: RMSProp "
+        f"$\\alpha$ = {dq.rmsprop_alpha}, $\\epsilon$ = {dq.rmsprop_eps:g} (TensorFlow's "
+        f"defaults), replay memory {dq.buffer_size:,} transitions, first update after "
+        f"{dq.learning_starts} steps."
+    )
+)
+
+# %% [markdown]
+# ## The runs
+#
+# The paper's Figure 4 shows "the best pretrained agent", the one chosen later by its
+# performance with EQLM updates (chapter 4). When that selection exists for this preset we
+# use its choice; otherwise the seed with the highest mean reward over its last 100
+# episodes.
+
+# %%
+logs = load_pretrain_logs(cfg)
+if stage_status(cfg, "select")["current"]:
+    best_seed = int(load_selection(cfg)["best_agent"])
+    rule = "chosen by the EQLM selection of chapter 4"
+else:
+    best_seed = max(logs, key=lambda s: (np.mean(logs[s]["reward"][-100:]), -s))
+    rule = "highest last-100 mean reward; the EQLM selection has not run yet"
+display(Markdown(f"Best pretrained agent: **seed {best_seed}** ({rule})."))
+
+per_seed = pd.DataFrame(
+    {
+        s: {
+            "episodes": len(log["reward"]),
+            "last-100 mean reward": np.mean(log["reward"][-100:]),
+            "last-100 landing rate": np.mean(log["landed"][-100:]),
+            "last-100 median fuel (kg)": np.median(log["fuel_used"][-100:]),
+            "best-100 mean reward": np.max(moving_average(log["reward"], 100)),
+            "final epsilon": log["epsilon"][-1],
+            "gradient updates": int(log["updates"][-1]),
+        }
+        for s, log in logs.items()
+    }
+).T
+per_seed.index.name = "seed"
+display(per_seed)
+
+# %%
+target = paper.SCALARS["sec4_1.best_pretrained_last100_mean_reward"]
+best_mean = per_seed.loc[best_seed, "last-100 mean reward"]
+display(
+    pd.DataFrame(
+        {"ours": [best_mean], "paper": [target.value], "difference": [best_mean - target.value]},
+        index=[f"last-100 mean reward, best agent (seed {best_seed})"],
+    )
+)
+
+# %% [markdown]
+# How the last 100 episodes of each seed ended (touchdown includes crashes; a landing is a
+# touchdown within the limits of eq 18):
+
+# %%
+endings = (
+    pd.DataFrame(
+        {
+            s: pd.Series([END_REASONS[int(i)] for i in log["end_reason"][-100:]]).value_counts()
+            for s, log in logs.items()
+        }
+    )
+    .T.fillna(0)
+    .astype(int)
+)
+endings["landed"] = [int(np.sum(log["landed"][-100:])) for log in logs.values()]
+endings.index.name = "seed"
+display(endings)
+
+# %% [markdown]
+# ## Figure 4: the learning curve
+
+# %%
+window = int(paper.SCALARS["fig4.moving_average_window"].value)
+fig = plots.learning_curve(
+    logs, best_seed, window=window, scale_note=cfg.scale_note, paper_last100=target.value
+)
+plots.show(
+    fig,
+    cap(
+        "Figure 4",
+        f"Cumulative reward per pretraining episode, {window}-episode moving average, of the "
+        f"best pretrained agent (seed {best_seed}, bold) and of the other "
+        f"{len(logs) - 1} seeds (grey); the dashed line is the paper's last-100-episode mean "
+        f"of its best agent ({target.value:g}). Below: the best seed's landing rate (same "
+        "moving average) and its exploration rate.",
+        artifact=plots.artifact_label(stage_path(cfg, "pretrain") / "seed_XXX" / "log.npz"),
+        function="learning_curve",
+    ),
+)
+
+# %% [markdown]
+# The paper's curve rises fastest over its first 1000 episodes, then slowly, and ends with
+# frequent landings and a last-100 mean of -28.5. Each seed's final weights are stored
+# next to its log, and chapter 4 selects among them:
+
+# %%
+weights = seed_dir(stage_path(cfg, "pretrain"), best_seed) / "qnet.pt"
+display(Markdown(f"Best seed's weights: `{plots.artifact_label(weights)}`."))

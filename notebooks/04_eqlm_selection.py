@@ -1,0 +1,196 @@
+# ---
+# jupyter:
+#   jupytext:
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # 4. EQLM initialisation and the choice of agent
+#
+# The second part of the method (paper section 2.3) prepares the pretrained network for
+# Extreme Q-Learning Machine (EQLM) updates: it freezes the hidden layers and computes,
+# offline, the matrix $A^\dagger$ that the online updates of chapter 6 carry along. Because
+# both pretraining and this initialisation are random, the paper tries several of each and
+# keeps the best; this chapter reproduces that selection and Table 3.
+
+# %% tags=["parameters"]
+preset = "book"
+recompute = False
+
+# %%
+# ruff: noqa: E402 (imports follow papermill's parameters cell)
+from functools import partial
+
+import numpy as np
+import pandas as pd
+from IPython.display import Markdown, display
+
+from lander import paper, plots
+from lander.bookbuild import notebook_setup, scale_banner
+from lander.experiments import SELECTION_RULE, load_records, load_selection, stage_path
+from lander.metrics import compare_summary
+
+cfg = notebook_setup(preset, recompute, stages=("select",))
+cap = partial(plots.caption, preset=cfg.preset, scale_note=cfg.scale_note)
+rng = np.random.default_rng(0)
+display(Markdown(scale_banner(cfg)))
+
+# %% [markdown]
+# ## From a pretrained network to $A^\dagger$
+#
+# The output of the $i$-th hidden layer for a (scaled) state $s$ is a composition of the
+# layers before it (eq 3),
+#
+# $$ y_i = (f_i \circ f_{i-1} \circ \dots \circ f_1)(s). $$
+#
+# For an initial minibatch of $k_0$ states, the final hidden layer's outputs form the rows of
+# $\mathbf{H}$ and their eq 1 targets the rows of $\mathbf{T}$ (eqs 4-5),
+#
+# $$
+# \mathbf{H} = \begin{bmatrix} \mathbf{y}|_{s = s_1}^T \\ \vdots \\
+#   \mathbf{y}|_{s = s_{k_0}}^T \end{bmatrix}_{k_0 \times \tilde N}, \qquad
+# \mathbf{T} = \begin{bmatrix} \mathbf{t}|_{s = s_1}^T \\ \vdots \\
+#   \mathbf{t}|_{s = s_{k_0}}^T \end{bmatrix}_{k_0 \times m},
+# $$
+#
+# with $\tilde N = 300$ hidden units and $m = 147$ actions. Output weights $\beta$ that fit
+# the targets exactly satisfy $\mathbf{H}\beta = \mathbf{T}$ (eq 6). EQLM started from random
+# weights would initialise with a regularised least-squares solution (eqs 7-8),
+#
+# $$
+# A^\dagger_{t=0} = \left[\frac{I}{\tilde\gamma} + \mathbf{H}^T\mathbf{H}\right]^\dagger,
+# \qquad \beta_{t=0} = A^\dagger_{t=0}\,\mathbf{H}^T\mathbf{T},
+# $$
+#
+# but after pretraining the output weights $\beta_{t=0}$ are already good, so the paper
+# keeps them and solves eq 8 for the matrix instead (eq 9):
+#
+# $$ A^\dagger_{t=0} = \beta_{t=0}\,[\mathbf{H}^T\mathbf{T}]^\dagger. $$
+#
+# The minibatch is $k_0 = 2000$ experiences, 1000 from the demonstrations and 1000 from the
+# random-action memory, and the targets use $\gamma = 0.9$ (section 3.2). Which 2000 are
+# drawn is the random part, the *A seed*. The code is `lander.eqlm.EQLMAgent.initialise`.
+
+# %%
+plots.show(
+    plots.schematic_initialisation(),
+    cap(
+        "Figure 2",
+        "Initialising the matrix for EQLM updates, redrawn from section 2.3: the frozen "
+        "hidden layers map the initial minibatch to $H$, its targets form $T$, and eq 9 "
+        "gives $A^\\dagger$ from the pretrained output weights.",
+        artifact="none (method schematic)",
+        function="schematic_initialisation",
+    ),
+)
+
+# %%
+display(
+    pd.DataFrame(
+        {
+            "paper": [2000, 1000, 1000, 0.9],
+            "ours": [
+                cfg.eqlm.k0_demo + cfg.eqlm.k0_random,
+                cfg.eqlm.k0_demo,
+                cfg.eqlm.k0_random,
+                cfg.eqlm.gamma,
+            ],
+        },
+        index=["k_0", "of which demonstrations", "of which random actions", "gamma (EQLM)"],
+    ).assign(difference=lambda t: t["ours"] - t["paper"])
+)
+
+# %% [markdown]
+# ## The selection
+#
+# Every pretrained agent is initialised with several A seeds (the paper: 32 agents x 5
+# seeds) and each (agent, seed) pair runs a fixed number of episodes with online EQLM
+# updates (the paper: 500). The paper keeps "the best" without saying how it scored them. We
+# score them by one number per run, written down before any run was made:
+
+# %%
+display(Markdown(f"> {SELECTION_RULE}"))
+sel = load_selection(cfg)
+sc = cfg.select
+display(
+    pd.DataFrame(
+        {
+            "paper": [32, 5, 32, 500],
+            "ours": [len(cfg.dqn.seeds), sc.init_seeds, sc.best_agent_seeds, sc.episodes],
+        },
+        index=[
+            "pretrained agents",
+            "A seeds per agent",
+            "A seeds for the best agent",
+            "EQLM episodes per run",
+        ],
+    ).assign(difference=lambda t: t["ours"] - t["paper"])
+)
+
+# %% [markdown]
+# Run scores (lower is better), one row per pretrained agent, one column per A seed, and
+# the agent score, the median over its first A seeds:
+
+# %%
+scores = pd.DataFrame(sel["run_scores"]).pivot(
+    index="agent_seed", columns="init_seed", values="score"
+)
+scores["agent score"] = pd.Series({int(k): v for k, v in sel["agent_scores"].items()})
+display(scores)
+display(
+    Markdown(
+        f"Best pretrained agent: **seed {sel['best_agent']}**; best A seed: "
+        f"**{sel['best_init_seed']}** of its {sc.best_agent_seeds}."
+    )
+)
+
+# %% [markdown]
+# ## Table 3: the best agent's A seeds
+#
+# Table 3 gives, for the best pretrained agent, the median and standard deviation of the
+# terminal state and fuel over the 500 episodes of each of its first five A seeds, and of
+# its best A seed out of 32. Ours are beside the paper's. The paper's seed numbers are
+# labels, not the same random draws as ours, so row by row only the *spread* across seeds is
+# comparable. The "verdict" says whether the paper's median lies in the 95 % bootstrap
+# interval of ours; "differs" at a reduced scale is expected. The last row is selected on
+# the very episodes it is reported on, so it is optimistic in both tables.
+
+# %%
+episodes = load_records(cfg, "select")
+best = episodes[episodes["agent_seed"] == sel["best_agent"]]
+groups = {f"Pretrained - seed {i + 1}": best[best["init_seed"] == i] for i in range(sc.init_seeds)}
+groups["Best A seed"] = best[best["init_seed"] == sel["best_init_seed"]]
+
+
+def beside_paper(groups: dict[str, pd.DataFrame], table: pd.DataFrame) -> pd.DataFrame:
+    """Ours beside the paper for each row of a paper table (median and SD of each metric)."""
+    parts = {row: compare_summary(g, table.loc[row], rng) for row, g in groups.items() if len(g)}
+    long = pd.concat(parts, names=["row"])
+    wide = long[["ours", "paper", "difference"]].unstack("statistic").swaplevel(axis=1)
+    wide = wide.reindex(long.index.droplevel("statistic").unique())
+    median = long.xs("median", level="statistic")
+    ci = [f"[{lo:.2f}, {hi:.2f}]" for lo, hi in zip(median.ci_low, median.ci_high, strict=True)]
+    wide[("median", "our 95% CI")] = pd.Series(ci, index=median.index)
+    wide[("median", "verdict")] = median["verdict"]
+    order = ["ours", "paper", "difference", "our 95% CI", "verdict"]
+    return wide[[("median", c) for c in order] + [("sd", c) for c in order[:3]]]
+
+
+display(beside_paper(groups, paper.table3()).round(2))
+display(Markdown(f"Episodes per row: {', '.join(str(len(g)) for g in groups.values())}."))
+
+# %% [markdown]
+# The paper reads Table 3 as showing that the A seed matters: its seed 3 crashes often
+# (k-velocity SD 6.96 m/s) while seed 4 does not (0.61 m/s), with broadly the same median
+# fuel for all seeds. Our spread across A seeds, for the agent and seeds above, is what to
+# compare with that.
+
+# %%
+caption_data = plots.artifact_label(stage_path(cfg, "select") / "episodes.npz")
+display(Markdown(f"Data of this chapter: `{caption_data}` and `selection.json` beside it."))

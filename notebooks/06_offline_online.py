@@ -1,0 +1,316 @@
+# ---
+# jupyter:
+#   jupytext:
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # 6. Offline and online updates
+#
+# The third part of the method (paper section 2.4) runs onboard: every $n_{step}$ steps the
+# agent updates its output weights from its latest experiences and from samples of the two
+# memories it carries. Before flight the paper adds a step: 500 episodes of the same EQLM
+# updates *offline*, carried from episode to episode. This chapter compares the three
+# agents of section 4.3 (Table 5, Figures 5-7) and flies the sample trajectory of
+# Figures 8-10.
+
+# %% tags=["parameters"]
+preset = "book"
+recompute = False
+
+# %%
+# ruff: noqa: E402 (imports follow papermill's parameters cell)
+from functools import partial
+
+import numpy as np
+import pandas as pd
+from IPython.display import Markdown, display
+
+from lander import artifacts, paper, plots
+from lander.bookbuild import notebook_setup, scale_banner
+from lander.experiments import load_pareto, load_records, load_selection, stage_path
+from lander.metrics import compare_summary
+
+cfg = notebook_setup(preset, recompute, stages=("offline", "evaluate", "trajectory"))
+cap = partial(plots.caption, preset=cfg.preset, scale_note=cfg.scale_note)
+rng = np.random.default_rng(0)
+display(Markdown(scale_banner(cfg)))
+
+# %% [markdown]
+# ## The online update
+#
+# After $N$ experiences, a new minibatch of $k$ experiences gives the incremental matrices
+# $\mathbf{H}_{IC}$ ($k \times \tilde N$, final hidden layer outputs) and $\mathbf{T}_{IC}$
+# ($k \times m$, eq 1 targets) of eqs 10-11, and the recursive least-squares update
+# (eqs 12-14)
+#
+# $$
+# K_t = I - A_t^\dagger \mathbf{H}_{IC}^T
+#   \left(\mathbf{H}_{IC} A_t^\dagger \mathbf{H}_{IC}^T + I_{k \times k}\right)^\dagger
+#   \mathbf{H}_{IC},
+# \qquad
+# \beta_{t+1} = K_t \beta_t + K_t A_t^\dagger \mathbf{H}_{IC}^T \mathbf{T}_{IC},
+# \qquad
+# A_{t+1}^\dagger = K_t A_t^\dagger .
+# $$
+#
+# The minibatch is the last $n_{step}$ experiences plus $(k - n_{step})/2$ from each of the
+# demonstration and random-action memories, with the pair chosen in chapter 5. EQLM has no
+# target network: the $\max_a Q(s', a)$ of the targets uses the current $\beta$ (a documented
+# choice; the paper does not say).
+
+# %%
+plots.show(
+    plots.schematic_onboard(),
+    cap(
+        "Figure 3",
+        "The onboard agent with online updates, redrawn from section 2.4: observed "
+        "experiences and samples of the two stored memories form $H_{IC}$ and $T_{IC}$, and "
+        "eqs 12-14 give new output weights every $n_{step}$ steps.",
+        artifact="none (method schematic)",
+        function="schematic_onboard",
+    ),
+)
+
+# %% [markdown]
+# ## Three agents
+#
+# * *Pretrained*: the best pretrained agent's weights, fixed.
+# * *Offline updated*: the best agent and A seed after 500 episodes of EQLM updates carried
+#   across episodes, then fixed.
+# * *Online updated*: the offline-updated weights and $A^\dagger$ at the start of every
+#   episode, updated online during it (each episode restarts from the same weights).
+#
+# All three fly the same evaluation episodes (the same initial states and disturbances).
+
+# %%
+sel, par = load_selection(cfg), load_pareto(cfg)["selected"]
+offline = load_records(cfg, "offline")
+display(
+    pd.DataFrame(
+        {
+            "ours": [
+                sel["best_agent"],
+                sel["best_init_seed"],
+                f"({par['minibatch']}, {par['steps_per_update']})",
+                len(offline),
+                int(offline["updates"].sum()),
+                cfg.evaluate.eval_episodes,
+            ],
+            "paper": ["best of 32", "best of 32", "(80, 4)", 500, "not stated", 500],
+        },
+        index=[
+            "pretrained agent (seed)",
+            "A seed",
+            "(minibatch, steps per update)",
+            "offline episodes",
+            "offline updates",
+            "evaluation episodes per agent",
+        ],
+    )
+)
+
+# %% [markdown]
+# ## Table 5
+
+# %%
+evaluation = load_records(cfg, "evaluate")
+groups = {
+    label: evaluation[evaluation["agent"] == agent] for agent, label in plots.AGENT_LABELS.items()
+}
+
+
+def beside_paper(groups: dict[str, pd.DataFrame], table: pd.DataFrame) -> pd.DataFrame:
+    """Ours beside the paper for each row of a paper table (median and SD of each metric)."""
+    parts = {row: compare_summary(g, table.loc[row], rng) for row, g in groups.items() if len(g)}
+    long = pd.concat(parts, names=["agent"])
+    wide = long[["ours", "paper", "difference"]].unstack("statistic").swaplevel(axis=1)
+    wide = wide.reindex(long.index.droplevel("statistic").unique())
+    median = long.xs("median", level="statistic")
+    ci = [f"[{lo:.2f}, {hi:.2f}]" for lo, hi in zip(median.ci_low, median.ci_high, strict=True)]
+    wide[("median", "our 95% CI")] = pd.Series(ci, index=median.index)
+    wide[("median", "verdict")] = median["verdict"]
+    order = ["ours", "paper", "difference", "our 95% CI", "verdict"]
+    return wide[[("median", c) for c in order] + [("sd", c) for c in order[:3]]]
+
+
+display(beside_paper(groups, paper.table5()).round(2))
+
+# %% [markdown]
+# The verdict says whether the paper's median lies in the 95 % bootstrap interval of ours.
+# The paper's own reading: the three agents perform similarly, the offline-updated one with
+# the most variable ij-velocity and the highest median fuel, and the pretrained and online
+# agents' fuel differs by "only 2kg" (its medians differ by 1.5 kg). The landings by the
+# $\kappa$ criterion of eq 18, which the paper does not report:
+
+# %%
+fuel = {label: g["fuel_used"].median() for label, g in groups.items()}
+t5 = paper.table5()
+display(
+    pd.DataFrame(
+        {
+            "episodes": [len(g) for g in groups.values()],
+            "landed (eq 18)": [f"{100 * g['landed'].mean():.1f} %" for g in groups.values()],
+            "ij-position < 5 m": [
+                f"{100 * (g['ij_position'] < 5).mean():.1f} %" for g in groups.values()
+            ],
+            "|k-velocity| < 2 m/s": [
+                f"{100 * (g['k_velocity'].abs() < 2).mean():.1f} %" for g in groups.values()
+            ],
+        },
+        index=list(groups),
+    )
+)
+display(
+    pd.DataFrame(
+        {
+            "ours": [fuel["Pretrained"] - fuel["Online updated"]],
+            "paper (Table 5)": [
+                t5.loc["Pretrained", ("fuel_used", "median")]
+                - t5.loc["Online updated", ("fuel_used", "median")]
+            ],
+            "paper (text)": [paper.SCALARS["sec4_3.fuel_difference_pretrained_vs_online"].value],
+        },
+        index=["median fuel, pretrained minus online updated (kg)"],
+    )
+)
+
+# %% [markdown]
+# ## Figures 5-7: terminal states
+
+# %%
+evaluate_file = plots.artifact_label(stage_path(cfg, "evaluate") / "episodes.npz")
+n_eval = cfg.evaluate.eval_episodes
+components = {"x_i", "x_j", "v_i", "v_j"} <= set(evaluation.columns)
+how = (
+    "scatter of the terminal i and j components"
+    if components
+    else "histogram of the norm (the i and j components are not in the per-episode records)"
+)
+plots.show(
+    plots.terminal_positions(evaluation, scale_note=cfg.scale_note, x_lim=cfg.env.x_lim),
+    cap(
+        "Figure 5",
+        f"Terminal ij-positions of each agent over its {n_eval} evaluation episodes, {how}; "
+        f"the dashed line is the eq 18 landing limit of {cfg.env.x_lim:g} m.",
+        artifact=evaluate_file,
+        function="terminal_positions",
+    ),
+)
+
+# %%
+plots.show(
+    plots.terminal_velocities(evaluation, scale_note=cfg.scale_note, v_lim=cfg.env.v_lim),
+    cap(
+        "Figure 6",
+        f"Terminal ij-velocities of each agent over its {n_eval} evaluation episodes, {how}; "
+        f"the dashed line is the eq 18 speed limit of {cfg.env.v_lim:g} m/s.",
+        artifact=evaluate_file,
+        function="terminal_velocities",
+    ),
+)
+
+# %%
+plots.show(
+    plots.terminal_k_velocity(evaluation, scale_note=cfg.scale_note, v_lim=cfg.env.v_lim),
+    cap(
+        "Figure 7",
+        f"Terminal k-velocities of each agent over its {n_eval} evaluation episodes. The "
+        "paper: for all agents most magnitudes are below 2 m/s (dashed), some episodes land "
+        "faster than 3 m/s (dotted).",
+        artifact=evaluate_file,
+        function="terminal_k_velocity",
+    ),
+)
+
+# %% [markdown]
+# ## Figures 8-10: a sample trajectory
+#
+# The online-updating agent flies once from the paper's initial state,
+# $\mathbf{x}_0 = (0.53, -0.89, 2.45)$ km, $\dot{\mathbf{x}}_0 = (-15.6, -30.7, -76.2)$ m/s,
+# $m_0 = 2000$ kg, with disturbances.
+
+# %%
+trajectory_file = stage_path(cfg, "trajectory") / "trajectory.npz"
+tr = artifacts.load_npz(trajectory_file)
+summary = artifacts.load_json(stage_path(cfg, "trajectory") / "summary.json")
+t, states, thrusts = tr["t"], tr["states"], tr["thrusts"]
+end = states[-1]
+quantities = {
+    "x_i (m)": ("sec4_3.sample.x_final_i", end[0]),
+    "x_j (m)": ("sec4_3.sample.x_final_j", end[1]),
+    "x_k (m)": ("sec4_3.sample.x_final_k", end[2]),
+    "v_i (m/s)": ("sec4_3.sample.v_final_i", end[3]),
+    "v_j (m/s)": ("sec4_3.sample.v_final_j", end[4]),
+    "v_k (m/s)": ("sec4_3.sample.v_final_k", end[5]),
+    "fuel (kg)": ("sec4_3.sample.fuel_used", states[0, 6] - end[6]),
+}
+terminal = pd.DataFrame(
+    {
+        "ours": [v for _, v in quantities.values()],
+        "paper": [paper.SCALARS[k].value for k, _ in quantities.values()],
+    },
+    index=list(quantities),
+)
+terminal.loc["distance from the site (m)"] = [
+    float(np.linalg.norm(end[:3])),
+    paper.sample_trajectory_terminal_distance(),
+]
+terminal["difference"] = terminal["ours"] - terminal["paper"]
+display(terminal.round(3))
+display(
+    Markdown(
+        f"Our episode: {summary['steps']} steps ({t[-1]:.1f} s), {summary['updates']} online "
+        f"updates, end reason *{summary['end_reason']}*, landed by eq 18: "
+        f"**{summary['landed']}**, reward {summary['reward']:.1f}."
+    )
+)
+
+# %% [markdown]
+# The paper's sample landing ends $\|\mathbf{x}\| = 9.0$ m from the site, outside the
+# $x_{lim} = 5$ m of its own landing criterion (eq 18): by the $\kappa$ term it is not a
+# successful landing, though its speed, 1.34 m/s, is within the 2 m/s limit. (If $r_z$ is
+# the altitude, its final 0.024 m also exceeds the 0.01 threshold.)
+
+# %%
+traj_label = plots.artifact_label(trajectory_file)
+plots.show(
+    plots.trajectory_positions(t, states, scale_note=cfg.scale_note),
+    cap(
+        "Figure 8",
+        "Positions over the sample trajectory of the online-updating agent, and its ground track.",
+        artifact=traj_label,
+        function="trajectory_positions",
+    ),
+)
+
+# %%
+plots.show(
+    plots.trajectory_velocities(t, states, scale_note=cfg.scale_note, env_cfg=cfg.env),
+    cap(
+        "Figure 9",
+        "Velocities over the sample trajectory; dashed, the eq 19 target velocity at each "
+        "state. The paper: the lander first accelerates towards its target velocity, then "
+        "slows towards zero.",
+        artifact=traj_label,
+        function="trajectory_velocities",
+    ),
+)
+
+# %%
+plots.show(
+    plots.trajectory_thrusts(t, thrusts, scale_note=cfg.scale_note, env_cfg=cfg.env),
+    cap(
+        "Figure 10",
+        "Thrusts over the sample trajectory, one discrete action per 0.2 s step; the grey "
+        "lines are the 7, 7 and 3 thrust levels.",
+        artifact=traj_label,
+        function="trajectory_thrusts",
+    ),
+)
