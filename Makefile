@@ -9,7 +9,7 @@ STAMP := $(VENV)/.installed
 PRESET ?= book
 JOBS ?= 2
 
-.PHONY: book test unit lint format bench notebooks smoke-book browser-deps verify clean help
+.PHONY: book test unit lint format bench notebooks smoke-data smoke-book browser-deps verify clean help
 
 help:
 	@echo "make book [PRESET=book|smoke|paper]  execute the notebooks with papermill, build the book"
@@ -51,19 +51,23 @@ book: notebooks
 	$(PY) -m lander.book_checks offline book/_build/html
 	@echo "book built: book/_build/html/index.html ($(PRESET) preset)"
 
-# CI's smoke book: every stage recomputed from an empty data/smoke.
-smoke-book: $(STAMP)
+# Every smoke stage recomputed from an empty data/smoke (the unit tests of the report read it).
+smoke-data: $(STAMP)
 	rm -rf data/smoke
 	$(PY) -m lander reproduce --preset smoke --quiet
+
+smoke-book: smoke-data
 	$(MAKE) book PRESET=smoke
 
 verify: $(STAMP)
 	$(PY) -m lander verify --preset book
 
-test: lint unit smoke-book browser-deps
+test: lint smoke-data unit smoke-book browser-deps
 	$(PY) -m lander.book_checks browser book/_build/html
+	$(PY) -m lander verify --preset book
 
 bench: $(STAMP)
+	$(PY) -m pip install --quiet -e ".[dev,bench]"
 	$(PY) bench/run_all.py
 
 clean:

@@ -17,6 +17,7 @@ dependencies:
   - jupyter-book>=1.0.4,<2
   - ipykernel>=6.25,<8
   - jupytext>=1.16,<2
+  - threadpoolctl>=3.1,<4
   - pytest>=8,<10
   - ruff>=0.6,<1
   - hypothesis>=6.100,<7

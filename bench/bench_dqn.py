@@ -52,27 +52,39 @@ def update_vs_bare(repeats: int = 200) -> tuple[float, float]:
     demos = _fake_demos()
     for _ in range(20):
         dqn_update(learner, demos, cfg)
-    t_update = _median_time(lambda: dqn_update(learner, demos, cfg), repeats)
 
     b = cfg.batch_agent + cfg.batch_demo
     widths = [7, *cfg.hidden, 147]
     xs = [torch.randn(b, w) for w in widths]
     ws = [torch.randn(widths[i + 1], widths[i]) for i in range(len(widths) - 1)]
-    gs = [torch.randn(b, w) for w in widths]
+    bs = [torch.randn(widths[i + 1]) for i in range(len(widths) - 1)]
+    n_hidden = len(cfg.hidden)
 
     def bare():
-        for i, w in enumerate(ws):  # online forward and target forward
-            xs[i] @ w.T
-            xs[i] @ w.T
-        for i, w in enumerate(ws):  # backward: weight gradients and input gradients
-            gs[i + 1].T @ xs[i]
+        # the products the update contains (lander.qnet.squared_td_loss_backward): the target
+        # network's full forward pass, the online body's forward pass (the head is a gather),
+        # and the body's weight and input gradients
+        for i in range(len(ws)):
+            torch.addmm(bs[i], xs[i], ws[i].T)
+        for i in range(n_hidden):
+            torch.addmm(bs[i], xs[i], ws[i].T)
+        for i in range(n_hidden - 1, -1, -1):
+            xs[i + 1].T @ xs[i]
             if i > 0:
-                gs[i + 1] @ w
+                xs[i + 1] @ ws[i]
 
     for _ in range(20):
         bare()
-    t_bare = _median_time(bare, repeats)
-    return t_update, t_bare
+    # interleaved, so that both see the same load on a shared machine
+    t_up, t_b = [], []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        dqn_update(learner, demos, cfg)
+        t_up.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        bare()
+        t_b.append(time.perf_counter() - t)
+    return statistics.median(t_up), statistics.median(t_b)
 
 
 def ours_steps_per_s(episodes: int) -> tuple[float, int]:

@@ -8,7 +8,7 @@
 
 title: "lander: replicating EQLM onboard guidance for Mars powered descent"
 author: The lander replication team
-copyright: "2025"
+copyright: "2026"
 logo: ""
 
 # Only the pages listed in _toc.yml are built; everything else in book/ is ignored.

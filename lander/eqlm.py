@@ -234,6 +234,11 @@ def run_episode(
         "ij_position": info["ij_position"],
         "ij_velocity": info["ij_velocity"],
         "k_velocity": info["k_velocity"],
+        # terminal components, for the scatter plots of Figures 5 and 6
+        "x_i": float(info["state"][0]),
+        "x_j": float(info["state"][1]),
+        "v_i": float(info["state"][3]),
+        "v_j": float(info["state"][4]),
         "landed": bool(info["landed"]),
         "end_reason": info["end_reason"],
     }

@@ -412,7 +412,9 @@ def _eqlm_run(
     import gymnasium as gym
 
     from lander.eqlm import run_episode
+    from lander.parallel import limit_threads
 
+    limit_threads()
     env = gym.make("lander/MarsLander-v0", config=cfg.env)
     agent = _make_agent(
         cfg, qnet_path, demos_dir, init_seed, agent_seed, minibatch, steps_per_update, state_path
@@ -737,6 +739,9 @@ def run_trajectory(cfg: Config, root: Path | None = None, **_: Any) -> dict[str,
         s["steps_per_update"],
         str(require_current(cfg, "offline", root) / "offline_state.npz"),
     )
+    from lander.parallel import limit_threads
+
+    limit_threads()
     env = gym.make("lander/MarsLander-v0", config=cfg.env)
     rec = run_episode(
         env,
@@ -785,9 +790,9 @@ def run_timing(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any
         s["steps_per_update"],
         str(require_current(cfg, "offline", root) / "offline_state.npz"),
     )
-    import torch
+    from lander.parallel import limit_threads
 
-    torch.set_num_threads(1)
+    limit_threads()
     env = gym.make("lander/MarsLander-v0", config=cfg.env)
     start = agent.snapshot()
     ep = 0

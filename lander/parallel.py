@@ -16,10 +16,22 @@ from typing import Any
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
-def _init_worker() -> None:
+def limit_threads() -> None:
+    """One thread for torch and for numpy's BLAS in this process.
+
+    On a shared 2-core machine a multithreaded BLAS oversubscribes the cores and a 2 ms
+    EQLM update can take hundreds of milliseconds; the paper's onboard timing is a
+    single-core measurement anyway.
+    """
     import torch
+    from threadpoolctl import threadpool_limits
 
     torch.set_num_threads(1)
+    threadpool_limits(limits=1)
+
+
+def _init_worker() -> None:
+    limit_threads()
 
 
 def run_tasks(fn: Callable[..., Any], tasks: Sequence[dict[str, Any]], workers: int) -> list[Any]:

@@ -760,6 +760,8 @@ def _terminal_planar(
             [_agent_rows(df, a)[c].to_numpy(dtype=float) for a in names for c in cols],
             2.0 * limit,
         )
+    norm_values = df[norm_col].to_numpy(dtype=float) if norm_col in df else np.zeros(0)
+    norm_bins = np.histogram_bin_edges(np.append(norm_values, [0.0, 2.0 * limit]), bins=30)
     for ax, agent in zip(axes[0], names, strict=True):
         rows = _agent_rows(df, agent)
         color = _AGENT_COLORS.get(agent, "C3")
@@ -776,7 +778,8 @@ def _terminal_planar(
             ax.set_ylabel(f"terminal j-{what} ({unit})")
         else:
             vals = rows[norm_col].to_numpy(dtype=float)
-            ax.hist(vals, bins=30, color=color, alpha=0.8)
+            ax.hist(vals, bins=norm_bins, color=color, alpha=0.8)
+            ax.yaxis.set_major_locator(MaxNLocator(integer=True))
             ax.axvline(limit, color="crimson", ls="--", lw=1.0)
             ax.set_xlabel(f"norm of terminal ij-{what} ({unit})")
             ax.set_ylabel("episodes")
@@ -983,8 +986,8 @@ def update_time_histogram(
 ) -> Figure:
     """Figure 11: histogram of the time (s) of each online update, on a log time axis.
 
-    Our updates take about a millisecond and the paper's Jetson Nano updates 50-100 ms, so
-    the axis is logarithmic to show both: our histogram, the paper's typical range
+    Our updates and the paper's Jetson Nano updates (mostly 50-100 ms) can differ by orders
+    of magnitude, so the axis is logarithmic to show both: our histogram, the paper's typical range
     ``paper_typical`` (shaded), its longest update ``paper_max`` and the control
     ``sampling_time``. ``algebra_s`` (optional) is the part spent in eqs 12-14 alone.
     ``paper_note`` is printed in a box (e.g. the paper's hardware and counts).

@@ -30,7 +30,7 @@ import numpy as np
 import pandas as pd
 
 from lander import artifacts, experiments, metrics, paper
-from lander.config import Config, config_hash, load_config
+from lander.config import Config
 from lander.paper import METRICS, PaperValue
 
 __all__ = [
@@ -165,18 +165,18 @@ def scale_of(cfg: Config) -> str:
     """'paper', 'reduced' or 'smoke': the scale a verdict is reached at.
 
     A ``paper`` preset changed by dotted overrides (its hash differs from the pristine
-    preset's) counts as reduced: ``Config.is_paper_scale`` looks at the preset name only.
+    preset's) counts as reduced (``Config.is_paper_scale``).
     """
     if cfg.preset == "smoke":
         return "smoke"
-    if cfg.is_paper_scale and config_hash(cfg) == config_hash(load_config("paper")):
+    if cfg.is_paper_scale:
         return "paper"
     return "reduced"
 
 
 def graded_at(cfg: Config) -> str:
     """The scale statement of every row (the preset's scale note, plus any override)."""
-    if cfg.is_paper_scale and scale_of(cfg) != "paper":
+    if cfg.preset == "paper" and not cfg.is_paper_scale:
         return f"{cfg.scale_note} (changed by overrides: NOT paper scale)"
     return cfg.scale_note
 

@@ -49,8 +49,8 @@ def test_scale_of_presets() -> None:
 
 def test_paper_preset_with_overrides_is_not_paper_scale() -> None:
     cfg = load_config("paper", {"dqn.episodes": 100})
-    assert cfg.is_paper_scale  # the name alone says paper...
-    assert report.scale_of(cfg) == "reduced"  # ...but the report does not believe it
+    assert cfg.preset == "paper" and not cfg.is_paper_scale  # overrides change the scale
+    assert report.scale_of(cfg) == "reduced"
     assert "NOT paper scale" in report.graded_at(cfg)
     # how it runs (workers) is not part of the scale
     assert report.scale_of(load_config("paper", {"run.workers": 1})) == "paper"

@@ -1,0 +1,181 @@
+# ---
+# jupyter:
+#   jupytext:
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # 7. How long an update takes
+#
+# The point of the paper is that the updates can run onboard: an update must finish well
+# within the control system's 0.2 s sampling time on flight-suitable hardware, the paper's
+# NVIDIA Jetson Nano 2 GB. This chapter reproduces Figure 11 on our machine and puts the
+# onboard memory the agent needs beside the Jetson's.
+
+# %% tags=["parameters"]
+preset = "book"
+recompute = False
+
+# %%
+# ruff: noqa: E402 (imports follow papermill's parameters cell)
+from functools import partial
+
+import numpy as np
+import pandas as pd
+from IPython.display import Markdown, display
+
+from lander import artifacts, paper, plots
+from lander.bookbuild import notebook_setup, scale_banner
+from lander.experiments import load_pareto, stage_path
+
+cfg = notebook_setup(preset, recompute, stages=("timing",))
+cap = partial(plots.caption, preset=cfg.preset, scale_note=cfg.scale_note)
+display(Markdown(scale_banner(cfg)))
+
+# %% [markdown]
+# ## What is timed
+#
+# The paper: "The time taken to update includes adding the most recent observation to the
+# experience replay, sampling from all experience replays, and calculating and assigning the
+# new weights." We time exactly that span in `lander.eqlm.EQLMAgent.observe`: from adding
+# the latest experience to assigning the new $\beta$ and $A^\dagger$, for the updates that
+# fall due (one every $n_{step}$ steps). The forward pass that picks each action is not part
+# of it, as in the paper. The agent is the offline-updated one of chapter 6, updating online
+# with the pair chosen in chapter 5, over as many episodes as it takes to collect the timed
+# updates, on one CPU thread, in float64. We also record the part spent in the matrix
+# algebra of eqs 12-14 alone.
+
+# %%
+timing_dir = stage_path(cfg, "timing")
+times = artifacts.load_npz(timing_dir / "timing.npz")
+summary = artifacts.load_json(timing_dir / "summary.json")
+pair = load_pareto(cfg)["selected"]
+total, algebra = times["total_s"], times["algebra_s"]
+dt = cfg.env.dt
+paper_max = paper.SCALARS["fig11.max_update_time"].value
+lo, hi = (paper.SCALARS[f"fig11.typical_update_time_{b}"].value for b in ("low", "high"))
+display(
+    pd.DataFrame(
+        {
+            "ours": [
+                len(total),
+                f"{np.median(total):.5f}",
+                f"{np.quantile(total, 0.99):.5f}",
+                f"{total.max():.5f}",
+                int((total > dt).sum()),
+                f"{np.median(algebra):.5f}",
+                f"({pair['minibatch']}, {pair['steps_per_update']})",
+            ],
+            "paper (Jetson Nano)": [
+                int(paper.SCALARS["fig11.n_updates"].value),
+                f"most in {lo:g}-{hi:g}",
+                "not stated",
+                f"{paper_max:g}",
+                int(paper.SCALARS["fig11.n_updates_over_sampling_time"].value),
+                "not stated",
+                "(80, 4)",
+            ],
+        },
+        index=[
+            "updates timed",
+            "median (s)",
+            "99th percentile (s)",
+            "maximum (s)",
+            f"updates longer than the {dt:g} s sampling time",
+            "median of eqs 12-14 alone (s)",
+            "(minibatch, steps per update)",
+        ],
+    )
+)
+
+# %%
+paper_note = (
+    f"Paper, Jetson Nano 2 GB (ARM A57, TensorFlow, unoptimised): most of its 500 updates "
+    f"took {lo:g}-{hi:g} s, 2 took longer than {dt:g} s, the longest {paper_max:g} s."
+)
+fig = plots.update_time_histogram(
+    total,
+    dt,
+    cfg.scale_note,
+    paper_note,
+    paper_typical=(lo, hi),
+    paper_max=paper_max,
+    algebra_s=algebra,
+)
+plots.show(
+    fig,
+    cap(
+        "Figure 11",
+        f"Histogram of the time of each of our {len(total)} online updates (log time axis), "
+        "with the part spent in eqs 12-14 alone (outline). The shaded band is where most of "
+        "the paper's Jetson Nano updates fell, the dotted line its longest update and the "
+        "dashed line the 0.2 s sampling time.",
+        artifact=plots.artifact_label(timing_dir / "timing.npz"),
+        function="update_time_histogram",
+    ),
+)
+
+# %% [markdown]
+# ## The hardware
+#
+# Our times come from a general-purpose x86 CPU, not from flight hardware, and the paper's
+# from TensorFlow with the GPU available; the comparison says how much headroom the
+# algorithm leaves, not how fast the Jetson would run our code.
+
+# %%
+hw = summary.get("hardware", {})
+display(
+    pd.DataFrame(
+        {
+            "ours": [
+                hw.get("cpu", "unknown"),
+                hw.get("cores", "unknown"),
+                summary.get("threads", "unknown"),
+                hw.get("machine", "unknown"),
+                "none used",
+                summary.get("dtype", "unknown"),
+            ],
+            "paper (Jetson Nano 2 GB)": [
+                f"ARM A57 at {paper.SCALARS['sec3_3.cpu_clock'].value / 1e9:g} GHz",
+                int(paper.SCALARS["sec3_3.cpu_cores"].value),
+                "not stated",
+                "aarch64",
+                f"{int(paper.SCALARS['sec3_3.gpu_cores'].value)}-core Maxwell",
+                "not stated (TensorFlow defaults to float32)",
+            ],
+        },
+        index=["CPU", "cores", "threads used", "architecture", "GPU", "precision"],
+    )
+)
+
+# %% [markdown]
+# ## Onboard memory
+#
+# Onboard, the agent needs the network, the output weights $\beta$ and matrix $A^\dagger$,
+# and the two experience memories it samples from. We also cache the final hidden layer's
+# output for every stored state (the hidden layers are frozen, so they never change); that
+# cache is a speed-for-memory trade and could be dropped. The Jetson Nano has 2 GB in all,
+# shared with the operating system.
+
+# %%
+memory = pd.Series(summary.get("memory_bytes", {}), dtype=float)
+jetson = paper.SCALARS["sec3_3.memory"].value * 1e9
+table = pd.DataFrame({"bytes": memory, "MB": memory / 1e6})
+table.loc["total"] = table.sum()
+if "cached_features" in table.index:
+    table.loc["total without the cache"] = table.loc["total"] - table.loc["cached_features"]
+table["share of 2 GB"] = [f"{100 * b / jetson:.3f} %" for b in table["bytes"]]
+display(table.round(3))
+display(
+    Markdown(
+        f"The memories hold {cfg.demos.random_memory_size:,} random-action transitions and "
+        "this preset's demonstrations; $A^\\dagger$ is $300 \\times 300$ in "
+        f"{summary.get('dtype', 'float64')} for any memory size."
+    )
+)
