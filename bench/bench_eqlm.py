@@ -33,13 +33,21 @@ N_UPDATES = 500
 def _memories() -> tuple[Transitions, Transitions, str]:
     d = DATA_ROOT / "book" / "demos"
     if (d / "demonstrations.npz").exists():
-        return (Transitions.load(d / "demonstrations.npz"),
-                Transitions.load(d / "random_memory.npz"), "data/book/demos")
+        return (
+            Transitions.load(d / "demonstrations.npz"),
+            Transitions.load(d / "random_memory.npz"),
+            "data/book/demos",
+        )
     rng = np.random.default_rng(0)
 
     def fake(n):
-        return Transitions.from_lists(rng.normal(size=(n, 7)), rng.integers(0, 147, n),
-                                      rng.normal(size=n), rng.normal(size=(n, 7)), np.zeros(n))
+        return Transitions.from_lists(
+            rng.normal(size=(n, 7)),
+            rng.integers(0, 147, n),
+            rng.normal(size=n),
+            rng.normal(size=(n, 7)),
+            np.zeros(n),
+        )
 
     return fake(30_000), fake(20_000), "synthetic"
 
@@ -90,8 +98,10 @@ def main() -> None:
     demo, rand, source = _memories()
     obs = np.random.default_rng(3).normal(size=(N_UPDATES * 4 + 1, 7)).astype(np.float32) * 5
     print(f"EQLM update, k=80, n_step=4, 300 features, 147 actions, 1 thread; memories: {source}")
-    print(f"{'dtype':<8}{'features':<11}{'median ms':>10}{'p99 ms':>9}{'max ms':>9}"
-          f"{'bare ms':>9}{'full/bare':>10}")
+    print(
+        f"{'dtype':<8}{'features':<11}{'median ms':>10}{'p99 ms':>9}{'max ms':>9}"
+        f"{'bare ms':>9}{'full/bare':>10}"
+    )
     betas = {}
     for dtype in ("float32", "float64"):
         for cache in (True, False):
@@ -100,21 +110,29 @@ def main() -> None:
             tot = np.array(agent.timing.total) * 1e3
             bare = _bare(agent) * 1e3
             label = "cached" if cache else "recomputed"
-            print(f"{dtype:<8}{label:<11}{np.median(tot):>10.3f}{np.quantile(tot, 0.99):>9.3f}"
-                  f"{tot.max():>9.3f}{bare:>9.3f}{np.median(tot) / bare:>10.2f}")
+            print(
+                f"{dtype:<8}{label:<11}{np.median(tot):>10.3f}{np.quantile(tot, 0.99):>9.3f}"
+                f"{tot.max():>9.3f}{bare:>9.3f}{np.median(tot) / bare:>10.2f}"
+            )
             if cache:
                 betas[dtype] = agent.beta.astype(np.float64)
                 mem = agent.memory_bytes()
     diff = np.abs(betas["float32"] - betas["float64"]).max()
     scale = np.abs(betas["float64"]).max()
-    print(f"float32 vs float64 beta after {N_UPDATES} chained updates: max |diff| {diff:.3e} "
-          f"(relative {diff / scale:.3e})")
+    print(
+        f"float32 vs float64 beta after {N_UPDATES} chained updates: max |diff| {diff:.3e} "
+        f"(relative {diff / scale:.3e})"
+    )
     total = sum(mem.values())
-    print("onboard memory (float64 agent, cached features): "
-          + ", ".join(f"{k} {v / 2**20:.1f} MiB" for k, v in mem.items())
-          + f"; total {total / 2**20:.1f} MiB = {100 * total / 2**31:.1f}% of the Jetson's 2 GiB")
-    print("targets: full/bare <= 1.3; median <= 1.5 ms (float32), <= 3 ms (float64); "
-          "paper's Jetson Nano median ~50-100 ms")
+    print(
+        "onboard memory (float64 agent, cached features): "
+        + ", ".join(f"{k} {v / 2**20:.1f} MiB" for k, v in mem.items())
+        + f"; total {total / 2**20:.1f} MiB = {100 * total / 2**31:.1f}% of the Jetson's 2 GiB"
+    )
+    print(
+        "targets: full/bare <= 1.3; median <= 1.5 ms (float32), <= 3 ms (float64); "
+        "paper's Jetson Nano median ~50-100 ms"
+    )
 
 
 if __name__ == "__main__":

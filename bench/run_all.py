@@ -5,8 +5,13 @@ import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-BENCHES = ["bench_env.py", "bench_dqn.py", "bench_eqlm_algebra.py", "bench_eqlm.py",
-           "bench_demos.py"]
+BENCHES = [
+    "bench_env.py",
+    "bench_dqn.py",
+    "bench_eqlm_algebra.py",
+    "bench_eqlm.py",
+    "bench_demos.py",
+]
 
 if __name__ == "__main__":
     failed = []

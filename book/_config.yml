@@ -83,6 +83,8 @@ sphinx:
     # myst-nb would otherwise add require.js and the ipywidgets manager from CDNs to any
     # notebook that carries widget state.
     nb_ipywidgets_js: {}
+    # Markdown outputs (captions, generated prose) are parsed as MyST, so $math$ renders.
+    nb_render_markdown_format: myst
     # No theme chrome that links or loads from elsewhere.
     html_theme_options:
       search_bar_text: "Search this book..."

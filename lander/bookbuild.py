@@ -45,8 +45,7 @@ def validate_parameters(params: dict[str, Any]) -> None:
             )
         if not isinstance(value, PARAMETERS[key]):
             raise ConfigError(
-                f"notebook parameter {key!r} must be {PARAMETERS[key].__name__}, "
-                f"got {value!r}"
+                f"notebook parameter {key!r} must be {PARAMETERS[key].__name__}, got {value!r}"
             )
 
 
@@ -83,20 +82,40 @@ def _estimate_seconds(cfg: Config, stage: str) -> float:
     if stage == "demos":
         return cfg.demos.n_demos * 0.8 / workers + 10
     if stage == "pretrain":
-        return len(cfg.dqn.seeds) * cfg.dqn.episodes * 330 * 4.3e-3 / min(workers,
-                                                                            len(cfg.dqn.seeds))
+        return (
+            len(cfg.dqn.seeds) * cfg.dqn.episodes * 330 * 4.3e-3 / min(workers, len(cfg.dqn.seeds))
+        )
     per_ep = 0.2
     sc = cfg.select
     counts = {
         "select": (len(cfg.dqn.seeds) * sc.init_seeds + sc.best_agent_seeds - sc.init_seeds)
-        * sc.episodes / workers,
+        * sc.episodes
+        / workers,
         "pareto": 31 * cfg.pareto.episodes / workers,
         "offline": cfg.evaluate.offline_episodes,
-        "evaluate": cfg.evaluate.eval_episodes,
+        "evaluate": 3 * cfg.evaluate.eval_episodes / min(workers, 3),
         "trajectory": 1,
         "timing": cfg.evaluate.timing_updates / 70,
     }
     return counts.get(stage, 0) * per_ep
+
+
+def _episodes_done(cfg: Config, seed: int) -> int:
+    """Pretraining episodes a seed has finished (from its checkpoint), 0 when none."""
+    from lander.dqn import seed_dir
+    from lander.experiments import stage_path
+
+    ck = seed_dir(stage_path(cfg, "pretrain"), seed) / "checkpoint.pt"
+    if not ck.exists():
+        return 0
+    try:
+        return int(artifacts.load_torch(ck)["episode"])
+    except (artifacts.ArtifactError, KeyError, TypeError):
+        return 0
+
+
+def _duration(seconds: float) -> str:
+    return f"{seconds / 3600:.1f} h" if seconds >= 3600 else f"{max(1, round(seconds / 60))} min"
 
 
 def check_or_compute(cfg: Config) -> list[str]:
@@ -130,9 +149,9 @@ def execute_notebooks(cfg: Config, overrides: list[str] | None = None) -> int:
             st = experiments.stage_status(cfg, s)
             est = _estimate_seconds(cfg, s)
             total += est
-            lines.append(f"  {s:<11} {st['reason']}  (recompute ~{est / 3600:.1f} h)")
+            lines.append(f"  {s:<11} {st['reason']}  (recompute ~{_duration(est)})")
         lines.append(
-            f"recomputing would take about {total / 3600:.1f} h on a 2-core machine: "
+            f"recomputing would take about {_duration(total)} on a 2-core machine: "
             f"`.venv/bin/python -m lander reproduce --preset {cfg.preset}`; "
             "or build the quick smoke book with `make book PRESET=smoke`"
         )
@@ -156,15 +175,27 @@ def execute_notebooks(cfg: Config, overrides: list[str] | None = None) -> int:
         out = EXECUTED_DIR / f"{src.stem}.ipynb"
         t0 = time.perf_counter()
         print(f"executing {src.name} (preset {cfg.preset})", flush=True)
-        pm.execute_notebook(str(raw), str(out), parameters=params, kernel_name="python3",
-                            progress_bar=False, cwd=str(EXECUTED_DIR))
+        pm.execute_notebook(
+            str(raw),
+            str(out),
+            parameters=params,
+            kernel_name="python3",
+            progress_bar=False,
+            cwd=str(EXECUTED_DIR),
+        )
         raw.unlink()
-        timings.append({"notebook": src.name, "parameters": params,
-                        "duration_s": round(time.perf_counter() - t0, 2)})
+        timings.append(
+            {
+                "notebook": src.name,
+                "parameters": params,
+                "duration_s": round(time.perf_counter() - t0, 2),
+            }
+        )
         # written after every notebook, so the provenance chapter sees those before it
-        artifacts.save_json(EXECUTED_DIR / "execution.json",
-                            {"preset": cfg.preset, "notebooks": timings,
-                             "finished": artifacts.now_iso()})
+        artifacts.save_json(
+            EXECUTED_DIR / "execution.json",
+            {"preset": cfg.preset, "notebooks": timings, "finished": artifacts.now_iso()},
+        )
     return 0
 
 

@@ -612,17 +612,24 @@ def field_docs() -> dict[str, str]:
     import sys
 
     tree = ast.parse(inspect.getsource(sys.modules[__name__]))
-    sections = {f.type if isinstance(f.type, str) else f.type.__name__: f.name
-                for f in fields(Config) if f.name not in ("preset", "scale_note")}
+    sections = {
+        f.type if isinstance(f.type, str) else f.type.__name__: f.name
+        for f in fields(Config)
+        if f.name not in ("preset", "scale_note")
+    }
     out: dict[str, str] = {}
     for node in tree.body:
         if not (isinstance(node, ast.ClassDef) and node.name in sections):
             continue
         body = node.body
         for a, b in zip(body, body[1:], strict=False):
-            if (isinstance(a, ast.AnnAssign) and isinstance(a.target, ast.Name)
-                    and isinstance(b, ast.Expr) and isinstance(b.value, ast.Constant)
-                    and isinstance(b.value.value, str)):
+            if (
+                isinstance(a, ast.AnnAssign)
+                and isinstance(a.target, ast.Name)
+                and isinstance(b, ast.Expr)
+                and isinstance(b.value, ast.Constant)
+                and isinstance(b.value.value, str)
+            ):
                 out[f"{sections[node.name]}.{a.target.id}"] = " ".join(b.value.value.split())
     return out
 
@@ -637,6 +644,11 @@ def documented_choices(cfg: Config | None = None) -> list[dict[str, Any]]:
     for key, doc in field_docs().items():
         if "(choice)" in doc:
             section, leaf = key.split(".")
-            rows.append({"key": key, "value": getattr(getattr(cfg, section), leaf),
-                         "doc": doc.replace("(choice) ", "")})
+            rows.append(
+                {
+                    "key": key,
+                    "value": getattr(getattr(cfg, section), leaf),
+                    "doc": doc.replace("(choice) ", ""),
+                }
+            )
     return rows

@@ -40,8 +40,13 @@ STAGES: dict[str, Stage] = {}
 ALL_STAGES: dict[str, Stage] = {}
 
 
-def _stage(name: str, sections: tuple[str, ...], inputs: tuple[str, ...], description: str,
-           pipeline: bool = True):
+def _stage(
+    name: str,
+    sections: tuple[str, ...],
+    inputs: tuple[str, ...],
+    description: str,
+    pipeline: bool = True,
+):
     def deco(fn):
         stage = Stage(name, sections, inputs, fn, description)
         ALL_STAGES[name] = stage
@@ -301,8 +306,10 @@ def run_pretrain(
             t0,
             inputs,
             seeds=list(cfg.dqn.seeds),
-            extra={"seed_wall_time_s": walls,
-                   "core_seconds": float(sum(w or 0.0 for w in walls.values()))},
+            extra={
+                "seed_wall_time_s": walls,
+                "core_seconds": float(sum(w or 0.0 for w in walls.values())),
+            },
             episodes={
                 "per_seed": cfg.dqn.episodes,
                 "epsilon_episodes": cfg.dqn.epsilon_episodes,
@@ -719,15 +726,13 @@ def run_evaluate(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, A
     )
 
 
-@_stage("trajectory", _EQLM_SECTIONS, ("offline",), "the online agent from the paper's state")
-def run_trajectory(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
-    """One online-updating episode from the paper's initial condition (Figures 8-10)."""
+def _offline_updated_agent(cfg: Config, root: Path | None):
+    """(selection, the offline-updated agent with the selected pair, an environment), in a
+    single-thread process state, for the trajectory and timing stages."""
     import gymnasium as gym
 
-    from lander.eqlm import run_episode
+    from lander.parallel import limit_threads
 
-    started, t0 = artifacts.now_iso(), time.perf_counter()
-    inputs = _input_fingerprints(cfg, "trajectory", root)
     s = _selected(cfg, root)
     agent = _make_agent(
         cfg,
@@ -739,10 +744,19 @@ def run_trajectory(cfg: Config, root: Path | None = None, **_: Any) -> dict[str,
         s["steps_per_update"],
         str(require_current(cfg, "offline", root) / "offline_state.npz"),
     )
-    from lander.parallel import limit_threads
-
     limit_threads()
-    env = gym.make("lander/MarsLander-v0", config=cfg.env)
+    return s, agent, gym.make("lander/MarsLander-v0", config=cfg.env)
+
+
+@_stage("trajectory", _EQLM_SECTIONS, ("offline",), "the online agent from the paper's state")
+def run_trajectory(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
+    """One online-updating episode from the paper's initial condition (Figures 8-10)."""
+
+    from lander.eqlm import run_episode
+
+    started, t0 = artifacts.now_iso(), time.perf_counter()
+    inputs = _input_fingerprints(cfg, "trajectory", root)
+    s, agent, env = _offline_updated_agent(cfg, root)
     rec = run_episode(
         env,
         agent,
@@ -773,27 +787,12 @@ def run_trajectory(cfg: Config, root: Path | None = None, **_: Any) -> dict[str,
 def run_timing(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
     """``evaluate.timing_updates`` online updates, each timed from adding the latest
     experience to assigning the new weights (the paper's definition, Figure 11)."""
-    import gymnasium as gym
 
     from lander.eqlm import run_episode
 
     started, t0 = artifacts.now_iso(), time.perf_counter()
     inputs = _input_fingerprints(cfg, "timing", root)
-    s = _selected(cfg, root)
-    agent = _make_agent(
-        cfg,
-        _qnet_path(cfg, s["agent_seed"], root),
-        str(require_current(cfg, "demos", root)),
-        s["init_seed"],
-        s["agent_seed"],
-        s["minibatch"],
-        s["steps_per_update"],
-        str(require_current(cfg, "offline", root) / "offline_state.npz"),
-    )
-    from lander.parallel import limit_threads
-
-    limit_threads()
-    env = gym.make("lander/MarsLander-v0", config=cfg.env)
+    s, agent, env = _offline_updated_agent(cfg, root)
     start = agent.snapshot()
     ep = 0
     while len(agent.timing.total) < cfg.evaluate.timing_updates:
@@ -842,27 +841,50 @@ def load_records(cfg: Config, stage: str, root: Path | None = None):
 # ---------------------------------------------------------------------------------------
 
 
-@_stage("eqlm-init", ("env", "demos", "dqn", "eqlm"), ("pretrain",),
-        "equation 9 initialisation of A for one pretrained agent", pipeline=False)
-def run_eqlm_init(cfg: Config, root: Path | None = None, *, seeds: list[int] | None = None,
-                  **_: Any) -> dict[str, Any]:
+@_stage(
+    "eqlm-init",
+    ("env", "demos", "dqn", "eqlm"),
+    ("pretrain",),
+    "equation 9 initialisation of A for one pretrained agent",
+    pipeline=False,
+)
+def run_eqlm_init(
+    cfg: Config, root: Path | None = None, *, seeds: list[int] | None = None, **_: Any
+) -> dict[str, Any]:
     """Initialise A (eq 9, k0 = 2000) for pretrained agent ``seeds[0]`` (default the first
     pretraining seed) with A seed 0; saves beta0 and A to ``eqlm-init/state.npz``."""
     started, t0 = artifacts.now_iso(), time.perf_counter()
     inputs = _input_fingerprints(cfg, "eqlm-init", root)
     agent_seed = int((seeds or [cfg.dqn.seeds[0]])[0])
-    agent = _make_agent(cfg, _qnet_path(cfg, agent_seed, root),
-                        str(require_current(cfg, "demos", root)), 0, agent_seed)
+    agent = _make_agent(
+        cfg,
+        _qnet_path(cfg, agent_seed, root),
+        str(require_current(cfg, "demos", root)),
+        0,
+        agent_seed,
+    )
     out = stage_path(cfg, "eqlm-init", root)
     artifacts.save_npz(out / "state.npz", {"beta": agent.beta, "A": agent.A})
-    return _write_provenance(cfg, "eqlm-init", root, started, t0, inputs,
-                             seeds=[agent_seed, 0], episodes={"k0": cfg.eqlm.k0_demo
-                                                              + cfg.eqlm.k0_random},
-                             extra={"agent_seed": agent_seed})
+    return _write_provenance(
+        cfg,
+        "eqlm-init",
+        root,
+        started,
+        t0,
+        inputs,
+        seeds=[agent_seed, 0],
+        episodes={"k0": cfg.eqlm.k0_demo + cfg.eqlm.k0_random},
+        extra={"agent_seed": agent_seed},
+    )
 
 
-@_stage("online", ("env", "demos", "dqn", "eqlm", "evaluate"), ("eqlm-init",),
-        "online EQLM episodes from the eqlm-init state", pipeline=False)
+@_stage(
+    "online",
+    ("env", "demos", "dqn", "eqlm", "evaluate"),
+    ("eqlm-init",),
+    "online EQLM episodes from the eqlm-init state",
+    pipeline=False,
+)
 def run_online(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
     """``evaluate.eval_episodes`` online episodes (each restarting from the eqlm-init beta
     and A), then as many offline episodes (carried); records in ``online/episodes.npz``."""
@@ -870,14 +892,27 @@ def run_online(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any
     inputs = _input_fingerprints(cfg, "online", root)
     prov = artifacts.load_json(require_current(cfg, "eqlm-init", root) / "provenance.json")
     agent_seed = prov["agent_seed"]
-    common = dict(cfg=cfg, stage="eqlm-smoke", qnet_path=_qnet_path(cfg, agent_seed, root),
-                  demos_dir=str(require_current(cfg, "demos", root)), agent_seed=agent_seed,
-                  init_seed=0, episodes=cfg.evaluate.eval_episodes,
-                  state_path=str(stage_path(cfg, "eqlm-init", root) / "state.npz"))
-    rows = (_eqlm_run(**common, mode="online", labels={"mode": "online"})
-            + _eqlm_run(**common, mode="offline", labels={"mode": "offline"}))
-    artifacts.save_records(stage_path(cfg, "online", root) / "episodes.npz",
-                           _records_frame(rows))
-    return _write_provenance(cfg, "online", root, started, t0, inputs, seeds=[agent_seed, 0],
-                             episodes={"online": cfg.evaluate.eval_episodes,
-                                       "offline": cfg.evaluate.eval_episodes})
+    common = dict(
+        cfg=cfg,
+        stage="eqlm-smoke",
+        qnet_path=_qnet_path(cfg, agent_seed, root),
+        demos_dir=str(require_current(cfg, "demos", root)),
+        agent_seed=agent_seed,
+        init_seed=0,
+        episodes=cfg.evaluate.eval_episodes,
+        state_path=str(stage_path(cfg, "eqlm-init", root) / "state.npz"),
+    )
+    rows = _eqlm_run(**common, mode="online", labels={"mode": "online"}) + _eqlm_run(
+        **common, mode="offline", labels={"mode": "offline"}
+    )
+    artifacts.save_records(stage_path(cfg, "online", root) / "episodes.npz", _records_frame(rows))
+    return _write_provenance(
+        cfg,
+        "online",
+        root,
+        started,
+        t0,
+        inputs,
+        seeds=[agent_seed, 0],
+        episodes={"online": cfg.evaluate.eval_episodes, "offline": cfg.evaluate.eval_episodes},
+    )

@@ -1135,3 +1135,34 @@ def rerun_table(cfg: Config, *, root: Path | None = None) -> pd.DataFrame:
             }
         )
     return pd.DataFrame(rows)
+
+
+def beside_paper(
+    groups: dict,
+    table: pd.DataFrame,
+    cfg: Config,
+    rng: np.random.Generator,
+    names: tuple[str, ...] = ("row",),
+    **kw: Any,
+) -> pd.DataFrame:
+    """Ours beside the paper for each row of a paper table (Tables 3-5): the median (with our
+    95% interval and a verdict graded at this run's scale) and the SD of each metric.
+
+    ``groups`` maps a paper row label to our per-episode records for that row; ``kw`` goes
+    to :func:`lander.metrics.compare_summary` (e.g. ``absolute_k_velocity=True`` for Table 4).
+    """
+    scale = scale_of(cfg)
+    parts = {
+        row: metrics.compare_summary(g, table.loc[row], rng, **kw)
+        for row, g in groups.items()
+        if len(g)
+    }
+    long = pd.concat(parts, names=list(names))
+    wide = long[["ours", "paper", "difference"]].unstack("statistic").swaplevel(axis=1)
+    wide = wide.reindex(long.index.droplevel("statistic").unique())
+    median = long.xs("median", level="statistic")
+    ci = [f"[{lo:.2f}, {hi:.2f}]" for lo, hi in zip(median.ci_low, median.ci_high, strict=True)]
+    wide[("median", "our 95% CI")] = pd.Series(ci, index=median.index)
+    wide[("median", "verdict")] = [grade(v, scale) for v in median["verdict"]]
+    order = ["ours", "paper", "difference", "our 95% CI", "verdict"]
+    return wide[[("median", c) for c in order] + [("sd", c) for c in order[:3]]]

@@ -43,9 +43,7 @@ def verify_pretrain(cfg: Config, seed: int, episodes: int = PRETRAIN_PREFIX) -> 
     n = min(episodes, len(shipped["reward"]))
     if n < episodes:
         return False, f"the shipped log of seed {seed} has only {n} episodes"
-    demos = Transitions.load(
-        experiments.require_current(cfg, "demos") / "demonstrations.npz"
-    )
+    demos = Transitions.load(experiments.require_current(cfg, "demos") / "demonstrations.npz")
     with tempfile.TemporaryDirectory() as tmp:
         log = train_seed(cfg, seed, demos, Path(tmp), stop_after=n, progress=False)
     bad = [k for k in log if not np.array_equal(log[k][:n], shipped[k][:n])]
@@ -62,9 +60,16 @@ def verify_offline(cfg: Config, episodes: int = OFFLINE_PREFIX) -> tuple[bool, s
     shipped = experiments.load_records(cfg, "offline")
     s = experiments._selected(cfg, None)
     rows = experiments._eqlm_run(
-        cfg, "offline", experiments._qnet_path(cfg, s["agent_seed"], None),
-        str(experiments.require_current(cfg, "demos")), s["agent_seed"], s["init_seed"],
-        episodes, "offline", s["minibatch"], s["steps_per_update"],
+        cfg,
+        "offline",
+        experiments._qnet_path(cfg, s["agent_seed"], None),
+        str(experiments.require_current(cfg, "demos")),
+        s["agent_seed"],
+        s["init_seed"],
+        episodes,
+        "offline",
+        s["minibatch"],
+        s["steps_per_update"],
     )
     ours = experiments._records_frame(rows)
     cols = [c for c in ours.columns if c in shipped.columns]

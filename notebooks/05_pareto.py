@@ -33,10 +33,10 @@ import numpy as np
 import pandas as pd
 from IPython.display import Markdown, display
 
-from lander import paper, plots
+from lander import paper, plots, report
 from lander.bookbuild import notebook_setup, scale_banner
 from lander.experiments import load_pareto, load_records, pareto_pairs, stage_path
-from lander.metrics import compare_summary, terminal_summary
+from lander.metrics import terminal_summary
 
 cfg = notebook_setup(preset, recompute, stages=("pareto",))
 cap = partial(plots.caption, preset=cfg.preset, scale_note=cfg.scale_note)
@@ -139,22 +139,6 @@ plots.show(
 
 
 # %%
-def beside_paper(groups: dict, table: pd.DataFrame, **kw) -> pd.DataFrame:
-    """Ours beside the paper for each row of a paper table (median and SD of each metric)."""
-    parts = {
-        row: compare_summary(g, table.loc[row], rng, **kw) for row, g in groups.items() if len(g)
-    }
-    long = pd.concat(parts, names=["minibatch", "steps_per_update"])
-    wide = long[["ours", "paper", "difference"]].unstack("statistic").swaplevel(axis=1)
-    wide = wide.reindex(long.index.droplevel("statistic").unique())
-    median = long.xs("median", level="statistic")
-    ci = [f"[{lo:.2f}, {hi:.2f}]" for lo, hi in zip(median.ci_low, median.ci_high, strict=True)]
-    wide[("median", "our 95% CI")] = pd.Series(ci, index=median.index)
-    wide[("median", "verdict")] = median["verdict"]
-    order = ["ours", "paper", "difference", "our 95% CI", "verdict"]
-    return wide[[("median", c) for c in order] + [("sd", c) for c in order[:3]]]
-
-
 def pair_rows(pair: tuple[int, int]) -> pd.DataFrame:
     """Our episodes of one (minibatch, steps per update) pair."""
     k, n = pair
@@ -163,7 +147,16 @@ def pair_rows(pair: tuple[int, int]) -> pd.DataFrame:
 
 ran = {p: pair_rows(p) for p in paper_top if len(pair_rows(p))}
 if ran:
-    display(beside_paper(ran, paper.table4(), absolute_k_velocity=True).round(2))
+    display(
+        report.beside_paper(
+            ran,
+            paper.table4(),
+            cfg,
+            rng,
+            ("minibatch", "steps_per_update"),
+            absolute_k_velocity=True,
+        ).round(2)
+    )
 else:
     display(Markdown(f"*This preset did not run the paper's pairs {paper_top}.*"))
 

@@ -32,10 +32,9 @@ import numpy as np
 import pandas as pd
 from IPython.display import Markdown, display
 
-from lander import artifacts, paper, plots
+from lander import artifacts, paper, plots, report
 from lander.bookbuild import notebook_setup, scale_banner
 from lander.experiments import load_pareto, load_records, load_selection, stage_path
-from lander.metrics import compare_summary
 
 cfg = notebook_setup(preset, recompute, stages=("offline", "evaluate", "trajectory"))
 cap = partial(plots.caption, preset=cfg.preset, scale_note=cfg.scale_note)
@@ -126,21 +125,7 @@ groups = {
 }
 
 
-def beside_paper(groups: dict[str, pd.DataFrame], table: pd.DataFrame) -> pd.DataFrame:
-    """Ours beside the paper for each row of a paper table (median and SD of each metric)."""
-    parts = {row: compare_summary(g, table.loc[row], rng) for row, g in groups.items() if len(g)}
-    long = pd.concat(parts, names=["agent"])
-    wide = long[["ours", "paper", "difference"]].unstack("statistic").swaplevel(axis=1)
-    wide = wide.reindex(long.index.droplevel("statistic").unique())
-    median = long.xs("median", level="statistic")
-    ci = [f"[{lo:.2f}, {hi:.2f}]" for lo, hi in zip(median.ci_low, median.ci_high, strict=True)]
-    wide[("median", "our 95% CI")] = pd.Series(ci, index=median.index)
-    wide[("median", "verdict")] = median["verdict"]
-    order = ["ours", "paper", "difference", "our 95% CI", "verdict"]
-    return wide[[("median", c) for c in order] + [("sd", c) for c in order[:3]]]
-
-
-display(beside_paper(groups, paper.table5()).round(2))
+display(report.beside_paper(groups, paper.table5(), cfg, rng, ("agent",)).round(2))
 
 # %% [markdown]
 # The verdict says whether the paper's median lies in the 95 % bootstrap interval of ours.
