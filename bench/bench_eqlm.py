@@ -52,9 +52,9 @@ def _memories() -> tuple[Transitions, Transitions, str]:
     return fake(30_000), fake(20_000), "synthetic"
 
 
-def _agent(dtype: str, cache: bool, demo, rand) -> EQLMAgent:
+def _agent(dtype: str, cache: bool, demo, rand, init: str = "eq9") -> EQLMAgent:
     net = QNetwork(generator=torch.Generator().manual_seed(0))
-    cfg = replace(EQLMConfig(), dtype=dtype)
+    cfg = replace(EQLMConfig(), dtype=dtype, init=init)
     agent = EQLMAgent(net, demo, rand, cfg, np.random.default_rng(1), cache_features=cache)
     agent.initialise()
     return agent
@@ -102,7 +102,6 @@ def main() -> None:
         f"{'dtype':<8}{'features':<11}{'median ms':>10}{'p99 ms':>9}{'max ms':>9}"
         f"{'bare ms':>9}{'full/bare':>10}"
     )
-    betas = {}
     for dtype in ("float32", "float64"):
         for cache in (True, False):
             agent = _agent(dtype, cache, demo, rand)
@@ -115,14 +114,19 @@ def main() -> None:
                 f"{tot.max():>9.3f}{bare:>9.3f}{np.median(tot) / bare:>10.2f}"
             )
             if cache:
-                betas[dtype] = agent.beta.astype(np.float64)
                 mem = agent.memory_bytes()
-    diff = np.abs(betas["float32"] - betas["float64"]).max()
-    scale = np.abs(betas["float64"]).max()
-    print(
-        f"float32 vs float64 beta after {N_UPDATES} chained updates: max |diff| {diff:.3e} "
-        f"(relative {diff / scale:.3e})"
-    )
+    for init in ("eq9", "ridge_prior"):
+        b = {}
+        for dtype in ("float32", "float64"):
+            agent = _agent(dtype, True, demo, rand, init=init)
+            _drive(agent, obs)
+            b[dtype] = agent.beta.astype(np.float64)
+        diff = np.abs(b["float32"] - b["float64"]).max()
+        scale = np.abs(b["float64"]).max()
+        print(
+            f"float32 vs float64 beta after {N_UPDATES} chained updates, init {init}: "
+            f"max |diff| {diff:.3e}, relative {diff / scale:.3e}, max |beta| {scale:.3e}"
+        )
     total = sum(mem.values())
     print(
         "onboard memory (float64 agent, cached features): "

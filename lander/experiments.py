@@ -294,6 +294,9 @@ def run_pretrain(
     finished = [s for s in cfg.dqn.seeds if (seed_dir(out, s) / "qnet.pt").exists()]
     summary = {"ran": results, "finished_seeds": finished}
     if len(finished) == len(cfg.dqn.seeds):
+        # checkpoints only serve to resume; the finished stage ships weights and logs
+        for s in finished:
+            (seed_dir(out, s) / "checkpoint.pt").unlink(missing_ok=True)
         walls = {
             int(s): artifacts.load_json(seed_dir(out, s) / "seed.json").get("wall_time_s")
             for s in finished
@@ -359,13 +362,13 @@ def eval_episode_seed(cfg: Config, stage: str, episode: int) -> int:
 
 
 def run_score(records) -> float:
-    """Score of one run (see :data:`SELECTION_RULE`)."""
+    """Score of one run (see :data:`SELECTION_RULE`); a diverged episode scores +inf."""
     e = (
         records["ij_position"] / 5.0
         + records["ij_velocity"] / 2.0
         + np.abs(records["k_velocity"]) / 2.0
     )
-    return float(np.median(e))
+    return float(np.median(np.nan_to_num(np.asarray(e, dtype=float), nan=np.inf)))
 
 
 def _make_agent(
@@ -426,18 +429,49 @@ def _eqlm_run(
     agent = _make_agent(
         cfg, qnet_path, demos_dir, init_seed, agent_seed, minibatch, steps_per_update, state_path
     )
+    from lander.eqlm_algebra import EQLMNumericalError
+
     start = agent.snapshot()
     out = []
     for ep in range(episodes):
         if mode == "online":
             agent.restore(start)
-        rec = run_episode(
-            env, agent, eval_episode_seed(cfg, stage, ep), update=mode in ("online", "offline")
-        )
+        last_good = agent.snapshot()
+        try:
+            rec = run_episode(
+                env, agent, eval_episode_seed(cfg, stage, ep), update=mode in ("online", "offline")
+            )
+        except EQLMNumericalError as exc:
+            # A diverged update is a result of the method, recorded rather than raised: the
+            # episode is cut there (its terminal metrics are NaN) and the carried weights
+            # fall back to those at the episode's start.
+            rec = diverged_record(str(exc))
+            agent.restore(last_good)
         out.append({**(labels or {}), "episode": ep, **rec})
     if save_state is not None:
         artifacts.save_npz(Path(save_state), {"beta": agent.beta, "A": agent.A})
     return out
+
+
+def diverged_record(reason: str) -> dict[str, Any]:
+    """The record of an episode cut short by a non-finite EQLM update."""
+    nan = float("nan")
+    return {
+        "reward": nan,
+        "steps": 0,
+        "updates": 0,
+        "fuel_used": nan,
+        "ij_position": nan,
+        "ij_velocity": nan,
+        "k_velocity": nan,
+        "x_i": nan,
+        "x_j": nan,
+        "v_i": nan,
+        "v_j": nan,
+        "landed": False,
+        "end_reason": "diverged",
+        "note": reason[:200],
+    }
 
 
 def _records_frame(rows: list[dict]):
@@ -585,7 +619,10 @@ def run_pareto(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any
     ]
     rows = [r for run in run_tasks(_eqlm_run, tasks, cfg.run.workers) for r in run]
     df = _records_frame(rows)
-    mask = non_dominated(paper_objectives(df))
+    # diverged episodes (NaN terminal state) cannot be on the front; they are kept and counted
+    finite = np.isfinite(paper_objectives(df)).all(axis=1)
+    mask = np.zeros(len(df), dtype=bool)
+    mask[finite] = non_dominated(paper_objectives(df[finite]))
     df["pareto_optimal"] = mask
     labels = list(zip(df["minibatch"], df["steps_per_update"], strict=True))
     freq = pair_frequencies(mask, labels)
@@ -608,6 +645,7 @@ def run_pareto(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any
         {
             "n_episodes": len(df),
             "n_pareto_optimal": int(mask.sum()),
+            "n_diverged": int((~finite).sum()),
             "frequencies": [
                 {"minibatch": int(k), "steps_per_update": int(n), "count": int(c)}
                 for (k, n), c in freq.items()

@@ -1,0 +1,53 @@
+"""Stage plumbing: staleness, refusal of stale inputs, and diverged EQLM episodes."""
+
+import numpy as np
+import pytest
+
+from lander import artifacts, experiments
+from lander.config import load_config
+
+
+def test_run_score_treats_diverged_episodes_as_worst():
+    import pandas as pd
+
+    ok = pd.DataFrame(
+        {"ij_position": [5.0, 10.0], "ij_velocity": [2.0, 0.0], "k_velocity": [-2.0, 0.0]}
+    )
+    assert experiments.run_score(ok) == pytest.approx(2.5)
+    bad = pd.DataFrame(
+        {
+            "ij_position": [np.nan, np.nan, 0.0],
+            "ij_velocity": [0, 0, 0.0],
+            "k_velocity": [0, 0, 0.0],
+        }
+    )
+    assert experiments.run_score(bad) == np.inf
+
+
+def test_missing_input_stage_is_refused_with_the_command(tmp_path):
+    cfg = load_config("smoke")
+    with pytest.raises(artifacts.ArtifactError, match="lander run demos"):
+        experiments.run_pretrain(cfg, root=tmp_path)
+    st = experiments.stage_status(cfg, "select", root=tmp_path)
+    assert st == {"stage": "select", "exists": False, "current": False, "reason": "missing"}
+
+
+def test_changed_config_makes_a_stage_and_its_dependants_stale(tmp_path):
+    cfg = load_config("smoke", {"demos.n_demos": 2, "demos.random_memory_size": 500})
+    experiments.run_demos(cfg, root=tmp_path)
+    assert experiments.stage_status(cfg, "demos", root=tmp_path)["current"]
+    changed = load_config("smoke", {"demos.n_demos": 3, "demos.random_memory_size": 500})
+    st = experiments.stage_status(changed, "demos", root=tmp_path)
+    assert st["exists"] and not st["current"] and "config hash" in st["reason"]
+    with pytest.raises(artifacts.ArtifactError, match="not current"):
+        experiments.require_current(changed, "demos", root=tmp_path)
+    # a stage whose config is unchanged is current only while its inputs are
+    other = load_config(
+        "smoke", {"demos.n_demos": 2, "demos.random_memory_size": 500, "dqn.episodes": 1}
+    )
+    assert experiments.stage_status(other, "demos", root=tmp_path)["current"]
+
+
+def test_diverged_record_has_nan_metrics():
+    rec = experiments.diverged_record("non-finite values in H")
+    assert rec["end_reason"] == "diverged" and np.isnan(rec["ij_position"])
