@@ -49,9 +49,41 @@ def validate_parameters(params: dict[str, Any]) -> None:
             )
 
 
-def notebook_setup(preset: str, recompute: bool = False, stages: tuple[str, ...] = ()) -> Config:
-    """First call of every notebook: resolve the preset, check that the stages it reads are
-    current (or recompute them when ``recompute``), and return the config."""
+_PLAIN_VALUES = (str, int, float, bool, list, tuple, dict, type(None))
+_IPYTHON_NAMES = {"In", "Out", "exit", "quit", "get_ipython", "open"}
+
+
+def unknown_parameters(namespace: dict[str, Any]) -> list[str]:
+    """Names in a notebook's namespace that look like injected parameters but are not ours.
+
+    papermill injects parameters as plain assignments after the ``parameters`` cell and only
+    warns about names the notebook does not declare; at setup time the only plain values in
+    the namespace are the parameters (imports bind modules, functions and classes)."""
+    return sorted(
+        k
+        for k, v in namespace.items()
+        if not k.startswith("_")
+        and k not in PARAMETERS
+        and k not in _IPYTHON_NAMES
+        and isinstance(v, _PLAIN_VALUES)
+    )
+
+
+def notebook_setup(
+    preset: str,
+    recompute: bool = False,
+    stages: tuple[str, ...] = (),
+    namespace: dict[str, Any] | None = None,
+) -> Config:
+    """First call of every notebook: refuse unknown or mistyped parameters (pass
+    ``namespace=globals()``), resolve the preset, check that the stages it reads are current
+    (or recompute them when ``recompute``), and return the config."""
+    if namespace is not None:
+        extra = unknown_parameters(namespace)
+        if extra:
+            raise ConfigError(
+                f"unknown notebook parameters {extra}; valid parameters: {sorted(PARAMETERS)}"
+            )
     validate_parameters({"preset": preset, "recompute": recompute})
     cfg = load_config(preset)
     from lander import experiments

@@ -11,7 +11,12 @@ from lander.config import ConfigError, load_config, preset_names
 
 
 def _config(args: argparse.Namespace):
-    return load_config(args.preset, args.set or [])
+    overrides = list(args.set or [])
+    for flag in ("backend", "address", "device"):
+        value = getattr(args, flag, None)
+        if value is not None:
+            overrides.append(f"run.{flag}={value}")
+    return load_config(args.preset, overrides)
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -88,6 +93,19 @@ def build_parser() -> argparse.ArgumentParser:
             help="override a config leaf, e.g. dqn.episodes=200 (repeatable)",
         )
         sp.add_argument("--quiet", action="store_true", help="no progress output")
+        sp.add_argument(
+            "--backend",
+            choices=["local", "ray"],
+            default=None,
+            help="where independent seeds/pairs run (default local)",
+        )
+        sp.add_argument("--address", default=None, help="an existing Ray cluster's address")
+        sp.add_argument(
+            "--device",
+            choices=["cpu", "cuda"],
+            default=None,
+            help="torch device of the networks (default cpu)",
+        )
 
     r = sub.add_parser("run", help="run one stage")
     r.add_argument("stage", choices=list(experiments.ALL_STAGES))

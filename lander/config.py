@@ -291,6 +291,12 @@ class RunConfig:
 
     workers: int = 2
     """Parallel worker processes (one thread each)."""
+    backend: str = "local"
+    """Where independent pieces run: 'local' (a process pool) or 'ray' (pip install .[ray])."""
+    address: str = ""
+    """Address of an existing Ray cluster; empty starts a local Ray instance."""
+    device: str = "cpu"
+    """Torch device of the networks: 'cpu' (the tested default) or 'cuda'."""
 
 
 @dataclass(frozen=True)
@@ -434,6 +440,8 @@ _CHOICES = {
     "eqlm.dtype": ("float32", "float64"),
     "eqlm.target_refresh": ("update",),
     "eqlm.init": ("eq9", "ridge_prior"),
+    "run.backend": ("local", "ray"),
+    "run.device": ("cpu", "cuda"),
 }
 
 

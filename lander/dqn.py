@@ -88,11 +88,12 @@ class Learner:
     wall_s: float = 0.0  # wall time of all pieces of the run so far (not part of the results)
 
 
-def make_learner(cfg: DQNConfig, seed: int) -> Learner:
-    """Fresh networks (Glorot init from ``torch.Generator(seed)``) and seeded RNGs."""
+def make_learner(cfg: DQNConfig, seed: int, device: str = "cpu") -> Learner:
+    """Fresh networks (Glorot init on the CPU from ``torch.Generator(seed)``, so every device
+    starts from the same weights) on ``device``, and seeded RNGs."""
     gen = torch.Generator().manual_seed(seed)
-    online = QNetwork(cfg.hidden, generator=gen)
-    target = QNetwork(cfg.hidden)
+    online = QNetwork(cfg.hidden, generator=gen).to(device)
+    target = QNetwork(cfg.hidden).to(device)
     target.load_state_dict(online.state_dict())
     for p in target.parameters():
         p.requires_grad_(False)
@@ -117,11 +118,16 @@ def dqn_update(learner: Learner, demos: Transitions, cfg: DQNConfig) -> float:
     """
     agent = learner.memory.sample(cfg.batch_agent)
     demo = demos.sample(cfg.batch_demo, learner.demo_rng)
-    obs = torch.from_numpy(np.concatenate([agent.obs, demo.obs]))
-    action = torch.from_numpy(np.concatenate([agent.action, demo.action]))
-    reward = torch.from_numpy(np.concatenate([agent.reward, demo.reward]))
-    next_obs = torch.from_numpy(np.concatenate([agent.next_obs, demo.next_obs]))
-    terminal = torch.from_numpy(np.concatenate([agent.terminal, demo.terminal]))
+    dev = learner.online.head.weight.device  # .to() is a no-op on the CPU
+
+    def batch(a: np.ndarray, b: np.ndarray) -> torch.Tensor:
+        return torch.from_numpy(np.concatenate([a, b])).to(dev)
+
+    obs = batch(agent.obs, demo.obs)
+    action = batch(agent.action, demo.action)
+    reward = batch(agent.reward, demo.reward)
+    next_obs = batch(agent.next_obs, demo.next_obs)
+    terminal = batch(agent.terminal, demo.terminal)
 
     with torch.no_grad():
         y = td_targets(reward, learner.target(next_obs).max(dim=1).values, terminal, cfg.gamma)
@@ -155,7 +161,8 @@ def _autograd_loss_backward(learner: Learner, obs, action, y, cfg: DQNConfig) ->
 def greedy_action(net: QNetwork, obs: np.ndarray) -> int:
     """argmax_a Q(s, a) for one scaled observation."""
     with torch.no_grad():
-        return int(net(torch.from_numpy(obs)[None]).argmax(dim=1))
+        x = torch.from_numpy(obs)[None].to(net.head.weight.device)
+        return int(net(x).argmax(dim=1))
 
 
 # ---------------------------------------------------------------------------------------
@@ -271,7 +278,7 @@ def train_seed(
     if len(demos) == 0:
         raise ValueError("the demonstration memory is empty")
 
-    learner = make_learner(d, seed)
+    learner = make_learner(d, seed, cfg.run.device)
     log: dict[str, list] = {k: [] for k in LOG_FIELDS}
     start = 0
     if resume and ckpt.exists():

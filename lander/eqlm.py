@@ -82,7 +82,8 @@ class EQLMAgent:
     def features(self, obs: np.ndarray) -> np.ndarray:
         """Final hidden layer outputs y (eq 3) of scaled observations, (n, 300)."""
         x = torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32).reshape(-1, 7))
-        return self.net.features(x).numpy().astype(self.dtype)
+        x = x.to(self.net.head.weight.device)
+        return self.net.features(x).cpu().numpy().astype(self.dtype)
 
     def act(self, h: np.ndarray) -> int:
         """Greedy action for one state's features ``h`` (300,)."""

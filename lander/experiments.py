@@ -57,6 +57,15 @@ def _stage(
     return deco
 
 
+def _pool(cfg: Config) -> dict[str, Any]:
+    """How a stage's independent pieces run (``run`` section: never part of a result)."""
+    return {
+        "workers": cfg.run.workers,
+        "backend": cfg.run.backend,
+        "address": cfg.run.address or None,
+    }
+
+
 def stage_path(cfg: Config, stage: str, root: Path | None = None) -> Path:
     """Folder of a stage's artifacts for this config's preset."""
     return artifacts.stage_dir(cfg.preset, stage, root)
@@ -290,7 +299,7 @@ def run_pretrain(
                 progress=progress,
             )
         )
-    results = run_tasks(_pretrain_one, tasks, cfg.run.workers)
+    results = run_tasks(_pretrain_one, tasks, **_pool(cfg))
     finished = [s for s in cfg.dqn.seeds if (seed_dir(out, s) / "qnet.pt").exists()]
     summary = {"ran": results, "finished_seeds": finished}
     if len(finished) == len(cfg.dqn.seeds):
@@ -390,7 +399,7 @@ def _make_agent(
     ecfg = cfg.eqlm
     if minibatch is not None:
         ecfg = replace(ecfg, minibatch=minibatch, steps_per_update=steps_per_update)
-    net = load_qnet(Path(qnet_path), cfg.dqn.hidden)
+    net = load_qnet(Path(qnet_path), cfg.dqn.hidden).to(cfg.run.device)
     demo = Transitions.load(Path(demos_dir) / "demonstrations.npz")
     rand = Transitions.load(Path(demos_dir) / "random_memory.npz")
     agent = EQLMAgent(net, demo, rand, ecfg, np.random.default_rng([agent_seed, init_seed]))
@@ -522,7 +531,7 @@ def run_select(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any
         )
 
     first = [task(a, i) for a in cfg.dqn.seeds for i in range(sc.init_seeds)]
-    rows = [r for run in run_tasks(_eqlm_run, first, cfg.run.workers) for r in run]
+    rows = [r for run in run_tasks(_eqlm_run, first, **_pool(cfg)) for r in run]
     df = _records_frame(rows)
     scores = {(a, i): run_score(g) for (a, i), g in df.groupby(["agent_seed", "init_seed"])}
     agent_scores = {
@@ -530,7 +539,7 @@ def run_select(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any
     }
     best_agent = min(agent_scores, key=lambda a: (agent_scores[a], a))
     more = [task(best_agent, i) for i in range(sc.init_seeds, sc.best_agent_seeds)]
-    rows2 = [r for run in run_tasks(_eqlm_run, more, cfg.run.workers) for r in run]
+    rows2 = [r for run in run_tasks(_eqlm_run, more, **_pool(cfg)) for r in run]
     best_runs = _records_frame(rows2)
     if len(best_runs):
         df = _records_frame(rows + rows2)
@@ -617,7 +626,7 @@ def run_pareto(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any
         )
         for k, n in pareto_pairs(cfg)
     ]
-    rows = [r for run in run_tasks(_eqlm_run, tasks, cfg.run.workers) for r in run]
+    rows = [r for run in run_tasks(_eqlm_run, tasks, **_pool(cfg)) for r in run]
     df = _records_frame(rows)
     # diverged episodes (NaN terminal state) cannot be on the front; they are kept and counted
     finite = np.isfinite(paper_objectives(df)).all(axis=1)
@@ -749,7 +758,7 @@ def run_evaluate(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, A
         {**common, "mode": "fixed", "state_path": state, "labels": {"agent": "offline_updated"}},
         {**common, "mode": "online", "state_path": state, "labels": {"agent": "online_updated"}},
     ]
-    rows = [r for run in run_tasks(_eqlm_run, tasks, cfg.run.workers) for r in run]
+    rows = [r for run in run_tasks(_eqlm_run, tasks, **_pool(cfg)) for r in run]
     out = stage_path(cfg, "evaluate", root)
     artifacts.save_records(out / "episodes.npz", _records_frame(rows))
     return _write_provenance(

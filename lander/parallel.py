@@ -1,19 +1,41 @@
-"""Where independent pieces (seeds, pairs, episode chunks) run: inline or a process pool.
+"""Where independent pieces (seeds, pairs, episode chunks) run: inline, a process pool or Ray.
 
 Every worker runs one thread (``torch.set_num_threads(1)`` and one BLAS thread): two
 single-thread processes scale on two cores, two threads in one process do not. Results
 come back in task order, so the outcome does not depend on which worker finished first.
+
+Two backends, with the same results:
+
+* ``"local"`` (the default): in-process when ``workers <= 1`` or there is one task, else a
+  spawn-context process pool of ``workers`` processes.
+* ``"ray"`` (``pip install -e '.[ray]'``): one Ray task per piece, one CPU and one thread
+  each. With no ``address`` a private local Ray instance is started (``workers`` CPUs,
+  loopback only, no dashboard, no usage statistics) and shut down afterwards; with an
+  ``address`` the pieces go to that existing cluster, whose every node needs the same
+  ``lander`` installed and the artifact folders at the same path (a shared filesystem).
+  A worker process that dies mid-task (killed, out of memory, node lost) has its task
+  re-run by Ray; a Python exception raised by a task is a real error and propagates.
 """
 
 from __future__ import annotations
 
 import multiprocessing as mp
 import os
-from collections.abc import Callable, Sequence
+import signal
+import time
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
+from contextlib import contextmanager
+from pathlib import Path
 from typing import Any
 
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+#: The valid values of ``backend``.
+BACKENDS = ("local", "ray")
+#: How to get the optional Ray dependency.
+RAY_INSTALL = "pip install -e '.[ray]'"
+#: How often Ray re-runs a task whose worker process died (not one that raised).
+RAY_MAX_RETRIES = 3
 
 
 def limit_threads() -> None:
@@ -34,8 +56,33 @@ def _init_worker() -> None:
     limit_threads()
 
 
-def run_tasks(fn: Callable[..., Any], tasks: Sequence[dict[str, Any]], workers: int) -> list[Any]:
-    """Run ``fn(**task)`` for every task; in-process when ``workers <= 1`` or one task."""
+def run_tasks(
+    fn: Callable[..., Any],
+    tasks: Sequence[dict[str, Any]],
+    workers: int,
+    backend: str = "local",
+    address: str | None = None,
+) -> list[Any]:
+    """Run ``fn(**task)`` for every task and return the results in task order.
+
+    ``fn`` must be importable by name in the workers (a module-level function of an
+    installed module). ``backend`` is ``"local"`` or ``"ray"``; ``address`` (Ray only) is
+    an existing cluster's address, ``None`` or empty for a private local instance.
+    """
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown backend {backend!r}; valid backends: {', '.join(BACKENDS)}")
+    if backend == "ray":
+        return _run_ray(fn, tasks, workers, address or None)
+    return _run_local(fn, tasks, workers)
+
+
+# ---------------------------------------------------------------------------------------
+# local
+# ---------------------------------------------------------------------------------------
+
+
+def _run_local(fn: Callable[..., Any], tasks: Sequence[dict[str, Any]], workers: int) -> list:
+    """In-process when ``workers <= 1`` or one task, else a spawn-context process pool."""
     if workers <= 1 or len(tasks) <= 1:
         _init_worker()
         return [fn(**t) for t in tasks]
@@ -54,3 +101,110 @@ def run_tasks(fn: Callable[..., Any], tasks: Sequence[dict[str, Any]], workers: 
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
+
+
+# ---------------------------------------------------------------------------------------
+# ray
+# ---------------------------------------------------------------------------------------
+
+
+def import_ray():
+    """The ``ray`` module, or ImportError saying how to install the optional extra."""
+    try:
+        import ray
+    except ImportError as exc:
+        raise ImportError(
+            f"backend 'ray' needs the optional Ray dependency: {RAY_INSTALL} "
+            f"(or choose run.backend=local)"
+        ) from exc
+    return ray
+
+
+@contextmanager
+def ray_session(workers: int, address: str | None = None) -> Iterator[Any]:
+    """Ray initialised for the block; yields the ``ray`` module.
+
+    Reuses an already initialised Ray (and leaves it running). Otherwise connects to
+    ``address``, or starts a private local instance with ``workers`` CPUs, bound to the
+    loopback interface, without dashboard, usage statistics or worker output on the
+    driver's terminal (the workers' logs stay in Ray's session folder), and shuts down
+    what it started when the block ends.
+    """
+    ray = import_ray()
+    if ray.is_initialized():
+        yield ray
+        return
+    os.environ["RAY_USAGE_STATS_ENABLED"] = "0"
+    common: dict[str, Any] = dict(log_to_driver=False, configure_logging=False)
+    if address:
+        ray.init(address=address, **common)
+    else:
+        # "local" starts a new instance even if RAY_ADDRESS names a cluster
+        ray.init(
+            address="local",
+            num_cpus=max(1, int(workers)),
+            include_dashboard=False,
+            _node_ip_address="127.0.0.1",
+            **common,
+        )
+    try:
+        yield ray
+    finally:
+        ray.shutdown()
+
+
+def _ray_call(fn: Callable[..., Any], task: dict[str, Any]) -> Any:
+    """Body of one Ray task: one thread, then ``fn(**task)``."""
+    limit_threads()
+    return fn(**task)
+
+
+def _run_ray(
+    fn: Callable[..., Any], tasks: Sequence[dict[str, Any]], workers: int, address: str | None
+) -> list[Any]:
+    """One Ray task per piece (1 CPU, 1 thread, retried if its worker dies)."""
+    if not tasks:
+        return []
+    with ray_session(workers, address) as ray:
+        remote = ray.remote(_ray_call).options(
+            num_cpus=1,
+            max_retries=RAY_MAX_RETRIES,
+            retry_exceptions=False,
+            runtime_env={"env_vars": {k: "1" for k in _THREAD_VARS}},
+        )
+        refs = [remote.remote(fn, dict(t)) for t in tasks]
+        try:
+            return list(ray.get(refs))
+        except BaseException:
+            for ref in refs:
+                ray.cancel(ref, force=True)
+            raise
+
+
+# ---------------------------------------------------------------------------------------
+# Test helpers (module level so that pool and Ray workers can import them)
+# ---------------------------------------------------------------------------------------
+
+
+def _square_after(x: int, delay: float = 0.0) -> int:
+    """Test helper: ``x * x`` after sleeping ``delay`` seconds (deterministic)."""
+    time.sleep(delay)
+    return x * x
+
+
+def _fail_on(x: int, bad: int) -> int:
+    """Test helper: ``x * x``, or ValueError when ``x == bad`` (a real task error)."""
+    if x == bad:
+        raise ValueError(f"task {x} failed on purpose")
+    return x * x
+
+
+def _crash_once(x: int, marker: str) -> int:
+    """Test helper: the first attempt (no ``marker`` file yet) creates the marker and dies
+    by SIGKILL, as a worker killed mid-task would; a later attempt returns ``x * x``.
+    Never call it in the test process itself."""
+    path = Path(marker)
+    if not path.exists():
+        path.touch()
+        os.kill(os.getpid(), signal.SIGKILL)
+    return x * x

@@ -38,7 +38,7 @@ from lander.config import documented_choices
 from lander.env import LEVELS_I, LEVELS_J, LEVELS_K, N_ACTIONS, THRUST_TABLE
 from lander.experiments import load_memories, stage_path
 
-cfg = notebook_setup(preset, recompute, stages=("demos",))
+cfg = notebook_setup(preset, recompute, namespace=globals(), stages=("demos",))
 pd.set_option("display.max_colwidth", None)
 cap = partial(plots.caption, preset=cfg.preset, scale_note=cfg.scale_note)
 display(Markdown(scale_banner(cfg)))

@@ -36,7 +36,7 @@ from lander import artifacts, demos, ocp, plots
 from lander.bookbuild import notebook_setup, scale_banner
 from lander.experiments import stage_path
 
-cfg = notebook_setup(preset, recompute, stages=("demos",))
+cfg = notebook_setup(preset, recompute, namespace=globals(), stages=("demos",))
 cap = partial(plots.caption, preset=cfg.preset, scale_note=cfg.scale_note)
 display(Markdown(scale_banner(cfg)))
 

@@ -38,7 +38,7 @@ from lander.env import END_REASONS
 from lander.experiments import load_pretrain_logs, load_selection, stage_path, stage_status
 from lander.metrics import moving_average
 
-cfg = notebook_setup(preset, recompute, stages=("demos", "pretrain"))
+cfg = notebook_setup(preset, recompute, namespace=globals(), stages=("demos", "pretrain"))
 cap = partial(plots.caption, preset=cfg.preset, scale_note=cfg.scale_note)
 display(Markdown(scale_banner(cfg)))
 

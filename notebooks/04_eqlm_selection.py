@@ -35,7 +35,7 @@ from lander import paper, plots, report
 from lander.bookbuild import notebook_setup, scale_banner
 from lander.experiments import SELECTION_RULE, load_records, load_selection, stage_path
 
-cfg = notebook_setup(preset, recompute, stages=("select",))
+cfg = notebook_setup(preset, recompute, namespace=globals(), stages=("select",))
 cap = partial(plots.caption, preset=cfg.preset, scale_note=cfg.scale_note)
 rng = np.random.default_rng(0)
 display(Markdown(scale_banner(cfg)))

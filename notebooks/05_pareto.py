@@ -38,7 +38,7 @@ from lander.bookbuild import notebook_setup, scale_banner
 from lander.experiments import load_pareto, load_records, pareto_pairs, stage_path
 from lander.metrics import terminal_summary
 
-cfg = notebook_setup(preset, recompute, stages=("pareto",))
+cfg = notebook_setup(preset, recompute, namespace=globals(), stages=("pareto",))
 cap = partial(plots.caption, preset=cfg.preset, scale_note=cfg.scale_note)
 rng = np.random.default_rng(0)
 display(Markdown(scale_banner(cfg)))

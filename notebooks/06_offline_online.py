@@ -36,7 +36,9 @@ from lander import artifacts, paper, plots, report
 from lander.bookbuild import notebook_setup, scale_banner
 from lander.experiments import load_pareto, load_records, load_selection, stage_path
 
-cfg = notebook_setup(preset, recompute, stages=("offline", "evaluate", "trajectory"))
+cfg = notebook_setup(
+    preset, recompute, namespace=globals(), stages=("offline", "evaluate", "trajectory")
+)
 cap = partial(plots.caption, preset=cfg.preset, scale_note=cfg.scale_note)
 rng = np.random.default_rng(0)
 display(Markdown(scale_banner(cfg)))

@@ -34,7 +34,7 @@ from lander import artifacts, paper, plots
 from lander.bookbuild import notebook_setup, scale_banner
 from lander.experiments import load_pareto, stage_path
 
-cfg = notebook_setup(preset, recompute, stages=("timing",))
+cfg = notebook_setup(preset, recompute, namespace=globals(), stages=("timing",))
 cap = partial(plots.caption, preset=cfg.preset, scale_note=cfg.scale_note)
 display(Markdown(scale_banner(cfg)))
 

@@ -33,6 +33,7 @@ from lander.bookbuild import notebook_setup, scale_banner
 cfg = notebook_setup(
     preset,
     recompute,
+    namespace=globals(),
     stages=(
         "demos",
         "pretrain",

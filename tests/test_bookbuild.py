@@ -1,0 +1,46 @@
+"""Notebook parameters are validated; the book build refuses what it cannot build."""
+
+import numpy as np
+import pytest
+
+from lander import bookbuild
+from lander.config import ConfigError
+
+
+def test_unknown_or_mistyped_parameters_are_refused():
+    bookbuild.validate_parameters({"preset": "smoke", "recompute": True})
+    with pytest.raises(ConfigError, match="valid parameters"):
+        bookbuild.validate_parameters({"presett": "smoke"})
+    with pytest.raises(ConfigError, match="must be bool"):
+        bookbuild.validate_parameters({"recompute": "yes"})
+
+
+def test_injected_names_are_found_among_imports():
+    namespace = {"preset": "smoke", "recompute": False, "np": np, "In": [], "Out": {},
+                 "_oh": {}, "presett": "smoke", "partial": print}
+    assert bookbuild.unknown_parameters(namespace) == ["presett"]
+    with pytest.raises(ConfigError, match="presett"):
+        bookbuild.notebook_setup("smoke", False, namespace=namespace)
+
+
+def test_unknown_preset_stops_the_setup():
+    with pytest.raises(ConfigError, match="valid presets"):
+        bookbuild.notebook_setup("nope")
+
+
+def test_every_notebook_declares_the_parameters():
+    import jupytext
+
+    sources = bookbuild.notebook_sources()
+    assert len(sources) == 9
+    for src in sources:
+        nb = jupytext.read(src)
+        assert bookbuild._declared_parameters(nb) == set(bookbuild.PARAMETERS), src.name
+        assert "namespace=globals()" in src.read_text(), src.name
+
+
+def test_overrides_are_refused_for_the_book():
+    from lander.config import load_config
+
+    with pytest.raises(ConfigError, match="named preset"):
+        bookbuild.execute_notebooks(load_config("smoke"), overrides=["dqn.episodes=3"])
