@@ -9,7 +9,7 @@ STAMP := $(VENV)/.installed
 PRESET ?= book
 JOBS ?= 2
 
-.PHONY: book test unit lint format bench notebooks smoke-data smoke-book browser-deps verify clean help
+.PHONY: book test unit lint format bench bench-gpu notebooks smoke-data smoke-book browser-deps verify clean help
 
 help:
 	@echo "make book [PRESET=book|smoke|paper]  execute the notebooks with papermill, build the book"
@@ -22,7 +22,7 @@ $(STAMP): pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "error: $(PYTHON) not found (Python 3.11 is required)"; exit 1; }
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e ".[dev]"
+	$(PY) -m pip install --quiet -e ".[dev,ray]"
 	@touch $(STAMP)
 
 lint: $(STAMP)
@@ -69,6 +69,10 @@ test: lint smoke-data unit smoke-book browser-deps
 bench: $(STAMP)
 	$(PY) -m pip install --quiet -e ".[dev,bench]"
 	$(PY) bench/run_all.py
+
+# GPU throughput and the paper preset's extrapolated wall time (runs, slowly, on a CPU too).
+bench-gpu: $(STAMP)
+	$(PY) bench/bench_gpu.py
 
 clean:
 	rm -rf book/_build book/notebooks data/smoke .pytest_cache .ruff_cache

@@ -26,3 +26,4 @@ dependencies:
   - pip:
       - torch==2.13.0
       - -e .
+# optional: the Ray backend (lander --backend ray) is `pip install -e ".[ray]"` (ray[default]>=2.61,<3)

@@ -294,7 +294,8 @@ def run_pretrain(
                 seed=s,
                 out_dir=str(out),
                 demos_path=demos_path,
-                resume=resume,
+                # a Ray retry of a killed worker finds its checkpoint and must continue it
+                resume=resume or cfg.run.backend == "ray",
                 stop_after=stop_after,
                 progress=progress,
             )

@@ -25,7 +25,7 @@ import signal
 import time
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from pathlib import Path
 from typing import Any
 
@@ -36,6 +36,7 @@ BACKENDS = ("local", "ray")
 RAY_INSTALL = "pip install -e '.[ray]'"
 #: How often Ray re-runs a task whose worker process died (not one that raised).
 RAY_MAX_RETRIES = 3
+_RAY_CLUSTER_VAR = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
 
 
 def limit_threads() -> None:
@@ -139,18 +140,47 @@ def ray_session(workers: int, address: str | None = None) -> Iterator[Any]:
     if address:
         ray.init(address=address, **common)
     else:
-        # "local" starts a new instance even if RAY_ADDRESS names a cluster
-        ray.init(
-            address="local",
-            num_cpus=max(1, int(workers)),
-            include_dashboard=False,
-            _node_ip_address="127.0.0.1",
-            **common,
-        )
+        with _loopback_only(ray):
+            # "local" starts a new instance even if RAY_ADDRESS names a cluster
+            ray.init(
+                address="local",
+                num_cpus=max(1, int(workers)),
+                include_dashboard=False,
+                _node_ip_address="127.0.0.1",
+                **common,
+            )
     try:
         yield ray
     finally:
         ray.shutdown()
+
+
+@contextmanager
+def _loopback_only(ray: Any) -> Iterator[None]:
+    """Make Ray's local instance listen on 127.0.0.1 only, for the block.
+
+    On Linux Ray replaces a loopback ``_node_ip_address`` by the host's routable address
+    (so that other machines could join) unless its single-machine mode is on, the mode it
+    uses by default on macOS and Windows: ``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0``. That
+    variable is read when ``ray`` is imported, so the constant it sets is switched too,
+    and both are restored after ``ray.init`` (Ray's own processes keep the environment
+    they were started with; a later connection to a real cluster is unaffected).
+    """
+    consts = getattr(getattr(ray, "_private", None), "ray_constants", None)
+    saved_env = os.environ.get(_RAY_CLUSTER_VAR)
+    saved_const = getattr(consts, "ENABLE_RAY_CLUSTER", None)
+    os.environ[_RAY_CLUSTER_VAR] = "0"
+    if saved_const is not None:
+        consts.ENABLE_RAY_CLUSTER = False
+    try:
+        yield
+    finally:
+        if saved_const is not None:
+            consts.ENABLE_RAY_CLUSTER = saved_const
+        if saved_env is None:
+            os.environ.pop(_RAY_CLUSTER_VAR, None)
+        else:
+            os.environ[_RAY_CLUSTER_VAR] = saved_env
 
 
 def _ray_call(fn: Callable[..., Any], task: dict[str, Any]) -> Any:
@@ -176,8 +206,9 @@ def _run_ray(
         try:
             return list(ray.get(refs))
         except BaseException:
-            for ref in refs:
-                ray.cancel(ref, force=True)
+            for ref in refs:  # stop the rest of the sweep; never mask the first error
+                with suppress(Exception):
+                    ray.cancel(ref, force=True)
             raise
 
 
@@ -192,11 +223,27 @@ def _square_after(x: int, delay: float = 0.0) -> int:
     return x * x
 
 
-def _fail_on(x: int, bad: int) -> int:
-    """Test helper: ``x * x``, or ValueError when ``x == bad`` (a real task error)."""
+def _fail_on(x: int, bad: int, attempts: str | None = None) -> int:
+    """Test helper: ``x * x``, or ValueError when ``x == bad`` (a real task error); each
+    attempt at the bad task appends a line to the file ``attempts`` when given."""
     if x == bad:
+        if attempts is not None:
+            with open(attempts, "a") as f:
+                f.write(f"{os.getpid()}\n")
         raise ValueError(f"task {x} failed on purpose")
     return x * x
+
+
+def _worker_threads() -> dict[str, Any]:
+    """Test helper: the thread settings a task runs with."""
+    import torch
+    from threadpoolctl import threadpool_info
+
+    return {
+        "torch": torch.get_num_threads(),
+        "blas": sorted({d["num_threads"] for d in threadpool_info()}),
+        **{k: os.environ.get(k) for k in _THREAD_VARS},
+    }
 
 
 def _crash_once(x: int, marker: str) -> int:
@@ -208,3 +255,19 @@ def _crash_once(x: int, marker: str) -> int:
         path.touch()
         os.kill(os.getpid(), signal.SIGKILL)
     return x * x
+
+
+def _pretrain_crash_once(marker: str, **task: Any) -> dict[str, Any]:
+    """Test helper: :func:`lander.experiments._pretrain_one` whose first attempt (no
+    ``marker`` file yet) stops after one episode, leaving the checkpoint a worker killed
+    mid-seed leaves, and dies by SIGKILL; the retry runs the task as given (which should
+    pass ``resume=True`` to continue from the checkpoint). Never call it in the test
+    process itself."""
+    from lander.experiments import _pretrain_one
+
+    path = Path(marker)
+    if not path.exists():
+        _pretrain_one(**{**task, "stop_after": 1})
+        path.touch()
+        os.kill(os.getpid(), signal.SIGKILL)
+    return _pretrain_one(**task)

@@ -16,8 +16,16 @@ def test_unknown_or_mistyped_parameters_are_refused():
 
 
 def test_injected_names_are_found_among_imports():
-    namespace = {"preset": "smoke", "recompute": False, "np": np, "In": [], "Out": {},
-                 "_oh": {}, "presett": "smoke", "partial": print}
+    namespace = {
+        "preset": "smoke",
+        "recompute": False,
+        "np": np,
+        "In": [],
+        "Out": {},
+        "_oh": {},
+        "presett": "smoke",
+        "partial": print,
+    }
     assert bookbuild.unknown_parameters(namespace) == ["presett"]
     with pytest.raises(ConfigError, match="presett"):
         bookbuild.notebook_setup("smoke", False, namespace=namespace)
