@@ -49,24 +49,21 @@ def validate_parameters(params: dict[str, Any]) -> None:
             )
 
 
-_PLAIN_VALUES = (str, int, float, bool, list, tuple, dict, type(None))
-_IPYTHON_NAMES = {"In", "Out", "exit", "quit", "get_ipython", "open"}
-
-
 def unknown_parameters(namespace: dict[str, Any]) -> list[str]:
-    """Names in a notebook's namespace that look like injected parameters but are not ours.
+    """Parameters papermill injected into this notebook that are not ours.
 
-    papermill injects parameters as plain assignments after the ``parameters`` cell and only
-    warns about names the notebook does not declare; at setup time the only plain values in
-    the namespace are the parameters (imports bind modules, functions and classes)."""
-    return sorted(
-        k
-        for k, v in namespace.items()
-        if not k.startswith("_")
-        and k not in PARAMETERS
-        and k not in _IPYTHON_NAMES
-        and isinstance(v, _PLAIN_VALUES)
-    )
+    papermill only warns about a parameter the notebook does not declare and injects it
+    anyway, as an assignment in a cell that starts with ``# Parameters``; IPython keeps the
+    source of every executed cell in ``In``, so the injected names can be read back."""
+    names: set[str] = set()
+    for src in namespace.get("In", []) or []:
+        if not isinstance(src, str) or not src.lstrip().startswith("# Parameters"):
+            continue
+        for line in src.splitlines():
+            line = line.split("#", 1)[0]
+            if "=" in line and not line.startswith((" ", "\t")):
+                names.add(line.split("=", 1)[0].strip())
+    return sorted(n for n in names if n and n not in PARAMETERS)
 
 
 def notebook_setup(

@@ -15,20 +15,20 @@ def test_unknown_or_mistyped_parameters_are_refused():
         bookbuild.validate_parameters({"recompute": "yes"})
 
 
-def test_injected_names_are_found_among_imports():
+def test_injected_names_are_read_from_the_executed_cells():
+    injected = '# Parameters\npreset = "smoke"\npresett = "smoke"\n'
     namespace = {
         "preset": "smoke",
         "recompute": False,
         "np": np,
-        "In": [],
-        "Out": {},
-        "_oh": {},
-        "presett": "smoke",
-        "partial": print,
+        "N_ACTIONS": 147,  # an imported constant is not a parameter
+        "In": ["", 'preset = "book"\nrecompute = False', injected],
     }
     assert bookbuild.unknown_parameters(namespace) == ["presett"]
     with pytest.raises(ConfigError, match="presett"):
         bookbuild.notebook_setup("smoke", False, namespace=namespace)
+    namespace["In"][2] = '# Parameters\npreset = "smoke"\n'
+    assert bookbuild.unknown_parameters(namespace) == []
 
 
 def test_unknown_preset_stops_the_setup():

@@ -51,3 +51,46 @@ def test_changed_config_makes_a_stage_and_its_dependants_stale(tmp_path):
 def test_diverged_record_has_nan_metrics():
     rec = experiments.diverged_record("non-finite values in H")
     assert rec["end_reason"] == "diverged" and np.isnan(rec["ij_position"])
+
+
+def _smoke_ready():
+    cfg = load_config("smoke")
+    return cfg if experiments.stage_status(cfg, "offline")["current"] else None
+
+
+@pytest.mark.skipif(_smoke_ready() is None, reason="needs the smoke stages (make smoke-data)")
+def test_eqlm_runs_are_deterministic_and_record_divergence(monkeypatch):
+    cfg = _smoke_ready()
+    s = experiments._selected(cfg, None)
+    args = (
+        cfg,
+        "evaluate",
+        experiments._qnet_path(cfg, s["agent_seed"], None),
+        str(experiments.stage_path(cfg, "demos")),
+        s["agent_seed"],
+        s["init_seed"],
+        2,
+        "online",
+        s["minibatch"],
+        s["steps_per_update"],
+    )
+    first = experiments._eqlm_run(*args)
+    second = experiments._eqlm_run(*args)
+    assert first == second
+
+    from lander import eqlm
+    from lander.eqlm_algebra import EQLMNumericalError
+
+    calls = {"n": 0}
+    real = eqlm.run_episode
+
+    def flaky(*a, **kw):
+        calls["n"] += 1
+        if calls["n"] == 1:
+            raise EQLMNumericalError("update produced non-finite beta (3 entries)")
+        return real(*a, **kw)
+
+    monkeypatch.setattr(eqlm, "run_episode", flaky)
+    rows = experiments._eqlm_run(*args)
+    assert rows[0]["end_reason"] == "diverged" and np.isnan(rows[0]["ij_position"])
+    assert rows[1]["end_reason"] != "diverged"
