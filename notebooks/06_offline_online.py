@@ -32,7 +32,7 @@ import numpy as np
 import pandas as pd
 from IPython.display import Markdown, display
 
-from lander import artifacts, paper, plots, report
+from lander import artifacts, paper, plots, report, tables
 from lander.bookbuild import notebook_setup, scale_banner
 from lander.experiments import load_pareto, load_records, load_selection, stage_path
 
@@ -228,29 +228,7 @@ trajectory_file = stage_path(cfg, "trajectory") / "trajectory.npz"
 tr = artifacts.load_npz(trajectory_file)
 summary = artifacts.load_json(stage_path(cfg, "trajectory") / "summary.json")
 t, states, thrusts = tr["t"], tr["states"], tr["thrusts"]
-end = states[-1]
-quantities = {
-    "x_i (m)": ("sec4_3.sample.x_final_i", end[0]),
-    "x_j (m)": ("sec4_3.sample.x_final_j", end[1]),
-    "x_k (m)": ("sec4_3.sample.x_final_k", end[2]),
-    "v_i (m/s)": ("sec4_3.sample.v_final_i", end[3]),
-    "v_j (m/s)": ("sec4_3.sample.v_final_j", end[4]),
-    "v_k (m/s)": ("sec4_3.sample.v_final_k", end[5]),
-    "fuel (kg)": ("sec4_3.sample.fuel_used", states[0, 6] - end[6]),
-}
-terminal = pd.DataFrame(
-    {
-        "ours": [v for _, v in quantities.values()],
-        "paper": [paper.SCALARS[k].value for k, _ in quantities.values()],
-    },
-    index=list(quantities),
-)
-terminal.loc["distance from the site (m)"] = [
-    float(np.linalg.norm(end[:3])),
-    paper.sample_trajectory_terminal_distance(),
-]
-terminal["difference"] = terminal["ours"] - terminal["paper"]
-display(terminal.round(3))
+display(tables.trajectory_table(cfg).round(3))
 display(
     Markdown(
         f"Our episode: {summary['steps']} steps ({t[-1]:.1f} s), {summary['updates']} online "

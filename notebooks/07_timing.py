@@ -26,13 +26,11 @@ recompute = False
 # ruff: noqa: E402 (imports follow papermill's parameters cell)
 from functools import partial
 
-import numpy as np
-import pandas as pd
 from IPython.display import Markdown, display
 
-from lander import artifacts, paper, plots
+from lander import artifacts, paper, plots, tables
 from lander.bookbuild import notebook_setup, scale_banner
-from lander.experiments import load_pareto, stage_path
+from lander.experiments import stage_path
 
 cfg = notebook_setup(preset, recompute, namespace=globals(), stages=("timing",))
 cap = partial(plots.caption, preset=cfg.preset, scale_note=cfg.scale_note)
@@ -54,47 +52,12 @@ display(Markdown(scale_banner(cfg)))
 # %%
 timing_dir = stage_path(cfg, "timing")
 times = artifacts.load_npz(timing_dir / "timing.npz")
-summary = artifacts.load_json(timing_dir / "summary.json")
-pair = load_pareto(cfg)["selected"]
 total, algebra = times["total_s"], times["algebra_s"]
 dt = cfg.env.dt
 paper_max = paper.SCALARS["fig11.max_update_time"].value
 lo, hi = (paper.SCALARS[f"fig11.typical_update_time_{b}"].value for b in ("low", "high"))
-display(
-    pd.DataFrame(
-        {
-            "ours": [
-                len(total),
-                f"{np.median(total):.5f}",
-                f"{np.quantile(total, 0.99):.5f}",
-                f"{total.max():.5f}",
-                int((total > dt).sum()),
-                f"{np.median(algebra):.5f}",
-                f"({pair['minibatch']}, {pair['steps_per_update']})",
-            ],
-            "paper (Jetson Nano)": [
-                int(paper.SCALARS["fig11.n_updates"].value),
-                f"most in {lo:g}-{hi:g}",
-                "not stated",
-                f"{paper_max:g}",
-                int(paper.SCALARS["fig11.n_updates_over_sampling_time"].value),
-                "not stated",
-                "(80, 4)",
-            ],
-        },
-        index=[
-            "updates timed",
-            "median (s)",
-            "99th percentile (s)",
-            "maximum (s)",
-            f"updates longer than the {dt:g} s sampling time",
-            "median of eqs 12-14 alone (s)",
-            "(minibatch, steps per update)",
-        ],
-    )
-)
+display(tables.timing_table(cfg))
 
-# %%
 paper_note = (
     f"Paper, Jetson Nano 2 GB (ARM A57, TensorFlow, unoptimised): most of its 500 updates "
     f"took {lo:g}-{hi:g} s, 2 took longer than {dt:g} s, the longest {paper_max:g} s."
@@ -129,30 +92,7 @@ plots.show(
 # algorithm leaves, not how fast the Jetson would run our code.
 
 # %%
-hw = summary.get("hardware", {})
-display(
-    pd.DataFrame(
-        {
-            "ours": [
-                hw.get("cpu", "unknown"),
-                hw.get("cores", "unknown"),
-                summary.get("threads", "unknown"),
-                hw.get("machine", "unknown"),
-                "none used",
-                summary.get("dtype", "unknown"),
-            ],
-            "paper (Jetson Nano 2 GB)": [
-                f"ARM A57 at {paper.SCALARS['sec3_3.cpu_clock'].value / 1e9:g} GHz",
-                int(paper.SCALARS["sec3_3.cpu_cores"].value),
-                "not stated",
-                "aarch64",
-                f"{int(paper.SCALARS['sec3_3.gpu_cores'].value)}-core Maxwell",
-                "not stated (TensorFlow defaults to float32)",
-            ],
-        },
-        index=["CPU", "cores", "threads used", "architecture", "GPU", "precision"],
-    )
-)
+display(tables.hardware_table(cfg))
 
 # %% [markdown]
 # ## Onboard memory
@@ -164,14 +104,8 @@ display(
 # shared with the operating system.
 
 # %%
-memory = pd.Series(summary.get("memory_bytes", {}), dtype=float)
-jetson = paper.SCALARS["sec3_3.memory"].value * 1e9
-table = pd.DataFrame({"bytes": memory, "MB": memory / 1e6})
-table.loc["total"] = table.sum()
-if "cached_features" in table.index:
-    table.loc["total without the cache"] = table.loc["total"] - table.loc["cached_features"]
-table["share of 2 GB"] = [f"{100 * b / jetson:.3f} %" for b in table["bytes"]]
-display(table.round(3))
+display(tables.memory_table(cfg).round(3))
+summary = artifacts.load_json(timing_dir / "summary.json")
 display(
     Markdown(
         f"The memories hold {cfg.demos.random_memory_size:,} random-action transitions and "
