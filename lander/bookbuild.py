@@ -129,7 +129,7 @@ def _estimate_seconds(cfg: Config, stage: str) -> float:
     return counts.get(stage, 0) * per_ep
 
 
-def _episodes_done(cfg: Config, seed: int) -> int:
+def episodes_done(cfg: Config, seed: int) -> int:
     """Pretraining episodes a seed has finished (from its checkpoint), 0 when none."""
     from lander.dqn import seed_dir
     from lander.experiments import stage_path

@@ -45,6 +45,11 @@ def _cmd_status(args: argparse.Namespace) -> int:
     for r in rows:
         mark = "current" if r["current"] else ("STALE" if r["exists"] else "missing")
         print(f"  {r['stage']:<11} {mark:<8} hash={r.get('config_hash', '-')!s:<17} {r['reason']}")
+        if r["stage"] == "pretrain" and not r["current"]:
+            from lander.bookbuild import episodes_done
+
+            done = ", ".join(f"seed {s}: {episodes_done(cfg, s)}" for s in cfg.dqn.seeds)
+            print(f"  {'':<11} checkpoints: {done} of {cfg.dqn.episodes} episodes")
     return 0
 
 
