@@ -9,12 +9,13 @@ STAMP := $(VENV)/.installed
 PRESET ?= book
 JOBS ?= 2
 
-.PHONY: book test unit lint format bench bench-gpu notebooks smoke-data smoke-book browser-deps verify clean help
+.PHONY: book book-run test unit lint format bench bench-gpu notebooks smoke-data smoke-book browser-deps verify clean help
 
 help:
 	@echo "make book [PRESET=book|smoke|paper]  execute the notebooks with papermill, build the book"
 	@echo "make test                            lint + unit tests + smoke book + browser check"
-	@echo "make lint | format | bench | verify | clean"
+	@echo "make book-run                        (hours) resume and finish the shipped book run"
+	@echo "make lint | format | bench | bench-gpu | verify | clean"
 
 # The install step: create the venv when missing, (re)install when pyproject.toml changed.
 # pip finds the local torch 2.13.0 CPU wheel on the project's machines.
@@ -58,6 +59,11 @@ smoke-data: $(STAMP)
 
 smoke-book: smoke-data
 	$(MAKE) book PRESET=smoke
+
+# The shipped run (hours): resume pretraining from its checkpoints, then every later stage.
+book-run: $(STAMP)
+	$(PY) -m lander run pretrain --preset book --resume
+	$(PY) -m lander reproduce --preset book
 
 verify: $(STAMP)
 	$(PY) -m lander verify --preset book
