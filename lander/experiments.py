@@ -879,9 +879,31 @@ def run_timing(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any
     )
 
 
-def load_records(cfg: Config, stage: str, root: Path | None = None):
-    """Per-episode records of a current stage as a DataFrame."""
-    return artifacts.load_records(require_current(cfg, stage, root) / "episodes.npz")
+def load_records(cfg: Config, stage: str, root: Path | None = None, include_diverged: bool = False):
+    """Per-episode records of a current stage as a DataFrame.
+
+    Episodes cut short by a non-finite EQLM update (``end_reason == "diverged"``, NaN
+    terminal state) are left out unless ``include_diverged``; their number is in
+    ``df.attrs["n_diverged"]`` so that a table can say how many it excludes.
+    """
+    df = artifacts.load_records(require_current(cfg, stage, root) / "episodes.npz")
+    diverged = (df["end_reason"] == "diverged") if "end_reason" in df else None
+    n = int(diverged.sum()) if diverged is not None else 0
+    if n and not include_diverged:
+        df = df[~diverged].reset_index(drop=True)
+    df.attrs["n_diverged"] = n
+    return df
+
+
+def diverged_note(df) -> str:
+    """A sentence for the book when records exclude diverged episodes (else empty)."""
+    n = df.attrs.get("n_diverged", 0)
+    if not n:
+        return ""
+    return (
+        f"*{n} episode(s) of this stage were cut short by a non-finite EQLM update "
+        "(recorded as 'diverged') and are excluded from these statistics.*"
+    )
 
 
 # ---------------------------------------------------------------------------------------

@@ -33,7 +33,13 @@ from IPython.display import Markdown, display
 
 from lander import paper, plots, report
 from lander.bookbuild import notebook_setup, scale_banner
-from lander.experiments import SELECTION_RULE, load_records, load_selection, stage_path
+from lander.experiments import (
+    SELECTION_RULE,
+    diverged_note,
+    load_records,
+    load_selection,
+    stage_path,
+)
 
 cfg = notebook_setup(preset, recompute, namespace=globals(), stages=("select",))
 cap = partial(plots.caption, preset=cfg.preset, scale_note=cfg.scale_note)
@@ -162,6 +168,7 @@ display(
 
 # %%
 episodes = load_records(cfg, "select")
+display(Markdown(diverged_note(episodes)))
 best = episodes[episodes["agent_seed"] == sel["best_agent"]]
 groups = {f"Pretrained - seed {i + 1}": best[best["init_seed"] == i] for i in range(sc.init_seeds)}
 groups["Best A seed"] = best[best["init_seed"] == sel["best_init_seed"]]

@@ -35,7 +35,7 @@ from IPython.display import Markdown, display
 
 from lander import paper, plots, report
 from lander.bookbuild import notebook_setup, scale_banner
-from lander.experiments import load_pareto, load_records, pareto_pairs, stage_path
+from lander.experiments import diverged_note, load_pareto, load_records, pareto_pairs, stage_path
 from lander.metrics import terminal_summary
 
 cfg = notebook_setup(preset, recompute, namespace=globals(), stages=("pareto",))
@@ -70,6 +70,7 @@ display(grid)
 # %%
 par = load_pareto(cfg)
 episodes = load_records(cfg, "pareto")
+display(Markdown(diverged_note(episodes)))
 claims = {
     "episodes searched": ("sec4_2.n_pareto_candidate_episodes", par["n_episodes"]),
     "Pareto-optimal episodes": ("sec4_2.n_pareto_points", par["n_pareto_optimal"]),

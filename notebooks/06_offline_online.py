@@ -34,7 +34,7 @@ from IPython.display import Markdown, display
 
 from lander import artifacts, paper, plots, report, tables
 from lander.bookbuild import notebook_setup, scale_banner
-from lander.experiments import load_pareto, load_records, load_selection, stage_path
+from lander.experiments import diverged_note, load_pareto, load_records, load_selection, stage_path
 
 cfg = notebook_setup(
     preset, recompute, namespace=globals(), stages=("offline", "evaluate", "trajectory")
@@ -122,6 +122,7 @@ display(
 
 # %%
 evaluation = load_records(cfg, "evaluate")
+display(Markdown(diverged_note(evaluation)))
 groups = {
     label: evaluation[evaluation["agent"] == agent] for agent, label in plots.AGENT_LABELS.items()
 }

@@ -94,3 +94,20 @@ def test_eqlm_runs_are_deterministic_and_record_divergence(monkeypatch):
     rows = experiments._eqlm_run(*args)
     assert rows[0]["end_reason"] == "diverged" and np.isnan(rows[0]["ij_position"])
     assert rows[1]["end_reason"] != "diverged"
+
+
+def test_load_records_leaves_out_diverged_episodes_and_counts_them(monkeypatch, tmp_path):
+    import pandas as pd
+
+    df = pd.DataFrame(
+        {"ij_position": [1.0, np.nan, 2.0], "end_reason": ["touchdown", "diverged", "touchdown"]}
+    )
+    monkeypatch.setattr(experiments, "require_current", lambda cfg, stage, root=None: tmp_path)
+    monkeypatch.setattr(artifacts, "load_records", lambda path: df.copy())
+    cfg = load_config("smoke")
+    kept = experiments.load_records(cfg, "select")
+    assert list(kept["ij_position"]) == [1.0, 2.0] and kept.attrs["n_diverged"] == 1
+    assert "1 episode" in experiments.diverged_note(kept)
+    every = experiments.load_records(cfg, "select", include_diverged=True)
+    assert len(every) == 3
+    assert experiments.diverged_note(pd.DataFrame()) == ""
