@@ -52,3 +52,29 @@ def test_overrides_are_refused_for_the_book():
 
     with pytest.raises(ConfigError, match="named preset"):
         bookbuild.execute_notebooks(load_config("smoke"), overrides=["dqn.episodes=3"])
+
+
+def test_heavy_presets_are_never_recomputed_silently(monkeypatch, capsys):
+    from lander import experiments
+    from lander.config import load_config
+
+    monkeypatch.setattr(
+        experiments,
+        "stage_status",
+        lambda cfg, stage, root=None: {
+            "stage": stage,
+            "exists": False,
+            "current": False,
+            "reason": "missing",
+        },
+    )
+    monkeypatch.setattr(experiments, "STAGES", dict(experiments.STAGES))
+    ran = []
+    for name in experiments.STAGES:
+        experiments.STAGES[name] = experiments.Stage(
+            name, (), (), lambda *a, **k: ran.append(1), "stub"
+        )
+    assert bookbuild.execute_notebooks(load_config("book")) == 4
+    out = capsys.readouterr().out
+    assert "pretrain" in out and "lander reproduce --preset book" in out
+    assert "PRESET=smoke" in out and not ran
