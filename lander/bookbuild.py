@@ -105,15 +105,15 @@ def scale_banner(cfg: Config) -> str:
 
 def _estimate_seconds(cfg: Config, stage: str) -> float:
     """Rough recomputation time from measured per-unit rates on the 2-core machine."""
-    # Rates measured on the project's 2-core machine (bench/ and the book run): one DQN
-    # update ~4.3 ms with ~330 steps per episode; an EQLM episode ~0.2 s.
+    # Rates measured on the project's 2-core machine in the book run: 312 steps (one update
+    # each) per pretraining episode on average, 5.9 ms per step with both cores busy
+    # (4,624 s for 2,500 episodes); an EQLM episode ~0.2 s (bench/bench_gpu.py).
     workers = max(1, cfg.run.workers)
     if stage == "demos":
         return cfg.demos.n_demos * 0.8 / workers + 10
     if stage == "pretrain":
-        return (
-            len(cfg.dqn.seeds) * cfg.dqn.episodes * 330 * 4.3e-3 / min(workers, len(cfg.dqn.seeds))
-        )
+        remaining = sum(cfg.dqn.episodes - episodes_done(cfg, s) for s in cfg.dqn.seeds)
+        return remaining * 312 * 5.9e-3 / min(workers, len(cfg.dqn.seeds))
     per_ep = 0.2
     sc = cfg.select
     counts = {
