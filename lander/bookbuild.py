@@ -134,7 +134,10 @@ def episodes_done(cfg: Config, seed: int) -> int:
     from lander.dqn import seed_dir
     from lander.experiments import stage_path
 
-    ck = seed_dir(stage_path(cfg, "pretrain"), seed) / "checkpoint.pt"
+    d = seed_dir(stage_path(cfg, "pretrain"), seed)
+    if (d / "qnet.pt").exists() and (d / "log.npz").exists():
+        return cfg.dqn.episodes
+    ck = d / "checkpoint.pt"
     if not ck.exists():
         return 0
     try:
