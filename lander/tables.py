@@ -101,3 +101,31 @@ def trajectory_table(cfg: Config) -> pd.DataFrame:
     ]
     table["difference"] = table["ours"] - table["paper"]
     return table
+
+
+def eq9_matrix_table(cfg: Config) -> pd.DataFrame:
+    """Properties of the equation 9 matrix A = beta0 (H^T T)^+ of the selected agent and A
+    seed: its rank (at most m = 147 of N~ = 300), how far from symmetric it is, and the
+    extreme real parts of its eigenvalues (an RLS inverse covariance would be symmetric
+    positive definite and of full rank)."""
+    from lander.experiments import _make_agent, _qnet_path, load_selection
+
+    sel = load_selection(cfg)
+    agent = _make_agent(
+        cfg,
+        _qnet_path(cfg, sel["best_agent"], None),
+        str(require_current(cfg, "demos")),
+        sel["best_init_seed"],
+        sel["best_agent"],
+    )
+    A = np.asarray(agent.A, dtype=np.float64)
+    eig = np.linalg.eigvals(A).real
+    rows = {
+        "shape": f"{A.shape[0]} x {A.shape[1]}",
+        "numerical rank": int(np.linalg.matrix_rank(A)),
+        "||A - A^T|| / ||A|| (Frobenius)": float(np.linalg.norm(A - A.T) / np.linalg.norm(A)),
+        "smallest real part of an eigenvalue": float(eig.min()),
+        "largest real part of an eigenvalue": float(eig.max()),
+        "initialisation": cfg.eqlm.init,
+    }
+    return pd.DataFrame({"value": pd.Series(rows, dtype=object)})

@@ -31,7 +31,7 @@ import numpy as np
 import pandas as pd
 from IPython.display import Markdown, display
 
-from lander import paper, plots, report
+from lander import paper, plots, report, tables
 from lander.bookbuild import notebook_setup, scale_banner
 from lander.experiments import (
     SELECTION_RULE,
@@ -94,6 +94,22 @@ plots.show(
         function="schematic_initialisation",
     ),
 )
+
+# %% [markdown]
+# ### What kind of matrix equation 9 gives
+#
+# In recursive least squares, $A^\dagger$ is the inverse of the regularised information
+# matrix of eq 7: symmetric, positive definite and of full rank $\tilde N = 300$. Equation 9
+# instead multiplies the $300 \times 147$ output weights by the $147 \times 300$
+# pseudo-inverse of $\mathbf{H}^T\mathbf{T}$, so its rank is at most $m = 147$, and nothing
+# makes it symmetric. It reproduces $\beta_0$ exactly ($A^\dagger \mathbf{H}^T\mathbf{T} =
+# \beta_0$, tested in `tests/test_eqlm_algebra.py`), but the updates of eqs 12-14 then
+# multiply by a matrix that is not an inverse covariance. The table shows the matrix of the
+# selected agent and A seed, computed now from the shipped network and memories
+# (`lander.tables.eq9_matrix_table`); chapter 6 shows what the updates do with it.
+
+# %%
+display(tables.eq9_matrix_table(cfg))
 
 # %%
 display(

@@ -26,3 +26,13 @@ def test_tables_put_ours_beside_the_paper():
     assert tr.loc["fuel (kg)", "paper"] == 455.5
     assert tr.loc["x_k (m)", "ours"] == 0.0 or tr.loc["x_k (m)", "ours"] > 0
     assert (tr["difference"] == tr["ours"] - tr["paper"]).all()
+
+
+@pytest.mark.skipif(
+    not experiments.stage_status(CFG, "select")["current"],
+    reason="needs the smoke stages (make smoke-data)",
+)
+def test_eq9_matrix_has_rank_at_most_the_number_of_actions():
+    t = tables.eq9_matrix_table(CFG)
+    assert t.loc["shape", "value"] == "300 x 300"
+    assert t.loc["numerical rank", "value"] <= 147
