@@ -122,6 +122,7 @@ def _estimate_seconds(cfg: Config, stage: str) -> float:
         / workers,
         "pareto": 31 * cfg.pareto.episodes / workers,
         "offline": cfg.evaluate.offline_episodes,
+        "variant": cfg.evaluate.offline_episodes + cfg.evaluate.eval_episodes,
         "evaluate": 3 * cfg.evaluate.eval_episodes / min(workers, 3),
         "trajectory": 1,
         "timing": cfg.evaluate.timing_updates / 70,

@@ -774,6 +774,80 @@ def run_evaluate(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, A
     )
 
 
+def variant_init(cfg: Config) -> str:
+    """The other A initialisation, flown by the ``variant`` stage for comparison."""
+    return "ridge_prior" if cfg.eqlm.init == "eq9" else "eq9"
+
+
+@_stage(
+    "variant",
+    _EQLM_SECTIONS,
+    ("pareto",),
+    "the offline and online protocol again with the other A initialisation",
+)
+def run_variant(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
+    """Offline updates and the offline/online-updated evaluation agents of the ``offline``
+    and ``evaluate`` stages, repeated with the other A initialisation (equation 7's
+    symmetric positive definite A with beta0 kept, against the paper's equation 9). Same
+    agent, A seed, pair, and the same episodes (initial states and disturbances) as those
+    stages, so every episode is paired with one of theirs."""
+    from dataclasses import replace
+
+    from lander.parallel import run_tasks
+
+    started, t0 = artifacts.now_iso(), time.perf_counter()
+    inputs = _input_fingerprints(cfg, "variant", root)
+    s = _selected(cfg, root)
+    init = variant_init(cfg)
+    vcfg = replace(cfg, eqlm=replace(cfg.eqlm, init=init))
+    out = stage_path(cfg, "variant", root)
+    common = dict(
+        cfg=vcfg,
+        qnet_path=_qnet_path(cfg, s["agent_seed"], root),
+        demos_dir=str(require_current(cfg, "demos", root)),
+        agent_seed=s["agent_seed"],
+        init_seed=s["init_seed"],
+        minibatch=s["minibatch"],
+        steps_per_update=s["steps_per_update"],
+    )
+    state = str(out / "offline_state.npz")
+    offline = _eqlm_run(
+        **common,
+        stage="offline",
+        episodes=cfg.evaluate.offline_episodes,
+        mode="offline",
+        labels={"init": init, "agent": "offline_updating"},
+        save_state=state,
+    )
+    tasks = [
+        {
+            **common,
+            "stage": "evaluate",
+            "episodes": cfg.evaluate.eval_episodes,
+            "mode": m,
+            "state_path": state,
+            "labels": {"init": init, "agent": a},
+        }
+        for m, a in (("fixed", "offline_updated"), ("online", "online_updated"))
+    ]
+    rows = offline + [r for run in run_tasks(_eqlm_run, tasks, **_pool(cfg)) for r in run]
+    artifacts.save_records(out / "episodes.npz", _records_frame(rows))
+    return _write_provenance(
+        cfg,
+        "variant",
+        root,
+        started,
+        t0,
+        inputs,
+        seeds=[s["agent_seed"], s["init_seed"]],
+        episodes={
+            "offline": cfg.evaluate.offline_episodes,
+            "per_agent": cfg.evaluate.eval_episodes,
+        },
+        extra={"init": init},
+    )
+
+
 def _offline_updated_agent(cfg: Config, root: Path | None):
     """(selection, the offline-updated agent with the selected pair, an environment), in a
     single-thread process state, for the trajectory and timing stages."""

@@ -129,3 +129,33 @@ def eq9_matrix_table(cfg: Config) -> pd.DataFrame:
         "initialisation": cfg.eqlm.init,
     }
     return pd.DataFrame({"value": pd.Series(rows, dtype=object)})
+
+
+def variant_table(cfg: Config) -> pd.DataFrame:
+    """Medians of the offline-updating run and of the offline- and online-updated agents
+    under the paper's A initialisation (stages ``offline``/``evaluate``) beside the other
+    initialisation (stage ``variant``), on the same episodes."""
+    from lander.experiments import load_records, variant_init
+
+    ours = {
+        "offline_updating": load_records(cfg, "offline"),
+        "offline_updated": None,
+        "online_updated": None,
+    }
+    ev = load_records(cfg, "evaluate")
+    for agent in ("offline_updated", "online_updated"):
+        ours[agent] = ev[ev["agent"] == agent]
+    var = load_records(cfg, "variant")
+    metrics = ["reward", "ij_position", "ij_velocity", "k_velocity", "fuel_used"]
+    rows = []
+    for agent, df in ours.items():
+        for init, d in ((cfg.eqlm.init, df), (variant_init(cfg), var[var["agent"] == agent])):
+            row = {"agent": agent, "init": init, "episodes": len(d)}
+            row.update(
+                {f"median {m}": float(np.median(d[m])) if len(d) else np.nan for m in metrics}
+            )
+            row["median |k_velocity|"] = (
+                float(np.median(np.abs(d["k_velocity"]))) if len(d) else np.nan
+            )
+            rows.append(row)
+    return pd.DataFrame(rows).set_index(["agent", "init"]).drop(columns="median k_velocity")

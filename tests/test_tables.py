@@ -36,3 +36,21 @@ def test_eq9_matrix_has_rank_at_most_the_number_of_actions():
     t = tables.eq9_matrix_table(CFG)
     assert t.loc["shape", "value"] == "300 x 300"
     assert t.loc["numerical rank", "value"] <= 147
+
+
+@pytest.mark.skipif(
+    not experiments.stage_status(CFG, "variant")["current"],
+    reason="needs the smoke stages (make smoke-data)",
+)
+def test_variant_table_sets_both_initialisations_side_by_side():
+    t = tables.variant_table(CFG)
+    inits = set(t.index.get_level_values("init"))
+    assert inits == {"eq9", "ridge_prior"}
+    assert set(t.index.get_level_values("agent")) == {
+        "offline_updating",
+        "offline_updated",
+        "online_updated",
+    }
+    assert (
+        t.xs("ridge_prior", level="init")["episodes"] == t.xs("eq9", level="init")["episodes"]
+    ).all()
