@@ -34,8 +34,10 @@ format: $(STAMP)
 	$(VENV)/bin/ruff format lander tests bench notebooks
 	$(VENV)/bin/ruff check --fix lander tests bench notebooks
 
+# The Ray tests start real Ray instances; run them in their own process after the rest.
 unit: $(STAMP)
-	$(PY) -m pytest
+	$(PY) -m pytest --ignore=tests/test_ray.py
+	$(PY) -m pytest tests/test_ray.py
 
 # Chromium for the browser check (Debian package); installed only when missing.
 browser-deps:
