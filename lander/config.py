@@ -24,6 +24,13 @@ import typing
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
+#: tf.linalg.pinv's default relative cut-off for a 300 x 147 float32 matrix: 10 max(M, N) eps.
+TF_FLOAT32_PINV_RCOND = 10 * 300 * 2.0**-23
+#: The same rule in float64 (10 x 300 x 2^-52).
+TF_FLOAT64_PINV_RCOND = 10 * 300 * 2.0**-52
+#: numpy's numerical-rank cut-off for the same matrix in float64: max(M, N) eps.
+NUMPY_PINV_RCOND = 300 * 2.0**-52
+
 
 class ConfigError(ValueError):
     """An unknown preset or key, a value of the wrong type, or a value out of range."""
@@ -230,9 +237,20 @@ class EQLMConfig:
     gamma_reg: float = 0.001
     """Regularisation gamma-tilde of equation 7 (used by 'ridge_prior'; the authors' EQLM
     code defaults to 0.001)."""
-    target_refresh: str = "update"
-    """(choice) Which output weights give max Q(s', a') in the targets: 'update' uses the
-    current beta, refreshed at every EQLM update (the authors' EQLM code has no target net)."""
+    target_every: int = 50
+    """(choice) EQLM updates between copies of beta into the target output weights that give
+    max_a Q(s', a) in equation 1 (0 = use the current beta). The paper does not state it;
+    the authors' EQLM agent (strath-ace/smart-ml, EQLM/q_agents.py) keeps a target network
+    refreshed every target_steps = 50 updates, its default. Online episodes restart the
+    target with beta."""
+    pinv_rcond: float = TF_FLOAT32_PINV_RCOND
+    """(choice) Relative singular-value cut-off of the pseudo-inverse [H^T T]^+ of equation 9
+    (values below pinv_rcond x the largest are dropped). The paper does not state it; its
+    implementation is TensorFlow in float32 (section 3.3), whose tf.linalg.pinv default is
+    10 x max(rows, cols) x eps = 10 x 300 x 2^-23 = 3.58e-4 for the 300 x 147 H^T T. With
+    cond(H^T T) near 5e6 this keeps about 8-9 of the 147 singular values and keeps A small;
+    numpy's cut-off (NUMPY_PINV_RCOND = 300 x 2^-52, all 147 kept) lets offline updates
+    diverge (chapter 6)."""
 
 
 @dataclass(frozen=True)
@@ -412,6 +430,7 @@ _POSITIVE = {
     "eqlm.minibatch",
     "eqlm.steps_per_update",
     "eqlm.gamma_reg",
+    "eqlm.pinv_rcond",
     "select.init_seeds",
     "select.episodes",
     "select.best_agent_seeds",
@@ -426,6 +445,7 @@ _NON_NEGATIVE = {
     "demos.max_retries",
     "dqn.learning_starts",
     "dqn.margin_loss",
+    "eqlm.target_every",
     "pareto.max_pairs",
 }
 _UNIT_INTERVAL = {
@@ -438,7 +458,6 @@ _UNIT_INTERVAL = {
 _CHOICES = {
     "demos.objective": ("shaped", "min_fuel"),
     "eqlm.dtype": ("float32", "float64"),
-    "eqlm.target_refresh": ("update",),
     "eqlm.init": ("eq9", "ridge_prior"),
     "run.backend": ("local", "ray"),
     "run.device": ("cpu", "cuda"),
@@ -475,6 +494,8 @@ def validate(cfg: Config) -> Config:
             "eqlm.minibatch - eqlm.steps_per_update must be even (split equally between the "
             "demonstration and random-action memories)"
         )
+    if not cfg.eqlm.pinv_rcond < 1:
+        raise ConfigError("eqlm.pinv_rcond must lie in (0, 1): it is relative to the largest")
     if cfg.env.init_low[6] <= cfg.env.dry_mass:
         raise ConfigError("env.dry_mass must be below the initial mass")
     if any(lo > hi for lo, hi in zip(cfg.env.init_low, cfg.env.init_high, strict=True)):

@@ -8,10 +8,15 @@ an update then only gathers rows. The other choice, recomputing features of the 
 states at every update, is kept for the measurement in ``bench/bench_eqlm.py``.
 
 Targets (eq 1 with gamma = 0.9, eqs 5 and 11): T is the current Q-values of all actions
-with the taken action's entry replaced by r + gamma max_a' Q(s', a'). max_a' Q(s', a') is
-computed with the *current* output weights beta, refreshed at every EQLM update: EQLM
-has no target network (as in the authors' EQLM code), a documented choice since the paper
-does not say.
+with the taken action's entry replaced by r + gamma max_a' Q(s', a'). As equation 1 says,
+max_a' Q(s', a') comes from a *target* copy of the output weights, refreshed every
+``eqlm.target_every`` EQLM updates (50, the default of the authors' EQLM agent; 0 uses the
+current beta). The hidden layers are frozen, so the target network differs from the
+current one only in beta.
+
+Equation 9's pseudo-inverse drops singular values of H^T T below ``eqlm.pinv_rcond`` x the
+largest (TensorFlow's float32 default in the ``book`` and ``paper`` presets; see the field's
+docstring in :mod:`lander.config`).
 
 Modes (section 3.2): *offline* updating carries beta and A from episode to episode;
 *online* updating starts every episode from the same beta and A.
@@ -67,6 +72,8 @@ class EQLMAgent:
         self.random = random_memory
         self.cache_features = cache_features
         self.beta = net.beta().astype(self.dtype)
+        self.beta_target = self.beta.copy()
+        self._since_target = 0
         self.A: np.ndarray | None = None
         if cache_features:
             self._demo_h = self.features(demo_memory.obs)
@@ -105,9 +112,11 @@ class EQLMAgent:
         return self._memory_rows(self.demo, "demo", di), self._memory_rows(self.random, "rand", ri)
 
     def _targets(self, h, hn, a, r, term) -> np.ndarray:
-        """T of eqs 5 / 11 with the current beta (no target network)."""
+        """T of eqs 5 / 11: current Q-values, the taken action's entry from equation 1 with
+        max_a' Q(s', a') of the target weights (the current beta when target_every = 0)."""
         q = h @ self.beta
-        q_next = (hn @ self.beta).max(axis=1)
+        b_next = self.beta_target if self.cfg.target_every else self.beta
+        q_next = (hn @ b_next).max(axis=1)
         return alg.q_targets(q, a, r, q_next, term, self.cfg.gamma)
 
     # -- initialisation (section 2.3) -----------------------------------------------------
@@ -124,7 +133,13 @@ class EQLMAgent:
         if self.cfg.init == "ridge_prior":
             self.A = alg.ridge_init(h, T, self.cfg.gamma_reg)[0]
         else:
-            self.A = alg.pretrained_init(self.beta, h, T)
+            # the cut-off is deliberate (config), so its rank deficiency is not warned about
+            self.A = alg.pretrained_init(self.beta, h, T, rtol=self.cfg.pinv_rcond, cond_warn=None)
+        self._reset_target()
+
+    def _reset_target(self) -> None:
+        self.beta_target = self.beta.copy()
+        self._since_target = 0
 
     # -- online updates (section 2.4) ---------------------------------------------------
     def observe(self, h, action: int, reward: float, hn, terminal: bool) -> bool:
@@ -157,6 +172,9 @@ class EQLMAgent:
         self.A, self.beta = alg.update(self.A, self.beta, h, T)
         t2 = time.perf_counter()
         self.n_updates += 1
+        self._since_target += 1
+        if self.cfg.target_every and self._since_target >= self.cfg.target_every:
+            self._reset_target()
         self.timing.algebra.append(t2 - t1)
         self.timing.total.append(t2 - t0)
 
@@ -172,8 +190,9 @@ class EQLMAgent:
         return self.beta.copy(), self.A.copy()
 
     def restore(self, snap: tuple[np.ndarray, np.ndarray]) -> None:
-        """Set (beta, A) from :meth:`snapshot`."""
+        """Set (beta, A) from :meth:`snapshot`; the target weights restart as beta."""
         self.beta, self.A = snap[0].copy(), snap[1].copy()
+        self._reset_target()
         self._recent.clear()
 
     def memory_bytes(self) -> dict[str, int]:

@@ -496,6 +496,72 @@ def _qnet_path(cfg: Config, agent_seed: int, root: Path | None) -> str:
     return str(seed_dir(stage_path(cfg, "pretrain", root), agent_seed) / "qnet.pt")
 
 
+def eqlm_task(records_path: str, **run: Any) -> str:
+    """One EQLM run (see :func:`_eqlm_run`) whose records are written atomically to
+    ``records_path`` as soon as it finishes, so an interrupted stage keeps every finished
+    task. Returns ``records_path``."""
+    t0 = time.perf_counter()
+    rows = _eqlm_run(**run)
+    artifacts.save_records(Path(records_path), _records_frame(rows))
+    print(
+        f"[{run['stage']}] {Path(records_path).stem}: {len(rows)} episodes in "
+        f"{time.perf_counter() - t0:.0f} s",
+        flush=True,
+    )
+    return records_path
+
+
+def run_resumable_tasks(
+    cfg: Config,
+    stage: str,
+    root: Path | None,
+    tasks: dict[str, dict[str, Any]],
+    inputs: dict[str, str],
+    resume: bool,
+):
+    """Run the EQLM tasks (key -> :func:`_eqlm_run` arguments) of a stage, each saving its
+    records under ``<stage>/tasks/<key>.npz`` when it finishes; return their records as one
+    DataFrame, in the order of ``tasks``.
+
+    With ``resume`` the finished tasks of an earlier, interrupted run are kept when that
+    run had the same stage hash and inputs (``tasks/manifest.json``); otherwise the folder
+    starts empty. Either way the records are read back from the task files, so a resumed
+    stage writes exactly what an uninterrupted one does.
+    """
+    import shutil
+
+    import pandas as pd
+
+    from lander.parallel import run_tasks
+
+    d = stage_path(cfg, stage, root) / "tasks"
+    manifest = {"config_hash": stage_hash(cfg, stage), "inputs": inputs}
+    mpath = d / "manifest.json"
+    keep = resume and mpath.exists() and artifacts.load_json(mpath) == manifest
+    if d.exists() and not keep:
+        shutil.rmtree(d)
+    d.mkdir(parents=True, exist_ok=True)
+    artifacts.save_json(mpath, manifest)
+    paths = {key: d / f"{key}.npz" for key in tasks}
+    todo = [
+        {**task, "records_path": str(paths[key])}
+        for key, task in tasks.items()
+        if not paths[key].exists()
+    ]
+    if len(todo) < len(tasks):
+        print(f"[{stage}] {len(tasks) - len(todo)} of {len(tasks)} tasks already done", flush=True)
+    run_tasks(eqlm_task, todo, **_pool(cfg))
+    frames = [artifacts.load_records(paths[key]) for key in tasks]
+    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+
+
+def clear_tasks(cfg: Config, stage: str, root: Path | None) -> None:
+    """Remove a finished stage's task files (its records are in ``episodes.npz``)."""
+    import shutil
+
+    shutil.rmtree(stage_path(cfg, stage, root) / "tasks", ignore_errors=True)
+
+
 # ---------------------------------------------------------------------------------------
 # select (Table 3)
 # ---------------------------------------------------------------------------------------
@@ -507,14 +573,16 @@ def _qnet_path(cfg: Config, agent_seed: int, root: Path | None) -> str:
     ("pretrain",),
     "every pretrained agent x A seeds of EQLM episodes; the best agent and A seed",
 )
-def run_select(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
+def run_select(
+    cfg: Config, root: Path | None = None, *, resume: bool = False, **_: Any
+) -> dict[str, Any]:
     """Every pretrained agent x ``select.init_seeds`` A seeds, ``select.episodes`` online
-    EQLM episodes each; then ``select.best_agent_seeds`` A seeds for the best agent."""
+    EQLM episodes each; then ``select.best_agent_seeds`` A seeds for the best agent. Each
+    (agent, A seed) run is a resumable task."""
     started, t0 = artifacts.now_iso(), time.perf_counter()
     inputs = _input_fingerprints(cfg, "select", root)
     require_current(cfg, "pretrain", root)
     demos_dir = str(require_current(cfg, "demos", root))
-    from lander.parallel import run_tasks
 
     sc = cfg.select
 
@@ -531,25 +599,31 @@ def run_select(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any
             labels={"agent_seed": agent_seed, "init_seed": init_seed},
         )
 
-    first = [task(a, i) for a in cfg.dqn.seeds for i in range(sc.init_seeds)]
-    rows = [r for run in run_tasks(_eqlm_run, first, **_pool(cfg)) for r in run]
-    df = _records_frame(rows)
+    first = {
+        f"agent{a:03d}_init{i:03d}": task(a, i) for a in cfg.dqn.seeds for i in range(sc.init_seeds)
+    }
+    df = run_resumable_tasks(cfg, "select", root, first, inputs, resume)
     scores = {(a, i): run_score(g) for (a, i), g in df.groupby(["agent_seed", "init_seed"])}
     agent_scores = {
         a: float(np.median([scores[(a, i)] for i in range(sc.init_seeds)])) for a in cfg.dqn.seeds
     }
     best_agent = min(agent_scores, key=lambda a: (agent_scores[a], a))
-    more = [task(best_agent, i) for i in range(sc.init_seeds, sc.best_agent_seeds)]
-    rows2 = [r for run in run_tasks(_eqlm_run, more, **_pool(cfg)) for r in run]
-    best_runs = _records_frame(rows2)
-    if len(best_runs):
-        df = _records_frame(rows + rows2)
-        for (a, i), g in best_runs.groupby(["agent_seed", "init_seed"]):
-            scores[(a, i)] = run_score(g)
+    every = {
+        **first,
+        **{
+            f"agent{best_agent:03d}_init{i:03d}": task(best_agent, i)
+            for i in range(sc.init_seeds, sc.best_agent_seeds)
+        },
+    }
+    # the first phase's tasks are found done, so this runs the best agent's extra A seeds
+    df = run_resumable_tasks(cfg, "select", root, every, inputs, resume=True)
+    for (a, i), g in df.groupby(["agent_seed", "init_seed"]):
+        scores[(a, i)] = run_score(g)
     best_scores = {i: scores[(best_agent, i)] for i in range(sc.best_agent_seeds)}
     best_init = min(best_scores, key=lambda i: (best_scores[i], i))
     out = stage_path(cfg, "select", root)
     artifacts.save_records(out / "episodes.npz", df)
+    clear_tasks(cfg, "select", root)
     summary = {
         "rule": SELECTION_RULE,
         "best_agent": int(best_agent),
@@ -588,6 +662,34 @@ def load_selection(cfg: Config, root: Path | None = None) -> dict[str, Any]:
 # ---------------------------------------------------------------------------------------
 
 
+#: How the pareto stage picks its pair; stated in chapter 5.
+PARETO_RULE = (
+    "the pair whose episodes are non-dominated most often; a tie for the highest count is "
+    "broken, among all tied pairs, by the lower sum of the pairs' scaled terminal medians "
+    "(median ||x_ij||/5 m + median ||v_ij||/2 m/s + median |v_k|/2 m/s), as Table 4 "
+    "compares the paper's two tied pairs; with no non-dominated episode, the first pair"
+)
+
+
+def choose_pair(df, freq, default: tuple[int, int]):
+    """(tied pairs, chosen pair) by :data:`PARETO_RULE` from a pareto stage's records
+    ``df`` (columns minibatch, steps_per_update and the terminal metrics) and its
+    :func:`lander.pareto.pair_frequencies` ``freq``."""
+    from lander.pareto import most_frequent
+
+    tied = [tuple(int(x) for x in p) for p in most_frequent(freq)] or [tuple(default)]
+
+    def median_sum(pair):
+        g = df[(df["minibatch"] == pair[0]) & (df["steps_per_update"] == pair[1])]
+        return float(
+            g["ij_position"].median() / 5
+            + g["ij_velocity"].median() / 2
+            + g["k_velocity"].abs().median() / 2
+        )
+
+    return tied, min(tied, key=lambda p: (median_sum(p), p))
+
+
 def pareto_pairs(cfg: Config) -> list[tuple[int, int]]:
     """(minibatch, steps per update) pairs of the grid with steps <= minibatch; the
     difference must be even to split equally between the two memories (all grid pairs are)."""
@@ -601,18 +703,20 @@ def pareto_pairs(cfg: Config) -> list[tuple[int, int]]:
     ("select",),
     "hyperparameter pairs x episodes; the Pareto front and the chosen pair",
 )
-def run_pareto(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
+def run_pareto(
+    cfg: Config, root: Path | None = None, *, resume: bool = False, **_: Any
+) -> dict[str, Any]:
     """``pareto.episodes`` online episodes per (minibatch, n_step) pair from the best agent
-    and A seed; the non-dominated episodes over (||x_ij||, ||v_ij||, |v_k|)."""
-    from lander.parallel import run_tasks
+    and A seed (each pair a resumable task); the non-dominated episodes over (||x_ij||,
+    ||v_ij||, |v_k|) and the pair chosen by :data:`PARETO_RULE`."""
     from lander.pareto import non_dominated, pair_frequencies, paper_objectives
 
     started, t0 = artifacts.now_iso(), time.perf_counter()
     inputs = _input_fingerprints(cfg, "pareto", root)
     sel = load_selection(cfg, root)
     demos_dir = str(require_current(cfg, "demos", root))
-    tasks = [
-        dict(
+    tasks = {
+        f"k{k:03d}_n{n:03d}": dict(
             cfg=cfg,
             stage="pareto",
             qnet_path=_qnet_path(cfg, sel["best_agent"], root),
@@ -626,9 +730,8 @@ def run_pareto(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any
             labels={"minibatch": k, "steps_per_update": n},
         )
         for k, n in pareto_pairs(cfg)
-    ]
-    rows = [r for run in run_tasks(_eqlm_run, tasks, **_pool(cfg)) for r in run]
-    df = _records_frame(rows)
+    }
+    df = run_resumable_tasks(cfg, "pareto", root, tasks, inputs, resume)
     # diverged episodes (NaN terminal state) cannot be on the front; they are kept and counted
     finite = np.isfinite(paper_objectives(df)).all(axis=1)
     mask = np.zeros(len(df), dtype=bool)
@@ -636,20 +739,10 @@ def run_pareto(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any
     df["pareto_optimal"] = mask
     labels = list(zip(df["minibatch"], df["steps_per_update"], strict=True))
     freq = pair_frequencies(mask, labels)
-    top = freq.index[:2].tolist()
-
-    # tie-break between the two most frequent pairs as the paper does: lower medians
-    def med_sum(pair):
-        g = df[(df["minibatch"] == pair[0]) & (df["steps_per_update"] == pair[1])]
-        return float(
-            g["ij_position"].median() / 5
-            + g["ij_velocity"].median() / 2
-            + g["k_velocity"].abs().median() / 2
-        )
-
-    chosen = min(top, key=lambda p: (med_sum(p), p))
+    top, chosen = choose_pair(df, freq, default=pareto_pairs(cfg)[0])
     out = stage_path(cfg, "pareto", root)
     artifacts.save_records(out / "episodes.npz", df)
+    clear_tasks(cfg, "pareto", root)
     artifacts.save_json(
         out / "pareto.json",
         {
@@ -660,10 +753,10 @@ def run_pareto(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any
                 {"minibatch": int(k), "steps_per_update": int(n), "count": int(c)}
                 for (k, n), c in freq.items()
             ],
-            "top_two": [[int(k), int(n)] for k, n in top],
+            "top_two": [[int(k), int(n)] for k, n in freq.index[:2]],
+            "tied": [[int(k), int(n)] for k, n in top],
             "selected": {"minibatch": int(chosen[0]), "steps_per_update": int(chosen[1])},
-            "rule": "most frequent pairs among the non-dominated episodes; between the two most "
-            "frequent, the lower sum of scaled terminal medians (as Table 4 compares them)",
+            "rule": PARETO_RULE,
         },
     )
     return _write_provenance(
@@ -732,12 +825,12 @@ def run_offline(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, An
 
 
 @_stage("evaluate", _EQLM_SECTIONS, ("offline",), "pretrained, offline- and online-updated agents")
-def run_evaluate(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
-    """Three agents on the same ``evaluate.eval_episodes`` episodes: pretrained (no
-    updates), offline updated (no online updates), online updated (each episode restarts
-    from the offline-updated beta and A)."""
-    from lander.parallel import run_tasks
-
+def run_evaluate(
+    cfg: Config, root: Path | None = None, *, resume: bool = False, **_: Any
+) -> dict[str, Any]:
+    """Three agents on the same ``evaluate.eval_episodes`` episodes (each a resumable
+    task): pretrained (no updates), offline updated (no online updates), online updated
+    (each episode restarts from the offline-updated beta and A)."""
     started, t0 = artifacts.now_iso(), time.perf_counter()
     inputs = _input_fingerprints(cfg, "evaluate", root)
     s = _selected(cfg, root)
@@ -754,14 +847,25 @@ def run_evaluate(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, A
         minibatch=s["minibatch"],
         steps_per_update=s["steps_per_update"],
     )
-    tasks = [
-        {**common, "mode": "fixed", "labels": {"agent": "pretrained"}},
-        {**common, "mode": "fixed", "state_path": state, "labels": {"agent": "offline_updated"}},
-        {**common, "mode": "online", "state_path": state, "labels": {"agent": "online_updated"}},
-    ]
-    rows = [r for run in run_tasks(_eqlm_run, tasks, **_pool(cfg)) for r in run]
+    tasks = {
+        "pretrained": {**common, "mode": "fixed", "labels": {"agent": "pretrained"}},
+        "offline_updated": {
+            **common,
+            "mode": "fixed",
+            "state_path": state,
+            "labels": {"agent": "offline_updated"},
+        },
+        "online_updated": {
+            **common,
+            "mode": "online",
+            "state_path": state,
+            "labels": {"agent": "online_updated"},
+        },
+    }
+    df = run_resumable_tasks(cfg, "evaluate", root, tasks, inputs, resume)
     out = stage_path(cfg, "evaluate", root)
-    artifacts.save_records(out / "episodes.npz", _records_frame(rows))
+    artifacts.save_records(out / "episodes.npz", df)
+    clear_tasks(cfg, "evaluate", root)
     return _write_provenance(
         cfg,
         "evaluate",

@@ -102,9 +102,19 @@ plots.show(
 # matrix of eq 7: symmetric, positive definite and of full rank $\tilde N = 300$. Equation 9
 # instead multiplies the $300 \times 147$ output weights by the $147 \times 300$
 # pseudo-inverse of $\mathbf{H}^T\mathbf{T}$, so its rank is at most $m = 147$, and nothing
-# makes it symmetric. It reproduces $\beta_0$ exactly ($A^\dagger \mathbf{H}^T\mathbf{T} =
-# \beta_0$, tested in `tests/test_eqlm_algebra.py`), but the updates of eqs 12-14 then
-# multiply by a matrix that is not an inverse covariance. The table shows the matrix of the
+# makes it symmetric. With every singular value kept it reproduces $\beta_0$ exactly
+# ($A^\dagger \mathbf{H}^T\mathbf{T} = \beta_0$, tested in `tests/test_eqlm_algebra.py`),
+# but the updates of eqs 12-14 then multiply by a matrix that is not an inverse covariance.
+#
+# **The pseudo-inverse's cut-off (a documented choice).** The paper does not say how
+# $[\mathbf{H}^T\mathbf{T}]^\dagger$ is computed. Its implementation is TensorFlow in
+# float32 (section 3.3), and `tf.linalg.pinv` drops the singular values below
+# $10 \max(300, 147)\,\epsilon_{32} = 10 \cdot 300 \cdot 2^{-23} \approx 3.6 \times 10^{-4}$
+# times the largest. $\mathbf{H}^T\mathbf{T}$ has a condition number of millions, so
+# that cut-off keeps only a handful of its 147 singular values, and $A^\dagger$ is small;
+# numpy's rank cut-off ($300\,\epsilon_{64}$) keeps all of them. This book uses
+# TensorFlow's (`eqlm.pinv_rcond`; numpy's stays reachable with
+# `--set eqlm.pinv_rcond=6.66e-14`), and chapter 6 flies both. The table shows the matrix of the
 # selected agent and A seed, computed now from the shipped network and memories
 # (`lander.tables.eq9_matrix_table`); chapter 6 shows what the updates do with it.
 

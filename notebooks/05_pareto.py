@@ -130,10 +130,13 @@ plots.show(
 # %% [markdown]
 # ## Table 4: the two most frequent pairs
 #
-# Between its two most frequent pairs, the paper chose (80, 4) because it "shows lower
-# median and standard deviations across all performance criteria" over all of its 200
-# episodes. We break the tie the same way, by the lower sum of the medians scaled by the
-# landing limits (`pareto.json` records the rule). Note that Table 4 reports the
+# The paper selects the pair whose episodes are non-dominated most often. Its two most
+# frequent pairs tied (4 episodes each), and it chose (80, 4) between them because it
+# "shows lower median and standard deviations across all performance criteria" over all of
+# its 200 episodes. We do the same: a pair strictly more frequent than every other is
+# selected outright, and only a tie for the highest count is broken, among *all* tied
+# pairs, by the lower sum of the medians scaled by the landing limits (`pareto.json`
+# records the rule and the tied pairs). Note that Table 4 reports the
 # k-velocity as its absolute value (0.86 and 0.88 m/s, where Tables 3 and 5 are signed), so
 # our k-velocity below is $|v_k|$ too. First our episodes of the paper's two pairs, beside
 # the paper's, when this preset ran them:

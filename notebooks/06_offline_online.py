@@ -62,9 +62,11 @@ display(Markdown(scale_banner(cfg)))
 # $$
 #
 # The minibatch is the last $n_{step}$ experiences plus $(k - n_{step})/2$ from each of the
-# demonstration and random-action memories, with the pair chosen in chapter 5. EQLM has no
-# target network: the $\max_a Q(s', a)$ of the targets uses the current $\beta$ (a documented
-# choice; the paper does not say).
+# demonstration and random-action memories, with the pair chosen in chapter 5. As eq 1
+# says, the $\max_a Q(s', a)$ of the targets comes from a target copy of the output weights,
+# refreshed every 50 EQLM updates (`eqlm.target_every`, the default `target_steps` of the
+# authors' EQLM agent; a documented choice, since the paper does not give the number);
+# every online episode restarts the target with $\beta$.
 
 # %%
 plots.show(

@@ -10,6 +10,7 @@ import yaml
 from lander.config import (
     ConfigError,
     config_hash,
+    documented_choices,
     load_config,
     preset_names,
     section_hash,
@@ -40,6 +41,18 @@ def test_presets_and_paper_constants():
     assert "REDUCED" in b.scale_note and "SMOKE" in load_config("smoke").scale_note
 
 
+def test_eqlm_numerics_of_the_authors_implementation():
+    for preset in ("book", "paper"):
+        e = load_config(preset).eqlm
+        # tf.linalg.pinv's default for a 300 x 147 float32 matrix, and target_steps = 50
+        assert e.pinv_rcond == 10 * 300 * 2.0**-23 and e.target_every == 50
+    literal = load_config("book", ["eqlm.pinv_rcond=6.661338147750939e-14"]).eqlm
+    assert literal.pinv_rcond == 300 * 2.0**-52
+    assert load_config("book", ["eqlm.target_every=0"]).eqlm.target_every == 0
+    keys = {c["key"] for c in documented_choices()}
+    assert {"eqlm.pinv_rcond", "eqlm.target_every"} <= keys
+
+
 def test_unknown_preset_and_key_name_the_choices():
     with pytest.raises(ConfigError, match="valid presets"):
         load_config("nope")
@@ -61,6 +74,9 @@ def test_unknown_preset_and_key_name_the_choices():
         {"eqlm.dtype": "float16"},
         {"eqlm.steps_per_update": 128, "eqlm.minibatch": 80},
         {"env.thrust_max": "1,2"},
+        {"eqlm.target_every": -1},
+        {"eqlm.pinv_rcond": 0.0},
+        {"eqlm.pinv_rcond": 1.0},
     ],
 )
 def test_bad_values_raise(override):

@@ -7,7 +7,7 @@ import torch
 
 import lander  # noqa: F401
 from lander import eqlm_algebra as alg
-from lander.config import EnvConfig, EQLMConfig
+from lander.config import NUMPY_PINV_RCOND, TF_FLOAT32_PINV_RCOND, EnvConfig, EQLMConfig
 from lander.eqlm import EQLMAgent, run_episode
 from lander.qnet import QNetwork
 from lander.replay import Transitions
@@ -38,7 +38,7 @@ def _agent(cache=True, seed=0, **kw):
 
 
 def test_initialisation_satisfies_equation_9():
-    agent = _agent()
+    agent = _agent(pinv_rcond=NUMPY_PINV_RCOND)  # every singular value kept
     agent.initialise()
     assert agent.A.shape == (300, 300)
     # recompute H, T with the same draws and check A (H^T T) = beta0 (full column rank)
@@ -138,3 +138,88 @@ def test_ridge_prior_init_keeps_beta0_and_gives_spd_a():
     np.testing.assert_array_equal(agent.beta, beta0)
     np.testing.assert_allclose(agent.A, agent.A.T, atol=1e-12)
     assert np.linalg.eigvalsh(agent.A).min() > 0
+
+
+def _init_batch(agent, seed=0):
+    """H and T of the initialisation draws of an agent whose rng seed is ``seed``."""
+    rng = np.random.default_rng(seed)
+    di = rng.integers(0, len(agent.demo), size=agent.cfg.k0_demo)
+    ri = rng.integers(0, len(agent.random), size=agent.cfg.k0_random)
+    h = np.concatenate([agent._demo_h[di], agent._rand_h[ri]])
+    hn = np.concatenate([agent._demo_hn[di], agent._rand_hn[ri]])
+    a = np.concatenate([agent.demo.action[di], agent.random.action[ri]])
+    r = np.concatenate([agent.demo.reward[di], agent.random.reward[ri]]).astype(float)
+    t = np.concatenate([agent.demo.terminal[di], agent.random.terminal[ri]])
+    return h, alg.q_targets(h @ agent.beta, a, r, (hn @ agent.beta).max(1), t, 0.9)
+
+
+@pytest.mark.parametrize("rcond", [NUMPY_PINV_RCOND, TF_FLOAT32_PINV_RCOND, 1e-2])
+def test_pinv_cut_off_keeps_the_singular_values_above_it(rcond):
+    agent = _agent(pinv_rcond=rcond)
+    agent.initialise()
+    h, T = _init_batch(agent)
+    u, s, vt = np.linalg.svd(h.T @ T, full_matrices=False)
+    keep = s > rcond * s[0]
+    # an independent formulation: beta0 V_r S_r^-1 U_r^T
+    expected = agent.beta @ vt[keep].T @ np.diag(1 / s[keep]) @ u[:, keep].T
+    np.testing.assert_allclose(agent.A, expected, rtol=1e-9, atol=1e-12)
+    assert np.linalg.matrix_rank(agent.A, tol=1e-10 * np.abs(agent.A).max()) == keep.sum()
+
+
+def _replay_updates(agent, n_updates, target_every):
+    """Run ``n_updates`` updates on fixed batches; recompute each with an independent
+    bookkeeping of the target weights and check beta after every update."""
+    rng = np.random.default_rng(7)
+    beta, A = agent.beta.copy(), agent.A.copy()
+    target, since = beta.copy(), 0
+    k = agent.cfg.minibatch
+    for _ in range(n_updates):
+        idx = rng.integers(0, len(agent.demo), size=k)
+        h, hn = agent._demo_h[idx], agent._demo_hn[idx]
+        a, r, term = agent.demo.action[idx], agent.demo.reward[idx], agent.demo.terminal[idx]
+        b_next = target if target_every else beta
+        T = alg.q_targets(h @ beta, a, r.astype(float), (hn @ b_next).max(1), term, 0.9)
+        A, beta = alg.update_reference(A, beta, h, T)
+        since += 1
+        if target_every and since == target_every:
+            target, since = beta.copy(), 0
+        T_agent = agent._targets(h, hn, a, r.astype(float), term)
+        np.testing.assert_allclose(T_agent, T, rtol=1e-9, atol=1e-9)
+        agent.A, agent.beta = alg.update(agent.A, agent.beta, h, T_agent)
+        agent._since_target += 1
+        if agent.cfg.target_every and agent._since_target >= agent.cfg.target_every:
+            agent._reset_target()
+        np.testing.assert_allclose(agent.beta, beta, rtol=1e-7, atol=1e-9)
+    return beta
+
+
+def test_target_weights_follow_beta_every_target_every_updates():
+    agent = _agent(target_every=3, minibatch=40, steps_per_update=4)
+    agent.initialise()
+    _replay_updates(agent, 7, 3)
+    # after 7 updates the target is the beta of update 6, not the current one
+    assert not np.array_equal(agent.beta_target, agent.beta)
+
+
+def test_target_every_zero_uses_the_current_beta():
+    a0 = _agent(target_every=0, minibatch=40, steps_per_update=4)
+    a0.initialise()
+    _replay_updates(a0, 4, 0)
+    a3 = _agent(target_every=3, minibatch=40, steps_per_update=4)
+    a3.initialise()
+    b3 = _replay_updates(a3, 4, 3)
+    assert not np.allclose(a0.beta, b3)  # the two bookkeeping rules give different agents
+
+
+def test_observe_refreshes_the_target_and_restore_restarts_it():
+    agent = _agent(target_every=2, minibatch=40, steps_per_update=4)
+    agent.initialise()
+    start = agent.snapshot()
+    h = agent._demo_h
+    for i in range(4 * 3):  # three updates
+        agent.observe(h[i], int(agent.demo.action[i]), 0.1, h[i + 1], False)
+    assert agent.n_updates == 3 and agent._since_target == 1
+    assert not np.array_equal(agent.beta_target, agent.beta)
+    agent.restore(start)
+    np.testing.assert_array_equal(agent.beta_target, start[0])
+    assert agent._since_target == 0

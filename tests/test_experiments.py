@@ -111,3 +111,141 @@ def test_load_records_leaves_out_diverged_episodes_and_counts_them(monkeypatch, 
     every = experiments.load_records(cfg, "select", include_diverged=True)
     assert len(every) == 3
     assert experiments.diverged_note(pd.DataFrame()) == ""
+
+
+def _pareto_frame(rows):
+    import pandas as pd
+
+    return pd.DataFrame(
+        rows, columns=["minibatch", "steps_per_update", "ij_position", "ij_velocity", "k_velocity"]
+    )
+
+
+def test_the_strictly_most_frequent_pair_wins_whatever_its_medians():
+    import pandas as pd
+
+    df = _pareto_frame([(80, 16, 50.0, 5.0, 5.0), (80, 4, 1.0, 0.1, 0.1)])
+    freq = pd.Series([3, 2], index=pd.Index([(80, 16), (80, 4)], dtype=object), name="count")
+    tied, chosen = experiments.choose_pair(df, freq, default=(40, 2))
+    assert tied == [(80, 16)] and chosen == (80, 16)
+
+
+def test_a_tie_is_broken_among_all_tied_pairs_by_their_medians():
+    import pandas as pd
+
+    df = _pareto_frame(
+        [(80, 4, 10.0, 1.0, 1.0), (160, 16, 8.0, 1.0, 1.0), (40, 2, 2.0, 0.5, 0.5)]
+        + [(200, 8, 0.0, 0.0, 0.0)]
+    )
+    labels = [(80, 4), (160, 16), (40, 2), (200, 8)]
+    freq = pd.Series([4, 4, 4, 1], index=pd.Index(labels, dtype=object), name="count")
+    tied, chosen = experiments.choose_pair(df, freq, default=(40, 2))
+    # the third tied pair has the lowest medians; the less frequent (200, 8) is not considered
+    assert tied == [(80, 4), (160, 16), (40, 2)] and chosen == (40, 2)
+
+
+def test_no_front_falls_back_to_the_first_pair():
+    import pandas as pd
+
+    freq = pd.Series([], dtype=int, name="count")
+    tied, chosen = experiments.choose_pair(_pareto_frame([]), freq, default=(40, 2))
+    assert tied == [(40, 2)] and chosen == (40, 2)
+
+
+_SELECT_SCRIPT = """
+import sys
+from pathlib import Path
+from lander import experiments
+from lander.config import load_config
+cfg = load_config("smoke", {overrides!r})
+experiments.run_select(cfg, root=Path(sys.argv[1]), resume=True)
+"""
+
+
+def _smoke_inputs_copy(dest):
+    import shutil
+
+    for stage in ("demos", "pretrain"):
+        shutil.copytree(experiments.stage_path(load_config("smoke"), stage), dest / "smoke" / stage)
+
+
+@pytest.mark.skipif(
+    not experiments.stage_status(load_config("smoke"), "pretrain")["current"],
+    reason="needs the smoke stages (make smoke-data)",
+)
+def test_select_killed_mid_stage_resumes_to_identical_records(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    overrides = {"select.episodes": 3, "run.workers": 1}
+    cfg = load_config("smoke", overrides)
+    ref_root, root = tmp_path / "ref", tmp_path / "killed"
+    _smoke_inputs_copy(ref_root)
+    _smoke_inputs_copy(root)
+    experiments.run_select(cfg, root=ref_root)
+    script = tmp_path / "run.py"
+    script.write_text(_SELECT_SCRIPT.format(overrides=overrides))
+    tasks = experiments.stage_path(cfg, "select", root) / "tasks"
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    proc = subprocess.Popen([sys.executable, str(script), str(root)], env=env)
+    deadline = time.time() + 120
+    while time.time() < deadline and proc.poll() is None:
+        if tasks.exists() and len(list(tasks.glob("agent*.npz"))) >= 2:
+            break
+        time.sleep(0.02)
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    done = sorted(p.name for p in tasks.glob("agent*.npz"))
+    total = len(cfg.dqn.seeds) * cfg.select.init_seeds + cfg.select.best_agent_seeds
+    total -= cfg.select.init_seeds
+    assert 2 <= len(done) < total, f"the kill did not land mid-stage: {done}"
+    subprocess.run([sys.executable, str(script), str(root)], env=env, check=True)
+    a = artifacts.load_records(experiments.stage_path(cfg, "select", ref_root) / "episodes.npz")
+    b = artifacts.load_records(experiments.stage_path(cfg, "select", root) / "episodes.npz")
+    assert list(a.columns) == list(b.columns) and len(a) == len(b)
+    for c in a.columns:
+        np.testing.assert_array_equal(a[c].to_numpy(), b[c].to_numpy())
+    sel = lambda r: artifacts.load_json(experiments.stage_path(cfg, "select", r) / "selection.json")  # noqa: E731
+    assert sel(ref_root) == sel(root)
+    assert not tasks.exists()  # the finished stage keeps only its records
+
+
+def test_a_changed_config_discards_the_finished_tasks(tmp_path, monkeypatch):
+    cfg = load_config("smoke")
+    calls = []
+    monkeypatch.setattr(
+        "lander.parallel.run_tasks", lambda fn, todo, **kw: calls.append(len(todo)) or []
+    )
+    d = experiments.stage_path(cfg, "pareto", tmp_path) / "tasks"
+    d.mkdir(parents=True)
+    artifacts.save_json(d / "manifest.json", {"config_hash": "old", "inputs": {}})
+    import pandas as pd
+
+    artifacts.save_records(d / "k080_n004.npz", pd.DataFrame({"x": [1.0]}))
+    with pytest.raises(artifacts.ArtifactError):  # the task was not re-run by the fake pool
+        experiments.run_resumable_tasks(cfg, "pareto", tmp_path, {"k080_n004": {}}, {}, True)
+    assert calls == [1] and not (d / "k080_n004.npz").exists()
+
+
+@pytest.mark.skipif(_smoke_ready() is None, reason="needs the smoke stages (make smoke-data)")
+def test_verify_catches_a_changed_shipped_record(monkeypatch):
+    from lander import verify
+
+    cfg = _smoke_ready()
+    ok, msg = verify.verify_pareto(cfg)
+    assert ok, msg
+    real = experiments.load_records
+
+    def tampered(cfg_, stage, root=None, include_diverged=False):
+        df = real(cfg_, stage, root, include_diverged)
+        if stage == "pareto":
+            df.loc[df.index[0], "fuel_used"] += 1e-9
+        return df
+
+    monkeypatch.setattr(experiments, "load_records", tampered)
+    ok, msg = verify.verify_pareto(cfg)
+    assert not ok and "fuel_used" in msg
