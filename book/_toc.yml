@@ -9,6 +9,7 @@ chapters:
   - file: notebooks/04_eqlm_selection
   - file: notebooks/05_pareto
   - file: notebooks/06_offline_online
-  - file: notebooks/07_timing
-  - file: notebooks/08_report
-  - file: notebooks/09_provenance
+  - file: notebooks/07_init_study
+  - file: notebooks/08_timing
+  - file: notebooks/09_report
+  - file: notebooks/10_provenance

@@ -84,6 +84,11 @@ def notebook_setup(
     validate_parameters({"preset": preset, "recompute": recompute})
     cfg = load_config(preset)
     from lander import experiments
+    from lander.parallel import limit_threads
+
+    # what a notebook recomputes from the artifacts (eq 9 matrices, the closed-form check)
+    # runs on one BLAS thread, as the stages do: the same numbers, and no oversubscription
+    limit_threads()
 
     for stage in stages:
         st = experiments.stage_status(cfg, stage)
@@ -114,6 +119,8 @@ def _estimate_seconds(cfg: Config, stage: str) -> float:
     if stage == "pretrain":
         remaining = sum(cfg.dqn.episodes - episodes_done(cfg, s) for s in cfg.dqn.seeds)
         return remaining * 312 * 5.9e-3 / min(workers, len(cfg.dqn.seeds))
+    from lander.experiments import STUDY_VARIANTS
+
     per_ep = 0.2
     sc = cfg.select
     counts = {
@@ -122,7 +129,11 @@ def _estimate_seconds(cfg: Config, stage: str) -> float:
         / workers,
         "pareto": 31 * cfg.pareto.episodes / workers,
         "offline": cfg.evaluate.offline_episodes,
-        "variant": cfg.evaluate.offline_episodes + cfg.evaluate.eval_episodes,
+        "init-study": (
+            len(STUDY_VARIANTS) * (cfg.study.offline_episodes + cfg.study.online_episodes)
+            + 3 * cfg.study.a_seeds * cfg.study.seed_episodes
+        )
+        / workers,
         "evaluate": 3 * cfg.evaluate.eval_episodes / min(workers, 3),
         "trajectory": 1,
         "timing": cfg.evaluate.timing_updates / 70,

@@ -250,7 +250,7 @@ class EQLMConfig:
     10 x max(rows, cols) x eps = 10 x 300 x 2^-23 = 3.58e-4 for the 300 x 147 H^T T. With
     cond(H^T T) near 5e6 this keeps about 8-9 of the 147 singular values and keeps A small;
     numpy's cut-off (NUMPY_PINV_RCOND = 300 x 2^-52, all 147 kept) lets offline updates
-    diverge (chapter 6)."""
+    diverge (chapter 7)."""
 
 
 @dataclass(frozen=True)
@@ -304,6 +304,23 @@ class EvalConfig:
 
 
 @dataclass(frozen=True)
+class StudyConfig:
+    """The EQLM initialisation study (beyond the paper; chapter 7): every A variant flown
+    by the best agent with the selected pair on the same episodes."""
+
+    offline_episodes: int = 300
+    """Episodes of offline updates (carried) per variant, on the offline stage's episodes."""
+    online_episodes: int = 300
+    """Online episodes (each from the variant's initial beta and A) per variant, on the
+    evaluate stage's episodes."""
+    a_seeds: int = 8
+    """A seeds of the best agent per variant for the A-seed sensitivity."""
+    seed_episodes: int = 50
+    """Online episodes per A seed (the select stage's first episodes, so the variant the
+    select stage ran is read from its records, not re-run)."""
+
+
+@dataclass(frozen=True)
 class RunConfig:
     """How the stages run (not part of any result's hash)."""
 
@@ -332,6 +349,7 @@ class Config:
     select: SelectConfig = field(default_factory=SelectConfig)
     pareto: ParetoConfig = field(default_factory=ParetoConfig)
     evaluate: EvalConfig = field(default_factory=EvalConfig)
+    study: StudyConfig = field(default_factory=StudyConfig)
     run: RunConfig = field(default_factory=RunConfig)
 
     @property
@@ -384,6 +402,7 @@ def _smoke() -> Config:
         # the two pairs the paper compares in Table 4, and their cross terms
         pareto=ParetoConfig(steps_per_update=(4, 16), minibatch=(80, 160), episodes=2),
         evaluate=EvalConfig(offline_episodes=2, eval_episodes=3, timing_updates=20),
+        study=StudyConfig(offline_episodes=2, online_episodes=2, a_seeds=2, seed_episodes=2),
     )
 
 
@@ -438,6 +457,10 @@ _POSITIVE = {
     "evaluate.offline_episodes",
     "evaluate.eval_episodes",
     "evaluate.timing_updates",
+    "study.offline_episodes",
+    "study.online_episodes",
+    "study.a_seeds",
+    "study.seed_episodes",
     "run.workers",
 }
 _NON_NEGATIVE = {
@@ -494,6 +517,10 @@ def validate(cfg: Config) -> Config:
             "eqlm.minibatch - eqlm.steps_per_update must be even (split equally between the "
             "demonstration and random-action memories)"
         )
+    if cfg.study.a_seeds > cfg.select.best_agent_seeds:
+        raise ConfigError("study.a_seeds must not exceed select.best_agent_seeds")
+    if cfg.study.seed_episodes > cfg.select.episodes:
+        raise ConfigError("study.seed_episodes must not exceed select.episodes")
     if not cfg.eqlm.pinv_rcond < 1:
         raise ConfigError("eqlm.pinv_rcond must lie in (0, 1): it is relative to the largest")
     if cfg.env.init_low[6] <= cfg.env.dry_mass:

@@ -83,6 +83,11 @@ class EQLMAgent:
         self._recent: list[tuple[np.ndarray, int, float, np.ndarray, float]] = []
         self.timing = UpdateTiming()
         self.n_updates = 0
+        #: what initialise() found: the singular values of H^T T and the rank of A kept
+        self.init_info: dict[str, object] = {}
+        #: largest ||beta||_F and ||A||_F since reset_norm_max(), when track_norms is set
+        self.track_norms = False
+        self.norm_max = (0.0, 0.0)
 
     # -- network pieces ---------------------------------------------------------------
     @torch.no_grad()
@@ -130,11 +135,15 @@ class EQLMAgent:
         rew = np.concatenate([d[3], r[3]]).astype(self.dtype)
         term = np.concatenate([d[4], r[4]])
         T = self._targets(h, hn, a, rew, term)
+        s = np.linalg.svd(h.T @ T, compute_uv=False)
         if self.cfg.init == "ridge_prior":
             self.A = alg.ridge_init(h, T, self.cfg.gamma_reg)[0]
+            rank = self.A.shape[0]
         else:
             # the cut-off is deliberate (config), so its rank deficiency is not warned about
             self.A = alg.pretrained_init(self.beta, h, T, rtol=self.cfg.pinv_rcond, cond_warn=None)
+            rank = int(np.count_nonzero(s > self.cfg.pinv_rcond * s[0]))
+        self.init_info = {"singular_values": s, "rank": rank}
         self._reset_target()
 
     def _reset_target(self) -> None:
@@ -175,8 +184,15 @@ class EQLMAgent:
         self._since_target += 1
         if self.cfg.target_every and self._since_target >= self.cfg.target_every:
             self._reset_target()
+        if self.track_norms:
+            nb, na = float(np.linalg.norm(self.beta)), float(np.linalg.norm(self.A))
+            self.norm_max = (max(self.norm_max[0], nb), max(self.norm_max[1], na))
         self.timing.algebra.append(t2 - t1)
         self.timing.total.append(t2 - t0)
+
+    def reset_norm_max(self) -> None:
+        """Restart the running maxima of ||beta||_F and ||A||_F at their current values."""
+        self.norm_max = (float(np.linalg.norm(self.beta)), float(np.linalg.norm(self.A)))
 
     def flush_recent(self) -> None:
         """Drop experiences that did not fill an update at the end of an episode."""

@@ -39,6 +39,8 @@ from scipy.linalg import lapack
 __all__ = [
     "EQLMNumericalError",
     "IllConditionedWarning",
+    "eq9_factors",
+    "lowrank_closed_form",
     "pretrained_init",
     "q_targets",
     "ridge_init",
@@ -453,6 +455,42 @@ def pretrained_init(
     A = left @ u[:, keep].T
     _check_output("pretrained_init", "A", A)
     return A
+
+
+def eq9_factors(
+    beta0: ArrayLike, H: ArrayLike, T: ArrayLike, rtol: float
+) -> tuple[FloatArray, FloatArray]:
+    """Factors ``(L, R)`` of equation 9's matrix, ``A = L R^T``.
+
+    With the thin SVD ``H^T T = U S V^T`` truncated at ``rtol`` (the singular values kept
+    by :func:`pretrained_init`), ``L = beta0 V_r S_r^{-1}`` and ``R = U_r``, both
+    ``(N~, r)``. The updates of equations 12-14 keep ``A_t = L (I_r + R^T C_t L)^{-1} R^T``
+    (:func:`lowrank_closed_form`), so ``A`` never gains rank and every change of ``beta``
+    lies in the column space of ``L``, inside that of ``beta0``.
+    """
+    b0 = np.asarray(beta0, dtype=np.float64)
+    HtT = np.asarray(H, dtype=np.float64).T @ np.asarray(T, dtype=np.float64)
+    u, s, vt = np.linalg.svd(HtT, full_matrices=False)
+    keep = s > rtol * s[0]
+    return (b0 @ vt[keep].T) / s[keep], u[:, keep]
+
+
+def lowrank_closed_form(L: ArrayLike, R: ArrayLike, C: ArrayLike) -> FloatArray:
+    """``A_t = L (I_r + R^T C L)^{-1} R^T``: equation 9's matrix after updates whose
+    minibatches sum to ``C = sum_i H_i^T H_i`` (``N~ x N~``).
+
+    Derivation: let ``A = L M^{-1} R^T`` with ``M = I + R^T C L``, and a new minibatch
+    ``H``. With ``P = H L`` and ``Q = H R``, ``A H^T = L M^{-1} Q^T``, ``H A = P M^{-1} R^T``
+    and ``H A H^T = P M^{-1} Q^T``, so equation 14's ``A - A H^T (H A H^T + I)^{-1} H A`` is
+    ``L [M^{-1} - M^{-1} Q^T (I + P M^{-1} Q^T)^{-1} P M^{-1}] R^T``, which by the
+    Woodbury identity is ``L (M + Q^T P)^{-1} R^T`` with ``M + Q^T P = I + R^T (C + H^T H)
+    L``. For a symmetric positive semi-definite ``A`` the bracket only grows; here
+    ``R^T C L`` is not symmetric, so the bracket can approach a singular matrix and ``A``
+    can grow.
+    """
+    L_, R_, C_ = (np.asarray(x, dtype=np.float64) for x in (L, R, C))
+    M = np.eye(L_.shape[1]) + R_.T @ C_ @ L_
+    return L_ @ np.linalg.solve(M, R_.T)
 
 
 # --------------------------------------------------------------------------------------------

@@ -1114,3 +1114,47 @@ def pareto_scatter(
         title += f" (red: selected {selected[0]}, {selected[1]})"
     axb.set_title(title, fontsize=9.5)
     return _stamp(fig, scale_note)
+
+
+# ---------------------------------------------------------------------------------------
+# The initialisation study (beyond the paper)
+# ---------------------------------------------------------------------------------------
+
+
+def singular_values_cutoffs(
+    singular_values: np.ndarray, cutoffs: Mapping[str, float], *, scale_note: str
+) -> Figure:
+    """The singular values of H^T T (equation 9's matrix) with each pseudo-inverse cut-off
+    (relative to the largest) drawn as a horizontal line and the number it keeps."""
+    s = np.asarray(singular_values, dtype=float)
+    fig, ax = plt.subplots(figsize=(7.5, 4.6))
+    ax.semilogy(np.arange(1, s.size + 1), s, "o", ms=3, color="C0", label="singular values")
+    styles = ["--", ":", "-."]
+    for (name, rcond), ls in zip(cutoffs.items(), styles * len(cutoffs), strict=False):
+        level = rcond * s[0]
+        kept = int(np.count_nonzero(s > level))
+        ax.axhline(level, color="C3", ls=ls, lw=1.1, label=f"{name}: keeps {kept} of {s.size}")
+    ax.set_xlabel("index (largest first)")
+    ax.set_ylabel("singular value of $H^T T$")
+    ax.set_title(f"$H^T T$ ({s.size} singular values, condition number {s[0] / s[-1]:.2g})")
+    ax.legend(fontsize=8, loc="lower left")
+    return _stamp(fig, scale_note)
+
+
+def norm_growth(df: pd.DataFrame, *, scale_note: str, labels: Mapping[str, str]) -> Figure:
+    """||beta||_F (top) and ||A||_F (bottom, log scale) against the cumulative number of
+    EQLM updates of each variant's offline (carried) run: the largest value within each
+    episode, plotted at the episode's last update; diverged episodes leave a gap."""
+    fig, (ax, ax2) = plt.subplots(2, 1, figsize=(8.0, 6.4), sharex=True)
+    for i, (v, g) in enumerate(df.groupby("variant", sort=False)):
+        g = g.sort_values("episode")
+        x = np.cumsum(g["updates"].to_numpy())
+        color = f"C{i}"
+        ax.plot(x, g["beta_norm_max"], color=color, lw=1.2, label=labels.get(v, v))
+        ax2.semilogy(x, g["A_norm_max"], color=color, lw=1.2)
+    ax.set_ylabel("largest $||\\beta||_F$ in the episode")
+    ax2.set_ylabel("largest $||A||_F$ in the episode")
+    ax2.set_xlabel("EQLM updates (offline, carried across episodes)")
+    ax.set_title("Output weights and matrix over the offline updates", fontsize=10)
+    ax.legend(fontsize=7.5, loc="upper left")
+    return _stamp(fig, scale_note)

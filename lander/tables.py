@@ -131,31 +131,156 @@ def eq9_matrix_table(cfg: Config) -> pd.DataFrame:
     return pd.DataFrame({"value": pd.Series(rows, dtype=object)})
 
 
-def variant_table(cfg: Config) -> pd.DataFrame:
-    """Medians of the offline-updating run and of the offline- and online-updated agents
-    under the paper's A initialisation (stages ``offline``/``evaluate``) beside the other
-    initialisation (stage ``variant``), on the same episodes."""
-    from lander.experiments import load_records, variant_init
+def _median_sd(x: pd.Series) -> str:
+    x = x.dropna()
+    if x.empty:
+        return "-"
+    return f"{np.median(x):.2f} ± {np.std(x, ddof=1) if len(x) > 1 else 0.0:.2f}"
 
-    ours = {
-        "offline_updating": load_records(cfg, "offline"),
-        "offline_updated": None,
-        "online_updated": None,
-    }
-    ev = load_records(cfg, "evaluate")
-    for agent in ("offline_updated", "online_updated"):
-        ours[agent] = ev[ev["agent"] == agent]
-    var = load_records(cfg, "variant")
-    metrics = ["reward", "ij_position", "ij_velocity", "k_velocity", "fuel_used"]
+
+def init_study_table(cfg: Config) -> pd.DataFrame:
+    """The initialisation study side by side (beyond the paper): per A variant and
+    protocol (offline updates carried; online from the variant's start), the terminal
+    median ± SD of Table 5's metrics, landings, diverged episodes, the rank of A kept and
+    ||beta||_F, ||A||_F at the start and their largest values over the updates."""
+    from lander.experiments import STUDY_VARIANTS, load_records
+
+    d = require_current(cfg, "init-study")
+    info = artifacts.load_json(d / "study.json")["variants"]
+    df = load_records(cfg, "init-study", include_diverged=True)
     rows = []
-    for agent, df in ours.items():
-        for init, d in ((cfg.eqlm.init, df), (variant_init(cfg), var[var["agent"] == agent])):
-            row = {"agent": agent, "init": init, "episodes": len(d)}
-            row.update(
-                {f"median {m}": float(np.median(d[m])) if len(d) else np.nan for m in metrics}
-            )
-            row["median |k_velocity|"] = (
-                float(np.median(np.abs(d["k_velocity"]))) if len(d) else np.nan
-            )
+    for v in STUDY_VARIANTS:
+        for protocol in ("offline", "online"):
+            g = df[(df["variant"] == v) & (df["protocol"] == protocol)]
+            ok = g[g["end_reason"] != "diverged"]
+            vi = info[v]
+            row = {
+                "variant": v,
+                "protocol": protocol,
+                "episodes": len(g),
+                "reward": _median_sd(ok["reward"]),
+                "ij-position (m)": _median_sd(ok["ij_position"]),
+                "ij-velocity (m/s)": _median_sd(ok["ij_velocity"]),
+                "k-velocity (m/s)": _median_sd(ok["k_velocity"]),
+                "fuel (kg)": _median_sd(ok["fuel_used"]),
+                "landed": int(ok["landed"].sum()),
+                "diverged": int(len(g) - len(ok)),
+                "rank of A": vi.get("rank", "-"),
+                "||A||_F start": vi.get("A_norm_fro", np.nan),
+                "||A||_F max": float(g["A_norm_max"].max()) if "A_norm_max" in g else np.nan,
+                "||beta||_F start": vi.get("beta0_norm_fro", np.nan),
+                "||beta||_F max": (
+                    float(g["beta_norm_max"].max()) if "beta_norm_max" in g else np.nan
+                ),
+            }
             rows.append(row)
-    return pd.DataFrame(rows).set_index(["agent", "init"]).drop(columns="median k_velocity")
+    return pd.DataFrame(rows).set_index(["variant", "protocol"])
+
+
+def a_seed_table(cfg: Config) -> pd.DataFrame:
+    """Spread of the selection score over the best agent's A seeds, per A variant (the
+    study's ``a_seeds`` x ``seed_episodes`` online episodes; lower scores are better)."""
+    summary = artifacts.load_json(require_current(cfg, "init-study") / "study.json")
+    rows = {}
+    for v, scores in summary["a_seed_scores"].items():
+        x = np.asarray(scores, dtype=float)
+        finite = x[np.isfinite(x)]
+        rows[v] = {
+            "A seeds": len(x),
+            "best": float(finite.min()) if finite.size else np.nan,
+            "median": float(np.median(x)),
+            "worst": float(x.max()),
+            "worst - best": float(x.max() - finite.min()) if finite.size else np.nan,
+            "diverged seeds": int((~np.isfinite(x)).sum()),
+        }
+    return pd.DataFrame(rows).T
+
+
+def study_recommendation(cfg: Config) -> dict[str, object]:
+    """The A variant a user should pick, by a stated rule applied to the study: among the
+    updating variants with no diverged episode, the lowest median selection score over the
+    offline (carried) run; ties go to the earlier variant of ``STUDY_VARIANTS``."""
+    from lander.experiments import STUDY_VARIANTS, load_records, run_score
+
+    df = load_records(cfg, "init-study", include_diverged=True)
+    scores = {}
+    for v, spec in STUDY_VARIANTS.items():
+        g = df[df["variant"] == v]
+        diverged = int((g["end_reason"] == "diverged").sum())
+        scores[v] = {
+            "offline score": run_score(g[g["protocol"] == "offline"]),
+            "online score": run_score(g[g["protocol"] == "online"]),
+            "diverged": diverged,
+            "updates": spec is not None,
+        }
+    eligible = [v for v, r in scores.items() if r["updates"] and r["diverged"] == 0]
+    pick = min(eligible, key=lambda v: scores[v]["offline score"]) if eligible else None
+    rule = (
+        "among the variants that update and never diverged, the lowest median selection "
+        "score (the select stage's rule) over the offline run"
+    )
+    return {"pick": pick, "rule": rule, "scores": scores}
+
+
+def closed_form_check(cfg: Config, variant: str, n_updates: int = 100) -> pd.DataFrame:
+    """Equations 12-14 run ``n_updates`` times on the selected agent's own minibatches
+    (memory samples, targets from its current weights) from the study variant's equation 9
+    matrix, beside the closed form ``L (I + R^T C_t L)^-1 R^T``: their largest relative
+    difference, the rank of A, and how much of the change of beta lies outside the column
+    space of L (zero in exact arithmetic)."""
+    from lander import eqlm_algebra as alg
+    from lander.experiments import _make_agent, _qnet_path, _selected, study_config
+
+    vcfg = study_config(cfg, variant)
+    s = _selected(cfg, None)
+    agent = _make_agent(
+        vcfg,
+        _qnet_path(cfg, s["agent_seed"], None),
+        str(require_current(cfg, "demos")),
+        s["init_seed"],
+        s["agent_seed"],
+    )
+    # the initialisation batch, redrawn with the agent's own Generator seed
+    agent.rng = np.random.default_rng([s["agent_seed"], s["init_seed"]])
+    d, r = agent._sample(vcfg.eqlm.k0_demo, vcfg.eqlm.k0_random)
+    h = np.concatenate([d[0], r[0]])
+    T = agent._targets(
+        h,
+        np.concatenate([d[1], r[1]]),
+        np.concatenate([d[2], r[2]]),
+        np.concatenate([d[3], r[3]]).astype(agent.dtype),
+        np.concatenate([d[4], r[4]]),
+    )
+    L, R = alg.eq9_factors(agent.beta, h, T, vcfg.eqlm.pinv_rcond)
+    A, beta0 = agent.A.copy(), agent.beta.copy()
+    beta, C = beta0.copy(), np.zeros_like(A)
+    k = vcfg.eqlm.minibatch
+    for _ in range(n_updates):
+        d, r = agent._sample(k // 2, k - k // 2)
+        hb = np.concatenate([d[0], r[0]])
+        agent.beta = beta
+        Tb = agent._targets(
+            hb,
+            np.concatenate([d[1], r[1]]),
+            np.concatenate([d[2], r[2]]),
+            np.concatenate([d[3], r[3]]).astype(agent.dtype),
+            np.concatenate([d[4], r[4]]),
+        )
+        A, beta = alg.update(A, beta, hb, Tb, cond_warn=None)
+        C += hb.T @ hb
+    closed = alg.lowrank_closed_form(L, R, C)
+    Q, _ = np.linalg.qr(L)
+    change = beta - beta0
+    outside = np.linalg.norm(change - Q @ (Q.T @ change)) / max(np.linalg.norm(change), 1e-300)
+    rows = {
+        "updates": n_updates,
+        "rank of L (singular values kept)": L.shape[1],
+        "numerical rank of A after the updates": int(
+            np.linalg.matrix_rank(A, tol=1e-9 * np.abs(A).max())
+        ),
+        "max |A_recursion - A_closed| / max |A|": float(np.abs(A - closed).max() / np.abs(A).max()),
+        "||change of beta outside span(L)|| / ||change||": float(outside),
+        "||A||_2 at the start": float(np.linalg.norm(L @ R.T, 2)),
+        "||A||_2 after the updates": float(np.linalg.norm(A, 2)),
+    }
+    return pd.DataFrame({variant: pd.Series(rows, dtype=object)})

@@ -114,7 +114,7 @@ plots.show(
 # that cut-off keeps only a handful of its 147 singular values, and $A^\dagger$ is small;
 # numpy's rank cut-off ($300\,\epsilon_{64}$) keeps all of them. This book uses
 # TensorFlow's (`eqlm.pinv_rcond`; numpy's stays reachable with
-# `--set eqlm.pinv_rcond=6.66e-14`), and chapter 6 flies both. The table shows the matrix of the
+# `--set eqlm.pinv_rcond=6.66e-14`), and chapter 7 flies both. The table shows the matrix of the
 # selected agent and A seed, computed now from the shipped network and memories
 # (`lander.tables.eq9_matrix_table`); chapter 6 shows what the updates do with it.
 

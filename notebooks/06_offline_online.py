@@ -37,7 +37,7 @@ from lander.bookbuild import notebook_setup, scale_banner
 from lander.experiments import diverged_note, load_pareto, load_records, load_selection, stage_path
 
 cfg = notebook_setup(
-    preset, recompute, namespace=globals(), stages=("offline", "evaluate", "variant", "trajectory")
+    preset, recompute, namespace=globals(), stages=("offline", "evaluate", "trajectory")
 )
 cap = partial(plots.caption, preset=cfg.preset, scale_note=cfg.scale_note)
 rng = np.random.default_rng(0)
@@ -220,28 +220,9 @@ plots.show(
 )
 
 # %% [markdown]
-# ## Beyond the paper: the other initialisation of $A^\dagger$
-#
-# Chapter 4 showed that equation 9's $A^\dagger$ has rank at most 147 and is neither
-# symmetric nor positive definite. The `variant` stage flies the same protocol (the same
-# agent, A seed, pair and episodes) with $A^\dagger$ from equation 7 instead, a symmetric
-# positive definite inverse information matrix, keeping the pretrained $\beta_0$: recursive
-# least squares continued from the pretrained weights (`eqlm.init = "ridge_prior"`, with the
-# authors' default regularisation $\tilde\gamma = 0.001$). The paper does not do this; it
-# is here to separate what the method does from what equation 9 does.
-
-# %%
-display(tables.variant_table(cfg).round(2))
-display(
-    Markdown(
-        "Rows: the offline-updating run itself (updates carried over "
-        f"{cfg.evaluate.offline_episodes} episodes), then the offline-updated agent (weights "
-        "fixed) and the online-updated agent, each over the evaluation episodes. Data: "
-        f"`{plots.artifact_label(stage_path(cfg, 'variant') / 'episodes.npz')}` beside the "
-        "offline and evaluate stages; table by `lander.tables.variant_table`. "
-        f"*{cfg.scale_note}.*"
-    )
-)
+# Chapter 7 flies this protocol again with every other initialisation of $A^\dagger$ (the
+# numpy and float64 pseudo-inverse cut-offs, equation 7's matrix, fixed weights) on the
+# same episodes, and explains what equation 9's matrix does to the updates.
 
 # %% [markdown]
 # ## Figures 8-10: a sample trajectory

@@ -40,7 +40,7 @@ def test_every_notebook_declares_the_parameters():
     import jupytext
 
     sources = bookbuild.notebook_sources()
-    assert len(sources) == 9
+    assert len(sources) == 10
     for src in sources:
         nb = jupytext.read(src)
         assert bookbuild._declared_parameters(nb) == set(bookbuild.PARAMETERS), src.name

@@ -9,6 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from lander import eqlm_algebra as alg
 from lander.eqlm_algebra import (
     EQLMNumericalError,
     IllConditionedWarning,
@@ -332,3 +333,34 @@ def test_float64_default_and_mixed_promotes() -> None:
     assert A.dtype == np.float64
     A_new, beta_new = update(A.astype(np.float32), beta, H, T)
     assert A_new.dtype == beta_new.dtype == np.float64
+
+
+@pytest.mark.parametrize("rtol", [300 * 2.0**-52, 1e-3])
+def test_eq9_matrix_keeps_its_closed_form_under_the_updates(rtol):
+    """A_t = L (I + R^T C_t L)^-1 R^T with C_t = sum of H^T H, against the recursion."""
+    rng = np.random.default_rng(11)
+    n, m, k0 = 40, 12, 200
+    H0 = np.tanh(rng.normal(size=(k0, n)))
+    # targets whose singular directions decay over six orders, as H^T T's do in the lander
+    T0 = H0 @ (rng.normal(size=(n, m)) * np.logspace(0, -6, m)) + 1e-9 * rng.normal(size=(k0, m))
+    beta0 = rng.normal(size=(n, m))
+    A = alg.pretrained_init(beta0, H0, T0, rtol=rtol, cond_warn=None)
+    L, R = alg.eq9_factors(beta0, H0, T0, rtol)
+    np.testing.assert_allclose(L @ R.T, A, rtol=1e-10, atol=1e-12)
+    beta, C = beta0.copy(), np.zeros((n, n))
+    for _ in range(6):
+        H = np.tanh(rng.normal(size=(8, n)))
+        T = rng.normal(size=(8, m))
+        A, beta = alg.update(A, beta, H, T, cond_warn=None)
+        C += H.T @ H
+        # rounding grows with cond(H^T T) (1e6 here when every singular value is kept)
+        scale = np.abs(A).max()
+        np.testing.assert_allclose(alg.lowrank_closed_form(L, R, C), A, rtol=0, atol=1e-6 * scale)
+    # A never gains rank; beta moves only inside the column space of L
+    r = L.shape[1]
+    assert np.linalg.matrix_rank(A, tol=1e-9 * np.abs(A).max()) == r
+    Q, _ = np.linalg.qr(L)
+    change = beta - beta0
+    np.testing.assert_allclose(Q @ (Q.T @ change), change, atol=1e-6 * np.abs(change).max())
+    if rtol > 1e-6:
+        assert r < m  # the cut-off really dropped directions

@@ -2,7 +2,7 @@
 
 import pytest
 
-from lander import experiments, tables
+from lander import artifacts, experiments, tables
 from lander.config import load_config
 
 CFG = load_config("smoke")
@@ -39,18 +39,44 @@ def test_eq9_matrix_has_rank_at_most_the_number_of_actions():
 
 
 @pytest.mark.skipif(
-    not experiments.stage_status(CFG, "variant")["current"],
+    not experiments.stage_status(CFG, "init-study")["current"],
     reason="needs the smoke stages (make smoke-data)",
 )
-def test_variant_table_sets_both_initialisations_side_by_side():
-    t = tables.variant_table(CFG)
-    inits = set(t.index.get_level_values("init"))
-    assert inits == {"eq9", "ridge_prior"}
-    assert set(t.index.get_level_values("agent")) == {
-        "offline_updating",
-        "offline_updated",
-        "online_updated",
-    }
-    assert (
-        t.xs("ridge_prior", level="init")["episodes"] == t.xs("eq9", level="init")["episodes"]
-    ).all()
+def test_init_study_sets_every_variant_side_by_side():
+    t = tables.init_study_table(CFG)
+    assert set(t.index.get_level_values("variant")) == set(experiments.STUDY_VARIANTS)
+    assert set(t.index.get_level_values("protocol")) == {"offline", "online"}
+    assert (t.xs("online", level="protocol")["episodes"] == CFG.study.online_episodes).all()
+    # the default cut-off keeps fewer singular values than numpy's, which keeps them all
+    ranks = t.xs("offline", level="protocol")["rank of A"]
+    assert ranks["eq9_tf32"] <= ranks["eq9_tf64"] <= ranks["eq9_numpy"] <= 147
+    assert ranks["ridge_prior"] == 300
+    seeds = tables.a_seed_table(CFG)
+    assert set(seeds.index) == set(experiments.STUDY_VARIANTS) - {"fixed"}
+    assert (seeds["A seeds"] == CFG.study.a_seeds).all()
+    rec = tables.study_recommendation(CFG)
+    assert rec["pick"] is None or rec["scores"][rec["pick"]]["diverged"] == 0
+
+
+@pytest.mark.skipif(
+    not experiments.stage_status(CFG, "init-study")["current"],
+    reason="needs the smoke stages (make smoke-data)",
+)
+def test_the_study_reads_the_select_stage_for_the_variant_it_ran():
+    study = artifacts.load_json(experiments.stage_path(CFG, "init-study") / "study.json")
+    sel = experiments.load_records(CFG, "select", include_diverged=True)
+    best = study["selected"]["agent_seed"]
+    g = sel[(sel["agent_seed"] == best) & (sel["init_seed"] == 0)]
+    assert study["a_seed_scores"]["eq9_tf32"][0] == experiments.run_score(
+        g.iloc[: CFG.study.seed_episodes]
+    )
+
+
+@pytest.mark.skipif(
+    not experiments.stage_status(CFG, "init-study")["current"],
+    reason="needs the smoke stages (make smoke-data)",
+)
+def test_closed_form_matches_the_recursion_on_the_smoke_agent():
+    t = tables.closed_form_check(CFG, "eq9_numpy", n_updates=20)["eq9_numpy"]
+    assert t["max |A_recursion - A_closed| / max |A|"] < 1e-5
+    assert t["numerical rank of A after the updates"] == t["rank of L (singular values kept)"]

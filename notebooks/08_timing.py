@@ -11,7 +11,7 @@
 # ---
 
 # %% [markdown]
-# # 7. How long an update takes
+# # 8. How long an update takes
 #
 # The point of the paper is that the updates can run onboard: an update must finish well
 # within the control system's 0.2 s sampling time on flight-suitable hardware, the paper's

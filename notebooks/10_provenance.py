@@ -11,7 +11,7 @@
 # ---
 
 # %% [markdown]
-# # 9. Provenance
+# # 10. Provenance
 #
 # Where every number in this book comes from: which artifact of which stage, made from which
 # configuration, at which commit, with which packages, on which computer, and how long it
@@ -99,7 +99,7 @@ else:
 #
 # The package versions and hardware of the machine building this page, beside those the
 # stages recorded when they ran (`same` is false where a stage ran elsewhere or with other
-# versions; timings in chapter 7 then describe that other machine).
+# versions; timings in chapter 8 then describe that other machine).
 
 # %%
 env = report.environment_table(cfg)

@@ -1,0 +1,182 @@
+# ---
+# jupyter:
+#   jupytext:
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # 7. What equation 9 does (beyond the paper)
+#
+# *This chapter is the replication's own; the paper has no counterpart.* The paper's
+# Table 3 says the A seed matters a great deal and its Table 5 shows an offline-updated
+# agent that stays close to the pretrained one. Taken literally, equation 9 makes offline
+# updates diverge; what keeps them stable in the authors' implementation is a detail the
+# paper never mentions: TensorFlow's pseudo-inverse drops small singular values. Here we
+# derive what the updates of equations 12-14 do with equation 9's matrix, and fly every
+# reasonable initialisation of $A^\dagger$ on the same episodes, so that a reader who wants
+# to use EQLM on their own network knows which $A^\dagger$ is safe, and why.
+
+# %% tags=["parameters"]
+preset = "book"
+recompute = False
+
+# %%
+# ruff: noqa: E402 (imports follow papermill's parameters cell)
+from functools import partial
+
+import pandas as pd
+from IPython.display import Markdown, display
+
+from lander import artifacts, plots, tables
+from lander.bookbuild import notebook_setup, scale_banner
+from lander.experiments import STUDY_LABELS, STUDY_VARIANTS, load_records, stage_path
+
+cfg = notebook_setup(preset, recompute, namespace=globals(), stages=("init-study",))
+cap = partial(plots.caption, preset=cfg.preset, scale_note=cfg.scale_note)
+display(Markdown(scale_banner(cfg)))
+study_dir = stage_path(cfg, "init-study")
+study = artifacts.load_json(study_dir / "study.json")
+data_file = plots.artifact_label(study_dir / "episodes.npz")
+
+# %% [markdown]
+# ## The closed form of the updates
+#
+# Write the thin SVD $\mathbf{H}^T\mathbf{T} = U S V^T$, keeping the $r$ singular values
+# above the pseudo-inverse's cut-off. Equation 9 is then $A_0 = L R^T$ with
+# $L = \beta_0 V_r S_r^{-1}$ and $R = U_r$, both $300 \times r$. Suppose that after some
+# updates $A_t = L M_t^{-1} R^T$ with $M_t = I_r + R^T C_t L$, where $C_t$ is the sum of
+# $\mathbf{H}_{IC}^T \mathbf{H}_{IC}$ over the updates so far ($M_0 = I_r$). For the next
+# minibatch $\mathbf{H}$ put $P = \mathbf{H} L$ and $Q = \mathbf{H} R$; then
+# $A_t \mathbf{H}^T = L M_t^{-1} Q^T$, $\mathbf{H} A_t = P M_t^{-1} R^T$, and equation 14 gives
+#
+# $$
+# A_{t+1} = L \left[M_t^{-1} - M_t^{-1} Q^T \left(I + P M_t^{-1} Q^T\right)^{-1} P M_t^{-1}
+# \right] R^T = L \left(M_t + Q^T P\right)^{-1} R^T ,
+# $$
+#
+# by the Woodbury identity, and $M_t + Q^T P = I_r + R^T (C_t + \mathbf{H}^T\mathbf{H}) L$.
+# So, by induction,
+#
+# $$ A_t = L \left(I_r + R^T C_t L\right)^{-1} R^T . $$
+#
+# Three consequences. $A$ never gains rank: it stays at $r$. Every change of $\beta$
+# ($\beta_{t+1} - \beta_t = A_{t+1} \mathbf{H}^T(\mathbf{T} - \mathbf{H}\beta_t)$) lies in
+# the column space of $L$, inside that of $\beta_0$: the other directions are never updated.
+# And for the symmetric positive semi-definite $A$ of recursive least squares the bracket
+# only grows, so $A$ only shrinks; here $R^T C_t L$ is not symmetric and its symmetric part
+# is indefinite, so the bracket can approach a singular matrix, and $A$ and $\beta$ can grow
+# without bound along directions the memories barely excite. The fewer singular values
+# kept, the smaller $L$ and the less room for that growth.
+#
+# The recursion and the closed form agree on the shipped agent (100 updates on its own
+# memory minibatches; `lander.tables.closed_form_check`, and
+# `tests/test_eqlm_algebra.py` checks the same on random matrices):
+
+# %%
+check = pd.concat([tables.closed_form_check(cfg, v) for v in ("eq9_tf32", "eq9_numpy")], axis=1)
+display(check.map(lambda v: f"{v:.3g}" if isinstance(v, float) else v))
+
+# %% [markdown]
+# ## How many singular values each cut-off keeps
+#
+# The pseudo-inverse drops the singular values of $\mathbf{H}^T\mathbf{T}$ below a cut-off
+# relative to the largest: TensorFlow's default is $10 \max(M, N)\,\epsilon$ of the dtype
+# (float32 in the authors' implementation), numpy's rank rule $\max(M, N)\,\epsilon_{64}$.
+
+# %%
+sv = artifacts.load_npz(study_dir / "singular_values.npz")["H_T_T"]
+cutoffs = {
+    STUDY_LABELS[v]: spec[1]
+    for v, spec in STUDY_VARIANTS.items()
+    if spec is not None and spec[0] == "eq9"
+}
+plots.show(
+    plots.singular_values_cutoffs(sv, cutoffs, scale_note=cfg.scale_note),
+    cap(
+        "Study figure 1",
+        "Singular values of $H^T T$ for the selected agent's initialisation batch "
+        f"($k_0 = {cfg.eqlm.k0_demo + cfg.eqlm.k0_random}$, A seed "
+        f"{study['selected']['init_seed']}), with each pseudo-inverse cut-off and how many "
+        "values it keeps.",
+        artifact=plots.artifact_label(study_dir / "singular_values.npz"),
+        function="singular_values_cutoffs",
+    ),
+)
+
+# %% [markdown]
+# ## Every initialisation on the same episodes
+#
+# The selected agent, A seed and pair fly each variant twice: offline, with updates
+# carried across the offline stage's first episodes, and online, each episode restarting
+# from the variant's initial $\beta_0$ and $A^\dagger$, on the evaluate stage's first
+# episodes. Equation 7's variant is $A^\dagger = [I/\tilde\gamma + \mathbf{H}^T\mathbf{H}]^{-1}$
+# (symmetric positive definite, $\tilde\gamma$ = `eqlm.gamma_reg`) with the pretrained
+# $\beta_0$ kept, that is recursive least squares continued from the pretrained weights.
+# Terminal statistics are median ± SD over the episodes that did not diverge (as in Table 5).
+
+# %%
+display(tables.init_study_table(cfg))
+display(
+    Markdown(
+        "**Study table 1.** "
+        + "; ".join(f"`{v}`: {STUDY_LABELS[v]}" for v in STUDY_VARIANTS)
+        + f". Offline: {cfg.study.offline_episodes} episodes, online: "
+        f"{cfg.study.online_episodes} episodes per variant. Data: `{data_file}`; table by "
+        f"`lander.tables.init_study_table`. *Preset `{cfg.preset}`: {cfg.scale_note}.*"
+    )
+)
+
+# %%
+offline_runs = load_records(cfg, "init-study", include_diverged=True)
+offline_runs = offline_runs[
+    (offline_runs["protocol"] == "offline") & (offline_runs["variant"] != "fixed")
+]
+plots.show(
+    plots.norm_growth(offline_runs, scale_note=cfg.scale_note, labels=STUDY_LABELS),
+    cap(
+        "Study figure 2",
+        "Largest $||\\beta||_F$ and $||A||_F$ within each offline episode of every updating "
+        "variant, against the cumulative number of updates.",
+        artifact=data_file,
+        function="norm_growth",
+    ),
+)
+
+# %% [markdown]
+# ## Does the A seed matter?
+#
+# Table 3 of the paper reports a strong effect of the A seed. The spread of the selection
+# score (chapter 4's rule) over the best agent's first A seeds, per variant, each seed over
+# the select stage's first episodes (for the variant the select stage itself ran, read from
+# its records):
+
+# %%
+display(tables.a_seed_table(cfg))
+display(
+    Markdown(
+        f"**Study table 2.** {cfg.study.a_seeds} A seeds x {cfg.study.seed_episodes} online "
+        f"episodes per variant. Score rule: {study['score_rule']}. Data: `{data_file}` and "
+        f"the select stage's records. *Preset `{cfg.preset}`: {cfg.scale_note}.*"
+    )
+)
+
+# %% [markdown]
+# ## Which $A^\dagger$ to use
+
+# %%
+rec = tables.study_recommendation(cfg)
+scores = pd.DataFrame(rec["scores"]).T
+display(scores)
+pick = rec["pick"]
+verdict = (
+    f"By the rule ({rec['rule']}), this run recommends **`{pick}`**: {STUDY_LABELS[pick]}."
+    if pick
+    else f"By the rule ({rec['rule']}), no updating variant qualifies in this run."
+)
+display(Markdown(verdict + f" *Preset `{cfg.preset}`: {cfg.scale_note}.*"))
