@@ -58,6 +58,7 @@ book: notebooks
 smoke-data: $(STAMP)
 	rm -rf data/smoke
 	$(PY) -m lander reproduce --preset smoke --quiet
+	$(PY) -m lander run pretrain-long --preset smoke --quiet
 
 smoke-book: smoke-data
 	$(MAKE) book PRESET=smoke

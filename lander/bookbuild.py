@@ -141,14 +141,15 @@ def _estimate_seconds(cfg: Config, stage: str) -> float:
     return counts.get(stage, 0) * per_ep
 
 
-def episodes_done(cfg: Config, seed: int) -> int:
-    """Pretraining episodes a seed has finished (from its checkpoint), 0 when none."""
+def episodes_done(cfg: Config, seed: int, stage: str = "pretrain") -> int:
+    """Pretraining episodes a seed of ``stage`` (``pretrain`` or ``pretrain-long``) has
+    finished (from its checkpoint), 0 when none."""
     from lander.dqn import seed_dir
     from lander.experiments import stage_path
 
-    d = seed_dir(stage_path(cfg, "pretrain"), seed)
+    d = seed_dir(stage_path(cfg, stage), seed)
     if (d / "qnet.pt").exists() and (d / "log.npz").exists():
-        return cfg.dqn.episodes
+        return cfg.dqn.episodes if stage == "pretrain" else cfg.long_pretrain.episodes
     ck = d / "checkpoint.pt"
     if not ck.exists():
         return 0

@@ -50,6 +50,19 @@ def _cmd_status(args: argparse.Namespace) -> int:
 
             done = ", ".join(f"seed {s}: {episodes_done(cfg, s)}" for s in cfg.dqn.seeds)
             print(f"  {'':<11} checkpoints: {done} of {cfg.dqn.episodes} episodes")
+    if cfg.long_pretrain.seeds:
+        from lander.bookbuild import episodes_done
+
+        r = experiments.stage_status(cfg, "pretrain-long")
+        mark = "current" if r["current"] else ("STALE" if r["exists"] else "missing")
+        print("outside the pipeline (nothing depends on it):")
+        print(f"  {'pretrain-long':<13} {mark:<8} {r['reason']}")
+        if not r["current"]:
+            done = ", ".join(
+                f"seed {s}: {episodes_done(cfg, s, 'pretrain-long')}"
+                for s in cfg.long_pretrain.seeds
+            )
+            print(f"  {'':<13} {done} of {cfg.long_pretrain.episodes} episodes")
     return 0
 
 

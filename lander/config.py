@@ -214,6 +214,18 @@ class DQNConfig:
 
 
 @dataclass(frozen=True)
+class LongPretrainConfig:
+    """Extra pretraining seeds at another length, beside the preset's own (stage
+    ``pretrain-long``; nothing downstream uses them). Every other setting is ``dqn``'s."""
+
+    seeds: tuple[int, ...] = ()
+    """Seeds (none: the stage does not apply)."""
+    episodes: int = 10_000
+    """Episodes per seed; epsilon decays over dqn.epsilon_ratio of them (Table 2: 4,000 of
+    10,000)."""
+
+
+@dataclass(frozen=True)
 class EQLMConfig:
     """Extreme Q-Learning Machine updates (paper sections 2.3, 2.4, 3.2)."""
 
@@ -345,6 +357,7 @@ class Config:
     env: EnvConfig = field(default_factory=EnvConfig)
     demos: DemoConfig = field(default_factory=DemoConfig)
     dqn: DQNConfig = field(default_factory=DQNConfig)
+    long_pretrain: LongPretrainConfig = field(default_factory=LongPretrainConfig)
     eqlm: EQLMConfig = field(default_factory=EQLMConfig)
     select: SelectConfig = field(default_factory=SelectConfig)
     pareto: ParetoConfig = field(default_factory=ParetoConfig)
@@ -383,6 +396,7 @@ def _book() -> Config:
             "(paper: 32 x 10,000); later stages at the paper's scale"
         ),
         dqn=DQNConfig(episodes=2_500, seeds=(0, 1, 2, 3)),
+        long_pretrain=LongPretrainConfig(seeds=(4, 5), episodes=10_000),
     )
 
 
@@ -397,6 +411,7 @@ def _smoke() -> Config:
             buffer_size=5_000,
             checkpoint_every=2,
         ),
+        long_pretrain=LongPretrainConfig(seeds=(2,), episodes=6),
         eqlm=EQLMConfig(k0_demo=200, k0_random=200),
         select=SelectConfig(init_seeds=2, episodes=2, best_agent_seeds=3),
         # the two pairs the paper compares in Table 4, and their cross terms
@@ -444,6 +459,7 @@ _POSITIVE = {
     "dqn.target_sync",
     "dqn.buffer_size",
     "dqn.checkpoint_every",
+    "long_pretrain.episodes",
     "eqlm.k0_demo",
     "eqlm.k0_random",
     "eqlm.minibatch",

@@ -32,7 +32,8 @@ from lander.env import END_REASONS
 from lander.qnet import QNetwork, squared_td_loss_backward
 from lander.replay import ReplayBuffer, Transitions
 
-CHECKPOINT_FORMAT = 1
+#: 2: the replay memory packed (:meth:`ReplayBuffer.packed_state`); 1 (still read): raw.
+CHECKPOINT_FORMAT = 2
 #: The sections of the config a pretraining run depends on (its hash refuses stale files).
 PRETRAIN_SECTIONS = ("env", "demos", "dqn")
 LOG_FIELDS = (
@@ -187,7 +188,7 @@ def save_checkpoint(
     seed: int,
 ) -> None:
     """Write everything needed to continue bit for bit, atomically."""
-    buf = learner.memory.state_dict()
+    packed = learner.memory.packed_state()
     rngs = {
         "explore": _rng_state(learner.explore_rng),
         "demo": _rng_state(learner.demo_rng),
@@ -204,9 +205,7 @@ def save_checkpoint(
             "online": learner.online.state_dict(),
             "target": learner.target.state_dict(),
             "optimizer": learner.optimizer.state_dict(),
-            "memory": {k: torch.from_numpy(v) for k, v in buf.items() if isinstance(v, np.ndarray)},
-            "memory_pos": buf["pos"],
-            "memory_size": buf["size"],
+            "memory_packed": torch.frombuffer(bytearray(packed), dtype=torch.uint8),
             "rng": json.dumps(rngs),
             "log": {k: torch.tensor(np.asarray(v, dtype=np.float64)) for k, v in log.items()},
             "wall_s": float(learner.wall_s),
@@ -217,8 +216,10 @@ def save_checkpoint(
 def load_checkpoint(path: Path, learner: Learner, h: str, seed: int) -> tuple[int, dict[str, list]]:
     """Restore ``learner`` from ``path``; returns (episodes done, log). Refuses a stale file."""
     ck = artifacts.load_torch(path)
-    if not isinstance(ck, dict) or ck.get("format") != CHECKPOINT_FORMAT:
-        raise artifacts.ArtifactError(f"{path} is not a lander DQN checkpoint (format 1)")
+    if not isinstance(ck, dict) or ck.get("format") not in (1, CHECKPOINT_FORMAT):
+        raise artifacts.ArtifactError(
+            f"{path} is not a lander DQN checkpoint (format 1 or {CHECKPOINT_FORMAT})"
+        )
     if ck["config_hash"] != h:
         raise artifacts.ArtifactError(
             f"checkpoint {path} was written with config hash {ck['config_hash']}, but this run "
@@ -229,9 +230,15 @@ def load_checkpoint(path: Path, learner: Learner, h: str, seed: int) -> tuple[in
     learner.online.load_state_dict(ck["online"])
     learner.target.load_state_dict(ck["target"])
     learner.optimizer.load_state_dict(ck["optimizer"])
-    mem = {k: v.numpy() for k, v in ck["memory"].items()}
-    mem["pos"], mem["size"] = ck["memory_pos"], ck["memory_size"]
-    learner.memory.load_state_dict(mem)
+    if ck["format"] == 1:
+        mem = {k: v.numpy() for k, v in ck["memory"].items()}
+        mem["pos"], mem["size"] = ck["memory_pos"], ck["memory_size"]
+        learner.memory.load_state_dict(mem)
+    else:
+        try:
+            learner.memory.load_packed_state(ck["memory_packed"].numpy().tobytes())
+        except Exception as exc:
+            raise artifacts.ArtifactError(f"corrupt replay memory in {path}: {exc}") from exc
     rngs = json.loads(ck["rng"])
     _set_rng_state(learner.explore_rng, rngs["explore"])
     _set_rng_state(learner.demo_rng, rngs["demo"])

@@ -275,67 +275,176 @@ def run_pretrain(
 ) -> dict[str, Any]:
     """Pretrain every seed (parallel processes, one thread each). The stage is complete,
     and gets its provenance, when every seed of ``cfg.dqn.seeds`` has finished."""
-    from lander.dqn import PRETRAIN_SECTIONS, seed_dir
+    return _run_pretraining(cfg, "pretrain", cfg, root, seeds, resume, stop_after, progress)
 
-    started, t0 = artifacts.now_iso(), time.perf_counter()
-    inputs = _input_fingerprints(cfg, "pretrain", root)
-    require_current(cfg, "demos", root)
-    out = stage_path(cfg, "pretrain", root)
-    seeds = list(cfg.dqn.seeds if seeds is None else seeds)
-    unknown = sorted(set(seeds) - set(cfg.dqn.seeds))
-    if unknown:
-        raise ValueError(f"seeds {unknown} are not in dqn.seeds {list(cfg.dqn.seeds)}")
-    from lander.parallel import run_tasks
 
-    demos_path = str(stage_path(cfg, "demos", root) / "demonstrations.npz")
-    tasks = []
-    for s in seeds:
-        if (seed_dir(out, s) / "qnet.pt").exists() and (seed_dir(out, s) / "log.npz").exists():
-            meta = artifacts.load_json(seed_dir(out, s) / "seed.json")
-            if meta["config_hash"] == section_hash(cfg, PRETRAIN_SECTIONS):
-                continue  # this seed is finished
-        tasks.append(
+def long_pretrain_config(cfg: Config) -> Config:
+    """``cfg`` with the ``long_pretrain`` seeds and episodes in its ``dqn`` section (the
+    epsilon schedule keeps its ratio, so 10,000 episodes give Table 2's 4,000)."""
+    from dataclasses import replace
+
+    lp = cfg.long_pretrain
+    return replace(cfg, dqn=replace(cfg.dqn, episodes=lp.episodes, seeds=lp.seeds))
+
+
+@_stage(
+    "pretrain-long",
+    ("env", "demos", "dqn", "long_pretrain", "eqlm", "evaluate"),
+    ("demos",),
+    "extra pretraining seeds at the paper's length (nothing downstream uses them)",
+    pipeline=False,
+)
+def run_pretrain_long(
+    cfg: Config,
+    root: Path | None = None,
+    *,
+    seeds: list[int] | None = None,
+    resume: bool = False,
+    stop_after: int | None = None,
+    progress: bool = False,
+    **_: Any,
+) -> dict[str, Any]:
+    """Pretrain the ``long_pretrain`` seeds for ``long_pretrain.episodes`` episodes each,
+    with the same demonstrations and every other setting of ``dqn``; resumable like
+    ``pretrain``. Not part of the pipeline: chapter 3 shows it beside the book's seeds."""
+    if not cfg.long_pretrain.seeds:
+        raise ValueError(f"preset {cfg.preset!r} has no long_pretrain.seeds")
+    lcfg = long_pretrain_config(cfg)
+    out = stage_path(cfg, "pretrain-long", root)
+    evaluation = out / "evaluation.npz"
+    if resume and evaluation.exists() and stage_status(cfg, "pretrain-long", root)["current"]:
+        return {"finished_seeds": list(cfg.long_pretrain.seeds), "evaluation": str(evaluation)}
+    summary = _run_pretraining(
+        cfg, "pretrain-long", lcfg, root, seeds, resume, stop_after, progress
+    )
+    if "provenance" in summary:
+        # every agent with fixed weights on the evaluate stage's episodes (Table 5's
+        # pretrained row flies the same ones)
+        from lander.dqn import seed_dir
+        from lander.parallel import run_tasks
+
+        demos_dir = str(stage_path(cfg, "demos", root))
+        tasks = [
             dict(
                 cfg=cfg,
-                seed=s,
-                out_dir=str(out),
-                demos_path=demos_path,
-                # a Ray retry of a killed worker finds its checkpoint and must continue it
-                resume=resume or cfg.run.backend == "ray",
-                stop_after=stop_after,
-                progress=progress,
+                stage="evaluate",
+                qnet_path=str(seed_dir(out, s) / "qnet.pt"),
+                demos_dir=demos_dir,
+                agent_seed=s,
+                init_seed=0,
+                episodes=cfg.evaluate.eval_episodes,
+                mode="fixed",
+                labels={"agent_seed": s},
             )
+            for s in cfg.long_pretrain.seeds
+        ]
+        rows = [r for run in run_tasks(_eqlm_run, tasks, **_pool(cfg)) for r in run]
+        artifacts.save_records(evaluation, _records_frame(rows))
+        summary["evaluation"] = str(evaluation)
+    return summary
+
+
+def _run_pretraining(
+    cfg: Config,
+    stage: str,
+    train_cfg: Config,
+    root: Path | None,
+    seeds: list[int] | None,
+    resume: bool,
+    stop_after: int | None,
+    progress: bool,
+) -> dict[str, Any]:
+    """The seeds of ``train_cfg.dqn`` into ``<stage>/seed_XXX``; provenance (under ``cfg``'s
+    hash of the stage's sections) once every seed has finished, and checkpoints removed."""
+    from lander.dqn import PRETRAIN_SECTIONS, seed_dir
+    from lander.parallel import run_tasks
+
+    started, t0 = artifacts.now_iso(), time.perf_counter()
+    inputs = _input_fingerprints(cfg, stage, root)
+    require_current(cfg, "demos", root)
+    out = stage_path(cfg, stage, root)
+    d = train_cfg.dqn
+    seeds = list(d.seeds if seeds is None else seeds)
+    unknown = sorted(set(seeds) - set(d.seeds))
+    if unknown:
+        raise ValueError(f"seeds {unknown} are not in the stage's seeds {list(d.seeds)}")
+    demos_path = str(stage_path(cfg, "demos", root) / "demonstrations.npz")
+    h = section_hash(train_cfg, PRETRAIN_SECTIONS)
+
+    def finished(s: int) -> bool:
+        sd = seed_dir(out, s)
+        return (
+            (sd / "qnet.pt").exists()
+            and (sd / "log.npz").exists()
+            and artifacts.load_json(sd / "seed.json")["config_hash"] == h
         )
+
+    tasks = [
+        dict(
+            cfg=train_cfg,
+            seed=s,
+            out_dir=str(out),
+            demos_path=demos_path,
+            # a Ray retry of a killed worker finds its checkpoint and must continue it
+            resume=resume or cfg.run.backend == "ray",
+            stop_after=stop_after,
+            progress=progress,
+        )
+        for s in seeds
+        if not finished(s)
+    ]
     results = run_tasks(_pretrain_one, tasks, **_pool(cfg))
-    finished = [s for s in cfg.dqn.seeds if (seed_dir(out, s) / "qnet.pt").exists()]
-    summary = {"ran": results, "finished_seeds": finished}
-    if len(finished) == len(cfg.dqn.seeds):
+    done = [s for s in d.seeds if finished(s)]
+    summary = {"ran": results, "finished_seeds": done}
+    if len(done) == len(d.seeds):
         # checkpoints only serve to resume; the finished stage ships weights and logs
-        for s in finished:
+        for s in done:
             (seed_dir(out, s) / "checkpoint.pt").unlink(missing_ok=True)
         walls = {
             int(s): artifacts.load_json(seed_dir(out, s) / "seed.json").get("wall_time_s")
-            for s in finished
+            for s in done
         }
         summary["provenance"] = _write_provenance(
             cfg,
-            "pretrain",
+            stage,
             root,
             started,
             t0,
             inputs,
-            seeds=list(cfg.dqn.seeds),
+            seeds=list(d.seeds),
             extra={
                 "seed_wall_time_s": walls,
                 "core_seconds": float(sum(w or 0.0 for w in walls.values())),
             },
             episodes={
-                "per_seed": cfg.dqn.episodes,
-                "epsilon_episodes": cfg.dqn.epsilon_episodes,
-                "epsilon_ratio": cfg.dqn.epsilon_ratio,
+                "per_seed": d.episodes,
+                "epsilon_episodes": d.epsilon_episodes,
+                "epsilon_ratio": d.epsilon_ratio,
             },
         )
     return summary
+
+
+def load_long_pretrain_logs(
+    cfg: Config, root: Path | None = None
+) -> dict[int, dict[str, np.ndarray]]:
+    """Per-seed logs of the ``pretrain-long`` stage: finished seeds from their log, seeds
+    still running from their checkpoint (``log["partial"]`` says which), with
+    ``planned_episodes``; empty when none."""
+    from lander.dqn import seed_dir
+
+    out = stage_path(cfg, "pretrain-long", root)
+    logs = {}
+    for s in cfg.long_pretrain.seeds:
+        sd = seed_dir(out, s)
+        if (sd / "log.npz").exists():
+            logs[s] = {**artifacts.load_npz(sd / "log.npz"), "partial": False}
+        elif (sd / "checkpoint.pt").exists():
+            ck = artifacts.load_torch(sd / "checkpoint.pt")
+            logs[s] = {**{k: v.numpy() for k, v in ck["log"].items()}, "partial": True}
+        if s in logs:
+            logs[s]["planned_episodes"] = cfg.long_pretrain.episodes
+    return logs
 
 
 def load_pretrain_logs(cfg: Config, root: Path | None = None) -> dict[int, dict[str, np.ndarray]]:

@@ -1158,3 +1158,40 @@ def norm_growth(df: pd.DataFrame, *, scale_note: str, labels: Mapping[str, str])
     ax.set_title("Output weights and matrix over the offline updates", fontsize=10)
     ax.legend(fontsize=7.5, loc="upper left")
     return _stamp(fig, scale_note)
+
+
+def learning_curve_lengths(
+    short_logs: Mapping[int, Mapping[str, np.ndarray]],
+    long_logs: Mapping[int, Mapping[str, np.ndarray]],
+    window: int = 200,
+    *,
+    scale_note: str,
+    paper_last100: float | None = None,
+) -> Figure:
+    """Figure 4 at the paper's length: the moving-average reward of the long seeds beside
+    the preset's shorter seeds, on the episode axis (top) and on the fraction of each run's
+    training (bottom, where the exploration schedules line up). A long seed still running
+    is drawn dashed up to its checkpoint."""
+    fig, (ax, ax2) = plt.subplots(2, 1, figsize=(9.0, 7.0))
+    for group, logs, color in (("short", short_logs, "0.55"), ("long", long_logs, "C0")):
+        for i, (seed, log) in enumerate(sorted(logs.items())):
+            r = np.asarray(log["reward"], dtype=float)
+            if r.size == 0:
+                continue
+            ma = moving_average(r, window)
+            ep = np.arange(1, r.size + 1)
+            total = float(log.get("planned_episodes", r.size))
+            style = "--" if log.get("partial", False) else "-"
+            c = color if group == "short" else f"C{i}"
+            label = f"seed {seed} ({r.size:,} of {int(total):,} episodes)"
+            ax.plot(ep, ma, style, color=c, lw=1.0 if group == "short" else 1.6, label=label)
+            ax2.plot(ep / total, ma, style, color=c, lw=1.0 if group == "short" else 1.6)
+    for a in (ax, ax2):
+        if paper_last100 is not None:
+            a.axhline(paper_last100, color="crimson", ls=":", lw=1.1)
+        a.set_ylabel(f"reward, {window}-episode average")
+    ax.set_xlabel("episode")
+    ax2.set_xlabel("fraction of the run's training episodes")
+    ax.set_title("Pretraining at two lengths", fontsize=10)
+    ax.legend(fontsize=7, loc="lower right", ncol=2)
+    return _stamp(fig, scale_note)

@@ -159,6 +159,63 @@ class ReplayBuffer:
             "size": self.size,
         }
 
+    def packed_state(self) -> bytes:
+        """The filled part of the buffer as compressed npz bytes, exactly restorable by
+        :meth:`load_packed_state` (about half of :meth:`state_dict`'s size).
+
+        Consecutive slots hold consecutive steps, so ``next_obs[i]`` equals ``obs[i + 1]``
+        except at an episode's end and at the ring's write position; only those rows of
+        ``next_obs`` are stored. Actions (< 256) and terminal flags (0/1) are stored as
+        bytes; the float32 observations and rewards bit for bit.
+        """
+        import io
+
+        n = self.size
+        obs, nxt = self.obs[:n], self.next_obs[:n]
+        same = np.zeros(n, dtype=bool)
+        same[:-1] = (nxt[:-1] == obs[1:]).all(axis=1)
+        rows = np.flatnonzero(~same)
+        action, terminal = self.action[:n], self.terminal[:n]
+        if n and (action.min() < 0 or action.max() > 255):
+            raise ValueError("actions outside [0, 255] cannot be packed into bytes")
+        if n and not np.isin(terminal, (0.0, 1.0)).all():
+            raise ValueError("terminal flags other than 0/1 cannot be packed into bytes")
+        out = io.BytesIO()
+        np.savez_compressed(
+            out,
+            obs=obs,
+            action=action.astype(np.uint8),
+            reward=self.reward[:n],
+            terminal=terminal.astype(np.uint8),
+            next_obs_rows=rows.astype(np.int64),
+            next_obs_values=nxt[rows],
+            pos=np.int64(self.pos),
+            size=np.int64(n),
+        )
+        return out.getvalue()
+
+    def load_packed_state(self, data: bytes) -> None:
+        """Restore from :meth:`packed_state` (the Generator is restored separately)."""
+        import io
+
+        with np.load(io.BytesIO(data)) as z:
+            n = int(z["size"])
+            obs = z["obs"]
+            nxt = np.empty_like(obs)
+            nxt[:-1] = obs[1:]
+            nxt[z["next_obs_rows"]] = z["next_obs_values"]
+            self.load_state_dict(
+                {
+                    "obs": obs,
+                    "action": z["action"].astype(np.int64),
+                    "reward": z["reward"],
+                    "next_obs": nxt,
+                    "terminal": z["terminal"].astype(np.float32),
+                    "pos": int(z["pos"]),
+                    "size": n,
+                }
+            )
+
     def load_state_dict(self, d) -> None:
         """Restore from :meth:`state_dict`."""
         n = int(d["size"])

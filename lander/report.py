@@ -1166,3 +1166,27 @@ def beside_paper(
     wide[("median", "verdict")] = [grade(v, scale) for v in median["verdict"]]
     order = ["ours", "paper", "difference", "our 95% CI", "verdict"]
     return wide[[("median", c) for c in order] + [("sd", c) for c in order[:3]]]
+
+
+def long_pretrain_claims(cfg: Config, n_resamples: int = 2000) -> pd.DataFrame:
+    """Section 4.1's -28.5 (the paper's best agent's mean reward over its last 100 of 10,000
+    episodes) graded against each finished seed of the ``pretrain-long`` stage, beside the
+    book's selected agent; the interval rule of :func:`compare_claim`. Empty when no long
+    seed has finished."""
+    claim = paper.SCALARS["sec4_1.best_pretrained_last100_mean_reward"]
+    rng = np.random.default_rng(0)
+    rows = []
+    for s, log in experiments.load_long_pretrain_logs(cfg).items():
+        if log["partial"]:
+            continue
+        r = np.asarray(log["reward"], dtype=float)
+        note = f"long seed {s}: mean of its last 100 of {r.size} episodes"
+        rows.append(
+            {
+                "seed": s,
+                **compare_claim(
+                    claim, r[-100:], "mean", rng, cfg, note=note, n_resamples=n_resamples
+                ),
+            }
+        )
+    return pd.DataFrame(rows)

@@ -284,3 +284,31 @@ def closed_form_check(cfg: Config, variant: str, n_updates: int = 100) -> pd.Dat
         "||A||_2 after the updates": float(np.linalg.norm(A, 2)),
     }
     return pd.DataFrame({variant: pd.Series(rows, dtype=object)})
+
+
+def long_agents_table(cfg: Config) -> pd.DataFrame:
+    """The long pretraining seeds flown with fixed weights on the evaluation episodes of
+    Table 5's pretrained row, beside the book's selected agent on the same episodes:
+    median ± SD of the terminal metrics and landings."""
+    from lander.experiments import load_records, load_selection
+
+    long = artifacts.load_records(require_current(cfg, "pretrain-long") / "evaluation.npz")
+    ev = load_records(cfg, "evaluate", include_diverged=True)
+    best = load_selection(cfg)["best_agent"]
+    groups = {
+        f"book agent (seed {best}, {cfg.dqn.episodes:,} episodes)": ev[ev["agent"] == "pretrained"]
+    }
+    for s, g in long.groupby("agent_seed"):
+        groups[f"long seed {int(s)} ({cfg.long_pretrain.episodes:,} episodes)"] = g
+    rows = {}
+    for name, g in groups.items():
+        rows[name] = {
+            "episodes": len(g),
+            "reward": _median_sd(g["reward"]),
+            "ij-position (m)": _median_sd(g["ij_position"]),
+            "ij-velocity (m/s)": _median_sd(g["ij_velocity"]),
+            "k-velocity (m/s)": _median_sd(g["k_velocity"]),
+            "fuel (kg)": _median_sd(g["fuel_used"]),
+            "landed": int(g["landed"].sum()),
+        }
+    return pd.DataFrame(rows).T

@@ -31,11 +31,17 @@ import numpy as np
 import pandas as pd
 from IPython.display import Markdown, display
 
-from lander import paper, plots
+from lander import paper, plots, report, tables
 from lander.bookbuild import notebook_setup, scale_banner
 from lander.dqn import seed_dir
 from lander.env import END_REASONS
-from lander.experiments import load_pretrain_logs, load_selection, stage_path, stage_status
+from lander.experiments import (
+    load_long_pretrain_logs,
+    load_pretrain_logs,
+    load_selection,
+    stage_path,
+    stage_status,
+)
 from lander.metrics import moving_average
 
 cfg = notebook_setup(preset, recompute, namespace=globals(), stages=("demos", "pretrain"))
@@ -218,3 +224,46 @@ plots.show(
 # %%
 weights = seed_dir(stage_path(cfg, "pretrain"), best_seed) / "qnet.pt"
 display(Markdown(f"Best seed's weights: `{plots.artifact_label(weights)}`."))
+
+# %% [markdown]
+# ## At the paper's length: two seeds of 10,000 episodes
+#
+# The book's seeds run a quarter of the paper's 10,000 episodes (with $\epsilon$ decaying
+# over the same fraction), and the paper's -28.5 is the best of 32 seeds. Two extra seeds
+# run the paper's own length and schedule ($\epsilon$ from 0.6 to 0 over 4,000 episodes;
+# stage `pretrain-long`, nothing downstream uses them), so that the gap to -28.5 can be
+# split into what the number of episodes explains and what the best-of-32 selection does.
+
+# %%
+long_logs = load_long_pretrain_logs(cfg)
+if not long_logs:
+    display(Markdown("*No long pretraining seed has been run for this preset.*"))
+else:
+    progress = {
+        s: f"{len(log['reward']):,} of {int(log['planned_episodes']):,}"
+        + (" (in progress)" if log["partial"] else "")
+        for s, log in long_logs.items()
+    }
+    display(Markdown("Long seeds: " + "; ".join(f"seed {s}: {p}" for s, p in progress.items())))
+    plots.show(
+        plots.learning_curve_lengths(
+            logs, long_logs, window=window, scale_note=cfg.scale_note, paper_last100=target.value
+        ),
+        cap(
+            "Figure 4 (paper length)",
+            f"The {window}-episode moving average of the long seeds (colour) beside the "
+            f"book's {len(logs)} seeds of {cfg.dqn.episodes:,} episodes (grey), on the "
+            "episode axis and on the fraction of each run's training; dotted: the paper's "
+            f"{target.value:g}. A seed still running is dashed.",
+            artifact=plots.artifact_label(stage_path(cfg, "pretrain-long") / "seed_XXX"),
+            function="learning_curve_lengths",
+        ),
+    )
+    graded = report.long_pretrain_claims(cfg)
+    if len(graded):
+        display(graded[["seed", "ours", "paper", "ci_low", "ci_high", "verdict", "note"]])
+    else:
+        display(Markdown("*No long seed has finished yet, so the -28.5 claim is not graded.*"))
+    evaluation = stage_path(cfg, "pretrain-long") / "evaluation.npz"
+    if stage_status(cfg, "pretrain-long")["current"] and evaluation.exists():
+        display(tables.long_agents_table(cfg))

@@ -124,3 +124,17 @@ def test_pyproject_and_environment_yml_agree():
     assert not missing, f"environment.yml lacks {sorted(missing)}"
     extra = listed - wanted
     assert not extra, f"environment.yml has packages pyproject.toml does not: {sorted(extra)}"
+
+
+def test_long_pretraining_seeds_run_table_2_exactly_without_touching_the_shipped_hashes():
+    from lander.experiments import long_pretrain_config, stage_hash
+
+    book = load_config("book")
+    long = long_pretrain_config(book)
+    assert long.dqn.seeds == (4, 5) and long.dqn.episodes == 10_000
+    assert long.dqn.epsilon_episodes == 4_000  # Table 2: epsilon over 4,000 of 10,000
+    assert not set(long.dqn.seeds) & set(book.dqn.seeds)
+    # the long seeds have their own section: the book's pretraining hash ignores it
+    changed = load_config("book", {"long_pretrain.episodes": 9_000})
+    assert stage_hash(changed, "pretrain") == stage_hash(book, "pretrain")
+    assert stage_hash(changed, "pretrain-long") != stage_hash(book, "pretrain-long")

@@ -17,6 +17,7 @@ from lander.dqn import (
     epsilon_at,
     load_checkpoint,
     make_learner,
+    save_checkpoint,
     seed_dir,
     td_targets,
     train_seed,
@@ -206,3 +207,48 @@ def test_margin_loss_option_runs_through_autograd():
     before = learner.online.head.weight.clone()
     loss = dqn_update(learner, _demos(), cfg)
     assert np.isfinite(loss) and not torch.equal(before, learner.online.head.weight)
+
+
+@pytest.mark.parametrize("n_added", [0, 1, 37, 130])
+def test_packed_replay_memory_restores_bit_for_bit(n_added):
+
+    rng = np.random.default_rng(5)
+    buf = ReplayBuffer(100, np.random.default_rng(0))  # 130 added: the ring wraps
+    obs = rng.normal(size=7).astype(np.float32)
+    for t in range(n_added):
+        nxt = rng.normal(size=7).astype(np.float32)
+        terminal = t % 9 == 8
+        buf.add(obs, int(rng.integers(0, 147)), float(rng.normal()), nxt, terminal)
+        obs = rng.normal(size=7).astype(np.float32) if terminal else nxt
+    packed = buf.packed_state()
+    back = ReplayBuffer(100, np.random.default_rng(0))
+    back.load_packed_state(packed)
+    a, b = buf.state_dict(), back.state_dict()
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k])
+
+
+def test_packed_replay_memory_is_about_half_the_raw_size():
+    from lander.replay import ReplayBuffer
+
+    rng = np.random.default_rng(6)
+    buf = ReplayBuffer(5000, np.random.default_rng(0))
+    obs = rng.normal(size=7).astype(np.float32)
+    for t in range(6000):  # episodes of 300 steps, the ring wraps once
+        nxt = rng.normal(size=7).astype(np.float32)
+        buf.add(obs, int(rng.integers(0, 147)), float(rng.normal()), nxt, t % 300 == 299)
+        obs = rng.normal(size=7).astype(np.float32) if t % 300 == 299 else nxt
+    raw = sum(v.nbytes for v in buf.state_dict().values() if isinstance(v, np.ndarray))
+    assert len(buf.packed_state()) < 0.55 * raw
+
+
+def test_a_corrupt_packed_memory_is_refused(tmp_path):
+    cfg = load_config("smoke", TINY)
+    learner = _learner_with_memory(cfg.dqn)
+    path = tmp_path / "checkpoint.pt"
+    save_checkpoint(path, learner, {"reward": [1.0]}, 1, "h", 0)
+    ck = artifacts.load_torch(path)
+    ck["memory_packed"] = ck["memory_packed"][:50].clone()
+    torch.save(ck, path)
+    with pytest.raises(artifacts.ArtifactError, match="corrupt replay memory"):
+        load_checkpoint(path, _learner_with_memory(cfg.dqn), "h", 0)

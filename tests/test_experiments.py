@@ -249,3 +249,20 @@ def test_verify_catches_a_changed_shipped_record(monkeypatch):
     monkeypatch.setattr(experiments, "load_records", tampered)
     ok, msg = verify.verify_pareto(cfg)
     assert not ok and "fuel_used" in msg
+
+
+@pytest.mark.skipif(
+    not experiments.stage_status(load_config("smoke"), "pretrain-long")["current"],
+    reason="needs the smoke stages (make smoke-data)",
+)
+def test_long_pretraining_seeds_are_finished_at_their_own_length():
+    from lander.dqn import seed_dir
+
+    cfg = load_config("smoke")
+    out = experiments.stage_path(cfg, "pretrain-long")
+    for s in cfg.long_pretrain.seeds:
+        meta = artifacts.load_json(seed_dir(out, s) / "seed.json")
+        assert meta["episodes"] == cfg.long_pretrain.episodes != cfg.dqn.episodes
+        assert not (seed_dir(out, s) / "checkpoint.pt").exists()
+    ev = artifacts.load_records(out / "evaluation.npz")
+    assert len(ev) == cfg.evaluate.eval_episodes * len(cfg.long_pretrain.seeds)
