@@ -12,6 +12,13 @@ condition estimation and Python glue; the ``[alt]`` row is the ``?getrs`` solve 
 same :func:`ridge_init` start in both precisions and prints how far the float32 weights drift
 from the float64 ones.
 
+Threads: with ``--threads 0`` the libraries' defaults apply, as in a user's own script. pip's
+numpy and scipy wheels each bundle an OpenBLAS with its own thread pool; with both pools at
+two threads, numpy's spinning gemm threads and scipy's LAPACK threads fought over the cores
+and ``update`` took 8 ms against 1.3 ms for its bare parts (ratio 6). ``update`` therefore
+runs scipy's LAPACK (the k x k LU and inverse) on one thread, restoring the setting after
+(``lander.eqlm_algebra._lapack_single_thread``): same results, ratio back near 1.
+
 BLAS threads default to 1 because the replication targets a single-core onboard processor;
 multi-threaded BLAS would also make the small k x k pieces noisy on a shared machine. The
 thread variables must be set before numpy is imported, hence the argument parsing and
@@ -26,7 +33,12 @@ import os
 
 def _parse_args() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--threads", type=int, default=1, help="BLAS/OpenMP threads (default 1)")
+    parser.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="BLAS/OpenMP threads (default 1; 0 = the libraries' defaults, as a user's script)",
+    )
     parser.add_argument("--repeats", type=int, default=2000, help="timed calls per row")
     parser.add_argument("--chain", type=int, default=500, help="chained updates for drift")
     parser.add_argument("--seed", type=int, default=0)
@@ -34,8 +46,9 @@ def _parse_args() -> argparse.Namespace:
 
 
 ARGS = _parse_args()
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ[_var] = str(ARGS.threads)
+if ARGS.threads > 0:
+    for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[_var] = str(ARGS.threads)
 
 import time  # noqa: E402
 from collections.abc import Callable  # noqa: E402
@@ -43,7 +56,7 @@ from collections.abc import Callable  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy.linalg import lapack  # noqa: E402
 
-from lander.eqlm_algebra import ridge_init, update  # noqa: E402
+from lander.eqlm_algebra import _lapack_single_thread, ridge_init, update  # noqa: E402
 
 K, N_HIDDEN, M = 80, 300, 147
 GAMMA_REG = 1.0
@@ -74,6 +87,11 @@ def _batch(rng: np.random.Generator, k: int = K) -> tuple[np.ndarray, np.ndarray
     return np.tanh(rng.standard_normal((k, N_HIDDEN))), rng.standard_normal((k, M))
 
 
+def _one_thread(fn: Callable[..., object], *args: object, **kw: object) -> object:
+    with _lapack_single_thread():
+        return fn(*args, **kw)
+
+
 def _bench_dtype(dtype: type[np.floating], repeats: int, seed: int) -> list[tuple[str, ...]]:
     rng = np.random.default_rng(seed)
     H0, T0 = _batch(rng, 4 * K)
@@ -94,8 +112,9 @@ def _bench_dtype(dtype: type[np.floating], repeats: int, seed: int) -> list[tupl
         "H @ A": lambda: H @ A,
         "A @ H^T": lambda: A @ H.T,
         "(HA) @ H^T": lambda: HA @ H.T,
-        "LU factor S": lambda: getrf(S.T),
-        "S^-1 from LU": lambda: getri(lu, piv, lwork=64 * K),
+        # the k x k LAPACK pieces at their best setting, one thread (see the module docstring)
+        "LU factor S": lambda: _one_thread(getrf, S.T),
+        "S^-1 from LU": lambda: _one_thread(getri, lu, piv, lwork=64 * K),
         "G = (AH^T) S^-1": lambda: AHt @ s_inv_t.T,
         "H @ beta": lambda: H @ beta,
         "G @ (T-Hb)": lambda: G @ resid,
@@ -103,7 +122,7 @@ def _bench_dtype(dtype: type[np.floating], repeats: int, seed: int) -> list[tupl
     }
     # Not part of update: the getrs alternative to the two rows above, for comparison.
     alternatives: dict[str, Callable[[], object]] = {
-        "[alt] getrs, N~ rhs": lambda: getrs(lu, piv, AHt.T),
+        "[alt] getrs, N~ rhs": lambda: _one_thread(getrs, lu, piv, AHt.T),
     }
     full: dict[str, Callable[[], object]] = {
         "update": lambda: update(A, beta, H, T),
@@ -118,7 +137,12 @@ def _bench_dtype(dtype: type[np.floating], repeats: int, seed: int) -> list[tupl
     for label in (*alternatives, *full):
         t = times[label]
         rows.append((name, label, *_stats(t), f"{np.median(t) / bare_median:.2f}"))
+    RATIOS[name] = float(np.median(times["update"])) / bare_median
     return rows
+
+
+#: update / bare-parts ratio of the general path per dtype, printed as the summary line
+RATIOS: dict[str, float] = {}
 
 
 def _stats(t: np.ndarray) -> tuple[str, str, str]:
@@ -177,6 +201,11 @@ def main() -> None:
     _print_table(("dtype", "operation", "median", "p99", "max", "ratio"), rows)
     print(f"\nfloat32 vs float64 beta after {ARGS.chain} chained updates from the same ridge_init")
     _print_table(("path", "max|b32-b64|", "relative to max|b64|"), _drift(ARGS.chain, ARGS.seed))
+    threads = "library default" if ARGS.threads == 0 else str(ARGS.threads)
+    print(
+        f"\nRATIO eqlm update / bare parts (float64, threads {threads}): {RATIOS['float64']:.2f}"
+        " (target <= 1.3)"
+    )
 
 
 if __name__ == "__main__":

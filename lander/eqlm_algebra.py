@@ -99,6 +99,58 @@ _KERNELS: dict[np.dtype, _Kernels] = {
 
 
 # --------------------------------------------------------------------------------------------
+# threads
+# --------------------------------------------------------------------------------------------
+
+_SCIPY_BLAS: list[object] | None = None
+
+
+def _scipy_blas_controllers() -> list[object]:
+    """threadpoolctl controllers of the OpenBLAS that scipy's LAPACK wrappers call, when it
+    is a different library from numpy's (pip wheels bundle one each); found once."""
+    global _SCIPY_BLAS
+    if _SCIPY_BLAS is None:
+        try:
+            from threadpoolctl import ThreadpoolController
+
+            libs = ThreadpoolController().select(user_api="blas").lib_controllers
+            numpy_files = {lib.filepath for lib in libs if "numpy" in lib.filepath}
+            _SCIPY_BLAS = [
+                lib for lib in libs if "scipy" in lib.filepath and lib.filepath not in numpy_files
+            ]
+        except Exception:  # no threadpoolctl, or an unknown BLAS: nothing to limit
+            _SCIPY_BLAS = []
+    return _SCIPY_BLAS
+
+
+class _lapack_single_thread:
+    """Run scipy's LAPACK on one thread inside the block, then restore its setting.
+
+    Why: numpy and scipy wheels each bundle an OpenBLAS with its own thread pool. With
+    default threads, numpy's gemm threads are still spinning when scipy's getrf/getri of the
+    small k x k matrix start theirs, and the two pools fight over the cores: the update took
+    8 ms idle (17 ms loaded) against 1.1-1.5 ms with either pool on one thread (measured on
+    the 2-core machine; bench/bench_eqlm_algebra.py). An 80 x 80 factorisation gains nothing
+    from threads, and the stages already run it on one thread, so the results are the same.
+    Setting the thread count is a function call of about a microsecond.
+    """
+
+    __slots__ = ("saved",)
+
+    def __enter__(self) -> None:
+        self.saved = []
+        for lib in _scipy_blas_controllers():
+            n = lib.get_num_threads()
+            if n != 1:
+                lib.set_num_threads(1)
+                self.saved.append((lib, n))
+
+    def __exit__(self, *exc: object) -> None:
+        for lib, n in self.saved:
+            lib.set_num_threads(n)
+
+
+# --------------------------------------------------------------------------------------------
 # validation helpers
 # --------------------------------------------------------------------------------------------
 
@@ -573,6 +625,18 @@ def update(
         EQLMNumericalError: on non-finite inputs or outputs, an exactly singular ``S``, or (with
             ``assume_symmetric``) an ``S`` that is not positive definite.
     """
+    with _lapack_single_thread():
+        return _update_impl(A, beta, H, T, assume_symmetric, cond_warn)
+
+
+def _update_impl(
+    A: ArrayLike,
+    beta: ArrayLike,
+    H: ArrayLike,
+    T: ArrayLike,
+    assume_symmetric: bool,
+    cond_warn: float | None,
+) -> tuple[FloatArray, FloatArray]:
     A_, beta_, H_, T_ = _prepare_update(A, beta, H, T)
     _check_cond_warn(cond_warn)
     kern = _KERNELS[A_.dtype]
