@@ -229,6 +229,7 @@ def execute_notebooks(cfg: Config, overrides: list[str] | None = None) -> int:
             cwd=str(EXECUTED_DIR),
         )
         raw.unlink()
+        tag_for_readers(out)
         timings.append(
             {
                 "notebook": src.name,
@@ -242,6 +243,58 @@ def execute_notebooks(cfg: Config, overrides: list[str] | None = None) -> int:
             {"preset": cfg.preset, "notebooks": timings, "finished": artifacts.now_iso()},
         )
     return 0
+
+
+#: Cell tags that myst-nb acts on, and what this book gives them.
+READER_TAGS = ("remove-cell", "remove-input", "hide-input")
+
+
+def tag_for_readers(path: Path) -> dict[str, int]:
+    """Keep code out of the reader's way in an executed notebook (rewritten in place).
+
+    * the parameters cell and papermill's injected-parameters cell: ``remove-cell``;
+    * the setup cell right after them (imports, ``notebook_setup``): ``remove-input``, so
+      its output (the scale banner) stays;
+    * every other code cell: ``hide-input`` (the code behind a toggle, the output shown),
+      unless the notebook already tagged it with one of :data:`READER_TAGS`;
+    * outputs that would show nothing but an object's repr, such as an empty Markdown
+      display (``<IPython.core.display.Markdown object>``), are dropped.
+
+    Returns the count of cells per tag given.
+    """
+    import nbformat
+
+    nb = nbformat.read(str(path), as_version=4)
+    counts = dict.fromkeys(READER_TAGS, 0)
+    setup_pending = True
+    for cell in nb.cells:
+        if cell.cell_type != "code":
+            continue
+        tags = list(cell.metadata.get("tags", []))
+        if any(t in tags for t in READER_TAGS):
+            pass
+        elif {"parameters", "injected-parameters"} & set(tags):
+            tags.append("remove-cell")
+        elif setup_pending:
+            tags.append("remove-input")
+            setup_pending = False
+        else:
+            tags.append("hide-input")
+        for t in READER_TAGS:
+            counts[t] += t in tags
+        cell.metadata["tags"] = tags
+        cell.outputs = [o for o in cell.get("outputs", []) if not _empty_display(o)]
+    nbformat.write(nb, str(path))
+    return counts
+
+
+def _empty_display(output) -> bool:
+    """True for a display whose only content for a reader is blank Markdown."""
+    if output.get("output_type") not in ("display_data", "execute_result"):
+        return False
+    data = output.get("data", {})
+    md = data.get("text/markdown")
+    return md is not None and not str(md).strip()
 
 
 def _declared_parameters(nb) -> set[str]:

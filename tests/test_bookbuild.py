@@ -78,3 +78,42 @@ def test_heavy_presets_are_never_recomputed_silently(monkeypatch, capsys):
     out = capsys.readouterr().out
     assert "pretrain" in out and "lander reproduce --preset book" in out
     assert "PRESET=smoke" in out and not ran
+
+
+def test_executed_notebooks_keep_code_out_of_the_readers_way(tmp_path):
+    import nbformat
+    from IPython.display import Markdown
+
+    from lander.bookbuild import tag_for_readers
+
+    nb = nbformat.v4.new_notebook()
+    empty = nbformat.v4.new_output(
+        "display_data", {"text/markdown": Markdown("").data, "text/plain": "<Markdown object>"}
+    )
+    shown = nbformat.v4.new_output(
+        "display_data", {"text/markdown": "**Preset `smoke`.**", "text/plain": "<Markdown>"}
+    )
+    cells = [
+        nbformat.v4.new_markdown_cell("# A chapter"),
+        nbformat.v4.new_code_cell('preset = "book"', metadata={"tags": ["parameters"]}),
+        nbformat.v4.new_code_cell('preset = "smoke"', metadata={"tags": ["injected-parameters"]}),
+        nbformat.v4.new_code_cell("cfg = notebook_setup(preset)", outputs=[shown]),
+        nbformat.v4.new_code_cell("display(table)", outputs=[empty, shown]),
+        nbformat.v4.new_code_cell("x = 1", metadata={"tags": ["remove-cell"]}),
+    ]
+    nb.cells = cells
+    path = tmp_path / "nb.ipynb"
+    nbformat.write(nb, str(path))
+    counts = tag_for_readers(path)
+    back = nbformat.read(str(path), as_version=4)
+    tags = [c.metadata.get("tags", []) for c in back.cells if c.cell_type == "code"]
+    assert tags == [
+        ["parameters", "remove-cell"],
+        ["injected-parameters", "remove-cell"],
+        ["remove-input"],
+        ["hide-input"],
+        ["remove-cell"],
+    ]
+    assert counts == {"remove-cell": 3, "remove-input": 1, "hide-input": 1}
+    assert back.cells[3].outputs == [shown]  # the banner stays; the empty display is gone
+    assert back.cells[4].outputs == [shown]
