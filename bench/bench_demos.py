@@ -98,7 +98,7 @@ def summarise(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
     vt = [r["velocity_tracker"] for r in results]
     rows.append(
         {
-            "method": f"velocity tracker K={demos.VT_GAIN:g}",
+            "method": f"velocity tracker K={DemoConfig().vt_gain:g}",
             "solved": "-",
             "solve_s": float("nan"),
             "plan_fuel": float("nan"),

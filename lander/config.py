@@ -158,6 +158,41 @@ class DemoConfig:
     """Downward speed at touchdown required of the plan (m/s)."""
     thrust_margin: tuple[float, float, float] = (1.0, 1.0, 1.0)
     """Fraction of F_max the plan may use per axis (feedback keeps the rest)."""
+    track_kp: float = 0.05
+    """(choice) Position gain K_p of the plan tracker (1/s^2; times the mass gives N/m):
+    natural frequency 0.22 rad/s, damping 0.67. Of the pairs tried, (0.05, 0.3), (0.09,
+    0.6), (0.2, 1.0), (0.4, 1.5), this one had the lowest worst touchdown speed and the best
+    mean reward over 120 shaped plans."""
+    track_kd: float = 0.3
+    """(choice) Velocity gain K_d of the plan tracker (1/s; times the mass gives N s/m)."""
+    brake_floor_altitude: float = 5.0
+    """(choice) Altitude (m) below which the plan tracker's k thrust is at least the
+    constant-deceleration braking to the touchdown speed. On 40 Table 1 states the worst
+    touchdown speed was 2.03 m/s without the floor (one miss), 1.18 m/s with it from 5 m and
+    1.43 m/s from 15 m; from 5 m, 120 of 120 shaped plans from three seeds landed."""
+    vt_gain: float = 2.0
+    """(choice) Gain K (1/s) of the eq 19 velocity tracker, the baseline chapter 2 compares
+    the demonstrations with (on 40 Table 1 states K = 0.5 landed 30, K = 1, 2, 3 all 40;
+    K = 2 had the best mean reward)."""
+    ipopt_mu_init: float = 1e-2
+    """(choice) IPOPT's initial barrier parameter, with the monotone strategy: iterates stay
+    near the straight-line guess (on 16 Table 1 states with 60 intervals the default 0.1
+    solved 7/16, adaptive mu 6/16, 1e-2 all 16 in about 0.5 s each)."""
+    ipopt_mu_strategy: str = "monotone"
+    """(choice) IPOPT's barrier update strategy."""
+    ipopt_tol: float = 1e-6
+    """(choice) IPOPT's convergence tolerance."""
+    ipopt_acceptable_tol: float = 1e-4
+    """(choice) IPOPT's 'acceptable' tolerance, reached for ipopt_acceptable_iter iterations."""
+    ipopt_acceptable_iter: int = 15
+    """(choice) Iterations at the acceptable tolerance that end a solve."""
+    ipopt_max_iter: int = 2000
+    """(choice) IPOPT's iteration limit."""
+    ipopt_linear_solver: str = "mumps"
+    """IPOPT's linear solver (MUMPS ships with CasADi's wheels)."""
+    ipopt_retry_mu_init: tuple[float, ...] = (1e-3, 1e-2)
+    """(choice) Initial barrier parameter of the retries, cycled, each with a perturbed
+    initial guess: 1e-3 solved the one 20-interval case that 1e-2 missed."""
     max_retries: int = 1
     """Retries of a failed solve (with a perturbed initial guess) before skipping it."""
     random_memory_size: int = 20_000
@@ -452,6 +487,15 @@ _POSITIVE = {
     "demos.eps_track",
     "demos.eps_effort",
     "demos.random_memory_size",
+    "demos.track_kp",
+    "demos.track_kd",
+    "demos.vt_gain",
+    "demos.ipopt_mu_init",
+    "demos.ipopt_tol",
+    "demos.ipopt_acceptable_tol",
+    "demos.ipopt_acceptable_iter",
+    "demos.ipopt_max_iter",
+    "demos.ipopt_retry_mu_init",
     "dqn.learning_rate",
     "dqn.episodes",
     "dqn.batch_agent",
@@ -482,6 +526,7 @@ _POSITIVE = {
 _NON_NEGATIVE = {
     "env.disturbance_std",
     "demos.max_retries",
+    "demos.brake_floor_altitude",
     "dqn.learning_starts",
     "dqn.margin_loss",
     "eqlm.target_every",
@@ -496,6 +541,7 @@ _UNIT_INTERVAL = {
 }
 _CHOICES = {
     "demos.objective": ("shaped", "min_fuel"),
+    "demos.ipopt_mu_strategy": ("monotone", "adaptive"),
     "eqlm.dtype": ("float32", "float64"),
     "eqlm.init": ("eq9", "ridge_prior"),
     "run.backend": ("local", "ray"),
@@ -670,10 +716,44 @@ def config_hash(cfg: Config) -> str:
     return hashlib.sha256(_canonical(d).encode()).hexdigest()[:16]
 
 
+#: Fields added to a section after artifacts that depend on it were shipped, with the value
+#: the code already used before the field existed (JSON form). A field at that value is left
+#: out of its section's hash, so adding it does not make a shipped stage stale; any other
+#: value enters the hash, because the computation changed. Add a field here, at the value
+#: the code had, whenever a field is added to a section whose stages are shipped.
+HASH_LEGACY_VALUES: dict[str, Any] = {
+    "demos.track_kp": 0.05,
+    "demos.track_kd": 0.3,
+    "demos.brake_floor_altitude": 5.0,
+    "demos.vt_gain": 2.0,
+    "demos.ipopt_mu_init": 1e-2,
+    "demos.ipopt_mu_strategy": "monotone",
+    "demos.ipopt_tol": 1e-6,
+    "demos.ipopt_acceptable_tol": 1e-4,
+    "demos.ipopt_acceptable_iter": 15,
+    "demos.ipopt_max_iter": 2000,
+    "demos.ipopt_linear_solver": "mumps",
+    "demos.ipopt_retry_mu_init": [1e-3, 1e-2],
+}
+
+
+def _hashed_section(name: str, values: dict[str, Any]) -> dict[str, Any]:
+    """A section's values as they enter the hash: legacy fields at their legacy value out."""
+    out = {}
+    for key, value in values.items():
+        dotted = f"{name}.{key}"
+        plain = json.loads(_canonical(value))
+        if dotted in HASH_LEGACY_VALUES and plain == HASH_LEGACY_VALUES[dotted]:
+            continue
+        out[key] = value
+    return out
+
+
 def section_hash(cfg: Config, sections: tuple[str, ...]) -> str:
-    """Stable hash of the named sections only (what one stage depends on)."""
+    """Stable hash of the named sections only (what one stage depends on); fields of
+    :data:`HASH_LEGACY_VALUES` at their legacy value are left out."""
     d = cfg.to_dict()
-    sub = {s: d[s] for s in sorted(sections)}
+    sub = {s: _hashed_section(s, d[s]) for s in sorted(sections)}
     return hashlib.sha256(_canonical(sub).encode()).hexdigest()[:16]
 
 

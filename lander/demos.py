@@ -56,22 +56,8 @@ from lander.env import (
 from lander.ocp import OCPResult, solve_ocp
 from lander.replay import Transitions
 
-#: Position gain of the plan tracker K_p (1/s^2), times the mass (kg) -> N/m. (choice:
-#: natural frequency 0.22 rad/s, damping 0.67; of the pairs tried, (0.05, 0.3), (0.09, 0.6),
-#: (0.2, 1.0), (0.4, 1.5), this one had the lowest worst touchdown speed and the best mean
-#: reward over 120 shaped plans)
-TRACK_KP = 0.05
-#: Velocity gain of the plan tracker K_d (1/s), times the mass (kg) -> N s/m. (choice)
-TRACK_KD = 0.3
-#: Altitude (m) below which the plan tracker's k thrust is at least the constant-deceleration
-#: braking to the touchdown speed (the braking floor of :func:`plan_tracker`). (choice: on
-#: 40 Table 1 states the worst touchdown speed was 2.03 m/s without the floor (one miss),
-#: 1.18 m/s with it from 5 m and 1.43 m/s from 15 m, where braking early also cost 2 in
-#: mean reward; from 5 m, 120 of 120 shaped plans from three seeds landed, worst 1.27 m/s)
-BRAKE_FLOOR_ALTITUDE = 5.0
-#: Gain of the eq 19 velocity tracker K (1/s). (choice: on 40 Table 1 states K = 0.5 landed
-#: 30, K = 1, 2 and 3 all 40; K = 2 had the best mean reward, -13.3)
-VT_GAIN = 2.0
+# The tracker gains, the braking floor and the velocity tracker's gain are documented
+# choices in the ``demos`` config section (lander.config.DemoConfig), hashed with the stage.
 
 #: Stream labels of the Generators derived from cfg.demos.seed: np.random.default_rng([seed,
 #: label, ...]). 0 is the initial conditions' stream (default_rng(seed) itself).
@@ -221,13 +207,14 @@ class SigmaDelta:
 def plan_tracker(
     plan: OCPResult,
     env_cfg: EnvConfig,
+    demo_cfg: DemoConfig | None = None,
     *,
-    kp: float = TRACK_KP,
-    kd: float = TRACK_KD,
+    kp: float | None = None,
+    kd: float | None = None,
     feedback: bool = True,
     carry: bool = True,
     hold_full_brake: bool = True,
-    brake_floor_altitude: float = BRAKE_FLOOR_ALTITUDE,
+    brake_floor_altitude: float | None = None,
 ) -> Controller:
     """The closed-loop plan tracker (module docstring) as a controller.
 
@@ -237,11 +224,21 @@ def plan_tracker(
     that holds it, -m g. ``feedback=False, carry=False`` is the open-loop nearest action.
 
     Args:
-        kp, kd: PD gains (1/s^2, 1/s), times the current mass (kg), in N per m and m/s.
+        demo_cfg: the gains and the braking floor (``track_kp``, ``track_kd``,
+            ``brake_floor_altitude``); default :class:`DemoConfig`'s.
+        kp, kd: PD gains (1/s^2, 1/s), times the current mass (kg), in N per m and m/s;
+            None takes ``demo_cfg``'s.
         hold_full_brake: keep full k thrust wherever the plan uses it.
         brake_floor_altitude: below this altitude (m) the k thrust is at least
-            m ((v_k^2 - v_td^2) / (2 x_k) - g_k) (N); a negative value switches it off.
+            m ((v_k^2 - v_td^2) / (2 x_k) - g_k) (N); a negative value switches it off;
+            None takes ``demo_cfg``'s.
     """
+    dc = DemoConfig() if demo_cfg is None else demo_cfg
+    kp = dc.track_kp if kp is None else kp
+    kd = dc.track_kd if kd is None else kd
+    brake_floor_altitude = (
+        dc.brake_floor_altitude if brake_floor_altitude is None else brake_floor_altitude
+    )
     quantise = SigmaDelta(env_cfg, carry=carry)
     dt = env_cfg.dt
     g = np.array([0.0, 0.0, env_cfg.gravity])
@@ -276,9 +273,10 @@ def plan_tracker(
 def track_plan(
     plan: OCPResult,
     env_cfg: EnvConfig,
+    demo_cfg: DemoConfig | None = None,
     *,
-    kp: float = TRACK_KP,
-    kd: float = TRACK_KD,
+    kp: float | None = None,
+    kd: float | None = None,
     feedback: bool = True,
     carry: bool = True,
     max_steps: int | None = None,
@@ -288,14 +286,15 @@ def track_plan(
     Args:
         plan: a successful :class:`lander.ocp.OCPResult`; its first state is the start.
         env_cfg: the environment constants (its disturbance is overridden to 0).
+        demo_cfg: the tracker's gains and braking floor; default :class:`DemoConfig`'s.
         kp, kd: PD gains on the plan's position (1/s^2) and velocity (1/s) error, times the
-            current mass, in N.
+            current mass, in N; None takes ``demo_cfg``'s.
         feedback, carry: switch off the PD correction / the sigma-delta carry.
         max_steps: episode limit (default env_cfg.max_steps).
     """
     if not plan.success:
         raise ValueError(f"cannot track a failed plan (status {plan.status})")
-    control = plan_tracker(plan, env_cfg, kp=kp, kd=kd, feedback=feedback, carry=carry)
+    control = plan_tracker(plan, env_cfg, demo_cfg, kp=kp, kd=kd, feedback=feedback, carry=carry)
     return rollout(plan.states[0], control, env_cfg, disturbance_std=0.0, max_steps=max_steps)
 
 
@@ -307,8 +306,9 @@ def open_loop_rollout(plan: OCPResult, env_cfg: EnvConfig) -> Rollout:
 def velocity_tracker_rollout(
     x0: np.ndarray | tuple[float, ...],
     env_cfg: EnvConfig,
+    demo_cfg: DemoConfig | None = None,
     *,
-    gain: float = VT_GAIN,
+    gain: float | None = None,
     carry: bool = True,
     disturbance_std: float = 0.0,
     seed: int | None = None,
@@ -318,8 +318,10 @@ def velocity_tracker_rollout(
     The commanded acceleration K (v_targ - v) (K in 1/s) is turned into thrust with the
     current mass and gravity compensation, clipped to the actuator range and quantised with
     the sigma-delta carry of :class:`SigmaDelta`. No plan: this is the comparison for "the
-    shaped optimum behaves much like a velocity tracker of eq 19".
+    shaped optimum behaves much like a velocity tracker of eq 19". ``gain`` None takes
+    ``demo_cfg.vt_gain`` (default :class:`DemoConfig`'s).
     """
+    gain = (DemoConfig() if demo_cfg is None else demo_cfg).vt_gain if gain is None else gain
     quantise = SigmaDelta(env_cfg, carry=carry)
     g = np.array([0.0, 0.0, env_cfg.gravity])
     tkw = dict(
@@ -351,10 +353,10 @@ def draw_initial_states(env_cfg: EnvConfig, n: int, rng: np.random.Generator) ->
 
 
 def _demonstrate(
-    task: tuple[int, np.ndarray, EnvConfig, DemoConfig, int, float, float],
+    task: tuple[int, np.ndarray, EnvConfig, DemoConfig, int],
 ) -> tuple[dict[str, Any], Transitions | None]:
     """Solve, track and judge one initial condition (a process-pool task; never raises)."""
-    index, x0, env_cfg, demo_cfg, seed, kp, kd = task
+    index, x0, env_cfg, demo_cfg, seed = task
     record: dict[str, Any] = {"index": index, "x0": [float(c) for c in x0]}
     rng = np.random.default_rng([seed, _RETRY_STREAM, index])
     try:
@@ -365,7 +367,7 @@ def _demonstrate(
     record.update(solved=plan.success, solve=plan.summary(), status=plan.status)
     if not plan.success:
         return record, None
-    run = track_plan(plan, env_cfg, kp=kp, kd=kd)
+    run = track_plan(plan, env_cfg, demo_cfg)
     record.update(run.metrics())
     return record, (run.transitions if run.landed else None)
 
@@ -374,8 +376,6 @@ def build_demonstration_memory(
     cfg: Config,
     *,
     workers: int | None = None,
-    kp: float = TRACK_KP,
-    kd: float = TRACK_KD,
 ) -> tuple[Transitions, dict[str, Any]]:
     """The demonstration memory: ``cfg.demos.n_demos`` tracked optimal landings.
 
@@ -398,7 +398,7 @@ def build_demonstration_memory(
     workers = cfg.run.workers if workers is None else int(workers)
     start = time.perf_counter()
     x0s = draw_initial_states(env_cfg, demo_cfg.n_demos, np.random.default_rng(demo_cfg.seed))
-    tasks = [(i, x0s[i], env_cfg, demo_cfg, demo_cfg.seed, kp, kd) for i in range(len(x0s))]
+    tasks = [(i, x0s[i], env_cfg, demo_cfg, demo_cfg.seed) for i in range(len(x0s))]
     if workers > 1 and len(tasks) > 1:
         import multiprocessing as mp
 
@@ -430,7 +430,7 @@ def build_demonstration_memory(
         "mean_fuel_landed": _mean([r["fuel_used"] for r in landed]),
         "mean_solve_time": _mean([r["solve"]["solve_time"] for r in solved]),
         "end_reasons": dict(Counter(r.get("end_reason", "unsolved") for r in records)),
-        "gains": {"kp": kp, "kd": kd},
+        "gains": {"kp": demo_cfg.track_kp, "kd": demo_cfg.track_kd},
         "workers": workers,
         "wall_time_s": time.perf_counter() - start,
         "per_demo": records,

@@ -61,26 +61,21 @@ FUEL_SCALE = 100.0
 
 OBJECTIVES = ("shaped", "min_fuel")
 
-#: IPOPT options (choice): MUMPS, at most 2000 iterations, tolerance 1e-6, silent. The
-#: barrier parameter starts small (mu_init 1e-2, monotone decrease) so that the first
-#: iterates stay near the straight-line guess: on 16 Table 1 states with 60 intervals the
-#: default (mu_init 0.1) solved 7/16 (adaptive mu: 6/16), mu_init 1e-2 solved 16/16 in
-#: about 0.5 s each. The cost is discontinuous where the target velocity switches at 15 m
-#: (eqs 22-24), and a large initial barrier lets the iterates wander across that switch.
-DEFAULT_IPOPT: dict[str, Any] = {
-    "linear_solver": "mumps",
-    "max_iter": 2000,
-    "tol": 1e-6,
-    "acceptable_tol": 1e-4,
-    "acceptable_iter": 15,
-    "mu_strategy": "monotone",
-    "mu_init": 1e-2,
-    "print_level": 0,
-    "sb": "yes",
-}
-#: Options changed on the retries (cycled), together with a perturbed initial guess;
-#: mu_init 1e-3 solved the one 20-interval case that 1e-2 missed.
-RETRY_IPOPT: tuple[dict[str, Any], ...] = ({"mu_init": 1e-3}, {"mu_init": 1e-2})
+
+def ipopt_options(demo_cfg: DemoConfig) -> dict[str, Any]:
+    """IPOPT's options from the ``demos`` config (the solver settings are documented choices
+    there), plus the silent-output settings, which change nothing but the log."""
+    return {
+        "linear_solver": demo_cfg.ipopt_linear_solver,
+        "max_iter": demo_cfg.ipopt_max_iter,
+        "tol": demo_cfg.ipopt_tol,
+        "acceptable_tol": demo_cfg.ipopt_acceptable_tol,
+        "acceptable_iter": demo_cfg.ipopt_acceptable_iter,
+        "mu_strategy": demo_cfg.ipopt_mu_strategy,
+        "mu_init": demo_cfg.ipopt_mu_init,
+        "print_level": 0,
+        "sb": "yes",
+    }
 
 
 @dataclass
@@ -197,7 +192,7 @@ class LandingOCP:
             ``touchdown_speed`` (m/s) and ``thrust_margin`` (fractions of F_max).
         objective: 'shaped' or 'min_fuel'; None takes ``demo_cfg.objective``.
         substeps: RK4 steps per shooting interval.
-        ipopt: IPOPT options overriding :data:`DEFAULT_IPOPT`.
+        ipopt: IPOPT options overriding :func:`ipopt_options` of ``demo_cfg``.
     """
 
     def __init__(
@@ -256,7 +251,7 @@ class LandingOCP:
         opti.subject_to(opti.bounded(lo / TIME_SCALE, T, hi / TIME_SCALE))
         opti.minimize(ca.sum2(costs))
 
-        options = {**DEFAULT_IPOPT, **(ipopt or {})}
+        options = {**ipopt_options(demo_cfg), **(ipopt or {})}
         # expand: evaluate the NLP as SX (scalar graph), several times faster than MX
         opti.solver("ipopt", {"expand": True, "print_time": False}, options)
         self._opti, self._X, self._U, self._T, self._P = opti, X, U, T, P
@@ -483,7 +478,8 @@ def solve_ocp(
     The first attempt uses the straight-line guess; each of up to ``max_retries`` retries
     (default ``demo_cfg.max_retries``) perturbs it with draws from ``rng`` (default
     ``numpy.random.default_rng(0)``, so a call is deterministic) and changes the barrier
-    start (:data:`RETRY_IPOPT`; options given in ``ipopt`` take precedence). Returns the first
+    start (``demo_cfg.ipopt_retry_mu_init``, cycled; options given in ``ipopt`` take
+    precedence). Returns the first
     successful result, or the last failure; ``attempts`` counts the solves.
     """
     env_cfg = EnvConfig() if env_cfg is None else env_cfg
@@ -496,7 +492,8 @@ def solve_ocp(
         total += result.solve_time
         if result.success or attempt == retries + 1:
             break
-        retry_opts = {**RETRY_IPOPT[(attempt - 1) % len(RETRY_IPOPT)], **(ipopt or {})}
+        mus = demo_cfg.ipopt_retry_mu_init
+        retry_opts = {"mu_init": mus[(attempt - 1) % len(mus)], **(ipopt or {})}
         problem = get_problem(env_cfg, demo_cfg, objective, substeps, retry_opts)
         result = problem.solve(x0, rng=rng)
     result.solve_time = total

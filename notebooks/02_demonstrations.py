@@ -134,11 +134,11 @@ for name, x0 in initial_states.items():
     for label, objective in methods.items():
         row = {"initial state": name, "method": label}
         if objective is None:
-            run = demos.velocity_tracker_rollout(x0, cfg.env)
+            run = demos.velocity_tracker_rollout(x0, cfg.env, cfg.demos)
         else:
             plan = ocp.solve_ocp(x0, cfg.env, cfg.demos, objective=objective)
             row.update(plan_tf=plan.tf, plan_fuel=plan.fuel, solve_s=plan.solve_time)
-            run = demos.track_plan(plan, cfg.env) if plan.success else None
+            run = demos.track_plan(plan, cfg.env, cfg.demos) if plan.success else None
         if run is not None:
             runs[label].append(run)
             row.update({k: v for k, v in run.metrics().items() if k != "reward_terms"})

@@ -138,3 +138,36 @@ def test_long_pretraining_seeds_run_table_2_exactly_without_touching_the_shipped
     changed = load_config("book", {"long_pretrain.episodes": 9_000})
     assert stage_hash(changed, "pretrain") == stage_hash(book, "pretrain")
     assert stage_hash(changed, "pretrain-long") != stage_hash(book, "pretrain-long")
+
+
+def test_fields_added_at_the_value_the_code_used_leave_the_hash_alone():
+    import hashlib
+    import json
+
+    from lander.config import HASH_LEGACY_VALUES
+    from lander.experiments import stage_hash
+
+    book = load_config("book")
+    # an independent computation of the demos hash: the section without its legacy fields
+    demos = {
+        k: v for k, v in book.to_dict()["demos"].items() if f"demos.{k}" not in HASH_LEGACY_VALUES
+    }
+    canon = json.dumps({"demos": demos}, sort_keys=True, separators=(",", ":"), default=str)
+    assert section_hash(book, ("demos",)) == hashlib.sha256(canon.encode()).hexdigest()[:16]
+    # every legacy value is the field's default, so the shipped stages stay current
+    for key, value in HASH_LEGACY_VALUES.items():
+        section, leaf = key.split(".")
+        default = getattr(getattr(book, section), leaf)
+        assert json.loads(json.dumps(default)) == value, key
+    # a changed tracker gain or IPOPT option changes the demos stage and all after it
+    for override in ({"demos.track_kp": 0.06}, {"demos.ipopt_mu_init": 1e-3}):
+        changed = load_config("book", override)
+        for stage in ("demos", "pretrain", "select"):
+            assert stage_hash(changed, stage) != stage_hash(book, stage), (override, stage)
+
+
+def test_the_shipped_demonstrations_are_current_under_the_hash_rule():
+    from lander.experiments import stage_status
+
+    st = stage_status(load_config("book"), "demos")
+    assert st["current"], st["reason"]
