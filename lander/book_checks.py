@@ -404,6 +404,8 @@ CHROMIUM_FLAGS = (
     "--disable-dev-shm-usage",
     "--remote-debugging-address=127.0.0.1",
     "--remote-debugging-port=0",
+    # the reader's window of the layout checks: tables and equations must fit the column
+    "--window-size=1280,1000",
 )
 SETTLE_SECONDS = 0.5
 
@@ -426,8 +428,33 @@ _INSPECT_PAGE_JS = """
     Promise.all(images.map((img) => img.decode().catch(() => null))),
     timeout(%(timeout_ms)d),
   ]);
+  const article = document.querySelector('article.bd-article') || document.querySelector('main')
+    || document.body;
+  const column = article.getBoundingClientRect().width;
+  const tables = [...article.querySelectorAll('table')]
+    .filter((t) => !t.closest('details'))
+    .map((t) => ({
+      width: t.getBoundingClientRect().width,
+      caption: !!t.querySelector('caption') || !!(t.closest('figure, .table-wrapper')
+        && t.closest('figure, .table-wrapper').querySelector('caption, figcaption')),
+      head: (t.innerText || '').trim().slice(0, 50),
+    }));
+  const equations = [...article.querySelectorAll('mjx-container[display="true"]')].map((e) => ({
+    width: e.getBoundingClientRect().width,
+    content: e.firstElementChild ? e.firstElementChild.getBoundingClientRect().width : 0,
+  }));
+  const text = article.innerText || '';
+  const reprs = text.match(
+    /<[A-Za-z_][\\w.]* object(?: at 0x[0-9a-f]+)?>|<Figure size [^>]*>/g) || [];
+  const parameterCells = article.querySelectorAll(
+    '.tag_parameters, .tag_injected-parameters').length;
   return {
     url: location.href,
+    column: column,
+    tables: tables,
+    equations: equations,
+    reprs: reprs,
+    parameterCells: parameterCells,
     mathjax: mathjax,
     math: mathNodes.length,
     mathRendered: mathNodes.filter((n) => n.querySelector('mjx-container')).length,
@@ -791,10 +818,39 @@ def _inspect(
     return None
 
 
+#: Pixels a table or display equation may exceed the article column by (rounding).
+WIDTH_SLACK_PX = 2.0
+
+
+def _judge_layout(report: PageReport, inspection: dict[str, Any]) -> None:
+    """Tables and display equations within the article column, every table captioned, no
+    object repr printed, no parameter cell shown."""
+    column = float(inspection.get("column") or 0.0)
+    for table in inspection.get("tables", []):
+        if not table["caption"]:
+            report.problems.append(f"table without a caption: {table['head']!r}")
+        if column and table["width"] > column + WIDTH_SLACK_PX:
+            report.problems.append(
+                f"table wider than the column ({table['width']:.0f} > {column:.0f} px): "
+                f"{table['head']!r}"
+            )
+    for eq in inspection.get("equations", []):
+        widest = max(eq["width"], eq["content"])
+        if column and widest > column + WIDTH_SLACK_PX:
+            report.problems.append(
+                f"display equation wider than the column ({widest:.0f} > {column:.0f} px)"
+            )
+    for text in inspection.get("reprs", []):
+        report.problems.append(f"object repr printed on the page: {text}")
+    if inspection.get("parameterCells"):
+        report.problems.append(f"{inspection['parameterCells']} parameter cell(s) on the page")
+
+
 def _judge(report: PageReport, inspection: dict[str, Any] | None) -> None:
     """Add the problems that the in-page inspection shows to ``report``."""
     if inspection is None:
         return
+    _judge_layout(report, inspection)
     if not is_local_request(inspection["url"]):
         report.problems.append(f"page ended up outside the book: {inspection['url']}")
     report.images = len(inspection["images"])

@@ -24,16 +24,15 @@ recompute = False
 
 # %%
 # ruff: noqa: E402 (imports follow papermill's parameters cell)
-import inspect
-import re
 from functools import partial
 
 import numpy as np
 import pandas as pd
 from IPython.display import Markdown, display
 
-from lander import demos, ocp, paper, plots
+from lander import paper, plots
 from lander.bookbuild import notebook_setup, scale_banner
+from lander.booktable import show
 from lander.config import documented_choices
 from lander.env import LEVELS_I, LEVELS_J, LEVELS_K, N_ACTIONS, THRUST_TABLE
 from lander.experiments import load_memories, stage_path
@@ -110,7 +109,7 @@ display(Markdown(scale_banner(cfg)))
 # $(a \,//\, 21,\ (a \,//\, 3) \bmod 7,\ a \bmod 3)$.
 
 # %%
-pd.DataFrame(
+levels = pd.DataFrame(
     {
         "levels": [len(LEVELS_I), len(LEVELS_J), len(LEVELS_K)],
         "paper": [paper.SCALARS[f"sec3_1.n_actions_{a}"].value for a in "ijk"],
@@ -120,6 +119,7 @@ pd.DataFrame(
     },
     index=pd.Index(["i", "j", "k"], name="axis"),
 )
+show(levels, "Thrust levels per axis, ours beside the paper's counts (lander.env).", cfg)
 
 # %%
 excerpt = [0, 1, 2, 3, 72, 73, 74, 144, 145, 146]
@@ -131,7 +131,7 @@ display(
         "An excerpt of the action table:"
     )
 )
-display(actions)
+show(actions, "An excerpt of the action table: thrust per axis of ten of the 147 actions.", cfg)
 
 # %% [markdown]
 # ## Table 1: the initial conditions
@@ -146,7 +146,12 @@ t1["ours max"] = cfg.env.init_high
 t1["difference"] = (t1["ours min"] - t1["paper min"]).abs() + (
     t1["ours max"] - t1["paper max"]
 ).abs()
-display(t1[["unit", "paper min", "ours min", "paper max", "ours max", "difference"]])
+show(
+    t1[["unit", "paper min", "ours min", "paper max", "ours max", "difference"]],
+    "Table 1: the ranges of the uniform initial state, the paper's (lander.paper.table1) "
+    "beside ours (env.init_low, env.init_high).",
+    cfg,
+)
 
 # %% [markdown]
 # ## The constants of section 3.1 beside ours
@@ -192,36 +197,31 @@ consts = pd.DataFrame(
     ]
 ).set_index("quantity")
 consts["difference"] = consts["ours"] - consts["paper"]
-display(consts[["paper", "ours", "difference", "where"]])
+show(
+    consts[["paper", "ours", "difference", "where"]],
+    "The constants of section 3.1 and equations 18-26, the paper's (lander.paper.SCALARS) "
+    "beside this preset's config.",
+    cfg,
+)
 
 # %% [markdown]
 # ## Where the paper is silent
 #
-# An episode has to end somehow, and the paper does not say how except by touchdown. These
-# are the choices we made, each marked "(choice)" in `lander/config.py` (the single place
-# where they are set), with the value of this preset:
+# An episode has to end somehow, and the paper does not say how except by touchdown; the
+# demonstrations need a tracker and solver settings, the EQLM updates a target network and
+# a pseudo-inverse cut-off. These are the choices we made, each marked "(choice)" in
+# `lander/config.py` (the single place where they are set, hashed with the stages that use
+# them), with the value of this preset:
 
 # %%
 choices = pd.DataFrame(documented_choices(cfg)).set_index("key")
-display(choices.assign(value=choices["value"].map(str)))
-
-# %% [markdown]
-# The demonstrations of chapter 2 add choices of their own, module constants marked
-# "(choice)" in the `#:` comment above them in `lander/demos.py` and `lander/ocp.py`; this
-# table is read from those comments, so it cannot drift from the code:
-
-# %%
-module_choices = [
-    {
-        "constant": f"{mod.__name__}.{m[2]}",
-        "value": str(getattr(mod, m[2])),
-        "doc": " ".join(m[1].replace("#:", " ").split()),
-    }
-    for mod in (demos, ocp)
-    for m in re.finditer(r"((?:^#:.*\n)+)^([A-Z_]+) *[:=]", inspect.getsource(mod), re.M)
-    if "(choice" in m[1]
-]
-display(pd.DataFrame(module_choices).set_index("constant"))
+show(
+    choices.assign(value=choices["value"].map(str)),
+    "Documented choices: every setting where the paper is silent, with its value and the "
+    "reason, read from the field docstrings of lander/config.py (lander.config."
+    "documented_choices).",
+    cfg,
+)
 
 # %% [markdown]
 # ## The target velocity

@@ -34,6 +34,7 @@ from IPython.display import Markdown, display
 
 from lander import artifacts, demos, ocp, plots
 from lander.bookbuild import notebook_setup, scale_banner
+from lander.booktable import show
 from lander.experiments import stage_path
 
 cfg = notebook_setup(preset, recompute, namespace=globals(), stages=("demos",))
@@ -91,7 +92,11 @@ summary = {
     "random-action episodes": r.get("episodes"),
     "random-action end reasons": r.get("end_reasons"),
 }
-display(pd.DataFrame({"ours": pd.Series(summary, dtype=object)}))
+show(
+    pd.DataFrame({"ours": pd.Series(summary, dtype=object)}),
+    "The demonstration and random-action memories of this preset (demos stage, demo_stats.json).",
+    cfg,
+)
 
 # %% [markdown]
 # Across all demonstrations, the terminal state and reward of each tracked plan:
@@ -100,7 +105,12 @@ display(pd.DataFrame({"ours": pd.Series(summary, dtype=object)}))
 per_demo = pd.DataFrame(d.get("per_demo", []))
 columns = ["total_reward", "fuel_used", "ij_position", "ij_velocity", "k_velocity", "steps"]
 if len(per_demo) and set(columns) <= set(per_demo.columns):
-    display(per_demo[columns].describe().T[["count", "mean", "50%", "min", "max"]])
+    show(
+        per_demo[columns].describe().T[["count", "mean", "50%", "min", "max"]],
+        "Terminal state and reward of every tracked plan: count, mean, median, minimum and "
+        "maximum over the demonstrations (demo_stats.json, per_demo).",
+        cfg,
+    )
 
 # %% [markdown]
 # The random-action memory, used by EQLM (chapters 4-6), is filled with uniformly random
@@ -123,7 +133,11 @@ initial_states = {
     "Table 1 centre": (low + high) / 2,
     "Table 1 corner": np.where([1, 1, 1, 0, 1, 0, 1], high, low).astype(float),
 }
-display(pd.DataFrame(initial_states, index=["x_i", "x_j", "x_k", "v_i", "v_j", "v_k", "m"]).T)
+show(
+    pd.DataFrame(initial_states, index=["x_i", "x_j", "x_k", "v_i", "v_j", "v_k", "m"]).T,
+    "The three initial states (m, m/s, kg) flown below.",
+    cfg,
+)
 
 # %%
 methods = {"shaped OCP": "shaped", "min-fuel OCP": "min_fuel", "velocity tracker": None}
@@ -158,7 +172,13 @@ shown = {
     "solve_s": "solve (s)",
 }
 display(Markdown(f"{len(rows)} runs with {cfg.demos.n_intervals} intervals in {elapsed:.1f} s."))
-display(comparison.reindex(columns=list(shown)).rename(columns=shown).round(2))
+show(
+    comparison.reindex(columns=list(shown)).rename(columns=shown),
+    "Three ways to land from each state: the shaped and minimum-fuel plans tracked with "
+    "discrete actions, and the eq 19 velocity tracker; solved and flown live in this "
+    "notebook (lander.ocp.solve_ocp, lander.demos.track_plan, velocity_tracker_rollout).",
+    cfg,
+)
 
 # %%
 reward = comparison["total_reward"].groupby(level="method")

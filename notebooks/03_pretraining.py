@@ -33,6 +33,7 @@ from IPython.display import Markdown, display
 
 from lander import paper, plots, report, tables
 from lander.bookbuild import notebook_setup, scale_banner
+from lander.booktable import show
 from lander.dqn import seed_dir
 from lander.env import END_REASONS
 from lander.experiments import (
@@ -111,7 +112,12 @@ extra = pd.DataFrame(
     index=["episodes", "seeds"],
 )
 extra.insert(2, "difference", extra["ours"] - extra["paper"])
-display(pd.concat([t2, extra]))
+show(
+    pd.concat([t2, extra]),
+    "Table 2: the DQN hyperparameters of the paper (lander.paper.table2) beside this "
+    "preset's dqn section, and the number and length of the pretraining runs.",
+    cfg,
+)
 
 # %% [markdown]
 # The paper's $\epsilon$ decays from $\epsilon_0 = 0.6$ over $n_\epsilon = 4000$ of its
@@ -163,16 +169,24 @@ per_seed = pd.DataFrame(
     }
 ).T
 per_seed.index.name = "seed"
-display(per_seed)
+show(
+    per_seed,
+    "Every pretraining seed at the end of its run (pretrain stage, seed_XXX/log.npz).",
+    cfg,
+)
 
 # %%
 target = paper.SCALARS["sec4_1.best_pretrained_last100_mean_reward"]
 best_mean = per_seed.loc[best_seed, "last-100 mean reward"]
-display(
+show(
     pd.DataFrame(
         {"ours": [best_mean], "paper": [target.value], "difference": [best_mean - target.value]},
         index=[f"last-100 mean reward, best agent (seed {best_seed})"],
-    )
+    ),
+    "Section 4.1: the best agent's mean reward over its last 100 pretraining episodes, "
+    f"ours ({dq.episodes:,} episodes, best of {len(dq.seeds)}) beside the paper's "
+    "(10,000 episodes, best of 32).",
+    cfg,
 )
 
 # %% [markdown]
@@ -192,7 +206,11 @@ endings = (
 )
 endings["landed"] = [int(np.sum(log["landed"][-100:])) for log in logs.values()]
 endings.index.name = "seed"
-display(endings)
+show(
+    endings,
+    "How the last 100 episodes of each seed ended, and how many landed (eq 18's limits).",
+    cfg,
+)
 
 # %% [markdown]
 # ## Figure 4: the learning curve
@@ -261,9 +279,21 @@ else:
     )
     graded = report.long_pretrain_claims(cfg)
     if len(graded):
-        display(graded[["seed", "ours", "paper", "ci_low", "ci_high", "verdict", "note"]])
+        show(
+            graded[["seed", "ours", "paper", "ci_low", "ci_high", "verdict"]].set_index("seed"),
+            "Section 4.1's -28.5 (the paper's best agent, last 100 of 10,000 episodes) graded "
+            "against each long seed: its last-100 mean with a 95 % bootstrap interval "
+            "(lander.report.long_pretrain_claims).",
+            cfg,
+        )
     else:
         display(Markdown("*No long seed has finished yet, so the -28.5 claim is not graded.*"))
     evaluation = stage_path(cfg, "pretrain-long") / "evaluation.npz"
     if stage_status(cfg, "pretrain-long")["current"] and evaluation.exists():
-        display(tables.long_agents_table(cfg))
+        show(
+            tables.long_agents_table(cfg),
+            "The long seeds flown with fixed weights on the evaluation episodes of Table 5's "
+            "pretrained row, beside the book's selected agent on the same episodes: median ± "
+            "SD (pretrain-long/evaluation.npz, evaluate/episodes.npz).",
+            cfg,
+        )

@@ -33,6 +33,7 @@ from IPython.display import Markdown, display
 
 from lander import paper, plots, report, tables
 from lander.bookbuild import notebook_setup, scale_banner
+from lander.booktable import show, show_beside
 from lander.experiments import (
     SELECTION_RULE,
     diverged_note,
@@ -119,10 +120,15 @@ plots.show(
 # (`lander.tables.eq9_matrix_table`); chapter 6 shows what the updates do with it.
 
 # %%
-display(tables.eq9_matrix_table(cfg))
+show(
+    tables.eq9_matrix_table(cfg),
+    "Equation 9's matrix for the selected agent and A seed, recomputed from the shipped "
+    "network and memories (lander.tables.eq9_matrix_table).",
+    cfg,
+)
 
 # %%
-display(
+show(
     pd.DataFrame(
         {
             "paper": [2000, 1000, 1000, 0.9],
@@ -134,7 +140,9 @@ display(
             ],
         },
         index=["k_0", "of which demonstrations", "of which random actions", "gamma (EQLM)"],
-    ).assign(difference=lambda t: t["ours"] - t["paper"])
+    ).assign(difference=lambda t: t["ours"] - t["paper"]),
+    "The initialisation batch and discount of section 3.2 beside this preset's eqlm section.",
+    cfg,
 )
 
 # %% [markdown]
@@ -149,7 +157,7 @@ display(
 display(Markdown(f"> {SELECTION_RULE}"))
 sel = load_selection(cfg)
 sc = cfg.select
-display(
+show(
     pd.DataFrame(
         {
             "paper": [32, 5, 32, 500],
@@ -161,7 +169,9 @@ display(
             "A seeds for the best agent",
             "EQLM episodes per run",
         ],
-    ).assign(difference=lambda t: t["ours"] - t["paper"])
+    ).assign(difference=lambda t: t["ours"] - t["paper"]),
+    "The size of the selection, the paper's (section 3.2) beside this preset's.",
+    cfg,
 )
 
 # %% [markdown]
@@ -173,7 +183,12 @@ scores = pd.DataFrame(sel["run_scores"]).pivot(
     index="agent_seed", columns="init_seed", values="score"
 )
 scores["agent score"] = pd.Series({int(k): v for k, v in sel["agent_scores"].items()})
-display(scores)
+show(
+    scores,
+    "Run scores (lower is better) of every pretrained agent and A seed, and each agent's "
+    "score, the median over its first A seeds (select stage, selection.json).",
+    cfg,
+)
 display(
     Markdown(
         f"Best pretrained agent: **seed {sel['best_agent']}**; best A seed: "
@@ -200,7 +215,13 @@ groups = {f"Pretrained - seed {i + 1}": best[best["init_seed"] == i] for i in ra
 groups["Best A seed"] = best[best["init_seed"] == sel["best_init_seed"]]
 
 
-display(report.beside_paper(groups, paper.table3(), cfg, rng, ("row",)).round(2))
+show_beside(
+    report.beside_paper(groups, paper.table3(), cfg, rng, ("row",)),
+    "Table 3: terminal state and fuel of the best pretrained agent's first A seeds and of "
+    "its best A seed, ours / the paper's, median and SD over each row's episodes (select "
+    "stage, episodes.npz); the verdict grades the median by the interval rule.",
+    cfg,
+)
 display(Markdown(f"Episodes per row: {', '.join(str(len(g)) for g in groups.values())}."))
 
 # %% [markdown]

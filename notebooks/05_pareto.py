@@ -35,6 +35,7 @@ from IPython.display import Markdown, display
 
 from lander import paper, plots, report
 from lander.bookbuild import notebook_setup, scale_banner
+from lander.booktable import show, show_beside
 from lander.experiments import diverged_note, load_pareto, load_records, pareto_pairs, stage_path
 from lander.metrics import terminal_summary
 
@@ -56,7 +57,7 @@ grid = pd.DataFrame("", index=list(cfg.pareto.minibatch), columns=list(cfg.paret
 for k, n in pareto_pairs(cfg):
     grid.loc[k, n] = "x"
 grid.index.name, grid.columns.name = "minibatch k", "steps per update"
-display(grid)
+show(grid, "The (minibatch, steps per update) pairs this preset ran, marked x.", cfg)
 
 # %% [markdown]
 # ## The front
@@ -77,14 +78,16 @@ claims = {
     "hyperparameter pairs": ("sec4_2.n_hyperparameter_pairs", len(pareto_pairs(cfg))),
     "episodes per pair": ("sec3_2.episodes_per_pair", cfg.pareto.episodes),
 }
-display(
+show(
     pd.DataFrame(
         {
             "ours": [v for _, v in claims.values()],
             "paper": [paper.SCALARS[k].value for k, _ in claims.values()],
         },
         index=list(claims),
-    ).assign(difference=lambda t: t["ours"] - t["paper"])
+    ).assign(difference=lambda t: t["ours"] - t["paper"]),
+    "The size of the Pareto search and of its front, ours (pareto.json) beside section 4.2's.",
+    cfg,
 )
 
 # %% [markdown]
@@ -92,10 +95,14 @@ display(
 
 # %%
 freq = pd.DataFrame(par["frequencies"]).set_index(["minibatch", "steps_per_update"])["count"]
-display(freq.to_frame("Pareto-optimal episodes"))
+show(
+    freq.to_frame("Pareto-optimal episodes"),
+    "Non-dominated episodes per pair (pairs with none omitted; pareto.json).",
+    cfg,
+)
 top = [tuple(p) for p in par["top_two"]]
 paper_top = [tuple(p) for p in paper.TABLE4]
-display(
+show(
     pd.DataFrame(
         {
             "ours": [str(p) for p in top]
@@ -105,7 +112,9 @@ display(
             "count (paper)": [4, 4, ""],
         },
         index=["most frequent", "second most frequent", "selected"],
-    )
+    ),
+    "The two most frequent pairs and the selected one, ours beside Table 4's.",
+    cfg,
 )
 
 # %%
@@ -151,7 +160,7 @@ def pair_rows(pair: tuple[int, int]) -> pd.DataFrame:
 
 ran = {p: pair_rows(p) for p in paper_top if len(pair_rows(p))}
 if ran:
-    display(
+    show_beside(
         report.beside_paper(
             ran,
             paper.table4(),
@@ -159,7 +168,10 @@ if ran:
             rng,
             ("minibatch", "steps_per_update"),
             absolute_k_velocity=True,
-        ).round(2)
+        ),
+        "Table 4: our episodes of the paper's two pairs, ours / the paper's, median and SD "
+        "(|k-velocity| as Table 4 reports it; pareto stage, episodes.npz).",
+        cfg,
     )
 else:
     display(Markdown(f"*This preset did not run the paper's pairs {paper_top}.*"))
@@ -173,7 +185,11 @@ ours_top["k_velocity"] = ours_top["k_velocity"].abs()
 ours_top["pair"] = [
     f"({k}, {n})" for k, n in ours_top[["minibatch", "steps_per_update"]].to_numpy()
 ]
-display(terminal_summary(ours_top, by="pair").round(2))
+show(
+    terminal_summary(ours_top, by="pair"),
+    "Our own two most frequent pairs in the layout of Table 4 (|k-velocity|; pareto stage).",
+    cfg,
+)
 display(
     Markdown(
         f"Selected pair: minibatch **{selected[0]}**, **{selected[1]}** steps per update "

@@ -34,6 +34,7 @@ from IPython.display import Markdown, display
 
 from lander import artifacts, paper, plots, report, tables
 from lander.bookbuild import notebook_setup, scale_banner
+from lander.booktable import show, show_beside
 from lander.experiments import diverged_note, load_pareto, load_records, load_selection, stage_path
 
 cfg = notebook_setup(
@@ -95,7 +96,7 @@ plots.show(
 # %%
 sel, par = load_selection(cfg), load_pareto(cfg)["selected"]
 offline = load_records(cfg, "offline")
-display(
+show(
     pd.DataFrame(
         {
             "ours": [
@@ -116,7 +117,10 @@ display(
             "offline updates",
             "evaluation episodes per agent",
         ],
-    )
+    ),
+    "The protocol of section 4.3: the agent, A seed and pair selected in chapters 4-5 and "
+    "the number of offline and evaluation episodes, ours beside the paper's.",
+    cfg,
 )
 
 # %% [markdown]
@@ -130,7 +134,13 @@ groups = {
 }
 
 
-display(report.beside_paper(groups, paper.table5(), cfg, rng, ("agent",)).round(2))
+show_beside(
+    report.beside_paper(groups, paper.table5(), cfg, rng, ("agent",)),
+    "Table 5: the pretrained, offline-updated and online-updated agents on the same "
+    "evaluation episodes, ours / the paper's, median and SD (evaluate stage, "
+    "episodes.npz); the verdict grades the median by the interval rule.",
+    cfg,
+)
 
 # %% [markdown]
 # The verdict says whether the paper's median lies in the 95 % bootstrap interval of ours.
@@ -142,7 +152,7 @@ display(report.beside_paper(groups, paper.table5(), cfg, rng, ("agent",)).round(
 # %%
 fuel = {label: g["fuel_used"].median() for label, g in groups.items()}
 t5 = paper.table5()
-display(
+show(
     pd.DataFrame(
         {
             "episodes": [len(g) for g in groups.values()],
@@ -155,9 +165,12 @@ display(
             ],
         },
         index=list(groups),
-    )
+    ),
+    "How often each agent lands by eq 18's limits and meets each limit alone (not reported "
+    "in the paper; evaluate stage).",
+    cfg,
 )
-display(
+show(
     pd.DataFrame(
         {
             "ours": [fuel["Pretrained"] - fuel["Online updated"]],
@@ -168,7 +181,10 @@ display(
             "paper (text)": [paper.SCALARS["sec4_3.fuel_difference_pretrained_vs_online"].value],
         },
         index=["median fuel, pretrained minus online updated (kg)"],
-    )
+    ),
+    "Section 4.3's fuel claim: the pretrained agent's median fuel minus the online-updated "
+    "agent's, ours beside Table 5's medians and the paper's text.",
+    cfg,
 )
 
 # %% [markdown]
@@ -236,7 +252,12 @@ trajectory_file = stage_path(cfg, "trajectory") / "trajectory.npz"
 tr = artifacts.load_npz(trajectory_file)
 summary = artifacts.load_json(stage_path(cfg, "trajectory") / "summary.json")
 t, states, thrusts = tr["t"], tr["states"], tr["thrusts"]
-display(tables.trajectory_table(cfg).round(3))
+show(
+    tables.trajectory_table(cfg),
+    "The end of the sample trajectory, ours beside the paper's (section 4.3; trajectory "
+    "stage, summary.json and trajectory.npz).",
+    cfg,
+)
 display(
     Markdown(
         f"Our episode: {summary['steps']} steps ({t[-1]:.1f} s), {summary['updates']} online "

@@ -35,6 +35,7 @@ from IPython.display import Markdown, display
 
 from lander import artifacts, plots, tables
 from lander.bookbuild import notebook_setup, scale_banner
+from lander.booktable import show
 from lander.experiments import STUDY_LABELS, STUDY_VARIANTS, load_records, stage_path
 
 cfg = notebook_setup(preset, recompute, namespace=globals(), stages=("init-study",))
@@ -80,7 +81,13 @@ data_file = plots.artifact_label(study_dir / "episodes.npz")
 
 # %%
 check = pd.concat([tables.closed_form_check(cfg, v) for v in ("eq9_tf32", "eq9_numpy")], axis=1)
-display(check.map(lambda v: f"{v:.3g}" if isinstance(v, float) else v))
+show(
+    check,
+    "Equations 12-14 beside the closed form on the selected agent, from equation 9's "
+    "matrix with the TensorFlow float32 and the numpy cut-offs (lander.tables."
+    "closed_form_check).",
+    cfg,
+)
 
 # %% [markdown]
 # ## How many singular values each cut-off keeps
@@ -121,15 +128,27 @@ plots.show(
 # Terminal statistics are median ± SD over the episodes that did not diverge (as in Table 5).
 
 # %%
-display(tables.init_study_table(cfg))
-display(
-    Markdown(
-        "**Study table 1.** "
-        + "; ".join(f"`{v}`: {STUDY_LABELS[v]}" for v in STUDY_VARIANTS)
-        + f". Offline: {cfg.study.offline_episodes} episodes, online: "
-        f"{cfg.study.online_episodes} episodes per variant. Data: `{data_file}`; table by "
-        f"`lander.tables.init_study_table`. *Preset `{cfg.preset}`: {cfg.scale_note}.*"
-    )
+study_table = tables.init_study_table(cfg)
+terminal = ["episodes", "reward", "ij-position (m)", "ij-velocity (m/s)", "k-velocity (m/s)"]
+show(
+    study_table[[*terminal, "fuel (kg)", "landed", "diverged"]],
+    "Study table 1: every initialisation of A on the same episodes, median ± SD of the "
+    f"terminal state over the episodes that did not diverge; offline "
+    f"{cfg.study.offline_episodes} episodes (carried), online {cfg.study.online_episodes} "
+    f"episodes per variant (init-study stage, {data_file}; lander.tables.init_study_table).",
+    cfg,
+)
+norms = ["rank of A", "||A||_F start", "||A||_F max", "||beta||_F start", "||beta||_F max"]
+show(
+    study_table.xs("offline", level="protocol")[norms],
+    "Study table 2: the rank of each variant's A and the Frobenius norms of A and beta at "
+    "the start and at their largest over the offline run (init-study stage).",
+    cfg,
+)
+show(
+    pd.DataFrame({"variant": pd.Series(STUDY_LABELS)}),
+    "The variants of the study (lander.experiments.STUDY_VARIANTS).",
+    cfg,
 )
 
 # %%
@@ -157,13 +176,12 @@ plots.show(
 # its records):
 
 # %%
-display(tables.a_seed_table(cfg))
-display(
-    Markdown(
-        f"**Study table 2.** {cfg.study.a_seeds} A seeds x {cfg.study.seed_episodes} online "
-        f"episodes per variant. Score rule: {study['score_rule']}. Data: `{data_file}` and "
-        f"the select stage's records. *Preset `{cfg.preset}`: {cfg.scale_note}.*"
-    )
+show(
+    tables.a_seed_table(cfg),
+    f"Study table 3: the selection score over {cfg.study.a_seeds} A seeds x "
+    f"{cfg.study.seed_episodes} online episodes per variant (init-study stage and the "
+    f"select stage's records). Score rule: {study['score_rule']}.",
+    cfg,
 )
 
 # %% [markdown]
@@ -172,7 +190,12 @@ display(
 # %%
 rec = tables.study_recommendation(cfg)
 scores = pd.DataFrame(rec["scores"]).T
-display(scores)
+show(
+    scores,
+    "Median selection score of each variant's offline and online runs and its diverged "
+    "episodes (lander.tables.study_recommendation).",
+    cfg,
+)
 pick = rec["pick"]
 verdict = (
     f"By the rule ({rec['rule']}), this run recommends **`{pick}`**: {STUDY_LABELS[pick]}."

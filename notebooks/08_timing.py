@@ -30,6 +30,7 @@ from IPython.display import Markdown, display
 
 from lander import artifacts, paper, plots, tables
 from lander.bookbuild import notebook_setup, scale_banner
+from lander.booktable import show
 from lander.experiments import stage_path
 
 cfg = notebook_setup(preset, recompute, namespace=globals(), stages=("timing",))
@@ -56,7 +57,12 @@ total, algebra = times["total_s"], times["algebra_s"]
 dt = cfg.env.dt
 paper_max = paper.SCALARS["fig11.max_update_time"].value
 lo, hi = (paper.SCALARS[f"fig11.typical_update_time_{b}"].value for b in ("low", "high"))
-display(tables.timing_table(cfg))
+show(
+    tables.timing_table(cfg),
+    "Figure 11's numbers: our timed online updates beside the paper's Jetson Nano "
+    "(timing stage, timing.npz and summary.json).",
+    cfg,
+)
 
 paper_note = (
     f"Paper, Jetson Nano 2 GB (ARM A57, TensorFlow, unoptimised): most of its 500 updates "
@@ -92,7 +98,12 @@ plots.show(
 # algorithm leaves, not how fast the Jetson would run our code.
 
 # %%
-display(tables.hardware_table(cfg))
+show(
+    tables.hardware_table(cfg),
+    "The machine that timed our updates beside the paper's Jetson Nano 2 GB (timing "
+    "stage, summary.json).",
+    cfg,
+)
 
 # %% [markdown]
 # ## Onboard memory
@@ -104,7 +115,12 @@ display(tables.hardware_table(cfg))
 # shared with the operating system.
 
 # %%
-display(tables.memory_table(cfg).round(3))
+show(
+    tables.memory_table(cfg),
+    "The onboard memory of the agent (bytes and MB), measured on the timed agent "
+    "(lander.eqlm.EQLMAgent.memory_bytes).",
+    cfg,
+)
 summary = artifacts.load_json(timing_dir / "summary.json")
 display(
     Markdown(

@@ -29,6 +29,7 @@ recompute = False
 from IPython.display import Markdown, display
 
 from lander.bookbuild import notebook_setup, scale_banner
+from lander.booktable import show, show_report
 
 cfg = notebook_setup(
     preset,
@@ -81,7 +82,12 @@ display(
 # %%
 rep = report.build_report(cfg, rng_seed=0)
 columns = ["key", "ref", "unit", "paper", "ours", "difference", "ci_low", "ci_high", "n"]
-display(report.display_frame(rep[[*columns, "verdict", "note"]]))
+show_report(
+    rep,
+    "Every claim of the paper, ours beside it, with the verdict of the stated rule "
+    "(lander.report.build_report).",
+    cfg,
+)
 display(Markdown(f"All rows graded at: *{rep['graded_at'].iloc[0]}*"))
 
 # %% [markdown]
@@ -92,7 +98,7 @@ display(Markdown(report.summary_sentence(rep, cfg)))
 counts = rep.assign(group=rep["key"].map(report.claim_group)).pivot_table(
     index="group", columns="verdict", values="key", aggfunc="count", fill_value=0, sort=False
 )
-display(counts)
+show(counts, "Claims per paper item and verdict.", cfg)
 
 # %% [markdown]
 # ## Across seeds: how much does the seed picking matter?
@@ -113,7 +119,12 @@ display(counts)
 
 # %%
 seeds = report.across_seeds(cfg, rng_seed=0)
-display(report.display_frame(seeds))
+show(
+    report.display_frame(seeds),
+    "Terminal metrics over three scopes of seeds, with stratified-bootstrap 95 % intervals "
+    "(lander.report.across_seeds).",
+    cfg,
+)
 
 # %%
 gaps = seeds.dropna(subset=["selection_gap"])

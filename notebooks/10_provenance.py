@@ -28,6 +28,7 @@ recompute = False
 from IPython.display import Markdown, display
 
 from lander.bookbuild import notebook_setup, scale_banner
+from lander.booktable import show
 
 cfg = notebook_setup(
     preset,
@@ -64,7 +65,13 @@ pd.set_option("display.max_colwidth", 120)
 
 # %%
 prov = report.provenance_table(cfg)
-display(prov)
+show(
+    prov.set_index("stage"),
+    "Every stage's artifacts: status, config hash, seeds, episode counts, commit and wall "
+    "time (provenance.json of each stage; lander.report.provenance_table).",
+    cfg,
+    columns=["status", "config_hash", "git_commit", "wall_time_s"],
+)
 total = prov["wall_time_s"].sum()
 display(
     Markdown(
@@ -88,7 +95,7 @@ nbs = report.notebook_table()
 if nbs.empty:
     display(Markdown("*No book build recorded yet (`make book` writes the record).*"))
 else:
-    display(nbs)
+    show(nbs, "The notebooks of the last book build (book/notebooks/execution.json).", cfg)
     if set(nbs["preset"]) != {cfg.preset}:
         display(
             Markdown(f"*Note: the recorded build used preset(s) {sorted(set(nbs['preset']))}.*")
@@ -103,7 +110,11 @@ else:
 
 # %%
 env = report.environment_table(cfg)
-display(env)
+show(
+    env.set_index("item"),
+    "Package versions and hardware of this machine beside those the stages recorded.",
+    cfg,
+)
 if not env["same"].all():
     display(
         Markdown("Differs from the recording machine: " + ", ".join(env.loc[~env["same"], "item"]))
@@ -119,7 +130,11 @@ if not env["same"].all():
 # order; `make book PRESET=NAME` executes the notebooks and builds this book.
 
 # %%
-display(report.rerun_table(cfg))
+show(
+    report.rerun_table(cfg).set_index("stage"),
+    "The command that recomputes each stage, what it needs and its last wall time (s).",
+    cfg,
+)
 display(
     Markdown(
         "```\n"

@@ -267,3 +267,30 @@ def test_pages_skip_theme_fragments(tmp_path: Path) -> None:
     for name in ("intro.html", "notebooks/01_environment.html", "_static/webpack-macros.html"):
         write(tmp_path, name, CLEAN_PAGE)
     assert book_checks.html_pages(tmp_path) == ["intro.html", "notebooks/01_environment.html"]
+
+
+def test_layout_problems_are_reported() -> None:
+    from lander.book_checks import PageReport, _judge_layout
+
+    report = PageReport("ch.html")
+    _judge_layout(
+        report,
+        {
+            "column": 740.0,
+            "tables": [
+                {"width": 700.0, "caption": True, "head": "fits"},
+                {"width": 900.0, "caption": True, "head": "too wide"},
+                {"width": 300.0, "caption": False, "head": "bare"},
+            ],
+            "equations": [{"width": 740.0, "content": 800.0}, {"width": 500.0, "content": 400}],
+            "reprs": ["<IPython.core.display.Markdown object>"],
+            "parameterCells": 2,
+        },
+    )
+    text = "\n".join(report.problems)
+    assert len(report.problems) == 5
+    assert "too wide" in text and "'bare'" in text and "800 > 740" in text
+    assert "Markdown object" in text and "2 parameter cell(s)" in text
+    clean = PageReport("ok.html")
+    _judge_layout(clean, {"column": 740.0, "tables": [], "equations": [], "reprs": []})
+    assert clean.ok
