@@ -86,7 +86,10 @@ display(Markdown(scale_banner(cfg)))
 # \hat{\mathbf{r}} = \begin{cases} \mathbf{x} - (0, 0, 15) & x_3 > 15 \\
 #   (0, 0, x_3) & \text{otherwise} \end{cases}, \qquad
 # \hat{\mathbf{v}} = \begin{cases} \dot{\mathbf{x}} - (0, 0, -2) & x_3 > 15 \\
-#   \dot{\mathbf{x}} - (0, 0, -1) & \text{otherwise} \end{cases}, \qquad
+#   \dot{\mathbf{x}} - (0, 0, -1) & \text{otherwise,} \end{cases}
+# $$
+#
+# $$
 # \tau = \begin{cases} 20 & x_3 > 15 \\ 100 & \text{otherwise.} \end{cases}
 # $$
 #

@@ -53,13 +53,13 @@ display(Markdown(scale_banner(cfg)))
 # (eqs 12-14)
 #
 # $$
-# K_t = I - A_t^\dagger \mathbf{H}_{IC}^T
+# \begin{aligned}
+# K_t &= I - A_t^\dagger \mathbf{H}_{IC}^T
 #   \left(\mathbf{H}_{IC} A_t^\dagger \mathbf{H}_{IC}^T + I_{k \times k}\right)^\dagger
-#   \mathbf{H}_{IC},
-# \qquad
-# \beta_{t+1} = K_t \beta_t + K_t A_t^\dagger \mathbf{H}_{IC}^T \mathbf{T}_{IC},
-# \qquad
-# A_{t+1}^\dagger = K_t A_t^\dagger .
+#   \mathbf{H}_{IC}, \\
+# \beta_{t+1} &= K_t \beta_t + K_t A_t^\dagger \mathbf{H}_{IC}^T \mathbf{T}_{IC}, \\
+# A_{t+1}^\dagger &= K_t A_t^\dagger .
+# \end{aligned}
 # $$
 #
 # The minibatch is the last $n_{step}$ experiences plus $(k - n_{step})/2$ from each of the

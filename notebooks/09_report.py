@@ -57,6 +57,20 @@ pd.set_option("display.max_rows", 200)
 pd.set_option("display.max_colwidth", 80)
 
 # %% [markdown]
+# ## Summary
+#
+# One row per item of the paper, counting its claims by verdict; the rule and every claim
+# follow below.
+
+# %%
+rep = report.build_report(cfg, rng_seed=0)
+display(Markdown(report.summary_sentence(rep, cfg)))
+counts = rep.assign(group=rep["key"].map(report.claim_group)).pivot_table(
+    index="group", columns="verdict", values="key", aggfunc="count", fill_value=0, sort=False
+)
+show(counts, "Claims per paper item and verdict (lander.report.build_report).", cfg)
+
+# %% [markdown]
 # ## The verdict rule
 #
 # The rule is fixed in `lander.report.VERDICT_RULE` before any number is looked at, and is
@@ -80,8 +94,6 @@ display(
 # value; `graded_at` is the scale of this run.
 
 # %%
-rep = report.build_report(cfg, rng_seed=0)
-columns = ["key", "ref", "unit", "paper", "ours", "difference", "ci_low", "ci_high", "n"]
 show_report(
     rep,
     "Every claim of the paper, ours beside it, with the verdict of the stated rule "
@@ -89,16 +101,6 @@ show_report(
     cfg,
 )
 display(Markdown(f"All rows graded at: *{rep['graded_at'].iloc[0]}*"))
-
-# %% [markdown]
-# ## Summary
-
-# %%
-display(Markdown(report.summary_sentence(rep, cfg)))
-counts = rep.assign(group=rep["key"].map(report.claim_group)).pivot_table(
-    index="group", columns="verdict", values="key", aggfunc="count", fill_value=0, sort=False
-)
-show(counts, "Claims per paper item and verdict.", cfg)
 
 # %% [markdown]
 # ## Across seeds: how much does the seed picking matter?
