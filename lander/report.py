@@ -73,6 +73,18 @@ TRAJECTORY_TOLERANCE: dict[str, float] = {
 }
 
 #: The rule every verdict of :func:`build_report` follows (printed in the report chapter).
+#: The qualitative claims' thresholds, stated with their rules in the report.
+QUALITATIVE_RULES = {
+    "a_seed_sd_ratio": 2.0,
+    "fuel_spread": 0.05,
+    "landing_rate_end": 0.5,
+}
+QUALITATIVE_RULES_TEXT = {
+    "a_seed_sd_ratio": f"{QUALITATIVE_RULES['a_seed_sd_ratio']:g}",
+    "fuel_spread": f"{100 * QUALITATIVE_RULES['fuel_spread']:g} %",
+    "landing_rate_end": f"{100 * QUALITATIVE_RULES['landing_rate_end']:g} %",
+}
+
 VERDICT_RULE = (
     "**Medians** (Tables 3-5): *consistent* if the paper's median lies inside our "
     "stratified-bootstrap 95 % interval of the median (2,000 percentile-bootstrap resamples "
@@ -89,7 +101,14 @@ VERDICT_RULE = (
     "longest timed update is < 0.2 s, otherwise *does not support*; Figure 7's statements "
     "likewise by counting episodes. The raw update times (median, maximum, number over 0.2 s) "
     "depend on the computer and are shown beside the Jetson Nano's but are *not graded "
-    "(hardware-specific)*. "
+    "(hardware-specific)*. The paper's readings of its results are graded the same way, "
+    "each by its own stated rule (the rule column): Figures 5-6 (offline-updated landings "
+    "further off centre, online updates steer back), Table 5 (the offline-updated agent has "
+    "the most variable ij-velocity and the most fuel), Table 3 (the A seed matters: largest "
+    f"k-velocity SD at least {QUALITATIVE_RULES_TEXT['a_seed_sd_ratio']} x the smallest; fuel "
+    f"similar: spread of the seeds' median fuel at most {QUALITATIVE_RULES_TEXT['fuel_spread']}) "
+    "and Section 4.1 (steepest rise in the first 1,000 episodes; at least "
+    f"{QUALITATIVE_RULES_TEXT['landing_rate_end']} of the last 100 episodes landing). "
     "**Sample trajectory** (one episode under random disturbance, so a loose check): "
     f"*consistent* if each terminal position component is within "
     f"{TRAJECTORY_TOLERANCE['position_m']:g} m of the paper's, each velocity component within "
@@ -508,6 +527,190 @@ def _figure7(claims, cfg, root) -> list[dict[str, Any]]:
     return rows
 
 
+def _supports(ok: bool) -> str:
+    return "supports" if ok else "does not support"
+
+
+def _qualitative(cfg, root) -> list[dict[str, Any]]:
+    """The paper's qualitative readings of Figures 5-6, Table 5, Table 3 and Section 4.1,
+    each graded by a stated rule, evaluated on the paper's own numbers too where it gives
+    them."""
+    rows: list[dict[str, Any]] = []
+    ev = experiments.load_records(cfg, "evaluate", root)
+    agents = {"pretrained": "Pretrained", "offline_updated": "Offline updated"}
+    agents["online_updated"] = "Online updated"
+    by = {label: ev[ev["agent"] == a] for a, label in agents.items()}
+    t5 = paper.table5()
+
+    def centre(get):
+        return {k: get(k, "ij_position", "median") for k in agents.values()}
+
+    ours = centre(lambda k, m, s: float(by[k][m].median()))
+    theirs = centre(lambda k, m, s: float(t5.loc[k, (m, s)]))
+
+    def steer(v):
+        off = v["Offline updated"]
+        return off > v["Pretrained"] and v["Online updated"] < off
+
+    fmt = "median ||x_ij||: pretrained {Pretrained:.2f}, offline {Offline updated:.2f}, online {Online updated:.2f} m"  # noqa: E501
+    rows.append(
+        _row(
+            _custom(
+                "qual.figs5_6.online_back_offline_off_centre",
+                math.nan,
+                "m",
+                "Section 4.3 / Figures 5-6",
+                "offline-updated landings lie further off centre; online updates steer back "
+                "toward the pretrained agent's",
+            ),
+            paper_value=fmt.format(**theirs) + (" (holds)" if steer(theirs) else ""),
+            ours=fmt.format(**ours),
+            outcome=_supports(steer(ours)),
+            rule="supports if the offline-updated agent's median ||x_ij|| exceeds the "
+            "pretrained agent's and the online-updated agent's is below the offline one's",
+            cfg=cfg,
+            n=len(ev),
+        )
+    )
+
+    def largest(v, key):
+        return max(v, key=v.get) == key
+
+    sd_v = {k: float(by[k]["ij_velocity"].std(ddof=1)) for k in agents.values()}
+    fuel = {k: float(by[k]["fuel_used"].median()) for k in agents.values()}
+    p_sd = {k: float(t5.loc[k, ("ij_velocity", "sd")]) for k in agents.values()}
+    p_fuel = {k: float(t5.loc[k, ("fuel_used", "median")]) for k in agents.values()}
+    off = "Offline updated"
+    rows.append(
+        _row(
+            _custom(
+                "qual.table5.offline_largest_velocity_spread_and_fuel",
+                math.nan,
+                "",
+                "Section 4.3 / Table 5",
+                "the offline-updated agent has the most variable ij-velocity and the highest "
+                "median fuel",
+            ),
+            paper_value=f"SD ||v_ij|| {p_sd[off]:.2f} m/s, fuel {p_fuel[off]:.1f} kg"
+            + (" (both largest)" if largest(p_sd, off) and largest(p_fuel, off) else ""),
+            ours=f"SD ||v_ij|| {sd_v[off]:.2f} m/s, fuel {fuel[off]:.1f} kg; largest: "
+            f"{max(sd_v, key=sd_v.get)}, {max(fuel, key=fuel.get)}",
+            outcome=_supports(largest(sd_v, off) and largest(fuel, off)),
+            rule="supports if the offline-updated agent has both the largest SD of ||v_ij|| "
+            "and the largest median fuel of the three agents",
+            cfg=cfg,
+            n=len(ev),
+        )
+    )
+
+    sel = experiments.load_selection(cfg, root)
+    recs = experiments.load_records(cfg, "select", root)
+    best = recs[recs["agent_seed"] == sel["best_agent"]]
+    first = [best[best["init_seed"] == i] for i in range(cfg.select.init_seeds)]
+    first = [g for g in first if len(g) > 1]
+    t3 = paper.table3().iloc[:5]
+    ratio = QUALITATIVE_RULES["a_seed_sd_ratio"]
+    sds = [float(g["k_velocity"].std(ddof=1)) for g in first]
+    p_sds = t3[("k_velocity", "sd")].astype(float)
+    ours_ratio = max(sds) / max(min(sds), 1e-12) if sds else math.nan
+    p_ratio = float(p_sds.max() / p_sds.min())
+    rows.append(
+        _row(
+            _custom(
+                "qual.table3.a_seed_matters",
+                ratio,
+                "",
+                "Section 4.1 / Table 3",
+                "the A seed matters: some seeds crash often (k-velocity SD), others do not",
+            ),
+            paper_value=f"largest / smallest k-velocity SD over seeds 1-5: {p_ratio:.1f}",
+            ours=f"{ours_ratio:.2f} over {len(sds)} A seeds",
+            outcome=_supports(bool(sds) and ours_ratio >= ratio),
+            rule=f"supports if the largest k-velocity SD of the first A seeds is at least "
+            f"{ratio:g} x the smallest",
+            cfg=cfg,
+            n=sum(len(g) for g in first),
+        )
+    )
+    spread = QUALITATIVE_RULES["fuel_spread"]
+    fuels = [float(g["fuel_used"].median()) for g in first]
+    p_f = t3[("fuel_used", "median")].astype(float)
+    ours_spread = (max(fuels) - min(fuels)) / np.mean(fuels) if fuels else math.nan
+    p_spread = float((p_f.max() - p_f.min()) / p_f.mean())
+    rows.append(
+        _row(
+            _custom(
+                "qual.table3.fuel_similar_across_seeds",
+                spread,
+                "",
+                "Section 4.1 / Table 3",
+                "the median fuel is broadly the same for every A seed",
+            ),
+            paper_value=f"(max - min) / mean of the seeds' median fuel: {100 * p_spread:.1f} %",
+            ours=f"{100 * ours_spread:.1f} %",
+            outcome=_supports(bool(fuels) and ours_spread <= spread),
+            rule=f"supports if (max - min) / mean of the first A seeds' median fuel is at "
+            f"most {100 * spread:g} %",
+            cfg=cfg,
+            n=sum(len(g) for g in first),
+        )
+    )
+
+    logs = experiments.load_pretrain_logs(cfg, root)
+    r = np.asarray(logs[sel["best_agent"]]["reward"], dtype=float)
+    landed = np.asarray(logs[sel["best_agent"]]["landed"], dtype=float)
+    window = int(paper.SCALARS["fig4.moving_average_window"].value)
+    ma = metrics.moving_average(r, window)
+    split = 1000
+    if r.size > split + window:
+        early = (ma[split - 1] - ma[window - 1]) / (split - window)
+        late = (ma[-1] - ma[split - 1]) / (r.size - split)
+        rise_ok, rise = early > late, f"{early:.3f} vs {late:.3f} per episode"
+    else:
+        rise_ok, rise = False, f"only {r.size} episodes"
+    rows.append(
+        _row(
+            _custom(
+                "qual.sec4_1.steepest_rise_first_1000",
+                math.nan,
+                "",
+                "Section 4.1 / Figure 4",
+                "the learning curve rises most steeply over the first 1,000 episodes",
+            ),
+            paper_value="yes (Figure 4, 10,000 episodes)",
+            ours=f"{window}-episode average gain, episodes {window}-{split} vs after: {rise}",
+            outcome=_supports(rise_ok),
+            rule=f"supports if the {window}-episode moving average gains more per episode "
+            f"from episode {window} to {split} than from {split} to the end",
+            cfg=cfg,
+            n=int(r.size),
+            note=f"best pretrained agent (seed {sel['best_agent']})",
+        )
+    )
+    rate = QUALITATIVE_RULES["landing_rate_end"]
+    end_rate = float(landed[-100:].mean()) if landed.size else math.nan
+    rows.append(
+        _row(
+            _custom(
+                "qual.sec4_1.frequent_landings_at_the_end",
+                rate,
+                "",
+                "Section 4.1",
+                "by the end of pretraining the agent lands frequently",
+            ),
+            paper_value="frequent landings (not quantified)",
+            ours=f"{100 * end_rate:.0f} % of the last 100 episodes landed (eq 18)",
+            outcome=_supports(end_rate >= rate),
+            rule=f"supports if at least {100 * rate:g} % of the last 100 pretraining episodes "
+            "land by eq 18's limits",
+            cfg=cfg,
+            n=min(100, int(landed.size)),
+            note=f"best pretrained agent (seed {sel['best_agent']})",
+        )
+    )
+    return rows
+
+
 def _pretrain_reward(claims, cfg, rng, root, n_resamples) -> list[dict[str, Any]]:
     sel = experiments.load_selection(cfg, root)
     logs = experiments.load_pretrain_logs(cfg, root)
@@ -757,6 +960,7 @@ def build_report(
     rows += _figure7(claims, cfg, root)
     rows += _timing(claims, cfg, root)
     rows += _trajectory(claims, cfg, root)
+    rows += _qualitative(cfg, root)
     out = pd.DataFrame(rows, columns=list(REPORT_COLUMNS))
     out["paper"] = out["paper"].astype(object)
     out["ours"] = out["ours"].astype(object)
@@ -802,6 +1006,10 @@ def summary_sentence(report: pd.DataFrame, cfg: Config) -> str:
 
 #: Report groups by claim-key prefix (first match wins), in report order.
 _GROUPS: tuple[tuple[str, str], ...] = (
+    ("qual.table3.", "Table 3: the best pretrained agent's A-dagger seeds"),
+    ("qual.table5.", "Table 5: pretrained, offline and online updated agents"),
+    ("qual.sec4_1.", "Pretraining (Section 4.1)"),
+    ("qual.figs5_6.", "Terminal positions (Figures 5-6)"),
     ("table3.", "Table 3: the best pretrained agent's A-dagger seeds"),
     ("table4.", "Table 4: the two most frequent Pareto pairs"),
     ("table5.", "Table 5: pretrained, offline and online updated agents"),

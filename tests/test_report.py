@@ -360,3 +360,27 @@ def test_provenance_tables_on_smoke() -> None:
     assert {"numpy", "torch", "hardware.cpu"} <= set(env["item"])
     rerun = report.rerun_table(SMOKE)
     assert rerun.loc[0, "command"] == "lander run demos --preset smoke"
+
+
+@needs_smoke
+def test_the_papers_qualitative_readings_are_graded_by_stated_rules(smoke_report) -> None:
+    qual = smoke_report[smoke_report["key"].str.startswith("qual.")]
+    assert len(qual) == 6
+    assert qual["rule"].str.startswith("supports if").all()
+    groups = {report.claim_group(k) for k in qual["key"]}
+    assert groups == {
+        "Table 3: the best pretrained agent's A-dagger seeds",
+        "Table 5: pretrained, offline and online updated agents",
+        "Pretraining (Section 4.1)",
+        "Terminal positions (Figures 5-6)",
+    }
+    # the rules hold on the paper's own numbers where it gives them
+    by_key = qual.set_index("key")["paper"]
+    assert by_key["qual.figs5_6.online_back_offline_off_centre"].endswith("(holds)")
+    assert by_key["qual.table5.offline_largest_velocity_spread_and_fuel"].endswith("(both largest)")
+    assert "11.4" in by_key["qual.table3.a_seed_matters"]  # 6.96 / 0.61
+
+
+def test_qualitative_rules_are_stated_in_the_verdict_rule() -> None:
+    for text in report.QUALITATIVE_RULES_TEXT.values():
+        assert text in report.VERDICT_RULE
