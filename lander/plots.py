@@ -87,14 +87,50 @@ _GREY = "0.45"
 # ---------------------------------------------------------------------------------------
 
 
+#: The book's article column (px) and the notebook's figure resolution (dots per inch): a
+#: figure wider than the column is shown scaled down to it.
+COLUMN_PX = 740
+DISPLAY_DPI = 100
+#: The smallest text size (px) a reader should see on a figure at the column width.
+MIN_TEXT_PX = 9.0
+
+
+def min_font_pt(fig: Figure) -> float:
+    """The font size (pt) that shows as :data:`MIN_TEXT_PX` once ``fig`` is scaled to the
+    book's column."""
+    shrink = min(1.0, COLUMN_PX / (fig.get_figwidth() * DISPLAY_DPI))
+    return MIN_TEXT_PX / shrink * 72.0 / DISPLAY_DPI
+
+
+def _legible(fig: Figure) -> float:
+    """Raise every text of ``fig`` (labels, ticks, legends, annotations) to
+    :func:`min_font_pt`; returns that size."""
+    from matplotlib.text import Text
+
+    need = min_font_pt(fig)
+    for ax in fig.axes:
+        # tick labels created later (at draw time) take the axis' tick_params size
+        for axis in ("x", "y"):
+            ticks = getattr(ax, f"{axis}axis").get_major_ticks()
+            size = ticks[0].label1.get_fontsize() if ticks else need
+            if size < need:
+                ax.tick_params(axis=axis, which="both", labelsize=need)
+    for text in fig.findobj(Text):
+        if text.get_text() and text.get_fontsize() < need:
+            text.set_fontsize(need)
+    return need
+
+
 def _stamp(fig: Figure, scale_note: str, *, layout: bool = True) -> Figure:
-    """Write ``scale_note`` in the bottom-left corner, below the axes, and lay out the rest.
+    """Make every text legible at the column width (:func:`_legible`), write ``scale_note``
+    in the bottom-left corner, below the axes, and lay out the rest.
 
     The note is wrapped to the figure width; ``tight_layout`` keeps a strip free for it.
     """
-    width_chars = max(40, int(fig.get_figwidth() * 15))
+    note_pt = max(7.0, _legible(fig))
+    width_chars = max(40, int(fig.get_figwidth() * 15 * 7.0 / note_pt))
     lines = textwrap.wrap(str(scale_note), width_chars) or [""]
-    strip = (len(lines) * 8.5 + 6.0) / 72.0 / fig.get_figheight()
+    strip = (len(lines) * note_pt * 1.25 + 6.0) / 72.0 / fig.get_figheight()
     if layout:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)
@@ -105,7 +141,7 @@ def _stamp(fig: Figure, scale_note: str, *, layout: bool = True) -> Figure:
         "\n".join(lines),
         ha="left",
         va="bottom",
-        fontsize=7,
+        fontsize=note_pt,
         color=_GREY,
         gid=SCALE_NOTE_GID,
     )
@@ -439,13 +475,19 @@ def schematic_initialisation(scale_note: str = SCHEMATIC_NOTE) -> Figure:
     return _stamp(fig, scale_note)
 
 
-def schematic_onboard(scale_note: str = SCHEMATIC_NOTE) -> Figure:
+def schematic_onboard(
+    scale_note: str = SCHEMATIC_NOTE, *, minibatch: int = 80, steps_per_update: int = 4
+) -> Figure:
     """Figure 3: the onboard agent with online EQLM updates (eqs 10-14).
 
     Section 2.4: every n_step environment steps the agent's last n_step experiences and
     (k - n_step) / 2 samples from each of the demonstration and random-action memories
     form H_IC and T_IC (eqs 10-11); eqs 12-14 give new output weights beta and A-dagger.
+    ``minibatch`` (k) and ``steps_per_update`` (n_step) label the boxes: the run's selected
+    pair (the paper's is (80, 4)).
     """
+    k, n = int(minibatch), int(steps_per_update)
+    each = (k - n) // 2
     fig, ax = _canvas(11.5, 6.0, "Onboard agent with online EQLM updates")
     ax.add_patch(
         Rectangle((3.0, -0.35), 10.9, 7.1, fc="none", ec="0.35", lw=1.2, ls="--", zorder=0)
@@ -477,19 +519,21 @@ def schematic_onboard(scale_note: str = SCHEMATIC_NOTE) -> Figure:
         2.3,
         3.0,
         1.6,
-        "Minibatch $k$ = 80:\n$n_{step}$ observed\n+ $(k - n_{step})/2$ from each memory",
+        f"Minibatch $k$ = {k}:\n$n_{{step}}$ observed\n+ $(k - n_{{step}})/2$ from each memory",
         "compute",
     )
     hmats = _Box(ax, 10.2, 2.3, 3.5, 1.4, "$H_{IC}$, $T_{IC}$\n(eqs 10-11)", "matrix")
-    recent = _Box(ax, 3.4, 0.0, 2.8, 1.4, "Observed experiences\n(last $n_{step}$ = 4)", "memory")
+    recent = _Box(
+        ax, 3.4, 0.0, 2.8, 1.4, f"Observed experiences\n(last $n_{{step}}$ = {n})", "memory"
+    )
     demo = _Box(ax, 6.6, 0.0, 1.45, 1.4, "Demonstration\nmemory", "memory")
     rand = _Box(ax, 8.15, 0.0, 1.45, 1.4, "Random-action\nmemory", "memory")
     _arrow(ax, qnet.left(0.6), env.top(0.6), "thrust action $a$\nevery 0.2 s", rad=0.3)
     _arrow(ax, env.right(0.7), qnet.bottom(0.15), "state $s$", offset=(-0.1, 0.0))
     _arrow(ax, env.bottom(0.6), recent.left(0.5), "$(s, a, r, s')$", rad=0.3, offset=(-0.3, -0.25))
     _arrow(ax, recent.top(0.8), batch.left(0.3), "$n_{step}$", offset=(-0.1, 0.2))
-    _arrow(ax, demo.top(), batch.bottom(0.25), "38", offset=(0.2, 0.0))
-    _arrow(ax, rand.top(), batch.bottom(0.75), "38", offset=(0.2, 0.0))
+    _arrow(ax, demo.top(), batch.bottom(0.25), str(each), offset=(0.2, 0.0))
+    _arrow(ax, rand.top(), batch.bottom(0.75), str(each), offset=(0.2, 0.0))
     _arrow(ax, batch.right(0.6), hmats.left())
     _arrow(ax, hmats.top(), update.bottom())
     _arrow(ax, update.left(), qnet.right(), "new $\\beta$ every $n_{step}$ steps", offset=(0, 0.25))
@@ -721,7 +765,8 @@ def learning_curve(
         )
     ax.set_ylabel("cumulative reward")
     ax.set_title(f"Pretraining: {window}-episode moving average of the episode reward")
-    ax.legend(fontsize=7.5, loc="lower right")
+    ax.legend(fontsize=7.5, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+    ax2.xaxis.set_major_locator(MaxNLocator(integer=True))
     if "landed" in best:
         landed = np.asarray(best["landed"], dtype=float)
         ax2.plot(ep, moving_average(landed, window), color="C2", label="landing rate (eq 18)")
@@ -733,7 +778,7 @@ def learning_curve(
     ax2.set_xlabel("episode")
     ax2.set_ylabel(f"seed {best_seed}")
     if ax2.get_legend_handles_labels()[0]:
-        ax2.legend(fontsize=7.5, loc="upper right")
+        ax2.legend(fontsize=7.5, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     return _stamp(fig, scale_note)
 
 
@@ -1193,5 +1238,6 @@ def learning_curve_lengths(
     ax.set_xlabel("episode")
     ax2.set_xlabel("fraction of the run's training episodes")
     ax.set_title("Pretraining at two lengths", fontsize=10)
-    ax.legend(fontsize=7, loc="lower right", ncol=2)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     return _stamp(fig, scale_note)

@@ -71,12 +71,16 @@ display(Markdown(scale_banner(cfg)))
 
 # %%
 plots.show(
-    plots.schematic_onboard(),
+    plots.schematic_onboard(
+        minibatch=load_pareto(cfg)["selected"]["minibatch"],
+        steps_per_update=load_pareto(cfg)["selected"]["steps_per_update"],
+    ),
     cap(
         "Figure 3",
         "The onboard agent with online updates, redrawn from section 2.4: observed "
         "experiences and samples of the two stored memories form $H_{IC}$ and $T_{IC}$, and "
-        "eqs 12-14 give new output weights every $n_{step}$ steps.",
+        "eqs 12-14 give new output weights every $n_{step}$ steps; drawn with this run's "
+        "selected pair (chapter 5).",
         artifact="none (method schematic)",
         function="schematic_onboard",
     ),

@@ -45,6 +45,16 @@ def check(fig: Figure, note: str = NOTE) -> None:
     assert isinstance(fig, Figure)
     fig.canvas.draw()
     assert stamped_note(fig) == " ".join(note.split())
+    # every text shows at least MIN_TEXT_PX tall once the figure is scaled to the column
+    from matplotlib.text import Text
+
+    need = plots.min_font_pt(fig)
+    small = [
+        (t.get_text(), t.get_fontsize())
+        for t in fig.findobj(Text)
+        if t.get_text() and t.get_visible() and t.get_fontsize() < need - 1e-9
+    ]
+    assert not small, f"text below {need:.1f} pt: {small[:5]}"
 
 
 def synthetic_states(n: int = 60) -> np.ndarray:
