@@ -102,7 +102,7 @@ display(Markdown(scale_banner(cfg)))
 # $$
 #
 # Each equation is written once, in `lander.dynamics`, and used by the environment, the
-# batched environment and the optimal-control problem of chapter 2 alike.
+# batched environment and the optimal-control problem of {doc}`chapter 2 <02_demonstrations>` alike.
 
 # %% [markdown]
 # ## The actions
@@ -237,7 +237,7 @@ show(
 # which is what a perfect tracker would do. The direction does not depend on the velocity.
 # Over the last 15 m the target turns vertical, $\tau$ becomes 100 s, and the lander is asked
 # to sink slowly onto the site. The red line is the first demonstration of our
-# demonstration memory (chapter 2), a tracked optimal landing.
+# demonstration memory ({doc}`chapter 2 <02_demonstrations>`), a tracked optimal landing.
 
 # %%
 demo_memory, random_memory = load_memories(cfg)
@@ -264,5 +264,6 @@ plots.show(
 # The paper's Figures 1-3 draw the method as three schematics: pretraining with
 # demonstrations (Figure 1), the offline initialisation of the EQLM matrix (Figure 2), and
 # the onboard agent that updates its output weights online (Figure 3). We redraw each one in
-# the chapter where that part is used: Figure 1 in chapter 3, Figure 2 in chapter 4 and
-# Figure 3 in chapter 6.
+# the chapter where that part is used: Figure 1 in {doc}`chapter 3 <03_pretraining>`, Figure 2
+# in {doc}`chapter 4 <04_eqlm_selection>` and
+# Figure 3 in {doc}`chapter 6 <06_offline_online>`.

@@ -15,7 +15,8 @@
 #
 # The first part of the method (paper section 2.2) trains the whole Q-network by gradient
 # descent, with DQN, from two replay memories: the agent's own experience and the
-# demonstrations of chapter 2. EQLM later updates only the output layer, so this part is
+# demonstrations of {doc}`chapter 2 <02_demonstrations>`. EQLM later updates only the output
+# layer, so this part is
 # what gives the hidden layers a useful representation. This chapter reproduces Table 2 and
 # Figure 4.
 
@@ -140,7 +141,8 @@ display(
 # ## The runs
 #
 # The paper's Figure 4 shows "the best pretrained agent", the one chosen later by its
-# performance with EQLM updates (chapter 4). When that selection exists for this preset we
+# performance with EQLM updates ({doc}`chapter 4 <04_eqlm_selection>`). When that selection
+# exists for this preset we
 # use its choice; otherwise the seed with the highest mean reward over its last 100
 # episodes.
 
@@ -237,7 +239,7 @@ plots.show(
 # %% [markdown]
 # The paper's curve rises fastest over its first 1000 episodes, then slowly, and ends with
 # frequent landings and a last-100 mean of -28.5. Each seed's final weights are stored
-# next to its log, and chapter 4 selects among them:
+# next to its log, and {doc}`chapter 4 <04_eqlm_selection>` selects among them:
 
 # %%
 weights = seed_dir(stage_path(cfg, "pretrain"), best_seed) / "qnet.pt"

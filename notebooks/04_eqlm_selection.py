@@ -15,7 +15,8 @@
 #
 # The second part of the method (paper section 2.3) prepares the pretrained network for
 # Extreme Q-Learning Machine (EQLM) updates: it freezes the hidden layers and computes,
-# offline, the matrix $A^\dagger$ that the online updates of chapter 6 carry along. Because
+# offline, the matrix $A^\dagger$ that the online updates of
+# {doc}`chapter 6 <06_offline_online>` carry along. Because
 # both pretraining and this initialisation are random, the paper tries several of each and
 # keeps the best; this chapter reproduces that selection and Table 3.
 
@@ -115,9 +116,11 @@ plots.show(
 # that cut-off keeps only a handful of its 147 singular values, and $A^\dagger$ is small;
 # numpy's rank cut-off ($300\,\epsilon_{64}$) keeps all of them. This book uses
 # TensorFlow's (`eqlm.pinv_rcond`; numpy's stays reachable with
-# `--set eqlm.pinv_rcond=6.66e-14`), and chapter 7 flies both. The table shows the matrix of the
+# `--set eqlm.pinv_rcond=6.66e-14`), and {doc}`chapter 7 <07_init_study>` flies both. The table
+# shows the matrix of the
 # selected agent and A seed, computed now from the shipped network and memories
-# (`lander.tables.eq9_matrix_table`); chapter 6 shows what the updates do with it.
+# (`lander.tables.eq9_matrix_table`); {doc}`chapter 6 <06_offline_online>` shows what the
+# updates do with it.
 
 # %%
 show(

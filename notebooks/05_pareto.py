@@ -18,7 +18,8 @@
 # experiences plus $(k - n_{step})/2$ from each of the demonstration and random-action
 # memories. A larger $k$ costs time onboard; a smaller $n_{step}$ updates more often. The
 # paper (sections 3.2 and 4.2) runs every pair of a grid from the best agent and A seed of
-# chapter 4 and picks the pair that is most often *Pareto-optimal*. This chapter reproduces
+# {doc}`chapter 4 <04_eqlm_selection>` and picks the pair that is most often *Pareto-optimal*.
+# This chapter reproduces
 # that choice and Table 4.
 
 # %% tags=["parameters"]

@@ -63,7 +63,8 @@ display(Markdown(scale_banner(cfg)))
 # $$
 #
 # The minibatch is the last $n_{step}$ experiences plus $(k - n_{step})/2$ from each of the
-# demonstration and random-action memories, with the pair chosen in chapter 5. As eq 1
+# demonstration and random-action memories, with the pair chosen in {doc}`chapter 5 <05_pareto>`.
+# As eq 1
 # says, the $\max_a Q(s', a)$ of the targets comes from a target copy of the output weights,
 # refreshed every 50 EQLM updates (`eqlm.target_every`, the default `target_steps` of the
 # authors' EQLM agent; a documented choice, since the paper does not give the number);
@@ -240,7 +241,8 @@ plots.show(
 )
 
 # %% [markdown]
-# Chapter 7 flies this protocol again with every other initialisation of $A^\dagger$ (the
+# {doc}`Chapter 7 <07_init_study>` flies this protocol again with every other initialisation of
+# $A^\dagger$ (the
 # numpy and float64 pseudo-inverse cut-offs, equation 7's matrix, fixed weights) on the
 # same episodes, and explains what equation 9's matrix does to the updates.
 

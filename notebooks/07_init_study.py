@@ -171,7 +171,8 @@ plots.show(
 # ## Does the A seed matter?
 #
 # Table 3 of the paper reports a strong effect of the A seed. The spread of the selection
-# score (chapter 4's rule) over the best agent's first A seeds, per variant, each seed over
+# score ({doc}`chapter 4's <04_eqlm_selection>` rule) over the best agent's first A seeds, per
+# variant, each seed over
 # the select stage's first episodes (for the variant the select stage itself ran, read from
 # its records):
 

@@ -45,8 +45,10 @@ display(Markdown(scale_banner(cfg)))
 # new weights." We time exactly that span in `lander.eqlm.EQLMAgent.observe`: from adding
 # the latest experience to assigning the new $\beta$ and $A^\dagger$, for the updates that
 # fall due (one every $n_{step}$ steps). The forward pass that picks each action is not part
-# of it, as in the paper. The agent is the offline-updated one of chapter 6, updating online
-# with the pair chosen in chapter 5, over as many episodes as it takes to collect the timed
+# of it, as in the paper. The agent is the offline-updated one of
+# {doc}`chapter 6 <06_offline_online>`, updating online
+# with the pair chosen in {doc}`chapter 5 <05_pareto>`, over as many episodes as it takes to
+# collect the timed
 # updates, on one CPU thread, in float64. We also record the part spent in the matrix
 # algebra of eqs 12-14 alone.
 

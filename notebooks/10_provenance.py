@@ -106,7 +106,7 @@ else:
 #
 # The package versions and hardware of the machine building this page, beside those the
 # stages recorded when they ran (`same` is false where a stage ran elsewhere or with other
-# versions; timings in chapter 8 then describe that other machine).
+# versions; timings in {doc}`chapter 8 <08_timing>` then describe that other machine).
 
 # %%
 env = report.environment_table(cfg)
