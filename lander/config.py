@@ -61,8 +61,9 @@ class EnvConfig:
     """F_env is drawn every this many control steps and linearly interpolated between draws."""
     rk4_substeps: int = 1
     """(choice) RK4 substeps per control step. One RK4 step per 0.2 s is already accurate
-    to micrometres over 50 s because the dynamics are smooth within a step (thrust constant,
-    disturbance linear); see tests/test_env_physics.py."""
+    to within a centimetre over an episode because the dynamics are smooth within a step
+    (thrust constant, disturbance linear); see tests/test_env.py
+    (test_rk4_matches_high_accuracy_reference_within_a_centimetre)."""
     # reward, eq 18
     alpha: float = -0.01
     """Weight of the velocity-tracking error ||v - v_targ|| (per m/s)."""

@@ -782,12 +782,13 @@ def _pareto_claims(claims, cfg, root) -> list[dict[str, Any]]:
     )
     c = claims["sec4_2.top_pair_pareto_count"]
     top_counts = counts[:2]
+    paper_counts = [int(c.value)] * 2  # the paper: each of its two most frequent pairs
     rows.append(
         _row(
             c,
-            paper_value="4, 4",
+            paper_value=", ".join(str(x) for x in paper_counts),
             ours=", ".join(str(x) for x in top_counts),
-            outcome=exact_outcome([4, 4], top_counts),
+            outcome=exact_outcome(paper_counts, top_counts),
             rule=rule,
             cfg=cfg,
         )

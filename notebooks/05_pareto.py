@@ -110,7 +110,7 @@ show(
             + [str((par["selected"]["minibatch"], par["selected"]["steps_per_update"]))],
             "count (ours)": [int(freq.get(p, 0)) for p in top] + [""],
             "paper": [str(p) for p in paper_top] + ["(80, 4)"],
-            "count (paper)": [4, 4, ""],
+            "count (paper)": [int(paper.SCALARS["sec4_2.top_pair_pareto_count"].value)] * 2 + [""],
         },
         index=["most frequent", "second most frequent", "selected"],
     ),

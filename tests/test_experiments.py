@@ -58,7 +58,7 @@ def _smoke_ready():
     return cfg if experiments.stage_status(cfg, "offline")["current"] else None
 
 
-@pytest.mark.skipif(_smoke_ready() is None, reason="needs the smoke stages (make smoke-data)")
+@pytest.mark.usefixtures("smoke_data")
 def test_eqlm_runs_are_deterministic_and_record_divergence(monkeypatch):
     cfg = _smoke_ready()
     s = experiments._selected(cfg, None)
@@ -169,10 +169,7 @@ def _smoke_inputs_copy(dest):
         shutil.copytree(experiments.stage_path(load_config("smoke"), stage), dest / "smoke" / stage)
 
 
-@pytest.mark.skipif(
-    not experiments.stage_status(load_config("smoke"), "pretrain")["current"],
-    reason="needs the smoke stages (make smoke-data)",
-)
+@pytest.mark.usefixtures("smoke_data")
 def test_select_killed_mid_stage_resumes_to_identical_records(tmp_path):
     import os
     import signal
@@ -231,7 +228,7 @@ def test_a_changed_config_discards_the_finished_tasks(tmp_path, monkeypatch):
     assert calls == [1] and not (d / "k080_n004.npz").exists()
 
 
-@pytest.mark.skipif(_smoke_ready() is None, reason="needs the smoke stages (make smoke-data)")
+@pytest.mark.usefixtures("smoke_data")
 def test_verify_catches_a_changed_shipped_record(monkeypatch):
     from lander import verify
 
@@ -251,10 +248,7 @@ def test_verify_catches_a_changed_shipped_record(monkeypatch):
     assert not ok and "fuel_used" in msg
 
 
-@pytest.mark.skipif(
-    not experiments.stage_status(load_config("smoke"), "pretrain-long")["current"],
-    reason="needs the smoke stages (make smoke-data)",
-)
+@pytest.mark.usefixtures("smoke_data")
 def test_long_pretraining_seeds_are_finished_at_their_own_length():
     from lander.dqn import seed_dir
 

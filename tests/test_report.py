@@ -26,10 +26,7 @@ def _smoke_current() -> bool:
     return all(experiments.stage_status(SMOKE, s)["current"] for s in report.REPORT_STAGES)
 
 
-needs_smoke = pytest.mark.skipif(
-    not _smoke_current(),
-    reason="data/smoke is missing or stale (run `lander reproduce --preset smoke`)",
-)
+needs_smoke = pytest.mark.usefixtures("smoke_data")
 
 
 def _claim(value: float) -> PaperValue:

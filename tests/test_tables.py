@@ -6,10 +6,9 @@ from lander import artifacts, experiments, tables
 from lander.config import load_config
 
 CFG = load_config("smoke")
-READY = all(experiments.stage_status(CFG, s)["current"] for s in ("timing", "trajectory"))
 
 
-@pytest.mark.skipif(not READY, reason="needs the smoke stages (make smoke-data)")
+@pytest.mark.usefixtures("smoke_data")
 def test_tables_put_ours_beside_the_paper():
     t = tables.timing_table(CFG)
     assert list(t.columns) == ["ours", "paper (Jetson Nano)"]
@@ -24,24 +23,19 @@ def test_tables_put_ours_beside_the_paper():
     )
     tr = tables.trajectory_table(CFG)
     assert tr.loc["fuel (kg)", "paper"] == 455.5
-    assert tr.loc["x_k (m)", "ours"] == 0.0 or tr.loc["x_k (m)", "ours"] > 0
+    end = artifacts.load_npz(experiments.stage_path(CFG, "trajectory") / "trajectory.npz")
+    assert tr.loc["x_k (m)", "ours"] == pytest.approx(float(end["states"][-1, 2]))
     assert (tr["difference"] == tr["ours"] - tr["paper"]).all()
 
 
-@pytest.mark.skipif(
-    not experiments.stage_status(CFG, "select")["current"],
-    reason="needs the smoke stages (make smoke-data)",
-)
+@pytest.mark.usefixtures("smoke_data")
 def test_eq9_matrix_has_rank_at_most_the_number_of_actions():
     t = tables.eq9_matrix_table(CFG)
     assert t.loc["shape", "value"] == "300 x 300"
     assert t.loc["numerical rank", "value"] <= 147
 
 
-@pytest.mark.skipif(
-    not experiments.stage_status(CFG, "init-study")["current"],
-    reason="needs the smoke stages (make smoke-data)",
-)
+@pytest.mark.usefixtures("smoke_data")
 def test_init_study_sets_every_variant_side_by_side():
     t = tables.init_study_table(CFG)
     assert set(t.index.get_level_values("variant")) == set(experiments.STUDY_VARIANTS)
@@ -58,10 +52,7 @@ def test_init_study_sets_every_variant_side_by_side():
     assert rec["pick"] is None or rec["scores"][rec["pick"]]["diverged"] == 0
 
 
-@pytest.mark.skipif(
-    not experiments.stage_status(CFG, "init-study")["current"],
-    reason="needs the smoke stages (make smoke-data)",
-)
+@pytest.mark.usefixtures("smoke_data")
 def test_the_study_reads_the_select_stage_for_the_variant_it_ran():
     study = artifacts.load_json(experiments.stage_path(CFG, "init-study") / "study.json")
     sel = experiments.load_records(CFG, "select", include_diverged=True)
@@ -72,10 +63,7 @@ def test_the_study_reads_the_select_stage_for_the_variant_it_ran():
     )
 
 
-@pytest.mark.skipif(
-    not experiments.stage_status(CFG, "init-study")["current"],
-    reason="needs the smoke stages (make smoke-data)",
-)
+@pytest.mark.usefixtures("smoke_data")
 def test_closed_form_matches_the_recursion_on_the_smoke_agent():
     t = tables.closed_form_check(CFG, "eq9_numpy", n_updates=20)["eq9_numpy"]
     assert t["max |A_recursion - A_closed| / max |A|"] < 1e-5
