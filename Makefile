@@ -51,7 +51,7 @@ notebooks: $(STAMP)
 
 book: notebooks
 	$(VENV)/bin/jupyter-book build book --warningiserror --keep-going --quiet
-	$(PY) -m lander.book_checks offline book/_build/html
+	$(PY) -m lander.book.checks offline book/_build/html
 	@echo "book built: book/_build/html/index.html ($(PRESET) preset)"
 
 # Every smoke stage recomputed from an empty data/smoke (the unit tests of the report read it).
@@ -72,7 +72,7 @@ verify: $(STAMP)
 	$(PY) -m lander verify --preset book
 
 test: lint smoke-data unit smoke-book browser-deps
-	$(PY) -m lander.book_checks browser book/_build/html
+	$(PY) -m lander.book.checks browser book/_build/html
 	$(PY) -m lander verify --preset book
 
 bench: $(STAMP)

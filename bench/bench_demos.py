@@ -22,8 +22,9 @@ from typing import Any
 
 import numpy as np
 
-from lander import demos, ocp
 from lander.config import DemoConfig, EnvConfig
+from lander.demos import ocp
+from lander.demos import tracking as demos
 
 MARGIN = (0.8, 0.8, 11.0 / 13.0)
 

@@ -17,8 +17,8 @@ import torch
 
 import lander  # noqa: F401
 from lander.config import load_config
-from lander.dqn import dqn_update, make_learner, train_seed
-from lander.replay import Transitions
+from lander.learn.dqn import dqn_update, make_learner, train_seed
+from lander.learn.replay import Transitions
 
 
 def _fake_demos(n: int = 5000) -> Transitions:
@@ -61,7 +61,7 @@ def update_vs_bare(repeats: int = 200) -> tuple[float, float]:
     n_hidden = len(cfg.hidden)
 
     def bare():
-        # the products the update contains (lander.qnet.squared_td_loss_backward): the target
+        # the products the update contains (lander.learn.qnet.squared_td_loss_backward): the target
         # network's full forward pass, the online body's forward pass (the head is a gather),
         # and the body's weight and input gradients
         for i in range(len(ws)):
@@ -149,7 +149,7 @@ def main() -> None:
         print("  stable-baselines3 not installed: pip install -e '.[bench]'")
         return
     print(f"training throughput over {steps} env steps, one update per step")
-    print(f"  lander.dqn             {ours:8.1f} steps/s")
+    print(f"  lander.learn.dqn             {ours:8.1f} steps/s")
     print(f"  Stable-Baselines3 DQN  {sb3:8.1f} steps/s")
     print(f"  ratio ours / SB3       {ours / sb3:8.2f}   target >= 1.1")
 

@@ -12,9 +12,9 @@ import gymnasium as gym
 import numpy as np
 
 import lander  # noqa: F401
-from lander import dynamics as dyn
 from lander.config import EnvConfig
-from lander.env import _THRUST_ROWS, BatchedLanders
+from lander.sim import dynamics as dyn
+from lander.sim.env import _THRUST_ROWS, BatchedLanders
 
 
 def api_steps_per_s(n_steps: int = 60_000) -> float:

@@ -23,9 +23,9 @@ import torch  # noqa: E402
 
 from lander.artifacts import DATA_ROOT  # noqa: E402
 from lander.config import EQLMConfig  # noqa: E402
-from lander.eqlm import EQLMAgent  # noqa: E402
-from lander.qnet import QNetwork  # noqa: E402
-from lander.replay import Transitions  # noqa: E402
+from lander.learn.eqlm.agent import EQLMAgent  # noqa: E402
+from lander.learn.qnet import QNetwork  # noqa: E402
+from lander.learn.replay import Transitions  # noqa: E402
 
 N_UPDATES = 500
 

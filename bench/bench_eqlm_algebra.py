@@ -3,7 +3,7 @@
 Run as ``python bench/bench_eqlm_algebra.py [--threads N] [--repeats R]``.
 
 For k=80 samples per update, N~=300 hidden units and m=147 actions it times
-:func:`lander.eqlm_algebra.update` in float32 and float64 (both the general LU path and the
+:func:`lander.learn.eqlm.algebra.update` in float32 and float64 (both the general LU path and the
 ``assume_symmetric`` Cholesky path) next to the bare matrix products and factorisations that
 the general path is made of, all measured in the same run, and prints the ratio of each row's
 median to the sum of the bare parts' medians (for ``update`` rows: the overhead of validation,
@@ -17,7 +17,7 @@ numpy and scipy wheels each bundle an OpenBLAS with its own thread pool; with bo
 two threads, numpy's spinning gemm threads and scipy's LAPACK threads fought over the cores
 and ``update`` took 8 ms against 1.3 ms for its bare parts (ratio 6). ``update`` therefore
 runs scipy's LAPACK (the k x k LU and inverse) on one thread, restoring the setting after
-(``lander.eqlm_algebra._lapack_single_thread``): same results, ratio back near 1.
+(``lander.learn.eqlm.algebra._lapack_single_thread``): same results, ratio back near 1.
 
 BLAS threads default to 1 because the replication targets a single-core onboard processor;
 multi-threaded BLAS would also make the small k x k pieces noisy on a shared machine. The
@@ -56,7 +56,7 @@ from collections.abc import Callable  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy.linalg import lapack  # noqa: E402
 
-from lander.eqlm_algebra import _lapack_single_thread, ridge_init, update  # noqa: E402
+from lander.learn.eqlm.algebra import _lapack_single_thread, ridge_init, update  # noqa: E402
 
 K, N_HIDDEN, M = 80, 300, 147
 GAMMA_REG = 1.0

@@ -4,10 +4,10 @@ Run as ``python bench/bench_gpu.py [--device cpu|cuda] [--seconds S]`` (default 
 cuda when available, else cpu; S seconds per measurement, about 9 measurements). It
 measures on that device:
 
-(a) DQN pretraining of one seed (``lander.dqn``, network 7-300-200-300-147, batch
+(a) DQN pretraining of one seed (``lander.learn.dqn``, network 7-300-200-300-147, batch
     100 + 100): environment step + greedy action per second, updates per second, and the
     throughput of ``train_seed`` itself (environment steps and updates per second);
-(b) the EQLM update (k = 80, N~ = 300, m = 147): ``lander.eqlm_algebra.update`` on numpy
+(b) the EQLM update (k = 80, N~ = 300, m = 147): ``lander.learn.eqlm.algebra.update`` on numpy
     (CPU only) and the same algebra in torch on the device, float32 and float64; and one
     EQLM episode's cost per step (agent, environment, updates every 4 steps);
 (c) the extrapolated wall time of the ``paper`` preset on this machine with 1 and with N
@@ -35,13 +35,13 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 import lander  # noqa: E402, F401  (registers the environment)
-from lander import dqn  # noqa: E402
-from lander import eqlm_algebra as alg  # noqa: E402
 from lander.config import EQLMConfig, load_config  # noqa: E402
-from lander.eqlm import EQLMAgent, run_episode  # noqa: E402
-from lander.parallel import limit_threads  # noqa: E402
-from lander.qnet import QNetwork, squared_td_loss_backward  # noqa: E402
-from lander.replay import Transitions  # noqa: E402
+from lander.learn import dqn  # noqa: E402
+from lander.learn.eqlm import algebra as alg  # noqa: E402
+from lander.learn.eqlm.agent import EQLMAgent, run_episode  # noqa: E402
+from lander.learn.qnet import QNetwork, squared_td_loss_backward  # noqa: E402
+from lander.learn.replay import Transitions  # noqa: E402
+from lander.pipeline.parallel import limit_threads  # noqa: E402
 
 K, N_HIDDEN, M_ACTIONS = 80, 300, 147
 STEPS_PER_EPISODE = 330  # the brief's average episode length for the extrapolation
@@ -119,7 +119,7 @@ def env_act_rate(device: str, seconds: float) -> float:
 
 
 def dqn_supports_device() -> bool:
-    """Whether ``lander.dqn.make_learner`` takes a device."""
+    """Whether ``lander.learn.dqn.make_learner`` takes a device."""
     return "device" in inspect.signature(dqn.make_learner).parameters
 
 
@@ -137,8 +137,8 @@ def update_rate(device: str, seconds: float) -> tuple[float, str]:
             dqn.dqn_update(learner, demos, cfg)
             return 1
 
-        return _rate(real, seconds, device), f"lander.dqn.dqn_update on {device}"
-    # lander.dqn has no device yet: the update alone, with torch directly
+        return _rate(real, seconds, device), f"lander.learn.dqn.dqn_update on {device}"
+    # lander.learn.dqn has no device yet: the update alone, with torch directly
     online = QNetwork(cfg.hidden, generator=torch.Generator().manual_seed(0)).to(device)
     target = QNetwork(cfg.hidden).to(device)
     target.load_state_dict(online.state_dict())
@@ -160,12 +160,12 @@ def update_rate(device: str, seconds: float) -> tuple[float, str]:
         float(loss)  # the real update reads the loss back every step
         return 1
 
-    return _rate(one, seconds, device), "torch directly: lander.dqn has no device support"
+    return _rate(one, seconds, device), "torch directly: lander.learn.dqn has no device support"
 
 
 def train_seed_rate(device: str, seconds: float, per_step_s: float) -> dict[str, float] | None:
-    """``lander.dqn.train_seed`` for about ``seconds``: steps/s and updates/s (None when
-    ``lander.dqn`` cannot run on ``device``)."""
+    """``lander.learn.dqn.train_seed`` for about ``seconds``: steps/s and updates/s (None when
+    ``lander.learn.dqn`` cannot run on ``device``)."""
     if device != "cpu" and not dqn_supports_device():
         return None
     episodes = max(1, min(50, round(seconds / (STEPS_PER_EPISODE * per_step_s))))
@@ -198,7 +198,7 @@ def _eqlm_inputs(dtype: np.dtype, seed: int = 0):
 
 
 def numpy_update_time(dtype: str, seconds: float) -> float:
-    """Seconds per ``lander.eqlm_algebra.update`` call (numpy, CPU)."""
+    """Seconds per ``lander.learn.eqlm.algebra.update`` call (numpy, CPU)."""
     A, beta, H, T = _eqlm_inputs(np.dtype(dtype))
 
     def one() -> int:
@@ -296,7 +296,9 @@ def main() -> None:
     print(f"  one step with its update     {per_step * 1e3:10.3f} ms   (sum of the two)")
     tr = train_seed_rate(device, args.seconds, per_step)
     if tr is None:
-        print("  train_seed                   not measured (lander.dqn has no device support)")
+        print(
+            "  train_seed                   not measured (lander.learn.dqn has no device support)"
+        )
     else:
         print(
             f"  train_seed, {tr['episodes']} episodes, {tr['steps']:.0f} steps"
@@ -311,7 +313,7 @@ def main() -> None:
         t_np = numpy_update_time(dt, args.seconds / 2)
         t_t = torch_update_time(dt, device, args.seconds / 2)
         print(
-            f"  {dt}: lander.eqlm_algebra.update (numpy, CPU) {t_np * 1e3:8.3f} ms;"
+            f"  {dt}: lander.learn.eqlm.algebra.update (numpy, CPU) {t_np * 1e3:8.3f} ms;"
             f"  torch on {device} {t_t * 1e3:8.3f} ms"
         )
     eq_step, eq_len = eqlm_step_time("cpu", args.seconds)

@@ -2,6 +2,6 @@
 
 __version__ = "0.1.0"
 
-from lander.env import register as _register
+from lander.sim.env import register as _register
 
 _register()

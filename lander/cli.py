@@ -20,7 +20,7 @@ def _config(args: argparse.Namespace):
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from lander import experiments
+    from lander.pipeline import stages as experiments
 
     cfg = _config(args)
     stage = experiments.ALL_STAGES[args.stage]
@@ -37,7 +37,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_status(args: argparse.Namespace) -> int:
-    from lander import experiments
+    from lander.pipeline import stages as experiments
 
     cfg = _config(args)
     rows = [experiments.stage_status(cfg, s) for s in experiments.STAGES]
@@ -46,12 +46,12 @@ def _cmd_status(args: argparse.Namespace) -> int:
         mark = "current" if r["current"] else ("STALE" if r["exists"] else "missing")
         print(f"  {r['stage']:<11} {mark:<8} hash={r.get('config_hash', '-')!s:<17} {r['reason']}")
         if r["stage"] == "pretrain" and not r["current"]:
-            from lander.bookbuild import episodes_done
+            from lander.book.build import episodes_done
 
             done = ", ".join(f"seed {s}: {episodes_done(cfg, s)}" for s in cfg.dqn.seeds)
             print(f"  {'':<11} checkpoints: {done} of {cfg.dqn.episodes} episodes")
     if cfg.long_pretrain.seeds:
-        from lander.bookbuild import episodes_done
+        from lander.book.build import episodes_done
 
         r = experiments.stage_status(cfg, "pretrain-long")
         mark = "current" if r["current"] else ("STALE" if r["exists"] else "missing")
@@ -67,7 +67,7 @@ def _cmd_status(args: argparse.Namespace) -> int:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from lander import experiments
+    from lander.pipeline import stages as experiments
 
     cfg = _config(args)
     for name, stage in experiments.STAGES.items():
@@ -82,7 +82,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def _cmd_verify(args: argparse.Namespace) -> int:
-    from lander import verify
+    from lander.pipeline import verify
 
     cfg = _config(args)
     ok = verify.verify(cfg, quiet=args.quiet)
@@ -90,14 +90,14 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 
 
 def _cmd_book_notebooks(args: argparse.Namespace) -> int:
-    from lander import bookbuild
+    from lander.book import build as bookbuild
 
     cfg = _config(args)
     return bookbuild.execute_notebooks(cfg, overrides=args.set or [])
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from lander import experiments
+    from lander.pipeline import stages as experiments
 
     p = argparse.ArgumentParser(prog="lander", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)

@@ -5,7 +5,7 @@ Control Using Near-Term Flight Hardware") is recorded here with the table, figur
 equation it comes from. Values are stored in SI units (m, m/s, kg, s, N); where the paper prints
 another unit (km in Table 1 and in the sample trajectory) the description says so.
 
-Metric names match the per-episode record columns used by :mod:`lander.metrics`:
+Metric names match the per-episode record columns used by :mod:`lander.analysis.metrics`:
 ``ij_position`` (norm of the terminal i/j position, m), ``ij_velocity`` (norm of the terminal
 i/j velocity, m/s), ``k_velocity`` (terminal k velocity, m/s, signed: negative is downwards) and
 ``fuel_used`` (kg).

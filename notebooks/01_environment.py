@@ -14,9 +14,9 @@
 # # 1. The environment
 #
 # This chapter states the Mars powered-descent environment of the paper's section 3.1 as it
-# is implemented in `lander.env` and `lander.dynamics`, puts our constants beside the paper's,
-# lists every choice we made where the paper is silent, and draws the target velocity that
-# shapes the reward.
+# is implemented in `lander.sim.env` and `lander.sim.dynamics`, puts our constants beside
+# the paper's, lists every choice we made where the paper is silent, and draws the target
+# velocity that shapes the reward.
 
 # %% tags=["parameters"]
 preset = "book"
@@ -30,12 +30,13 @@ import numpy as np
 import pandas as pd
 from IPython.display import Markdown, display
 
-from lander import paper, plots
-from lander.bookbuild import notebook_setup, scale_banner
-from lander.booktable import show
+from lander import paper
+from lander.book import figures as plots
+from lander.book.build import notebook_setup, scale_banner
+from lander.book.layout import show
 from lander.config import documented_choices
-from lander.env import LEVELS_I, LEVELS_J, LEVELS_K, N_ACTIONS, THRUST_TABLE
-from lander.experiments import load_memories, stage_path
+from lander.pipeline.stages import load_memories, stage_path
+from lander.sim.env import LEVELS_I, LEVELS_J, LEVELS_K, N_ACTIONS, THRUST_TABLE
 
 cfg = notebook_setup(preset, recompute, namespace=globals(), stages=("demos",))
 pd.set_option("display.max_colwidth", None)
@@ -101,7 +102,7 @@ display(Markdown(scale_banner(cfg)))
 # \mathbf{s}_{scale} = \{0.01, 0.01, 0.01, 0.1, 0.1, 0.1, 0.005\}.
 # $$
 #
-# Each equation is written once, in `lander.dynamics`, and used by the environment, the
+# Each equation is written once, in `lander.sim.dynamics`, and used by the environment, the
 # batched environment and the optimal-control problem of {doc}`chapter 2 <02_demonstrations>` alike.
 
 # %% [markdown]
@@ -122,7 +123,7 @@ levels = pd.DataFrame(
     },
     index=pd.Index(["i", "j", "k"], name="axis"),
 )
-show(levels, "Thrust levels per axis, ours beside the paper's counts (lander.env).", cfg)
+show(levels, "Thrust levels per axis, ours beside the paper's counts (lander.sim.env).", cfg)
 
 # %%
 excerpt = [0, 1, 2, 3, 72, 73, 74, 144, 145, 146]

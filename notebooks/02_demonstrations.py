@@ -32,10 +32,13 @@ import numpy as np
 import pandas as pd
 from IPython.display import Markdown, display
 
-from lander import artifacts, demos, ocp, plots
-from lander.bookbuild import notebook_setup, scale_banner
-from lander.booktable import show
-from lander.experiments import stage_path
+from lander import artifacts
+from lander.book import figures as plots
+from lander.book.build import notebook_setup, scale_banner
+from lander.book.layout import show
+from lander.demos import ocp
+from lander.demos import tracking as demos
+from lander.pipeline.stages import stage_path
 
 cfg = notebook_setup(preset, recompute, namespace=globals(), stages=("demos",))
 cap = partial(plots.caption, preset=cfg.preset, scale_note=cfg.scale_note)
@@ -51,7 +54,7 @@ display(Markdown(scale_banner(cfg)))
 # eq 18 scores it badly, its tracking term alone costs tens of points. A demonstration that
 # the reward rates as poor would teach the agent the wrong values.
 #
-# Our demonstrations therefore minimise a *shaped* objective (`lander.ocp`, objective
+# Our demonstrations therefore minimise a *shaped* objective (`lander.demos.ocp`, objective
 # `"shaped"`): the continuous-time analogue of the tracking and effort terms of eq 18,
 #
 # $$
@@ -176,7 +179,8 @@ show(
     comparison.reindex(columns=list(shown)).rename(columns=shown),
     "Three ways to land from each state: the shaped and minimum-fuel plans tracked with "
     "discrete actions, and the eq 19 velocity tracker; solved and flown live in this "
-    "notebook (lander.ocp.solve_ocp, lander.demos.track_plan, velocity_tracker_rollout).",
+    "notebook (lander.demos.ocp.solve_ocp, lander.demos.tracking.track_plan and "
+    "velocity_tracker_rollout).",
     cfg,
 )
 
@@ -207,8 +211,8 @@ plots.show(
         "Our figure (the paper has none)",
         f"Shaped and minimum-fuel optimal plans tracked with discrete actions, and the eq 19 "
         f"velocity tracker, from {complete} fixed initial states (computed live in this "
-        "notebook with `lander.ocp.solve_ocp`, `lander.demos.track_plan` and "
-        "`lander.demos.velocity_tracker_rollout`). Top: the first state's altitude, speed "
+        "notebook with `lander.demos.ocp.solve_ocp`, `lander.demos.tracking.track_plan` and "
+        "`lander.demos.tracking.velocity_tracker_rollout`). Top: the first state's altitude, speed "
         "error to the eq 19 target and control effort. Bottom: eq 18 reward per state, its "
         "terms for the first state, and fuel; hatched bars did not land.",
         artifact="none: computed live in this notebook",

@@ -32,19 +32,21 @@ import numpy as np
 import pandas as pd
 from IPython.display import Markdown, display
 
-from lander import paper, plots, report, tables
-from lander.bookbuild import notebook_setup, scale_banner
-from lander.booktable import show
-from lander.dqn import seed_dir
-from lander.env import END_REASONS
-from lander.experiments import (
+from lander import paper
+from lander.analysis.metrics import moving_average
+from lander.book import figures as plots
+from lander.book import report, tables
+from lander.book.build import notebook_setup, scale_banner
+from lander.book.layout import show
+from lander.learn.dqn import seed_dir
+from lander.pipeline.stages import (
     load_long_pretrain_logs,
     load_pretrain_logs,
     load_selection,
     stage_path,
     stage_status,
 )
-from lander.metrics import moving_average
+from lander.sim.env import END_REASONS
 
 cfg = notebook_setup(preset, recompute, namespace=globals(), stages=("demos", "pretrain"))
 cap = partial(plots.caption, preset=cfg.preset, scale_note=cfg.scale_note)
@@ -64,7 +66,7 @@ display(Markdown(scale_banner(cfg)))
 #
 # with a target network $\theta^T$ copied from $\theta$ every $n_T$ updates, and the loss is
 # the mean squared temporal-difference error $e_j = Q_\theta(s_j, a_j) - t_j$ (eq 2),
-# minimised with RMSProp. The whole loop is `lander.dqn.train_seed`.
+# minimised with RMSProp. The whole loop is `lander.learn.dqn.train_seed`.
 
 # %%
 plots.show(
@@ -285,7 +287,7 @@ else:
             graded[["seed", "ours", "paper", "ci_low", "ci_high", "verdict"]].set_index("seed"),
             "Section 4.1's -28.5 (the paper's best agent, last 100 of 10,000 episodes) graded "
             "against each long seed: its last-100 mean with a 95 % bootstrap interval "
-            "(lander.report.long_pretrain_claims).",
+            "(lander.book.report.long_pretrain_claims).",
             cfg,
         )
     else:

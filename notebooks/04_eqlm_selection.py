@@ -32,10 +32,12 @@ import numpy as np
 import pandas as pd
 from IPython.display import Markdown, display
 
-from lander import paper, plots, report, tables
-from lander.bookbuild import notebook_setup, scale_banner
-from lander.booktable import show, show_beside
-from lander.experiments import (
+from lander import paper
+from lander.book import figures as plots
+from lander.book import report, tables
+from lander.book.build import notebook_setup, scale_banner
+from lander.book.layout import show, show_beside
+from lander.pipeline.stages import (
     SELECTION_RULE,
     diverged_note,
     load_records,
@@ -82,7 +84,8 @@ display(Markdown(scale_banner(cfg)))
 #
 # The minibatch is $k_0 = 2000$ experiences, 1000 from the demonstrations and 1000 from the
 # random-action memory, and the targets use $\gamma = 0.9$ (section 3.2). Which 2000 are
-# drawn is the random part, the *A seed*. The code is `lander.eqlm.EQLMAgent.initialise`.
+# drawn is the random part, the *A seed*. The code is
+# `lander.learn.eqlm.agent.EQLMAgent.initialise`.
 
 # %%
 plots.show(
@@ -119,14 +122,14 @@ plots.show(
 # `--set eqlm.pinv_rcond=6.66e-14`), and {doc}`chapter 7 <07_init_study>` flies both. The table
 # shows the matrix of the
 # selected agent and A seed, computed now from the shipped network and memories
-# (`lander.tables.eq9_matrix_table`); {doc}`chapter 6 <06_offline_online>` shows what the
+# (`lander.book.tables.eq9_matrix_table`); {doc}`chapter 6 <06_offline_online>` shows what the
 # updates do with it.
 
 # %%
 show(
     tables.eq9_matrix_table(cfg),
     "Equation 9's matrix for the selected agent and A seed, recomputed from the shipped "
-    "network and memories (lander.tables.eq9_matrix_table).",
+    "network and memories (lander.book.tables.eq9_matrix_table).",
     cfg,
 )
 

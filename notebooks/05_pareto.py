@@ -34,11 +34,19 @@ import numpy as np
 import pandas as pd
 from IPython.display import Markdown, display
 
-from lander import paper, plots, report
-from lander.bookbuild import notebook_setup, scale_banner
-from lander.booktable import show, show_beside
-from lander.experiments import diverged_note, load_pareto, load_records, pareto_pairs, stage_path
-from lander.metrics import terminal_summary
+from lander import paper
+from lander.analysis.metrics import terminal_summary
+from lander.book import figures as plots
+from lander.book import report
+from lander.book.build import notebook_setup, scale_banner
+from lander.book.layout import show, show_beside
+from lander.pipeline.stages import (
+    diverged_note,
+    load_pareto,
+    load_records,
+    pareto_pairs,
+    stage_path,
+)
 
 cfg = notebook_setup(preset, recompute, namespace=globals(), stages=("pareto",))
 cap = partial(plots.caption, preset=cfg.preset, scale_note=cfg.scale_note)
@@ -67,7 +75,7 @@ show(grid, "The (minibatch, steps per update) pairs this preset ran, marked x.",
 # ij-position, the norm of the terminal ij-velocity and the absolute terminal k-velocity.
 # An episode is *non-dominated* when no other episode is at least as good in all three and
 # better in one. The pair that owns the most non-dominated episodes wins
-# (`lander.pareto.non_dominated`, `lander.pareto.pair_frequencies`).
+# (`lander.analysis.pareto.non_dominated`, `lander.analysis.pareto.pair_frequencies`).
 
 # %%
 par = load_pareto(cfg)

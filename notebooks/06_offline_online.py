@@ -32,10 +32,18 @@ import numpy as np
 import pandas as pd
 from IPython.display import Markdown, display
 
-from lander import artifacts, paper, plots, report, tables
-from lander.bookbuild import notebook_setup, scale_banner
-from lander.booktable import show, show_beside
-from lander.experiments import diverged_note, load_pareto, load_records, load_selection, stage_path
+from lander import artifacts, paper
+from lander.book import figures as plots
+from lander.book import report, tables
+from lander.book.build import notebook_setup, scale_banner
+from lander.book.layout import show, show_beside
+from lander.pipeline.stages import (
+    diverged_note,
+    load_pareto,
+    load_records,
+    load_selection,
+    stage_path,
+)
 
 cfg = notebook_setup(
     preset, recompute, namespace=globals(), stages=("offline", "evaluate", "trajectory")

@@ -33,10 +33,13 @@ from functools import partial
 import pandas as pd
 from IPython.display import Markdown, display
 
-from lander import artifacts, plots, tables
-from lander.bookbuild import notebook_setup, scale_banner
-from lander.booktable import show
-from lander.experiments import STUDY_LABELS, STUDY_VARIANTS, load_records, stage_path
+from lander import artifacts
+from lander.book import figures as plots
+from lander.book import tables
+from lander.book.build import notebook_setup, scale_banner
+from lander.book.layout import show
+from lander.pipeline.stages import load_records, stage_path
+from lander.pipeline.study import STUDY_LABELS, STUDY_VARIANTS
 
 cfg = notebook_setup(preset, recompute, namespace=globals(), stages=("init-study",))
 cap = partial(plots.caption, preset=cfg.preset, scale_note=cfg.scale_note)
@@ -76,7 +79,7 @@ data_file = plots.artifact_label(study_dir / "episodes.npz")
 # kept, the smaller $L$ and the less room for that growth.
 #
 # The recursion and the closed form agree on the shipped agent (100 updates on its own
-# memory minibatches; `lander.tables.closed_form_check`, and
+# memory minibatches; `lander.book.tables.closed_form_check`, and
 # `tests/test_eqlm_algebra.py` checks the same on random matrices):
 
 # %%
@@ -84,7 +87,7 @@ check = pd.concat([tables.closed_form_check(cfg, v) for v in ("eq9_tf32", "eq9_n
 show(
     check,
     "Equations 12-14 beside the closed form on the selected agent, from equation 9's "
-    "matrix with the TensorFlow float32 and the numpy cut-offs (lander.tables."
+    "matrix with the TensorFlow float32 and the numpy cut-offs (lander.book.tables."
     "closed_form_check).",
     cfg,
 )
@@ -135,7 +138,7 @@ show(
     "Study table 1: every initialisation of A on the same episodes, median ± SD of the "
     f"terminal state over the episodes that did not diverge; offline "
     f"{cfg.study.offline_episodes} episodes (carried), online {cfg.study.online_episodes} "
-    f"episodes per variant (init-study stage, {data_file}; lander.tables.init_study_table).",
+    f"episodes per variant (init-study stage, {data_file}; lander.book.tables.init_study_table).",
     cfg,
 )
 norms = ["rank of A", "||A||_F start", "||A||_F max", "||beta||_F start", "||beta||_F max"]
@@ -147,7 +150,7 @@ show(
 )
 show(
     pd.DataFrame({"variant": pd.Series(STUDY_LABELS)}),
-    "The variants of the study (lander.experiments.STUDY_VARIANTS).",
+    "The variants of the study (lander.pipeline.study.STUDY_VARIANTS).",
     cfg,
 )
 
@@ -194,7 +197,7 @@ scores = pd.DataFrame(rec["scores"]).T
 show(
     scores,
     "Median selection score of each variant's offline and online runs and its diverged "
-    "episodes (lander.tables.study_recommendation).",
+    "episodes (lander.book.tables.study_recommendation).",
     cfg,
 )
 pick = rec["pick"]

@@ -28,10 +28,12 @@ from functools import partial
 
 from IPython.display import Markdown, display
 
-from lander import artifacts, paper, plots, tables
-from lander.bookbuild import notebook_setup, scale_banner
-from lander.booktable import show
-from lander.experiments import stage_path
+from lander import artifacts, paper
+from lander.book import figures as plots
+from lander.book import tables
+from lander.book.build import notebook_setup, scale_banner
+from lander.book.layout import show
+from lander.pipeline.stages import stage_path
 
 cfg = notebook_setup(preset, recompute, namespace=globals(), stages=("timing",))
 cap = partial(plots.caption, preset=cfg.preset, scale_note=cfg.scale_note)
@@ -42,7 +44,8 @@ display(Markdown(scale_banner(cfg)))
 #
 # The paper: "The time taken to update includes adding the most recent observation to the
 # experience replay, sampling from all experience replays, and calculating and assigning the
-# new weights." We time exactly that span in `lander.eqlm.EQLMAgent.observe`: from adding
+# new weights." We time exactly that span in `lander.learn.eqlm.agent.EQLMAgent.observe`:
+# from adding
 # the latest experience to assigning the new $\beta$ and $A^\dagger$, for the updates that
 # fall due (one every $n_{step}$ steps). The forward pass that picks each action is not part
 # of it, as in the paper. The agent is the offline-updated one of
@@ -120,7 +123,7 @@ show(
 show(
     tables.memory_table(cfg),
     "The onboard memory of the agent (bytes and MB), measured on the timed agent "
-    "(lander.eqlm.EQLMAgent.memory_bytes).",
+    "(lander.learn.eqlm.agent.EQLMAgent.memory_bytes).",
     cfg,
 )
 summary = artifacts.load_json(timing_dir / "summary.json")

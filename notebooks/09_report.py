@@ -28,8 +28,8 @@ recompute = False
 # ruff: noqa: E402 (papermill needs the parameters cell before the imports)
 from IPython.display import Markdown, display
 
-from lander.bookbuild import notebook_setup, scale_banner
-from lander.booktable import show, show_report
+from lander.book.build import notebook_setup, scale_banner
+from lander.book.layout import show, show_report
 
 cfg = notebook_setup(
     preset,
@@ -51,7 +51,8 @@ display(Markdown(scale_banner(cfg)))
 # %%
 import pandas as pd
 
-from lander import paper, report
+from lander import paper
+from lander.book import report
 
 pd.set_option("display.max_rows", 200)
 pd.set_option("display.max_colwidth", 80)
@@ -68,12 +69,12 @@ display(Markdown(report.summary_sentence(rep, cfg)))
 counts = rep.assign(group=rep["key"].map(report.claim_group)).pivot_table(
     index="group", columns="verdict", values="key", aggfunc="count", fill_value=0, sort=False
 )
-show(counts, "Claims per paper item and verdict (lander.report.build_report).", cfg)
+show(counts, "Claims per paper item and verdict (lander.book.report.build_report).", cfg)
 
 # %% [markdown]
 # ## The verdict rule
 #
-# The rule is fixed in `lander.report.VERDICT_RULE` before any number is looked at, and is
+# The rule is fixed in `lander.book.report.VERDICT_RULE` before any number is looked at, and is
 # printed here from the code:
 
 # %%
@@ -97,7 +98,7 @@ display(
 show_report(
     rep,
     "Every claim of the paper, ours beside it, with the verdict of the stated rule "
-    "(lander.report.build_report).",
+    "(lander.book.report.build_report).",
     cfg,
 )
 display(Markdown(f"All rows graded at: *{rep['graded_at'].iloc[0]}*"))
@@ -124,7 +125,7 @@ seeds = report.across_seeds(cfg, rng_seed=0)
 show(
     report.display_frame(seeds),
     "Terminal metrics over three scopes of seeds, with stratified-bootstrap 95 % intervals "
-    "(lander.report.across_seeds).",
+    "(lander.book.report.across_seeds).",
     cfg,
 )
 

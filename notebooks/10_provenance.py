@@ -27,8 +27,8 @@ recompute = False
 # ruff: noqa: E402 (papermill needs the parameters cell before the imports)
 from IPython.display import Markdown, display
 
-from lander.bookbuild import notebook_setup, scale_banner
-from lander.booktable import show
+from lander.book.build import notebook_setup, scale_banner
+from lander.book.layout import show
 
 cfg = notebook_setup(
     preset,
@@ -50,7 +50,7 @@ display(Markdown(scale_banner(cfg)))
 # %%
 import pandas as pd
 
-from lander import report
+from lander.book import report
 from lander.config import config_hash
 
 pd.set_option("display.max_colwidth", 120)
@@ -68,7 +68,7 @@ prov = report.provenance_table(cfg)
 show(
     prov.set_index("stage"),
     "Every stage's artifacts: status, config hash, seeds, episode counts, commit and wall "
-    "time (provenance.json of each stage; lander.report.provenance_table).",
+    "time (provenance.json of each stage; lander.book.report.provenance_table).",
     cfg,
     columns=["status", "config_hash", "git_commit", "wall_time_s"],
 )

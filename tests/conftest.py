@@ -3,8 +3,8 @@
 
 import pytest
 
-from lander import experiments
 from lander.config import load_config
+from lander.pipeline import stages as experiments
 
 #: Every smoke stage the tests read.
 SMOKE_STAGES = (*experiments.STAGES, "pretrain-long")

@@ -1,4 +1,4 @@
-"""Tests of the built-book checks in :mod:`lander.book_checks` (no browser needed)."""
+"""Tests of the built-book checks in :mod:`lander.book.checks` (no browser needed)."""
 
 from __future__ import annotations
 
@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from lander import book_checks
-from lander.book_checks import ExternalResource, is_external_url, is_local_request, scan_tree
+from lander.book import checks as book_checks
+from lander.book.checks import ExternalResource, is_external_url, is_local_request, scan_tree
 
 CLEAN_PAGE = """<!DOCTYPE html>
 <html lang="en">
@@ -270,7 +270,7 @@ def test_pages_skip_theme_fragments(tmp_path: Path) -> None:
 
 
 def test_layout_problems_are_reported() -> None:
-    from lander.book_checks import PageReport, _judge_layout
+    from lander.book.checks import PageReport, _judge_layout
 
     report = PageReport("ch.html")
     _judge_layout(

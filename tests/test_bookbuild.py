@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from lander import bookbuild
+from lander.book import build as bookbuild
 from lander.config import ConfigError
 
 
@@ -55,8 +55,8 @@ def test_overrides_are_refused_for_the_book():
 
 
 def test_heavy_presets_are_never_recomputed_silently(monkeypatch, capsys):
-    from lander import experiments
     from lander.config import load_config
+    from lander.pipeline import stages as experiments
 
     monkeypatch.setattr(
         experiments,
@@ -84,7 +84,7 @@ def test_executed_notebooks_keep_code_out_of_the_readers_way(tmp_path):
     import nbformat
     from IPython.display import Markdown
 
-    from lander.bookbuild import tag_for_readers
+    from lander.book.build import tag_for_readers
 
     nb = nbformat.v4.new_notebook()
     empty = nbformat.v4.new_output(

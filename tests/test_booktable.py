@@ -3,7 +3,7 @@
 import numpy as np
 import pandas as pd
 
-from lander.booktable import cell_text, paper_layout, table_html
+from lander.book.layout import cell_text, paper_layout, table_html
 
 
 def test_cells_read_as_a_person_writes_them():

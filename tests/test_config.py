@@ -127,7 +127,7 @@ def test_pyproject_and_environment_yml_agree():
 
 
 def test_long_pretraining_seeds_run_table_2_exactly_without_touching_the_shipped_hashes():
-    from lander.experiments import long_pretrain_config, stage_hash
+    from lander.pipeline.stages import long_pretrain_config, stage_hash
 
     book = load_config("book")
     long = long_pretrain_config(book)
@@ -145,7 +145,7 @@ def test_fields_added_at_the_value_the_code_used_leave_the_hash_alone():
     import json
 
     from lander.config import HASH_LEGACY_VALUES
-    from lander.experiments import stage_hash
+    from lander.pipeline.stages import stage_hash
 
     book = load_config("book")
     # an independent computation of the demos hash: the section without its legacy fields
@@ -167,7 +167,7 @@ def test_fields_added_at_the_value_the_code_used_leave_the_hash_alone():
 
 
 def test_the_shipped_demonstrations_are_current_under_the_hash_rule():
-    from lander.experiments import stage_status
+    from lander.pipeline.stages import stage_status
 
     st = stage_status(load_config("book"), "demos")
     assert st["current"], st["reason"]

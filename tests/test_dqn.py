@@ -12,7 +12,7 @@ import torch
 
 from lander import artifacts
 from lander.config import load_config
-from lander.dqn import (
+from lander.learn.dqn import (
     dqn_update,
     epsilon_at,
     load_checkpoint,
@@ -22,7 +22,7 @@ from lander.dqn import (
     td_targets,
     train_seed,
 )
-from lander.replay import ReplayBuffer, Transitions
+from lander.learn.replay import ReplayBuffer, Transitions
 
 TINY = {
     "dqn.hidden": (16, 16, 16),
@@ -144,8 +144,8 @@ _KILL_SCRIPT = """
 import sys, numpy as np
 from pathlib import Path
 from lander.config import load_config
-from lander.dqn import train_seed
-from lander.replay import Transitions
+from lander.learn.dqn import train_seed
+from lander.learn.replay import Transitions
 cfg = load_config("smoke", {tiny!r})
 rng = np.random.default_rng(0); n = 500
 demos = Transitions.from_lists(rng.normal(size=(n, 7)), rng.integers(0, 147, n),
@@ -182,7 +182,7 @@ def test_sigkill_then_resume_is_bitwise_identical(tmp_path):
 
 
 def test_hand_written_backward_equals_autograd():
-    from lander.qnet import QNetwork, squared_td_loss_backward
+    from lander.learn.qnet import QNetwork, squared_td_loss_backward
 
     net = QNetwork(generator=torch.Generator().manual_seed(3))
     g = torch.Generator().manual_seed(4)
@@ -229,7 +229,7 @@ def test_packed_replay_memory_restores_bit_for_bit(n_added):
 
 
 def test_packed_replay_memory_is_about_half_the_raw_size():
-    from lander.replay import ReplayBuffer
+    from lander.learn.replay import ReplayBuffer
 
     rng = np.random.default_rng(6)
     buf = ReplayBuffer(5000, np.random.default_rng(0))

@@ -9,9 +9,9 @@ from gymnasium.utils.env_checker import check_env
 from scipy.integrate import solve_ivp
 
 import lander  # noqa: F401  (registers the environment)
-from lander import dynamics as dyn
 from lander.config import EnvConfig
-from lander.env import (
+from lander.sim import dynamics as dyn
+from lander.sim.env import (
     LEVELS_I,
     LEVELS_K,
     N_ACTIONS,

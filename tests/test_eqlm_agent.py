@@ -6,11 +6,11 @@ import pytest
 import torch
 
 import lander  # noqa: F401
-from lander import eqlm_algebra as alg
 from lander.config import NUMPY_PINV_RCOND, TF_FLOAT32_PINV_RCOND, EnvConfig, EQLMConfig
-from lander.eqlm import EQLMAgent, run_episode
-from lander.qnet import QNetwork
-from lander.replay import Transitions
+from lander.learn.eqlm import algebra as alg
+from lander.learn.eqlm.agent import EQLMAgent, run_episode
+from lander.learn.qnet import QNetwork
+from lander.learn.replay import Transitions
 
 
 def _memory(n, seed):

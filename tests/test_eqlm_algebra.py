@@ -1,4 +1,4 @@
-"""Tests for lander.eqlm_algebra (equations 1, 5, 7-9, 11-14 of Wilson & Riccardi)."""
+"""Tests for lander.learn.eqlm.algebra (equations 1, 5, 7-9, 11-14 of Wilson & Riccardi)."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from lander import eqlm_algebra as alg
-from lander.eqlm_algebra import (
+from lander.learn.eqlm import algebra as alg
+from lander.learn.eqlm.algebra import (
     EQLMNumericalError,
     IllConditionedWarning,
     pretrained_init,

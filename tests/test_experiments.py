@@ -3,8 +3,9 @@
 import numpy as np
 import pytest
 
-from lander import artifacts, experiments
+from lander import artifacts
 from lander.config import load_config
+from lander.pipeline import stages as experiments
 
 
 def test_run_score_treats_diverged_episodes_as_worst():
@@ -67,19 +68,21 @@ def test_eqlm_runs_are_deterministic_and_record_divergence(monkeypatch):
         "evaluate",
         experiments._qnet_path(cfg, s["agent_seed"], None),
         str(experiments.stage_path(cfg, "demos")),
-        s["agent_seed"],
-        s["init_seed"],
-        2,
-        "online",
-        s["minibatch"],
-        s["steps_per_update"],
     )
-    first = experiments._eqlm_run(*args)
-    second = experiments._eqlm_run(*args)
+    kw = dict(
+        agent_seed=s["agent_seed"],
+        init_seed=s["init_seed"],
+        episodes=2,
+        mode="online",
+        minibatch=s["minibatch"],
+        steps_per_update=s["steps_per_update"],
+    )
+    first = experiments.eqlm_run(*args, **kw)
+    second = experiments.eqlm_run(*args, **kw)
     assert first == second
 
-    from lander import eqlm
-    from lander.eqlm_algebra import EQLMNumericalError
+    from lander.learn.eqlm import agent as eqlm
+    from lander.learn.eqlm.algebra import EQLMNumericalError
 
     calls = {"n": 0}
     real = eqlm.run_episode
@@ -91,7 +94,7 @@ def test_eqlm_runs_are_deterministic_and_record_divergence(monkeypatch):
         return real(*a, **kw)
 
     monkeypatch.setattr(eqlm, "run_episode", flaky)
-    rows = experiments._eqlm_run(*args)
+    rows = experiments.eqlm_run(*args, **kw)
     assert rows[0]["end_reason"] == "diverged" and np.isnan(rows[0]["ij_position"])
     assert rows[1]["end_reason"] != "diverged"
 
@@ -102,7 +105,9 @@ def test_load_records_leaves_out_diverged_episodes_and_counts_them(monkeypatch, 
     df = pd.DataFrame(
         {"ij_position": [1.0, np.nan, 2.0], "end_reason": ["touchdown", "diverged", "touchdown"]}
     )
-    monkeypatch.setattr(experiments, "require_current", lambda cfg, stage, root=None: tmp_path)
+    from lander.pipeline import eqlm_runs
+
+    monkeypatch.setattr(eqlm_runs, "require_current", lambda cfg, stage, root=None: tmp_path)
     monkeypatch.setattr(artifacts, "load_records", lambda path: df.copy())
     cfg = load_config("smoke")
     kept = experiments.load_records(cfg, "select")
@@ -155,7 +160,7 @@ def test_no_front_falls_back_to_the_first_pair():
 _SELECT_SCRIPT = """
 import sys
 from pathlib import Path
-from lander import experiments
+from lander.pipeline import stages as experiments
 from lander.config import load_config
 cfg = load_config("smoke", {overrides!r})
 experiments.run_select(cfg, root=Path(sys.argv[1]), resume=True)
@@ -215,7 +220,7 @@ def test_a_changed_config_discards_the_finished_tasks(tmp_path, monkeypatch):
     cfg = load_config("smoke")
     calls = []
     monkeypatch.setattr(
-        "lander.parallel.run_tasks", lambda fn, todo, **kw: calls.append(len(todo)) or []
+        "lander.pipeline.parallel.run_tasks", lambda fn, todo, **kw: calls.append(len(todo)) or []
     )
     d = experiments.stage_path(cfg, "pareto", tmp_path) / "tasks"
     d.mkdir(parents=True)
@@ -230,7 +235,7 @@ def test_a_changed_config_discards_the_finished_tasks(tmp_path, monkeypatch):
 
 @pytest.mark.usefixtures("smoke_data")
 def test_verify_catches_a_changed_shipped_record(monkeypatch):
-    from lander import verify
+    from lander.pipeline import verify
 
     cfg = _smoke_ready()
     ok, msg = verify.verify_pareto(cfg)
@@ -250,7 +255,7 @@ def test_verify_catches_a_changed_shipped_record(monkeypatch):
 
 @pytest.mark.usefixtures("smoke_data")
 def test_long_pretraining_seeds_are_finished_at_their_own_length():
-    from lander.dqn import seed_dir
+    from lander.learn.dqn import seed_dir
 
     cfg = load_config("smoke")
     out = experiments.stage_path(cfg, "pretrain-long")
@@ -260,3 +265,12 @@ def test_long_pretraining_seeds_are_finished_at_their_own_length():
         assert not (seed_dir(out, s) / "checkpoint.pt").exists()
     ev = artifacts.load_records(out / "evaluation.npz")
     assert len(ev) == cfg.evaluate.eval_episodes * len(cfg.long_pretrain.seeds)
+
+
+def test_seeds_of_the_eqlm_runs_are_keyword_only():
+    import inspect
+
+    for fn in (experiments.make_agent, experiments.eqlm_run):
+        params = inspect.signature(fn).parameters
+        assert params["agent_seed"].kind is inspect.Parameter.KEYWORD_ONLY
+        assert params["init_seed"].kind is inspect.Parameter.KEYWORD_ONLY

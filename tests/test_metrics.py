@@ -1,4 +1,4 @@
-"""Tests for lander.metrics and the published-number tables of lander.paper."""
+"""Tests for lander.analysis.metrics and the published-number tables of lander.paper."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import pandas as pd
 import pytest
 
 from lander import paper
-from lander.metrics import (
+from lander.analysis.metrics import (
     BootstrapCI,
     compare_summary,
     compare_to_paper,

@@ -1,4 +1,5 @@
-"""The optimal-control problem (lander.ocp) and the demonstration memories (lander.demos).
+"""The optimal-control problem (lander.demos.ocp) and the demonstration memories
+(lander.demos.tracking).
 
 Kept small (20 shooting intervals, a handful of initial conditions) so the file runs in
 well under a minute on two cores.
@@ -9,9 +10,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from lander import demos, ocp
 from lander.config import DemoConfig, EnvConfig, load_config
-from lander.env import N_ACTIONS
+from lander.demos import ocp
+from lander.demos import tracking as demos
+from lander.sim.env import N_ACTIONS
 
 ENV = EnvConfig()
 SMALL = DemoConfig(n_intervals=20, max_retries=1)
@@ -97,7 +99,7 @@ def test_unknown_objective_is_rejected() -> None:
 
 
 def test_sigma_delta_delivers_the_demanded_mean_thrust() -> None:
-    from lander.env import THRUST_TABLE
+    from lander.sim.env import THRUST_TABLE
 
     quantise = demos.SigmaDelta(ENV)
     demand = np.array([1234.0, -4321.0, 11_000.0])  # N, between the discrete levels

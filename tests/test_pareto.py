@@ -1,4 +1,4 @@
-"""Tests for lander.pareto: non-dominated filtering and Pareto pair frequencies."""
+"""Tests for lander.analysis.pareto: non-dominated filtering and Pareto pair frequencies."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from lander import paper
-from lander.pareto import (
+from lander.analysis.pareto import (
     most_frequent,
     non_dominated,
     pair_frequencies,

@@ -1,4 +1,4 @@
-"""Tests for lander.plots: every figure renders from small synthetic data and carries the
+"""Tests for lander.book.figures: every figure renders from small synthetic data and carries the
 scale note; the method schematics (paper Figures 1-3) render."""
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import pandas as pd  # noqa: E402
 import pytest  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from lander import plots  # noqa: E402
+from lander.book import figures as plots  # noqa: E402
 from lander.config import EnvConfig  # noqa: E402
 
 NOTE = "SMOKE RUN: synthetic data for the plotting tests; a long note that has to wrap " * 2
@@ -210,7 +210,13 @@ def test_save_figure_and_captions(tmp_path: Path) -> None:
         artifact="data/smoke/trajectory/trajectory.npz",
         function="trajectory_positions",
     )
-    for part in ("Figure 8", "smoke", "SMOKE RUN", "trajectory.npz", "lander.plots.trajectory"):
+    for part in (
+        "Figure 8",
+        "smoke",
+        "SMOKE RUN",
+        "trajectory.npz",
+        "lander.book.figures.trajectory",
+    ):
         assert part in text
     from lander.artifacts import REPO_ROOT
 

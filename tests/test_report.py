@@ -1,4 +1,4 @@
-"""Tests for lander.report: the verdict logic on synthetic inputs, and the report, the
+"""Tests for lander.book.report: the verdict logic on synthetic inputs, and the report, the
 across-seeds table and the provenance tables on the smoke artifacts when they are current.
 
 CI runs the smoke stages before the notebooks, so the smoke-artifact tests skip only in a
@@ -13,9 +13,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from lander import artifacts, experiments, paper, report
+from lander import artifacts, paper
+from lander.book import report
 from lander.config import load_config
 from lander.paper import PaperValue
+from lander.pipeline import stages as experiments
 
 SMOKE = load_config("smoke")
 BOOK = load_config("book")
@@ -317,13 +319,15 @@ def test_build_report_is_deterministic(smoke_report: pd.DataFrame) -> None:
 
 @needs_smoke
 def test_build_report_reduced_scale_marks_every_grade(monkeypatch) -> None:
-    monkeypatch.setattr(report, "scale_of", lambda cfg: "reduced")
+    from lander.book import verdicts
+
+    monkeypatch.setattr(verdicts, "scale_of", lambda cfg: "reduced")
     rep = report.build_report(SMOKE, n_resamples=100)
     graded = rep["verdict"].str.startswith(report.AGREE + report.DIFFER)
     assert graded.any()
     assert rep.loc[graded, "verdict"].str.endswith("(reduced scale)").all()
     assert set(rep.loc[~graded, "verdict"]) <= {"not available", "not graded (hardware-specific)"}
-    monkeypatch.setattr(report, "scale_of", lambda cfg: "paper")
+    monkeypatch.setattr(verdicts, "scale_of", lambda cfg: "paper")
     paper_rep = report.build_report(SMOKE, n_resamples=100)
     assert not paper_rep["verdict"].str.contains("reduced scale").any()
 

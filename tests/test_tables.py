@@ -2,8 +2,11 @@
 
 import pytest
 
-from lander import artifacts, experiments, tables
+from lander import artifacts
+from lander.book import tables
 from lander.config import load_config
+from lander.pipeline import stages as experiments
+from lander.pipeline.study import STUDY_VARIANTS
 
 CFG = load_config("smoke")
 
@@ -38,7 +41,7 @@ def test_eq9_matrix_has_rank_at_most_the_number_of_actions():
 @pytest.mark.usefixtures("smoke_data")
 def test_init_study_sets_every_variant_side_by_side():
     t = tables.init_study_table(CFG)
-    assert set(t.index.get_level_values("variant")) == set(experiments.STUDY_VARIANTS)
+    assert set(t.index.get_level_values("variant")) == set(STUDY_VARIANTS)
     assert set(t.index.get_level_values("protocol")) == {"offline", "online"}
     assert (t.xs("online", level="protocol")["episodes"] == CFG.study.online_episodes).all()
     # the default cut-off keeps fewer singular values than numpy's, which keeps them all
@@ -46,7 +49,7 @@ def test_init_study_sets_every_variant_side_by_side():
     assert ranks["eq9_tf32"] <= ranks["eq9_tf64"] <= ranks["eq9_numpy"] <= 147
     assert ranks["ridge_prior"] == 300
     seeds = tables.a_seed_table(CFG)
-    assert set(seeds.index) == set(experiments.STUDY_VARIANTS) - {"fixed"}
+    assert set(seeds.index) == set(STUDY_VARIANTS) - {"fixed"}
     assert (seeds["A seeds"] == CFG.study.a_seeds).all()
     rec = tables.study_recommendation(CFG)
     assert rec["pick"] is None or rec["scores"][rec["pick"]]["diverged"] == 0

@@ -14,8 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from lander import artifacts, experiments
+from lander import artifacts
 from lander.config import Config
+from lander.pipeline import stages as experiments
 
 PRETRAIN_PREFIX = 20
 OFFLINE_PREFIX = 10
@@ -23,7 +24,7 @@ EQLM_PREFIX = 5
 
 
 def _shipped_pretrain_log(cfg: Config, seed: int) -> dict[str, np.ndarray] | None:
-    from lander.dqn import seed_dir
+    from lander.learn.dqn import seed_dir
 
     d = seed_dir(experiments.stage_path(cfg, "pretrain"), seed)
     if (d / "log.npz").exists():
@@ -36,8 +37,8 @@ def _shipped_pretrain_log(cfg: Config, seed: int) -> dict[str, np.ndarray] | Non
 
 def verify_pretrain(cfg: Config, seed: int, episodes: int = PRETRAIN_PREFIX) -> tuple[bool, str]:
     """Recompute the first ``episodes`` pretraining episodes of ``seed`` and compare."""
-    from lander.dqn import train_seed
-    from lander.replay import Transitions
+    from lander.learn.dqn import train_seed
+    from lander.learn.replay import Transitions
 
     shipped = _shipped_pretrain_log(cfg, seed)
     if shipped is None:
@@ -64,7 +65,7 @@ def _same(a: np.ndarray, b: np.ndarray) -> bool:
 def _verify_prefix(
     cfg: Config, stage: str, label: str, where: dict, run: dict, episodes: int
 ) -> tuple[bool, str]:
-    """Re-run the first ``episodes`` of one task of ``stage`` (:func:`_eqlm_run` arguments
+    """Re-run the first ``episodes`` of one task of ``stage`` (:func:`eqlm_run` arguments
     ``run``) and compare with the shipped records whose columns equal ``where``."""
     st = experiments.stage_status(cfg, stage)
     if not st["current"]:
@@ -75,7 +76,7 @@ def _verify_prefix(
     if shipped.empty:
         return False, f"{label}: no shipped episodes"
     episodes = min(episodes, len(shipped))  # a smoke run's tasks are shorter than the prefix
-    ours = experiments._records_frame(experiments._eqlm_run(cfg, stage, episodes=episodes, **run))
+    ours = experiments._records_frame(experiments.eqlm_run(cfg, stage, episodes=episodes, **run))
     cols = [c for c in ours.columns if c in shipped.columns]
     head = shipped.iloc[:episodes][cols].reset_index(drop=True)
     bad = [c for c in cols if not _same(ours[c].to_numpy(), head[c].to_numpy())]

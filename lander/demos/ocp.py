@@ -4,7 +4,7 @@ For one initial state the lander is flown to the site under the *nominal* dynami
 equations 15-17 (no disturbance, F_env = 0). The problem is transcribed by multiple
 shooting: the free final time t_f is split into ``n_intervals`` equal intervals, the thrust
 is constant on each (a zero-order hold, like the environment's discrete actions) and each
-interval is integrated with ``substeps`` steps of :func:`lander.dynamics.rk4_step`, called
+interval is integrated with ``substeps`` steps of :func:`lander.sim.dynamics.rk4_step`, called
 on CasADi symbols, so the plan and the environment share one statement of the equations.
 
 Two objectives are available:
@@ -15,8 +15,8 @@ Two objectives are available:
       J = sum_n dt_n / dt_env * ( |alpha| sqrt(||v - v_targ||^2 + eps_t^2)
                                 + |beta| sqrt(||F / F_max||^2 + eps_e^2) ),
 
-  with v_targ of eqs 19-24 (:func:`lander.dynamics.target_velocity`) and the terms of
-  :func:`lander.dynamics.reward_terms`, sampled at the end of each RK4 substep and averaged
+  with v_targ of eqs 19-24 (:func:`lander.sim.dynamics.target_velocity`) and the terms of
+  :func:`lander.sim.dynamics.reward_terms`, sampled at the end of each RK4 substep and averaged
   over the interval (the environment rewards the state *after* a step with the thrust held
   during it). The constant eta and the bonus kappa are not part of the cost: t_f is bounded
   and the touchdown is a constraint. The smoothing eps_t (m/s, also the norm smoothing of
@@ -47,8 +47,8 @@ from typing import Any
 
 import numpy as np
 
-from lander import dynamics as dyn
 from lander.config import DemoConfig, EnvConfig
+from lander.sim import dynamics as dyn
 
 #: Scale of each state component in the decision variables: km, 100 m/s, 1000 kg.
 STATE_SCALE = np.array([1000.0, 1000.0, 1000.0, 100.0, 100.0, 100.0, 1000.0])

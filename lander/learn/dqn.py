@@ -28,9 +28,9 @@ import torch
 
 from lander import artifacts
 from lander.config import Config, DQNConfig, section_hash
-from lander.env import END_REASONS
-from lander.qnet import QNetwork, squared_td_loss_backward
-from lander.replay import ReplayBuffer, Transitions
+from lander.learn.qnet import QNetwork, squared_td_loss_backward
+from lander.learn.replay import ReplayBuffer, Transitions
+from lander.sim.env import END_REASONS
 
 #: 2: the replay memory packed (:meth:`ReplayBuffer.packed_state`); 1 (still read): raw.
 CHECKPOINT_FORMAT = 2

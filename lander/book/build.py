@@ -83,8 +83,8 @@ def notebook_setup(
             )
     validate_parameters({"preset": preset, "recompute": recompute})
     cfg = load_config(preset)
-    from lander import experiments
-    from lander.parallel import limit_threads
+    from lander.pipeline import stages as experiments
+    from lander.pipeline.parallel import limit_threads
 
     # what a notebook recomputes from the artifacts (eq 9 matrices, the closed-form check)
     # runs on one BLAS thread, as the stages do: the same numbers, and no oversubscription
@@ -119,7 +119,7 @@ def _estimate_seconds(cfg: Config, stage: str) -> float:
     if stage == "pretrain":
         remaining = sum(cfg.dqn.episodes - episodes_done(cfg, s) for s in cfg.dqn.seeds)
         return remaining * 312 * 5.9e-3 / min(workers, len(cfg.dqn.seeds))
-    from lander.experiments import STUDY_VARIANTS
+    from lander.pipeline.study import STUDY_VARIANTS
 
     per_ep = 0.2
     sc = cfg.select
@@ -144,8 +144,8 @@ def _estimate_seconds(cfg: Config, stage: str) -> float:
 def episodes_done(cfg: Config, seed: int, stage: str = "pretrain") -> int:
     """Pretraining episodes a seed of ``stage`` (``pretrain`` or ``pretrain-long``) has
     finished (from its checkpoint), 0 when none."""
-    from lander.dqn import seed_dir
-    from lander.experiments import stage_path
+    from lander.learn.dqn import seed_dir
+    from lander.pipeline.stages import stage_path
 
     d = seed_dir(stage_path(cfg, stage), seed)
     if (d / "qnet.pt").exists() and (d / "log.npz").exists():
@@ -165,7 +165,7 @@ def _duration(seconds: float) -> str:
 
 def check_or_compute(cfg: Config) -> list[str]:
     """Stages that are missing or stale; computed here for the quick presets."""
-    from lander import experiments
+    from lander.pipeline import stages as experiments
 
     bad = [s for s in experiments.STAGES if not experiments.stage_status(cfg, s)["current"]]
     if bad and cfg.preset in AUTO_COMPUTE_PRESETS:
@@ -186,7 +186,7 @@ def execute_notebooks(cfg: Config, overrides: list[str] | None = None) -> int:
         )
     bad = check_or_compute(cfg)
     if bad:
-        from lander import experiments
+        from lander.pipeline import stages as experiments
 
         lines = [f"the {cfg.preset!r} artifacts of these stages are missing or stale:"]
         total = 0.0

@@ -1,6 +1,6 @@
 """Discrete closed-loop demonstrations and the two replay memories of EQLM (section 2.2).
 
-An optimal plan (:mod:`lander.ocp`) has continuous, piecewise-constant thrust; the agent
+An optimal plan (:mod:`lander.demos.ocp`) has continuous, piecewise-constant thrust; the agent
 has 147 discrete actions (7 x 7 x 3 levels, 3.3 kN apart in i and j and 6.5 kN in k). Flying
 the plan's thrust rounded to the nearest action open loop almost never lands (0 of 20 in
 bench/bench_demos.py): the rounding error integrates into tens of metres of drift. A
@@ -44,17 +44,17 @@ from typing import Any
 
 import numpy as np
 
-from lander import dynamics as dyn
 from lander.config import Config, DemoConfig, EnvConfig
-from lander.env import (
+from lander.demos.ocp import OCPResult, solve_ocp
+from lander.learn.replay import Transitions
+from lander.sim import dynamics as dyn
+from lander.sim.env import (
     N_ACTIONS,
     THRUST_TABLE,
     MarsLanderEnv,
     episode_end_info,
     thrust_to_action,
 )
-from lander.ocp import OCPResult, solve_ocp
-from lander.replay import Transitions
 
 # The tracker gains, the braking floor and the velocity tracker's gain are documented
 # choices in the ``demos`` config section (lander.config.DemoConfig), hashed with the stage.
@@ -284,7 +284,7 @@ def track_plan(
     """Fly ``plan`` with discrete actions in the nominal environment (disturbance_std = 0).
 
     Args:
-        plan: a successful :class:`lander.ocp.OCPResult`; its first state is the start.
+        plan: a successful :class:`lander.demos.ocp.OCPResult`; its first state is the start.
         env_cfg: the environment constants (its disturbance is overridden to 0).
         demo_cfg: the tracker's gains and braking floor; default :class:`DemoConfig`'s.
         kp, kd: PD gains on the plan's position (1/s^2) and velocity (1/s) error, times the

@@ -1,6 +1,6 @@
 """Tables of the book that set our numbers beside the paper's (built from stage artifacts).
 
-Each function reads a current stage through :mod:`lander.experiments` and returns a
+Each function reads a current stage through :mod:`lander.pipeline.stages` and returns a
 DataFrame with an ``ours`` and a ``paper`` column, so the notebooks only display them.
 """
 
@@ -11,7 +11,7 @@ import pandas as pd
 
 from lander import artifacts, paper
 from lander.config import Config
-from lander.experiments import load_pareto, require_current
+from lander.pipeline.stages import load_pareto, require_current
 
 
 def timing_table(cfg: Config) -> pd.DataFrame:
@@ -108,15 +108,15 @@ def eq9_matrix_table(cfg: Config) -> pd.DataFrame:
     seed: its rank (at most m = 147 of N~ = 300), how far from symmetric it is, and the
     extreme real parts of its eigenvalues (an RLS inverse covariance would be symmetric
     positive definite and of full rank)."""
-    from lander.experiments import _make_agent, _qnet_path, load_selection
+    from lander.pipeline.stages import _qnet_path, load_selection, make_agent
 
     sel = load_selection(cfg)
-    agent = _make_agent(
+    agent = make_agent(
         cfg,
         _qnet_path(cfg, sel["best_agent"], None),
         str(require_current(cfg, "demos")),
-        sel["best_init_seed"],
-        sel["best_agent"],
+        agent_seed=sel["best_agent"],
+        init_seed=sel["best_init_seed"],
     )
     A = np.asarray(agent.A, dtype=np.float64)
     eig = np.linalg.eigvals(A).real
@@ -143,7 +143,8 @@ def init_study_table(cfg: Config) -> pd.DataFrame:
     protocol (offline updates carried; online from the variant's start), the terminal
     median ± SD of Table 5's metrics, landings, diverged episodes, the rank of A kept and
     ||beta||_F, ||A||_F at the start and their largest values over the updates."""
-    from lander.experiments import STUDY_VARIANTS, load_records
+    from lander.pipeline.stages import load_records
+    from lander.pipeline.study import STUDY_VARIANTS
 
     d = require_current(cfg, "init-study")
     info = artifacts.load_json(d / "study.json")["variants"]
@@ -200,7 +201,8 @@ def study_recommendation(cfg: Config) -> dict[str, object]:
     """The A variant a user should pick, by a stated rule applied to the study: among the
     updating variants with no diverged episode, the lowest median selection score over the
     offline (carried) run; ties go to the earlier variant of ``STUDY_VARIANTS``."""
-    from lander.experiments import STUDY_VARIANTS, load_records, run_score
+    from lander.pipeline.stages import load_records, run_score
+    from lander.pipeline.study import STUDY_VARIANTS
 
     df = load_records(cfg, "init-study", include_diverged=True)
     scores = {}
@@ -228,17 +230,18 @@ def closed_form_check(cfg: Config, variant: str, n_updates: int = 100) -> pd.Dat
     matrix, beside the closed form ``L (I + R^T C_t L)^-1 R^T``: their largest relative
     difference, the rank of A, and how much of the change of beta lies outside the column
     space of L (zero in exact arithmetic)."""
-    from lander import eqlm_algebra as alg
-    from lander.experiments import _make_agent, _qnet_path, _selected, study_config
+    from lander.learn.eqlm import algebra as alg
+    from lander.pipeline.stages import _qnet_path, _selected, make_agent
+    from lander.pipeline.study import study_config
 
     vcfg = study_config(cfg, variant)
     s = _selected(cfg, None)
-    agent = _make_agent(
+    agent = make_agent(
         vcfg,
         _qnet_path(cfg, s["agent_seed"], None),
         str(require_current(cfg, "demos")),
-        s["init_seed"],
-        s["agent_seed"],
+        agent_seed=s["agent_seed"],
+        init_seed=s["init_seed"],
     )
     # the initialisation batch, redrawn with the agent's own Generator seed
     agent.rng = np.random.default_rng([s["agent_seed"], s["init_seed"]])
@@ -290,7 +293,7 @@ def long_agents_table(cfg: Config) -> pd.DataFrame:
     """The long pretraining seeds flown with fixed weights on the evaluation episodes of
     Table 5's pretrained row, beside the book's selected agent on the same episodes:
     median ± SD of the terminal metrics and landings."""
-    from lander.experiments import load_records, load_selection
+    from lander.pipeline.stages import load_records, load_selection
 
     long = artifacts.load_records(require_current(cfg, "pretrain-long") / "evaluation.npz")
     ev = load_records(cfg, "evaluate", include_diverged=True)

@@ -21,15 +21,12 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
-import signal
-import time
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from contextlib import contextmanager, suppress
-from pathlib import Path
 from typing import Any
 
-_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 #: The valid values of ``backend``.
 BACKENDS = ("local", "ray")
 #: How to get the optional Ray dependency.
@@ -87,8 +84,8 @@ def _run_local(fn: Callable[..., Any], tasks: Sequence[dict[str, Any]], workers:
     if workers <= 1 or len(tasks) <= 1:
         _init_worker()
         return [fn(**t) for t in tasks]
-    saved = {k: os.environ.get(k) for k in _THREAD_VARS}
-    os.environ.update({k: "1" for k in _THREAD_VARS})  # inherited by spawned workers
+    saved = {k: os.environ.get(k) for k in THREAD_VARS}
+    os.environ.update({k: "1" for k in THREAD_VARS})  # inherited by spawned workers
     try:
         ctx = mp.get_context("spawn")
         with ProcessPoolExecutor(
@@ -200,7 +197,7 @@ def _run_ray(
             num_cpus=1,
             max_retries=RAY_MAX_RETRIES,
             retry_exceptions=False,
-            runtime_env={"env_vars": {k: "1" for k in _THREAD_VARS}},
+            runtime_env={"env_vars": {k: "1" for k in THREAD_VARS}},
         )
         refs = [remote.remote(fn, dict(t)) for t in tasks]
         try:
@@ -210,64 +207,3 @@ def _run_ray(
                 with suppress(Exception):
                     ray.cancel(ref, force=True)
             raise
-
-
-# ---------------------------------------------------------------------------------------
-# Test helpers (module level so that pool and Ray workers can import them)
-# ---------------------------------------------------------------------------------------
-
-
-def _square_after(x: int, delay: float = 0.0) -> int:
-    """Test helper: ``x * x`` after sleeping ``delay`` seconds (deterministic)."""
-    time.sleep(delay)
-    return x * x
-
-
-def _fail_on(x: int, bad: int, attempts: str | None = None) -> int:
-    """Test helper: ``x * x``, or ValueError when ``x == bad`` (a real task error); each
-    attempt at the bad task appends a line to the file ``attempts`` when given."""
-    if x == bad:
-        if attempts is not None:
-            with open(attempts, "a") as f:
-                f.write(f"{os.getpid()}\n")
-        raise ValueError(f"task {x} failed on purpose")
-    return x * x
-
-
-def _worker_threads() -> dict[str, Any]:
-    """Test helper: the thread settings a task runs with."""
-    import torch
-    from threadpoolctl import threadpool_info
-
-    return {
-        "torch": torch.get_num_threads(),
-        "blas": sorted({d["num_threads"] for d in threadpool_info()}),
-        **{k: os.environ.get(k) for k in _THREAD_VARS},
-    }
-
-
-def _crash_once(x: int, marker: str) -> int:
-    """Test helper: the first attempt (no ``marker`` file yet) creates the marker and dies
-    by SIGKILL, as a worker killed mid-task would; a later attempt returns ``x * x``.
-    Never call it in the test process itself."""
-    path = Path(marker)
-    if not path.exists():
-        path.touch()
-        os.kill(os.getpid(), signal.SIGKILL)
-    return x * x
-
-
-def _pretrain_crash_once(marker: str, **task: Any) -> dict[str, Any]:
-    """Test helper: :func:`lander.experiments._pretrain_one` whose first attempt (no
-    ``marker`` file yet) stops after one episode, leaving the checkpoint a worker killed
-    mid-seed leaves, and dies by SIGKILL; the retry runs the task as given (which should
-    pass ``resume=True`` to continue from the checkpoint). Never call it in the test
-    process itself."""
-    from lander.experiments import _pretrain_one
-
-    path = Path(marker)
-    if not path.exists():
-        _pretrain_one(**{**task, "stop_after": 1})
-        path.touch()
-        os.kill(os.getpid(), signal.SIGKILL)
-    return _pretrain_one(**task)

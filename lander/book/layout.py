@@ -107,7 +107,7 @@ def _mark(verdict: str) -> str:
 
 
 def paper_layout(wide: pd.DataFrame) -> pd.DataFrame:
-    """A :func:`lander.report.beside_paper` table in the paper's layout: one row per paper
+    """A :func:`lander.book.report.beside_paper` table in the paper's layout: one row per paper
     row and metric (named with its unit), one cell "ours / paper" per statistic, and the
     verdict of the median marked."""
     out = pd.DataFrame(index=wide.index)
@@ -165,7 +165,7 @@ def show_report(rep: pd.DataFrame, caption: str, cfg: Config | None = None) -> N
     details = (
         "<details><summary>Details: key, difference, 95 % interval, n, rule and note of "
         "every claim</summary>"
-        + table_html(full, "Every field of the report rows (lander.report.build_report).")
+        + table_html(full, "Every field of the report rows (lander.book.report.build_report).")
         + "</details>"
     )
     display(HTML(table_html(compact, caption) + details))

@@ -30,10 +30,10 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from lander import eqlm_algebra as alg
 from lander.config import EQLMConfig
-from lander.qnet import QNetwork
-from lander.replay import Transitions
+from lander.learn.eqlm import algebra as alg
+from lander.learn.qnet import QNetwork
+from lander.learn.replay import Transitions
 
 
 @dataclass

@@ -4,8 +4,8 @@ Every function takes data (arrays, DataFrames, dicts of per-seed logs, rollouts)
 ``scale_note`` of the configuration that produced them, and writes that note on the figure
 itself, in small grey text in the bottom-left corner, so that a figure copied out of the
 book still says at what scale it was made. Nothing here trains, updates or selects: the
-numbers come from :mod:`lander.experiments` artifacts; the only equations evaluated here
-are those of :mod:`lander.dynamics` (the target velocity of eqs 19-24), to draw them.
+numbers come from :mod:`lander.pipeline.stages` artifacts; the only equations evaluated here
+are those of :mod:`lander.sim.dynamics` (the target velocity of eqs 19-24), to draw them.
 
 Figures 1-3 of the paper are method schematics; :func:`schematic_pretraining`,
 :func:`schematic_initialisation` and :func:`schematic_onboard` redraw them as box-and-arrow
@@ -19,24 +19,51 @@ figure with its caption and closes it; elsewhere :func:`save_figure` writes a PN
 from __future__ import annotations
 
 import textwrap
-import warnings
 from collections.abc import Mapping, Sequence
-from pathlib import Path
 from typing import Any
 
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
-from matplotlib.axes import Axes
 from matplotlib.cm import ScalarMappable
 from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
-from matplotlib.patches import Circle, FancyArrowPatch, FancyBboxPatch, Patch, Rectangle
+from matplotlib.patches import Circle, Patch
 from matplotlib.ticker import MaxNLocator
 
-from lander import dynamics as dyn
+from lander.analysis.metrics import moving_average
+from lander.book.figure_base import (  # noqa: F401
+    _AGENT_COLORS,
+    _AXIS_COLORS,
+    _GREY,
+    AGENT_LABELS,
+    AGENTS,
+    COLUMN_PX,
+    DISPLAY_DPI,
+    MIN_TEXT_PX,
+    SCALE_NOTE_GID,
+    SCHEMATIC_NOTE,
+    _agent_rows,
+    _agents_in,
+    _get,
+    _legible,
+    _stamp,
+    _symmetric_limit,
+    _target_along,
+    _target_kwargs,
+    artifact_label,
+    caption,
+    min_font_pt,
+    save_figure,
+    show,
+)
+from lander.book.schematics import (  # noqa: F401
+    schematic_initialisation,
+    schematic_onboard,
+    schematic_pretraining,
+)
 from lander.config import EnvConfig
-from lander.metrics import moving_average
+from lander.sim import dynamics as dyn
 
 __all__ = [
     "AGENTS",
@@ -62,482 +89,6 @@ __all__ = [
     "trajectory_velocities",
     "update_time_histogram",
 ]
-
-#: The three agents of section 4.3, in the paper's order (the ``agent`` column of
-#: ``evaluate/episodes.npz``).
-AGENTS: tuple[str, ...] = ("pretrained", "offline_updated", "online_updated")
-#: Their names as the paper prints them.
-AGENT_LABELS: dict[str, str] = {
-    "pretrained": "Pretrained",
-    "offline_updated": "Offline updated",
-    "online_updated": "Online updated",
-}
-#: ``gid`` of the text artist that carries the scale note (tests look for it).
-SCALE_NOTE_GID = "scale_note"
-#: Scale note of the method schematics, which show no data.
-SCHEMATIC_NOTE = "METHOD SCHEMATIC: redrawn from the paper's section 2; no data"
-
-_AGENT_COLORS = {"pretrained": "C0", "offline_updated": "C1", "online_updated": "C2"}
-_AXIS_COLORS = ("C0", "C1", "C2")
-_GREY = "0.45"
-
-
-# ---------------------------------------------------------------------------------------
-# Shared helpers
-# ---------------------------------------------------------------------------------------
-
-
-#: The book's article column (px) and the notebook's figure resolution (dots per inch): a
-#: figure wider than the column is shown scaled down to it.
-COLUMN_PX = 740
-DISPLAY_DPI = 100
-#: The smallest text size (px) a reader should see on a figure at the column width.
-MIN_TEXT_PX = 9.0
-
-
-def min_font_pt(fig: Figure) -> float:
-    """The font size (pt) that shows as :data:`MIN_TEXT_PX` once ``fig`` is scaled to the
-    book's column."""
-    shrink = min(1.0, COLUMN_PX / (fig.get_figwidth() * DISPLAY_DPI))
-    return MIN_TEXT_PX / shrink * 72.0 / DISPLAY_DPI
-
-
-def _legible(fig: Figure) -> float:
-    """Raise every text of ``fig`` (labels, ticks, legends, annotations) to
-    :func:`min_font_pt`; returns that size."""
-    from matplotlib.text import Text
-
-    need = min_font_pt(fig)
-    for ax in fig.axes:
-        # tick labels created later (at draw time) take the axis' tick_params size
-        for axis in ("x", "y"):
-            ticks = getattr(ax, f"{axis}axis").get_major_ticks()
-            size = ticks[0].label1.get_fontsize() if ticks else need
-            if size < need:
-                ax.tick_params(axis=axis, which="both", labelsize=need)
-    for text in fig.findobj(Text):
-        if text.get_text() and text.get_fontsize() < need:
-            text.set_fontsize(need)
-    return need
-
-
-def _stamp(fig: Figure, scale_note: str, *, layout: bool = True) -> Figure:
-    """Make every text legible at the column width (:func:`_legible`), write ``scale_note``
-    in the bottom-left corner, below the axes, and lay out the rest.
-
-    The note is wrapped to the figure width; ``tight_layout`` keeps a strip free for it.
-    """
-    note_pt = max(7.0, _legible(fig))
-    width_chars = max(40, int(fig.get_figwidth() * 15 * 7.0 / note_pt))
-    lines = textwrap.wrap(str(scale_note), width_chars) or [""]
-    strip = (len(lines) * note_pt * 1.25 + 6.0) / 72.0 / fig.get_figheight()
-    if layout:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", UserWarning)
-            fig.tight_layout(rect=(0.0, strip, 1.0, 1.0))
-    fig.text(
-        0.005,
-        0.004,
-        "\n".join(lines),
-        ha="left",
-        va="bottom",
-        fontsize=note_pt,
-        color=_GREY,
-        gid=SCALE_NOTE_GID,
-    )
-    return fig
-
-
-def _get(obj: Any, name: str, default: Any = None) -> Any:
-    """Attribute ``name`` of a rollout-like object, or key ``name`` of a mapping."""
-    if isinstance(obj, Mapping):
-        return obj.get(name, default)
-    return getattr(obj, name, default)
-
-
-def _target_kwargs(env_cfg: EnvConfig) -> dict[str, float]:
-    return dict(
-        v0=env_cfg.v0,
-        switch_altitude=env_cfg.switch_altitude,
-        v_hat_offset_high=env_cfg.v_hat_offset_high,
-        v_hat_offset_low=env_cfg.v_hat_offset_low,
-        tau_high=env_cfg.tau_high,
-        tau_low=env_cfg.tau_low,
-        tgo_eps=env_cfg.tgo_eps,
-    )
-
-
-def _target_along(states: np.ndarray, env_cfg: EnvConfig) -> np.ndarray:
-    """Eq 19-24 target velocity (n, 3) in m/s at each state (n, 7) of a trajectory."""
-    s = np.asarray(states, dtype=float)
-    vt = dyn.target_velocity(
-        tuple(s[:, 0:3].T), tuple(s[:, 3:6].T), dyn.NUMPY_OPS, **_target_kwargs(env_cfg)
-    )
-    return np.stack(vt, axis=1)
-
-
-def _agents_in(df: pd.DataFrame, agents: Sequence[str] | None) -> list[str]:
-    if agents is not None:
-        return list(agents)
-    present = list(dict.fromkeys(df["agent"].astype(str))) if "agent" in df else []
-    ordered = [a for a in AGENTS if a in present]
-    return ordered + [a for a in present if a not in ordered]
-
-
-def _agent_rows(df: pd.DataFrame, agent: str) -> pd.DataFrame:
-    return df[df["agent"].astype(str) == agent]
-
-
-def _symmetric_limit(values: Sequence[np.ndarray], floor: float) -> float:
-    finite = [np.abs(v[np.isfinite(v)]) for v in values if np.size(v)]
-    top = max((float(v.max()) for v in finite if v.size), default=0.0)
-    return max(floor, 1.08 * top)
-
-
-def save_figure(fig: Figure, path: str | Path, dpi: int = 110) -> Path:
-    """Write ``fig`` as a PNG (``dpi`` dots per inch); returns the path."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=dpi, format="png")
-    return path
-
-
-def artifact_label(path: str | Path) -> str:
-    """A stage artifact's path as a caption shows it: relative to the repository."""
-    from lander.artifacts import REPO_ROOT
-
-    p = Path(path)
-    try:
-        return p.resolve().relative_to(REPO_ROOT).as_posix()
-    except ValueError:
-        return p.as_posix()
-
-
-def caption(
-    paper_figure: str,
-    text: str,
-    *,
-    preset: str,
-    scale_note: str,
-    artifact: str,
-    function: str,
-) -> str:
-    """Markdown caption naming what a figure reproduces, its scale, data and drawing code.
-
-    Args:
-        paper_figure: e.g. "Figure 4" (the paper's figure it reproduces) or "Our figure".
-        text: what the reader sees.
-        preset, scale_note: the configuration's preset name and :attr:`Config.scale_note`.
-        artifact: the stage artifact(s) the data come from, e.g. ``data/book/evaluate/...``.
-        function: the :mod:`lander.plots` function that drew it.
-    """
-    return (
-        f"**{paper_figure}.** {text} *Preset `{preset}`: {scale_note}.* "
-        f"Data: `{artifact}`. Drawn by `lander.plots.{function}`."
-    )
-
-
-def show(fig: Figure, caption_markdown: str) -> None:
-    """In a notebook: display ``fig``, close it, and display its caption under it."""
-    from IPython.display import Markdown, display
-
-    display(fig)
-    plt.close(fig)
-    display(Markdown(caption_markdown))
-
-
-# ---------------------------------------------------------------------------------------
-# Figures 1-3: schematics of the method (section 2)
-# ---------------------------------------------------------------------------------------
-
-_BOX_COLORS = {
-    "env": "#dbe9f6",
-    "agent": "#fde7c8",
-    "memory": "#e3f1dc",
-    "compute": "#efe3f5",
-    "matrix": "#fbe0e0",
-    "output": "#f2f2f2",
-}
-
-
-class _Box:
-    """A rounded box of a schematic, with anchor points on its sides."""
-
-    def __init__(self, ax: Axes, x: float, y: float, w: float, h: float, text: str, kind: str):
-        self.x, self.y, self.w, self.h = x, y, w, h
-        ax.add_patch(
-            FancyBboxPatch(
-                (x, y),
-                w,
-                h,
-                boxstyle="round,pad=0.02,rounding_size=0.15",
-                fc=_BOX_COLORS[kind],
-                ec="0.3",
-                lw=1.1,
-            )
-        )
-        ax.text(x + w / 2, y + h / 2, text, ha="center", va="center", fontsize=8.3)
-
-    def left(self, f: float = 0.5) -> tuple[float, float]:
-        return (self.x, self.y + f * self.h)
-
-    def right(self, f: float = 0.5) -> tuple[float, float]:
-        return (self.x + self.w, self.y + f * self.h)
-
-    def top(self, f: float = 0.5) -> tuple[float, float]:
-        return (self.x + f * self.w, self.y + self.h)
-
-    def bottom(self, f: float = 0.5) -> tuple[float, float]:
-        return (self.x + f * self.w, self.y)
-
-
-def _arrow(
-    ax: Axes,
-    start: tuple[float, float],
-    end: tuple[float, float],
-    label: str | None = None,
-    *,
-    rad: float = 0.0,
-    offset: tuple[float, float] = (0.0, 0.0),
-    color: str = "0.2",
-    style: str = "-|>",
-    ls: str = "-",
-) -> None:
-    ax.add_patch(
-        FancyArrowPatch(
-            start,
-            end,
-            arrowstyle=style,
-            mutation_scale=13,
-            lw=1.2,
-            color=color,
-            ls=ls,
-            connectionstyle=f"arc3,rad={rad}",
-            shrinkA=3,
-            shrinkB=3,
-        )
-    )
-    if label:
-        mx = (start[0] + end[0]) / 2 + offset[0]
-        my = (start[1] + end[1]) / 2 + offset[1]
-        ax.text(
-            mx,
-            my,
-            label,
-            ha="center",
-            va="center",
-            fontsize=7.3,
-            color="0.15",
-            bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.85),
-        )
-
-
-def _canvas(width: float, height: float, title: str) -> tuple[Figure, Axes]:
-    fig, ax = plt.subplots(figsize=(width, height))
-    ax.set_xlim(0, 14)
-    ax.set_ylim(-0.6, 7.0)
-    ax.set_axis_off()
-    ax.set_title(title, fontsize=10.5)
-    return fig, ax
-
-
-def schematic_pretraining(scale_note: str = SCHEMATIC_NOTE) -> Figure:
-    """Figure 1: pretraining the Q-network with DQN and optimal-control demonstrations.
-
-    Section 2.2: demonstrations derived by optimisation are stored in a separate
-    demonstration replay memory; minibatches drawn from it and from the agent's own replay
-    memory update the Q-network by gradient descent on the TD error of eqs 1-2, with a
-    target network; the output is a pretrained Q-network.
-    """
-    fig, ax = _canvas(11.5, 6.0, "Offline pretraining with optimal-control demonstrations")
-    ocp = _Box(
-        ax,
-        0.3,
-        5.0,
-        2.9,
-        1.5,
-        "Optimal control problems\n(nominal dynamics,\nTable 1 initial states)",
-        "compute",
-    )
-    demo = _Box(ax, 4.0, 5.0, 2.7, 1.5, "Demonstration\nreplay memory", "memory")
-    env = _Box(
-        ax, 0.3, 0.9, 2.9, 1.6, "Environment\nMars descent, eqs 15-26\n(random $F_{env}$)", "env"
-    )
-    mem = _Box(ax, 4.0, 0.9, 2.7, 1.6, "Agent's replay\nmemory", "memory")
-    batch = _Box(
-        ax, 7.5, 5.0, 3.0, 1.5, "Minibatch\n$k$ = 100 agent\n+ $k_{demo}$ = 100 demos", "compute"
-    )
-    grad = _Box(
-        ax,
-        7.5,
-        2.95,
-        3.0,
-        1.4,
-        "TD targets (eq 1), error (eq 2)\nRMSProp step on $\\theta$",
-        "compute",
-    )
-    qnet = _Box(
-        ax, 7.5, 0.9, 3.0, 1.6, "Agent: Q-network $Q_\\theta$\n(300, 200, 300) tanh", "agent"
-    )
-    target = _Box(
-        ax, 11.2, 3.6, 2.5, 1.4, "Target network $\\theta^T$\ncopied every\n$n_T$ = 65", "agent"
-    )
-    out = _Box(ax, 11.2, 0.9, 2.5, 1.6, "Pretrained\nQ-network\n(output)", "output")
-
-    _arrow(ax, ocp.right(), demo.left(), "tracked with\ndiscrete actions", offset=(0, 0.45))
-    _arrow(ax, demo.right(), batch.left(), "$k_{demo}$", offset=(0, 0.22))
-    _arrow(ax, mem.top(0.8), batch.left(0.25), "$k$", offset=(-0.25, 0.0))
-    _arrow(ax, batch.bottom(), grad.top())
-    _arrow(ax, grad.bottom(), qnet.top(), "update $\\theta$", offset=(0.55, 0.0))
-    _arrow(ax, qnet.top(0.9), target.bottom(0.2), "copy", offset=(0.3, -0.1))
-    _arrow(ax, target.left(0.3), grad.right(0.7), "$\\max_a Q_{\\theta^T}$", offset=(0, 0.3))
-    _arrow(ax, env.right(0.5), mem.left(0.5), "$(s, a, r, s')$", offset=(0, 0.22))
-    _arrow(
-        ax,
-        qnet.bottom(0.3),
-        env.bottom(0.7),
-        "action $a$ ($\\epsilon$-greedy, 147)",
-        rad=-0.28,
-        offset=(0, -0.85),
-    )
-    _arrow(ax, env.top(0.75), qnet.left(0.8), "state $s$, reward $r$", rad=-0.35, offset=(0, 0.6))
-    _arrow(ax, qnet.right(), out.left(), "after all\nepisodes", offset=(0.0, 0.35))
-    return _stamp(fig, scale_note)
-
-
-def schematic_initialisation(scale_note: str = SCHEMATIC_NOTE) -> Figure:
-    """Figure 2: the offline initialisation of the EQLM matrix A-dagger (eqs 3-9).
-
-    Section 2.3: k0 experiences from the demonstration and random-action memories pass
-    through the frozen hidden layers (eq 3) into H (eq 4); their eq 1 targets form T (eq 5);
-    with the pretrained output weights beta_0, A-dagger = beta_0 [H^T T]^dagger (eq 9).
-    """
-    fig, ax = _canvas(11.5, 5.6, "Offline EQLM initialisation of $A^\\dagger$")
-    demo = _Box(ax, 0.2, 4.6, 2.6, 1.5, "Demonstration\nreplay memory", "memory")
-    rand = _Box(ax, 0.2, 1.0, 2.6, 1.5, "Random-action\nreplay memory", "memory")
-    batch = _Box(
-        ax,
-        3.5,
-        2.7,
-        2.6,
-        1.8,
-        "Initial minibatch\n$k_0$ = 2000:\n1000 demos + 1000 random\n$(s, a, r, s')$",
-        "compute",
-    )
-    hidden = _Box(
-        ax,
-        6.8,
-        4.6,
-        2.9,
-        1.5,
-        "Pretrained hidden layers\n(frozen), eq 3\n$y = (f_3 \\circ f_2 \\circ f_1)(s)$",
-        "agent",
-    )
-    targets = _Box(
-        ax,
-        6.8,
-        1.0,
-        2.9,
-        1.5,
-        "Targets $t_j$, eq 1\n($\\gamma$ = 0.9, current $\\beta_0$)",
-        "compute",
-    )
-    beta = _Box(ax, 6.8, 2.95, 2.9, 1.3, "Pretrained output\nweights $\\beta_0$", "agent")
-    hmat = _Box(ax, 10.4, 4.6, 1.5, 1.5, "$H$\n$k_0 \\times \\tilde N$\neq 4", "matrix")
-    tmat = _Box(ax, 10.4, 1.0, 1.5, 1.5, "$T$\n$k_0 \\times m$\neq 5", "matrix")
-    amat = _Box(
-        ax,
-        12.3,
-        2.7,
-        1.6,
-        1.8,
-        "$A^\\dagger_{t=0}$\n$= \\beta_0 [H^T T]^\\dagger$\neq 9",
-        "matrix",
-    )
-    _arrow(ax, demo.right(0.3), batch.left(0.75), "1000", offset=(0, 0.25))
-    _arrow(ax, rand.right(0.7), batch.left(0.25), "1000", offset=(0, -0.25))
-    _arrow(ax, batch.right(0.8), hidden.left(0.4), "states $s$", offset=(0, 0.2))
-    _arrow(ax, batch.right(0.2), targets.left(0.6), "$a, r, s'$", offset=(0, -0.2))
-    _arrow(ax, hidden.right(), hmat.left())
-    _arrow(ax, targets.right(), tmat.left())
-    _arrow(ax, beta.bottom(), targets.top(), "Q-values")
-    _arrow(ax, beta.right(), amat.left(0.5), offset=(0, 0.2))
-    _arrow(ax, hmat.right(0.3), amat.top(0.5), rad=-0.2)
-    _arrow(ax, tmat.right(0.7), amat.bottom(0.5), rad=0.2)
-    ax.text(
-        7.0,
-        0.35,
-        "No gradient step: only $A^\\dagger$ is computed; the output weights stay $\\beta_0$.",
-        fontsize=7.5,
-        color="0.3",
-        ha="center",
-    )
-    return _stamp(fig, scale_note)
-
-
-def schematic_onboard(
-    scale_note: str = SCHEMATIC_NOTE, *, minibatch: int = 80, steps_per_update: int = 4
-) -> Figure:
-    """Figure 3: the onboard agent with online EQLM updates (eqs 10-14).
-
-    Section 2.4: every n_step environment steps the agent's last n_step experiences and
-    (k - n_step) / 2 samples from each of the demonstration and random-action memories
-    form H_IC and T_IC (eqs 10-11); eqs 12-14 give new output weights beta and A-dagger.
-    ``minibatch`` (k) and ``steps_per_update`` (n_step) label the boxes: the run's selected
-    pair (the paper's is (80, 4)).
-    """
-    k, n = int(minibatch), int(steps_per_update)
-    each = (k - n) // 2
-    fig, ax = _canvas(11.5, 6.0, "Onboard agent with online EQLM updates")
-    ax.add_patch(
-        Rectangle((3.0, -0.35), 10.9, 7.1, fc="none", ec="0.35", lw=1.2, ls="--", zorder=0)
-    )
-    ax.text(3.15, 6.45, "Onboard computer (the paper: Jetson Nano 2 GB)", fontsize=8, color="0.3")
-    env = _Box(ax, 0.2, 2.3, 2.4, 1.8, "Spacecraft in\nthe environment\n(disturbed)", "env")
-    qnet = _Box(
-        ax,
-        3.4,
-        4.5,
-        3.0,
-        1.6,
-        "Q-network: frozen hidden\nlayers + output weights $\\beta$\ngreedy action",
-        "agent",
-    )
-    update = _Box(
-        ax,
-        10.2,
-        4.5,
-        3.5,
-        1.7,
-        "EQLM update (eqs 12-14)\n$\\beta_{t+1} = K_t\\beta_t + K_t A_t^\\dagger H_{IC}^T T_{IC}$\n"
-        "$A^\\dagger_{t+1} = K_t A^\\dagger_t$ (carried)",
-        "compute",
-    )
-    batch = _Box(
-        ax,
-        6.6,
-        2.3,
-        3.0,
-        1.6,
-        f"Minibatch $k$ = {k}:\n$n_{{step}}$ observed\n+ $(k - n_{{step}})/2$ from each memory",
-        "compute",
-    )
-    hmats = _Box(ax, 10.2, 2.3, 3.5, 1.4, "$H_{IC}$, $T_{IC}$\n(eqs 10-11)", "matrix")
-    recent = _Box(
-        ax, 3.4, 0.0, 2.8, 1.4, f"Observed experiences\n(last $n_{{step}}$ = {n})", "memory"
-    )
-    demo = _Box(ax, 6.6, 0.0, 1.45, 1.4, "Demonstration\nmemory", "memory")
-    rand = _Box(ax, 8.15, 0.0, 1.45, 1.4, "Random-action\nmemory", "memory")
-    _arrow(ax, qnet.left(0.6), env.top(0.6), "thrust action $a$\nevery 0.2 s", rad=0.3)
-    _arrow(ax, env.right(0.7), qnet.bottom(0.15), "state $s$", offset=(-0.1, 0.0))
-    _arrow(ax, env.bottom(0.6), recent.left(0.5), "$(s, a, r, s')$", rad=0.3, offset=(-0.3, -0.25))
-    _arrow(ax, recent.top(0.8), batch.left(0.3), "$n_{step}$", offset=(-0.1, 0.2))
-    _arrow(ax, demo.top(), batch.bottom(0.25), str(each), offset=(0.2, 0.0))
-    _arrow(ax, rand.top(), batch.bottom(0.75), str(each), offset=(0.2, 0.0))
-    _arrow(ax, batch.right(0.6), hmats.left())
-    _arrow(ax, hmats.top(), update.bottom())
-    _arrow(ax, update.left(), qnet.right(), "new $\\beta$ every $n_{step}$ steps", offset=(0, 0.25))
-    return _stamp(fig, scale_note)
 
 
 # ---------------------------------------------------------------------------------------
@@ -640,7 +191,7 @@ def demo_comparison(
     Args:
         runs: method label (e.g. "shaped OCP", "min-fuel OCP", "velocity tracker") to a
             sequence of rollouts, one per initial condition, in the same order for every
-            method. A rollout is a :class:`lander.demos.Rollout` or a mapping with
+            method. A rollout is a :class:`lander.demos.tracking.Rollout` or a mapping with
             ``states`` (n + 1, 7), ``thrusts`` (n, 3) in N, ``total_reward``, ``landed``,
             ``fuel_used`` (kg) and optionally ``reward_terms`` (dict of eq 18 terms).
         env_cfg: environment constants (dt, F_max, target velocity).
@@ -729,7 +280,7 @@ def learning_curve(
 
     Args:
         logs_by_seed: seed to its pretraining log (``reward``; optionally ``landed`` and
-            ``epsilon``, one value per episode), as :func:`lander.experiments.
+            ``epsilon``, one value per episode), as :func:`lander.pipeline.stages.
             load_pretrain_logs` returns.
         best_seed: the seed drawn bold; the others are drawn faint.
         window: moving-average window in episodes (the paper's is 200).
@@ -1089,7 +640,7 @@ def pareto_scatter(
         df: one row per episode with ``minibatch``, ``steps_per_update``, ``ij_position``
             (m), ``ij_velocity`` (m/s) and ``k_velocity`` (m/s; its absolute value is the
             third objective), as in ``pareto/episodes.npz``.
-        mask: True for the non-dominated episodes (:func:`lander.pareto.non_dominated`).
+        mask: True for the non-dominated episodes (:func:`lander.analysis.pareto.non_dominated`).
         frequencies: (minibatch, steps per update) to the number of non-dominated episodes;
             by default counted from ``mask``.
         selected: the pair chosen (highlighted); paper_pairs: the paper's two most frequent

@@ -1,6 +1,6 @@
 """The 3-DOF Mars powered-descent environment of paper section 3.1 (equations 15-26).
 
-Two implementations share :mod:`lander.dynamics` (each equation written once):
+Two implementations share :mod:`lander.sim.dynamics` (each equation written once):
 
 * :class:`MarsLanderEnv`, a ``gymnasium.Env`` whose hot path works on Python floats
   (a 7-element numpy array costs more per operation than the arithmetic it holds);
@@ -18,8 +18,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from lander import dynamics as dyn
 from lander.config import EnvConfig
+from lander.sim import dynamics as dyn
 
 # ---------------------------------------------------------------------------------------
 # The action table
@@ -476,6 +476,6 @@ def register() -> None:
     if "lander/MarsLander-v0" not in gym.registry:
         gym.register(
             id="lander/MarsLander-v0",
-            entry_point="lander.env:MarsLanderEnv",
+            entry_point="lander.sim.env:MarsLanderEnv",
             max_episode_steps=_DEFAULT.max_steps,
         )

@@ -1,0 +1,1 @@
+"""Analysis of episode records: summaries, bootstrap intervals, the Pareto front."""

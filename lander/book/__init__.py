@@ -1,0 +1,1 @@
+"""The book: figures, tables, the reproduction report, the build and its checks."""

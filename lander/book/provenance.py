@@ -1,0 +1,148 @@
+"""The provenance chapter's tables: every stage's artifacts, the notebooks of the last
+build, this machine beside the recording one, and the commands that recompute each stage."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from lander import artifacts
+from lander.config import Config
+from lander.pipeline import stages as experiments
+
+# ---------------------------------------------------------------------------------------
+# Provenance
+# ---------------------------------------------------------------------------------------
+
+_KEY_PACKAGES = ("python", "numpy", "scipy", "torch", "gymnasium", "casadi", "pandas")
+
+
+def _join(d: dict[str, Any]) -> str:
+    return ", ".join(f"{k}={v}" for k, v in d.items())
+
+
+def provenance_table(
+    cfg: Config, *, root: Path | None = None, allow_missing: bool = False
+) -> pd.DataFrame:
+    """One row per stage artifact, from its ``provenance.json``.
+
+    Columns: stage, status ('current' or 'stale: why'), preset, config_hash, inputs, seeds,
+    episodes, git_commit (12 digits), git_dirty, versions (key packages), hardware, started,
+    finished, wall_time_s.
+
+    Raises:
+        ArtifactError: if a stage has no artifact (unless ``allow_missing``, which gives it a
+            row with status 'missing').
+    """
+    rows, missing = [], []
+    for stage in experiments.STAGES:
+        st = experiments.stage_status(cfg, stage, root)
+        if not st["exists"]:
+            missing.append(stage)
+            rows.append({"stage": stage, "status": "missing"})
+            continue
+        prov = artifacts.load_json(experiments.stage_path(cfg, stage, root) / "provenance.json")
+        git = prov.get("git", {})
+        versions = prov.get("versions", {})
+        hw = prov.get("hardware", {})
+        rows.append(
+            {
+                "stage": stage,
+                "status": "current" if st["current"] else f"stale: {st['reason']}",
+                "preset": prov.get("preset"),
+                "config_hash": prov.get("config_hash"),
+                "inputs": _join(prov.get("inputs", {})),
+                "seeds": ", ".join(str(s) for s in prov.get("seeds", [])),
+                "episodes": _join(prov.get("episodes", {})),
+                "git_commit": (git.get("commit") or "")[:12] or None,
+                "git_dirty": git.get("dirty"),
+                "versions": _join({k: versions[k] for k in _KEY_PACKAGES if k in versions}),
+                "hardware": f"{hw.get('cpu', '?')}, {hw.get('cores', '?')} cores, "
+                f"{hw.get('system', '?')}",
+                "started": prov.get("started"),
+                "finished": prov.get("finished"),
+                "wall_time_s": prov.get("wall_time_s"),
+            }
+        )
+    if missing and not allow_missing:
+        raise artifacts.ArtifactError(
+            f"preset {cfg.preset!r} has no artifacts for stages {missing}; run "
+            + "; ".join(f"`lander run {s} --preset {cfg.preset}`" for s in missing)
+        )
+    columns = [
+        "stage", "status", "preset", "config_hash", "inputs", "seeds", "episodes", "git_commit",
+        "git_dirty", "versions", "hardware", "started", "finished", "wall_time_s",
+    ]  # fmt: skip
+    return pd.DataFrame(rows).reindex(columns=columns)
+
+
+def notebook_table(record: dict[str, Any] | None = None) -> pd.DataFrame:
+    """Notebooks of the last book build: notebook, preset, papermill parameters (JSON) and
+    duration (s), from :func:`lander.book.build.execution_record` (or ``record``)."""
+    if record is None:
+        from lander.book.build import execution_record
+
+        record = execution_record()
+    rows = [
+        {
+            "notebook": nb.get("notebook"),
+            "preset": record.get("preset"),
+            "parameters": json.dumps(nb.get("parameters", {}), sort_keys=True),
+            "duration_s": nb.get("duration_s"),
+        }
+        for nb in record.get("notebooks", [])
+    ]
+    return pd.DataFrame(rows, columns=["notebook", "preset", "parameters", "duration_s"])
+
+
+def environment_table(cfg: Config, *, root: Path | None = None) -> pd.DataFrame:
+    """Package versions and hardware of this machine beside those recorded by the stages.
+
+    Columns: item, this_machine, recorded (distinct values over the stages' provenance),
+    same (whether every stage recorded this machine's value).
+    """
+    now: dict[str, Any] = artifacts.package_versions()
+    hw = artifacts.hardware()
+    now |= {f"hardware.{k}": v for k, v in hw.items()}
+    recorded: dict[str, set[str]] = {k: set() for k in now}
+    for stage in experiments.STAGES:
+        p = experiments.stage_path(cfg, stage, root) / "provenance.json"
+        if not p.exists():
+            continue
+        prov = artifacts.load_json(p)
+        seen = dict(prov.get("versions", {}))
+        seen |= {f"hardware.{k}": v for k, v in prov.get("hardware", {}).items()}
+        for k in now:
+            if k in seen:
+                recorded[k].add(str(seen[k]))
+    rows = [
+        {
+            "item": k,
+            "this_machine": str(v),
+            "recorded": ", ".join(sorted(recorded[k])),
+            "same": recorded[k] <= {str(v)},
+        }
+        for k, v in now.items()
+    ]
+    return pd.DataFrame(rows, columns=["item", "this_machine", "recorded", "same"])
+
+
+def rerun_table(cfg: Config, *, root: Path | None = None) -> pd.DataFrame:
+    """How to re-run each stage: the command, what it needs, what it does and how long it
+    took last time (s)."""
+    rows = []
+    for name, stage in experiments.STAGES.items():
+        st = experiments.stage_status(cfg, name, root)
+        rows.append(
+            {
+                "stage": name,
+                "command": f"lander run {name} --preset {cfg.preset}",
+                "needs": ", ".join(stage.inputs) or "-",
+                "what": stage.description,
+                "last_wall_time_s": st.get("wall_time_s"),
+            }
+        )
+    return pd.DataFrame(rows)

@@ -1,0 +1,1 @@
+"""Optimal-control demonstrations: the CasADi problems and their closed-loop tracking."""

@@ -1,0 +1,1 @@
+"""Learning: replay memories, the Q-network, DQN pretraining and EQLM updates."""

@@ -1,0 +1,298 @@
+"""The stages before EQLM: the optimal-control demonstrations (paper section 2.2) and DQN
+pretraining (section 2.2, Table 2), plus the extra pretraining seeds at the paper's length."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lander import artifacts
+from lander.config import Config, section_hash
+from lander.pipeline.eqlm_runs import _records_frame, eqlm_run
+from lander.pipeline.framework import (
+    input_fingerprints,
+    pool_options,
+    register_stage,
+    require_current,
+    stage_path,
+    stage_status,
+    write_provenance,
+)
+
+# ---------------------------------------------------------------------------------------
+# demos
+# ---------------------------------------------------------------------------------------
+
+
+@register_stage(
+    "demos", ("env", "demos"), (), "optimal-control demonstrations and random-action memory"
+)
+def run_demos(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
+    """Solve the optimal-control problems, track them with discrete actions, keep landers;
+    build the random-action memory. Writes demonstrations.npz, random_memory.npz,
+    demo_stats.json."""
+    from lander.demos import tracking as demos
+
+    started, t0 = artifacts.now_iso(), time.perf_counter()
+    inputs = input_fingerprints(cfg, "demos", root)
+    out = stage_path(cfg, "demos", root)
+    memory, stats = demos.build_demonstration_memory(cfg)
+    random_memory, rstats = demos.build_random_memory(cfg)
+    memory.save(out / "demonstrations.npz")
+    random_memory.save(out / "random_memory.npz")
+    artifacts.save_json(out / "demo_stats.json", {"demonstrations": stats, "random": rstats})
+    return write_provenance(
+        cfg,
+        "demos",
+        root,
+        started,
+        t0,
+        inputs,
+        seeds=[cfg.demos.seed],
+        episodes={
+            "initial_conditions": cfg.demos.n_demos,
+            "demo_transitions": len(memory),
+            "random_transitions": len(random_memory),
+        },
+    )
+
+
+def load_memories(cfg: Config, root: Path | None = None):
+    """(demonstration memory, random-action memory) of a current demos stage."""
+    from lander.learn.replay import Transitions
+
+    d = require_current(cfg, "demos", root)
+    return Transitions.load(d / "demonstrations.npz"), Transitions.load(d / "random_memory.npz")
+
+
+# ---------------------------------------------------------------------------------------
+# pretrain
+# ---------------------------------------------------------------------------------------
+
+
+def _pretrain_one(
+    cfg: Config,
+    seed: int,
+    out_dir: str,
+    demos_path: str,
+    resume: bool,
+    stop_after: int | None,
+    progress: bool,
+) -> dict[str, Any]:
+    from lander.learn.dqn import train_seed
+    from lander.learn.replay import Transitions
+
+    t0 = time.perf_counter()
+    log = train_seed(
+        cfg,
+        seed,
+        Transitions.load(Path(demos_path)),
+        Path(out_dir),
+        resume=resume,
+        stop_after=stop_after,
+        progress=progress,
+        log_lines=not progress,
+    )
+    return {
+        "seed": seed,
+        "episodes_done": len(log["reward"]),
+        "wall_time_s": time.perf_counter() - t0,
+    }
+
+
+@register_stage(
+    "pretrain", ("env", "demos", "dqn"), ("demos",), "DQN pretraining with demonstrations"
+)
+def run_pretrain(
+    cfg: Config,
+    root: Path | None = None,
+    *,
+    seeds: list[int] | None = None,
+    resume: bool = False,
+    stop_after: int | None = None,
+    progress: bool = False,
+    **_: Any,
+) -> dict[str, Any]:
+    """Pretrain every seed (parallel processes, one thread each). The stage is complete,
+    and gets its provenance, when every seed of ``cfg.dqn.seeds`` has finished."""
+    return _run_pretraining(cfg, "pretrain", cfg, root, seeds, resume, stop_after, progress)
+
+
+def long_pretrain_config(cfg: Config) -> Config:
+    """``cfg`` with the ``long_pretrain`` seeds and episodes in its ``dqn`` section (the
+    epsilon schedule keeps its ratio, so 10,000 episodes give Table 2's 4,000)."""
+    from dataclasses import replace
+
+    lp = cfg.long_pretrain
+    return replace(cfg, dqn=replace(cfg.dqn, episodes=lp.episodes, seeds=lp.seeds))
+
+
+@register_stage(
+    "pretrain-long",
+    ("env", "demos", "dqn", "long_pretrain", "eqlm", "evaluate"),
+    ("demos",),
+    "extra pretraining seeds at the paper's length (nothing downstream uses them)",
+    pipeline=False,
+)
+def run_pretrain_long(
+    cfg: Config,
+    root: Path | None = None,
+    *,
+    seeds: list[int] | None = None,
+    resume: bool = False,
+    stop_after: int | None = None,
+    progress: bool = False,
+    **_: Any,
+) -> dict[str, Any]:
+    """Pretrain the ``long_pretrain`` seeds for ``long_pretrain.episodes`` episodes each,
+    with the same demonstrations and every other setting of ``dqn``; resumable like
+    ``pretrain``. Not part of the pipeline: chapter 3 shows it beside the book's seeds."""
+    if not cfg.long_pretrain.seeds:
+        raise ValueError(f"preset {cfg.preset!r} has no long_pretrain.seeds")
+    lcfg = long_pretrain_config(cfg)
+    out = stage_path(cfg, "pretrain-long", root)
+    evaluation = out / "evaluation.npz"
+    if resume and evaluation.exists() and stage_status(cfg, "pretrain-long", root)["current"]:
+        return {"finished_seeds": list(cfg.long_pretrain.seeds), "evaluation": str(evaluation)}
+    summary = _run_pretraining(
+        cfg, "pretrain-long", lcfg, root, seeds, resume, stop_after, progress
+    )
+    if "provenance" in summary:
+        # every agent with fixed weights on the evaluate stage's episodes (Table 5's
+        # pretrained row flies the same ones)
+        from lander.learn.dqn import seed_dir
+        from lander.pipeline.parallel import run_tasks
+
+        demos_dir = str(stage_path(cfg, "demos", root))
+        tasks = [
+            dict(
+                cfg=cfg,
+                stage="evaluate",
+                qnet_path=str(seed_dir(out, s) / "qnet.pt"),
+                demos_dir=demos_dir,
+                agent_seed=s,
+                init_seed=0,
+                episodes=cfg.evaluate.eval_episodes,
+                mode="fixed",
+                labels={"agent_seed": s},
+            )
+            for s in cfg.long_pretrain.seeds
+        ]
+        rows = [r for run in run_tasks(eqlm_run, tasks, **pool_options(cfg)) for r in run]
+        artifacts.save_records(evaluation, _records_frame(rows))
+        summary["evaluation"] = str(evaluation)
+    return summary
+
+
+def _run_pretraining(
+    cfg: Config,
+    stage: str,
+    train_cfg: Config,
+    root: Path | None,
+    seeds: list[int] | None,
+    resume: bool,
+    stop_after: int | None,
+    progress: bool,
+) -> dict[str, Any]:
+    """The seeds of ``train_cfg.dqn`` into ``<stage>/seed_XXX``; provenance (under ``cfg``'s
+    hash of the stage's sections) once every seed has finished, and checkpoints removed."""
+    from lander.learn.dqn import PRETRAIN_SECTIONS, seed_dir
+    from lander.pipeline.parallel import run_tasks
+
+    started, t0 = artifacts.now_iso(), time.perf_counter()
+    inputs = input_fingerprints(cfg, stage, root)
+    require_current(cfg, "demos", root)
+    out = stage_path(cfg, stage, root)
+    d = train_cfg.dqn
+    seeds = list(d.seeds if seeds is None else seeds)
+    unknown = sorted(set(seeds) - set(d.seeds))
+    if unknown:
+        raise ValueError(f"seeds {unknown} are not in the stage's seeds {list(d.seeds)}")
+    demos_path = str(stage_path(cfg, "demos", root) / "demonstrations.npz")
+    h = section_hash(train_cfg, PRETRAIN_SECTIONS)
+
+    def finished(s: int) -> bool:
+        sd = seed_dir(out, s)
+        return (
+            (sd / "qnet.pt").exists()
+            and (sd / "log.npz").exists()
+            and artifacts.load_json(sd / "seed.json")["config_hash"] == h
+        )
+
+    tasks = [
+        dict(
+            cfg=train_cfg,
+            seed=s,
+            out_dir=str(out),
+            demos_path=demos_path,
+            # a Ray retry of a killed worker finds its checkpoint and must continue it
+            resume=resume or cfg.run.backend == "ray",
+            stop_after=stop_after,
+            progress=progress,
+        )
+        for s in seeds
+        if not finished(s)
+    ]
+    results = run_tasks(_pretrain_one, tasks, **pool_options(cfg))
+    done = [s for s in d.seeds if finished(s)]
+    summary = {"ran": results, "finished_seeds": done}
+    if len(done) == len(d.seeds):
+        # checkpoints only serve to resume; the finished stage ships weights and logs
+        for s in done:
+            (seed_dir(out, s) / "checkpoint.pt").unlink(missing_ok=True)
+        walls = {
+            int(s): artifacts.load_json(seed_dir(out, s) / "seed.json").get("wall_time_s")
+            for s in done
+        }
+        summary["provenance"] = write_provenance(
+            cfg,
+            stage,
+            root,
+            started,
+            t0,
+            inputs,
+            seeds=list(d.seeds),
+            extra={
+                "seed_wall_time_s": walls,
+                "core_seconds": float(sum(w or 0.0 for w in walls.values())),
+            },
+            episodes={
+                "per_seed": d.episodes,
+                "epsilon_episodes": d.epsilon_episodes,
+                "epsilon_ratio": d.epsilon_ratio,
+            },
+        )
+    return summary
+
+
+def load_long_pretrain_logs(
+    cfg: Config, root: Path | None = None
+) -> dict[int, dict[str, np.ndarray]]:
+    """Per-seed logs of the ``pretrain-long`` stage: finished seeds from their log, seeds
+    still running from their checkpoint (``log["partial"]`` says which), with
+    ``planned_episodes``; empty when none."""
+    from lander.learn.dqn import seed_dir
+
+    out = stage_path(cfg, "pretrain-long", root)
+    logs = {}
+    for s in cfg.long_pretrain.seeds:
+        sd = seed_dir(out, s)
+        if (sd / "log.npz").exists():
+            logs[s] = {**artifacts.load_npz(sd / "log.npz"), "partial": False}
+        elif (sd / "checkpoint.pt").exists():
+            ck = artifacts.load_torch(sd / "checkpoint.pt")
+            logs[s] = {**{k: v.numpy() for k, v in ck["log"].items()}, "partial": True}
+        if s in logs:
+            logs[s]["planned_episodes"] = cfg.long_pretrain.episodes
+    return logs
+
+
+def load_pretrain_logs(cfg: Config, root: Path | None = None) -> dict[int, dict[str, np.ndarray]]:
+    """Per-seed pretraining logs of a current pretrain stage."""
+    from lander.learn.dqn import seed_dir
+
+    d = require_current(cfg, "pretrain", root)
+    return {s: artifacts.load_npz(seed_dir(d, s) / "log.npz") for s in cfg.dqn.seeds}

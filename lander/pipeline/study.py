@@ -1,0 +1,216 @@
+"""The EQLM initialisation study (beyond the paper; chapter 7): every A variant flown by
+the best agent with the selected pair on the same episodes, offline and online, and the
+A-seed sensitivity under each pseudo-inverse cut-off."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lander import artifacts
+from lander.config import (
+    NUMPY_PINV_RCOND,
+    TF_FLOAT32_PINV_RCOND,
+    TF_FLOAT64_PINV_RCOND,
+    Config,
+)
+from lander.pipeline.stages import (
+    _EQLM_SECTIONS,
+    SELECTION_RULE,
+    _qnet_path,
+    _selected,
+    clear_tasks,
+    input_fingerprints,
+    load_records,
+    make_agent,
+    register_stage,
+    require_current,
+    run_resumable_tasks,
+    run_score,
+    stage_path,
+    write_provenance,
+)
+
+STUDY_VARIANTS: dict[str, tuple[str, float] | None] = {
+    "eq9_tf32": ("eq9", TF_FLOAT32_PINV_RCOND),
+    "eq9_tf64": ("eq9", TF_FLOAT64_PINV_RCOND),
+    "eq9_numpy": ("eq9", NUMPY_PINV_RCOND),
+    "ridge_prior": ("ridge_prior", TF_FLOAT32_PINV_RCOND),
+    "fixed": None,
+}
+#: What each variant is, for the book.
+STUDY_LABELS = {
+    "eq9_tf32": "eq 9, TensorFlow float32 cut-off (10 x 300 x 2^-23)",
+    "eq9_tf64": "eq 9, TensorFlow float64 cut-off (10 x 300 x 2^-52)",
+    "eq9_numpy": "eq 9, numpy cut-off (300 x 2^-52, every singular value)",
+    "ridge_prior": "eq 7's A with beta0 kept (gamma~ = eqlm.gamma_reg)",
+    "fixed": "fixed weights (no updates)",
+}
+
+
+def study_config(cfg: Config, variant: str) -> Config:
+    """``cfg`` with the EQLM initialisation of one study variant (fixed: unchanged)."""
+    from dataclasses import replace
+
+    spec = STUDY_VARIANTS[variant]
+    if spec is None:
+        return cfg
+    init, rcond = spec
+    return replace(cfg, eqlm=replace(cfg.eqlm, init=init, pinv_rcond=rcond))
+
+
+def _is_config_variant(cfg: Config, variant: str) -> bool:
+    """True when the variant is what ``cfg`` itself runs (so the select stage ran it)."""
+    spec = STUDY_VARIANTS[variant]
+    if spec is None:
+        return False
+    init, rcond = spec
+    return cfg.eqlm.init == init and (init == "ridge_prior" or cfg.eqlm.pinv_rcond == rcond)
+
+
+@register_stage(
+    "init-study",
+    (*_EQLM_SECTIONS, "study"),
+    ("pareto",),
+    "every A initialisation variant, offline and online, on the same episodes (beyond the paper)",
+)
+def run_init_study(
+    cfg: Config, root: Path | None = None, *, resume: bool = False, **_: Any
+) -> dict[str, Any]:
+    """The initialisation study (beyond the paper): for every variant of
+    :data:`STUDY_VARIANTS`, the best agent and A seed with the selected pair flies
+    ``study.offline_episodes`` offline-updated episodes (carried; the offline stage's
+    episodes) and ``study.online_episodes`` online episodes (each from the variant's initial
+    beta and A; the evaluate stage's episodes), recording ||beta|| and ||A||; and, for the
+    A-seed sensitivity, ``study.a_seeds`` A seeds x ``study.seed_episodes`` online episodes
+    of the select stage's protocol (read from the select stage's records for the variant it
+    ran). Every run is a resumable task."""
+    started, t0 = artifacts.now_iso(), time.perf_counter()
+    inputs = input_fingerprints(cfg, "init-study", root)
+    s = _selected(cfg, root)
+    st = cfg.study
+    demos_dir = str(require_current(cfg, "demos", root))
+    qnet = _qnet_path(cfg, s["agent_seed"], root)
+    pair = {"minibatch": s["minibatch"], "steps_per_update": s["steps_per_update"]}
+    tasks: dict[str, dict[str, Any]] = {}
+    for v in STUDY_VARIANTS:
+        updating = STUDY_VARIANTS[v] is not None
+        common = dict(
+            cfg=study_config(cfg, v),
+            qnet_path=qnet,
+            demos_dir=demos_dir,
+            agent_seed=s["agent_seed"],
+            init_seed=s["init_seed"],
+            track_norms=updating,
+            **pair,
+        )
+        for protocol, stage, n in (
+            ("offline", "offline", st.offline_episodes),
+            ("online", "evaluate", st.online_episodes),
+        ):
+            mode = protocol if updating else "fixed"
+            tasks[f"{v}_{protocol}"] = {
+                **common,
+                "stage": stage,
+                "episodes": n,
+                "mode": mode,
+                "labels": {"variant": v, "protocol": protocol, "init_seed": s["init_seed"]},
+            }
+        if updating and not _is_config_variant(cfg, v):
+            for i in range(st.a_seeds):
+                tasks[f"{v}_seed{i:03d}"] = dict(
+                    cfg=study_config(cfg, v),
+                    stage="select",
+                    qnet_path=qnet,
+                    demos_dir=demos_dir,
+                    agent_seed=s["agent_seed"],
+                    init_seed=i,
+                    episodes=st.seed_episodes,
+                    mode="online",
+                    labels={"variant": v, "protocol": "a_seeds", "init_seed": i},
+                )
+    df = run_resumable_tasks(cfg, "init-study", root, tasks, inputs, resume)
+    seeds = study_seed_scores(cfg, df, root)
+
+    # what each variant's A is at the start (same draws for every variant: same A seed)
+    variants = {}
+    sv = None
+    for v, spec in STUDY_VARIANTS.items():
+        if spec is None:
+            variants[v] = {"label": STUDY_LABELS[v], "init": "none", "pinv_rcond": None}
+            continue
+        agent = make_agent(
+            study_config(cfg, v),
+            qnet,
+            demos_dir,
+            agent_seed=s["agent_seed"],
+            init_seed=s["init_seed"],
+            **pair,
+        )
+        A = np.asarray(agent.A, dtype=np.float64)
+        sv = agent.init_info["singular_values"]
+        variants[v] = {
+            "label": STUDY_LABELS[v],
+            "init": spec[0],
+            "pinv_rcond": spec[1] if spec[0] == "eq9" else None,
+            "rank": int(agent.init_info["rank"]),
+            "A_norm_fro": float(np.linalg.norm(A)),
+            "A_norm_2": float(np.linalg.norm(A, 2)),
+            "A_asymmetry": float(np.linalg.norm(A - A.T) / np.linalg.norm(A)),
+            "beta0_norm_fro": float(np.linalg.norm(agent.beta)),
+            "is_config": _is_config_variant(cfg, v),
+        }
+    out = stage_path(cfg, "init-study", root)
+    artifacts.save_records(out / "episodes.npz", df)
+    artifacts.save_npz(out / "singular_values.npz", {"H_T_T": np.asarray(sv)})
+    artifacts.save_json(
+        out / "study.json",
+        {
+            "variants": variants,
+            "a_seed_scores": seeds,
+            "selected": s,
+            "score_rule": SELECTION_RULE,
+        },
+    )
+    clear_tasks(cfg, "init-study", root)
+    return write_provenance(
+        cfg,
+        "init-study",
+        root,
+        started,
+        t0,
+        inputs,
+        seeds=[s["agent_seed"], s["init_seed"]],
+        episodes={
+            "offline_per_variant": st.offline_episodes,
+            "online_per_variant": st.online_episodes,
+            "a_seeds": st.a_seeds,
+            "per_a_seed": st.seed_episodes,
+            "total": len(df),
+        },
+        extra={"variants": list(STUDY_VARIANTS)},
+    )
+
+
+def study_seed_scores(cfg: Config, df, root: Path | None) -> dict[str, list[float]]:
+    """Selection scores (:func:`run_score`) of the best agent's A seeds 0..a_seeds-1 over
+    their first ``study.seed_episodes`` episodes, per updating variant; the variant the
+    select stage ran is scored from the select stage's records (the same episodes)."""
+    s = _selected(cfg, root)
+    st = cfg.study
+    out = {}
+    for v, spec in STUDY_VARIANTS.items():
+        if spec is None:
+            continue
+        if _is_config_variant(cfg, v):
+            sel = load_records(cfg, "select", root, include_diverged=True)
+            g = sel[sel["agent_seed"] == s["agent_seed"]]
+            runs = [g[g["init_seed"] == i].iloc[: st.seed_episodes] for i in range(st.a_seeds)]
+        else:
+            g = df[(df["variant"] == v) & (df["protocol"] == "a_seeds")]
+            runs = [g[g["init_seed"] == i] for i in range(st.a_seeds)]
+        out[v] = [run_score(r) for r in runs]
+    return out

@@ -1,0 +1,98 @@
+"""The package's architecture: layers as folders, dependencies one way, no import cycle,
+no oversized module."""
+
+import ast
+from pathlib import Path
+
+LANDER = Path(__file__).resolve().parent.parent / "lander"
+
+#: Layers, lowest first: a module may import only from its own layer or a lower one.
+LAYERS = (
+    ("lander.config", "lander.artifacts", "lander.paper"),
+    ("lander.sim",),
+    ("lander.learn",),
+    ("lander.demos",),
+    ("lander.analysis",),
+    ("lander.pipeline", "lander.testing"),
+    ("lander.book",),
+    ("lander.cli", "lander.__main__"),
+)
+#: Longest module, in lines; the paper's data and the config tree are allowed a little more.
+MAX_LINES = 800
+LONGER = {"lander.paper": 900, "lander.config": 850}
+
+
+def _modules() -> dict[str, Path]:
+    out = {}
+    for path in LANDER.rglob("*.py"):
+        parts = path.relative_to(LANDER.parent).with_suffix("").parts
+        name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+        out[name] = path
+    return out
+
+
+def _imports(path: Path, modules: dict[str, Path]) -> set[str]:
+    """Every lander module ``path`` imports, at module level or inside a function."""
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("lander"):
+            base = node.module
+            for alias in node.names:
+                sub = f"{base}.{alias.name}"
+                found.add(sub if sub in modules else base)
+        elif isinstance(node, ast.Import):
+            found.update(a.name for a in node.names if a.name.startswith("lander"))
+    return {m for m in found if m in modules}
+
+
+def _layer(name: str) -> int:
+    for i, prefixes in enumerate(LAYERS):
+        if any(name == p or name.startswith(p + ".") for p in prefixes):
+            return i
+    raise AssertionError(f"module {name} belongs to no layer")
+
+
+def test_modules_import_only_from_their_layer_or_below():
+    modules = _modules()
+    bad = []
+    for name, path in modules.items():
+        if name == "lander":  # the package root only registers the environment
+            continue
+        for dep in _imports(path, modules) - {"lander"}:
+            if _layer(dep) > _layer(name):
+                bad.append(f"{name} -> {dep}")
+    assert not bad, bad
+
+
+def test_there_is_no_import_cycle():
+    modules = _modules()
+    graph = {n: _imports(p, modules) - {n, "lander"} for n, p in modules.items()}
+    # a package imports its own submodules on purpose (registration); not a cycle
+    for n in graph:
+        graph[n] = {d for d in graph[n] if not d.startswith(n + ".")}
+    state: dict[str, int] = {}
+
+    def visit(n: str, stack: list[str]) -> None:
+        state[n] = 1
+        for d in graph[n]:
+            if state.get(d) == 1:
+                raise AssertionError("import cycle: " + " -> ".join([*stack, n, d]))
+            if d not in state:
+                visit(d, [*stack, n])
+        state[n] = 2
+
+    for n in graph:
+        if n not in state:
+            visit(n, [])
+
+
+def test_at_least_three_subpackages_and_no_oversized_module():
+    modules = _modules()
+    packages = {p.parent for p in modules.values() if p.name == "__init__.py"} - {LANDER}
+    assert len(packages) >= 3
+    long = {
+        n: len(p.read_text().splitlines())
+        for n, p in modules.items()
+        if len(p.read_text().splitlines()) > LONGER.get(n, MAX_LINES)
+    }
+    assert not long, long
