@@ -108,15 +108,7 @@ def _get(obj: Any, name: str, default: Any = None) -> Any:
 
 
 def _target_kwargs(env_cfg: EnvConfig) -> dict[str, float]:
-    return dict(
-        v0=env_cfg.v0,
-        switch_altitude=env_cfg.switch_altitude,
-        v_hat_offset_high=env_cfg.v_hat_offset_high,
-        v_hat_offset_low=env_cfg.v_hat_offset_low,
-        tau_high=env_cfg.tau_high,
-        tau_low=env_cfg.tau_low,
-        tgo_eps=env_cfg.tgo_eps,
-    )
+    return dyn.target_velocity_args(env_cfg)
 
 
 def _target_along(states: np.ndarray, env_cfg: EnvConfig) -> np.ndarray:

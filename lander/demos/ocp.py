@@ -292,13 +292,7 @@ class LandingOCP:
             s[0:3],
             s[3:6],
             dyn.casadi_ops(),
-            v0=env.v0,
-            switch_altitude=env.switch_altitude,
-            v_hat_offset_high=env.v_hat_offset_high,
-            v_hat_offset_low=env.v_hat_offset_low,
-            tau_high=env.tau_high,
-            tau_low=env.tau_low,
-            tgo_eps=env.tgo_eps,
+            **dyn.target_velocity_args(env),
             norm_eps=demo.eps_track,
         )
         tracking, effort, _, _ = dyn.reward_terms(

@@ -324,15 +324,7 @@ def velocity_tracker_rollout(
     gain = (DemoConfig() if demo_cfg is None else demo_cfg).vt_gain if gain is None else gain
     quantise = SigmaDelta(env_cfg, carry=carry)
     g = np.array([0.0, 0.0, env_cfg.gravity])
-    tkw = dict(
-        v0=env_cfg.v0,
-        switch_altitude=env_cfg.switch_altitude,
-        v_hat_offset_high=env_cfg.v_hat_offset_high,
-        v_hat_offset_low=env_cfg.v_hat_offset_low,
-        tau_high=env_cfg.tau_high,
-        tau_low=env_cfg.tau_low,
-        tgo_eps=env_cfg.tgo_eps,
-    )
+    tkw = dyn.target_velocity_args(env_cfg)
 
     def control(t: float, state: np.ndarray) -> int:
         s = tuple(float(c) for c in state)

@@ -30,7 +30,7 @@ from lander import artifacts
 from lander.config import Config, DQNConfig, section_hash
 from lander.learn.qnet import QNetwork, squared_td_loss_backward
 from lander.learn.replay import ReplayBuffer, Transitions
-from lander.sim.env import END_REASONS
+from lander.sim.env import END_REASONS, N_ACTIONS
 
 #: 2: the replay memory packed (:meth:`ReplayBuffer.packed_state`); 1 (still read): raw.
 CHECKPOINT_FORMAT = 2
@@ -310,7 +310,7 @@ def train_seed(
         total, steps, done = 0.0, 0, False
         while not done:
             if learner.explore_rng.random() < epsilon:
-                action = int(learner.explore_rng.integers(0, 147))
+                action = int(learner.explore_rng.integers(0, N_ACTIONS))
             else:
                 action = greedy_action(learner.online, obs)
             next_obs, reward, terminated, truncated, info = env.step(action)

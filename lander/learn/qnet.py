@@ -20,8 +20,9 @@ import numpy as np
 import torch
 from torch import nn
 
+from lander.sim.env import N_ACTIONS
+
 N_OBS = 7
-N_ACTIONS = 147
 
 
 class QNetwork(nn.Module):

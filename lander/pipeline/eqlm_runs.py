@@ -44,14 +44,33 @@ def eval_episode_seed(cfg: Config, stage: str, episode: int) -> int:
     return int(ss.generate_state(1)[0])
 
 
+#: The terminal errors the selection rules weigh, each divided by its landing limit of
+#: eq 18 (x_lim = 5 m, v_lim = 2 m/s); |v_k| is scaled like the speed. Used by the run score
+#: (:func:`run_score`) and the Pareto tie-break (:func:`scaled_median_sum`).
+TERMINAL_SCALES: tuple[tuple[str, float], ...] = (
+    ("ij_position", 5.0),
+    ("ij_velocity", 2.0),
+    ("k_velocity", 2.0),
+)
+
+
+def _terminal(records, metric: str):
+    return np.abs(records[metric]) if metric == "k_velocity" else records[metric]
+
+
 def run_score(records) -> float:
-    """Score of one run (see :data:`SELECTION_RULE`); a diverged episode scores +inf."""
-    e = (
-        records["ij_position"] / 5.0
-        + records["ij_velocity"] / 2.0
-        + np.abs(records["k_velocity"]) / 2.0
-    )
+    """Score of one run (see :data:`SELECTION_RULE`): the median over its episodes of the
+    sum of the scaled terminal errors (:data:`TERMINAL_SCALES`); a diverged episode scores
+    +inf."""
+    (m1, s1), (m2, s2), (m3, s3) = TERMINAL_SCALES
+    e = _terminal(records, m1) / s1 + _terminal(records, m2) / s2 + _terminal(records, m3) / s3
     return float(np.median(np.nan_to_num(np.asarray(e, dtype=float), nan=np.inf)))
+
+
+def scaled_median_sum(records) -> float:
+    """The sum over :data:`TERMINAL_SCALES` of each terminal error's median divided by its
+    limit (the Pareto stage's tie-break between equally frequent pairs)."""
+    return float(sum(_terminal(records, m).median() / s for m, s in TERMINAL_SCALES))
 
 
 def make_agent(

@@ -35,6 +35,7 @@ from lander.pipeline.eqlm_runs import (  # noqa: F401 - re-exported
     make_agent,
     run_resumable_tasks,
     run_score,
+    scaled_median_sum,
 )
 from lander.pipeline.framework import (  # noqa: F401 - re-exported
     ALL_STAGES,
@@ -178,11 +179,7 @@ def choose_pair(df, freq, default: tuple[int, int]):
 
     def median_sum(pair):
         g = df[(df["minibatch"] == pair[0]) & (df["steps_per_update"] == pair[1])]
-        return float(
-            g["ij_position"].median() / 5
-            + g["ij_velocity"].median() / 2
-            + g["k_velocity"].abs().median() / 2
-        )
+        return scaled_median_sum(g)
 
     return tied, min(tied, key=lambda p: (median_sum(p), p))
 

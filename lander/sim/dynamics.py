@@ -88,6 +88,20 @@ def rk4_step(state, thrust, f_env0, f_env1, h: float, gravity_k: float, isp_g0: 
     )
 
 
+def target_velocity_args(env_cfg: Any) -> dict[str, float]:
+    """The constants of eqs 19-24 from an :class:`lander.config.EnvConfig`, as the keyword
+    arguments of :func:`target_velocity` (the one place that maps one onto the other)."""
+    return dict(
+        v0=env_cfg.v0,
+        switch_altitude=env_cfg.switch_altitude,
+        v_hat_offset_high=env_cfg.v_hat_offset_high,
+        v_hat_offset_low=env_cfg.v_hat_offset_low,
+        tau_high=env_cfg.tau_high,
+        tau_low=env_cfg.tau_low,
+        tgo_eps=env_cfg.tgo_eps,
+    )
+
+
 def target_velocity(
     x,
     v,

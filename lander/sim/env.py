@@ -70,18 +70,6 @@ def scale_state(state: np.ndarray, cfg: EnvConfig = _DEFAULT) -> np.ndarray:
     return (np.asarray(state, dtype=np.float64) * np.asarray(cfg.state_scale)).astype(np.float32)
 
 
-def _target_kwargs(cfg: EnvConfig) -> dict[str, float]:
-    return dict(
-        v0=cfg.v0,
-        switch_altitude=cfg.switch_altitude,
-        v_hat_offset_high=cfg.v_hat_offset_high,
-        v_hat_offset_low=cfg.v_hat_offset_low,
-        tau_high=cfg.tau_high,
-        tau_low=cfg.tau_low,
-        tgo_eps=cfg.tgo_eps,
-    )
-
-
 def _reward_kwargs(cfg: EnvConfig) -> dict[str, Any]:
     return dict(
         alpha=cfg.alpha, beta=cfg.beta, eta=cfg.eta, kappa=cfg.kappa, thrust_max=cfg.thrust_max
@@ -160,7 +148,7 @@ class MarsLanderEnv(gym.Env):
         self.observation_space = spaces.Box(-1e6, 1e6, shape=(7,), dtype=np.float32)
         self._isp_g0 = cfg.isp * cfg.g0
         self._scale = tuple(float(s) for s in cfg.state_scale)
-        self._tkw = _target_kwargs(cfg)
+        self._tkw = dyn.target_velocity_args(cfg)
         self._rkw = _reward_kwargs(cfg)
         self._state: tuple[float, ...] | None = None
         self._done = True
@@ -353,7 +341,7 @@ class BatchedLanders:
         self.rng = np.random.default_rng(seed)
         self._isp_g0 = self.cfg.isp * self.cfg.g0
         self._scale = np.asarray(self.cfg.state_scale)
-        self._tkw = _target_kwargs(self.cfg)
+        self._tkw = dyn.target_velocity_args(self.cfg)
         self._rkw = _reward_kwargs(self.cfg)
 
     def _draw_knots(self) -> np.ndarray:
