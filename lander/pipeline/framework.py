@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -170,3 +170,31 @@ def write_provenance(
     )
     artifacts.save_json(stage_path(cfg, stage, root) / "provenance.json", prov)
     return prov
+
+
+@dataclass
+class StageRun:
+    """One run of a stage, the boilerplate every stage shares: created at the start (its
+    clock, and the fingerprints of its inputs, which must exist), finished by
+    :meth:`finish`, which writes the stage's provenance."""
+
+    cfg: Config
+    stage: str
+    root: Path | None = None
+    started: str = field(default_factory=artifacts.now_iso)
+    t0: float = field(default_factory=time.perf_counter)
+    inputs: dict[str, str] = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.inputs = input_fingerprints(self.cfg, self.stage, self.root)
+
+    @property
+    def out(self) -> Path:
+        """The stage's folder."""
+        return stage_path(self.cfg, self.stage, self.root)
+
+    def finish(self, *, extra: dict[str, Any] | None = None, **kw: Any) -> dict[str, Any]:
+        """Write ``provenance.json`` (seeds, episodes, ... in ``kw``) and return it."""
+        return write_provenance(
+            self.cfg, self.stage, self.root, self.started, self.t0, self.inputs, extra, **kw
+        )

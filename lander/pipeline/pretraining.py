@@ -13,13 +13,12 @@ from lander import artifacts
 from lander.config import Config, section_hash
 from lander.pipeline.eqlm_runs import _records_frame, eqlm_run
 from lander.pipeline.framework import (
-    input_fingerprints,
+    StageRun,
     pool_options,
     register_stage,
     require_current,
     stage_path,
     stage_status,
-    write_provenance,
 )
 
 # ---------------------------------------------------------------------------------------
@@ -36,21 +35,14 @@ def run_demos(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]
     demo_stats.json."""
     from lander.demos import tracking as demos
 
-    started, t0 = artifacts.now_iso(), time.perf_counter()
-    inputs = input_fingerprints(cfg, "demos", root)
+    job = StageRun(cfg, "demos", root)
     out = stage_path(cfg, "demos", root)
     memory, stats = demos.build_demonstration_memory(cfg)
     random_memory, rstats = demos.build_random_memory(cfg)
     memory.save(out / "demonstrations.npz")
     random_memory.save(out / "random_memory.npz")
     artifacts.save_json(out / "demo_stats.json", {"demonstrations": stats, "random": rstats})
-    return write_provenance(
-        cfg,
-        "demos",
-        root,
-        started,
-        t0,
-        inputs,
+    return job.finish(
         seeds=[cfg.demos.seed],
         episodes={
             "initial_conditions": cfg.demos.n_demos,
@@ -202,8 +194,7 @@ def _run_pretraining(
     from lander.learn.dqn import PRETRAIN_SECTIONS, seed_dir
     from lander.pipeline.parallel import run_tasks
 
-    started, t0 = artifacts.now_iso(), time.perf_counter()
-    inputs = input_fingerprints(cfg, stage, root)
+    job = StageRun(cfg, stage, root)
     require_current(cfg, "demos", root)
     out = stage_path(cfg, stage, root)
     d = train_cfg.dqn
@@ -247,13 +238,7 @@ def _run_pretraining(
             int(s): artifacts.load_json(seed_dir(out, s) / "seed.json").get("wall_time_s")
             for s in done
         }
-        summary["provenance"] = write_provenance(
-            cfg,
-            stage,
-            root,
-            started,
-            t0,
-            inputs,
+        summary["provenance"] = job.finish(
             seeds=list(d.seeds),
             extra={
                 "seed_wall_time_s": walls,

@@ -13,7 +13,6 @@ This module also re-exports the framework and the EQLM-run helpers, so
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 from typing import Any
 
@@ -41,6 +40,7 @@ from lander.pipeline.framework import (  # noqa: F401 - re-exported
     ALL_STAGES,
     STAGES,
     Stage,
+    StageRun,
     input_fingerprints,
     pool_options,
     register_stage,
@@ -77,8 +77,7 @@ def run_select(
     """Every pretrained agent x ``select.init_seeds`` A seeds, ``select.episodes`` online
     EQLM episodes each; then ``select.best_agent_seeds`` A seeds for the best agent. Each
     (agent, A seed) run is a resumable task."""
-    started, t0 = artifacts.now_iso(), time.perf_counter()
-    inputs = input_fingerprints(cfg, "select", root)
+    job = StageRun(cfg, "select", root)
     require_current(cfg, "pretrain", root)
     demos_dir = str(require_current(cfg, "demos", root))
 
@@ -100,7 +99,7 @@ def run_select(
     first = {
         f"agent{a:03d}_init{i:03d}": task(a, i) for a in cfg.dqn.seeds for i in range(sc.init_seeds)
     }
-    df = run_resumable_tasks(cfg, "select", root, first, inputs, resume)
+    df = run_resumable_tasks(cfg, "select", root, first, job.inputs, resume)
     scores = {(a, i): run_score(g) for (a, i), g in df.groupby(["agent_seed", "init_seed"])}
     agent_scores = {
         a: float(np.median([scores[(a, i)] for i in range(sc.init_seeds)])) for a in cfg.dqn.seeds
@@ -114,7 +113,7 @@ def run_select(
         },
     }
     # the first phase's tasks are found done, so this runs the best agent's extra A seeds
-    df = run_resumable_tasks(cfg, "select", root, every, inputs, resume=True)
+    df = run_resumable_tasks(cfg, "select", root, every, job.inputs, resume=True)
     for (a, i), g in df.groupby(["agent_seed", "init_seed"]):
         scores[(a, i)] = run_score(g)
     best_scores = {i: scores[(best_agent, i)] for i in range(sc.best_agent_seeds)}
@@ -133,13 +132,7 @@ def run_select(
         ],
     }
     artifacts.save_json(out / "selection.json", summary)
-    return write_provenance(
-        cfg,
-        "select",
-        root,
-        started,
-        t0,
-        inputs,
+    return job.finish(
         seeds=[int(s) for s in cfg.dqn.seeds],
         episodes={
             "per_run": sc.episodes,
@@ -205,8 +198,7 @@ def run_pareto(
     ||v_ij||, |v_k|) and the pair chosen by :data:`PARETO_RULE`."""
     from lander.analysis.pareto import non_dominated, pair_frequencies, paper_objectives
 
-    started, t0 = artifacts.now_iso(), time.perf_counter()
-    inputs = input_fingerprints(cfg, "pareto", root)
+    job = StageRun(cfg, "pareto", root)
     sel = load_selection(cfg, root)
     demos_dir = str(require_current(cfg, "demos", root))
     tasks = {
@@ -225,7 +217,7 @@ def run_pareto(
         )
         for k, n in pareto_pairs(cfg)
     }
-    df = run_resumable_tasks(cfg, "pareto", root, tasks, inputs, resume)
+    df = run_resumable_tasks(cfg, "pareto", root, tasks, job.inputs, resume)
     # diverged episodes (NaN terminal state) cannot be on the front; they are kept and counted
     finite = np.isfinite(paper_objectives(df)).all(axis=1)
     mask = np.zeros(len(df), dtype=bool)
@@ -253,13 +245,7 @@ def run_pareto(
             "rule": PARETO_RULE,
         },
     )
-    return write_provenance(
-        cfg,
-        "pareto",
-        root,
-        started,
-        t0,
-        inputs,
+    return job.finish(
         seeds=[sel["best_agent"], sel["best_init_seed"]],
         episodes={"per_pair": cfg.pareto.episodes, "pairs": len(tasks), "total": len(df)},
     )
@@ -287,8 +273,7 @@ def _selected(cfg: Config, root: Path | None) -> dict[str, int]:
 def run_offline(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
     """``evaluate.offline_episodes`` episodes of EQLM updates carried from episode to
     episode, from the best agent and A seed with the selected pair; saves beta and A."""
-    started, t0 = artifacts.now_iso(), time.perf_counter()
-    inputs = input_fingerprints(cfg, "offline", root)
+    job = StageRun(cfg, "offline", root)
     s = _selected(cfg, root)
     out = stage_path(cfg, "offline", root)
     rows = eqlm_run(
@@ -305,13 +290,7 @@ def run_offline(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, An
         save_state=str(out / "offline_state.npz"),
     )
     artifacts.save_records(out / "episodes.npz", _records_frame(rows))
-    return write_provenance(
-        cfg,
-        "offline",
-        root,
-        started,
-        t0,
-        inputs,
+    return job.finish(
         seeds=[s["agent_seed"], s["init_seed"]],
         episodes={"offline": cfg.evaluate.offline_episodes},
         extra={"selected": s},
@@ -327,8 +306,7 @@ def run_evaluate(
     """Three agents on the same ``evaluate.eval_episodes`` episodes (each a resumable
     task): pretrained (no updates), offline updated (no online updates), online updated
     (each episode restarts from the offline-updated beta and A)."""
-    started, t0 = artifacts.now_iso(), time.perf_counter()
-    inputs = input_fingerprints(cfg, "evaluate", root)
+    job = StageRun(cfg, "evaluate", root)
     s = _selected(cfg, root)
     demos_dir = str(require_current(cfg, "demos", root))
     state = str(require_current(cfg, "offline", root) / "offline_state.npz")
@@ -358,17 +336,11 @@ def run_evaluate(
             "labels": {"agent": "online_updated"},
         },
     }
-    df = run_resumable_tasks(cfg, "evaluate", root, tasks, inputs, resume)
+    df = run_resumable_tasks(cfg, "evaluate", root, tasks, job.inputs, resume)
     out = stage_path(cfg, "evaluate", root)
     artifacts.save_records(out / "episodes.npz", df)
     clear_tasks(cfg, "evaluate", root)
-    return write_provenance(
-        cfg,
-        "evaluate",
-        root,
-        started,
-        t0,
-        inputs,
+    return job.finish(
         seeds=[s["agent_seed"], s["init_seed"]],
         episodes={"per_agent": cfg.evaluate.eval_episodes},
     )
@@ -405,8 +377,7 @@ def run_trajectory(cfg: Config, root: Path | None = None, **_: Any) -> dict[str,
 
     from lander.learn.eqlm.agent import run_episode
 
-    started, t0 = artifacts.now_iso(), time.perf_counter()
-    inputs = input_fingerprints(cfg, "trajectory", root)
+    job = StageRun(cfg, "trajectory", root)
     s, agent, env = _offline_updated_agent(cfg, root)
     rec = run_episode(
         env,
@@ -422,13 +393,7 @@ def run_trajectory(cfg: Config, root: Path | None = None, **_: Any) -> dict[str,
         out / "trajectory.npz", {"t": t, "states": rec.pop("states"), "thrusts": rec.pop("thrusts")}
     )
     artifacts.save_json(out / "summary.json", rec)
-    return write_provenance(
-        cfg,
-        "trajectory",
-        root,
-        started,
-        t0,
-        inputs,
+    return job.finish(
         seeds=[s["agent_seed"], s["init_seed"]],
         episodes={"episodes": 1},
     )
@@ -441,8 +406,7 @@ def run_timing(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any
 
     from lander.learn.eqlm.agent import run_episode
 
-    started, t0 = artifacts.now_iso(), time.perf_counter()
-    inputs = input_fingerprints(cfg, "timing", root)
+    job = StageRun(cfg, "timing", root)
     s, agent, env = _offline_updated_agent(cfg, root)
     start = agent.snapshot()
     ep = 0
@@ -470,13 +434,7 @@ def run_timing(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any
             "threads": 1,
         },
     )
-    return write_provenance(
-        cfg,
-        "timing",
-        root,
-        started,
-        t0,
-        inputs,
+    return job.finish(
         seeds=[s["agent_seed"], s["init_seed"]],
         episodes={"updates": n, "episodes": ep},
     )
@@ -499,8 +457,7 @@ def run_eqlm_init(
 ) -> dict[str, Any]:
     """Initialise A (eq 9, k0 = 2000) for pretrained agent ``seeds[0]`` (default the first
     pretraining seed) with A seed 0; saves beta0 and A to ``eqlm-init/state.npz``."""
-    started, t0 = artifacts.now_iso(), time.perf_counter()
-    inputs = input_fingerprints(cfg, "eqlm-init", root)
+    job = StageRun(cfg, "eqlm-init", root)
     agent_seed = int((seeds or [cfg.dqn.seeds[0]])[0])
     agent = make_agent(
         cfg,
@@ -511,13 +468,7 @@ def run_eqlm_init(
     )
     out = stage_path(cfg, "eqlm-init", root)
     artifacts.save_npz(out / "state.npz", {"beta": agent.beta, "A": agent.A})
-    return write_provenance(
-        cfg,
-        "eqlm-init",
-        root,
-        started,
-        t0,
-        inputs,
+    return job.finish(
         seeds=[agent_seed, 0],
         episodes={"k0": cfg.eqlm.k0_demo + cfg.eqlm.k0_random},
         extra={"agent_seed": agent_seed},
@@ -534,8 +485,7 @@ def run_eqlm_init(
 def run_online(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
     """``evaluate.eval_episodes`` online episodes (each restarting from the eqlm-init beta
     and A), then as many offline episodes (carried); records in ``online/episodes.npz``."""
-    started, t0 = artifacts.now_iso(), time.perf_counter()
-    inputs = input_fingerprints(cfg, "online", root)
+    job = StageRun(cfg, "online", root)
     prov = artifacts.load_json(require_current(cfg, "eqlm-init", root) / "provenance.json")
     agent_seed = prov["agent_seed"]
     common = dict(
@@ -552,13 +502,7 @@ def run_online(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any
         **common, mode="offline", labels={"mode": "offline"}
     )
     artifacts.save_records(stage_path(cfg, "online", root) / "episodes.npz", _records_frame(rows))
-    return write_provenance(
-        cfg,
-        "online",
-        root,
-        started,
-        t0,
-        inputs,
+    return job.finish(
         seeds=[agent_seed, 0],
         episodes={"online": cfg.evaluate.eval_episodes, "offline": cfg.evaluate.eval_episodes},
     )

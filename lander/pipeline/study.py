@@ -4,7 +4,6 @@ A-seed sensitivity under each pseudo-inverse cut-off."""
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 from typing import Any
 
@@ -20,10 +19,10 @@ from lander.config import (
 from lander.pipeline.stages import (
     _EQLM_SECTIONS,
     SELECTION_RULE,
+    StageRun,
     _qnet_path,
     _selected,
     clear_tasks,
-    input_fingerprints,
     load_records,
     make_agent,
     register_stage,
@@ -31,7 +30,6 @@ from lander.pipeline.stages import (
     run_resumable_tasks,
     run_score,
     stage_path,
-    write_provenance,
 )
 
 STUDY_VARIANTS: dict[str, tuple[str, float] | None] = {
@@ -88,8 +86,7 @@ def run_init_study(
     A-seed sensitivity, ``study.a_seeds`` A seeds x ``study.seed_episodes`` online episodes
     of the select stage's protocol (read from the select stage's records for the variant it
     ran). Every run is a resumable task."""
-    started, t0 = artifacts.now_iso(), time.perf_counter()
-    inputs = input_fingerprints(cfg, "init-study", root)
+    job = StageRun(cfg, "init-study", root)
     s = _selected(cfg, root)
     st = cfg.study
     demos_dir = str(require_current(cfg, "demos", root))
@@ -132,7 +129,7 @@ def run_init_study(
                     mode="online",
                     labels={"variant": v, "protocol": "a_seeds", "init_seed": i},
                 )
-    df = run_resumable_tasks(cfg, "init-study", root, tasks, inputs, resume)
+    df = run_resumable_tasks(cfg, "init-study", root, tasks, job.inputs, resume)
     seeds = study_seed_scores(cfg, df, root)
 
     # what each variant's A is at the start (same draws for every variant: same A seed)
@@ -176,13 +173,7 @@ def run_init_study(
         },
     )
     clear_tasks(cfg, "init-study", root)
-    return write_provenance(
-        cfg,
-        "init-study",
-        root,
-        started,
-        t0,
-        inputs,
+    return job.finish(
         seeds=[s["agent_seed"], s["init_seed"]],
         episodes={
             "offline_per_variant": st.offline_episodes,
