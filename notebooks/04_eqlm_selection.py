@@ -181,7 +181,7 @@ show(
 )
 
 # %% [markdown]
-# Run scores (lower is better), one row per pretrained agent, one column per A seed, and
+# Run scores (lower is better), one row per A seed, one column per pretrained agent, and
 # the agent score, the median over its first A seeds:
 
 # %%
@@ -189,10 +189,14 @@ scores = pd.DataFrame(sel["run_scores"]).pivot(
     index="agent_seed", columns="init_seed", values="score"
 )
 scores["agent score"] = pd.Series({int(k): v for k, v in sel["agent_scores"].items()})
+by_seed = scores.T
+by_seed.columns = [f"agent {a}" for a in by_seed.columns]
+by_seed.index.name = "A seed"
 show(
-    scores,
-    "Run scores (lower is better) of every pretrained agent and A seed, and each agent's "
-    "score, the median over its first A seeds (select stage, selection.json).",
+    by_seed,
+    "Run scores (lower is better): one row per A seed, one column per pretrained agent, and "
+    "each agent's score, the median over its first A seeds, in the last row (select stage, "
+    "selection.json; only the best agent ran every A seed).",
     cfg,
 )
 display(

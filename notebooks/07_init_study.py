@@ -16,8 +16,9 @@
 # *This chapter is the replication's own; the paper has no counterpart.* The paper's
 # Table 3 says the A seed matters a great deal and its Table 5 shows an offline-updated
 # agent that stays close to the pretrained one. Taken literally, equation 9 makes offline
-# updates diverge; what keeps them stable in the authors' implementation is a detail the
-# paper never mentions: TensorFlow's pseudo-inverse drops small singular values. Here we
+# updates carry the agent far from the pretrained one; what keeps them close in the authors'
+# implementation is a detail the paper never mentions: TensorFlow's pseudo-inverse drops
+# small singular values. Here we
 # derive what the updates of equations 12-14 do with equation 9's matrix, and fly every
 # reasonable initialisation of $A^\dagger$ on the same episodes, so that a reader who wants
 # to use EQLM on their own network knows which $A^\dagger$ is safe, and why.
@@ -132,9 +133,12 @@ plots.show(
 
 # %%
 study_table = tables.init_study_table(cfg)
-terminal = ["episodes", "reward", "ij-position (m)", "ij-velocity (m/s)", "k-velocity (m/s)"]
+flat = study_table.copy()
+flat.index = [f"{v}, {p}" for v, p in study_table.index]
+flat.index.name = "variant, protocol"
+terminal = ["reward", "ij-position (m)", "ij-velocity (m/s)", "k-velocity (m/s)"]
 show(
-    study_table[[*terminal, "fuel (kg)", "landed", "diverged"]],
+    flat[[*terminal, "fuel (kg)", "landed", "diverged"]],
     "Study table 1: every initialisation of A on the same episodes, median ± SD of the "
     f"terminal state over the episodes that did not diverge; offline "
     f"{cfg.study.offline_episodes} episodes (carried), online {cfg.study.online_episodes} "
@@ -142,6 +146,19 @@ show(
     cfg,
 )
 norms = ["rank of A", "||A||_F start", "||A||_F max", "||beta||_F start", "||beta||_F max"]
+ranks = study_table.xs("offline", level="protocol")["rank of A"]
+same = [v for v in ("eq9_tf64", "eq9_numpy") if ranks[v] == ranks["eq9_numpy"]]
+display(
+    Markdown(
+        f"The TensorFlow float32 cut-off keeps **{ranks['eq9_tf32']}** of the 147 singular "
+        f"values, the float64 one **{ranks['eq9_tf64']}** and numpy's **{ranks['eq9_numpy']}**"
+        + (
+            ": here the float64 cut-off is no cut-off at all, and its rows equal numpy's."
+            if len(same) == 2
+            else "."
+        )
+    )
+)
 show(
     study_table.xs("offline", level="protocol")[norms],
     "Study table 2: the rank of each variant's A and the Frobenius norms of A and beta at "
@@ -164,7 +181,8 @@ plots.show(
     cap(
         "Study figure 2",
         "Largest $||\\beta||_F$ and $||A||_F$ within each offline episode of every updating "
-        "variant, against the cumulative number of updates.",
+        "variant, against the cumulative number of updates. Variants with the same A draw "
+        "identical lines, the later one on top.",
         artifact=data_file,
         function="norm_growth",
     ),
@@ -206,4 +224,9 @@ verdict = (
     if pick
     else f"By the rule ({rec['rule']}), no updating variant qualifies in this run."
 )
+if pick and not rec["beats_fixed"]:
+    verdict += (
+        " But no offline-updated variant scores better than keeping the pretrained weights "
+        "fixed over the same episodes: in this run, offline updating itself costs accuracy."
+    )
 display(Markdown(verdict + f" *Preset `{cfg.preset}`: {cfg.scale_note}.*"))

@@ -221,7 +221,9 @@ def study_recommendation(cfg: Config) -> dict[str, object]:
         "among the variants that update and never diverged, the lowest median selection "
         "score (the select stage's rule) over the offline run"
     )
-    return {"pick": pick, "rule": rule, "scores": scores}
+    fixed = scores.get("fixed", {}).get("offline score", np.nan)
+    beats_fixed = bool(pick is not None and scores[pick]["offline score"] < fixed)
+    return {"pick": pick, "rule": rule, "scores": scores, "beats_fixed": beats_fixed}
 
 
 def closed_form_check(cfg: Config, variant: str, n_updates: int = 100) -> pd.DataFrame:
