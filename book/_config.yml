@@ -101,6 +101,9 @@ sphinx:
     # on a reader's first visit (nothing in localStorage yet).
     html_context:
       default_mode: light
+    # No automatic "Table 1" / "Figure 1" numbers: they would clash with the paper's own
+    # numbering, which every caption cites.
+    numfig: false
     # Never reach out for intersphinx inventories.
     intersphinx_mapping: {}
     intersphinx_disabled_reftypes: ["*"]

@@ -385,3 +385,13 @@ def test_the_papers_qualitative_readings_are_graded_by_stated_rules(smoke_report
 def test_qualitative_rules_are_stated_in_the_verdict_rule() -> None:
     for text in report.QUALITATIVE_RULES_TEXT.values():
         assert text in report.VERDICT_RULE
+
+
+@needs_smoke
+def test_summary_grid_counts_every_claim_once(smoke_report: pd.DataFrame) -> None:
+    grid = report.summary_grid(smoke_report)
+    assert int(grid.to_numpy().sum()) == len(smoke_report)
+    assert list(grid.columns) == ["reproduced", "not reproduced", "not graded"]
+    assert (grid["not graded"] == grid.sum(axis=1)).all()  # smoke grades nothing
+    md = report.summary_markdown(smoke_report, SMOKE)
+    assert md.count("<caption>") == 2 and "not graded" in md

@@ -242,7 +242,23 @@ def execute_notebooks(cfg: Config, overrides: list[str] | None = None) -> int:
             EXECUTED_DIR / "execution.json",
             {"preset": cfg.preset, "notebooks": timings, "finished": artifacts.now_iso()},
         )
+    write_summary(cfg)
     return 0
+
+
+#: The intro's summary of the build, written by :func:`write_summary` (not committed).
+SUMMARY_PATH = BOOK_DIR / "generated" / "summary.md"
+
+
+def write_summary(cfg: Config, path: Path = SUMMARY_PATH) -> Path:
+    """The one-screen summary the intro includes: claims reproduced per paper item and the
+    grading rule, computed from this preset's artifacts (``report.summary_markdown``)."""
+    from lander.book import report
+
+    text = report.summary_markdown(report.build_report(cfg, rng_seed=0), cfg)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    artifacts.write_bytes(path, (text + "\n").encode())
+    return path
 
 
 #: Cell tags that myst-nb acts on, and what this book gives them.

@@ -140,6 +140,59 @@ def verdict_counts(report: pd.DataFrame) -> dict[str, int]:
     return {"consistent": agree, "differ": differ, "not graded": len(report) - agree - differ}
 
 
+def summary_grid(report: pd.DataFrame) -> pd.DataFrame:
+    """One row per item of the paper (:func:`claim_group`, in report order), counting its
+    claims reproduced (consistent, matches, supports), not reproduced (differs, does not
+    support) and not graded."""
+    rows: dict[str, dict[str, int]] = {}
+    for key, verdict in zip(report["key"], report["verdict"], strict=True):
+        row = rows.setdefault(
+            claim_group(key), {"reproduced": 0, "not reproduced": 0, "not graded": 0}
+        )
+        base = _base(verdict)
+        col = "reproduced" if base in AGREE else "not reproduced" if base in DIFFER else None
+        row[col or "not graded"] += 1
+    out = pd.DataFrame.from_dict(rows, orient="index")
+    out.index.name = "paper item"
+    return out
+
+
+#: The grading rule in one small table (claim kind, statistic, pass rule); the full text is
+#: :data:`VERDICT_RULE`.
+GRADING_TABLE: tuple[tuple[str, str, str], ...] = (
+    ("Tables 3-5 cells", "median, SD", "paper's value inside our 95 % bootstrap interval"),
+    ("Section 4.1 reward, 4.3 fuel gap", "mean, difference", "paper's value inside our 95 % CI"),
+    ("Pareto counts and pairs", "count, pair", "exact match"),
+    ("Qualitative readings", "stated per claim", "supports / does not support"),
+    ("Sample trajectory", "terminal state, fuel", "within 5 m, 1 m/s, 10 % of the fuel"),
+    ("Update times", "median, max", "shown, not graded (hardware)"),
+)
+
+
+def summary_markdown(report: pd.DataFrame, cfg: Config) -> str:
+    """The one-screen summary the intro opens with: the sentence, the grid and the rule."""
+    from lander.book.layout import table_html
+
+    grid = summary_grid(report)
+    rule = pd.DataFrame(GRADING_TABLE, columns=["claim kind", "statistic", "pass rule"])
+    rule = rule.set_index("claim kind")
+    return "\n\n".join(
+        [
+            summary_sentence(report, cfg),
+            "```{raw} html\n"
+            + table_html(
+                grid,
+                f"Claims of the paper reproduced, not reproduced and not graded, per item; "
+                f"preset {cfg.preset}: {cfg.scale_note} (chapter 9 lists every claim).",
+            )
+            + "\n```",
+            "```{raw} html\n"
+            + table_html(rule, "How a claim is graded (the full rule is in chapter 9).")
+            + "\n```",
+        ]
+    )
+
+
 def summary_sentence(report: pd.DataFrame, cfg: Config) -> str:
     """'N claims consistent, M differ, K not graded', qualified by the scale."""
     c = verdict_counts(report)
