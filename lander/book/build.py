@@ -12,17 +12,18 @@ notebook's first cell checks the preset and the staleness of what it reads
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 from typing import Any
 
 from lander import artifacts
+from lander.book.provenance import (  # noqa: F401 - execution_record re-exported
+    BOOK_DIR,
+    EXECUTED_DIR,
+    NOTEBOOK_DIR,
+    execution_record,
+)
 from lander.config import Config, ConfigError, load_config
-
-NOTEBOOK_DIR = artifacts.REPO_ROOT / "notebooks"
-BOOK_DIR = artifacts.REPO_ROOT / "book"
-EXECUTED_DIR = BOOK_DIR / "notebooks"
 
 #: The parameters every notebook accepts, with their types.
 PARAMETERS: dict[str, type] = {"preset": str, "recompute": bool}
@@ -323,9 +324,3 @@ def _declared_parameters(nb) -> set[str]:
                     names.add(line.split("=", 1)[0].strip())
             return names
     return set()
-
-
-def execution_record() -> dict[str, Any]:
-    """Durations and parameters of the notebooks of the last build (provenance chapter)."""
-    p = EXECUTED_DIR / "execution.json"
-    return json.loads(p.read_text()) if p.exists() else {"notebooks": []}

@@ -17,6 +17,19 @@ from lander.pipeline import stages as experiments
 # Provenance
 # ---------------------------------------------------------------------------------------
 
+#: Where the notebooks' sources are, and where the book build writes the executed ones.
+NOTEBOOK_DIR = artifacts.REPO_ROOT / "notebooks"
+BOOK_DIR = artifacts.REPO_ROOT / "book"
+EXECUTED_DIR = BOOK_DIR / "notebooks"
+
+
+def execution_record() -> dict[str, Any]:
+    """Durations and parameters of the notebooks of the last build (provenance chapter),
+    from ``book/notebooks/execution.json`` (written by :mod:`lander.book.build`)."""
+    p = EXECUTED_DIR / "execution.json"
+    return json.loads(p.read_text()) if p.exists() else {"notebooks": []}
+
+
 _KEY_PACKAGES = ("python", "numpy", "scipy", "torch", "gymnasium", "casadi", "pandas")
 
 
@@ -81,10 +94,8 @@ def provenance_table(
 
 def notebook_table(record: dict[str, Any] | None = None) -> pd.DataFrame:
     """Notebooks of the last book build: notebook, preset, papermill parameters (JSON) and
-    duration (s), from :func:`lander.book.build.execution_record` (or ``record``)."""
+    duration (s), from :func:`execution_record` (or ``record``)."""
     if record is None:
-        from lander.book.build import execution_record
-
         record = execution_record()
     rows = [
         {
