@@ -7,7 +7,8 @@ from pathlib import Path
 import pytest
 
 from lander.book import checks as book_checks
-from lander.book.checks import ExternalResource, is_external_url, is_local_request, scan_tree
+from lander.book.browser_check import html_pages, is_local_request
+from lander.book.offline_check import ExternalResource, is_external_url, scan_tree
 
 CLEAN_PAGE = """<!DOCTYPE html>
 <html lang="en">
@@ -266,11 +267,11 @@ def test_pages_skip_theme_fragments(tmp_path: Path) -> None:
     """The browser check opens pages, not the template fragments in ``_static``."""
     for name in ("intro.html", "notebooks/01_environment.html", "_static/webpack-macros.html"):
         write(tmp_path, name, CLEAN_PAGE)
-    assert book_checks.html_pages(tmp_path) == ["intro.html", "notebooks/01_environment.html"]
+    assert html_pages(tmp_path) == ["intro.html", "notebooks/01_environment.html"]
 
 
 def test_layout_problems_are_reported() -> None:
-    from lander.book.checks import PageReport, _judge_layout
+    from lander.book.browser_check import PageReport, _judge_layout
 
     report = PageReport("ch.html")
     _judge_layout(

@@ -21,39 +21,8 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import urljoin, urlsplit
 
-from lander.book.offline_check import (  # noqa: F401
-    _CSS_COMMENT_RE,
-    _CSS_IMPORT_RE,
-    _CSS_URL_RE,
-    _JS_LOADER_RES,
-    _JS_STRING,
-    _JS_TAG_RE,
-    _META_REFRESH_URL_RE,
-    _SCHEME_RE,
-    CSS_SUFFIXES,
-    HTML_SUFFIXES,
-    JS_SUFFIXES,
+from lander.book.offline_check import (
     LOCAL_SCHEMES,
-    NAVIGATION_RELS,
-    SCANNED_SUFFIXES,
-    SRC_TAGS,
-    SRCSET_TAGS,
-    SVG_HREF_TAGS,
-    ExternalResource,
-    _first_group,
-    _line_of,
-    _ResourceParser,
-    _scan_html_fragment,
-    _srcset_urls,
-    is_external_url,
-    resource_urls_of_tag,
-    run_offline,
-    scan_css,
-    scan_file,
-    scan_html,
-    scan_js,
-    scan_tree,
-    scanned_files,
 )
 
 # ---------------------------------------------------------------------------------------------

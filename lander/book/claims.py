@@ -13,32 +13,19 @@ import pandas as pd
 
 from lander import artifacts, paper
 from lander.analysis import metrics
-from lander.book.verdicts import (  # noqa: F401
+from lander.book.verdicts import (
     _HARDWARE,
-    _NOT_AVAILABLE,
     _TABLE5_AGENTS,
-    AGREE,
-    DIFFER,
     QUALITATIVE_RULES,
-    QUALITATIVE_RULES_TEXT,
-    REDUCED_SUFFIX,
     REPORT_COLUMNS,
     REPORT_STAGES,
-    SMOKE_VERDICT,
-    TABLE3_MAPPING,
-    TABLE4_MAPPING,
     TRAJECTORY_TOLERANCE,
-    VERDICT_RULE,
     _missing_row,
     _row,
     _row_key,
-    _strata,
     compare_claim,
     exact_outcome,
-    grade,
-    graded_at,
     interval_outcome,
-    scale_of,
     timing_outcome,
     tolerance_outcome,
 )

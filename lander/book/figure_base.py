@@ -107,15 +107,11 @@ def _get(obj: Any, name: str, default: Any = None) -> Any:
     return getattr(obj, name, default)
 
 
-def _target_kwargs(env_cfg: EnvConfig) -> dict[str, float]:
-    return dyn.target_velocity_args(env_cfg)
-
-
 def _target_along(states: np.ndarray, env_cfg: EnvConfig) -> np.ndarray:
     """Eq 19-24 target velocity (n, 3) in m/s at each state (n, 7) of a trajectory."""
     s = np.asarray(states, dtype=float)
     vt = dyn.target_velocity(
-        tuple(s[:, 0:3].T), tuple(s[:, 3:6].T), dyn.NUMPY_OPS, **_target_kwargs(env_cfg)
+        tuple(s[:, 0:3].T), tuple(s[:, 3:6].T), dyn.NUMPY_OPS, **dyn.target_velocity_args(env_cfg)
     )
     return np.stack(vt, axis=1)
 

@@ -50,7 +50,6 @@ from lander.book.figure_base import (  # noqa: F401
     _stamp,
     _symmetric_limit,
     _target_along,
-    _target_kwargs,
     artifact_label,
     caption,
     min_font_pt,
@@ -106,7 +105,7 @@ def _on_target_velocity(
     iteration from rest. Its direction is that of eq 19 at any velocity.
     """
     v = [np.zeros_like(xi), np.zeros_like(xi), np.zeros_like(xi)]
-    kw = _target_kwargs(env_cfg)
+    kw = dyn.target_velocity_args(env_cfg)
     for _ in range(iterations):
         vt = dyn.target_velocity((xi, xj, xk), tuple(v), dyn.NUMPY_OPS, **kw)
         v = [0.5 * (a + b) for a, b in zip(v, vt, strict=True)]

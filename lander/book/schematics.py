@@ -7,30 +7,9 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.patches import FancyArrowPatch, FancyBboxPatch, Rectangle
 
-from lander.book.figure_base import (  # noqa: F401
-    _AGENT_COLORS,
-    _AXIS_COLORS,
-    _GREY,
-    AGENT_LABELS,
-    AGENTS,
-    COLUMN_PX,
-    DISPLAY_DPI,
-    MIN_TEXT_PX,
-    SCALE_NOTE_GID,
+from lander.book.figure_base import (
     SCHEMATIC_NOTE,
-    _agent_rows,
-    _agents_in,
-    _get,
-    _legible,
     _stamp,
-    _symmetric_limit,
-    _target_along,
-    _target_kwargs,
-    artifact_label,
-    caption,
-    min_font_pt,
-    save_figure,
-    show,
 )
 
 _BOX_COLORS = {
