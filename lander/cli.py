@@ -20,10 +20,10 @@ def _config(args: argparse.Namespace):
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from lander.pipeline import stages as experiments
+    from lander.pipeline import stages
 
     cfg = _config(args)
-    stage = experiments.ALL_STAGES[args.stage]
+    stage = stages.ALL_STAGES[args.stage]
     kwargs: dict[str, Any] = {"resume": args.resume, "progress": not args.quiet}
     if args.seed:
         kwargs["seeds"] = args.seed
@@ -37,10 +37,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_status(args: argparse.Namespace) -> int:
-    from lander.pipeline import stages as experiments
+    from lander.pipeline import stages
 
     cfg = _config(args)
-    rows = [experiments.stage_status(cfg, s) for s in experiments.STAGES]
+    rows = [stages.stage_status(cfg, s) for s in stages.STAGES]
     print(f"preset {cfg.preset}: {cfg.scale_note}")
     for r in rows:
         mark = "current" if r["current"] else ("STALE" if r["exists"] else "missing")
@@ -53,7 +53,7 @@ def _cmd_status(args: argparse.Namespace) -> int:
     if cfg.long_pretrain.seeds:
         from lander.book.build import episodes_done
 
-        r = experiments.stage_status(cfg, "pretrain-long")
+        r = stages.stage_status(cfg, "pretrain-long")
         mark = "current" if r["current"] else ("STALE" if r["exists"] else "missing")
         print("outside the pipeline (nothing depends on it):")
         print(f"  {'pretrain-long':<13} {mark:<8} {r['reason']}")
@@ -67,11 +67,11 @@ def _cmd_status(args: argparse.Namespace) -> int:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from lander.pipeline import stages as experiments
+    from lander.pipeline import stages
 
     cfg = _config(args)
-    for name, stage in experiments.STAGES.items():
-        if experiments.stage_status(cfg, name)["current"]:
+    for name, stage in stages.STAGES.items():
+        if stages.stage_status(cfg, name)["current"]:
             if not args.quiet:
                 print(f"{name}: current, skipped")
             continue
@@ -97,7 +97,7 @@ def _cmd_book_notebooks(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from lander.pipeline import stages as experiments
+    from lander.pipeline import stages
 
     p = argparse.ArgumentParser(prog="lander", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -126,7 +126,7 @@ def build_parser() -> argparse.ArgumentParser:
         )
 
     r = sub.add_parser("run", help="run one stage")
-    r.add_argument("stage", choices=list(experiments.ALL_STAGES))
+    r.add_argument("stage", choices=list(stages.ALL_STAGES))
     common(r)
     r.add_argument("--seed", type=int, action="append", help="only these seeds (repeatable)")
     r.add_argument("--resume", action="store_true", help="continue from checkpoints")

@@ -84,7 +84,7 @@ def notebook_setup(
             )
     validate_parameters({"preset": preset, "recompute": recompute})
     cfg = load_config(preset)
-    from lander.pipeline import stages as experiments
+    from lander.pipeline import stages as pipeline_stages
     from lander.pipeline.parallel import limit_threads
 
     # what a notebook recomputes from the artifacts (eq 9 matrices, the closed-form check)
@@ -92,7 +92,7 @@ def notebook_setup(
     limit_threads()
 
     for stage in stages:
-        st = experiments.stage_status(cfg, stage)
+        st = pipeline_stages.stage_status(cfg, stage)
         if st["current"]:
             continue
         if not recompute:
@@ -100,7 +100,7 @@ def notebook_setup(
                 f"stage {stage!r} of preset {preset!r} is {st['reason']}; run "
                 f"`lander run {stage} --preset {preset}` or execute with recompute=True"
             )
-        experiments.STAGES[stage].run(cfg, resume=True)
+        pipeline_stages.STAGES[stage].run(cfg, resume=True)
     return cfg
 
 
@@ -166,14 +166,14 @@ def _duration(seconds: float) -> str:
 
 def check_or_compute(cfg: Config) -> list[str]:
     """Stages that are missing or stale; computed here for the quick presets."""
-    from lander.pipeline import stages as experiments
+    from lander.pipeline import stages
 
-    bad = [s for s in experiments.STAGES if not experiments.stage_status(cfg, s)["current"]]
+    bad = [s for s in stages.STAGES if not stages.stage_status(cfg, s)["current"]]
     if bad and cfg.preset in AUTO_COMPUTE_PRESETS:
-        for s in experiments.STAGES:
-            if not experiments.stage_status(cfg, s)["current"]:
+        for s in stages.STAGES:
+            if not stages.stage_status(cfg, s)["current"]:
                 print(f"[{cfg.preset}] computing stage {s}", flush=True)
-                experiments.STAGES[s].run(cfg, resume=True)
+                stages.STAGES[s].run(cfg, resume=True)
         return []
     return bad
 
@@ -187,12 +187,12 @@ def execute_notebooks(cfg: Config, overrides: list[str] | None = None) -> int:
         )
     bad = check_or_compute(cfg)
     if bad:
-        from lander.pipeline import stages as experiments
+        from lander.pipeline import stages
 
         lines = [f"the {cfg.preset!r} artifacts of these stages are missing or stale:"]
         total = 0.0
         for s in bad:
-            st = experiments.stage_status(cfg, s)
+            st = stages.stage_status(cfg, s)
             est = _estimate_seconds(cfg, s)
             total += est
             lines.append(f"  {s:<11} {st['reason']}  (recompute ~{_duration(est)})")

@@ -31,7 +31,7 @@ from lander.book.verdicts import (
 )
 from lander.config import Config
 from lander.paper import METRICS, PaperValue
-from lander.pipeline import stages as experiments
+from lander.pipeline import stages
 
 # ---------------------------------------------------------------------------------------
 # The report
@@ -43,7 +43,7 @@ def require_stages(cfg: Config, stages: Iterable[str], root: Path | None = None)
     stale, with the command that recomputes it."""
     bad = []
     for s in stages:
-        st = experiments.stage_status(cfg, s, root)
+        st = stages.stage_status(cfg, s, root)
         if not st["current"]:
             bad.append(f"  {s}: {st['reason']} -> `lander run {s} --preset {cfg.preset}`")
     if bad:
@@ -94,8 +94,8 @@ def _table_rows(
 
 
 def _table3(claims, cfg, rng, root, n_resamples) -> list[dict[str, Any]]:
-    sel = experiments.load_selection(cfg, root)
-    df = experiments.load_records(cfg, "select", root)
+    sel = stages.load_selection(cfg, root)
+    df = stages.load_records(cfg, "select", root)
     best = df[df["agent_seed"] == sel["best_agent"]]
     rows = []
     for label in paper.TABLE3:
@@ -114,8 +114,8 @@ def _table3(claims, cfg, rng, root, n_resamples) -> list[dict[str, Any]]:
 
 
 def _table4(claims, cfg, rng, root, n_resamples) -> list[dict[str, Any]]:
-    df = experiments.load_records(cfg, "pareto", root)
-    par = experiments.load_pareto(cfg, root)
+    df = stages.load_records(cfg, "pareto", root)
+    par = stages.load_pareto(cfg, root)
     freq = {(f["minibatch"], f["steps_per_update"]): f["count"] for f in par["frequencies"]}
     ranked = list(freq)
     rows = []
@@ -138,7 +138,7 @@ def _table4(claims, cfg, rng, root, n_resamples) -> list[dict[str, Any]]:
 
 
 def _table5(claims, cfg, rng, root, n_resamples) -> list[dict[str, Any]]:
-    df = experiments.load_records(cfg, "evaluate", root)
+    df = stages.load_records(cfg, "evaluate", root)
     rows = []
     for label, agent in _TABLE5_AGENTS.items():
         run = df[df["agent"] == agent]
@@ -150,7 +150,7 @@ def _table5(claims, cfg, rng, root, n_resamples) -> list[dict[str, Any]]:
 def _fuel_difference(claims, cfg, rng, root, n_resamples) -> list[dict[str, Any]]:
     claim = claims["sec4_3.fuel_difference_pretrained_vs_online"]
     rule = "paper value in our 95 % paired-bootstrap CI of the difference of medians"
-    df = experiments.load_records(cfg, "evaluate", root)
+    df = stages.load_records(cfg, "evaluate", root)
     a = df[df["agent"] == "pretrained"].set_index("episode")["fuel_used"]
     b = df[df["agent"] == "online_updated"].set_index("episode")["fuel_used"]
     both = pd.concat([a.rename("a"), b.rename("b")], axis=1, join="inner")
@@ -179,7 +179,7 @@ def _fuel_difference(claims, cfg, rng, root, n_resamples) -> list[dict[str, Any]
 
 
 def _figure7(claims, cfg, root) -> list[dict[str, Any]]:
-    df = experiments.load_records(cfg, "evaluate", root)
+    df = stages.load_records(cfg, "evaluate", root)
     speed = df["k_velocity"].abs()
     frac = speed.lt(2.0).groupby(df["agent"]).mean()
     c1 = claims["fig7.k_velocity_majority_below"]
@@ -221,7 +221,7 @@ def _qualitative(cfg, root) -> list[dict[str, Any]]:
     each graded by a stated rule, evaluated on the paper's own numbers too where it gives
     them."""
     rows: list[dict[str, Any]] = []
-    ev = experiments.load_records(cfg, "evaluate", root)
+    ev = stages.load_records(cfg, "evaluate", root)
     agents = {"pretrained": "Pretrained", "offline_updated": "Offline updated"}
     agents["online_updated"] = "Online updated"
     by = {label: ev[ev["agent"] == a] for a, label in agents.items()}
@@ -288,8 +288,8 @@ def _qualitative(cfg, root) -> list[dict[str, Any]]:
         )
     )
 
-    sel = experiments.load_selection(cfg, root)
-    recs = experiments.load_records(cfg, "select", root)
+    sel = stages.load_selection(cfg, root)
+    recs = stages.load_records(cfg, "select", root)
     best = recs[recs["agent_seed"] == sel["best_agent"]]
     first = [best[best["init_seed"] == i] for i in range(cfg.select.init_seeds)]
     first = [g for g in first if len(g) > 1]
@@ -341,7 +341,7 @@ def _qualitative(cfg, root) -> list[dict[str, Any]]:
         )
     )
 
-    logs = experiments.load_pretrain_logs(cfg, root)
+    logs = stages.load_pretrain_logs(cfg, root)
     r = np.asarray(logs[sel["best_agent"]]["reward"], dtype=float)
     landed = np.asarray(logs[sel["best_agent"]]["landed"], dtype=float)
     window = int(paper.SCALARS["fig4.moving_average_window"].value)
@@ -397,8 +397,8 @@ def _qualitative(cfg, root) -> list[dict[str, Any]]:
 
 
 def _pretrain_reward(claims, cfg, rng, root, n_resamples) -> list[dict[str, Any]]:
-    sel = experiments.load_selection(cfg, root)
-    logs = experiments.load_pretrain_logs(cfg, root)
+    sel = stages.load_selection(cfg, root)
+    logs = stages.load_pretrain_logs(cfg, root)
     reward = np.asarray(logs[sel["best_agent"]]["reward"], dtype=float)
     last = reward[-100:]
     note = (
@@ -419,8 +419,8 @@ def _pretrain_reward(claims, cfg, rng, root, n_resamples) -> list[dict[str, Any]
 
 
 def _pareto_claims(claims, cfg, root) -> list[dict[str, Any]]:
-    par = experiments.load_pareto(cfg, root)
-    df = experiments.load_records(cfg, "pareto", root)
+    par = stages.load_pareto(cfg, root)
+    df = stages.load_records(cfg, "pareto", root)
     rule = "exact match"
     rows = []
     for key, ours in (
@@ -501,7 +501,7 @@ def _pareto_claims(claims, cfg, root) -> list[dict[str, Any]]:
 
 
 def _timing(claims, cfg, root) -> list[dict[str, Any]]:
-    d = experiments.require_current(cfg, "timing", root)
+    d = stages.require_current(cfg, "timing", root)
     total = np.asarray(artifacts.load_npz(d / "timing.npz")["total_s"], dtype=float)
     summary = artifacts.load_json(d / "summary.json")
     hw = summary.get("hardware", {})
@@ -564,7 +564,7 @@ def _timing(claims, cfg, root) -> list[dict[str, Any]]:
 
 
 def _trajectory(claims, cfg, root) -> list[dict[str, Any]]:
-    d = experiments.require_current(cfg, "trajectory", root)
+    d = stages.require_current(cfg, "trajectory", root)
     final = np.asarray(artifacts.load_npz(d / "trajectory.npz")["states"], dtype=float)[-1]
     summary = artifacts.load_json(d / "summary.json")
     tol = TRAJECTORY_TOLERANCE

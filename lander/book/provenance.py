@@ -11,7 +11,7 @@ import pandas as pd
 
 from lander import artifacts
 from lander.config import Config
-from lander.pipeline import stages as experiments
+from lander.pipeline import stages
 
 # ---------------------------------------------------------------------------------------
 # Provenance
@@ -51,13 +51,13 @@ def provenance_table(
             row with status 'missing').
     """
     rows, missing = [], []
-    for stage in experiments.STAGES:
-        st = experiments.stage_status(cfg, stage, root)
+    for stage in stages.STAGES:
+        st = stages.stage_status(cfg, stage, root)
         if not st["exists"]:
             missing.append(stage)
             rows.append({"stage": stage, "status": "missing"})
             continue
-        prov = artifacts.load_json(experiments.stage_path(cfg, stage, root) / "provenance.json")
+        prov = artifacts.load_json(stages.stage_path(cfg, stage, root) / "provenance.json")
         git = prov.get("git", {})
         versions = prov.get("versions", {})
         hw = prov.get("hardware", {})
@@ -119,8 +119,8 @@ def environment_table(cfg: Config, *, root: Path | None = None) -> pd.DataFrame:
     hw = artifacts.hardware()
     now |= {f"hardware.{k}": v for k, v in hw.items()}
     recorded: dict[str, set[str]] = {k: set() for k in now}
-    for stage in experiments.STAGES:
-        p = experiments.stage_path(cfg, stage, root) / "provenance.json"
+    for stage in stages.STAGES:
+        p = stages.stage_path(cfg, stage, root) / "provenance.json"
         if not p.exists():
             continue
         prov = artifacts.load_json(p)
@@ -145,8 +145,8 @@ def rerun_table(cfg: Config, *, root: Path | None = None) -> pd.DataFrame:
     """How to re-run each stage: the command, what it needs, what it does and how long it
     took last time (s)."""
     rows = []
-    for name, stage in experiments.STAGES.items():
-        st = experiments.stage_status(cfg, name, root)
+    for name, stage in stages.STAGES.items():
+        st = stages.stage_status(cfg, name, root)
         rows.append(
             {
                 "stage": name,

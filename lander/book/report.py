@@ -87,7 +87,7 @@ from lander.book.verdicts import (  # noqa: F401
 )
 from lander.config import Config
 from lander.paper import METRICS
-from lander.pipeline import stages as experiments
+from lander.pipeline import stages
 
 __all__ = [
     "AGREE",
@@ -348,8 +348,8 @@ def across_seeds(
     """
     require_stages(cfg, ("pretrain", "select"), root)
     rng = np.random.default_rng(rng_seed)
-    sel = experiments.load_selection(cfg, root)
-    df = experiments.load_records(cfg, "select", root)
+    sel = stages.load_selection(cfg, root)
+    df = stages.load_records(cfg, "select", root)
     best_agent, best_init = sel["best_agent"], sel["best_init_seed"]
     scopes = {
         "all": df[df["init_seed"] < cfg.select.init_seeds],
@@ -385,7 +385,7 @@ def across_seeds(
                 float(t3.loc["Best A seed", (metric, "median")]) if stat == "median" else math.nan
             )
             rows.append(row)
-    logs = experiments.load_pretrain_logs(cfg, root)
+    logs = stages.load_pretrain_logs(cfg, root)
     last = {s: np.asarray(log["reward"], dtype=float)[-100:] for s, log in logs.items()}
     for stat in ("mean", "iqm"):
         row = {"quantity": "pretrain_last100_reward", "unit": "", "statistic": stat}
@@ -457,7 +457,7 @@ def long_pretrain_claims(cfg: Config, n_resamples: int = 2000) -> pd.DataFrame:
     claim = paper.SCALARS["sec4_1.best_pretrained_last100_mean_reward"]
     rng = np.random.default_rng(0)
     rows = []
-    for s, log in experiments.load_long_pretrain_logs(cfg).items():
+    for s, log in stages.load_long_pretrain_logs(cfg).items():
         if log["partial"]:
             continue
         r = np.asarray(log["reward"], dtype=float)

@@ -12,7 +12,7 @@ import numpy as np
 from lander.analysis import metrics
 from lander.config import Config
 from lander.paper import PaperValue
-from lander.pipeline import stages as experiments
+from lander.pipeline import stages
 
 #: Terminal position / velocity / fuel tolerances of the sample-trajectory check.
 TRAJECTORY_TOLERANCE: dict[str, float] = {
@@ -87,7 +87,7 @@ TABLE4_MAPPING = (
 )
 
 #: Stages the report reads, in pipeline order (notebook_setup checks they are current).
-REPORT_STAGES: tuple[str, ...] = tuple(experiments.STAGES)
+REPORT_STAGES: tuple[str, ...] = tuple(stages.STAGES)
 
 #: Outcomes that agree with the paper / disagree with it (before the scale suffix).
 AGREE: tuple[str, ...] = ("consistent", "matches", "supports")

@@ -16,7 +16,7 @@ import numpy as np
 
 from lander import artifacts
 from lander.config import Config
-from lander.pipeline import stages as experiments
+from lander.pipeline import stages
 
 PRETRAIN_PREFIX = 20
 OFFLINE_PREFIX = 10
@@ -26,7 +26,7 @@ EQLM_PREFIX = 5
 def _shipped_pretrain_log(cfg: Config, seed: int) -> dict[str, np.ndarray] | None:
     from lander.learn.dqn import seed_dir
 
-    d = seed_dir(experiments.stage_path(cfg, "pretrain"), seed)
+    d = seed_dir(stages.stage_path(cfg, "pretrain"), seed)
     if (d / "log.npz").exists():
         return artifacts.load_npz(d / "log.npz")
     if (d / "checkpoint.pt").exists():  # a run still in progress: its checkpointed log
@@ -47,7 +47,7 @@ def verify_pretrain(cfg: Config, seed: int, episodes: int = PRETRAIN_PREFIX) -> 
     n = min(episodes, len(shipped["reward"]))
     if n < episodes:
         return False, f"the shipped log of seed {seed} has only {n} episodes"
-    demos = Transitions.load(experiments.require_current(cfg, "demos") / "demonstrations.npz")
+    demos = Transitions.load(stages.require_current(cfg, "demos") / "demonstrations.npz")
     with tempfile.TemporaryDirectory() as tmp:
         log = train_seed(cfg, seed, demos, Path(tmp), stop_after=n, progress=False)
     bad = [k for k in log if not np.array_equal(log[k][:n], shipped[k][:n])]
@@ -67,16 +67,16 @@ def _verify_prefix(
 ) -> tuple[bool, str]:
     """Re-run the first ``episodes`` of one task of ``stage`` (:func:`eqlm_run` arguments
     ``run``) and compare with the shipped records whose columns equal ``where``."""
-    st = experiments.stage_status(cfg, stage)
+    st = stages.stage_status(cfg, stage)
     if not st["current"]:
         return False, f"{stage} stage not current ({st['reason']})"
-    shipped = experiments.load_records(cfg, stage, include_diverged=True)
+    shipped = stages.load_records(cfg, stage, include_diverged=True)
     for col, value in where.items():
         shipped = shipped[shipped[col] == value]
     if shipped.empty:
         return False, f"{label}: no shipped episodes"
     episodes = min(episodes, len(shipped))  # a smoke run's tasks are shorter than the prefix
-    ours = experiments._records_frame(experiments.eqlm_run(cfg, stage, episodes=episodes, **run))
+    ours = stages._records_frame(stages.eqlm_run(cfg, stage, episodes=episodes, **run))
     cols = [c for c in ours.columns if c in shipped.columns]
     head = shipped.iloc[:episodes][cols].reset_index(drop=True)
     bad = [c for c in cols if not _same(ours[c].to_numpy(), head[c].to_numpy())]
@@ -87,8 +87,8 @@ def _verify_prefix(
 
 def _common(cfg: Config, agent_seed: int, init_seed: int) -> dict:
     return dict(
-        qnet_path=experiments._qnet_path(cfg, agent_seed, None),
-        demos_dir=str(experiments.require_current(cfg, "demos")),
+        qnet_path=stages._qnet_path(cfg, agent_seed, None),
+        demos_dir=str(stages.require_current(cfg, "demos")),
         agent_seed=agent_seed,
         init_seed=init_seed,
     )
@@ -97,7 +97,7 @@ def _common(cfg: Config, agent_seed: int, init_seed: int) -> dict:
 def verify_select(cfg: Config, episodes: int = EQLM_PREFIX) -> list[tuple[bool, str]]:
     """The first episodes of the first pretrained agent's A seed 0 and of the best agent's
     best A seed (online EQLM runs of the select stage)."""
-    sel = experiments.load_selection(cfg)
+    sel = stages.load_selection(cfg)
     runs = [(cfg.dqn.seeds[0], 0), (sel["best_agent"], sel["best_init_seed"])]
     out = []
     for a, i in dict.fromkeys(runs):
@@ -116,7 +116,7 @@ def verify_select(cfg: Config, episodes: int = EQLM_PREFIX) -> list[tuple[bool, 
 
 def verify_pareto(cfg: Config, episodes: int = EQLM_PREFIX) -> tuple[bool, str]:
     """The first episodes of the selected (minibatch, steps per update) pair."""
-    s = experiments._selected(cfg, None)
+    s = stages._selected(cfg, None)
     k, n = s["minibatch"], s["steps_per_update"]
     return _verify_prefix(
         cfg,
@@ -135,7 +135,7 @@ def verify_pareto(cfg: Config, episodes: int = EQLM_PREFIX) -> tuple[bool, str]:
 
 def verify_offline(cfg: Config, episodes: int = OFFLINE_PREFIX) -> tuple[bool, str]:
     """Recompute the first ``episodes`` offline EQLM episodes (carried) and compare."""
-    s = experiments._selected(cfg, None)
+    s = stages._selected(cfg, None)
     return _verify_prefix(
         cfg,
         "offline",
@@ -153,8 +153,8 @@ def verify_offline(cfg: Config, episodes: int = OFFLINE_PREFIX) -> tuple[bool, s
 
 def verify_evaluate(cfg: Config, episodes: int = EQLM_PREFIX) -> list[tuple[bool, str]]:
     """The first episodes of each of the three evaluated agents (Table 5)."""
-    s = experiments._selected(cfg, None)
-    state = str(experiments.require_current(cfg, "offline") / "offline_state.npz")
+    s = stages._selected(cfg, None)
+    state = str(stages.require_current(cfg, "offline") / "offline_state.npz")
     base = {
         **_common(cfg, s["agent_seed"], s["init_seed"]),
         "minibatch": s["minibatch"],
@@ -187,7 +187,7 @@ def verify(cfg: Config, quiet: bool = False) -> bool:
         "evaluate": lambda: verify_evaluate(cfg),
     }
     for stage in EQLM_CHECKS:
-        if experiments.stage_status(cfg, stage)["exists"]:
+        if stages.stage_status(cfg, stage)["exists"]:
             results.extend(checks[stage]())
         else:
             results.append((None, f"{stage}: not shipped yet for this preset (skipped)"))

@@ -5,7 +5,7 @@ import pytest
 
 from lander import artifacts
 from lander.config import load_config
-from lander.pipeline import stages as experiments
+from lander.pipeline import stages
 
 
 def test_run_score_treats_diverged_episodes_as_worst():
@@ -14,7 +14,7 @@ def test_run_score_treats_diverged_episodes_as_worst():
     ok = pd.DataFrame(
         {"ij_position": [5.0, 10.0], "ij_velocity": [2.0, 0.0], "k_velocity": [-2.0, 0.0]}
     )
-    assert experiments.run_score(ok) == pytest.approx(2.5)
+    assert stages.run_score(ok) == pytest.approx(2.5)
     bad = pd.DataFrame(
         {
             "ij_position": [np.nan, np.nan, 0.0],
@@ -22,52 +22,52 @@ def test_run_score_treats_diverged_episodes_as_worst():
             "k_velocity": [0, 0, 0.0],
         }
     )
-    assert experiments.run_score(bad) == np.inf
+    assert stages.run_score(bad) == np.inf
 
 
 def test_missing_input_stage_is_refused_with_the_command(tmp_path):
     cfg = load_config("smoke")
     with pytest.raises(artifacts.ArtifactError, match="lander run demos"):
-        experiments.run_pretrain(cfg, root=tmp_path)
-    st = experiments.stage_status(cfg, "select", root=tmp_path)
+        stages.run_pretrain(cfg, root=tmp_path)
+    st = stages.stage_status(cfg, "select", root=tmp_path)
     assert st == {"stage": "select", "exists": False, "current": False, "reason": "missing"}
 
 
 def test_changed_config_makes_a_stage_and_its_dependants_stale(tmp_path):
     cfg = load_config("smoke", {"demos.n_demos": 2, "demos.random_memory_size": 500})
-    experiments.run_demos(cfg, root=tmp_path)
-    assert experiments.stage_status(cfg, "demos", root=tmp_path)["current"]
+    stages.run_demos(cfg, root=tmp_path)
+    assert stages.stage_status(cfg, "demos", root=tmp_path)["current"]
     changed = load_config("smoke", {"demos.n_demos": 3, "demos.random_memory_size": 500})
-    st = experiments.stage_status(changed, "demos", root=tmp_path)
+    st = stages.stage_status(changed, "demos", root=tmp_path)
     assert st["exists"] and not st["current"] and "config hash" in st["reason"]
     with pytest.raises(artifacts.ArtifactError, match="not current"):
-        experiments.require_current(changed, "demos", root=tmp_path)
+        stages.require_current(changed, "demos", root=tmp_path)
     # a stage whose config is unchanged is current only while its inputs are
     other = load_config(
         "smoke", {"demos.n_demos": 2, "demos.random_memory_size": 500, "dqn.episodes": 1}
     )
-    assert experiments.stage_status(other, "demos", root=tmp_path)["current"]
+    assert stages.stage_status(other, "demos", root=tmp_path)["current"]
 
 
 def test_diverged_record_has_nan_metrics():
-    rec = experiments.diverged_record("non-finite values in H")
+    rec = stages.diverged_record("non-finite values in H")
     assert rec["end_reason"] == "diverged" and np.isnan(rec["ij_position"])
 
 
 def _smoke_ready():
     cfg = load_config("smoke")
-    return cfg if experiments.stage_status(cfg, "offline")["current"] else None
+    return cfg if stages.stage_status(cfg, "offline")["current"] else None
 
 
 @pytest.mark.usefixtures("smoke_data")
 def test_eqlm_runs_are_deterministic_and_record_divergence(monkeypatch):
     cfg = _smoke_ready()
-    s = experiments._selected(cfg, None)
+    s = stages._selected(cfg, None)
     args = (
         cfg,
         "evaluate",
-        experiments._qnet_path(cfg, s["agent_seed"], None),
-        str(experiments.stage_path(cfg, "demos")),
+        stages._qnet_path(cfg, s["agent_seed"], None),
+        str(stages.stage_path(cfg, "demos")),
     )
     kw = dict(
         agent_seed=s["agent_seed"],
@@ -77,8 +77,8 @@ def test_eqlm_runs_are_deterministic_and_record_divergence(monkeypatch):
         minibatch=s["minibatch"],
         steps_per_update=s["steps_per_update"],
     )
-    first = experiments.eqlm_run(*args, **kw)
-    second = experiments.eqlm_run(*args, **kw)
+    first = stages.eqlm_run(*args, **kw)
+    second = stages.eqlm_run(*args, **kw)
     assert first == second
 
     from lander.learn.eqlm import agent as eqlm
@@ -94,7 +94,7 @@ def test_eqlm_runs_are_deterministic_and_record_divergence(monkeypatch):
         return real(*a, **kw)
 
     monkeypatch.setattr(eqlm, "run_episode", flaky)
-    rows = experiments.eqlm_run(*args, **kw)
+    rows = stages.eqlm_run(*args, **kw)
     assert rows[0]["end_reason"] == "diverged" and np.isnan(rows[0]["ij_position"])
     assert rows[1]["end_reason"] != "diverged"
 
@@ -110,12 +110,12 @@ def test_load_records_leaves_out_diverged_episodes_and_counts_them(monkeypatch, 
     monkeypatch.setattr(eqlm_runs, "require_current", lambda cfg, stage, root=None: tmp_path)
     monkeypatch.setattr(artifacts, "load_records", lambda path: df.copy())
     cfg = load_config("smoke")
-    kept = experiments.load_records(cfg, "select")
+    kept = stages.load_records(cfg, "select")
     assert list(kept["ij_position"]) == [1.0, 2.0] and kept.attrs["n_diverged"] == 1
-    assert "1 episode" in experiments.diverged_note(kept)
-    every = experiments.load_records(cfg, "select", include_diverged=True)
+    assert "1 episode" in stages.diverged_note(kept)
+    every = stages.load_records(cfg, "select", include_diverged=True)
     assert len(every) == 3
-    assert experiments.diverged_note(pd.DataFrame()) == ""
+    assert stages.diverged_note(pd.DataFrame()) == ""
 
 
 def _pareto_frame(rows):
@@ -131,7 +131,7 @@ def test_the_strictly_most_frequent_pair_wins_whatever_its_medians():
 
     df = _pareto_frame([(80, 16, 50.0, 5.0, 5.0), (80, 4, 1.0, 0.1, 0.1)])
     freq = pd.Series([3, 2], index=pd.Index([(80, 16), (80, 4)], dtype=object), name="count")
-    tied, chosen = experiments.choose_pair(df, freq, default=(40, 2))
+    tied, chosen = stages.choose_pair(df, freq, default=(40, 2))
     assert tied == [(80, 16)] and chosen == (80, 16)
 
 
@@ -144,7 +144,7 @@ def test_a_tie_is_broken_among_all_tied_pairs_by_their_medians():
     )
     labels = [(80, 4), (160, 16), (40, 2), (200, 8)]
     freq = pd.Series([4, 4, 4, 1], index=pd.Index(labels, dtype=object), name="count")
-    tied, chosen = experiments.choose_pair(df, freq, default=(40, 2))
+    tied, chosen = stages.choose_pair(df, freq, default=(40, 2))
     # the third tied pair has the lowest medians; the less frequent (200, 8) is not considered
     assert tied == [(80, 4), (160, 16), (40, 2)] and chosen == (40, 2)
 
@@ -153,17 +153,17 @@ def test_no_front_falls_back_to_the_first_pair():
     import pandas as pd
 
     freq = pd.Series([], dtype=int, name="count")
-    tied, chosen = experiments.choose_pair(_pareto_frame([]), freq, default=(40, 2))
+    tied, chosen = stages.choose_pair(_pareto_frame([]), freq, default=(40, 2))
     assert tied == [(40, 2)] and chosen == (40, 2)
 
 
 _SELECT_SCRIPT = """
 import sys
 from pathlib import Path
-from lander.pipeline import stages as experiments
+from lander.pipeline import stages
 from lander.config import load_config
 cfg = load_config("smoke", {overrides!r})
-experiments.run_select(cfg, root=Path(sys.argv[1]), resume=True)
+stages.run_select(cfg, root=Path(sys.argv[1]), resume=True)
 """
 
 
@@ -171,7 +171,7 @@ def _smoke_inputs_copy(dest):
     import shutil
 
     for stage in ("demos", "pretrain"):
-        shutil.copytree(experiments.stage_path(load_config("smoke"), stage), dest / "smoke" / stage)
+        shutil.copytree(stages.stage_path(load_config("smoke"), stage), dest / "smoke" / stage)
 
 
 @pytest.mark.usefixtures("smoke_data")
@@ -187,10 +187,10 @@ def test_select_killed_mid_stage_resumes_to_identical_records(tmp_path):
     ref_root, root = tmp_path / "ref", tmp_path / "killed"
     _smoke_inputs_copy(ref_root)
     _smoke_inputs_copy(root)
-    experiments.run_select(cfg, root=ref_root)
+    stages.run_select(cfg, root=ref_root)
     script = tmp_path / "run.py"
     script.write_text(_SELECT_SCRIPT.format(overrides=overrides))
-    tasks = experiments.stage_path(cfg, "select", root) / "tasks"
+    tasks = stages.stage_path(cfg, "select", root) / "tasks"
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     proc = subprocess.Popen([sys.executable, str(script), str(root)], env=env)
     deadline = time.time() + 120
@@ -206,12 +206,12 @@ def test_select_killed_mid_stage_resumes_to_identical_records(tmp_path):
     total -= cfg.select.init_seeds
     assert 2 <= len(done) < total, f"the kill did not land mid-stage: {done}"
     subprocess.run([sys.executable, str(script), str(root)], env=env, check=True)
-    a = artifacts.load_records(experiments.stage_path(cfg, "select", ref_root) / "episodes.npz")
-    b = artifacts.load_records(experiments.stage_path(cfg, "select", root) / "episodes.npz")
+    a = artifacts.load_records(stages.stage_path(cfg, "select", ref_root) / "episodes.npz")
+    b = artifacts.load_records(stages.stage_path(cfg, "select", root) / "episodes.npz")
     assert list(a.columns) == list(b.columns) and len(a) == len(b)
     for c in a.columns:
         np.testing.assert_array_equal(a[c].to_numpy(), b[c].to_numpy())
-    sel = lambda r: artifacts.load_json(experiments.stage_path(cfg, "select", r) / "selection.json")  # noqa: E731
+    sel = lambda r: artifacts.load_json(stages.stage_path(cfg, "select", r) / "selection.json")  # noqa: E731
     assert sel(ref_root) == sel(root)
     assert not tasks.exists()  # the finished stage keeps only its records
 
@@ -222,14 +222,14 @@ def test_a_changed_config_discards_the_finished_tasks(tmp_path, monkeypatch):
     monkeypatch.setattr(
         "lander.pipeline.parallel.run_tasks", lambda fn, todo, **kw: calls.append(len(todo)) or []
     )
-    d = experiments.stage_path(cfg, "pareto", tmp_path) / "tasks"
+    d = stages.stage_path(cfg, "pareto", tmp_path) / "tasks"
     d.mkdir(parents=True)
     artifacts.save_json(d / "manifest.json", {"config_hash": "old", "inputs": {}})
     import pandas as pd
 
     artifacts.save_records(d / "k080_n004.npz", pd.DataFrame({"x": [1.0]}))
     with pytest.raises(artifacts.ArtifactError):  # the task was not re-run by the fake pool
-        experiments.run_resumable_tasks(cfg, "pareto", tmp_path, {"k080_n004": {}}, {}, True)
+        stages.run_resumable_tasks(cfg, "pareto", tmp_path, {"k080_n004": {}}, {}, True)
     assert calls == [1] and not (d / "k080_n004.npz").exists()
 
 
@@ -240,7 +240,7 @@ def test_verify_catches_a_changed_shipped_record(monkeypatch):
     cfg = _smoke_ready()
     ok, msg = verify.verify_pareto(cfg)
     assert ok, msg
-    real = experiments.load_records
+    real = stages.load_records
 
     def tampered(cfg_, stage, root=None, include_diverged=False):
         df = real(cfg_, stage, root, include_diverged)
@@ -248,7 +248,7 @@ def test_verify_catches_a_changed_shipped_record(monkeypatch):
             df.loc[df.index[0], "fuel_used"] += 1e-9
         return df
 
-    monkeypatch.setattr(experiments, "load_records", tampered)
+    monkeypatch.setattr(stages, "load_records", tampered)
     ok, msg = verify.verify_pareto(cfg)
     assert not ok and "fuel_used" in msg
 
@@ -258,7 +258,7 @@ def test_long_pretraining_seeds_are_finished_at_their_own_length():
     from lander.learn.dqn import seed_dir
 
     cfg = load_config("smoke")
-    out = experiments.stage_path(cfg, "pretrain-long")
+    out = stages.stage_path(cfg, "pretrain-long")
     for s in cfg.long_pretrain.seeds:
         meta = artifacts.load_json(seed_dir(out, s) / "seed.json")
         assert meta["episodes"] == cfg.long_pretrain.episodes != cfg.dqn.episodes
@@ -270,7 +270,7 @@ def test_long_pretraining_seeds_are_finished_at_their_own_length():
 def test_seeds_of_the_eqlm_runs_are_keyword_only():
     import inspect
 
-    for fn in (experiments.make_agent, experiments.eqlm_run):
+    for fn in (stages.make_agent, stages.eqlm_run):
         params = inspect.signature(fn).parameters
         assert params["agent_seed"].kind is inspect.Parameter.KEYWORD_ONLY
         assert params["init_seed"].kind is inspect.Parameter.KEYWORD_ONLY
