@@ -4,17 +4,17 @@
 import pytest
 
 from lander.config import load_config
-from lander.pipeline import stages as experiments
+from lander.pipeline import stages
 
 #: Every smoke stage the tests read.
-SMOKE_STAGES = (*experiments.STAGES, "pretrain-long")
+SMOKE_STAGES = (*stages.STAGES, "pretrain-long")
 
 
 @pytest.fixture(scope="session")
 def smoke_data():
     """The smoke config, once every smoke stage is current; otherwise the test fails."""
     cfg = load_config("smoke")
-    stale = [s for s in SMOKE_STAGES if not experiments.stage_status(cfg, s)["current"]]
+    stale = [s for s in SMOKE_STAGES if not stages.stage_status(cfg, s)["current"]]
     if stale:
         pytest.fail(
             f"the smoke artifacts of {stale} are missing or stale; make them with "

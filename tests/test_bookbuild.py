@@ -56,10 +56,10 @@ def test_overrides_are_refused_for_the_book():
 
 def test_heavy_presets_are_never_recomputed_silently(monkeypatch, capsys):
     from lander.config import load_config
-    from lander.pipeline import stages as experiments
+    from lander.pipeline import stages
 
     monkeypatch.setattr(
-        experiments,
+        stages,
         "stage_status",
         lambda cfg, stage, root=None: {
             "stage": stage,
@@ -68,12 +68,10 @@ def test_heavy_presets_are_never_recomputed_silently(monkeypatch, capsys):
             "reason": "missing",
         },
     )
-    monkeypatch.setattr(experiments, "STAGES", dict(experiments.STAGES))
+    monkeypatch.setattr(stages, "STAGES", dict(stages.STAGES))
     ran = []
-    for name in experiments.STAGES:
-        experiments.STAGES[name] = experiments.Stage(
-            name, (), (), lambda *a, **k: ran.append(1), "stub"
-        )
+    for name in stages.STAGES:
+        stages.STAGES[name] = stages.Stage(name, (), (), lambda *a, **k: ran.append(1), "stub")
     assert bookbuild.execute_notebooks(load_config("book")) == 4
     out = capsys.readouterr().out
     assert "pretrain" in out and "lander reproduce --preset book" in out

@@ -17,7 +17,7 @@ from lander import artifacts, paper
 from lander.book import report
 from lander.config import load_config
 from lander.paper import PaperValue
-from lander.pipeline import stages as experiments
+from lander.pipeline import stages
 
 SMOKE = load_config("smoke")
 BOOK = load_config("book")
@@ -25,7 +25,7 @@ PAPER = load_config("paper")
 
 
 def _smoke_current() -> bool:
-    return all(experiments.stage_status(SMOKE, s)["current"] for s in report.REPORT_STAGES)
+    return all(stages.stage_status(SMOKE, s)["current"] for s in report.REPORT_STAGES)
 
 
 needs_smoke = pytest.mark.usefixtures("smoke_data")
@@ -300,14 +300,14 @@ def test_build_report_on_smoke(smoke_report: pd.DataFrame) -> None:
 @needs_smoke
 def test_build_report_values_match_artifacts(smoke_report: pd.DataFrame) -> None:
     rep = smoke_report.set_index("key")
-    ev = experiments.load_records(SMOKE, "evaluate")
+    ev = stages.load_records(SMOKE, "evaluate")
     online = ev[ev["agent"] == "online_updated"]
     assert rep.loc["table5.online_updated.fuel_used.median", "ours"] == pytest.approx(
         online["fuel_used"].median()
     )
-    timing = artifacts.load_npz(experiments.stage_path(SMOKE, "timing") / "timing.npz")
+    timing = artifacts.load_npz(stages.stage_path(SMOKE, "timing") / "timing.npz")
     assert rep.loc["fig11.max_update_time", "ours"] == pytest.approx(timing["total_s"].max())
-    par = experiments.load_pareto(SMOKE)
+    par = stages.load_pareto(SMOKE)
     assert rep.loc["sec4_2.n_pareto_points", "ours"] == par["n_pareto_optimal"]
 
 
@@ -345,7 +345,7 @@ def test_across_seeds_on_smoke() -> None:
         (seeds["best_seed"] - seeds["all"]).to_numpy()
     )
     med = seeds[(seeds["quantity"] == "fuel_used") & (seeds["statistic"] == "median")].iloc[0]
-    sel = experiments.load_records(SMOKE, "select")
+    sel = stages.load_records(SMOKE, "select")
     grid = sel[sel["init_seed"] < SMOKE.select.init_seeds]
     assert med["all"] == pytest.approx(grid["fuel_used"].median())
     assert med["paper_best_seed"] == paper.TABLE3["Best A seed"]["fuel_used"].median
@@ -354,7 +354,7 @@ def test_across_seeds_on_smoke() -> None:
 @needs_smoke
 def test_provenance_tables_on_smoke() -> None:
     prov = report.provenance_table(SMOKE)
-    assert list(prov["stage"]) == list(experiments.STAGES)
+    assert list(prov["stage"]) == list(stages.STAGES)
     assert (prov["status"] == "current").all()
     assert (prov["preset"] == "smoke").all()
     env = report.environment_table(SMOKE)

@@ -5,7 +5,7 @@ import pytest
 from lander import artifacts
 from lander.book import tables
 from lander.config import load_config
-from lander.pipeline import stages as experiments
+from lander.pipeline import stages
 from lander.pipeline.study import STUDY_VARIANTS
 
 CFG = load_config("smoke")
@@ -26,7 +26,7 @@ def test_tables_put_ours_beside_the_paper():
     )
     tr = tables.trajectory_table(CFG)
     assert tr.loc["fuel (kg)", "paper"] == 455.5
-    end = artifacts.load_npz(experiments.stage_path(CFG, "trajectory") / "trajectory.npz")
+    end = artifacts.load_npz(stages.stage_path(CFG, "trajectory") / "trajectory.npz")
     assert tr.loc["x_k (m)", "ours"] == pytest.approx(float(end["states"][-1, 2]))
     assert (tr["difference"] == tr["ours"] - tr["paper"]).all()
 
@@ -57,11 +57,11 @@ def test_init_study_sets_every_variant_side_by_side():
 
 @pytest.mark.usefixtures("smoke_data")
 def test_the_study_reads_the_select_stage_for_the_variant_it_ran():
-    study = artifacts.load_json(experiments.stage_path(CFG, "init-study") / "study.json")
-    sel = experiments.load_records(CFG, "select", include_diverged=True)
+    study = artifacts.load_json(stages.stage_path(CFG, "init-study") / "study.json")
+    sel = stages.load_records(CFG, "select", include_diverged=True)
     best = study["selected"]["agent_seed"]
     g = sel[(sel["agent_seed"] == best) & (sel["init_seed"] == 0)]
-    assert study["a_seed_scores"]["eq9_tf32"][0] == experiments.run_score(
+    assert study["a_seed_scores"]["eq9_tf32"][0] == stages.run_score(
         g.iloc[: CFG.study.seed_episodes]
     )
 
