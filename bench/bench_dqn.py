@@ -1,5 +1,12 @@
-"""DQN pretraining cost: one update against its bare matrix products, and training
-throughput against Stable-Baselines3's DQN configured the same way, side by side.
+"""DQN pretraining cost: one update against its bare matrix products, the whole
+pretraining step (act, step the environment, store, update) that decides a run's length,
+and training throughput against Stable-Baselines3's DQN configured the same way.
+
+Everything is timed interleaved in one process on one thread, so that the ratios hold on a
+loaded machine. Beside the update: its bare matrix products, the six ``tanh`` passes it
+cannot avoid (products + tanh is the floor of any bitwise-equal update), and the update as
+it was written before issue #19 (``nn.Module`` calls, ``optimizer.step()``,
+``load_state_dict`` target copies), recomputed here as a peer on the same batches.
 
 Targets: update / bare products <= 1.3; our env-steps/s >= 1.1 x SB3's. Reported only.
 """
@@ -16,9 +23,18 @@ import numpy as np
 import torch
 
 import lander  # noqa: F401
+from lander.artifacts import DATA_ROOT
 from lander.config import load_config
-from lander.learn.dqn import dqn_update, make_learner, train_seed
+from lander.learn.dqn import dqn_update, make_learner, td_targets, train_seed
 from lander.learn.replay import Transitions
+
+
+def _demos() -> tuple[Transitions, str]:
+    """The shipped demonstrations when present (the real sampling cost), else random ones."""
+    path = DATA_ROOT / "book" / "demos" / "demonstrations.npz"
+    if path.exists():
+        return Transitions.load(path), "data/book/demos"
+    return _fake_demos(), "random stand-ins"
 
 
 def _fake_demos(n: int = 5000) -> Transitions:
@@ -41,17 +57,60 @@ def _median_time(fn, repeats: int) -> float:
     return statistics.median(times)
 
 
-def update_vs_bare(repeats: int = 200) -> tuple[float, float]:
+def _reference_update(learner, demos: Transitions, cfg) -> None:
+    """The update as written before #19: module forward of the target, the hand-written
+    backward with fresh gradient tensors, ``optimizer.step()``, ``load_state_dict`` copies.
+    Its results are the same; only its cost is of interest here."""
+    from torch import nn
+
+    agent = learner.memory.sample(cfg.batch_agent)
+    demo = demos.sample(cfg.batch_demo, learner.demo_rng)
+
+    def batch(a, b):
+        return torch.from_numpy(np.concatenate([a, b]))
+
+    obs, action = batch(agent.obs, demo.obs), batch(agent.action, demo.action)
+    reward, terminal = batch(agent.reward, demo.reward), batch(agent.terminal, demo.terminal)
+    with torch.no_grad():
+        nxt = learner.target(batch(agent.next_obs, demo.next_obs)).max(dim=1).values
+        y = td_targets(reward, nxt, terminal, cfg.gamma)
+        net = learner.online
+        linears = [m for m in net.body if isinstance(m, nn.Linear)]
+        acts = [obs]
+        for lin in linears:
+            acts.append(torch.tanh(torch.addmm(lin.bias, acts[-1], lin.weight.T)))
+        top, w_rows = acts[-1], net.head.weight[action]
+        err = (top * w_rows).sum(dim=1) - y
+        g = (2.0 / err.numel()) * err
+        head_grad = torch.zeros_like(net.head.weight)
+        head_grad.index_add_(0, action, g[:, None] * top)
+        net.head.weight.grad = head_grad
+        delta = (g[:, None] * w_rows) * (1.0 - top * top)
+        for i in range(len(linears) - 1, -1, -1):
+            linears[i].weight.grad = delta.T @ acts[i]
+            linears[i].bias.grad = delta.sum(dim=0)
+            if i > 0:
+                delta = (delta @ linears[i].weight) * (1.0 - acts[i] * acts[i])
+    learner.optimizer.step()
+    learner.updates += 1
+    if learner.updates % cfg.target_sync == 0:
+        learner.target.load_state_dict(learner.online.state_dict())
+
+
+def update_vs_bare(repeats: int = 300) -> dict[str, float]:
+    """Median seconds of: the update, the pre-#19 update, the bare products, six tanh."""
     cfg = load_config("paper").dqn
     learner = make_learner(cfg, 0)
+    peer = make_learner(cfg, 0)
     rng = np.random.default_rng(1)
     for _ in range(1000):
-        learner.memory.add(
-            rng.normal(size=7), int(rng.integers(147)), 0.0, rng.normal(size=7), False
-        )
-    demos = _fake_demos()
+        args = (rng.normal(size=7), int(rng.integers(147)), 0.0, rng.normal(size=7), False)
+        learner.memory.add(*args)
+        peer.memory.add(*args)
+    demos, _ = _demos()
     for _ in range(20):
         dqn_update(learner, demos, cfg)
+        _reference_update(peer, demos, cfg)
 
     b = cfg.batch_agent + cfg.batch_demo
     widths = [7, *cfg.hidden, 147]
@@ -59,11 +118,13 @@ def update_vs_bare(repeats: int = 200) -> tuple[float, float]:
     ws = [torch.randn(widths[i + 1], widths[i]) for i in range(len(widths) - 1)]
     bs = [torch.randn(widths[i + 1]) for i in range(len(widths) - 1)]
     n_hidden = len(cfg.hidden)
+    # pre-activations in tanh's working range, in the shapes of the six tanh passes
+    zs = [torch.rand(b, w) * 4 - 2 for w in cfg.hidden] * 2
 
     def bare():
-        # the products the update contains (lander.learn.qnet.squared_td_loss_backward): the target
-        # network's full forward pass, the online body's forward pass (the head is a gather),
-        # and the body's weight and input gradients
+        # the products the update contains (lander.learn.qnet.squared_td_loss_backward): the
+        # target network's full forward pass, the online body's forward pass (the head is a
+        # gather), and the body's weight and input gradients
         for i in range(len(ws)):
             torch.addmm(bs[i], xs[i], ws[i].T)
         for i in range(n_hidden):
@@ -73,18 +134,54 @@ def update_vs_bare(repeats: int = 200) -> tuple[float, float]:
             if i > 0:
                 xs[i + 1] @ ws[i]
 
-    for _ in range(20):
-        bare()
-    # interleaved, so that both see the same load on a shared machine
-    t_up, t_b = [], []
+    def tanh_passes():
+        for z in zs:
+            torch.tanh(z)
+
+    fns = {
+        "update": lambda: dqn_update(learner, demos, cfg),
+        "reference": lambda: _reference_update(peer, demos, cfg),
+        "bare": bare,
+        "tanh": tanh_passes,
+    }
+    for f in fns.values():
+        for _ in range(10):
+            f()
+    # interleaved, so that all see the same load on a shared machine
+    times: dict[str, list[float]] = {k: [] for k in fns}
     for _ in range(repeats):
+        for k, f in fns.items():
+            t = time.perf_counter()
+            f()
+            times[k].append(time.perf_counter() - t)
+    return {k: statistics.median(v) for k, v in times.items()}
+
+
+def _steps_per_episode() -> tuple[float, str]:
+    """Mean episode length of the shipped pretraining logs (what sets a seed's step count)."""
+    logs = sorted((DATA_ROOT / "book" / "pretrain").glob("seed_*/log.npz"))
+    if not logs:
+        return 312.0, "the book run's mean, no shipped log here"
+    steps = np.concatenate([np.load(p)["steps"] for p in logs])
+    return float(steps.mean()), f"mean of {len(logs)} shipped book seeds"
+
+
+def pretraining_step_cost(episodes: int) -> dict[str, float]:
+    """Wall seconds per environment step of real pretraining (act, step, store, update),
+    from a fresh seed with the shipped demonstrations, and the share the updates take."""
+    cfg = load_config(
+        "paper", {"dqn.episodes": 10_000, "dqn.checkpoint_every": 10_000, "dqn.seeds": (0,)}
+    )
+    demos, _ = _demos()
+    with tempfile.TemporaryDirectory() as d:
         t = time.perf_counter()
-        dqn_update(learner, demos, cfg)
-        t_up.append(time.perf_counter() - t)
-        t = time.perf_counter()
-        bare()
-        t_b.append(time.perf_counter() - t)
-    return statistics.median(t_up), statistics.median(t_b)
+        log = train_seed(cfg, 0, demos, Path(d), stop_after=episodes, progress=False)
+        dt = time.perf_counter() - t
+    return {
+        "steps": float(log["steps"].sum()),
+        "updates": float(log["updates"][-1]),
+        "per_step_s": dt / float(log["steps"].sum()),
+    }
 
 
 def ours_steps_per_s(episodes: int) -> tuple[float, int]:
@@ -134,14 +231,31 @@ def sb3_steps_per_s(steps: int) -> float:
 
 def main() -> None:
     p = argparse.ArgumentParser()
-    p.add_argument("--episodes", type=int, default=4)
+    p.add_argument("--episodes", type=int, default=4, help="episodes for the throughput runs")
     args = p.parse_args()
     torch.set_num_threads(1)
-    t_update, t_bare = update_vs_bare()
+    m = update_vs_bare()
     print("DQN update (batch 200 = 100 agent + 100 demo, network 7-300-200-300-147, 1 thread)")
-    print(f"  full update            {t_update * 1e3:8.3f} ms")
-    print(f"  bare matrix products   {t_bare * 1e3:8.3f} ms")
-    print(f"  ratio                  {t_update / t_bare:8.2f}   target <= 1.3")
+    print(f"  demonstrations          {_demos()[1]}")
+    print(f"  full update             {m['update'] * 1e3:8.3f} ms")
+    print(f"  update before #19       {m['reference'] * 1e3:8.3f} ms")
+    print(f"  bare matrix products    {m['bare'] * 1e3:8.3f} ms")
+    print(f"  six tanh passes         {m['tanh'] * 1e3:8.3f} ms")
+    print(f"  ratio update / bare     {m['update'] / m['bare']:8.2f}   target <= 1.3")
+    print(f"  ratio before #19 / bare {m['reference'] / m['bare']:8.2f}")
+    print(f"  floor (bare + tanh)     {(m['bare'] + m['tanh']) / m['bare']:8.2f}   x bare")
+    cost = pretraining_step_cost(max(args.episodes, 3))
+    per_update = cost["per_step_s"] * cost["steps"] / max(cost["updates"], 1.0)
+    print(f"pretraining step (act, env step, store, update) over {cost['steps']:.0f} steps")
+    print(f"  per step                {cost['per_step_s'] * 1e3:8.3f} ms")
+    print(f"  per step with an update {per_update * 1e3:8.3f} ms (upper bound)")
+    print(f"  update share            {m['update'] / per_update:8.2f}")
+    steps_per_episode, source = _steps_per_episode()
+    seed_h = cost["per_step_s"] * steps_per_episode * 10_000 / 3600
+    print(
+        f"  10,000-episode seed     {seed_h:8.1f} h at this rate "
+        f"({steps_per_episode:.0f} steps per episode, {source})"
+    )
     ours, steps = ours_steps_per_s(args.episodes)
     try:
         sb3 = sb3_steps_per_s(steps)
@@ -149,9 +263,9 @@ def main() -> None:
         print("  stable-baselines3 not installed: pip install -e '.[bench]'")
         return
     print(f"training throughput over {steps} env steps, one update per step")
-    print(f"  lander.learn.dqn             {ours:8.1f} steps/s")
-    print(f"  Stable-Baselines3 DQN  {sb3:8.1f} steps/s")
-    print(f"  ratio ours / SB3       {ours / sb3:8.2f}   target >= 1.1")
+    print(f"  lander.learn.dqn        {ours:8.1f} steps/s")
+    print(f"  Stable-Baselines3 DQN   {sb3:8.1f} steps/s")
+    print(f"  ratio ours / SB3        {ours / sb3:8.2f}   target >= 1.1")
 
 
 if __name__ == "__main__":

@@ -436,6 +436,18 @@ def _book() -> Config:
     )
 
 
+def _long() -> Config:
+    return Config(
+        preset="long",
+        scale_note=(
+            "REDUCED SCALE (long preset): pretraining 4 of the paper's 32 seeds x 10,000 "
+            "episodes (the paper's length); later stages at the paper's scale"
+        ),
+        # seeds 4-7: seeds 4 and 5 began as the book preset's extra long seeds
+        dqn=DQNConfig(episodes=10_000, seeds=(4, 5, 6, 7)),
+    )
+
+
 def _smoke() -> Config:
     return Config(
         preset="smoke",
@@ -460,6 +472,7 @@ def _smoke() -> Config:
 PRESETS: dict[str, typing.Callable[[], Config]] = {
     "smoke": _smoke,
     "book": _book,
+    "long": _long,
     "paper": _paper,
 }
 

@@ -2,6 +2,7 @@
 
 import re
 import tomllib
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -21,7 +22,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def test_presets_and_paper_constants():
-    assert preset_names() == ["book", "paper", "smoke"]
+    assert preset_names() == ["book", "long", "paper", "smoke"]
     p = load_config("paper")
     assert p.dqn.episodes == 10_000 and len(p.dqn.seeds) == 32
     assert p.dqn.epsilon_episodes == 4000  # n_epsilon of Table 2
@@ -38,6 +39,13 @@ def test_presets_and_paper_constants():
     assert p.env.thrust_max == (10_000.0, 10_000.0, 13_000.0) and p.env.dt == 0.2
     b = load_config("book")
     assert b.dqn.episodes == 2_500 and b.dqn.epsilon_episodes == 1_000  # ratio 0.4 kept
+    long = load_config("long")  # Table 2's length exactly, 4 of the paper's 32 seeds
+    assert (long.dqn.episodes, long.dqn.epsilon_episodes, long.dqn.seeds) == (
+        10_000,
+        4_000,
+        (4, 5, 6, 7),
+    )
+    assert replace(long, preset="paper", dqn=p.dqn, scale_note=p.scale_note) == p
     assert "REDUCED" in b.scale_note and "SMOKE" in load_config("smoke").scale_note
 
 

@@ -252,3 +252,176 @@ def test_a_corrupt_packed_memory_is_refused(tmp_path):
     torch.save(ck, path)
     with pytest.raises(artifacts.ArtifactError, match="corrupt replay memory"):
         load_checkpoint(path, _learner_with_memory(cfg.dqn), "h", 0)
+
+
+# ---------------------------------------------------------------------------------------
+# The fast update (#19) against the plain formulation it replaced, bit for bit
+# ---------------------------------------------------------------------------------------
+
+
+def _reference_update(learner, demos, cfg) -> float:
+    """The update as written before #19: the target through ``nn.Module`` calls, the
+    hand-written backward with fresh gradient tensors, ``optimizer.step()``, and
+    ``load_state_dict`` target copies. An independent formulation of the same arithmetic."""
+    from torch import nn
+
+    agent = learner.memory.sample(cfg.batch_agent)
+    demo = demos.sample(cfg.batch_demo, learner.demo_rng)
+
+    def batch(a, b):
+        return torch.from_numpy(np.concatenate([a, b]))
+
+    obs, action = batch(agent.obs, demo.obs), batch(agent.action, demo.action)
+    reward, terminal = batch(agent.reward, demo.reward), batch(agent.terminal, demo.terminal)
+    with torch.no_grad():
+        nxt = learner.target(batch(agent.next_obs, demo.next_obs)).max(dim=1).values
+        y = td_targets(reward, nxt, terminal, cfg.gamma)
+        net = learner.online
+        linears = [m for m in net.body if isinstance(m, nn.Linear)]
+        acts = [obs]
+        for lin in linears:
+            acts.append(torch.tanh(torch.addmm(lin.bias, acts[-1], lin.weight.T)))
+        top, w_rows = acts[-1], net.head.weight[action]
+        err = (top * w_rows).sum(dim=1) - y
+        loss = torch.mean(err * err)
+        g = (2.0 / err.numel()) * err
+        head_grad = torch.zeros_like(net.head.weight)
+        head_grad.index_add_(0, action, g[:, None] * top)
+        net.head.weight.grad = head_grad
+        delta = (g[:, None] * w_rows) * (1.0 - top * top)
+        for i in range(len(linears) - 1, -1, -1):
+            linears[i].weight.grad = delta.T @ acts[i]
+            linears[i].bias.grad = delta.sum(dim=0)
+            if i > 0:
+                delta = (delta @ linears[i].weight) * (1.0 - acts[i] * acts[i])
+    learner.optimizer.step()
+    learner.updates += 1
+    if learner.updates % cfg.target_sync == 0:
+        learner.target.load_state_dict(learner.online.state_dict())
+    return float(loss)
+
+
+def _state_bytes(learner) -> list[bytes]:
+    out = [t.numpy().tobytes() for t in learner.online.state_dict().values()]
+    out += [t.numpy().tobytes() for t in learner.target.state_dict().values()]
+    for st in learner.optimizer.state_dict()["state"].values():
+        out += [st["square_avg"].numpy().tobytes(), st["step"].numpy().tobytes()]
+    return out
+
+
+@pytest.mark.parametrize("hidden", [(16, 16, 16), (300, 200, 300)])
+def test_fast_update_equals_the_plain_formulation_bit_for_bit(hidden):
+    cfg = load_config("smoke", {"dqn.hidden": hidden, "dqn.target_sync": 7}).dqn
+    fast, plain = _learner_with_memory(cfg), _learner_with_memory(cfg)
+    demos = _demos()
+    for _ in range(16):  # two target copies; the optimizer's lazy state on the first
+        assert dqn_update(fast, demos, cfg) == _reference_update(plain, demos, cfg)
+    assert _state_bytes(fast) == _state_bytes(plain)
+
+
+def test_fast_forward_passes_equal_the_modules():
+    from lander.learn.qnet import QNetwork, body_activations, greedy_actions, max_q
+
+    net = QNetwork(generator=torch.Generator().manual_seed(8))
+    obs = torch.randn(50, 7, generator=torch.Generator().manual_seed(9))
+    with torch.no_grad():
+        assert torch.equal(body_activations(net, obs)[-1], net.body(obs))
+        assert torch.equal(max_q(net, obs), net(obs).max(dim=1).values)
+        assert torch.equal(greedy_actions(net, obs), net(obs).argmax(dim=1))
+
+
+def test_rmsprop_step_refuses_what_it_does_not_implement():
+    from lander.learn.dqn import rmsprop_step
+
+    p = torch.nn.Parameter(torch.ones(3))
+    p.grad = torch.ones(3)
+    with pytest.raises(ValueError, match="plain RMSprop"):
+        rmsprop_step(torch.optim.RMSprop([p], lr=1e-3, momentum=0.9))
+
+
+def test_checkpoint_of_the_code_before_19_resumes_to_the_same_end(tmp_path):
+    """A checkpoint written by the pre-#19 code (tests/fixtures/make_resume_fixture.py),
+    resumed by today's, ends bitwise where the old code's uninterrupted run ended."""
+    import json
+    import shutil
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parent / "fixtures"))
+    try:
+        import make_resume_fixture as fx
+    finally:
+        sys.path.pop(0)
+    expected = json.loads((fx.HERE / "expected.json").read_text())
+    cfg = load_config("smoke", fx.OVERRIDES)
+    sd = seed_dir(tmp_path, fx.SEED)
+    sd.mkdir(parents=True)
+    shutil.copy(fx.HERE / "checkpoint.pt", sd / "checkpoint.pt")
+    log = train_seed(cfg, fx.SEED, fx.demonstrations(), tmp_path, resume=True, progress=False)
+    weights = artifacts.load_torch(sd / "qnet.pt")
+    assert int(log["steps"].sum()) == expected["steps"]
+    assert fx.result_digest(log, weights) == expected["digest"]
+
+
+# ---------------------------------------------------------------------------------------
+# A seed's files depend on what shapes it, not on the seeds beside it (#18)
+# ---------------------------------------------------------------------------------------
+
+
+def test_seed_hash_ignores_the_list_of_seeds_only():
+    from lander.learn.dqn import seed_config_hash
+
+    long = load_config("long")
+    assert seed_config_hash(long) == seed_config_hash(load_config("long", {"dqn.seeds": (4, 5)}))
+    assert seed_config_hash(long) != seed_config_hash(load_config("long", {"dqn.episodes": 9_000}))
+    assert seed_config_hash(long) != seed_config_hash(load_config("long", {"env.dt": 0.1}))
+
+
+def test_the_book_presets_long_seeds_train_as_the_long_presets():
+    """The precondition of moving seeds 4-5 from book's pretrain-long into the long preset."""
+    from lander.learn.dqn import seed_config_hash
+    from lander.pipeline.pretraining import long_pretrain_config
+
+    book_long = long_pretrain_config(load_config("book"))
+    assert seed_config_hash(book_long) == seed_config_hash(load_config("long"))
+    assert set(book_long.dqn.seeds) <= set(load_config("long").dqn.seeds)
+
+
+def test_an_adopted_checkpoint_resumes_to_the_uninterrupted_run(tmp_path):
+    from lander.learn.dqn import adopt_checkpoint, legacy_seed_hash, seed_config_hash
+
+    src_cfg = load_config("smoke", {**TINY, "dqn.seeds": (0, 1)})
+    cfg = load_config("smoke", {**TINY, "dqn.seeds": (0, 1, 2)})
+    demos = _demos()
+    train_seed(src_cfg, 1, demos, tmp_path / "a", stop_after=2, progress=False)
+    src = seed_dir(tmp_path / "a", 1) / "checkpoint.pt"
+    # written as before #18: the whole-list hash
+    ck = artifacts.load_torch(src)
+    ck["config_hash"] = legacy_seed_hash(src_cfg)
+    artifacts.save_torch(src, ck)
+    dst = seed_dir(tmp_path / "b", 1) / "checkpoint.pt"
+    adopt_checkpoint(src, src_cfg, dst, cfg, 1)
+    assert not src.exists()
+    assert artifacts.load_torch(dst)["config_hash"] == seed_config_hash(cfg)
+    resumed = train_seed(cfg, 1, demos, tmp_path / "b", resume=True, progress=False)
+    whole = train_seed(cfg, 1, demos, tmp_path / "c", progress=False)
+    for k in whole:
+        np.testing.assert_array_equal(resumed[k], whole[k])
+
+
+def test_adoption_refuses_other_settings_a_wrong_seed_and_overwriting(tmp_path):
+    from lander.learn.dqn import adopt_checkpoint
+
+    src_cfg = load_config("smoke", TINY)
+    train_seed(src_cfg, 0, _demos(), tmp_path / "a", stop_after=1, progress=False)
+    src = seed_dir(tmp_path / "a", 0) / "checkpoint.pt"
+    dst = tmp_path / "b" / "checkpoint.pt"
+    other = load_config("smoke", {**TINY, "dqn.learning_rate": 1e-4})
+    with pytest.raises(artifacts.ArtifactError, match="train a seed differently"):
+        adopt_checkpoint(src, src_cfg, dst, other, 0)
+    with pytest.raises(artifacts.ArtifactError, match="is not seed 1's checkpoint"):
+        adopt_checkpoint(src, src_cfg, dst, src_cfg, 1)
+    dst.parent.mkdir()
+    dst.write_bytes(b"x")
+    with pytest.raises(artifacts.ArtifactError, match="refusing to overwrite"):
+        adopt_checkpoint(src, src_cfg, dst, src_cfg, 0)
+    assert src.exists()

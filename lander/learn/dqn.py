@@ -18,7 +18,7 @@ from __future__ import annotations
 import json
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -28,7 +28,7 @@ import torch
 
 from lander import artifacts
 from lander.config import Config, DQNConfig, section_hash
-from lander.learn.qnet import QNetwork, squared_td_loss_backward
+from lander.learn.qnet import QNetwork, greedy_actions, max_q, squared_td_loss_backward
 from lander.learn.replay import ReplayBuffer, Transitions
 from lander.sim.env import END_REASONS, N_ACTIONS
 
@@ -36,6 +36,22 @@ from lander.sim.env import END_REASONS, N_ACTIONS
 CHECKPOINT_FORMAT = 2
 #: The sections of the config a pretraining run depends on (its hash refuses stale files).
 PRETRAIN_SECTIONS = ("env", "demos", "dqn")
+
+
+def seed_config_hash(cfg: Config) -> str:
+    """Hash of everything that shapes one seed's run: the ``env``, ``demos`` and ``dqn``
+    sections without the list of seeds, so that adding a seed to a preset leaves every
+    finished or checkpointed seed current. The seed number itself is stored beside it."""
+    return section_hash(replace(cfg, dqn=replace(cfg.dqn, seeds=())), PRETRAIN_SECTIONS)
+
+
+def legacy_seed_hash(cfg: Config) -> str:
+    """The hash seed files carried before :func:`seed_config_hash` (#18): the same sections
+    with the preset's whole list of seeds in them. Still accepted for a seed of ``cfg``'s
+    own list (the book run's seeds 0-3 were written so)."""
+    return section_hash(cfg, PRETRAIN_SECTIONS)
+
+
 LOG_FIELDS = (
     "reward",
     "steps",
@@ -130,16 +146,16 @@ def dqn_update(learner: Learner, demos: Transitions, cfg: DQNConfig) -> float:
     next_obs = batch(agent.next_obs, demo.next_obs)
     terminal = batch(agent.terminal, demo.terminal)
 
-    with torch.no_grad():
-        y = td_targets(reward, learner.target(next_obs).max(dim=1).values, terminal, cfg.gamma)
+    y = td_targets(reward, max_q(learner.target, next_obs), terminal, cfg.gamma)
     if cfg.margin_loss > 0:
         loss = _autograd_loss_backward(learner, obs, action, y, cfg)
+        learner.optimizer.step()
     else:
         loss = squared_td_loss_backward(learner.online, obs, action, y)
-    learner.optimizer.step()
+        rmsprop_step(learner.optimizer)
     learner.updates += 1
     if learner.updates % cfg.target_sync == 0:
-        learner.target.load_state_dict(learner.online.state_dict())
+        sync_target(learner)
     return float(loss.detach())
 
 
@@ -161,9 +177,46 @@ def _autograd_loss_backward(learner: Learner, obs, action, y, cfg: DQNConfig) ->
 
 def greedy_action(net: QNetwork, obs: np.ndarray) -> int:
     """argmax_a Q(s, a) for one scaled observation."""
-    with torch.no_grad():
-        x = torch.from_numpy(obs)[None].to(net.head.weight.device)
-        return int(net(x).argmax(dim=1))
+    return int(greedy_actions(net, torch.from_numpy(obs)[None].to(net.head.weight.device)))
+
+
+@torch.no_grad()
+def sync_target(learner: Learner) -> None:
+    """Copy the online weights into the target network (Table 2's n_T), in place."""
+    for t, o in zip(learner.target.parameters(), learner.online.parameters(), strict=True):
+        t.copy_(o)
+
+
+@torch.no_grad()
+def rmsprop_step(optimizer: torch.optim.RMSprop) -> None:
+    """One step of ``optimizer``, bitwise what ``optimizer.step()`` computes, without its
+    per-call machinery (hooks, profiler records, capturable and complex checks).
+
+    torch's single-tensor RMSprop (no momentum, not centred, no weight decay, which is how
+    :func:`make_learner` builds it): per parameter, v <- alpha v + (1 - alpha) g^2, then
+    p <- p - lr g / (sqrt(v) + eps), with the same in-place operations in the same order.
+    The ``torch._foreach_*`` calls run, on the CPU, the same per-tensor kernels one tensor
+    at a time (so each tensor's vectorised part and scalar tail are what ``step()`` gives)
+    in five calls instead of thirty-five. The state (``step``, ``square_avg``) stays in
+    torch's own format, so checkpoints load either way (``tests/test_dqn.py`` compares).
+    """
+    for group in optimizer.param_groups:
+        if group["momentum"] or group["centered"] or group["weight_decay"] or group["maximize"]:
+            raise ValueError("rmsprop_step implements plain RMSprop only")
+        params = [p for p in group["params"] if p.grad is not None]
+        for p in params:
+            state = optimizer.state[p]
+            if not state:  # torch's lazy initialisation
+                state["step"] = torch.zeros((), dtype=torch.float32)
+                state["square_avg"] = torch.zeros_like(p, memory_format=torch.preserve_format)
+        grads = [p.grad for p in params]
+        square_avgs = [optimizer.state[p]["square_avg"] for p in params]
+        torch._foreach_add_([optimizer.state[p]["step"] for p in params], 1)
+        torch._foreach_mul_(square_avgs, group["alpha"])
+        torch._foreach_addcmul_(square_avgs, grads, grads, value=1 - group["alpha"])
+        avgs = torch._foreach_sqrt(square_avgs)
+        torch._foreach_add_(avgs, group["eps"])
+        torch._foreach_addcdiv_(params, grads, avgs, value=-group["lr"])
 
 
 # ---------------------------------------------------------------------------------------
@@ -213,17 +266,22 @@ def save_checkpoint(
     )
 
 
-def load_checkpoint(path: Path, learner: Learner, h: str, seed: int) -> tuple[int, dict[str, list]]:
-    """Restore ``learner`` from ``path``; returns (episodes done, log). Refuses a stale file."""
+def load_checkpoint(
+    path: Path, learner: Learner, h: str | tuple[str, ...], seed: int
+) -> tuple[int, dict[str, list]]:
+    """Restore ``learner`` from ``path``; returns (episodes done, log). Refuses a stale file
+    (a config hash not among ``h``)."""
+    accepted = (h,) if isinstance(h, str) else tuple(h)
     ck = artifacts.load_torch(path)
     if not isinstance(ck, dict) or ck.get("format") not in (1, CHECKPOINT_FORMAT):
         raise artifacts.ArtifactError(
             f"{path} is not a lander DQN checkpoint (format 1 or {CHECKPOINT_FORMAT})"
         )
-    if ck["config_hash"] != h:
+    if ck["config_hash"] not in accepted:
         raise artifacts.ArtifactError(
             f"checkpoint {path} was written with config hash {ck['config_hash']}, but this run "
-            f"has {h}: the configuration changed. Delete the checkpoint or restore the config."
+            f"has {accepted[0]}: the configuration changed. Delete the checkpoint or restore "
+            "the config."
         )
     if ck["seed"] != seed:
         raise artifacts.ArtifactError(f"checkpoint {path} is for seed {ck['seed']}, not {seed}")
@@ -279,7 +337,7 @@ def train_seed(
     """
     d = cfg.dqn
     torch.set_num_threads(1)
-    h = section_hash(cfg, PRETRAIN_SECTIONS)
+    h = seed_config_hash(cfg)
     sdir = seed_dir(out_dir, seed)
     ckpt = sdir / "checkpoint.pt"
     if len(demos) == 0:
@@ -289,7 +347,7 @@ def train_seed(
     log: dict[str, list] = {k: [] for k in LOG_FIELDS}
     start = 0
     if resume and ckpt.exists():
-        start, log = load_checkpoint(ckpt, learner, h, seed)
+        start, log = load_checkpoint(ckpt, learner, (h, legacy_seed_hash(cfg)), seed)
     elif ckpt.exists() and not resume:
         raise artifacts.ArtifactError(
             f"{ckpt} exists; pass resume=True (--resume) to continue it, or delete it"
@@ -359,6 +417,7 @@ def train_seed(
             {
                 "seed": seed,
                 "config_hash": h,
+                "hash_rule": "seed_config_hash",
                 "episodes": d.episodes,
                 "epsilon_episodes": d.epsilon_episodes,
                 "updates": learner.updates,
@@ -366,6 +425,34 @@ def train_seed(
             },
         )
     return arrays
+
+
+def adopt_checkpoint(src: Path, src_cfg: Config, dst: Path, cfg: Config, seed: int) -> None:
+    """Move seed ``seed``'s checkpoint from a run under ``src_cfg`` to ``dst`` for ``cfg``,
+    relabelled with ``cfg``'s :func:`seed_config_hash`; nothing else in it changes.
+
+    Refused unless the checkpoint carries ``src_cfg``'s hash (either form) and is for
+    ``seed``, and the two configs shape a seed identically (equal seed hashes): adoption
+    moves a run between presets, it never changes what the run computes. Atomic: ``dst``
+    is complete before ``src`` is removed.
+    """
+    if seed_config_hash(src_cfg) != seed_config_hash(cfg):
+        raise artifacts.ArtifactError(
+            f"presets {src_cfg.preset!r} and {cfg.preset!r} train a seed differently "
+            f"({seed_config_hash(src_cfg)} vs {seed_config_hash(cfg)}); cannot adopt {src}"
+        )
+    ck = artifacts.load_torch(src)
+    known = (seed_config_hash(src_cfg), legacy_seed_hash(src_cfg))
+    if not isinstance(ck, dict) or ck.get("config_hash") not in known or ck.get("seed") != seed:
+        raise artifacts.ArtifactError(
+            f"{src} is not seed {seed}'s checkpoint of preset {src_cfg.preset!r} (hash "
+            f"{ck.get('config_hash') if isinstance(ck, dict) else None}, expected one of {known})"
+        )
+    if dst.exists():
+        raise artifacts.ArtifactError(f"{dst} exists; refusing to overwrite it")
+    ck["config_hash"] = seed_config_hash(cfg)
+    artifacts.save_torch(dst, ck)
+    src.unlink()
 
 
 def load_qnet(path: Path, hidden: tuple[int, ...] = (300, 200, 300)) -> QNetwork:

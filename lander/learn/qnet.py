@@ -92,6 +92,44 @@ def feature_function(net: QNetwork):
     return f
 
 
+def _linears(net: QNetwork) -> list[nn.Linear]:
+    return [m for m in net.body if isinstance(m, nn.Linear)]
+
+
+@torch.no_grad()
+def body_activations(net: QNetwork, obs: torch.Tensor) -> list[torch.Tensor]:
+    """The input and every hidden layer's output (eq 3) for scaled observations ``obs``.
+
+    The same operations as ``net.body(obs)`` (``addmm`` then ``tanh``), without the module
+    call machinery, and with ``tanh`` applied in place on the product's own buffer: the
+    values are bitwise those of ``net.body`` (``tests/test_dqn.py`` checks it).
+    """
+    acts = [obs]
+    for lin in _linears(net):
+        acts.append(torch.addmm(lin.bias, acts[-1], lin.weight.T).tanh_())
+    return acts
+
+
+@torch.no_grad()
+def max_q(net: QNetwork, obs: torch.Tensor) -> torch.Tensor:
+    """max_a Q(s, a) for each row of ``obs`` (the target of eq 1), bitwise equal to
+    ``net(obs).max(dim=1).values``."""
+    top = body_activations(net, obs)[-1]
+    return torch.mm(top, net.head.weight.T).amax(dim=1)
+
+
+@torch.no_grad()
+def greedy_actions(net: QNetwork, obs: torch.Tensor) -> torch.Tensor:
+    """argmax_a Q(s, a) for each row of ``obs``, bitwise ``net(obs).argmax(dim=1)``."""
+    top = body_activations(net, obs)[-1]
+    return torch.mm(top, net.head.weight.T).argmax(dim=1)
+
+
+def _one_minus_square(a: torch.Tensor) -> torch.Tensor:
+    """1 - a^2 (the tanh derivative) in one new buffer: -(a a) + 1 rounds exactly as 1 - a a."""
+    return (a * a).neg_().add_(1.0)
+
+
 @torch.no_grad()
 def squared_td_loss_backward(
     net: QNetwork, obs: torch.Tensor, action: torch.Tensor, y: torch.Tensor
@@ -103,11 +141,14 @@ def squared_td_loss_backward(
     the loss, so the head's forward and backward products shrink to gathers of the taken
     actions' rows (a (k, 300) product instead of two (k, 300, 147) matrix products), and
     there is no autograd graph to build. ``tests/test_dqn.py`` checks it against autograd.
+
+    Speed without changing a bit: the gradients are written into each parameter's existing
+    ``.grad`` buffer (``out=``), and the elementwise steps run in place on buffers this
+    function owns; every value is the same IEEE operation on the same operands as the plain
+    formulas (``a * b`` is ``b * a``; ``-(x) + 1`` rounds as ``1 - x``).
     """
-    linears = [m for m in net.body if isinstance(m, nn.Linear)]
-    acts = [obs]
-    for lin in linears:
-        acts.append(torch.tanh(torch.addmm(lin.bias, acts[-1], lin.weight.T)))
+    linears = _linears(net)
+    acts = body_activations(net, obs)
     top = acts[-1]
     w_rows = net.head.weight[action]  # (k, n_features): the taken actions' output weights
     q = (top * w_rows).sum(dim=1)
@@ -115,15 +156,19 @@ def squared_td_loss_backward(
     loss = torch.mean(err * err)
     g = (2.0 / err.numel()) * err  # dL/dQ(s, a)
 
-    head_grad = torch.zeros_like(net.head.weight)
-    head_grad.index_add_(0, action, g[:, None] * top)
-    net.head.weight.grad = head_grad
-    delta = (g[:, None] * w_rows) * (1.0 - top * top)  # dL/dz of the last hidden layer
+    _grad_buffer(net.head.weight).zero_().index_add_(0, action, g[:, None] * top)
+    delta = w_rows.mul_(g[:, None]).mul_(_one_minus_square(top))  # dL/dz, last hidden layer
     for i in range(len(linears) - 1, -1, -1):
         lin = linears[i]
-        lin.weight.grad = delta.T @ acts[i]
-        lin.bias.grad = delta.sum(dim=0)
+        torch.mm(delta.T, acts[i], out=_grad_buffer(lin.weight))
+        torch.sum(delta, dim=0, out=_grad_buffer(lin.bias))
         if i > 0:
-            a = acts[i]
-            delta = (delta @ lin.weight) * (1.0 - a * a)
+            delta = torch.mm(delta, lin.weight).mul_(_one_minus_square(acts[i]))
     return loss
+
+
+def _grad_buffer(p: torch.Tensor) -> torch.Tensor:
+    """``p``'s gradient buffer, made once; the caller overwrites every entry."""
+    if p.grad is None or p.grad.shape != p.shape:
+        p.grad = torch.empty_like(p)
+    return p.grad

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from lander import artifacts
-from lander.config import Config, section_hash
+from lander.config import Config
 from lander.pipeline.eqlm_runs import _records_frame, eqlm_run
 from lander.pipeline.framework import (
     StageRun,
@@ -191,7 +191,7 @@ def _run_pretraining(
 ) -> dict[str, Any]:
     """The seeds of ``train_cfg.dqn`` into ``<stage>/seed_XXX``; provenance (under ``cfg``'s
     hash of the stage's sections) once every seed has finished, and checkpoints removed."""
-    from lander.learn.dqn import PRETRAIN_SECTIONS, seed_dir
+    from lander.learn.dqn import legacy_seed_hash, seed_config_hash, seed_dir
     from lander.pipeline.parallel import run_tasks
 
     job = StageRun(cfg, stage, root)
@@ -203,14 +203,15 @@ def _run_pretraining(
     if unknown:
         raise ValueError(f"seeds {unknown} are not in the stage's seeds {list(d.seeds)}")
     demos_path = str(stage_path(cfg, "demos", root) / "demonstrations.npz")
-    h = section_hash(train_cfg, PRETRAIN_SECTIONS)
+    # a seed's files depend on what shapes it, not on the list of seeds beside it
+    hashes = (seed_config_hash(train_cfg), legacy_seed_hash(train_cfg))
 
     def finished(s: int) -> bool:
         sd = seed_dir(out, s)
         return (
             (sd / "qnet.pt").exists()
             and (sd / "log.npz").exists()
-            and artifacts.load_json(sd / "seed.json")["config_hash"] == h
+            and artifacts.load_json(sd / "seed.json")["config_hash"] in hashes
         )
 
     tasks = [
