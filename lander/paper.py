@@ -57,7 +57,6 @@ __all__ = [
     "all_claims",
     "claims_frame",
     "get_claim",
-    "hyperparameter_pairs",
     "sample_trajectory_terminal_distance",
     "table1",
     "table2",
@@ -239,7 +238,8 @@ TABLE5: dict[str, dict[str, MedianSD]] = {
     },
 }
 
-#: Hyperparameter grid searched in Sec. 3.2 (pairs with steps > minibatch are excluded).
+#: Hyperparameter grid searched in Sec. 3.2; the pairs are
+#: ``lander.analysis.pareto.grid_pairs(MINIBATCH_SIZES, STEPS_PER_UPDATE)`` (steps <= minibatch).
 MINIBATCH_SIZES: tuple[int, ...] = (40, 80, 120, 160, 200)
 STEPS_PER_UPDATE: tuple[int, ...] = (2, 4, 8, 16, 32, 64, 128)
 
@@ -819,11 +819,6 @@ def get_claim(key: str) -> PaperValue:
 def claims_frame() -> pd.DataFrame:
     """All claims as a DataFrame indexed by key with value, unit, ref and description."""
     return pd.DataFrame([vars(c) for c in all_claims()]).set_index("key")
-
-
-def hyperparameter_pairs() -> list[tuple[int, int]]:
-    """The 31 (minibatch, steps_per_update) pairs of Sec. 3.2 (steps <= minibatch)."""
-    return [(k, n) for k in MINIBATCH_SIZES for n in STEPS_PER_UPDATE if n <= k]
 
 
 def sample_trajectory_terminal_distance() -> float:

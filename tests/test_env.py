@@ -1,15 +1,20 @@
 """The environment against closed forms, hand-computed values and its own batched core."""
 
 import math
+from collections import Counter
+from dataclasses import dataclass
 
 import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
+from hypothesis import example, given, settings
+from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
 import lander  # noqa: F401  (registers the environment)
 from lander.config import EnvConfig
+from lander.demos import tracking
 from lander.sim import dynamics as dyn
 from lander.sim.env import (
     LEVELS_I,
@@ -349,34 +354,203 @@ def test_same_seed_same_episode():
     assert len(r1) != len(r3) or not np.array_equal(r1, r3)
 
 
-def test_batched_core_equals_single_environment():
-    n = 16
-    rng = np.random.default_rng(7)
-    knots = rng.normal(0, 100.0, size=(200, n, 3))
-    states = rng.uniform(CFG.init_low, CFG.init_high, size=(n, 7))
-    actions = rng.integers(0, 147, size=(600, n))
-    batch = BatchedLanders(n)
-    batch.reset(states, knots=knots[:2])
-    rewards = np.zeros((600, n))
-    for t in range(600):
-        nk = knots[t // 5 + 1] if (t % 5 == 0 and t > 0) else None
-        _, r, _, done = batch.step(actions[t], next_knot=nk)
-        rewards[t] = r
-        if done.all():
-            break
-    ends = batch.end_metrics()
-    for i in range(n):
-        env = _KnotEnv(knots[:, i], config=CFG)
-        env.reset(options={"state": states[i]})
-        total, t, done = 0.0, 0, False
-        while not done:
-            _, r, te, _, info = env.step(int(actions[t, i]))
-            assert r == pytest.approx(rewards[t, i], abs=1e-9)
-            total += r
-            t += 1
-            done = te or t >= 600
-        np.testing.assert_allclose(info["state"], batch.s[i], atol=1e-9, rtol=0)
-        if te:
-            assert ends["end_reason"][i] == info["end_reason"]
-            assert bool(ends["landed"][i]) == info["landed"]
-            assert ends["fuel_used"][i] == pytest.approx(info["fuel_used"], abs=1e-9)
+# ---------------------------------------------------------------------------------------
+# The batched core against the single environment, on every way an episode ends
+# ---------------------------------------------------------------------------------------
+
+#: The outcomes an episode can have: a touchdown within eq 18's limits (landed) or outside
+#: them, and the three other end reasons.
+OUTCOMES = ("landed", "touchdown_outside", "out_of_fuel", "climb_away", "time_limit")
+#: How a flight is flown: the velocity tracker of lander.demos.tracking (its landings), the
+#: tracker then random actions, bang-bang hovering (full mass: the time limit; little fuel:
+#: out of fuel), full upward thrust with random lateral thrust (climb-away), random actions
+#: from Table 1, and random actions dropped from a few metres near eq 18's limits.
+MODES = ("tracker", "tracker_then_random", "hover", "starve", "climb", "random", "drop")
+HOVER_LOW = thrust_to_action((0.0, 0.0, 6_500.0))  # below the hover thrust of ~7.4 kN
+HOVER_HIGH = thrust_to_action((0.0, 0.0, 13_000.0))
+COAST = thrust_to_action((0.0, 0.0, 0.0))
+FULL_UP = tuple(a for a in range(N_ACTIONS) if THRUST_TABLE[a, 2] == CFG.thrust_max[2])
+
+
+@dataclass(frozen=True)
+class Flight:
+    """One lander of a property-test example (units of the environment: m, m/s, kg, N)."""
+
+    mode: str
+    x0: tuple[float, ...]
+    disturbance_std: float
+    seed: int  # the single environment's reset seed: its disturbance draws
+    switch: int  # tracker_then_random: tracker steps before the random actions
+    actions: tuple[int, ...]  # the random actions, cycled
+
+    def policy(self):
+        """The flight's controller, (step, unscaled state) -> action."""
+        if self.mode in ("tracker", "tracker_then_random"):
+            run = tracking.velocity_tracker_rollout(
+                self.x0, CFG, disturbance_std=self.disturbance_std, seed=self.seed
+            )
+            plan = run.transitions.action.tolist()
+            switch = len(plan) if self.mode == "tracker" else self.switch
+            return lambda t, s: plan[t] if t < switch else self.actions[t % len(self.actions)]
+        if self.mode == "hover":
+            return lambda t, s: HOVER_LOW if s[5] > 0.0 else HOVER_HIGH
+        if self.mode == "starve":
+            return lambda t, s: COAST if s[5] > 0.0 else HOVER_LOW
+        return lambda t, s: self.actions[t % len(self.actions)]
+
+
+class _RecordingEnv(MarsLanderEnv):
+    """Draws its disturbance knots as usual and keeps them, to give the batched core."""
+
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        self.knots: list[tuple[float, float, float]] = []
+
+    def _draw_knot(self):
+        k = super()._draw_knot()
+        self.knots.append(k)
+        return k
+
+
+def _fly_single(f: Flight):
+    """The single environment's episode: first observation, per-step records, knots."""
+    env = _RecordingEnv(disturbance_std=f.disturbance_std, config=CFG)
+    obs0, info = env.reset(seed=f.seed, options={"state": list(f.x0)})
+    policy, steps, done = f.policy(), [], False
+    while not done:
+        a = int(policy(len(steps), info["state"]))
+        obs, r, te, tr, info = env.step(a)
+        steps.append((a, obs, r, te, tr, info))
+        done = te or tr
+    return obs0, steps, env.knots
+
+
+def _outcome(info) -> str:
+    if info["end_reason"] == "touchdown":
+        return "landed" if info["landed"] else "touchdown_outside"
+    return info["end_reason"]
+
+
+def _fly_batch_and_compare(flights: list[Flight]) -> list[str]:
+    """Fly the flights one by one and all at once; assert equality step by step; return
+    the outcomes."""
+    singles = [_fly_single(f) for f in flights]
+    n, period = len(flights), CFG.disturbance_period
+    horizon = max(len(steps) for _, steps, _ in singles)
+    knots = np.zeros((horizon // period + 2, n, 3))
+    actions = np.zeros((horizon, n), dtype=int)  # a finished lander's actions must not matter
+    for i, (_, steps, drawn) in enumerate(singles):
+        knots[: len(drawn), i] = drawn
+        actions[: len(steps), i] = [a for a, *_ in steps]
+    batch = BatchedLanders(n, config=CFG)
+    obs = batch.reset(np.array([f.x0 for f in flights]), knots=knots[:2])
+    for i, (obs0, _, _) in enumerate(singles):
+        np.testing.assert_array_equal(obs[i], obs0)
+    for t in range(horizon):
+        nk = knots[t // period + 1] if t % period == 0 and t > 0 else None
+        before = batch.s.copy()
+        obs, reward, terminated, done = batch.step(actions[t], next_knot=nk)
+        ends = batch.end_metrics()
+        for i, (_, steps, _) in enumerate(singles):
+            if t >= len(steps):  # ended earlier: frozen, no reward
+                assert done[i] and not terminated[i] and reward[i] == 0.0
+                np.testing.assert_array_equal(batch.s[i], before[i])
+                continue
+            _, obs1, r, te, tr, info = steps[t]
+            where = f"lander {i} ({flights[i].mode}) step {t + 1}"
+            # the same IEEE operations in the same order: the states are bitwise equal
+            np.testing.assert_array_equal(batch.s[i], info["state"], err_msg=where)
+            np.testing.assert_array_equal(obs[i], obs1, err_msg=where)
+            # the reward's exp (eq 19) is libm's for floats, numpy's for arrays
+            assert reward[i] == pytest.approx(r, rel=1e-13, abs=1e-15), where
+            assert (terminated[i], done[i]) == (te, te or tr), where
+            if te or tr:
+                assert ends["end_reason"][i] == info["end_reason"], where
+                assert bool(ends["landed"][i]) == info["landed"], where
+                assert ends["fuel_used"][i] == info["fuel_used"], where
+                assert ends["k_velocity"][i] == info["k_velocity"], where
+                for key in ("ij_position", "ij_velocity"):  # np.hypot vs math.hypot
+                    assert ends[key][i] == pytest.approx(info[key], rel=1e-15), where
+            else:
+                assert ends["end_reason"][i] == "", where
+    return [_outcome(steps[-1][-1]) for _, steps, _ in singles]
+
+
+_floats = st.floats  # finite by construction: every range below is bounded
+
+
+@st.composite
+def flights(draw) -> Flight:
+    mode = draw(st.sampled_from(MODES))
+    if mode in ("hover", "starve"):
+        # near rest above the site; the starving lander has 10-150 kg of fuel
+        mass = (1800.0, 2000.0) if mode == "hover" else (1010.0, 1150.0)
+        lo = (-300.0, -300.0, 300.0, -1.0, -1.0, -3.0, mass[0])
+        hi = (300.0, 300.0, 2600.0, 1.0, 1.0, 3.0, mass[1])
+    elif mode == "drop":
+        # a few metres up, about x_lim from the site at about v_lim: the landing's edges
+        lo = (-1.5 * CFG.x_lim, -1.5 * CFG.x_lim, 0.05, -1.5, -1.5, -2.0, 1200.0)
+        hi = (1.5 * CFG.x_lim, 1.5 * CFG.x_lim, 3.0, 1.5, 1.5, -0.5, 2000.0)
+    else:  # Table 1
+        lo, hi = CFG.init_low, CFG.init_high
+    x0 = tuple(draw(_floats(a, b)) for a, b in zip(lo, hi, strict=True))
+    pool = st.sampled_from(FULL_UP) if mode == "climb" else st.integers(0, N_ACTIONS - 1)
+    return Flight(
+        mode=mode,
+        x0=x0,
+        disturbance_std=draw(st.sampled_from((0.0, 30.0, 100.0, 300.0))),
+        seed=draw(st.integers(0, 2**32 - 1)),
+        switch=draw(st.integers(0, 300)),
+        actions=tuple(draw(st.lists(pool, min_size=1, max_size=40))),
+    )
+
+
+def _table1_centre() -> tuple[float, ...]:
+    return tuple(0.5 * (a + b) for a, b in zip(CFG.init_low, CFG.init_high, strict=True))
+
+
+#: One flight per outcome, so that every run compares each end reason.
+EVERY_OUTCOME = [
+    Flight("tracker", _table1_centre(), 100.0, 1, 0, (0,)),  # landed
+    Flight("tracker_then_random", _table1_centre(), 100.0, 2, 250, (0, 20, 40)),  # outside
+    Flight("starve", (50.0, -20.0, 1500.0, 0.5, 0.0, -1.0, 1100.0), 30.0, 3, 0, (0,)),
+    Flight("climb", _table1_centre(), 100.0, 4, 0, FULL_UP[:5]),  # climb-away
+    Flight("hover", (0.0, 0.0, 2500.0, 0.0, 0.0, 0.0, 2000.0), 30.0, 5, 0, (0,)),  # time limit
+]
+#: Coasting touchdowns (no disturbance) 1 cm inside and outside x_lim (at 1.33 m/s), and
+#: 1 cm/s inside and outside v_lim (at the site): coasting 0.1 m from v_k0 reaches
+#: v_k = -sqrt(v_k0^2 + 2 * 3.72 * 0.1), i.e. -1.99 m/s from -1.79335 and -2.01 from -1.81552.
+AT_THE_LIMITS = [
+    Flight("drop", (CFG.x_lim - 0.01, 0.0, 0.1, 0.0, 0.0, -1.0, 1800.0), 0.0, 0, 0, (COAST,)),
+    Flight("drop", (0.0, CFG.x_lim + 0.01, 0.1, 0.0, 0.0, -1.0, 1800.0), 0.0, 0, 0, (COAST,)),
+    Flight("drop", (0.0, 0.0, 0.1, 0.0, 0.0, -1.79335, 1800.0), 0.0, 0, 0, (COAST,)),
+    Flight("drop", (0.0, 0.0, 0.1, 0.0, 0.0, -1.81552, 1800.0), 0.0, 0, 0, (COAST,)),
+]
+
+
+def test_batched_core_equals_single_environment_on_every_end_reason():
+    """Property: for any initial states, disturbance draws and actions, the batched core
+    steps N landers exactly as N single environments do (states, observations, rewards,
+    end reasons, landing, fuel), including landers frozen after they end; the examples
+    reach every outcome (asserted, so the test cannot silently stop covering one)."""
+    reached: Counter[str] = Counter()
+
+    @settings(max_examples=25, deadline=None)
+    @given(st.lists(flights(), min_size=1, max_size=4))
+    @example(EVERY_OUTCOME)
+    @example(AT_THE_LIMITS)
+    def batched_equals_single(batch_flights: list[Flight]) -> None:
+        reached.update(_fly_batch_and_compare(batch_flights))
+
+    batched_equals_single()
+    assert set(reached) == set(OUTCOMES), reached
+
+
+def test_explicit_examples_reach_their_outcomes():
+    """The explicit examples above guarantee the coverage: each flight its own outcome."""
+    outcomes = [_outcome(_fly_single(f)[1][-1][-1]) for f in EVERY_OUTCOME]
+    assert outcomes == list(OUTCOMES)
+    edges = [_fly_single(f)[1][-1][-1] for f in AT_THE_LIMITS]
+    assert [_outcome(info) for info in edges] == ["landed", "touchdown_outside"] * 2
+    assert [round(info["ij_position"], 6) for info in edges[:2]] == [4.99, 5.01]
+    assert [round(info["k_velocity"], 3) for info in edges[2:]] == [-1.99, -2.01]

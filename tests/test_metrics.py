@@ -19,6 +19,7 @@ from lander.analysis.metrics import (
     terminal_record,
     terminal_summary,
 )
+from lander.analysis.pareto import grid_pairs
 
 # ------------------------------------------------------------------------------------------
 # iqm
@@ -354,7 +355,7 @@ def test_paper_claims() -> None:
 
 def test_paper_internal_arithmetic() -> None:
     s = paper.SCALARS
-    pairs = paper.hyperparameter_pairs()
+    pairs = grid_pairs(paper.MINIBATCH_SIZES, paper.STEPS_PER_UPDATE)
     assert len(pairs) == s["sec4_2.n_hyperparameter_pairs"].value == 31
     assert (80, 4) in pairs and (160, 16) in pairs
     assert all(steps <= k for k, steps in pairs)

@@ -13,11 +13,13 @@ from hypothesis.extra.numpy import arrays
 
 from lander import paper
 from lander.analysis.pareto import (
+    grid_pairs,
     most_frequent,
     non_dominated,
     pair_frequencies,
     paper_objectives,
 )
+from lander.config import ParetoConfig, load_config
 
 
 def brute_force_non_dominated(points: np.ndarray) -> np.ndarray:
@@ -165,9 +167,22 @@ def test_pair_frequencies_array_labels_and_validation() -> None:
     assert most_frequent(pair_frequencies(np.zeros(3, dtype=bool), labels)) == []
 
 
+def test_grid_pairs_keep_the_steps_up_to_the_minibatch() -> None:
+    assert grid_pairs((4, 2), (1, 2, 4, 8)) == [(4, 1), (4, 2), (4, 4), (2, 1), (2, 2)]
+    pairs = grid_pairs(paper.MINIBATCH_SIZES, paper.STEPS_PER_UPDATE)
+    # k = 40: n up to 32 (5 pairs); 80 and 120: up to 64 (6 each); 160 and 200: all 7
+    assert len(pairs) == 5 + 6 + 6 + 7 + 7 == paper.SCALARS["sec4_2.n_hyperparameter_pairs"].value
+    # the pipeline's default grid is the paper's, through the same rule
+    from lander.pipeline.stages import pareto_pairs
+
+    default = ParetoConfig()
+    assert grid_pairs(default.minibatch, default.steps_per_update) == pairs
+    assert pareto_pairs(load_config("paper")) == pairs
+
+
 def test_pipeline_on_paper_grid() -> None:
     # Shape of the Sec. 4.2 search: 31 pairs x 200 episodes.
-    pairs = paper.hyperparameter_pairs()
+    pairs = grid_pairs(paper.MINIBATCH_SIZES, paper.STEPS_PER_UPDATE)
     labels = [p for p in pairs for _ in range(200)]
     rng = np.random.default_rng(4)
     records = pd.DataFrame(

@@ -1,9 +1,9 @@
 """Pareto (non-dominated) filtering for the EQLM hyperparameter selection of Sec. 4.2.
 
-The paper runs 200 episodes for each of 31 (minibatch, steps per update) pairs, takes the
-non-dominated episodes among all 6200 in terms of norm ij-position, norm ij-velocity and
-absolute k-velocity (all minimised), and selects the pair that appears most often on that
-front.
+The paper runs 200 episodes for each of 31 (minibatch, steps per update) pairs
+(:func:`grid_pairs`), takes the non-dominated episodes among all 6200 in terms of norm
+ij-position, norm ij-velocity and absolute k-velocity (all minimised), and selects the pair
+that appears most often on that front.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ import pandas as pd
 
 __all__ = [
     "PAPER_OBJECTIVES",
+    "grid_pairs",
     "most_frequent",
     "non_dominated",
     "pair_frequencies",
@@ -24,6 +25,20 @@ __all__ = [
 
 #: Objective columns of Sec. 4.2, all minimised; k_velocity enters as its absolute value.
 PAPER_OBJECTIVES: tuple[str, ...] = ("ij_position", "ij_velocity", "k_velocity")
+
+
+def grid_pairs(minibatch: Sequence[int], steps_per_update: Sequence[int]) -> list[tuple[int, int]]:
+    """The (minibatch k, steps per update n_step) pairs searched (Sec. 3.2): every pair of
+    the two grids with n_step <= k (an update cannot take more steps than its minibatch
+    has samples), k the outer loop, each grid in its given order. The paper's grids give
+    31 pairs. The one statement of the rule, for the pipeline and the tests alike.
+
+    Args:
+        minibatch: the grid of k (samples per update).
+        steps_per_update: the grid of n_step.
+    """
+    return [(k, n) for k in minibatch for n in steps_per_update if n <= k]
+
 
 # Number of sorted candidates checked per vectorised block. Memory per block is about
 # _BLOCK * (front size + _BLOCK) * d booleans, so a few MB at most for the paper's problem.

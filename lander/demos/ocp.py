@@ -301,11 +301,7 @@ class LandingOCP:
             u,
             0.0,
             dyn.casadi_ops(),
-            alpha=env.alpha,
-            beta=env.beta,
-            eta=env.eta,
-            kappa=env.kappa,
-            thrust_max=env.thrust_max,
+            **dyn.reward_args(env),
             eps_track=demo.eps_track,
             eps_effort=demo.eps_effort,
         )

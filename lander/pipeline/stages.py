@@ -180,7 +180,9 @@ def choose_pair(df, freq, default: tuple[int, int]):
 def pareto_pairs(cfg: Config) -> list[tuple[int, int]]:
     """(minibatch, steps per update) pairs of the grid with steps <= minibatch; the
     difference must be even to split equally between the two memories (all grid pairs are)."""
-    pairs = [(k, n) for k in cfg.pareto.minibatch for n in cfg.pareto.steps_per_update if n <= k]
+    from lander.analysis.pareto import grid_pairs
+
+    pairs = grid_pairs(cfg.pareto.minibatch, cfg.pareto.steps_per_update)
     return pairs[: cfg.pareto.max_pairs] if cfg.pareto.max_pairs else pairs
 
 

@@ -1,4 +1,5 @@
-"""Equations 15-17 (motion) and 19-24 (target velocity), written once for every backend.
+"""Equations 15-17 (motion), 19-24 (target velocity) and the terms of 18 (reward), written
+once for every backend.
 
 Each function works component by component on whatever numbers it is given: Python floats
 (the single environment's hot path), numpy arrays of shape (N,) (the batched core) or CasADi
@@ -157,6 +158,18 @@ def target_velocity(
         r_guard = ops.where(r_norm > 0.0, r_norm, 1.0 + 0.0 * r_norm)
         scale = -v0 * (1.0 - ops.exp(-t_go / tau)) / r_guard
     return (scale * ri, scale * rj, scale * rk)
+
+
+def reward_args(env_cfg: Any) -> dict[str, Any]:
+    """The constants of eq 18 from an :class:`lander.config.EnvConfig`, as the keyword
+    arguments of :func:`reward_terms` (the one place that maps one onto the other)."""
+    return dict(
+        alpha=env_cfg.alpha,
+        beta=env_cfg.beta,
+        eta=env_cfg.eta,
+        kappa=env_cfg.kappa,
+        thrust_max=env_cfg.thrust_max,
+    )
 
 
 def reward_terms(

@@ -1,11 +1,15 @@
 """The 3-DOF Mars powered-descent environment of paper section 3.1 (equations 15-26).
 
-Two implementations share :mod:`lander.sim.dynamics` (each equation written once):
+Two implementations share :mod:`lander.sim.dynamics` (each equation written once) and the
+episode's rules below (disturbance schedule, termination, touchdown, the landing of eq 18,
+the observation of eq 26, the terminal metrics), each a function written once over floats
+and numpy arrays:
 
 * :class:`MarsLanderEnv`, a ``gymnasium.Env`` whose hot path works on Python floats
   (a 7-element numpy array costs more per operation than the arithmetic it holds);
 * :class:`BatchedLanders`, a numpy core that steps N landers at once, for evaluation
-  sweeps and benchmarks, equal to the single environment to 1e-9.
+  sweeps and benchmarks, whose states equal the single environment's bit for bit
+  (tests/test_env.py checks it step by step on every way an episode can end).
 """
 
 from __future__ import annotations
@@ -65,73 +69,237 @@ def thrust_to_action(thrust: np.ndarray | tuple[float, float, float]) -> int:
     return (LEVELS_I.size * i + j) * LEVELS_K.size + k
 
 
-def scale_state(state: np.ndarray, cfg: EnvConfig = _DEFAULT) -> np.ndarray:
-    """Observation of equations 25-26: the state times s_scale, as float32."""
-    return (np.asarray(state, dtype=np.float64) * np.asarray(cfg.state_scale)).astype(np.float32)
+def scale_state(state: Any, scale: np.ndarray) -> np.ndarray:
+    """Observation of equations 25-26: the state (m, m/s, kg) times s_scale, as float32.
+
+    The one home of the scaling, for one state (7,) or a batch (N, 7). ``scale`` is
+    ``np.asarray(cfg.state_scale)`` (the callers keep it, so the hot path builds no array
+    for it). Each product is a float64 multiply rounded once to float32, the same bits as
+    multiplying Python floats and converting.
+    """
+    return np.multiply(state, scale, dtype=np.float64).astype(np.float32)
 
 
-def _reward_kwargs(cfg: EnvConfig) -> dict[str, Any]:
-    return dict(
-        alpha=cfg.alpha, beta=cfg.beta, eta=cfg.eta, kappa=cfg.kappa, thrust_max=cfg.thrust_max
-    )
-
+# ---------------------------------------------------------------------------------------
+# The episode's rules, written once for both paths
+# ---------------------------------------------------------------------------------------
+# Each function below works component by component on tuples of Python floats (the single
+# environment) or of (N,) numpy arrays (the batched core), like lander.sim.dynamics, and is
+# the only statement of its rule. The floating-point operations are those the single
+# environment always performed, in the same order (``x ** 2``, not ``x * x``, in the norms),
+# so its episodes are bitwise unchanged.
 
 END_REASONS = ("touchdown", "out_of_fuel", "climb_away", "time_limit")
 
+#: The codes of :func:`end_of_step`: RUNNING (0) while the episode goes on, else one plus
+#: the reason's index in END_REASONS.
+RUNNING, TOUCHDOWN, OUT_OF_FUEL, CLIMB_AWAY, TIME_LIMIT = range(1 + len(END_REASONS))
+
 _TOUCHDOWN_NEWTON_ITERATIONS = 4
+
+
+def _norm3(a: Any, b: Any, c: Any, sqrt: Any) -> Any:
+    """Euclidean norm of the vector (a, b, c), in its units."""
+    return sqrt(a**2 + b**2 + c**2)
+
+
+def _lerp(p: tuple, q: tuple, u: Any) -> tuple:
+    """p + (q - p) u per component: the disturbance (N) at fraction u between two knots."""
+    # unrolled: twice as fast as a generator over zip, and this runs twice per step
+    (p0, p1, p2), (q0, q1, q2) = p, q
+    return (p0 + (q0 - p0) * u, p1 + (q1 - p1) * u, p2 + (q2 - p2) * u)
+
+
+def knot_schedule(t: int, period: int) -> tuple[bool, float, float]:
+    """Where step ``t`` (0-based) lies between the disturbance knots.
+
+    A knot is drawn every ``period`` steps and the force is linear between knots, so over
+    step t it runs from the fraction u0 = (t mod period) / period of the way between the
+    current two knots to u1 = u0 + 1 / period. Returns (advance, u0, u1); ``advance`` says
+    that the step starts a new segment (the later knot becomes the earlier one and a new
+    later knot is drawn) before it is taken.
+    """
+    phase = t % period
+    return phase == 0 and t > 0, phase / period, (phase + 1) / period
+
+
+def landing_indicator(s: tuple, cfg: EnvConfig, ops: dyn.Ops) -> Any:
+    """The landed indicator of equation 18 (the kappa bonus): ||x|| < x_lim (m) and
+    ||v|| < v_lim (m/s), evaluated on the state at the ground crossing (m, m/s, kg).
+
+    A bool for floats, a boolean array for arrays.
+    """
+    return (_norm3(s[0], s[1], s[2], ops.sqrt) < cfg.x_lim) & (
+        _norm3(s[3], s[4], s[5], ops.sqrt) < cfg.v_lim
+    )
+
+
+def end_of_step(s: tuple, min_range: Any, t: int, cfg: EnvConfig, ops: dyn.Ops) -> tuple[Any, Any]:
+    """The termination rule of the environment (see "Episode End" of MarsLanderEnv).
+
+    Checked in this order on the state ``s`` after step number ``t`` (1-based), before any
+    touchdown interpolation: *touchdown* when the altitude x_k <= 0 m; *out_of_fuel* when
+    the mass <= the dry mass (kg); *climb_away* when the range ||x|| exceeds its smallest
+    value before this step, ``min_range`` (m), by more than ``climb_margin`` (m; > 0, so a
+    range that sets a new minimum never climbs away); else *time_limit* (a truncation)
+    when t >= max_steps.
+
+    Returns:
+        (code, min_range): the code (RUNNING, TOUCHDOWN, OUT_OF_FUEL, CLIMB_AWAY or
+        TIME_LIMIT) and the smallest range so far including this step (m).
+    """
+    rng = _norm3(s[0], s[1], s[2], ops.sqrt)
+    w = ops.where
+    code = w(
+        s[2] <= 0.0,
+        TOUCHDOWN,
+        w(
+            s[6] <= cfg.dry_mass,
+            OUT_OF_FUEL,
+            w(
+                rng > min_range + cfg.climb_margin,
+                CLIMB_AWAY,
+                w(t >= cfg.max_steps, TIME_LIMIT, RUNNING),
+            ),
+        ),
+    )
+    return code, w(rng < min_range, rng, min_range)
+
+
+def _integrate(
+    s: tuple,
+    thrust: tuple,
+    f0: tuple,
+    f1: tuple,
+    dt: float,
+    substeps: int,
+    gravity_k: float,
+    isp_g0: float,
+) -> tuple:
+    """``substeps`` RK4 steps of eqs 15-17 over ``dt`` (s), the disturbance linear f0 -> f1."""
+    if substeps == 1:
+        return dyn.rk4_step(s, thrust, f0, f1, dt, gravity_k, isp_g0)
+    h = dt / substeps
+    for n in range(substeps):
+        a = _lerp(f0, f1, n / substeps)
+        b = _lerp(f0, f1, (n + 1) / substeps)
+        s = dyn.rk4_step(s, thrust, a, b, h, gravity_k, isp_g0)
+    return s
+
+
+def touchdown(
+    s0: tuple, s1: tuple, thrust: tuple, f0: tuple, f1: tuple, cfg: EnvConfig, ops: dyn.Ops
+) -> tuple:
+    """The state at the ground crossing inside a step from s0 (above) to s1 (x_k <= 0),
+    under ``thrust`` (N) and the disturbance running from f0 to f1 (N) over the whole step.
+
+    The crossing fraction theta solves x_k(theta dt) = 0, where x_k(.) is the same RK4
+    integration over a shortened step and d x_k / d theta = v_k dt: Newton from the linear
+    interpolation, clipped to [0, 1], a fixed number of iterations (a lander whose v_k
+    stops being negative keeps its theta from then on), so the single environment and the
+    batched core do the same arithmetic. The altitude of the result is set to +0.0 (the
+    residual is ~1e-12 m; the lander is on the ground).
+    """
+    isp_g0 = cfg.isp * cfg.g0
+    w = ops.where
+
+    def state_at(theta: Any) -> tuple:
+        fe = _lerp(f0, f1, theta)
+        return _integrate(s0, thrust, f0, fe, theta * cfg.dt, cfg.rk4_substeps, cfg.gravity, isp_g0)
+
+    theta = s0[2] / (s0[2] - s1[2])
+    active = None
+    for _ in range(_TOUCHDOWN_NEWTON_ITERATIONS):
+        s = state_at(theta)
+        slope = s[5] * cfg.dt
+        falling = slope < 0.0
+        active = falling if active is None else active & falling
+        new = theta - s[2] / w(active, slope, -1.0)
+        theta = w(active, w(new < 0.0, 0.0, w(new > 1.0, 1.0, new)), theta)
+    s = state_at(theta)
+    # 0 * |x_k| is +0.0 (for floats and arrays); 0 * x_k would be -0.0 below the ground
+    return (s[0], s[1], 0.0 * abs(s[2]), s[3], s[4], s[5], s[6])
+
+
+def terminal_metrics(s: tuple, m0: Any, hypot: Any) -> dict[str, Any]:
+    """The end-of-episode metrics of the paper's tables from the final state ``s``.
+
+    fuel_used = m0 - m (kg), ij_position = ||(x_i, x_j)|| (m), ij_velocity =
+    ||(v_i, v_j)|| (m/s), k_velocity = v_k (m/s, signed). ``hypot`` is ``math.hypot`` for
+    floats, ``np.hypot`` for arrays.
+    """
+    return {
+        "fuel_used": m0 - s[6],
+        "ij_position": hypot(s[0], s[1]),
+        "ij_velocity": hypot(s[3], s[4]),
+        "k_velocity": s[5],
+    }
+
+
+def episode_end_info(s, m0: float, landed: bool, end_reason: str) -> dict[str, Any]:
+    """The end-of-episode entries of ``info``: the reason, the eq 18 landing and the
+    :func:`terminal_metrics` (fuel in kg, norms in m and m/s) of one lander."""
+    metrics = terminal_metrics(s, m0, math.hypot)
+    return {
+        "end_reason": end_reason,
+        "landed": bool(landed),
+        **{key: float(value) for key, value in metrics.items()},
+    }
 
 
 class MarsLanderEnv(gym.Env):
     """Three-degree-of-freedom Mars powered descent (Wilson & Riccardi, section 3.1).
 
-        ## Description
-        A point-mass lander with body-axis thrusters descends to a site at the origin under
-        Mars gravity g = (0, 0, -3.72) N/kg and random disturbance forces. Equations 15-17 are
-        integrated with classical RK4 over each 0.2 s control period, the thrust held and the
-        disturbance varying linearly within the step.
+    ## Description
+    A point-mass lander with body-axis thrusters descends to a site at the origin under
+    Mars gravity g = (0, 0, -3.72) N/kg and random disturbance forces. Equations 15-17 are
+    integrated with classical RK4 over each 0.2 s control period, the thrust held and the
+    disturbance varying linearly within the step.
 
-        ## Action Space
-        ``Discrete(147)``: 7 x 7 x 3 thrust levels, evenly spaced over [-10, 10] kN (i),
-        [-10, 10] kN (j) and [0, 13] kN (k). Action a maps to levels
-        (i, j, k) = (a // 21, (a // 3) % 7, a % 3); see :func:`action_to_thrust`, e.g.
-        ``action_to_thrust(73)`` is (0, 0, 6500) N and ``action_to_thrust(146)`` is
-        (10000, 10000, 13000) N.
+    ## Action Space
+    ``Discrete(147)``: 7 x 7 x 3 thrust levels, evenly spaced over [-10, 10] kN (i),
+    [-10, 10] kN (j) and [0, 13] kN (k). Action a maps to levels
+    (i, j, k) = (a // 21, (a // 3) % 7, a % 3); see :func:`action_to_thrust`, e.g.
+    ``action_to_thrust(73)`` is (0, 0, 6500) N and ``action_to_thrust(146)`` is
+    (10000, 10000, 13000) N.
 
-        ## Observation Space
-        ``Box(-1e6, 1e6, (7,), float32)``: (x_i, x_j, x_k, v_i, v_j, v_k, m) times
-        s_scale = (0.01, 0.01, 0.01, 0.1, 0.1, 0.1, 0.005) (eqs 25-26), with position (m)
-        relative to the landing site, velocity (m/s), mass (kg). The unscaled float64 state is
-        ``info["state"]``.
+    ## Observation Space
+    ``Box(-1e6, 1e6, (7,), float32)``: (x_i, x_j, x_k, v_i, v_j, v_k, m) times
+    s_scale = (0.01, 0.01, 0.01, 0.1, 0.1, 0.1, 0.005) (eqs 25-26), with position (m)
+    relative to the landing site, velocity (m/s), mass (kg). The unscaled float64 state is
+    ``info["state"]``.
 
-        ## Rewards
-        Equation 18, from the state after the step and the thrust applied during it:
-        r = -0.01 ||v - v_targ|| - 0.05 ||F / F_max|| + 0.01 + 10 [landed], with the target
-        velocity of equations 19-24 and F / F_max per component, F_max = (10, 10, 13) kN.
-        The terms are in ``info["reward_terms"]``.
+    ## Rewards
+    Equation 18, from the state after the step and the thrust applied during it:
+    r = -0.01 ||v - v_targ|| - 0.05 ||F / F_max|| + 0.01 + 10 [landed], with the target
+    velocity of equations 19-24 and F / F_max per component, F_max = (10, 10, 13) kN.
+    The terms are in ``info["reward_terms"]``.
 
-        ## Starting State
-        Uniform over Table 1: x_i in [0.4, 1.1] km, x_j in [-1.1, 1.1] km, x_k in
-        [2.4, 2.6] km, v_i in [-75, -5] m/s, v_j in [-35, 35] m/s, v_k in [-95, -65] m/s,
-        m = 2000 kg; or ``reset(options={"state": [x_i, x_j, x_k, v_i, v_j, v_k, m]})``.
+    ## Starting State
+    Uniform over Table 1: x_i in [0.4, 1.1] km, x_j in [-1.1, 1.1] km, x_k in
+    [2.4, 2.6] km, v_i in [-75, -5] m/s, v_j in [-35, 35] m/s, v_k in [-95, -65] m/s,
+    m = 2000 kg; or ``reset(options={"state": [x_i, x_j, x_k, v_i, v_j, v_k, m]})``.
 
-        ## Episode End
-        Termination: *touchdown*, when the altitude crosses zero inside a step; the state is
-        interpolated to the crossing (Newton on the RK4 step length) so the terminal position
-        and velocity are those at the ground. *out_of_fuel*, when the mass reaches the dry mass
-        (1000 kg, a documented choice). *climb_away*, when the range ||x|| exceeds its minimum
-        so far by 500 m (a choice). Truncation: the 600-step (120 s) time limit set at
-        registration (the environment truncates at ``config.max_steps`` too, so the raw class
-    behaves the same). ``info["end_reason"]`` names the reason. At the end of an episode,
-        ``info`` also has ``fuel_used`` (kg), ``ij_position`` and ``ij_velocity`` (norms, m and
-        m/s), ``k_velocity`` (signed, m/s) and ``landed`` (||x|| < 5 m and ||v|| < 2 m/s at
-        touchdown, the kappa criterion of eq 18). The paper's own sample landing ends 9 m from
-        the site and would fail this criterion, so ``landed`` is reported separately from the
-        terminal metrics, which the paper's tables use.
+    ## Episode End
+    Termination: *touchdown*, when the altitude crosses zero inside a step; the state is
+    interpolated to the crossing (Newton on the RK4 step length) so the terminal position
+    and velocity are those at the ground. *out_of_fuel*, when the mass reaches the dry mass
+    (1000 kg, a documented choice). *climb_away*, when the range ||x|| exceeds its minimum
+    so far by 500 m (a choice). Truncation: the 600-step (120 s) time limit set at
+    registration (the environment truncates at ``config.max_steps`` too, so the raw class
+    behaves the same). The rules are :func:`end_of_step`, :func:`touchdown` and
+    :func:`landing_indicator`, shared with :class:`BatchedLanders`.
+    ``info["end_reason"]`` names the reason. At the end of an episode,
+    ``info`` also has ``fuel_used`` (kg), ``ij_position`` and ``ij_velocity`` (norms, m and
+    m/s), ``k_velocity`` (signed, m/s) and ``landed`` (||x|| < 5 m and ||v|| < 2 m/s at
+    touchdown, the kappa criterion of eq 18). The paper's own sample landing ends 9 m from
+    the site and would fail this criterion, so ``landed`` is reported separately from the
+    terminal metrics, which the paper's tables use.
 
-        ## Arguments
-        ``disturbance_std`` (N): standard deviation of each F_env component, drawn every
-        5 steps and linearly interpolated; 0 gives nominal conditions. ``config``: an
-        :class:`lander.config.EnvConfig` for every other constant.
+    ## Arguments
+    ``disturbance_std`` (N): standard deviation of each F_env component, drawn every
+    5 steps and linearly interpolated; 0 gives nominal conditions. ``config``: an
+    :class:`lander.config.EnvConfig` for every other constant.
     """
 
     metadata = {"render_modes": []}
@@ -147,9 +315,9 @@ class MarsLanderEnv(gym.Env):
         # finite bounds far beyond any reachable scaled state (1e6 = 100,000 km at 0.01/m)
         self.observation_space = spaces.Box(-1e6, 1e6, shape=(7,), dtype=np.float32)
         self._isp_g0 = cfg.isp * cfg.g0
-        self._scale = tuple(float(s) for s in cfg.state_scale)
+        self._scale = np.asarray(cfg.state_scale, dtype=np.float64)
         self._tkw = dyn.target_velocity_args(cfg)
-        self._rkw = _reward_kwargs(cfg)
+        self._rkw = dyn.reward_args(cfg)
         self._state: tuple[float, ...] | None = None
         self._done = True
 
@@ -159,10 +327,6 @@ class MarsLanderEnv(gym.Env):
             return (0.0, 0.0, 0.0)
         d = self.np_random.normal(0.0, self.cfg.disturbance_std, size=3)
         return (float(d[0]), float(d[1]), float(d[2]))
-
-    def _obs(self, s: tuple[float, ...]) -> np.ndarray:
-        sc = self._scale
-        return np.array([s[i] * sc[i] for i in range(7)], dtype=np.float32)
 
     @staticmethod
     def _validate_state(state: Any, dry_mass: float) -> tuple[float, ...]:
@@ -200,9 +364,10 @@ class MarsLanderEnv(gym.Env):
         self._t = 0
         self._knot0 = self._draw_knot()
         self._knot1 = self._draw_knot()
-        self._min_range = math.sqrt(state[0] ** 2 + state[1] ** 2 + state[2] ** 2)
+        self._min_range = _norm3(state[0], state[1], state[2], math.sqrt)
         self._done = False
-        return self._obs(state), {"state": np.array(state)}
+        arr = np.array(state)
+        return scale_state(arr, self._scale), {"state": arr}
 
     def step(self, action):
         if self._done:
@@ -215,35 +380,19 @@ class MarsLanderEnv(gym.Env):
             raise ValueError(f"invalid action {action!r}: expected an integer in [0, {N_ACTIONS})")
         cfg = self.cfg
         thrust = _THRUST_ROWS[a]
-        period = cfg.disturbance_period
-        phase = self._t % period
-        if phase == 0 and self._t > 0:
+        advance, u0, u1 = knot_schedule(self._t, cfg.disturbance_period)
+        if advance:
             self._knot0, self._knot1 = self._knot1, self._draw_knot()
-        k0, k1 = self._knot0, self._knot1
-        u0, u1 = phase / period, (phase + 1) / period
-        f0 = tuple(p + (q - p) * u0 for p, q in zip(k0, k1, strict=True))
-        f1 = tuple(p + (q - p) * u1 for p, q in zip(k0, k1, strict=True))
+        f0 = _lerp(self._knot0, self._knot1, u0)
+        f1 = _lerp(self._knot0, self._knot1, u1)
         s0 = self._state
         s1 = _integrate(s0, thrust, f0, f1, cfg.dt, cfg.rk4_substeps, cfg.gravity, self._isp_g0)
         self._t += 1
-
-        end_reason = None
+        code, self._min_range = end_of_step(s1, self._min_range, self._t, cfg, dyn.SCALAR_OPS)
         landed = False
-        if s1[2] <= 0.0:
-            s1 = _touchdown(s0, s1, thrust, f0, f1, cfg, self._isp_g0)
-            end_reason = "touchdown"
-            landed = (
-                math.sqrt(s1[0] ** 2 + s1[1] ** 2 + s1[2] ** 2) < cfg.x_lim
-                and math.sqrt(s1[3] ** 2 + s1[4] ** 2 + s1[5] ** 2) < cfg.v_lim
-            )
-        elif s1[6] <= cfg.dry_mass:
-            end_reason = "out_of_fuel"
-        else:
-            rng_ = math.sqrt(s1[0] ** 2 + s1[1] ** 2 + s1[2] ** 2)
-            if rng_ < self._min_range:
-                self._min_range = rng_
-            elif rng_ > self._min_range + cfg.climb_margin:
-                end_reason = "climb_away"
+        if code == TOUCHDOWN:
+            s1 = touchdown(s0, s1, thrust, f0, f1, cfg, dyn.SCALAR_OPS)
+            landed = landing_indicator(s1, cfg, dyn.SCALAR_OPS)
         self._state = s1
 
         vt = dyn.target_velocity(s1[0:3], s1[3:6], dyn.SCALAR_OPS, **self._tkw)
@@ -251,21 +400,20 @@ class MarsLanderEnv(gym.Env):
             s1[3:6], vt, thrust, 1.0 if landed else 0.0, dyn.SCALAR_OPS, **self._rkw
         )
         reward = tr + ef + co + bo
-        terminated = end_reason is not None
+        # The registered TimeLimit truncates at the same step; the environment knows the
+        # limit too (TIME_LIMIT) so that the end-of-episode info is complete when reached.
+        terminated = code != RUNNING and code != TIME_LIMIT
+        truncated = code == TIME_LIMIT
+        arr = np.array(s1)
         info = {
-            "state": np.array(s1),
+            "state": arr,
             "thrust": np.array(thrust),
             "reward_terms": {"tracking": tr, "effort": ef, "constant": co, "landing_bonus": bo},
         }
-        # The registered TimeLimit truncates at the same step; the environment knows the
-        # limit too so that the end-of-episode info is complete when it is reached.
-        truncated = not terminated and self._t >= cfg.max_steps
-        if truncated:
-            end_reason = "time_limit"
-        if end_reason is not None:
+        if code != RUNNING:
             self._done = True
-            info.update(episode_end_info(s1, self._m0, landed, end_reason))
-        return self._obs(s1), reward, terminated, truncated, info
+            info.update(episode_end_info(s1, self._m0, landed, END_REASONS[code - 1]))
+        return scale_state(arr, self._scale), reward, terminated, truncated, info
 
     @property
     def state(self) -> np.ndarray:
@@ -273,51 +421,6 @@ class MarsLanderEnv(gym.Env):
         if self._state is None:
             raise RuntimeError("call reset() first")
         return np.array(self._state)
-
-
-def episode_end_info(s, m0: float, landed: bool, end_reason: str) -> dict[str, Any]:
-    """The end-of-episode entries of ``info`` (fuel in kg, norms in m and m/s)."""
-    return {
-        "end_reason": end_reason,
-        "landed": bool(landed),
-        "fuel_used": float(m0 - s[6]),
-        "ij_position": float(math.hypot(s[0], s[1])),
-        "ij_velocity": float(math.hypot(s[3], s[4])),
-        "k_velocity": float(s[5]),
-    }
-
-
-def _integrate(s, thrust, f0, f1, dt, substeps, gravity_k, isp_g0):
-    if substeps == 1:
-        return dyn.rk4_step(s, thrust, f0, f1, dt, gravity_k, isp_g0)
-    h = dt / substeps
-    for n in range(substeps):
-        a = tuple(p + (q - p) * (n / substeps) for p, q in zip(f0, f1, strict=True))
-        b = tuple(p + (q - p) * ((n + 1) / substeps) for p, q in zip(f0, f1, strict=True))
-        s = dyn.rk4_step(s, thrust, a, b, h, gravity_k, isp_g0)
-    return s
-
-
-def _touchdown(s0, s1, thrust, f0, f1, cfg: EnvConfig, isp_g0: float):
-    """Integrate from s0 to the ground crossing inside the step (Newton on the step length).
-
-    The crossing fraction theta solves x_k(theta dt) = 0 where x_k(.) is the same RK4
-    integration over a shortened step; d x_k / d theta = v_k dt. A fixed number of Newton
-    iterations from the linear interpolation keeps single and batched cores identical.
-    """
-    theta = s0[2] / (s0[2] - s1[2])
-    s = s1
-    for _ in range(_TOUCHDOWN_NEWTON_ITERATIONS):
-        fe = tuple(p + (q - p) * theta for p, q in zip(f0, f1, strict=True))
-        s = _integrate(s0, thrust, f0, fe, theta * cfg.dt, cfg.rk4_substeps, cfg.gravity, isp_g0)
-        slope = s[5] * cfg.dt
-        if slope >= 0.0:
-            break
-        theta = min(max(theta - s[2] / slope, 0.0), 1.0)
-    fe = tuple(p + (q - p) * theta for p, q in zip(f0, f1, strict=True))
-    s = _integrate(s0, thrust, f0, fe, theta * cfg.dt, cfg.rk4_substeps, cfg.gravity, isp_g0)
-    # the residual altitude is ~1e-12 m; the lander is on the ground
-    return (s[0], s[1], 0.0, s[3], s[4], s[5], s[6])
 
 
 # ---------------------------------------------------------------------------------------
@@ -328,10 +431,16 @@ def _touchdown(s0, s1, thrust, f0, f1, cfg: EnvConfig, isp_g0: float):
 class BatchedLanders:
     """N landers stepped at once with numpy; the same numbers as :class:`MarsLanderEnv`.
 
-    The disturbance knots come from one ``numpy.random.Generator`` of shape (N, 3) draws,
-    so a batch is reproducible but is not lander-for-lander the same random stream as N
-    single environments; to compare with the single environment, pass the knots
-    explicitly with :meth:`step` (``knots=``).
+    Every rule (disturbance schedule, integration, termination, touchdown, landing,
+    reward, observation, terminal metrics) is the function the single environment calls,
+    applied to (N,) arrays. Numpy's +, *, / and sqrt are the same IEEE operations as
+    Python's, so states and observations are bitwise those of the single environment; the
+    reward's exp is numpy's rather than libm's (within an ulp), and the norms behind the
+    end decisions square with a multiply rather than ``pow`` (within an ulp). The
+    disturbance knots come from one ``numpy.random.Generator`` of shape (N, 3) draws, so a
+    batch is reproducible but is not lander-for-lander the same random stream as N single
+    environments; to compare with the single environment, pass the knots explicitly
+    (``reset(knots=)``, ``step(next_knot=)``).
     Landers that have ended stay frozen (``done``) until :meth:`reset`.
     """
 
@@ -340,9 +449,9 @@ class BatchedLanders:
         self.n = int(n)
         self.rng = np.random.default_rng(seed)
         self._isp_g0 = self.cfg.isp * self.cfg.g0
-        self._scale = np.asarray(self.cfg.state_scale)
+        self._scale = np.asarray(self.cfg.state_scale, dtype=np.float64)
         self._tkw = dyn.target_velocity_args(self.cfg)
-        self._rkw = _reward_kwargs(self.cfg)
+        self._rkw = dyn.reward_args(self.cfg)
 
     def _draw_knots(self) -> np.ndarray:
         if self.cfg.disturbance_std == 0.0:
@@ -350,7 +459,9 @@ class BatchedLanders:
         return self.rng.normal(0.0, self.cfg.disturbance_std, size=(self.n, 3))
 
     def reset(self, states: np.ndarray | None = None, knots: np.ndarray | None = None):
-        """Start all landers from ``states`` (N, 7) or Table 1 draws; returns observations."""
+        """Start all landers from ``states`` (N, 7) or Table 1 draws; returns observations.
+
+        ``knots`` (2, N, 3) replaces the first two disturbance draws (N)."""
         if states is None:
             states = self.rng.uniform(self.cfg.init_low, self.cfg.init_high, size=(self.n, 7))
         states = np.array(states, dtype=np.float64)
@@ -361,50 +472,52 @@ class BatchedLanders:
         self.t = 0
         self.knot0 = self._draw_knots() if knots is None else np.array(knots[0], dtype=float)
         self.knot1 = self._draw_knots() if knots is None else np.array(knots[1], dtype=float)
-        self.min_range = np.linalg.norm(states[:, :3], axis=1)
+        self.min_range = _norm3(states[:, 0], states[:, 1], states[:, 2], np.sqrt)
         self.done = np.zeros(self.n, dtype=bool)
         self.landed = np.zeros(self.n, dtype=bool)
         self.end_reason = np.full(self.n, "", dtype=object)
-        return (self.s * self._scale).astype(np.float32)
+        return scale_state(self.s, self._scale)
 
     def step(self, actions: np.ndarray, next_knot: np.ndarray | None = None):
         """Step every running lander; returns (obs, reward, terminated, done).
 
         ``next_knot`` (N, 3) replaces the random draw made every ``disturbance_period``
-        steps, for tests against the single environment. Rewards of finished landers are 0.
+        steps, for tests against the single environment. Rewards of finished landers are 0;
+        ``terminated`` is True only for the landers that terminated at this step.
         """
         cfg = self.cfg
         actions = np.asarray(actions)
         if actions.shape != (self.n,):
             raise ValueError(f"actions must have shape ({self.n},), got {actions.shape}")
         thrust = action_to_thrust(actions)
-        period = cfg.disturbance_period
-        phase = self.t % period
-        if phase == 0 and self.t > 0:
+        advance, u0, u1 = knot_schedule(self.t, cfg.disturbance_period)
+        if advance:
             self.knot0 = self.knot1
             self.knot1 = self._draw_knots() if next_knot is None else np.asarray(next_knot, float)
-        u0, u1 = phase / period, (phase + 1) / period
-        f0 = self.knot0 + (self.knot1 - self.knot0) * u0
-        f1 = self.knot0 + (self.knot1 - self.knot0) * u1
+        k0, k1 = tuple(self.knot0.T), tuple(self.knot1.T)
+        f0, f1 = _lerp(k0, k1, u0), _lerp(k0, k1, u1)
         s0 = self.s
         T = tuple(thrust.T)
-        F0, F1 = tuple(f0.T), tuple(f1.T)
         s1 = np.array(
-            _integrate(tuple(s0.T), T, F0, F1, cfg.dt, cfg.rk4_substeps, cfg.gravity, self._isp_g0)
+            _integrate(tuple(s0.T), T, f0, f1, cfg.dt, cfg.rk4_substeps, cfg.gravity, self._isp_g0)
         ).T
         self.t += 1
         running = ~self.done
-        down = running & (s1[:, 2] <= 0.0)
+        code, min_range = end_of_step(tuple(s1.T), self.min_range, self.t, cfg, dyn.NUMPY_OPS)
+        code = np.where(running, code, RUNNING)
+        down = code == TOUCHDOWN
         if np.any(down):
             idx = np.flatnonzero(down)
-            sd = self._touchdown(s0[idx], s1[idx], thrust[idx], f0[idx], f1[idx])
-            s1[idx] = sd
-        landed = down & (np.linalg.norm(s1[:, :3], axis=1) < cfg.x_lim)
-        landed &= np.linalg.norm(s1[:, 3:6], axis=1) < cfg.v_lim
-        fuel_out = running & ~down & (s1[:, 6] <= cfg.dry_mass)
-        rng_ = np.linalg.norm(s1[:, :3], axis=1)
-        climb = running & ~down & ~fuel_out & (rng_ > self.min_range + cfg.climb_margin)
-        self.min_range = np.where(running & ~down, np.minimum(self.min_range, rng_), self.min_range)
+
+            def rows(cols):
+                return tuple(c[idx] for c in cols)
+
+            sd = touchdown(
+                tuple(s0[idx].T), tuple(s1[idx].T), rows(T), rows(f0), rows(f1), cfg, dyn.NUMPY_OPS
+            )
+            s1[idx] = np.array(sd).T
+        landed = down & landing_indicator(tuple(s1.T), cfg, dyn.NUMPY_OPS)
+        self.min_range = np.where(running, min_range, self.min_range)
         s1 = np.where(running[:, None], s1, s0)
         vt = dyn.target_velocity(
             tuple(s1[:, :3].T), tuple(s1[:, 3:6].T), dyn.NUMPY_OPS, **self._tkw
@@ -413,50 +526,27 @@ class BatchedLanders:
             tuple(s1[:, 3:6].T), vt, T, landed.astype(float), dyn.NUMPY_OPS, **self._rkw
         )
         reward = np.where(running, sum(terms), 0.0)
-        terminated = down | fuel_out | climb
-        self.end_reason[down] = "touchdown"
-        self.end_reason[fuel_out] = "out_of_fuel"
-        self.end_reason[climb] = "climb_away"
-        timeout = running & ~terminated & (self.t >= cfg.max_steps)
-        self.end_reason[timeout] = "time_limit"
+        ended = code != RUNNING
+        terminated = ended & (code != TIME_LIMIT)
+        self.end_reason[ended] = _REASON_OF_CODE[code[ended]]
         self.landed |= landed
-        self.done |= terminated | timeout
+        self.done |= ended
         self.s = s1
-        return (s1 * self._scale).astype(np.float32), reward, terminated, self.done.copy()
-
-    def _touchdown(self, s0, s1, thrust, f0, f1):
-        cfg = self.cfg
-        theta = s0[:, 2] / (s0[:, 2] - s1[:, 2])
-        S0, T, F0 = tuple(s0.T), tuple(thrust.T), tuple(f0.T)
-        active = np.ones(len(theta), dtype=bool)
-        for _ in range(_TOUCHDOWN_NEWTON_ITERATIONS):
-            fe = tuple((f0 + (f1 - f0) * theta[:, None]).T)
-            s = np.array(
-                _integrate(
-                    S0, T, F0, fe, theta * cfg.dt, cfg.rk4_substeps, cfg.gravity, self._isp_g0
-                )
-            ).T
-            slope = s[:, 5] * cfg.dt
-            active &= slope < 0.0
-            step = np.where(active, s[:, 2] / np.where(active, slope, -1.0), 0.0)
-            theta = np.clip(theta - step, 0.0, 1.0)
-        fe = tuple((f0 + (f1 - f0) * theta[:, None]).T)
-        s = np.array(
-            _integrate(S0, T, F0, fe, theta * cfg.dt, cfg.rk4_substeps, cfg.gravity, self._isp_g0)
-        ).T
-        s[:, 2] = 0.0
-        return s
+        return scale_state(s1, self._scale), reward, terminated, self.done.copy()
 
     def end_metrics(self) -> dict[str, np.ndarray]:
         """Terminal metrics per lander (same keys as the single environment's end ``info``)."""
+        metrics = terminal_metrics(tuple(self.s.T), self.m0, np.hypot)
+        metrics["k_velocity"] = metrics["k_velocity"].copy()  # a column view of self.s
         return {
-            "fuel_used": self.m0 - self.s[:, 6],
-            "ij_position": np.hypot(self.s[:, 0], self.s[:, 1]),
-            "ij_velocity": np.hypot(self.s[:, 3], self.s[:, 4]),
-            "k_velocity": self.s[:, 5].copy(),
+            **metrics,
             "landed": self.landed.copy(),
             "end_reason": self.end_reason.copy(),
         }
+
+
+#: END_REASONS by code, "" for RUNNING (the batched core's per-lander record).
+_REASON_OF_CODE = np.array(("", *END_REASONS), dtype=object)
 
 
 def register() -> None:
