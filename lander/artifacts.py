@@ -5,19 +5,29 @@ Every stage writes to ``data/<preset>/<stage>/``: its files plus ``provenance.js
 git commit, package versions, hardware, wall time). All writes go to a temporary file in
 the same folder, are flushed to disk and then renamed over the target, so an interrupted
 run leaves either the old file or the new one, never a torn one.
+
+A stage's provenance also records the SHA-256 of every file the stage wrote
+(:func:`output_checksums`), so that a file edited or damaged afterwards is found
+(:func:`changed_outputs`), as DVC's ``dvc.lock`` does; and a run holds a lock on its
+folder (:func:`run_lock`, ``flock``: released by the kernel when the holder dies, so a
+dead run never blocks a new one), as Snakemake locks its working directory.
 """
 
 from __future__ import annotations
 
 import contextlib
 import datetime as _dt
+import errno
+import fcntl
 import hashlib
 import io
 import json
 import os
 import platform
+import socket
 import subprocess
 import tempfile
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -32,14 +42,36 @@ class ArtifactError(RuntimeError):
     """A missing, corrupt or stale artifact."""
 
 
+class StageBusy(ArtifactError):
+    """Another live process holds the lock of the folder a run wants to write."""
+
+
 def stage_dir(preset: str, stage: str, root: Path | None = None) -> Path:
     """``data/<preset>/<stage>/`` (not created)."""
     return (root or DATA_ROOT) / preset / stage
 
 
+def _umask() -> int:
+    # read where Linux shows it; setting and restoring it is a race with other threads
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+#: Permissions of a new artifact: what ``open`` would give it (``mkstemp`` gives 0600).
+_NEW_FILE_MODE = 0o666 & ~_umask()
+
+
 @contextlib.contextmanager
 def atomic_path(path: Path) -> Iterator[Path]:
-    """Yield a temporary path beside ``path``; rename it over ``path`` on success."""
+    """Yield a temporary path beside ``path``; rename it over ``path`` on success. The
+    file keeps the permissions of the one it replaces (a new one gets the umask's)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
@@ -48,6 +80,11 @@ def atomic_path(path: Path) -> Iterator[Path]:
         yield Path(tmp)
         with open(tmp, "rb+") as fh:
             os.fsync(fh.fileno())
+        try:
+            mode = path.stat().st_mode & 0o7777
+        except FileNotFoundError:
+            mode = _NEW_FILE_MODE
+        os.chmod(tmp, mode)
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
@@ -129,12 +166,190 @@ def load_torch(path: Path) -> Any:
 
 
 def file_hash(path: Path) -> str:
-    """SHA-256 (16 hex digits) of a file's bytes."""
+    """SHA-256 (16 hex digits) of a file's bytes (the fingerprint of a provenance file)."""
+    return sha256_file(path)[:16]
+
+
+def sha256_file(path: Path) -> str:
+    """Full SHA-256 (64 hex digits) of a file's bytes."""
     h = hashlib.sha256()
     with open(path, "rb") as fh:
         for chunk in iter(lambda: fh.read(1 << 20), b""):
             h.update(chunk)
-    return h.hexdigest()[:16]
+    return h.hexdigest()
+
+
+# ---------------------------------------------------------------------------------------
+# Checksums of a stage's outputs
+# ---------------------------------------------------------------------------------------
+
+#: The stage's own record, not one of its outputs.
+PROVENANCE_NAME = "provenance.json"
+#: Files that are in-progress state, not outputs: a pretraining checkpoint is rewritten
+#: every few episodes while a seed trains and deleted when the stage finishes.
+IN_PROGRESS_NAMES = frozenset({"checkpoint.pt"})
+
+
+def _is_output(rel: Path) -> bool:
+    # hidden names are the lock files and the temporary files of atomic writes
+    if any(part.startswith(".") for part in rel.parts):
+        return False
+    if rel.name in IN_PROGRESS_NAMES:
+        return False
+    return rel != Path(PROVENANCE_NAME)
+
+
+def output_files(folder: Path) -> list[str]:
+    """The stage's output files under ``folder``, as sorted POSIX paths relative to it:
+    every regular file except ``provenance.json``, hidden files (locks, temporary files of
+    atomic writes) and in-progress checkpoints (:data:`IN_PROGRESS_NAMES`)."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return []
+    out = []
+    for path in folder.rglob("*"):
+        rel = path.relative_to(folder)
+        if path.is_file() and not path.is_symlink() and _is_output(rel):
+            out.append(rel.as_posix())
+    return sorted(out)
+
+
+def output_checksums(folder: Path) -> dict[str, str]:
+    """``{relative path: sha256}`` of every output file under ``folder``
+    (:func:`output_files`); recorded in the stage's provenance when it finishes."""
+    return {rel: sha256_file(Path(folder) / rel) for rel in output_files(folder)}
+
+
+def changed_outputs(folder: Path, recorded: dict[str, str]) -> list[str]:
+    """What differs between the files under ``folder`` and the checksums ``recorded`` in its
+    provenance, one phrase per file (empty when nothing does): a file whose bytes changed,
+    a recorded file that is gone, a file that is not among those recorded."""
+    folder = Path(folder)
+    changes = []
+    for rel, digest in sorted(recorded.items()):
+        path = folder / rel
+        if not path.is_file():
+            changes.append(f"{rel} is missing")
+        elif sha256_file(path) != digest:
+            changes.append(f"{rel} differs from its recorded checksum")
+    extra = [rel for rel in output_files(folder) if rel not in recorded]
+    changes.extend(f"{rel} is not among the files it wrote" for rel in extra)
+    return changes
+
+
+# ---------------------------------------------------------------------------------------
+# One run per folder
+# ---------------------------------------------------------------------------------------
+
+#: The lock file in a folder a run writes (hidden, so never an output).
+LOCK_NAME = ".lock"
+#: How long an attempt to lock retries before giving up: only long enough to outlast the
+#: instant `lander status` holds a lock to see whether anyone else does.
+LOCK_PATIENCE_S = 0.5
+
+
+def _kernel_holders(fd: int) -> list[int]:
+    """Pids holding an ``flock`` on the file of ``fd``, from Linux's ``/proc/locks`` (empty
+    elsewhere, or for a lock held on another host)."""
+    st = os.fstat(fd)
+    dev = f"{os.major(st.st_dev):02x}:{os.minor(st.st_dev):02x}:{st.st_ino}"
+    pids = []
+    try:
+        lines = Path("/proc/locks").read_text().splitlines()
+    except OSError:
+        return []
+    for line in lines:
+        parts = line.split()
+        # "1: FLOCK  ADVISORY  WRITE 2081 fd:01:123456 0 EOF"; waiters are marked "->"
+        if len(parts) >= 6 and parts[1] == "FLOCK" and parts[5] == dev:
+            pids.append(int(parts[4]))
+    return sorted(set(pids) - {os.getpid()}) or sorted(set(pids))
+
+
+def _holder_text(fd: int) -> str:
+    """Who holds the lock of ``fd``: the kernel's answer where it has one, else the pid
+    (and host) the holder wrote into the file."""
+    pids = _kernel_holders(fd)
+    if pids:
+        return ("pid " if len(pids) == 1 else "pids ") + ", ".join(map(str, pids))
+    try:
+        text = os.pread(fd, 200, 0).decode(errors="replace").split()
+    except OSError:
+        return "another process"
+    if not text:
+        return "another process"
+    host = text[1] if len(text) > 1 else ""
+    where = f" on host {host}" if host and host != socket.gethostname() else ""
+    return f"pid {text[0]}{where}"
+
+
+@contextlib.contextmanager
+def run_lock(
+    folder: Path, what: str, *, shared: bool = False, create: bool = True
+) -> Iterator[None]:
+    """Hold ``folder/.lock`` for the block, or raise :class:`StageBusy` at once saying
+    ``{what} is being run by pid N``.
+
+    The lock is an ``flock`` on the file, which the kernel releases when the holding
+    process ends however it ends (a ``kill -9`` included), so a dead run never blocks a
+    new one and no stale lock needs removing. ``shared`` locks can be held by several
+    runs at once (pretraining runs of different seeds) and exclude an exclusive one. The
+    holder writes its pid (and host) into the file for the message. With ``create=False``
+    a folder without a lock file is not locked: no run of this code has written it.
+    """
+    folder = Path(folder)
+    path = folder / LOCK_NAME
+    if create:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    else:
+        try:
+            fd = os.open(path, os.O_RDWR)
+        except FileNotFoundError:
+            fd = None
+    if fd is None:
+        yield
+        return
+    try:
+        mode = (fcntl.LOCK_SH if shared else fcntl.LOCK_EX) | fcntl.LOCK_NB
+        deadline = time.monotonic() + LOCK_PATIENCE_S
+        while True:
+            try:
+                fcntl.flock(fd, mode)
+                break
+            except OSError as exc:
+                if exc.errno not in (errno.EAGAIN, errno.EACCES, errno.EWOULDBLOCK):
+                    raise
+                if time.monotonic() >= deadline:
+                    raise StageBusy(
+                        f"{what} is being run by {_holder_text(fd)} (it holds {path}); "
+                        "wait for it to finish, or stop that process"
+                    ) from None
+                time.sleep(0.05)
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()} {socket.gethostname()}\n".encode(), 0)
+        yield
+    finally:
+        os.close(fd)  # closing the only descriptor releases the lock
+
+
+def lock_holder(folder: Path) -> str | None:
+    """Who holds ``folder/.lock`` (``"pid N"``), or None when nobody does; reads only (it
+    never creates the file). It takes the lock for an instant to find out, which
+    :func:`run_lock`'s short patience absorbs."""
+    try:
+        fd = os.open(Path(folder) / LOCK_NAME, os.O_RDONLY)
+    except OSError:
+        return None
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            return _holder_text(fd)
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        return None
+    finally:
+        os.close(fd)
 
 
 # ---------------------------------------------------------------------------------------
@@ -213,9 +428,11 @@ def provenance(
     episodes: dict[str, Any] | None = None,
     started: str,
     wall_time_s: float,
+    outputs: dict[str, str] | None = None,
     extra: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """The provenance record of one stage's artifact."""
+    """The provenance record of one stage's artifact; ``outputs`` are the checksums of the
+    files it wrote (:func:`output_checksums`)."""
     return {
         "stage": stage,
         "preset": preset,
@@ -230,6 +447,7 @@ def provenance(
         "started": started,
         "finished": now_iso(),
         "wall_time_s": round(float(wall_time_s), 3),
+        "outputs": outputs or {},
         **(extra or {}),
     }
 

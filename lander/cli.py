@@ -1,4 +1,5 @@
-"""Command line: ``lander run STAGE --preset NAME``, ``status``, ``reproduce``, ``verify``."""
+"""Command line: ``lander run STAGE --preset NAME``, ``status``, ``reproduce``, ``verify``,
+``checksum``."""
 
 from __future__ import annotations
 
@@ -36,6 +37,23 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _mark(r: dict[str, Any]) -> str:
+    """A stage's state in one word."""
+    if r["current"]:
+        return "current"
+    if r.get("modified"):
+        return "MODIFIED"
+    return "STALE" if r["exists"] else "missing"
+
+
+def _reason(cfg, r: dict[str, Any]) -> str:
+    """Why a stage is in its state, and who is running it now."""
+    from lander.pipeline import stages
+
+    holder = stages.running(cfg, r["stage"])
+    return f"{r['reason']}; being run by {holder}" if holder else r["reason"]
+
+
 def _cmd_status(args: argparse.Namespace) -> int:
     from lander.pipeline import stages
 
@@ -43,8 +61,8 @@ def _cmd_status(args: argparse.Namespace) -> int:
     rows = [stages.stage_status(cfg, s) for s in stages.STAGES]
     print(f"preset {cfg.preset}: {cfg.scale_note}")
     for r in rows:
-        mark = "current" if r["current"] else ("STALE" if r["exists"] else "missing")
-        print(f"  {r['stage']:<11} {mark:<8} hash={r.get('config_hash', '-')!s:<17} {r['reason']}")
+        h = r.get("config_hash", "-")
+        print(f"  {r['stage']:<11} {_mark(r):<8} hash={h!s:<17} {_reason(cfg, r)}")
         if r["stage"] == "pretrain" and not r["current"]:
             from lander.book.build import episodes_done
 
@@ -54,9 +72,8 @@ def _cmd_status(args: argparse.Namespace) -> int:
         from lander.book.build import episodes_done
 
         r = stages.stage_status(cfg, "pretrain-long")
-        mark = "current" if r["current"] else ("STALE" if r["exists"] else "missing")
         print("outside the pipeline (nothing depends on it):")
-        print(f"  {'pretrain-long':<13} {mark:<8} {r['reason']}")
+        print(f"  {'pretrain-long':<13} {_mark(r):<8} {_reason(cfg, r)}")
         if not r["current"]:
             done = ", ".join(
                 f"seed {s}: {episodes_done(cfg, s, 'pretrain-long')}"
@@ -71,12 +88,13 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
     cfg = _config(args)
     for name, stage in stages.STAGES.items():
-        if stages.stage_status(cfg, name)["current"]:
+        st = stages.stage_status(cfg, name)
+        if st["current"]:
             if not args.quiet:
                 print(f"{name}: current, skipped")
             continue
         if not args.quiet:
-            print(f"{name}: running ({stage.description})", flush=True)
+            print(f"{name}: {st['reason']}; running ({stage.description})", flush=True)
         stage.run(cfg, resume=True, progress=not args.quiet)
     return 0
 
@@ -87,6 +105,19 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     cfg = _config(args)
     ok = verify.verify(cfg, quiet=args.quiet)
     return 0 if ok else 1
+
+
+def _cmd_checksum(args: argparse.Namespace) -> int:
+    from lander.pipeline import stages
+
+    cfg = _config(args)
+    for name, what in stages.add_checksums(cfg):
+        if not args.quiet:
+            print(f"  {name:<13} {what}")
+    bad = [s for s in stages.STAGES if not stages.stage_status(cfg, s)["current"]]
+    if bad and not args.quiet:
+        print(f"not current: {', '.join(bad)} (see `lander status --preset {cfg.preset}`)")
+    return 0
 
 
 def _cmd_book_notebooks(args: argparse.Namespace) -> int:
@@ -146,6 +177,19 @@ def build_parser() -> argparse.ArgumentParser:
     v = sub.add_parser("verify", help="re-run short prefixes and compare with shipped records")
     common(v)
     v.set_defaults(fn=_cmd_verify)
+    c = sub.add_parser(
+        "checksum",
+        help="record the checksums of finished stages' files where their provenance has none",
+        description=(
+            "Record the SHA-256 of every file of each finished stage whose provenance.json "
+            "has no checksums (artifacts written before they were recorded), without "
+            "recomputing anything; stages stale for another reason, stages that have "
+            "checksums and stages still running are left as they are. Run `lander verify` "
+            "afterwards to re-derive what the files hold."
+        ),
+    )
+    common(c)
+    c.set_defaults(fn=_cmd_checksum)
     b = sub.add_parser("book-notebooks", help="execute the notebooks with papermill")
     common(b)
     b.set_defaults(fn=_cmd_book_notebooks)

@@ -66,3 +66,11 @@ def pretrain_crash_once(marker: str, **task: Any) -> dict[str, Any]:
         path.touch()
         os.kill(os.getpid(), signal.SIGKILL)
     return _pretrain_one(**task)
+
+
+def report_pid_and_sleep(folder: str, delay: float) -> int:
+    """Test helper: write this worker's pid as a file name in ``folder``, then sleep
+    ``delay`` seconds (a long task a killed parent leaves running, unless it dies too)."""
+    Path(folder, str(os.getpid())).touch()
+    time.sleep(delay)
+    return os.getpid()

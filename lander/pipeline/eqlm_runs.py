@@ -209,13 +209,30 @@ def _qnet_path(cfg: Config, agent_seed: int, root: Path | None) -> str:
     return str(seed_dir(stage_path(cfg, "pretrain", root), agent_seed) / "qnet.pt")
 
 
+def task_checksum_path(records_path: Path) -> Path:
+    """Where the SHA-256 of a task's records is kept: ``tasks/<key>.sha256``."""
+    return Path(records_path).with_suffix(".sha256")
+
+
+def task_file_ok(records_path: Path) -> bool:
+    """True when a task's records exist and still have the checksum written with them (a
+    task killed between the two writes, or a changed file, is not done)."""
+    path, digest = Path(records_path), task_checksum_path(records_path)
+    if not (path.is_file() and digest.is_file()):
+        return False
+    return digest.read_text().strip() == artifacts.sha256_file(path)
+
+
 def eqlm_task(records_path: str, **run: Any) -> str:
     """One EQLM run (see :func:`eqlm_run`) whose records are written atomically to
     ``records_path`` as soon as it finishes, so an interrupted stage keeps every finished
-    task. Returns ``records_path``."""
+    task, then their SHA-256 beside them (:func:`task_checksum_path`). Returns
+    ``records_path``."""
     t0 = time.perf_counter()
     rows = eqlm_run(**run)
-    artifacts.save_records(Path(records_path), _records_frame(rows))
+    path = Path(records_path)
+    artifacts.save_records(path, _records_frame(rows))
+    artifacts.write_bytes(task_checksum_path(path), f"{artifacts.sha256_file(path)}\n".encode())
     print(
         f"[{run['stage']}] {Path(records_path).stem}: {len(rows)} episodes in "
         f"{time.perf_counter() - t0:.0f} s",
@@ -238,8 +255,10 @@ def run_resumable_tasks(
 
     With ``resume`` the finished tasks of an earlier, interrupted run are kept when that
     run had the same stage hash and inputs (``tasks/manifest.json``); otherwise the folder
-    starts empty. Either way the records are read back from the task files, so a resumed
-    stage writes exactly what an uninterrupted one does.
+    starts empty. A kept task file whose checksum (``tasks/<key>.sha256``) is missing or
+    differs is run again. Either way the records are read back from the task files, each
+    checked against its checksum, so a resumed stage writes exactly what an uninterrupted
+    one does.
     """
     import shutil
 
@@ -256,14 +275,22 @@ def run_resumable_tasks(
     d.mkdir(parents=True, exist_ok=True)
     artifacts.save_json(mpath, manifest)
     paths = {key: d / f"{key}.npz" for key in tasks}
-    todo = [
-        {**task, "records_path": str(paths[key])}
-        for key, task in tasks.items()
-        if not paths[key].exists()
-    ]
+    todo = []
+    for key, task in tasks.items():
+        if task_file_ok(paths[key]):
+            continue
+        if paths[key].exists():
+            print(f"[{stage}] {paths[key]} has no matching checksum: running it again", flush=True)
+        todo.append({**task, "records_path": str(paths[key])})
     if len(todo) < len(tasks):
         print(f"[{stage}] {len(tasks) - len(todo)} of {len(tasks)} tasks already done", flush=True)
     run_tasks(eqlm_task, todo, **pool_options(cfg))
+    for key in tasks:
+        if paths[key].exists() and not task_file_ok(paths[key]):
+            raise artifacts.ArtifactError(
+                f"task file {paths[key]} changed after its run wrote it (its checksum in "
+                f"{task_checksum_path(paths[key]).name} differs); rerun the stage"
+            )
     frames = [artifacts.load_records(paths[key]) for key in tasks]
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
 

@@ -3,11 +3,18 @@ sections it depends on and its input stages; staleness; provenance.
 
 A stage writes its artifacts into ``data/<preset>/<stage>/`` with a ``provenance.json``
 and is *current* only while its config hash (over the sections it depends on) and the
-provenance of its inputs match, recursively.
+provenance of its inputs match, recursively, and its files still have the checksums its
+provenance records (otherwise it is *modified*). An input's fingerprint is the hash of its
+``provenance.json``, which holds those checksums, so a stage run from other input files
+is stale.
+
+A stage runs under the lock of its folder (:func:`lander.artifacts.run_lock`): a second
+run of the same stage on the same data is refused at once, naming the holder's pid.
 """
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -41,15 +48,36 @@ def register_stage(
     inputs: tuple[str, ...],
     description: str,
     pipeline: bool = True,
+    shared_lock: bool = False,
 ):
+    """Register a stage function ``fn(cfg, root=None, **kw)``; what is registered (and
+    returned) runs it holding the lock of the stage's folder. ``shared_lock``: runs of the
+    stage may overlap (pretraining, whose runs lock each seed they train instead)."""
+
     def deco(fn):
-        stage = Stage(name, sections, inputs, fn, description)
+        @functools.wraps(fn)
+        def run(cfg: Config, root: Path | None = None, **kw: Any) -> dict[str, Any]:
+            with stage_lock(cfg, name, root, shared=shared_lock):
+                return fn(cfg, root, **kw)
+
+        stage = Stage(name, sections, inputs, run, description)
         ALL_STAGES[name] = stage
         if pipeline:
             STAGES[name] = stage
-        return fn
+        return run
 
     return deco
+
+
+def stage_lock(cfg: Config, stage: str, root: Path | None = None, *, shared: bool = False):
+    """The lock of a stage's folder (a context manager; :func:`lander.artifacts.run_lock`):
+    refused at once with ``stage X is being run by pid N`` while another run holds it."""
+    return artifacts.run_lock(stage_path(cfg, stage, root), f"stage {stage}", shared=shared)
+
+
+def running(cfg: Config, stage: str, root: Path | None = None) -> str | None:
+    """``"pid N"`` of a run of the stage in progress, else None (reads only)."""
+    return artifacts.lock_holder(stage_path(cfg, stage, root))
 
 
 def pool_options(cfg: Config) -> dict[str, Any]:
@@ -98,6 +126,30 @@ def stage_status(cfg: Config, stage: str, root: Path | None = None) -> dict[str,
             "current": False,
             "config_hash": prov.get("config_hash"),
             "reason": f"config hash {prov.get('config_hash')} != current {want}",
+        }
+    if "outputs" not in prov:
+        return {
+            "stage": stage,
+            "exists": True,
+            "current": False,
+            "config_hash": want,
+            "reason": (
+                "its provenance.json has no checksums of its files (written before they "
+                f"were recorded); add them with `lander checksum --preset {cfg.preset}`"
+            ),
+        }
+    changed = artifacts.changed_outputs(prov_path.parent, prov["outputs"])
+    if changed:
+        shown = "; ".join(f"{stage}/{c}" for c in changed[:3])
+        if len(changed) > 3:
+            shown += f"; and {len(changed) - 3} more"
+        return {
+            "stage": stage,
+            "exists": True,
+            "current": False,
+            "modified": changed,
+            "config_hash": want,
+            "reason": f"modified: {shown}",
         }
     for name in ALL_STAGES[stage].inputs:
         ip = stage_path(cfg, name, root) / "provenance.json"
@@ -165,6 +217,8 @@ def write_provenance(
         inputs=inputs,
         started=started,
         wall_time_s=time.perf_counter() - t0,
+        # last of all, so that they are of the files as the stage leaves them
+        outputs=artifacts.output_checksums(stage_path(cfg, stage, root)),
         extra={"scale_note": cfg.scale_note, **(extra or {})},
         **kw,
     )
@@ -198,3 +252,96 @@ class StageRun:
         return write_provenance(
             self.cfg, self.stage, self.root, self.started, self.t0, self.inputs, extra, **kw
         )
+
+
+# ---------------------------------------------------------------------------------------
+# Adding checksums to artifacts written before they were recorded
+# ---------------------------------------------------------------------------------------
+
+
+def stage_order() -> list[str]:
+    """Every registered stage, each after its inputs."""
+    order: list[str] = []
+
+    def visit(name: str) -> None:
+        if name in order:
+            return
+        for dep in ALL_STAGES[name].inputs:
+            visit(dep)
+        order.append(name)
+
+    for name in ALL_STAGES:
+        visit(name)
+    return order
+
+
+def _previous_fingerprints(prov: dict[str, Any]) -> list[str]:
+    return [m["previous_fingerprint"] for m in prov.get("migrations", [])]
+
+
+def add_checksums(cfg: Config, root: Path | None = None) -> list[tuple[str, str]]:
+    """Record the checksums of the files of every finished stage whose provenance has none
+    (artifacts written before checksums were recorded), without recomputing anything;
+    returns ``(stage, what was done)`` for every stage, in pipeline order.
+
+    A stage gets its checksums only while it is current in every other respect: its
+    config hash matches and each input's provenance is the one it was run from. Adding
+    checksums to an input changes its ``provenance.json`` and so its fingerprint; the
+    stage records the fingerprint it replaces (``migrations``), and a stage run from that
+    input before the change has its input fingerprint brought up to date here (the
+    input's files are unchanged). A stage that is stale for any other reason, that has
+    checksums already, or that has no ``provenance.json`` (never run, or still running) is
+    left exactly as it is. The files are taken as they are: run ``lander verify``
+    afterwards to re-derive what they hold.
+    """
+    done: list[tuple[str, str]] = []
+    for name in stage_order():
+        folder = stage_path(cfg, name, root)
+        prov_path = folder / artifacts.PROVENANCE_NAME
+        if not prov_path.exists():
+            done.append((name, "no provenance.json (not run, or not finished): nothing to do"))
+            continue
+        # a run of this code holds the lock (and created its file): never sum a folder mid-run
+        with artifacts.run_lock(folder, f"stage {name}", create=False):
+            done.append((name, _add_stage_checksums(cfg, name, root, prov_path)))
+    return done
+
+
+def _add_stage_checksums(cfg: Config, name: str, root: Path | None, prov_path: Path) -> str:
+    prov = artifacts.load_json(prov_path)
+    if prov.get("config_hash") != stage_hash(cfg, name):
+        return f"stale (config hash {prov.get('config_hash')}): left as it is; recompute it"
+    relinked = {}
+    for dep in ALL_STAGES[name].inputs:
+        dep_path = stage_path(cfg, dep, root) / artifacts.PROVENANCE_NAME
+        if not dep_path.exists():
+            return f"stale (input {dep!r} is missing): left as it is"
+        if not stage_status(cfg, dep, root)["current"]:
+            return f"stale (input {dep!r} is not current): left as it is"
+        recorded, now = prov.get("inputs", {}).get(dep), artifacts.file_hash(dep_path)
+        if recorded == now:
+            continue
+        if recorded not in _previous_fingerprints(artifacts.load_json(dep_path)):
+            return f"stale (input {dep!r} changed since it ran): left as it is; recompute it"
+        relinked[dep] = now
+    if "outputs" in prov and not relinked:
+        st = stage_status(cfg, name, root)
+        return "has checksums: " + ("current" if st["current"] else st["reason"])
+    what = []
+    if relinked:
+        prov["inputs"] = {**prov.get("inputs", {}), **relinked}
+        what.append(f"input fingerprints of {sorted(relinked)} brought up to date")
+    if "outputs" not in prov:
+        prov["outputs"] = artifacts.output_checksums(prov_path.parent)
+        n = len(prov["outputs"])
+        what.append(f"checksums of its {n} file{'' if n == 1 else 's'} added")
+    prov["migrations"] = [
+        *prov.get("migrations", []),
+        {
+            "at": artifacts.now_iso(),
+            "did": "; ".join(what),
+            "previous_fingerprint": artifacts.file_hash(prov_path),
+        },
+    ]
+    artifacts.save_json(prov_path, prov)
+    return "; ".join(what)

@@ -7,7 +7,10 @@ come back in task order, so the outcome does not depend on which worker finished
 Two backends, with the same results:
 
 * ``"local"`` (the default): in-process when ``workers <= 1`` or there is one task, else a
-  spawn-context process pool of ``workers`` processes.
+  spawn-context process pool of ``workers`` processes. The workers die with the process
+  that started them, however it ends (``kill -9`` included): on Linux each asks the kernel
+  for SIGKILL when its parent dies (``PR_SET_PDEATHSIG``), elsewhere a thread in each
+  watches its parent; so no orphan goes on writing what a new run of the stage writes.
 * ``"ray"`` (``pip install -e '.[ray]'``): one Ray task per piece, one CPU and one thread
   each. With no ``address`` a private local Ray instance is started (``workers`` CPUs,
   loopback only, no dashboard, no usage statistics) and shut down afterwards; with an
@@ -15,6 +18,13 @@ Two backends, with the same results:
   ``lander`` installed and the artifact folders at the same path (a shared filesystem).
   A worker process that dies mid-task (killed, out of memory, node lost) has its task
   re-run by Ray; a Python exception raised by a task is a real error and propagates.
+  When the driver (the ``lander`` process) is killed, Ray ends its work itself: a private
+  local instance's GCS and raylet are started with ``PR_SET_PDEATHSIG`` on Linux (Ray's
+  kernel fate-sharing) and die at once, and the task workers exit when their raylet has
+  gone (measured with ``kill -9`` of a driver running two tasks: workers gone after about
+  2.5 s; Ray's dashboard and runtime-env agents, which write nothing of ours, after about
+  60 s). On an existing cluster (not measured here) the GCS marks the dead driver's job
+  finished and the raylets end the job's workers: a task does not outlive its owner.
 """
 
 from __future__ import annotations
@@ -50,7 +60,47 @@ def limit_threads() -> None:
     threadpool_limits(limits=1)
 
 
-def _init_worker() -> None:
+#: ``prctl`` option: the signal this process gets when its parent dies (linux/prctl.h).
+PR_SET_PDEATHSIG = 1
+#: How often a worker without ``prctl`` looks whether its parent is still there.
+PARENT_POLL_S = 1.0
+
+
+def die_with_parent(parent_pid: int) -> None:
+    """End this process (SIGKILL) when ``parent_pid``, its parent, dies.
+
+    On Linux the kernel does it (``prctl(PR_SET_PDEATHSIG, SIGKILL)``, asked for through
+    ctypes); it fires when the thread that started this process ends, which for a process
+    pool is the thread running :func:`run_tasks`, alive until the pool is shut down. If the
+    parent died before the request was made, this process is an orphan already and exits.
+    Elsewhere a daemon thread polls the parent pid every :data:`PARENT_POLL_S` seconds.
+    """
+    import signal
+    import sys
+
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) != 0:
+            raise OSError(ctypes.get_errno(), "prctl(PR_SET_PDEATHSIG) failed")
+        if os.getppid() != parent_pid:
+            os._exit(1)
+        return
+    import threading
+    import time
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(PARENT_POLL_S)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="lander-parent-watch", daemon=True).start()
+
+
+def _init_worker(parent_pid: int | None = None) -> None:
+    if parent_pid is not None:
+        die_with_parent(parent_pid)
     limit_threads()
 
 
@@ -89,7 +139,10 @@ def _run_local(fn: Callable[..., Any], tasks: Sequence[dict[str, Any]], workers:
     try:
         ctx = mp.get_context("spawn")
         with ProcessPoolExecutor(
-            min(workers, len(tasks)), mp_context=ctx, initializer=_init_worker
+            min(workers, len(tasks)),
+            mp_context=ctx,
+            initializer=_init_worker,
+            initargs=(os.getpid(),),
         ) as pool:
             futures = [pool.submit(fn, **t) for t in tasks]
             return [f.result() for f in futures]

@@ -3,7 +3,9 @@ pretraining (section 2.2, Table 2), plus the extra pretraining seeds at the pape
 
 from __future__ import annotations
 
+import contextlib
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -96,7 +98,11 @@ def _pretrain_one(
 
 
 @register_stage(
-    "pretrain", ("env", "demos", "dqn"), ("demos",), "DQN pretraining with demonstrations"
+    "pretrain",
+    ("env", "demos", "dqn"),
+    ("demos",),
+    "DQN pretraining with demonstrations",
+    shared_lock=True,  # runs of different seeds may overlap; each seed is locked on its own
 )
 def run_pretrain(
     cfg: Config,
@@ -128,6 +134,7 @@ def long_pretrain_config(cfg: Config) -> Config:
     ("demos",),
     "extra pretraining seeds at the paper's length (nothing downstream uses them)",
     pipeline=False,
+    shared_lock=True,
 )
 def run_pretrain_long(
     cfg: Config,
@@ -149,12 +156,11 @@ def run_pretrain_long(
     evaluation = out / "evaluation.npz"
     if resume and evaluation.exists() and stage_status(cfg, "pretrain-long", root)["current"]:
         return {"finished_seeds": list(cfg.long_pretrain.seeds), "evaluation": str(evaluation)}
-    summary = _run_pretraining(
-        cfg, "pretrain-long", lcfg, root, seeds, resume, stop_after, progress
-    )
-    if "provenance" in summary:
+
+    def evaluate_agents() -> None:
         # every agent with fixed weights on the evaluate stage's episodes (Table 5's
-        # pretrained row flies the same ones)
+        # pretrained row flies the same ones); before the provenance, whose checksums
+        # must cover evaluation.npz
         from lander.learn.dqn import seed_dir
         from lander.pipeline.parallel import run_tasks
 
@@ -175,6 +181,11 @@ def run_pretrain_long(
         ]
         rows = [r for run in run_tasks(eqlm_run, tasks, **pool_options(cfg)) for r in run]
         artifacts.save_records(evaluation, _records_frame(rows))
+
+    summary = _run_pretraining(
+        cfg, "pretrain-long", lcfg, root, seeds, resume, stop_after, progress, evaluate_agents
+    )
+    if "provenance" in summary:
         summary["evaluation"] = str(evaluation)
     return summary
 
@@ -188,9 +199,12 @@ def _run_pretraining(
     resume: bool,
     stop_after: int | None,
     progress: bool,
+    before_finish: Callable[[], None] | None = None,
 ) -> dict[str, Any]:
     """The seeds of ``train_cfg.dqn`` into ``<stage>/seed_XXX``; provenance (under ``cfg``'s
-    hash of the stage's sections) once every seed has finished, and checkpoints removed."""
+    hash of the stage's sections) once every seed has finished, checkpoints removed and
+    ``before_finish`` called. Each seed it trains is locked (``seed_XXX/.lock``) for the
+    run, so a second run of the same seeds is refused at once."""
     from lander.learn.dqn import legacy_seed_hash, seed_config_hash, seed_dir
     from lander.pipeline.parallel import run_tasks
 
@@ -214,27 +228,39 @@ def _run_pretraining(
             and artifacts.load_json(sd / "seed.json")["config_hash"] in hashes
         )
 
-    tasks = [
-        dict(
-            cfg=train_cfg,
-            seed=s,
-            out_dir=str(out),
-            demos_path=demos_path,
-            # a Ray retry of a killed worker finds its checkpoint and must continue it
-            resume=resume or cfg.run.backend == "ray",
-            stop_after=stop_after,
-            progress=progress,
-        )
-        for s in seeds
-        if not finished(s)
-    ]
-    results = run_tasks(_pretrain_one, tasks, **pool_options(cfg))
+    todo = [s for s in seeds if not finished(s)]
+    if not todo and stage_status(cfg, stage, root)["current"]:
+        # finished and current: writing its provenance again would change its fingerprint
+        # and make every stage below it stale (hours of recomputing for a no-op)
+        prov = artifacts.load_json(out / "provenance.json")
+        return {"ran": [], "finished_seeds": list(d.seeds), "provenance": prov}
+    with contextlib.ExitStack() as locks:
+        for s in todo:
+            locks.enter_context(artifacts.run_lock(seed_dir(out, s), f"stage {stage}"))
+        tasks = [
+            dict(
+                cfg=train_cfg,
+                seed=s,
+                out_dir=str(out),
+                demos_path=demos_path,
+                # a Ray retry of a killed worker finds its checkpoint and must continue it
+                resume=resume or cfg.run.backend == "ray",
+                stop_after=stop_after,
+                progress=progress,
+            )
+            for s in todo
+            # checked again under the lock: the run that held it may have finished it
+            if not finished(s)
+        ]
+        results = run_tasks(_pretrain_one, tasks, **pool_options(cfg))
     done = [s for s in d.seeds if finished(s)]
     summary = {"ran": results, "finished_seeds": done}
     if len(done) == len(d.seeds):
         # checkpoints only serve to resume; the finished stage ships weights and logs
         for s in done:
             (seed_dir(out, s) / "checkpoint.pt").unlink(missing_ok=True)
+        if before_finish is not None:
+            before_finish()
         walls = {
             int(s): artifacts.load_json(seed_dir(out, s) / "seed.json").get("wall_time_s")
             for s in done

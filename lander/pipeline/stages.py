@@ -41,11 +41,15 @@ from lander.pipeline.framework import (  # noqa: F401 - re-exported
     STAGES,
     Stage,
     StageRun,
+    add_checksums,
     input_fingerprints,
     pool_options,
     register_stage,
     require_current,
+    running,
     stage_hash,
+    stage_lock,
+    stage_order,
     stage_path,
     stage_status,
     write_provenance,
@@ -100,11 +104,7 @@ def run_select(
         f"agent{a:03d}_init{i:03d}": task(a, i) for a in cfg.dqn.seeds for i in range(sc.init_seeds)
     }
     df = run_resumable_tasks(cfg, "select", root, first, job.inputs, resume)
-    scores = {(a, i): run_score(g) for (a, i), g in df.groupby(["agent_seed", "init_seed"])}
-    agent_scores = {
-        a: float(np.median([scores[(a, i)] for i in range(sc.init_seeds)])) for a in cfg.dqn.seeds
-    }
-    best_agent = min(agent_scores, key=lambda a: (agent_scores[a], a))
+    best_agent, _ = choose_agent(selection_scores(df), cfg.dqn.seeds, sc.init_seeds)
     every = {
         **first,
         **{
@@ -114,23 +114,10 @@ def run_select(
     }
     # the first phase's tasks are found done, so this runs the best agent's extra A seeds
     df = run_resumable_tasks(cfg, "select", root, every, job.inputs, resume=True)
-    for (a, i), g in df.groupby(["agent_seed", "init_seed"]):
-        scores[(a, i)] = run_score(g)
-    best_scores = {i: scores[(best_agent, i)] for i in range(sc.best_agent_seeds)}
-    best_init = min(best_scores, key=lambda i: (best_scores[i], i))
+    summary = selection_summary(cfg, df)
     out = stage_path(cfg, "select", root)
     artifacts.save_records(out / "episodes.npz", df)
     clear_tasks(cfg, "select", root)
-    summary = {
-        "rule": SELECTION_RULE,
-        "best_agent": int(best_agent),
-        "best_init_seed": int(best_init),
-        "agent_scores": {str(k): v for k, v in agent_scores.items()},
-        "run_scores": [
-            {"agent_seed": int(a), "init_seed": int(i), "score": s}
-            for (a, i), s in sorted(scores.items())
-        ],
-    }
     artifacts.save_json(out / "selection.json", summary)
     return job.finish(
         seeds=[int(s) for s in cfg.dqn.seeds],
@@ -141,6 +128,43 @@ def run_select(
             "total": len(df),
         },
     )
+
+
+def selection_scores(df) -> dict[tuple[int, int], float]:
+    """The :func:`run_score` of every (agent, A seed) run in select records ``df``."""
+    return {(int(a), int(i)): run_score(g) for (a, i), g in df.groupby(["agent_seed", "init_seed"])}
+
+
+def choose_agent(
+    scores: dict[tuple[int, int], float], agents, init_seeds: int
+) -> tuple[int, dict[int, float]]:
+    """(best agent, every agent's score) by :data:`SELECTION_RULE`: an agent's score is the
+    median of its first ``init_seeds`` runs' scores, the lowest wins (ties: lower seed)."""
+    agent_scores = {
+        int(a): float(np.median([scores[(a, i)] for i in range(init_seeds)])) for a in agents
+    }
+    return min(agent_scores, key=lambda a: (agent_scores[a], a)), agent_scores
+
+
+def selection_summary(cfg: Config, df) -> dict[str, Any]:
+    """``selection.json`` from the select stage's records ``df`` (every run, diverged
+    episodes included): the best agent and its best A seed by :data:`SELECTION_RULE`, with
+    every score. The select stage writes it and ``lander verify`` re-derives it."""
+    sc = cfg.select
+    scores = selection_scores(df)
+    best_agent, agent_scores = choose_agent(scores, cfg.dqn.seeds, sc.init_seeds)
+    best_scores = {i: scores[(best_agent, i)] for i in range(sc.best_agent_seeds)}
+    best_init = min(best_scores, key=lambda i: (best_scores[i], i))
+    return {
+        "rule": SELECTION_RULE,
+        "best_agent": int(best_agent),
+        "best_init_seed": int(best_init),
+        "agent_scores": {str(k): v for k, v in agent_scores.items()},
+        "run_scores": [
+            {"agent_seed": int(a), "init_seed": int(i), "score": s}
+            for (a, i), s in sorted(scores.items())
+        ],
+    }
 
 
 def load_selection(cfg: Config, root: Path | None = None) -> dict[str, Any]:
@@ -198,8 +222,6 @@ def run_pareto(
     """``pareto.episodes`` online episodes per (minibatch, n_step) pair from the best agent
     and A seed (each pair a resumable task); the non-dominated episodes over (||x_ij||,
     ||v_ij||, |v_k|) and the pair chosen by :data:`PARETO_RULE`."""
-    from lander.analysis.pareto import non_dominated, pair_frequencies, paper_objectives
-
     job = StageRun(cfg, "pareto", root)
     sel = load_selection(cfg, root)
     demos_dir = str(require_current(cfg, "demos", root))
@@ -220,37 +242,45 @@ def run_pareto(
         for k, n in pareto_pairs(cfg)
     }
     df = run_resumable_tasks(cfg, "pareto", root, tasks, job.inputs, resume)
-    # diverged episodes (NaN terminal state) cannot be on the front; they are kept and counted
-    finite = np.isfinite(paper_objectives(df)).all(axis=1)
-    mask = np.zeros(len(df), dtype=bool)
-    mask[finite] = non_dominated(paper_objectives(df[finite]))
+    mask, summary = pareto_summary(cfg, df)
     df["pareto_optimal"] = mask
-    labels = list(zip(df["minibatch"], df["steps_per_update"], strict=True))
-    freq = pair_frequencies(mask, labels)
-    top, chosen = choose_pair(df, freq, default=pareto_pairs(cfg)[0])
     out = stage_path(cfg, "pareto", root)
     artifacts.save_records(out / "episodes.npz", df)
     clear_tasks(cfg, "pareto", root)
-    artifacts.save_json(
-        out / "pareto.json",
-        {
-            "n_episodes": len(df),
-            "n_pareto_optimal": int(mask.sum()),
-            "n_diverged": int((~finite).sum()),
-            "frequencies": [
-                {"minibatch": int(k), "steps_per_update": int(n), "count": int(c)}
-                for (k, n), c in freq.items()
-            ],
-            "top_two": [[int(k), int(n)] for k, n in freq.index[:2]],
-            "tied": [[int(k), int(n)] for k, n in top],
-            "selected": {"minibatch": int(chosen[0]), "steps_per_update": int(chosen[1])},
-            "rule": PARETO_RULE,
-        },
-    )
+    artifacts.save_json(out / "pareto.json", summary)
     return job.finish(
         seeds=[sel["best_agent"], sel["best_init_seed"]],
         episodes={"per_pair": cfg.pareto.episodes, "pairs": len(tasks), "total": len(df)},
     )
+
+
+def pareto_summary(cfg: Config, df) -> tuple[np.ndarray, dict[str, Any]]:
+    """(which episodes are Pareto-optimal, ``pareto.json``) from the pareto stage's records
+    ``df`` (every pair's episodes, diverged ones included): the front over (||x_ij||,
+    ||v_ij||, |v_k|), each pair's count on it and the pair chosen by :data:`PARETO_RULE`.
+    The pareto stage writes them and ``lander verify`` re-derives them."""
+    from lander.analysis.pareto import non_dominated, pair_frequencies, paper_objectives
+
+    # diverged episodes (NaN terminal state) cannot be on the front; they are kept and counted
+    finite = np.isfinite(paper_objectives(df)).all(axis=1)
+    mask = np.zeros(len(df), dtype=bool)
+    mask[finite] = non_dominated(paper_objectives(df[finite]))
+    labels = list(zip(df["minibatch"], df["steps_per_update"], strict=True))
+    freq = pair_frequencies(mask, labels)
+    top, chosen = choose_pair(df, freq, default=pareto_pairs(cfg)[0])
+    return mask, {
+        "n_episodes": len(df),
+        "n_pareto_optimal": int(mask.sum()),
+        "n_diverged": int((~finite).sum()),
+        "frequencies": [
+            {"minibatch": int(k), "steps_per_update": int(n), "count": int(c)}
+            for (k, n), c in freq.items()
+        ],
+        "top_two": [[int(k), int(n)] for k, n in freq.index[:2]],
+        "tied": [[int(k), int(n)] for k, n in top],
+        "selected": {"minibatch": int(chosen[0]), "steps_per_update": int(chosen[1])},
+        "rule": PARETO_RULE,
+    }
 
 
 def load_pareto(cfg: Config, root: Path | None = None) -> dict[str, Any]:

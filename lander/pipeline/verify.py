@@ -1,10 +1,15 @@
-"""``lander verify``: re-run short prefixes from scratch and compare with the shipped records.
+"""``lander verify``: re-run short prefixes from scratch and compare with the shipped records,
+and re-derive the decisions the stages took from their records.
 
 Anyone can confirm that the shipped numbers came from this code: the first episodes of
 one pretraining seed, and the first episodes of runs of every EQLM stage (select, pareto,
 offline, evaluate), are recomputed from the committed inputs and must equal the committed
 per-episode records exactly (same machine type; floating-point results can differ across
-CPU instruction sets).
+CPU instruction sets). The best agent and A seed are re-derived from the select stage's
+records and the Pareto front and pair from the pareto stage's, by the functions the
+stages decide with (:func:`lander.pipeline.stages.selection_summary`,
+:func:`~lander.pipeline.stages.pareto_summary`), and must equal ``selection.json`` and
+``pareto.json``; the stages after them must have run with that choice.
 """
 
 from __future__ import annotations
@@ -40,6 +45,9 @@ def verify_pretrain(cfg: Config, seed: int, episodes: int = PRETRAIN_PREFIX) -> 
     from lander.learn.dqn import train_seed
     from lander.learn.replay import Transitions
 
+    st = stages.stage_status(cfg, "pretrain")
+    if st["exists"] and not st["current"]:  # a finished stage; a run in progress has none
+        return False, f"pretrain stage not current ({st['reason']})"
     shipped = _shipped_pretrain_log(cfg, seed)
     if shipped is None:
         return False, f"no shipped pretraining log for seed {seed}"
@@ -171,24 +179,117 @@ def verify_evaluate(cfg: Config, episodes: int = EQLM_PREFIX) -> list[tuple[bool
     ]
 
 
+def _differences(shipped: dict, derived: dict) -> list[str]:
+    return sorted(k for k in set(shipped) | set(derived) if shipped.get(k) != derived.get(k))
+
+
+def verify_selection_decision(cfg: Config) -> tuple[bool, str]:
+    """Re-derive ``selection.json`` (best agent, best A seed, every score) from the select
+    stage's records and compare."""
+    d = stages.stage_path(cfg, "select")
+    shipped = artifacts.load_json(d / "selection.json")
+    records = artifacts.load_records(d / "episodes.npz")
+    derived = stages.selection_summary(cfg, records)
+    label = "select decision"
+    bad = _differences(shipped, derived)
+    for key, what in (("best_agent", "best agent"), ("best_init_seed", "best A seed")):
+        if key in bad:
+            return False, (
+                f"{label}: selection.json says {what} {shipped.get(key)}, its "
+                f"{len(records)} records give {derived[key]}"
+            )
+    if bad:
+        return False, f"{label}: selection.json's {bad} differ from those of its records"
+    return True, (
+        f"{label}: best agent {derived['best_agent']}, best A seed "
+        f"{derived['best_init_seed']} and {len(derived['run_scores'])} run scores re-derived "
+        f"from {len(records)} records, as selection.json says"
+    )
+
+
+def verify_pareto_decision(cfg: Config) -> tuple[bool, str]:
+    """Re-derive the Pareto front and ``pareto.json`` (counts, tie, chosen pair) from the
+    pareto stage's records and compare."""
+    d = stages.stage_path(cfg, "pareto")
+    shipped = artifacts.load_json(d / "pareto.json")
+    records = artifacts.load_records(d / "episodes.npz")
+    mask, derived = stages.pareto_summary(cfg, records.drop(columns=["pareto_optimal"]))
+    label = "pareto decision"
+    if not np.array_equal(mask, records["pareto_optimal"].to_numpy(dtype=bool)):
+        n = int((mask != records["pareto_optimal"].to_numpy(dtype=bool)).sum())
+        return False, f"{label}: the records' pareto_optimal column differs in {n} episodes"
+    bad = _differences(shipped, derived)
+    if "selected" in bad:
+        return False, (
+            f"{label}: pareto.json says pair {shipped.get('selected')}, its "
+            f"{len(records)} records give {derived['selected']}"
+        )
+    if bad:
+        return False, f"{label}: pareto.json's {bad} differ from those of its records"
+    sel = derived["selected"]
+    return True, (
+        f"{label}: pair ({sel['minibatch']}, {sel['steps_per_update']}) and a front of "
+        f"{derived['n_pareto_optimal']} episodes re-derived from {len(records)} records, as "
+        f"pareto.json says"
+    )
+
+
+def verify_choice_used(cfg: Config) -> tuple[bool, str]:
+    """The pareto stage ran from selection.json's agent and A seed, and the offline stage
+    with them and pareto.json's pair."""
+    sel = artifacts.load_json(stages.stage_path(cfg, "select") / "selection.json")
+    pair = artifacts.load_json(stages.stage_path(cfg, "pareto") / "pareto.json")["selected"]
+    chosen = [sel["best_agent"], sel["best_init_seed"]]
+    ran = artifacts.load_json(stages.stage_path(cfg, "pareto") / "provenance.json")["seeds"]
+    if ran != chosen:
+        return False, f"pareto ran from agent and A seed {ran}, selection.json chose {chosen}"
+    prov = stages.stage_path(cfg, "offline") / "provenance.json"
+    if prov.exists():
+        want = {"agent_seed": chosen[0], "init_seed": chosen[1], **pair}
+        got = artifacts.load_json(prov).get("selected")
+        if got != want:
+            return False, f"offline ran with {got}, selection.json and pareto.json chose {want}"
+    return True, "pareto and offline ran with the chosen agent, A seed and pair"
+
+
+def _guarded(label: str, check) -> list[tuple[bool | None, str]]:
+    """Run one check; a missing, corrupt or stale artifact is its failure, not a crash."""
+    try:
+        out = check()
+    except artifacts.ArtifactError as exc:
+        return [(False, f"{label}: {exc}")]
+    return out if isinstance(out, list) else [out]
+
+
 #: The EQLM stages whose prefixes ``verify`` re-derives, in pipeline order.
 EQLM_CHECKS = ("select", "pareto", "offline", "evaluate")
 
 
 def verify(cfg: Config, quiet: bool = False) -> bool:
     """Re-derive the pretraining prefix and, for every EQLM stage with shipped artifacts,
-    its prefixes. Fails if a check fails or none ran; a stage not shipped yet is reported
-    as skipped (``lander status`` says which), and a stage shipped but stale fails."""
-    results = [verify_pretrain(cfg, cfg.dqn.seeds[0])]
+    its prefixes and (select, pareto) its decisions. Fails if a check fails or none ran; a
+    stage not shipped yet is reported as skipped (``lander status`` says which), and a
+    stage shipped but stale or modified fails."""
+    results = _guarded("pretrain prefix", lambda: verify_pretrain(cfg, cfg.dqn.seeds[0]))
+    # each check is guarded on its own: the decision checks read the files themselves, so
+    # they run, and say what they find, even when a prefix check fails on a modified stage
     checks = {
-        "select": lambda: verify_select(cfg),
-        "pareto": lambda: [verify_pareto(cfg)],
-        "offline": lambda: [verify_offline(cfg)],
-        "evaluate": lambda: verify_evaluate(cfg),
+        "select": (
+            ("select prefixes", lambda: verify_select(cfg)),
+            ("select decision", lambda: verify_selection_decision(cfg)),
+        ),
+        "pareto": (
+            ("pareto prefix", lambda: verify_pareto(cfg)),
+            ("pareto decision", lambda: verify_pareto_decision(cfg)),
+            ("the choice used", lambda: verify_choice_used(cfg)),
+        ),
+        "offline": (("offline prefix", lambda: verify_offline(cfg)),),
+        "evaluate": (("evaluate prefixes", lambda: verify_evaluate(cfg)),),
     }
     for stage in EQLM_CHECKS:
         if stages.stage_status(cfg, stage)["exists"]:
-            results.extend(checks[stage]())
+            for label, check in checks[stage]:
+                results.extend(_guarded(label, check))
         else:
             results.append((None, f"{stage}: not shipped yet for this preset (skipped)"))
     for ok, msg in results:
