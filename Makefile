@@ -71,7 +71,8 @@ book-run: $(STAMP)
 verify: $(STAMP)
 	$(PY) -m lander verify --preset book
 
-test: lint smoke-data unit smoke-book browser-deps
+# Chromium first: the unit tests of the browser check's rules open pages in it too.
+test: lint browser-deps smoke-data unit smoke-book
 	$(PY) -m lander.book.checks browser book/_build/html
 	$(PY) -m lander verify --preset book
 

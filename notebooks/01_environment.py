@@ -27,19 +27,17 @@ recompute = False
 from functools import partial
 
 import numpy as np
-import pandas as pd
 from IPython.display import Markdown, display
 
 from lander import paper
 from lander.book import figures as plots
+from lander.book import tables
 from lander.book.build import notebook_setup, scale_banner
 from lander.book.layout import show
-from lander.config import documented_choices
 from lander.pipeline.stages import load_memories, stage_path
-from lander.sim.env import LEVELS_I, LEVELS_J, LEVELS_K, N_ACTIONS, THRUST_TABLE
+from lander.sim.env import N_ACTIONS
 
 cfg = notebook_setup(preset, recompute, namespace=globals(), stages=("demos",))
-pd.set_option("display.max_colwidth", None)
 cap = partial(plots.caption, preset=cfg.preset, scale_note=cfg.scale_note)
 display(Markdown(scale_banner(cfg)))
 
@@ -66,11 +64,13 @@ display(Markdown(scale_banner(cfg)))
 # The reward of one step (eq 18) is
 #
 # $$
-# r = \alpha \|\dot{\mathbf{x}} - \dot{\mathbf{x}}_{targ}\|
+# \begin{aligned}
+# r = {} & \alpha \|\dot{\mathbf{x}} - \dot{\mathbf{x}}_{targ}\|
 #   + \beta \left\| \frac{\mathbf{F}_{thrust}}{\mathbf{F}^{max}_{thrust}} \right\|
-#   + \eta
-#   + \kappa\,[\,r_z < 0.01 \wedge \|\mathbf{x}\| < x_{lim} \wedge
+#   + \eta \\
+#   & + \kappa\,[\,r_z < 0.01 \wedge \|\mathbf{x}\| < x_{lim} \wedge
 #     \|\dot{\mathbf{x}}\| < \dot{x}_{lim}\,],
+# \end{aligned}
 # $$
 #
 # with $\alpha = -0.01$, $\beta = -0.05$, $\eta = 0.01$, $\kappa = 10$, $x_{lim} = 5$ m and
@@ -113,29 +113,26 @@ display(Markdown(scale_banner(cfg)))
 # $(a \,//\, 21,\ (a \,//\, 3) \bmod 7,\ a \bmod 3)$.
 
 # %%
-levels = pd.DataFrame(
-    {
-        "levels": [len(LEVELS_I), len(LEVELS_J), len(LEVELS_K)],
-        "paper": [paper.SCALARS[f"sec3_1.n_actions_{a}"].value for a in "ijk"],
-        "values (kN)": [
-            ", ".join(f"{v / 1000:.2f}" for v in lv) for lv in (LEVELS_I, LEVELS_J, LEVELS_K)
-        ],
-    },
-    index=pd.Index(["i", "j", "k"], name="axis"),
+show(
+    tables.thrust_levels_table(cfg),
+    "Thrust levels per axis, ours beside the paper's counts (`lander.sim.env`).",
+    cfg,
+    name="thrust-levels",
 )
-show(levels, "Thrust levels per axis, ours beside the paper's counts (lander.sim.env).", cfg)
 
 # %%
-excerpt = [0, 1, 2, 3, 72, 73, 74, 144, 145, 146]
-actions = pd.DataFrame(THRUST_TABLE[excerpt] / 1000, columns=["F_i (kN)", "F_j (kN)", "F_k (kN)"])
-actions.index = pd.Index(excerpt, name="action")
 display(
     Markdown(
         f"Actions: **{N_ACTIONS}** (paper: {paper.SCALARS['sec3_1.n_actions'].value:g}). "
         "An excerpt of the action table:"
     )
 )
-show(actions, "An excerpt of the action table: thrust per axis of ten of the 147 actions.", cfg)
+show(
+    tables.action_excerpt_table(),
+    "An excerpt of the action table: thrust per axis of ten of the 147 actions.",
+    cfg,
+    name="action-excerpt",
+)
 
 # %% [markdown]
 # ## Table 1: the initial conditions
@@ -144,68 +141,24 @@ show(actions, "An excerpt of the action table: thrust per axis of ten of the 147
 # (printed there in km; here in m).
 
 # %%
-t1 = paper.table1().rename(columns={"min": "paper min", "max": "paper max"})
-t1["ours min"] = cfg.env.init_low
-t1["ours max"] = cfg.env.init_high
-t1["difference"] = (t1["ours min"] - t1["paper min"]).abs() + (
-    t1["ours max"] - t1["paper max"]
-).abs()
 show(
-    t1[["unit", "paper min", "ours min", "paper max", "ours max", "difference"]],
-    "Table 1: the ranges of the uniform initial state, the paper's (lander.paper.table1) "
-    "beside ours (env.init_low, env.init_high).",
+    tables.table1_table(cfg),
+    "Table 1: the ranges of the uniform initial state, the paper's (`lander.paper.table1`) "
+    "beside ours (`env.init_low`, `env.init_high`).",
     cfg,
+    name="table-1",
 )
 
 # %% [markdown]
 # ## The constants of section 3.1 beside ours
 
 # %%
-e = cfg.env
-constants = [
-    ("gravity, k (N/kg)", "sec3_1.gravity_k", e.gravity),
-    ("I_sp (s)", "sec3_1.isp", e.isp),
-    ("g_0 (N/kg)", "sec3_1.g0", e.g0),
-    ("sampling time (s)", "sec3_1.dt", e.dt),
-    ("F_i max (N)", "sec3_1.f_max_i", e.thrust_max[0]),
-    ("F_j max (N)", "sec3_1.f_max_j", e.thrust_max[1]),
-    ("F_k max (N)", "sec3_1.f_max_k", e.thrust_max[2]),
-    ("disturbance SD (N)", "sec3_1.disturbance_sd", e.disturbance_std),
-    ("disturbance interval (steps)", "sec3_1.disturbance_interval", e.disturbance_period),
-    ("alpha", "eq18.alpha", e.alpha),
-    ("beta", "eq18.beta", e.beta),
-    ("eta", "eq18.eta", e.eta),
-    ("kappa", "eq18.kappa", e.kappa),
-    ("x_lim (m)", "eq18.x_lim", e.x_lim),
-    ("v_lim (m/s)", "eq18.v_lim", e.v_lim),
-    ("r_z threshold (m, read as altitude)", "eq18.r_z_threshold", e.landing_altitude),
-    ("v_0 (m/s)", "eq20.v0", e.v0),
-    ("switch altitude (m)", "eq22.target_altitude", e.switch_altitude),
-    ("v-hat k offset above (m/s)", "eq23.v_offset_high", e.v_hat_offset_high),
-    ("v-hat k offset below (m/s)", "eq23.v_offset_low", e.v_hat_offset_low),
-    ("tau above (s)", "eq24.tau_high", e.tau_high),
-    ("tau below (s)", "eq24.tau_low", e.tau_low),
-] + [
-    (f"s_scale {n}", f"eq26.s_scale_{n}", s)
-    for n, s in zip(("x_i", "x_j", "x_k", "v_i", "v_j", "v_k", "m"), e.state_scale, strict=True)
-]
-consts = pd.DataFrame(
-    [
-        {
-            "quantity": q,
-            "paper": paper.SCALARS[k].value,
-            "ours": float(v),
-            "where": paper.SCALARS[k].ref,
-        }
-        for q, k, v in constants
-    ]
-).set_index("quantity")
-consts["difference"] = consts["ours"] - consts["paper"]
 show(
-    consts[["paper", "ours", "difference", "where"]],
-    "The constants of section 3.1 and equations 18-26, the paper's (lander.paper.SCALARS) "
+    tables.constants_table(cfg),
+    "The constants of section 3.1 and equations 18-26, the paper's (`lander.paper.SCALARS`) "
     "beside this preset's config.",
     cfg,
+    name="constants",
 )
 
 # %% [markdown]
@@ -218,13 +171,14 @@ show(
 # them), with the value of this preset:
 
 # %%
-choices = pd.DataFrame(documented_choices(cfg)).set_index("key")
 show(
-    choices.assign(value=choices["value"].map(str)),
-    "Documented choices: every setting where the paper is silent, with its value and the "
-    "reason, read from the field docstrings of lander/config.py (lander.config."
-    "documented_choices).",
+    tables.choices_table(cfg),
+    "Documented choices: every setting where the paper is silent, with its value, its "
+    "config key and the reason, read from the field docstrings of `lander/config.py` "
+    "(`lander.config.documented_choices`).",
     cfg,
+    name="documented-choices",
+    note="why",
 )
 
 # %% [markdown]
@@ -257,6 +211,7 @@ plots.show(
         artifact=plots.artifact_label(stage_path(cfg, "demos") / "demonstrations.npz"),
         function="target_velocity_field",
     ),
+    name="target-velocity-field",
 )
 
 # %% [markdown]

@@ -32,13 +32,12 @@ import numpy as np
 import pandas as pd
 from IPython.display import Markdown, display
 
-from lander import artifacts
 from lander.book import figures as plots
+from lander.book import tables
 from lander.book.build import notebook_setup, scale_banner
 from lander.book.layout import show
 from lander.demos import ocp
 from lander.demos import tracking as demos
-from lander.pipeline.stages import stage_path
 
 cfg = notebook_setup(preset, recompute, namespace=globals(), stages=("demos",))
 cap = partial(plots.caption, preset=cfg.preset, scale_note=cfg.scale_note)
@@ -77,42 +76,25 @@ display(Markdown(scale_banner(cfg)))
 # rewards), so there is no paper column here; these are our numbers for this preset.
 
 # %%
-stats = artifacts.load_json(stage_path(cfg, "demos") / "demo_stats.json")
-d, r = stats["demonstrations"], stats["random"]
-summary = {
-    "objective": d.get("objective"),
-    "initial conditions attempted": d.get("attempted"),
-    "plans solved": d.get("solved"),
-    "tracked plans that landed (eq 18)": d.get("landed"),
-    "success rate (landed / attempted)": d.get("success_rate"),
-    "landing rate of solved plans": d.get("landing_rate_of_solved"),
-    "demonstration transitions": d.get("transitions"),
-    "mean episode reward of the landings": d.get("mean_reward_landed"),
-    "mean fuel of the landings (kg)": d.get("mean_fuel_landed"),
-    "mean solve time (s)": d.get("mean_solve_time"),
-    "end reasons": d.get("end_reasons"),
-    "random-action transitions": r.get("transitions"),
-    "random-action episodes": r.get("episodes"),
-    "random-action end reasons": r.get("end_reasons"),
-}
 show(
-    pd.DataFrame({"ours": pd.Series(summary, dtype=object)}),
-    "The demonstration and random-action memories of this preset (demos stage, demo_stats.json).",
+    tables.demo_memory_table(cfg),
+    "The demonstration and random-action memories of this preset (demos stage, `demo_stats.json`).",
     cfg,
+    name="memories",
 )
 
 # %% [markdown]
 # Across all demonstrations, the terminal state and reward of each tracked plan:
 
 # %%
-per_demo = pd.DataFrame(d.get("per_demo", []))
-columns = ["total_reward", "fuel_used", "ij_position", "ij_velocity", "k_velocity", "steps"]
-if len(per_demo) and set(columns) <= set(per_demo.columns):
+per_demo = tables.demo_terminal_table(cfg)
+if len(per_demo):
     show(
-        per_demo[columns].describe().T[["count", "mean", "50%", "min", "max"]],
+        per_demo,
         "Terminal state and reward of every tracked plan: count, mean, median, minimum and "
-        "maximum over the demonstrations (demo_stats.json, per_demo).",
+        "maximum over the demonstrations (`demo_stats.json`, per_demo).",
         cfg,
+        name="demonstrations",
     )
 
 # %% [markdown]
@@ -137,9 +119,10 @@ initial_states = {
     "Table 1 corner": np.where([1, 1, 1, 0, 1, 0, 1], high, low).astype(float),
 }
 show(
-    pd.DataFrame(initial_states, index=["x_i", "x_j", "x_k", "v_i", "v_j", "v_k", "m"]).T,
-    "The three initial states (m, m/s, kg) flown below.",
+    tables.initial_states_table(initial_states),
+    "The three initial states flown below.",
     cfg,
+    name="initial-states",
 )
 
 # %%
@@ -182,6 +165,7 @@ show(
     "notebook (lander.demos.ocp.solve_ocp, lander.demos.tracking.track_plan and "
     "velocity_tracker_rollout).",
     cfg,
+    name="three-ways",
 )
 
 # %%
@@ -218,4 +202,5 @@ plots.show(
         artifact="none: computed live in this notebook",
         function="demo_comparison",
     ),
+    name="demo-comparison",
 )

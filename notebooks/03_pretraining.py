@@ -28,25 +28,20 @@ recompute = False
 # ruff: noqa: E402 (imports follow papermill's parameters cell)
 from functools import partial
 
-import numpy as np
-import pandas as pd
 from IPython.display import Markdown, display
 
 from lander import paper
-from lander.analysis.metrics import moving_average
 from lander.book import figures as plots
-from lander.book import report, tables
+from lander.book import tables
 from lander.book.build import notebook_setup, scale_banner
 from lander.book.layout import show
 from lander.learn.dqn import seed_dir
 from lander.pipeline.stages import (
     load_long_pretrain_logs,
     load_pretrain_logs,
-    load_selection,
     stage_path,
     stage_status,
 )
-from lander.sim.env import END_REASONS
 
 cfg = notebook_setup(preset, recompute, namespace=globals(), stages=("demos", "pretrain"))
 cap = partial(plots.caption, preset=cfg.preset, scale_note=cfg.scale_note)
@@ -79,47 +74,20 @@ plots.show(
         artifact="none (method schematic)",
         function="schematic_pretraining",
     ),
+    name=None,
 )
 
 # %% [markdown]
 # ## Table 2: the pretraining hyperparameters
 
 # %%
-dq = cfg.dqn
-ours = {
-    "hidden_units": dq.hidden,
-    "learning_rate": dq.learning_rate,
-    "epsilon_0": dq.epsilon_start,
-    "n_epsilon": dq.epsilon_episodes,
-    "gamma": dq.gamma,
-    "k": dq.batch_agent,
-    "k_demo": dq.batch_demo,
-    "n_T": dq.target_sync,
-}
-t2 = paper.table2().rename(columns={"value": "paper"})
-t2.insert(1, "ours", pd.Series(ours, dtype=object))
-t2.insert(
-    2,
-    "difference",
-    [
-        "same" if p == o else (o - p if np.isscalar(o) else "differs")
-        for p, o in zip(t2["paper"], t2["ours"], strict=True)
-    ],
-)
-extra = pd.DataFrame(
-    {
-        "paper": [paper.SCALARS["sec3_2.pretraining_episodes"].value, 32],
-        "ours": [dq.episodes, len(dq.seeds)],
-        "description": ["episodes per pretraining run", "pretraining runs (seeds)"],
-    },
-    index=["episodes", "seeds"],
-)
-extra.insert(2, "difference", extra["ours"] - extra["paper"])
 show(
-    pd.concat([t2, extra]),
-    "Table 2: the DQN hyperparameters of the paper (lander.paper.table2) beside this "
-    "preset's dqn section, and the number and length of the pretraining runs.",
+    tables.table2_table(cfg),
+    "Table 2: the DQN hyperparameters of the paper (`lander.paper.table2`) beside this "
+    "preset's dqn section, and the number and length of the pretraining runs; the config "
+    "key is the setting to change with `--set`.",
     cfg,
+    name="table-2",
 )
 
 # %% [markdown]
@@ -128,6 +96,7 @@ show(
 # so that exploration ends at the same fraction of training:
 
 # %%
+dq = cfg.dqn
 display(
     Markdown(
         f"Epsilon falls linearly from {dq.epsilon_start} to {dq.epsilon_end} over "
@@ -150,47 +119,24 @@ display(
 
 # %%
 logs = load_pretrain_logs(cfg)
-if stage_status(cfg, "select")["current"]:
-    best_seed = int(load_selection(cfg)["best_agent"])
-    rule = "chosen by the EQLM selection of chapter 4"
-else:
-    best_seed = max(logs, key=lambda s: (np.mean(logs[s]["reward"][-100:]), -s))
-    rule = "highest last-100 mean reward; the EQLM selection has not run yet"
+best_seed, rule = tables.best_pretrained_seed(cfg, logs)
 display(Markdown(f"Best pretrained agent: **seed {best_seed}** ({rule})."))
-
-per_seed = pd.DataFrame(
-    {
-        s: {
-            "episodes": len(log["reward"]),
-            "last-100 mean reward": np.mean(log["reward"][-100:]),
-            "last-100 landing rate": np.mean(log["landed"][-100:]),
-            "last-100 median fuel (kg)": np.median(log["fuel_used"][-100:]),
-            "best-100 mean reward": np.max(moving_average(log["reward"], 100)),
-            "final epsilon": log["epsilon"][-1],
-            "gradient updates": int(log["updates"][-1]),
-        }
-        for s, log in logs.items()
-    }
-).T
-per_seed.index.name = "seed"
 show(
-    per_seed,
-    "Every pretraining seed at the end of its run (pretrain stage, seed_XXX/log.npz).",
+    tables.pretrain_seeds_table(logs),
+    "Every pretraining seed at the end of its run (pretrain stage, `seed_XXX/log.npz`).",
     cfg,
+    name="seeds",
 )
 
 # %%
 target = paper.SCALARS["sec4_1.best_pretrained_last100_mean_reward"]
-best_mean = per_seed.loc[best_seed, "last-100 mean reward"]
 show(
-    pd.DataFrame(
-        {"ours": [best_mean], "paper": [target.value], "difference": [best_mean - target.value]},
-        index=[f"last-100 mean reward, best agent (seed {best_seed})"],
-    ),
+    tables.best_reward_table(cfg, logs, best_seed),
     "Section 4.1: the best agent's mean reward over its last 100 pretraining episodes, "
     f"ours ({dq.episodes:,} episodes, best of {len(dq.seeds)}) beside the paper's "
     "(10,000 episodes, best of 32).",
     cfg,
+    name="best-agent-reward",
 )
 
 # %% [markdown]
@@ -198,22 +144,11 @@ show(
 # touchdown within the limits of eq 18):
 
 # %%
-endings = (
-    pd.DataFrame(
-        {
-            s: pd.Series([END_REASONS[int(i)] for i in log["end_reason"][-100:]]).value_counts()
-            for s, log in logs.items()
-        }
-    )
-    .T.fillna(0)
-    .astype(int)
-)
-endings["landed"] = [int(np.sum(log["landed"][-100:])) for log in logs.values()]
-endings.index.name = "seed"
 show(
-    endings,
+    tables.endings_table(logs),
     "How the last 100 episodes of each seed ended, and how many landed (eq 18's limits).",
     cfg,
+    name="endings",
 )
 
 # %% [markdown]
@@ -236,6 +171,7 @@ plots.show(
         artifact=plots.artifact_label(stage_path(cfg, "pretrain") / "seed_XXX" / "log.npz"),
         function="learning_curve",
     ),
+    name="figure-4",
 )
 
 # %% [markdown]
@@ -280,15 +216,17 @@ else:
             artifact=plots.artifact_label(stage_path(cfg, "pretrain-long") / "seed_XXX"),
             function="learning_curve_lengths",
         ),
+        name="figure-4-paper-length",
     )
-    graded = report.long_pretrain_claims(cfg)
+    graded = tables.long_pretrain_grades(cfg)
     if len(graded):
         show(
-            graded[["seed", "ours", "paper", "ci_low", "ci_high", "verdict"]].set_index("seed"),
+            graded,
             "Section 4.1's -28.5 (the paper's best agent, last 100 of 10,000 episodes) graded "
             "against each long seed: its last-100 mean with a 95 % bootstrap interval "
-            "(lander.book.report.long_pretrain_claims).",
+            "(`lander.book.report.long_pretrain_claims`).",
             cfg,
+            name="long-seeds-graded",
         )
     else:
         display(Markdown("*No long seed has finished yet, so the -28.5 claim is not graded.*"))
@@ -298,6 +236,8 @@ else:
             tables.long_agents_table(cfg),
             "The long seeds flown with fixed weights on the evaluation episodes of Table 5's "
             "pretrained row, beside the book's selected agent on the same episodes: median ± "
-            "SD (pretrain-long/evaluation.npz, evaluate/episodes.npz).",
+            "SD (`pretrain-long/evaluation.npz`, `evaluate/episodes.npz`).",
             cfg,
+            name="long-seeds-evaluated",
+            data=tables.long_agents_table(cfg, numbers=True),
         )

@@ -98,6 +98,7 @@ plots.show(
         artifact="none (method schematic)",
         function="schematic_initialisation",
     ),
+    name=None,
 )
 
 # %% [markdown]
@@ -131,6 +132,7 @@ show(
     "Equation 9's matrix for the selected agent and A seed, recomputed from the shipped "
     "network and memories (lander.book.tables.eq9_matrix_table).",
     cfg,
+    name="eq9-matrix",
 )
 
 # %%
@@ -145,10 +147,16 @@ show(
                 cfg.eqlm.gamma,
             ],
         },
-        index=["k_0", "of which demonstrations", "of which random actions", "gamma (EQLM)"],
+        index=[
+            "k_0 (initialisation batch)",
+            "of which demonstrations",
+            "of which random actions",
+            "γ (EQLM discount factor)",
+        ],
     ).assign(difference=lambda t: t["ours"] - t["paper"]),
     "The initialisation batch and discount of section 3.2 beside this preset's eqlm section.",
     cfg,
+    name="initialisation-batch",
 )
 
 # %% [markdown]
@@ -178,6 +186,7 @@ show(
     ).assign(difference=lambda t: t["ours"] - t["paper"]),
     "The size of the selection, the paper's (section 3.2) beside this preset's.",
     cfg,
+    name="selection-size",
 )
 
 # %% [markdown]
@@ -198,6 +207,7 @@ show(
     "each agent's score, the median over its first A seeds, in the last row (select stage, "
     "selection.json; only the best agent ran every A seed).",
     cfg,
+    name="run-scores",
 )
 display(
     Markdown(
@@ -231,6 +241,7 @@ show_beside(
     "its best A seed, ours / the paper's, median and SD over each row's episodes (select "
     "stage, episodes.npz); the verdict grades the median by the interval rule.",
     cfg,
+    name="table-3",
 )
 display(Markdown(f"Episodes per row: {', '.join(str(len(g)) for g in groups.values())}."))
 

@@ -39,7 +39,7 @@ from lander.analysis.metrics import terminal_summary
 from lander.book import figures as plots
 from lander.book import report
 from lander.book.build import notebook_setup, scale_banner
-from lander.book.layout import show, show_beside
+from lander.book.layout import metric_labels, show, show_beside
 from lander.pipeline.stages import (
     diverged_note,
     load_pareto,
@@ -65,8 +65,13 @@ display(Markdown(scale_banner(cfg)))
 grid = pd.DataFrame("", index=list(cfg.pareto.minibatch), columns=list(cfg.pareto.steps_per_update))
 for k, n in pareto_pairs(cfg):
     grid.loc[k, n] = "x"
-grid.index.name, grid.columns.name = "minibatch k", "steps per update"
-show(grid, "The (minibatch, steps per update) pairs this preset ran, marked x.", cfg)
+grid.index.name, grid.columns.name = "minibatch k", "steps per update n_step"
+show(
+    grid,
+    "The (minibatch, steps per update) pairs this preset ran, marked x.",
+    cfg,
+    name="grid",
+)
 
 # %% [markdown]
 # ## The front
@@ -97,6 +102,7 @@ show(
     ).assign(difference=lambda t: t["ours"] - t["paper"]),
     "The size of the Pareto search and of its front, ours (pareto.json) beside section 4.2's.",
     cfg,
+    name="search-size",
 )
 
 # %% [markdown]
@@ -104,10 +110,12 @@ show(
 
 # %%
 freq = pd.DataFrame(par["frequencies"]).set_index(["minibatch", "steps_per_update"])["count"]
+freq.index.names = ["minibatch k", "steps per update n_step"]
 show(
     freq.to_frame("Pareto-optimal episodes"),
     "Non-dominated episodes per pair (pairs with none omitted; pareto.json).",
     cfg,
+    name="front-per-pair",
 )
 top = [tuple(p) for p in par["top_two"]]
 paper_top = [tuple(p) for p in paper.TABLE4]
@@ -124,6 +132,7 @@ show(
     ),
     "The two most frequent pairs and the selected one, ours beside Table 4's.",
     cfg,
+    name="top-pairs",
 )
 
 # %%
@@ -143,6 +152,7 @@ plots.show(
         artifact=plots.artifact_label(stage_path(cfg, "pareto") / "episodes.npz"),
         function="pareto_scatter",
     ),
+    name="pareto-front",
 )
 
 # %% [markdown]
@@ -175,12 +185,13 @@ if ran:
             paper.table4(),
             cfg,
             rng,
-            ("minibatch", "steps_per_update"),
+            ("minibatch k", "steps per update n_step"),
             absolute_k_velocity=True,
         ),
         "Table 4: our episodes of the paper's two pairs, ours / the paper's, median and SD "
         "(|k-velocity| as Table 4 reports it; pareto stage, episodes.npz).",
         cfg,
+        name="table-4",
     )
 else:
     display(Markdown(f"*This preset did not run the paper's pairs {paper_top}.*"))
@@ -195,9 +206,10 @@ ours_top["pair"] = [
     f"({k}, {n})" for k, n in ours_top[["minibatch", "steps_per_update"]].to_numpy()
 ]
 show(
-    terminal_summary(ours_top, by="pair"),
+    metric_labels(terminal_summary(ours_top, by="pair")),
     "Our own two most frequent pairs in the layout of Table 4 (|k-velocity|; pareto stage).",
     cfg,
+    name="our-top-pairs",
 )
 display(
     Markdown(

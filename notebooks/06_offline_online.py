@@ -29,7 +29,6 @@ recompute = False
 from functools import partial
 
 import numpy as np
-import pandas as pd
 from IPython.display import Markdown, display
 
 from lander import artifacts, paper
@@ -37,13 +36,7 @@ from lander.book import figures as plots
 from lander.book import report, tables
 from lander.book.build import notebook_setup, scale_banner
 from lander.book.layout import show, show_beside
-from lander.pipeline.stages import (
-    diverged_note,
-    load_pareto,
-    load_records,
-    load_selection,
-    stage_path,
-)
+from lander.pipeline.stages import diverged_note, load_pareto, load_records, stage_path
 
 cfg = notebook_setup(
     preset, recompute, namespace=globals(), stages=("offline", "evaluate", "trajectory")
@@ -93,6 +86,7 @@ plots.show(
         artifact="none (method schematic)",
         function="schematic_onboard",
     ),
+    name=None,
 )
 
 # %% [markdown]
@@ -107,33 +101,12 @@ plots.show(
 # All three fly the same evaluation episodes (the same initial states and disturbances).
 
 # %%
-sel, par = load_selection(cfg), load_pareto(cfg)["selected"]
-offline = load_records(cfg, "offline")
 show(
-    pd.DataFrame(
-        {
-            "ours": [
-                sel["best_agent"],
-                sel["best_init_seed"],
-                f"({par['minibatch']}, {par['steps_per_update']})",
-                len(offline),
-                int(offline["updates"].sum()),
-                cfg.evaluate.eval_episodes,
-            ],
-            "paper": ["best of 32", "best of 32", "(80, 4)", 500, "not stated", 500],
-        },
-        index=[
-            "pretrained agent (seed)",
-            "A seed",
-            "(minibatch, steps per update)",
-            "offline episodes",
-            "offline updates",
-            "evaluation episodes per agent",
-        ],
-    ),
+    tables.protocol_table(cfg),
     "The protocol of section 4.3: the agent, A seed and pair selected in chapters 4-5 and "
     "the number of offline and evaluation episodes, ours beside the paper's.",
     cfg,
+    name="protocol",
 )
 
 # %% [markdown]
@@ -153,6 +126,7 @@ show_beside(
     "evaluation episodes, ours / the paper's, median and SD (evaluate stage, "
     "episodes.npz); the verdict grades the median by the interval rule.",
     cfg,
+    name="table-5",
 )
 
 # %% [markdown]
@@ -163,41 +137,19 @@ show_beside(
 # $\kappa$ criterion of eq 18, which the paper does not report:
 
 # %%
-fuel = {label: g["fuel_used"].median() for label, g in groups.items()}
-t5 = paper.table5()
 show(
-    pd.DataFrame(
-        {
-            "episodes": [len(g) for g in groups.values()],
-            "landed (eq 18)": [f"{100 * g['landed'].mean():.1f} %" for g in groups.values()],
-            "ij-position < 5 m": [
-                f"{100 * (g['ij_position'] < 5).mean():.1f} %" for g in groups.values()
-            ],
-            "|k-velocity| < 2 m/s": [
-                f"{100 * (g['k_velocity'].abs() < 2).mean():.1f} %" for g in groups.values()
-            ],
-        },
-        index=list(groups),
-    ),
-    "How often each agent lands by eq 18's limits and meets each limit alone (not reported "
-    "in the paper; evaluate stage).",
+    tables.landing_table(groups),
+    "How often each agent lands by eq 18's limits and meets each limit alone, in % of its "
+    "evaluation episodes (not reported in the paper; evaluate stage).",
     cfg,
+    name="landings",
 )
 show(
-    pd.DataFrame(
-        {
-            "ours": [fuel["Pretrained"] - fuel["Online updated"]],
-            "paper (Table 5)": [
-                t5.loc["Pretrained", ("fuel_used", "median")]
-                - t5.loc["Online updated", ("fuel_used", "median")]
-            ],
-            "paper (text)": [paper.SCALARS["sec4_3.fuel_difference_pretrained_vs_online"].value],
-        },
-        index=["median fuel, pretrained minus online updated (kg)"],
-    ),
+    tables.fuel_claim_table(groups),
     "Section 4.3's fuel claim: the pretrained agent's median fuel minus the online-updated "
     "agent's, ours beside Table 5's medians and the paper's text.",
     cfg,
+    name="fuel-claim",
 )
 
 # %% [markdown]
@@ -221,6 +173,7 @@ plots.show(
         artifact=evaluate_file,
         function="terminal_positions",
     ),
+    name="figure-5",
 )
 
 # %%
@@ -233,6 +186,7 @@ plots.show(
         artifact=evaluate_file,
         function="terminal_velocities",
     ),
+    name="figure-6",
 )
 
 # %%
@@ -246,6 +200,7 @@ plots.show(
         artifact=evaluate_file,
         function="terminal_k_velocity",
     ),
+    name="figure-7",
 )
 
 # %% [markdown]
@@ -271,6 +226,7 @@ show(
     "The end of the sample trajectory, ours beside the paper's (section 4.3; trajectory "
     "stage, summary.json and trajectory.npz).",
     cfg,
+    name="trajectory-end",
 )
 display(
     Markdown(
@@ -296,6 +252,7 @@ plots.show(
         artifact=traj_label,
         function="trajectory_positions",
     ),
+    name="figure-8",
 )
 
 # %%
@@ -309,6 +266,7 @@ plots.show(
         artifact=traj_label,
         function="trajectory_velocities",
     ),
+    name="figure-9",
 )
 
 # %%
@@ -321,4 +279,5 @@ plots.show(
         artifact=traj_label,
         function="trajectory_thrusts",
     ),
+    name="figure-10",
 )

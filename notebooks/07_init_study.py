@@ -61,8 +61,11 @@ data_file = plots.artifact_label(study_dir / "episodes.npz")
 # $A_t \mathbf{H}^T = L M_t^{-1} Q^T$, $\mathbf{H} A_t = P M_t^{-1} R^T$, and equation 14 gives
 #
 # $$
-# A_{t+1} = L \left[M_t^{-1} - M_t^{-1} Q^T \left(I + P M_t^{-1} Q^T\right)^{-1} P M_t^{-1}
-# \right] R^T = L \left(M_t + Q^T P\right)^{-1} R^T ,
+# \begin{aligned}
+# A_{t+1} &= L \left[M_t^{-1} - M_t^{-1} Q^T \left(I + P M_t^{-1} Q^T\right)^{-1} P M_t^{-1}
+#   \right] R^T \\
+#   &= L \left(M_t + Q^T P\right)^{-1} R^T ,
+# \end{aligned}
 # $$
 #
 # by the Woodbury identity, and $M_t + Q^T P = I_r + R^T (C_t + \mathbf{H}^T\mathbf{H}) L$.
@@ -91,6 +94,7 @@ show(
     "matrix with the TensorFlow float32 and the numpy cut-offs (lander.book.tables."
     "closed_form_check).",
     cfg,
+    name="closed-form-check",
 )
 
 # %% [markdown]
@@ -118,6 +122,7 @@ plots.show(
         artifact=plots.artifact_label(study_dir / "singular_values.npz"),
         function="singular_values_cutoffs",
     ),
+    name="study-figure-1",
 )
 
 # %% [markdown]
@@ -133,17 +138,16 @@ plots.show(
 
 # %%
 study_table = tables.init_study_table(cfg)
-flat = study_table.copy()
-flat.index = [f"{v}, {p}" for v, p in study_table.index]
-flat.index.name = "variant, protocol"
 terminal = ["reward", "ij-position (m)", "ij-velocity (m/s)", "k-velocity (m/s)"]
 show(
-    flat[[*terminal, "fuel (kg)", "landed", "diverged"]],
+    study_table[[*terminal, "fuel (kg)", "landed", "diverged"]],
     "Study table 1: every initialisation of A on the same episodes, median ± SD of the "
     f"terminal state over the episodes that did not diverge; offline "
     f"{cfg.study.offline_episodes} episodes (carried), online {cfg.study.online_episodes} "
     f"episodes per variant (init-study stage, {data_file}; lander.book.tables.init_study_table).",
     cfg,
+    name="study-table-1",
+    data=tables.init_study_table(cfg, numbers=True),
 )
 norms = ["rank of A", "||A||_F start", "||A||_F max", "||beta||_F start", "||beta||_F max"]
 ranks = study_table.xs("offline", level="protocol")["rank of A"]
@@ -164,11 +168,13 @@ show(
     "Study table 2: the rank of each variant's A and the Frobenius norms of A and beta at "
     "the start and at their largest over the offline run (init-study stage).",
     cfg,
+    name="study-table-2",
 )
 show(
-    pd.DataFrame({"variant": pd.Series(STUDY_LABELS)}),
+    tables.variants_table(),
     "The variants of the study (lander.pipeline.study.STUDY_VARIANTS).",
     cfg,
+    name="variants",
 )
 
 # %%
@@ -186,6 +192,7 @@ plots.show(
         artifact=data_file,
         function="norm_growth",
     ),
+    name="study-figure-2",
 )
 
 # %% [markdown]
@@ -204,6 +211,7 @@ show(
     f"{cfg.study.seed_episodes} online episodes per variant (init-study stage and the "
     f"select stage's records). Score rule: {study['score_rule']}.",
     cfg,
+    name="study-table-3",
 )
 
 # %% [markdown]
@@ -211,12 +219,12 @@ show(
 
 # %%
 rec = tables.study_recommendation(cfg)
-scores = pd.DataFrame(rec["scores"]).T
 show(
-    scores,
+    tables.recommendation_table(rec),
     "Median selection score of each variant's offline and online runs and its diverged "
     "episodes (lander.book.tables.study_recommendation).",
     cfg,
+    name="study-scores",
 )
 pick = rec["pick"]
 verdict = (

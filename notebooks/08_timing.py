@@ -67,6 +67,7 @@ show(
     "Figure 11's numbers: our timed online updates beside the paper's Jetson Nano "
     "(timing stage, timing.npz and summary.json).",
     cfg,
+    name="figure-11-numbers",
 )
 
 paper_note = (
@@ -93,6 +94,7 @@ plots.show(
         artifact=plots.artifact_label(timing_dir / "timing.npz"),
         function="update_time_histogram",
     ),
+    name="figure-11",
 )
 
 # %% [markdown]
@@ -108,6 +110,7 @@ show(
     "The machine that timed our updates beside the paper's Jetson Nano 2 GB (timing "
     "stage, summary.json).",
     cfg,
+    name="hardware",
 )
 
 # %% [markdown]
@@ -125,6 +128,7 @@ show(
     "The onboard memory of the agent (bytes and MB), measured on the timed agent "
     "(lander.learn.eqlm.agent.EQLMAgent.memory_bytes).",
     cfg,
+    name="memory",
 )
 summary = artifacts.load_json(timing_dir / "summary.json")
 display(

@@ -28,34 +28,12 @@ recompute = False
 # ruff: noqa: E402 (papermill needs the parameters cell before the imports)
 from IPython.display import Markdown, display
 
-from lander.book.build import notebook_setup, scale_banner
-from lander.book.layout import show, show_report
-
-cfg = notebook_setup(
-    preset,
-    recompute,
-    namespace=globals(),
-    stages=(
-        "demos",
-        "pretrain",
-        "select",
-        "pareto",
-        "offline",
-        "evaluate",
-        "trajectory",
-        "timing",
-    ),
-)
-display(Markdown(scale_banner(cfg)))
-
-# %%
-import pandas as pd
-
 from lander import paper
 from lander.book import report
+from lander.book.build import report_setup
+from lander.book.layout import show, show_report
 
-pd.set_option("display.max_rows", 200)
-pd.set_option("display.max_colwidth", 80)
+cfg = report_setup(preset, recompute, namespace=globals())
 
 # %% [markdown]
 # ## Summary
@@ -66,10 +44,13 @@ pd.set_option("display.max_colwidth", 80)
 # %%
 rep = report.build_report(cfg, rng_seed=0)
 display(Markdown(report.summary_sentence(rep, cfg)))
-counts = rep.assign(group=rep["key"].map(report.claim_group)).pivot_table(
-    index="group", columns="verdict", values="key", aggfunc="count", fill_value=0, sort=False
+show(
+    report.verdict_grid(rep),
+    "Claims per paper item and verdict (`lander.book.report.build_report`); below paper "
+    "scale every graded verdict is at reduced scale.",
+    cfg,
+    name="claims-per-item",
 )
-show(counts, "Claims per paper item and verdict (lander.book.report.build_report).", cfg)
 
 # %% [markdown]
 # ## The verdict rule
@@ -87,19 +68,23 @@ display(
 )
 
 # %% [markdown]
-# ## The report table
+# ## The report, item by item
 #
-# One row per claim. `paper` and `ours` are in the unit of the `unit` column (SI);
-# `difference` is ours minus the paper's; `ci_low`/`ci_high` bound our 95 % bootstrap
-# interval where one applies; `n` is the number of episodes (or timed updates) behind our
-# value; `graded_at` is the scale of this run.
+# One block per item of the paper (a table, a figure or a section), each with its count of
+# verdicts; open one to read its claims together. In each, *ours / paper* is in the unit
+# given after it (SI), and the details block gives every field of each claim: its key, the
+# difference (ours minus the paper's), our 95 % bootstrap interval where one applies, the
+# number of episodes (or timed updates) behind our value, the rule, and the scale it was
+# graded at.
 
 # %%
 show_report(
     rep,
     "Every claim of the paper, ours beside it, with the verdict of the stated rule "
-    "(lander.book.report.build_report).",
+    "(`lander.book.report.build_report`).",
     cfg,
+    name="report",
+    group_of=report.claim_group,
 )
 display(Markdown(f"All rows graded at: *{rep['graded_at'].iloc[0]}*"))
 
@@ -112,34 +97,27 @@ display(Markdown(f"All rows graded at: *{rep['graded_at'].iloc[0]}*"))
 # stage, the median and the interquartile mean (IQM, the mean of the middle 50 %) over three
 # scopes, each with a stratified-bootstrap 95 % interval (strata = runs):
 #
-# * `all`: every pretrained agent with its first A-dagger seeds (equal weight per agent);
-# * `best_agent`: the best pretrained agent with all of its A-dagger seeds;
-# * `best_seed`: the single selected run, as in the paper's Table 3 "Best A seed" row.
+# * *all runs*: every pretrained agent with its first A-dagger seeds (equal weight per
+#   agent);
+# * *best agent*: the best pretrained agent with all of its A-dagger seeds;
+# * *selected run*: the single selected run, as in the paper's Table 3 "Best A seed" row.
 #
-# `run_min`/`run_max` are the lowest and highest per-run values, and `selection_gap` is
-# `best_seed - all`: how far picking the best seed moves the number. The last two rows do the
-# same for the mean reward of the last 100 pretraining episodes across pretraining seeds.
+# *Lowest run* and *highest run* (in the details) are the lowest and highest per-run
+# values, and the *selection gap* is the selected run minus all runs: how far picking the
+# best seed moves the number. The last two rows do the same for the mean reward of the last
+# 100 pretraining episodes across pretraining seeds.
 
 # %%
 seeds = report.across_seeds(cfg, rng_seed=0)
 show(
-    report.display_frame(seeds),
+    report.across_seeds_for_reading(seeds),
     "Terminal metrics over three scopes of seeds, with stratified-bootstrap 95 % intervals "
-    "(lander.book.report.across_seeds).",
+    "(`lander.book.report.across_seeds`).",
     cfg,
+    name="across-seeds",
+    columns=report.ACROSS_SEEDS_SHOWN,
 )
-
-# %%
-gaps = seeds.dropna(subset=["selection_gap"])
-lines = []
-for _, r in gaps.iterrows():
-    spread = r["run_max"] - r["run_min"]
-    lines.append(
-        f"- {r['quantity']} ({r['statistic']}): all seeds {r['all']:.4g} "
-        f"[{r['all_ci_low']:.4g}, {r['all_ci_high']:.4g}], selected seed {r['best_seed']:.4g}; "
-        f"per-run values span {spread:.4g} {r['unit']}"
-    )
-display(Markdown("\n".join(lines)))
+display(Markdown(report.selection_gap_markdown(seeds)))
 
 # %% [markdown]
 # ## What this run supports and what it does not

@@ -27,50 +27,30 @@ recompute = False
 # ruff: noqa: E402 (papermill needs the parameters cell before the imports)
 from IPython.display import Markdown, display
 
-from lander.book.build import notebook_setup, scale_banner
-from lander.book.layout import show
-
-cfg = notebook_setup(
-    preset,
-    recompute,
-    namespace=globals(),
-    stages=(
-        "demos",
-        "pretrain",
-        "select",
-        "pareto",
-        "offline",
-        "evaluate",
-        "trajectory",
-        "timing",
-    ),
-)
-display(Markdown(scale_banner(cfg)))
-
-# %%
-import pandas as pd
-
 from lander.book import report
+from lander.book.build import report_setup
+from lander.book.layout import show
 from lander.config import config_hash
 
-pd.set_option("display.max_colwidth", 120)
+cfg = report_setup(preset, recompute, namespace=globals())
 
 # %% [markdown]
 # ## Stage artifacts
 #
 # One row per stage: whether it is current, the preset and the hash of the configuration
 # sections it depends on, the fingerprints of its inputs, its seeds and episode counts, the
-# git commit it was computed at (`git_dirty`: uncommitted changes under `lander/`), the key
+# git commit it was computed at (and whether `lander/` had uncommitted changes), the key
 # package versions, the hardware and the wall time in seconds.
 
 # %%
 prov = report.provenance_table(cfg)
 show(
-    prov.set_index("stage"),
+    report.for_reading(prov, "stage"),
     "Every stage's artifacts: status, config hash, seeds, episode counts, commit and wall "
-    "time (provenance.json of each stage; lander.book.report.provenance_table).",
+    "time (`provenance.json` of each stage; `lander.book.report.provenance_table`).",
     cfg,
-    columns=["status", "config_hash", "git_commit", "wall_time_s"],
+    name="stages",
+    columns=["status", "config hash", "commit", "wall time (s)"],
 )
 total = prov["wall_time_s"].sum()
 display(
@@ -95,7 +75,12 @@ nbs = report.notebook_table()
 if nbs.empty:
     display(Markdown("*No book build recorded yet (`make book` writes the record).*"))
 else:
-    show(nbs, "The notebooks of the last book build (book/notebooks/execution.json).", cfg)
+    show(
+        report.for_reading(nbs, "notebook"),
+        "The notebooks of the last book build (`book/notebooks/execution.json`).",
+        cfg,
+        name="notebooks",
+    )
     if set(nbs["preset"]) != {cfg.preset}:
         display(
             Markdown(f"*Note: the recorded build used preset(s) {sorted(set(nbs['preset']))}.*")
@@ -105,15 +90,16 @@ else:
 # ## Environment
 #
 # The package versions and hardware of the machine building this page, beside those the
-# stages recorded when they ran (`same` is false where a stage ran elsewhere or with other
+# stages recorded when they ran (*same* is "no" where a stage ran elsewhere or with other
 # versions; timings in {doc}`chapter 8 <08_timing>` then describe that other machine).
 
 # %%
 env = report.environment_table(cfg)
 show(
-    env.set_index("item"),
+    report.for_reading(env, "item"),
     "Package versions and hardware of this machine beside those the stages recorded.",
     cfg,
+    name="environment",
 )
 if not env["same"].all():
     display(
@@ -131,9 +117,12 @@ if not env["same"].all():
 
 # %%
 show(
-    report.rerun_table(cfg).set_index("stage"),
-    "The command that recomputes each stage, what it needs and its last wall time (s).",
+    report.for_reading(report.rerun_table(cfg), "stage"),
+    "The command that recomputes each stage, what it needs and its last wall time (s); "
+    "under each, what the stage does.",
     cfg,
+    name="rerun",
+    note="what it does",
 )
 display(
     Markdown(

@@ -270,28 +270,155 @@ def test_pages_skip_theme_fragments(tmp_path: Path) -> None:
     assert html_pages(tmp_path) == ["intro.html", "notebooks/01_environment.html"]
 
 
+def _table(**kw):
+    """A table as the in-page inspection reports it, clean unless ``kw`` says otherwise."""
+    base = {
+        "width": 600.0,
+        "box": 600.0,
+        "scrolls": False,
+        "stickyFirst": True,
+        "caption": True,
+        "head": "fits",
+        "navigation": False,
+        "dataLink": "../data/p/t.csv",
+        "indexNameRows": [],
+        "splitWords": 0,
+        "splitExamples": [],
+        "fontPx": 12.5,
+    }
+    return base | kw
+
+
 def test_layout_problems_are_reported() -> None:
-    from lander.book.browser_check import PageReport, _judge_layout
+    from lander.book.browser_rules import PageReport, judge_layout
 
     report = PageReport("ch.html")
-    _judge_layout(
+    judge_layout(
         report,
         {
             "column": 740.0,
             "tables": [
-                {"width": 700.0, "caption": True, "head": "fits"},
-                {"width": 900.0, "caption": True, "head": "too wide"},
-                {"width": 300.0, "caption": False, "head": "bare"},
+                _table(),
+                _table(box=900.0, head="too wide"),
+                _table(caption=False, head="bare"),
+                _table(splitWords=2, splitExamples=["reproduce / d", "ij- / position"], head="s"),
+                _table(indexNameRows=["seed"], head="index row"),
+                _table(dataLink=None, head="no data"),
+                _table(dataLink=None, navigation=True, head="chapter map"),
+                _table(width=1200.0, scrolls=True, stickyFirst=False, head="lost labels"),
+                _table(width=1200.0, scrolls=True, head="scrolls, labels kept"),
+                _table(fontPx=9.0, head="tiny"),
             ],
-            "equations": [{"width": 740.0, "content": 800.0}, {"width": 500.0, "content": 400}],
+            "figures": [
+                {"images": 1, "links": 1, "noData": 0, "head": "Figure 4"},
+                {"images": 1, "links": 0, "noData": 1, "head": "Figure 1 (schematic)"},
+                {"images": 2, "links": 1, "noData": 0, "head": "two figures, one link"},
+            ],
+            "dataFiles": [
+                {"href": "../data/p/t.csv", "status": 200, "lines": 3},
+                {"href": "../data/p/gone.csv", "status": 404, "lines": 0},
+                {"href": "../data/p/empty.csv", "status": 200, "lines": 1},
+            ],
+            "equations": [
+                {"width": 740.0, "content": 800.0},
+                {"width": 500.0, "content": 400},
+                {"width": 700.0, "content": 700.0, "clipped": True},
+            ],
             "reprs": ["<IPython.core.display.Markdown object>"],
             "parameterCells": 2,
         },
     )
     text = "\n".join(report.problems)
-    assert len(report.problems) == 5
+    assert len(report.problems) == 14, text
     assert "too wide" in text and "'bare'" in text and "800 > 740" in text
+    assert "2 word(s) split over two lines ('reproduce / d', 'ij- / position')" in text
+    assert "header row with only an index name ('seed')" in text
+    assert "table without a data link: 'no data'" in text and "chapter map" not in text
+    assert "does not keep its first column: 'lost labels'" in text
+    assert "scrolls, labels kept" not in text and "'tiny'" in text
+    assert "1 figure(s) without a data link: 'two figures, one link'" in text
+    assert "HTTP 404: ../data/p/gone.csv" in text and "no rows: ../data/p/empty.csv" in text
+    assert "clipped by its box" in text
     assert "Markdown object" in text and "2 parameter cell(s)" in text
     clean = PageReport("ok.html")
-    _judge_layout(clean, {"column": 740.0, "tables": [], "equations": [], "reprs": []})
+    judge_layout(clean, {"column": 740.0, "tables": [_table()], "equations": [], "reprs": []})
     assert clean.ok
+
+
+# ---------------------------------------------------------------------------------------
+# The rules in a real browser (what the in-page script measures)
+# ---------------------------------------------------------------------------------------
+
+_PAGE = """<!DOCTYPE html><html><head><meta charset="utf-8">
+<link rel="stylesheet" href="lander.css"><style>main {{ width: 700px; }}</style></head>
+<body><main>{body}</main></body></html>"""
+
+#: A table as pandas writes it, in a narrow column where cells may break anywhere: the
+#: split words and the index-name row the issue found.
+_BROKEN = """<div style="width: 260px"><table style="font-size: 16px">
+<caption>Table 2: hyperparameters</caption>
+<thead><tr><th></th><th>difference</th><th>reproduced</th></tr>
+<tr><th>parameter</th><th></th><th></th></tr></thead>
+<tbody><tr><th>hidden_units</th><td style="overflow-wrap: anywhere">(300, 200, 300)</td>
+<td style="overflow-wrap: anywhere; width: 30px">learning_rate_of_the_run</td></tr></tbody>
+</table></div>
+<div class="cell_output"><img src="data:image/png;base64,{png}" alt="a figure"></div>"""
+
+
+def _png() -> str:
+    import base64
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(1, 1))
+    ax.plot([0, 1], [0, 1])
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    plt.close(fig)
+    return base64.b64encode(buf.getvalue()).decode()
+
+
+def test_the_browser_finds_split_words_index_rows_and_missing_data_links(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The in-page script, in headless Chromium: the pandas-style table in a narrow column
+    fails every table rule; the same numbers through lander.book.layout pass them all,
+    even in a column too narrow for them (the table scrolls, its labels kept)."""
+    import shutil
+
+    import pandas as pd
+
+    from lander.book import datafiles
+    from lander.book.browser_check import run_browser
+    from lander.book.layout import table_html
+
+    if shutil.which("chromium") is None:
+        pytest.skip("chromium is not installed (make browser-deps)")
+    css = Path(__file__).resolve().parents[1] / "book" / "_static" / "lander.css"
+    shutil.copy(css, tmp_path / "lander.css")
+    png = _png()
+    write(tmp_path, "broken.html", _PAGE.format(body=_BROKEN.format(png=png)))
+    frame = pd.DataFrame(
+        {"difference": ["same"], "learning_rate_of_the_run and other words": ["1.00e-05"]},
+        index=pd.Index(["hidden units"], name="parameter"),
+    )
+    href = datafiles.write_csv(frame, "table-2", what="t", page="p", root=tmp_path / "data")
+    good = table_html(frame, "Table 2: hyperparameters", href.removeprefix("../"))
+    figure = (
+        f'<div class="cell_output"><img src="data:image/png;base64,{png}" alt="a figure">'
+        + datafiles.link_html(href.removeprefix("../"), figure=True)
+        + "</div>"
+    )
+    narrow = f'<div style="width: 120px">{good}</div>'
+    write(tmp_path, "good.html", _PAGE.format(body=good + figure + narrow))
+    assert run_browser(tmp_path) == 1
+    out = capsys.readouterr().out
+    broken = out[out.index("broken.html") : out.index("good.html")]
+    assert "word(s) split over two lines" in broken and "learning" in broken
+    assert "header row with only an index name ('parameter')" in broken
+    assert "table without a data link" in broken and "figure(s) without a data link" in broken
+    assert "ok   good.html" in out, out

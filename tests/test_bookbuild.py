@@ -38,9 +38,13 @@ def test_unknown_preset_stops_the_setup():
 
 def test_every_notebook_declares_the_parameters():
     import jupytext
+    import yaml
 
     sources = bookbuild.notebook_sources()
-    assert len(sources) == 10
+    # every notebook is a chapter of the book, and every chapter a notebook
+    toc = yaml.safe_load((bookbuild.BOOK_DIR / "_toc.yml").read_text())
+    chapters = {c["file"].removeprefix("notebooks/") for c in toc["chapters"]}
+    assert {s.stem for s in sources} == chapters and len(sources) >= 10
     for src in sources:
         nb = jupytext.read(src)
         assert bookbuild._declared_parameters(nb) == set(bookbuild.PARAMETERS), src.name
@@ -115,3 +119,51 @@ def test_executed_notebooks_keep_code_out_of_the_readers_way(tmp_path):
     assert counts == {"remove-cell": 3, "remove-input": 1, "hide-input": 1}
     assert back.cells[3].outputs == [shown]  # the banner stays; the empty display is gone
     assert back.cells[4].outputs == [shown]
+
+
+def _shown(src) -> list[tuple[str, object]]:
+    """(function, name) of every table and figure a notebook shows, from its source."""
+    import ast
+
+    calls = []
+    for node in ast.walk(ast.parse(src.read_text())):
+        if isinstance(node, ast.Call):
+            f = node.func
+            fname = f.attr if isinstance(f, ast.Attribute) else getattr(f, "id", "")
+            if fname in ("show", "show_beside", "show_report"):
+                kw = {k.arg: k.value for k in node.keywords}
+                assert "name" in kw, f"{src.name}: a {fname} call has no data file name"
+                calls.append((fname, getattr(kw["name"], "value", "<computed>")))
+    return calls
+
+
+def test_every_table_and_figure_names_its_data_file_once():
+    """Each show / show_beside / show_report / plots.show of every notebook names its CSV
+    with a literal (so the file name is the same in every build), each name once per
+    chapter; only a method schematic has none (name=None)."""
+    for src in bookbuild.notebook_sources():
+        names = [n for _, n in _shown(src) if n is not None]
+        assert all(isinstance(n, str) for n in names), src.name
+        assert len(names) == len(set(names)), f"{src.name}: a data file name used twice"
+
+
+def test_the_report_and_provenance_chapters_share_one_setup(monkeypatch):
+    """Chapters 9 and 10 read every stage through build.report_setup, not a stage list of
+    their own."""
+    import IPython.display
+
+    from lander.config import load_config
+    from lander.pipeline import stages
+
+    for stem in ("09_report", "10_provenance"):
+        text = (bookbuild.NOTEBOOK_DIR / f"{stem}.py").read_text()
+        assert "report_setup(preset, recompute, namespace=globals())" in text, stem
+        assert "notebook_setup" not in text and '"trajectory",' not in text, stem
+    seen, shown = [], []
+    monkeypatch.setattr(
+        bookbuild, "notebook_setup", lambda p, r, st, ns: seen.append(st) or load_config(p)
+    )
+    monkeypatch.setattr(IPython.display, "display", shown.append)
+    cfg = bookbuild.report_setup("smoke", namespace={})
+    assert seen == [tuple(stages.STAGES)] and cfg.preset == "smoke"
+    assert "Preset `smoke`" in shown[0].data

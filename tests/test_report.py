@@ -394,4 +394,30 @@ def test_summary_grid_counts_every_claim_once(smoke_report: pd.DataFrame) -> Non
     assert list(grid.columns) == ["reproduced", "not reproduced", "not graded"]
     assert (grid["not graded"] == grid.sum(axis=1)).all()  # smoke grades nothing
     md = report.summary_markdown(smoke_report, SMOKE)
-    assert md.count("<caption>") == 2 and "not graded" in md
+    assert md.count("<figcaption>") == 2 and "not graded" in md
+    # each of the intro's two tables links its CSV, written beside the intro
+    assert md.count('class="lander-data-link"') == 2
+    assert 'href="data/intro/claims-per-item.csv"' in md
+    from lander.book import datafiles
+
+    back = pd.read_csv(datafiles.DATA_DIR / "intro" / "claims-per-item.csv")
+    assert back["reproduced"].sum() + back["not graded"].sum() + back["not reproduced"].sum() == (
+        len(smoke_report)
+    )
+
+
+@needs_smoke
+def test_the_report_chapters_tables_under_reader_names(smoke_report: pd.DataFrame) -> None:
+    grid = report.verdict_grid(smoke_report)
+    assert grid.index.name == "paper item" and grid.columns.name is None
+    assert int(grid.to_numpy().sum()) == len(smoke_report)
+    seeds = report.across_seeds(SMOKE, n_resamples=200)
+    shown = report.across_seeds_for_reading(seeds)
+    assert set(report.ACROSS_SEEDS_SHOWN) <= set(shown.columns)
+    assert not any("_" in str(c) for c in shown.columns)
+    assert shown.loc[("ij-position (m)", "median"), "all runs"] == seeds.iloc[0]["all"]
+    lines = report.selection_gap_markdown(seeds).splitlines()
+    assert len(lines) == seeds["selection_gap"].notna().sum()
+    prov = report.for_reading(report.provenance_table(SMOKE), "stage")
+    assert prov.index.name == "stage" and "config hash" in prov.columns
+    assert all(isinstance(s, report.Code) for s in prov.index)

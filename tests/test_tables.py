@@ -1,8 +1,9 @@
 """The book's ours-beside-paper tables, on the smoke artifacts."""
 
+import numpy as np
 import pytest
 
-from lander import artifacts
+from lander import artifacts, paper
 from lander.book import tables
 from lander.config import load_config
 from lander.pipeline import stages
@@ -71,3 +72,105 @@ def test_closed_form_matches_the_recursion_on_the_smoke_agent():
     t = tables.closed_form_check(CFG, "eq9_numpy", n_updates=20)["eq9_numpy"]
     assert t["max |A_recursion - A_closed| / max |A|"] < 1e-5
     assert t["numerical rank of A after the updates"] == t["rank of L (singular values kept)"]
+
+
+# ---------------------------------------------------------------------------------------
+# The tables of chapters 1, 2, 3 and 6 (built in lander.book.tables, not in the notebooks)
+# ---------------------------------------------------------------------------------------
+
+
+def test_environment_tables_set_ours_beside_the_paper():
+    levels = tables.thrust_levels_table(CFG)
+    assert levels["levels (ours)"].tolist() == levels["levels (paper)"].tolist() == [7, 7, 3]
+    assert levels.index.name == "axis"
+    actions = tables.action_excerpt_table((0, 146))
+    from lander.sim.env import THRUST_TABLE
+
+    assert actions.loc[146].tolist() == pytest.approx((THRUST_TABLE[146] / 1000).tolist())
+    t1 = tables.table1_table(CFG)
+    assert list(t1["ours min"]) == list(CFG.env.init_low)
+    assert all("_" not in label for label in t1.index)  # words, not the paper's keys
+    assert (t1["|ours - paper|, both ends"] == 0).all()
+    consts = tables.constants_table(CFG)
+    assert (consts["difference"] == consts["ours"] - consts["paper"]).all()
+    assert consts.loc["I_sp (s)", "ours"] == CFG.env.isp
+
+
+def test_every_documented_choice_names_its_config_key_and_value():
+    from lander.config import documented_choices
+
+    choices = tables.choices_table(CFG)
+    docs = documented_choices(CFG)
+    assert [label.code for label in choices.index] == [c["key"] for c in docs]
+    for label, value in zip(choices.index, choices["value"], strict=True):
+        section, leaf = label.code.split(".")
+        ours = getattr(getattr(CFG, section), leaf)
+        assert value == (ours if isinstance(ours, int | float | str) else str(ours))
+        assert str(label) and "(choice)" not in str(label)
+
+
+def test_table2_names_each_parameter_and_the_field_that_sets_it():
+    t2 = tables.table2_table(CFG)
+    for key, (label, field) in tables.TABLE2_ROWS.items():
+        assert t2.loc[label, "ours"] == getattr(CFG.dqn, field)
+        assert t2.loc[label, "config key"] == f"dqn.{field}"  # shown in code font
+        assert t2.loc[label, "paper"] == paper.table2().loc[key, "value"]
+    assert t2.loc["episodes per pretraining run", "ours"] == CFG.dqn.episodes
+    assert t2.loc["learning rate (RMSProp)", "difference"] == (
+        "same" if CFG.dqn.learning_rate == 1e-5 else CFG.dqn.learning_rate - 1e-5
+    )
+
+
+@pytest.mark.usefixtures("smoke_data")
+def test_pretraining_tables_read_every_seed():
+    logs = stages.load_pretrain_logs(CFG)
+    seeds = tables.pretrain_seeds_table(logs)
+    assert list(seeds.index) == list(logs) and seeds.index.name == "seed"
+    assert (seeds["episodes"] == CFG.dqn.episodes).all()
+    endings = tables.endings_table(logs)
+    outcome = [c for c in endings.columns if c != "landed (eq 18)"]
+    assert (endings[outcome].sum(axis=1) == min(100, CFG.dqn.episodes)).all()
+    assert all("_" not in c for c in endings.columns)
+    best, rule = tables.best_pretrained_seed(CFG, logs)
+    assert best == stages.load_selection(CFG)["best_agent"] and "chapter 4" in rule
+    reward = tables.best_reward_table(CFG, logs, best)
+    assert reward["ours"].iloc[0] == pytest.approx(np.mean(logs[best]["reward"][-100:]))
+    assert reward["paper"].iloc[0] == -28.5
+
+
+@pytest.mark.usefixtures("smoke_data")
+def test_evaluation_tables_of_chapter_6():
+    ev = stages.load_records(CFG, "evaluate")
+    groups = {"Pretrained": ev[ev["agent"] == "pretrained"]}
+    groups["Online updated"] = ev[ev["agent"] == "online_updated"]
+    landing = tables.landing_table(groups)
+    assert landing["episodes"].tolist() == [len(g) for g in groups.values()]
+    assert landing["landed (eq 18), %"].between(0, 100).all()
+    fuel = tables.fuel_claim_table(groups)
+    ours = (
+        groups["Pretrained"]["fuel_used"].median() - groups["Online updated"]["fuel_used"].median()
+    )
+    assert fuel["ours"].iloc[0] == pytest.approx(ours)
+    protocol = tables.protocol_table(CFG)
+    assert protocol.loc["evaluation episodes per agent", "ours"] == CFG.evaluate.eval_episodes
+    assert protocol.loc["offline episodes", "ours"] == len(stages.load_records(CFG, "offline"))
+
+
+@pytest.mark.usefixtures("smoke_data")
+def test_demonstration_tables_of_chapter_2():
+    memory = tables.demo_memory_table(CFG)
+    stats = artifacts.load_json(stages.stage_path(CFG, "demos") / "demo_stats.json")
+    assert memory.loc["plans solved", "ours"] == stats["demonstrations"]["solved"]
+    assert "{" not in memory.loc["how the tracked plans ended", "ours"]
+    per_demo = tables.demo_terminal_table(CFG)
+    if len(per_demo):
+        assert list(per_demo.columns) == ["count", "mean", "median", "minimum", "maximum"]
+
+
+@pytest.mark.usefixtures("smoke_data")
+def test_median_sd_tables_give_their_numbers_for_the_csv():
+    shown = tables.init_study_table(CFG)
+    numbers = tables.init_study_table(CFG, numbers=True)
+    row = numbers.iloc[0]
+    median, sd = row["reward: median"], row["reward: SD"]
+    assert shown["reward"].iloc[0] == f"{median:.2f}\u00a0±\u00a0{sd:.2f}"

@@ -16,14 +16,12 @@ import threading
 import time
 from collections import deque
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 from urllib.parse import urljoin, urlsplit
 
-from lander.book.offline_check import (
-    LOCAL_SCHEMES,
-)
+from lander.book.browser_rules import INSPECT_PAGE_JS, PageReport, judge_layout
+from lander.book.offline_check import LOCAL_SCHEMES
 
 # ---------------------------------------------------------------------------------------------
 # Browser check
@@ -49,62 +47,6 @@ CHROMIUM_FLAGS = (
     "--window-size=1280,1000",
 )
 SETTLE_SECONDS = 0.5
-
-_INSPECT_PAGE_JS = """
-(async () => {
-  const timeout = (ms) => new Promise((resolve) => setTimeout(() => resolve('timeout'), ms));
-  const mathNodes = [...document.querySelectorAll('.math')];
-  let mathjax = 'absent';
-  if (window.MathJax && window.MathJax.startup && window.MathJax.startup.promise) {
-    mathjax = await Promise.race([
-      window.MathJax.startup.promise.then(() => 'done', (e) => 'failed: ' + e),
-      timeout(%(timeout_ms)d),
-    ]);
-  } else if (window.MathJax) {
-    mathjax = 'not started';
-  }
-  const images = [...document.images];
-  for (const img of images) { img.loading = 'eager'; }
-  await Promise.race([
-    Promise.all(images.map((img) => img.decode().catch(() => null))),
-    timeout(%(timeout_ms)d),
-  ]);
-  const article = document.querySelector('article.bd-article') || document.querySelector('main')
-    || document.body;
-  const column = article.getBoundingClientRect().width;
-  const tables = [...article.querySelectorAll('table')]
-    .filter((t) => !t.closest('details'))
-    .map((t) => ({
-      width: t.getBoundingClientRect().width,
-      caption: !!t.querySelector('caption') || !!(t.closest('figure, .table-wrapper')
-        && t.closest('figure, .table-wrapper').querySelector('caption, figcaption')),
-      head: (t.innerText || '').trim().slice(0, 50),
-    }));
-  const equations = [...article.querySelectorAll('mjx-container[display="true"]')].map((e) => ({
-    width: e.getBoundingClientRect().width,
-    content: e.firstElementChild ? e.firstElementChild.getBoundingClientRect().width : 0,
-  }));
-  const text = article.innerText || '';
-  const reprs = text.match(
-    /<[A-Za-z_][\\w.]* object(?: at 0x[0-9a-f]+)?>|<Figure size [^>]*>/g) || [];
-  const parameterCells = article.querySelectorAll(
-    '.tag_parameters, .tag_injected-parameters').length;
-  return {
-    url: location.href,
-    column: column,
-    tables: tables,
-    equations: equations,
-    reprs: reprs,
-    parameterCells: parameterCells,
-    mathjax: mathjax,
-    math: mathNodes.length,
-    mathRendered: mathNodes.filter((n) => n.querySelector('mjx-container')).length,
-    mjxContainers: document.querySelectorAll('mjx-container').length,
-    mathErrors: document.querySelectorAll('[data-mjx-error], mjx-merror').length,
-    images: images.map((img) => ({src: img.currentSrc || img.src, width: img.naturalWidth})),
-  };
-})()
-"""
 
 
 class BrowserCheckError(RuntimeError):
@@ -177,22 +119,6 @@ class CDPConnection:
         while message is not None and "method" not in message:
             message = self._receive(time.monotonic() + timeout)
         return message
-
-
-@dataclass
-class PageReport:
-    """What the browser check saw on one page."""
-
-    page: str
-    problems: list[str] = field(default_factory=list)
-    requests: int = 0
-    images: int = 0
-    math: int = 0
-
-    @property
-    def ok(self) -> bool:
-        """True when the page passed every check."""
-        return not self.problems
 
 
 def is_local_request(url: str) -> bool:
@@ -440,7 +366,7 @@ def _inspect(
 ) -> dict[str, Any] | None:
     """Run the in-page inspection script; None (with a problem recorded) if it fails."""
     # Two waits inside the script, each capped, so the reply comes well within the CDP timeout.
-    expression = _INSPECT_PAGE_JS % {"timeout_ms": int(timeout * 1000 / 3)}
+    expression = INSPECT_PAGE_JS % {"timeout_ms": int(timeout * 1000 / 3)}
     params = {"expression": expression, "awaitPromise": True, "returnByValue": True}
     last_error = ""
     for _ in range(3):  # a late navigation (e.g. a redirect page) destroys the context
@@ -459,42 +385,16 @@ def _inspect(
     return None
 
 
-#: Pixels a table or display equation may exceed the article column by (rounding).
-WIDTH_SLACK_PX = 2.0
-
-
-def _judge_layout(report: PageReport, inspection: dict[str, Any]) -> None:
-    """Tables and display equations within the article column, every table captioned, no
-    object repr printed, no parameter cell shown."""
-    column = float(inspection.get("column") or 0.0)
-    for table in inspection.get("tables", []):
-        if not table["caption"]:
-            report.problems.append(f"table without a caption: {table['head']!r}")
-        if column and table["width"] > column + WIDTH_SLACK_PX:
-            report.problems.append(
-                f"table wider than the column ({table['width']:.0f} > {column:.0f} px): "
-                f"{table['head']!r}"
-            )
-    for eq in inspection.get("equations", []):
-        widest = max(eq["width"], eq["content"])
-        if column and widest > column + WIDTH_SLACK_PX:
-            report.problems.append(
-                f"display equation wider than the column ({widest:.0f} > {column:.0f} px)"
-            )
-    for text in inspection.get("reprs", []):
-        report.problems.append(f"object repr printed on the page: {text}")
-    if inspection.get("parameterCells"):
-        report.problems.append(f"{inspection['parameterCells']} parameter cell(s) on the page")
-
-
 def _judge(report: PageReport, inspection: dict[str, Any] | None) -> None:
     """Add the problems that the in-page inspection shows to ``report``."""
     if inspection is None:
         return
-    _judge_layout(report, inspection)
+    judge_layout(report, inspection)
     if not is_local_request(inspection["url"]):
         report.problems.append(f"page ended up outside the book: {inspection['url']}")
     report.images = len(inspection["images"])
+    report.tables = len(inspection.get("tables", []))
+    report.split_words = sum(int(t.get("splitWords", 0)) for t in inspection.get("tables", []))
     for image in inspection["images"]:
         if not image["width"]:
             report.problems.append(f"image did not decode (naturalWidth 0): {image['src']}")
@@ -562,7 +462,8 @@ def run_browser(root: Path, executable: str | None = None, timeout: float = 30.0
                 status = "ok  " if report.ok else "FAIL"
                 print(
                     f"{status} {page} ({report.requests} requests, {report.images} images, "
-                    f"{report.math} math)"
+                    f"{report.math} math, {report.tables} tables, {report.split_words} split "
+                    "words)"
                 )
                 for problem in report.problems:
                     print(f"       {problem}")
@@ -571,8 +472,12 @@ def run_browser(root: Path, executable: str | None = None, timeout: float = 30.0
         return 2
     failed = [r for r in reports if not r.ok]
     elapsed = time.monotonic() - start
+    split = sum(r.split_words for r in reports)
+    tables = sum(r.tables for r in reports)
+    split_pages = sum(1 for r in reports if r.split_words)
+    totals = f"{tables} tables, {split} split words on {split_pages} pages"
     if failed:
-        print(f"browser: {len(failed)} of {len(reports)} pages failed ({elapsed:.1f} s)")
+        print(f"browser: {len(failed)} of {len(reports)} pages failed; {totals} ({elapsed:.1f} s)")
         return 1
-    print(f"browser: OK, {len(reports)} pages checked in {elapsed:.1f} s")
+    print(f"browser: OK, {len(reports)} pages checked; {totals} ({elapsed:.1f} s)")
     return 0

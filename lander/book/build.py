@@ -109,6 +109,19 @@ def scale_banner(cfg: Config) -> str:
     return f"**Preset `{cfg.preset}`.** {cfg.scale_note}."
 
 
+def report_setup(preset: str, recompute: bool = False, *, namespace: dict[str, Any]) -> Config:
+    """The setup of the chapters that read every stage (the report, chapter 9, and the
+    provenance, chapter 10): :func:`notebook_setup` over every stage of the pipeline, then
+    the scale banner shown; returns the config."""
+    from IPython.display import Markdown, display
+
+    from lander.pipeline import stages
+
+    cfg = notebook_setup(preset, recompute, tuple(stages.STAGES), namespace)
+    display(Markdown(scale_banner(cfg)))
+    return cfg
+
+
 def _estimate_seconds(cfg: Config, stage: str) -> float:
     """Rough recomputation time from measured per-unit rates on the 2-core machine."""
     # Rates measured on the project's 2-core machine in the book run: 312 steps (one update
@@ -203,10 +216,15 @@ def execute_notebooks(cfg: Config, overrides: list[str] | None = None) -> int:
         )
         print("\n".join(lines))
         return 4
+    import os
+
     import jupytext
     import papermill as pm
 
+    from lander.book import datafiles
+
     EXECUTED_DIR.mkdir(parents=True, exist_ok=True)
+    datafiles.reset()
     params = {"preset": cfg.preset, "recompute": False}
     validate_parameters(params)
     timings = []
@@ -221,14 +239,19 @@ def execute_notebooks(cfg: Config, overrides: list[str] | None = None) -> int:
         out = EXECUTED_DIR / f"{src.stem}.ipynb"
         t0 = time.perf_counter()
         print(f"executing {src.name} (preset {cfg.preset})", flush=True)
-        pm.execute_notebook(
-            str(raw),
-            str(out),
-            parameters=params,
-            kernel_name="python3",
-            progress_bar=False,
-            cwd=str(EXECUTED_DIR),
-        )
+        # the kernel names the data files of this page's tables and figures after it
+        os.environ[datafiles.PAGE_ENV] = src.stem
+        try:
+            pm.execute_notebook(
+                str(raw),
+                str(out),
+                parameters=params,
+                kernel_name="python3",
+                progress_bar=False,
+                cwd=str(EXECUTED_DIR),
+            )
+        finally:
+            os.environ.pop(datafiles.PAGE_ENV, None)
         raw.unlink()
         tag_for_readers(out)
         timings.append(

@@ -38,11 +38,11 @@ from lander.pipeline import stages
 # ---------------------------------------------------------------------------------------
 
 
-def require_stages(cfg: Config, stages: Iterable[str], root: Path | None = None) -> None:
-    """Raise :class:`~lander.artifacts.ArtifactError` naming every stage that is missing or
-    stale, with the command that recomputes it."""
+def require_stages(cfg: Config, names: Iterable[str], root: Path | None = None) -> None:
+    """Raise :class:`~lander.artifacts.ArtifactError` naming every stage of ``names`` that is
+    missing or stale, with the command that recomputes it."""
     bad = []
-    for s in stages:
+    for s in names:
         st = stages.stage_status(cfg, s, root)
         if not st["current"]:
             bad.append(f"  {s}: {st['reason']} -> `lander run {s} --preset {cfg.preset}`")

@@ -177,10 +177,35 @@ def caption(
     )
 
 
-def show(fig: Figure, caption_markdown: str) -> None:
-    """In a notebook: display ``fig``, close it, and display its caption under it."""
-    from IPython.display import Markdown, display
+def is_schematic(fig: Figure) -> bool:
+    """True for a method schematic: its scale note is :data:`SCHEMATIC_NOTE`."""
+    wanted = " ".join(SCHEMATIC_NOTE.split())
+    return any(
+        t.get_gid() == SCALE_NOTE_GID and " ".join(t.get_text().split()) == wanted
+        for t in fig.texts
+    )
 
+
+def show(fig: Figure, caption_markdown: str, *, name: str | None) -> None:
+    """In a notebook: display ``fig``, close it, and display its caption under it and the
+    data line under that: the figure's plotted data (:func:`lander.book.datafiles.
+    figure_frame`) written to the page's CSV file ``name`` and linked. ``name=None`` is for
+    a method schematic only (:func:`is_schematic`), whose line says it plots no data."""
+    from IPython.display import HTML, Markdown, display
+
+    from lander.book import datafiles
+
+    if name is None:
+        if not is_schematic(fig):
+            raise ValueError("a figure of data needs a name for the CSV file of its data")
+        line = datafiles.no_data_html("a method schematic, drawn from the text; it plots no data.")
+    else:
+        frame = datafiles.figure_frame(fig)
+        if frame.empty:
+            raise ValueError(f"figure {name!r} plots no data to write")
+        href = datafiles.write_csv(frame, name, what=caption_markdown)
+        line = datafiles.link_html(href, figure=True)
     display(fig)
     plt.close(fig)
     display(Markdown(caption_markdown))
+    display(HTML(line))

@@ -48,6 +48,7 @@ from lander.book.claims import (  # noqa: F401
     build_report,
     require_stages,
 )
+from lander.book.layout import Code
 from lander.book.provenance import (  # noqa: F401
     _KEY_PACKAGES,
     _join,
@@ -101,12 +102,14 @@ __all__ = [
     "TRAJECTORY_TOLERANCE",
     "VERDICT_RULE",
     "across_seeds",
+    "across_seeds_for_reading",
     "build_report",
     "claim_group",
     "compare_claim",
     "display_frame",
     "environment_table",
     "exact_outcome",
+    "for_reading",
     "grade",
     "interval_outcome",
     "notebook_table",
@@ -114,11 +117,13 @@ __all__ = [
     "require_stages",
     "rerun_table",
     "scale_of",
+    "selection_gap_markdown",
     "summary_sentence",
     "supports_markdown",
     "timing_outcome",
     "tolerance_outcome",
     "verdict_counts",
+    "verdict_grid",
 ]
 
 
@@ -170,12 +175,16 @@ GRADING_TABLE: tuple[tuple[str, str, str], ...] = (
 
 
 def summary_markdown(report: pd.DataFrame, cfg: Config) -> str:
-    """The one-screen summary the intro opens with: the sentence, the grid and the rule."""
+    """The one-screen summary the intro opens with: the sentence, the grid and the rule,
+    each table's CSV written to the intro's data files (:mod:`lander.book.datafiles`)."""
+    from lander.book import datafiles
     from lander.book.layout import table_html
 
     grid = summary_grid(report)
     rule = pd.DataFrame(GRADING_TABLE, columns=["claim kind", "statistic", "pass rule"])
     rule = rule.set_index("claim kind")
+    grid_href = datafiles.write_csv(grid, "claims-per-item", what="summary", page="intro")
+    rule_href = datafiles.write_csv(rule, "grading-rule", what="rule", page="intro")
     return "\n\n".join(
         [
             summary_sentence(report, cfg),
@@ -184,10 +193,11 @@ def summary_markdown(report: pd.DataFrame, cfg: Config) -> str:
                 grid,
                 f"Claims of the paper reproduced, not reproduced and not graded, per item; "
                 f"preset {cfg.preset}: {cfg.scale_note} (chapter 9 lists every claim).",
+                grid_href,
             )
             + "\n```",
             "```{raw} html\n"
-            + table_html(rule, "How a claim is graded (the full rule is in chapter 9).")
+            + table_html(rule, "How a claim is graded (the full rule is in chapter 9).", rule_href)
             + "\n```",
         ]
     )
@@ -236,6 +246,65 @@ def claim_group(key: str) -> str:
         if key.startswith(prefix):
             return group
     return "Other"
+
+
+def verdict_grid(report: pd.DataFrame) -> pd.DataFrame:
+    """Claims per paper item (:func:`claim_group`, in report order) and verdict, the
+    verdicts that agree first, then those that differ, then the rest; the scale suffix
+    (the same on every graded verdict of a run) is left to the caption."""
+    grid = report.assign(
+        group=report["key"].map(claim_group), verdict=report["verdict"].map(_base)
+    ).pivot_table(
+        index="group", columns="verdict", values="key", aggfunc="count", fill_value=0, sort=False
+    )
+    order = [v for v in (*AGREE, *DIFFER) if v in grid.columns]
+    grid = grid[order + [c for c in grid.columns if c not in order]]
+    grid.index.name, grid.columns.name = "paper item", None
+    return grid
+
+
+#: Reader names of the provenance chapter's columns (the frames above keep their keys).
+READER_NAMES = {
+    "stage": "stage",
+    "status": "status",
+    "preset": "preset",
+    "config_hash": "config hash",
+    "inputs": "inputs (fingerprints)",
+    "seeds": "seeds",
+    "episodes": "episodes",
+    "git_commit": "commit",
+    "git_dirty": "uncommitted changes",
+    "versions": "package versions",
+    "hardware": "hardware",
+    "started": "started",
+    "finished": "finished",
+    "wall_time_s": "wall time (s)",
+    "notebook": "notebook",
+    "parameters": "papermill parameters",
+    "duration_s": "duration (s)",
+    "item": "package or hardware item",
+    "this_machine": "this machine",
+    "recorded": "recorded by the stages",
+    "same": "same",
+    "command": "command",
+    "needs": "needs",
+    "what": "what it does",
+    "last_wall_time_s": "last wall time (s)",
+}
+#: Columns whose values are names a reader types or looks up (shown in code font).
+_CODE_COLUMNS = ("stage", "config_hash", "git_commit", "notebook", "command", "item")
+
+
+def for_reading(frame: pd.DataFrame, index: str | None = None) -> pd.DataFrame:
+    """A provenance table as the chapter shows it: identifiers (stage names, hashes,
+    commits, commands) in code font, the columns under their reader names
+    (:data:`READER_NAMES`), ``index`` (a column) as the row labels."""
+    out = frame.copy()
+    for c in _CODE_COLUMNS:
+        if c in out:
+            out[c] = [Code(v) if isinstance(v, str) and v else v for v in out[c]]
+    out = out.rename(columns=READER_NAMES)
+    return out.set_index(READER_NAMES.get(index, index)) if index else out
 
 
 def _claim_line(kind: str, r: pd.Series) -> str:
@@ -311,6 +380,63 @@ def display_frame(frame: pd.DataFrame) -> pd.DataFrame:
 # ---------------------------------------------------------------------------------------
 # Across seeds (beyond the paper's best-seed protocol)
 # ---------------------------------------------------------------------------------------
+
+#: Reader names of the scopes of :func:`across_seeds` and of its quantities.
+SCOPE_NAMES = {"all": "all runs", "best_agent": "best agent", "best_seed": "selected run"}
+QUANTITY_NAMES = {
+    "ij_position": "ij-position (m)",
+    "ij_velocity": "ij-velocity (m/s)",
+    "k_velocity": "k-velocity (m/s)",
+    "fuel_used": "fuel used (kg)",
+    "pretrain_last100_reward": "last-100 pretraining reward",
+}
+
+
+#: The columns of :func:`across_seeds_for_reading` the chapter shows (the rest in details).
+ACROSS_SEEDS_SHOWN = [
+    "all runs",
+    "best agent",
+    "selected run",
+    "selection gap (selected run - all runs)",
+    "paper (best A seed)",
+]
+
+
+def across_seeds_for_reading(seeds: pd.DataFrame) -> pd.DataFrame:
+    """:func:`across_seeds` under reader names: rows by quantity (with its unit) and
+    statistic, columns "all runs", "all runs: 95 % low", ..., "selection gap"."""
+    out = seeds.copy()
+    out["quantity"] = [QUANTITY_NAMES.get(q, q) for q in out["quantity"]]
+    names = {
+        "run_min": "lowest run",
+        "run_max": "highest run",
+        "selection_gap": "selection gap (selected run - all runs)",
+        "paper_best_seed": "paper (best A seed)",
+    }
+    for key, label in SCOPE_NAMES.items():
+        names |= {
+            key: label,
+            f"{key}_ci_low": f"{label}: 95 % low",
+            f"{key}_ci_high": f"{label}: 95 % high",
+            f"{key}_runs": f"{label}: runs",
+        }
+    out = out.drop(columns=["unit"]).rename(columns=names)
+    return out.set_index(["quantity", "statistic"])
+
+
+def selection_gap_markdown(seeds: pd.DataFrame) -> str:
+    """One line per quantity and statistic of :func:`across_seeds`: all runs with their
+    interval, the selected run, and the spread of the per-run values."""
+    lines = []
+    for _, r in seeds.dropna(subset=["selection_gap"]).iterrows():
+        spread = r["run_max"] - r["run_min"]
+        lines.append(
+            f"- {QUANTITY_NAMES.get(r['quantity'], r['quantity'])} ({r['statistic']}): all "
+            f"runs {r['all']:.4g} [{r['all_ci_low']:.4g}, {r['all_ci_high']:.4g}], selected "
+            f"run {r['best_seed']:.4g}; per-run values span {spread:.4g} {r['unit']}".rstrip()
+        )
+    return "\n".join(lines)
+
 
 _STATISTICS: dict[str, Callable[..., Any]] = {
     "median": np.median,

@@ -10,6 +10,7 @@ import numpy as np
 import pandas as pd
 
 from lander import artifacts, paper
+from lander.book.layout import Code, Named
 from lander.config import Config
 from lander.pipeline.stages import load_pareto, require_current
 
@@ -70,8 +71,19 @@ def memory_table(cfg: Config) -> pd.DataFrame:
     table.loc["total"] = table.sum()
     if "cached_features" in table.index:
         table.loc["total without the cache"] = table.loc["total"] - table.loc["cached_features"]
-    table["share of 2 GB"] = [f"{100 * b / jetson:.3f} %" for b in table["bytes"]]
+    table["share of 2 GB (%)"] = [100 * b / jetson for b in table["bytes"]]
+    table.index = pd.Index([MEMORY_NAMES.get(k, k) for k in table.index], name="onboard state")
     return table
+
+
+#: Reader names of the parts of the onboard state (EQLMAgent.memory_bytes).
+MEMORY_NAMES = {
+    "A": "A-dagger (the EQLM matrix)",
+    "beta": "output weights β",
+    "cached_features": "cache of final hidden-layer outputs",
+    "memories": "demonstration and random-action memories",
+    "network": "Q-network",
+}
 
 
 def trajectory_table(cfg: Config) -> pd.DataFrame:
@@ -135,14 +147,28 @@ def _median_sd(x: pd.Series) -> str:
     x = x.dropna()
     if x.empty:
         return "-"
-    return f"{np.median(x):.2f} ± {np.std(x, ddof=1) if len(x) > 1 else 0.0:.2f}"
+    # no-break spaces: a median and its SD stay on one line
+    return f"{np.median(x):.2f}\u00a0±\u00a0{np.std(x, ddof=1) if len(x) > 1 else 0.0:.2f}"
 
 
-def init_study_table(cfg: Config) -> pd.DataFrame:
-    """The initialisation study side by side (beyond the paper): per A variant and
-    protocol (offline updates carried; online from the variant's start), the terminal
-    median ± SD of Table 5's metrics, landings, diverged episodes, the rank of A kept and
-    ||beta||_F, ||A||_F at the start and their largest values over the updates."""
+def _put_median_sd(row: dict, name: str, x: pd.Series, numbers: bool) -> None:
+    """``row[name]`` = "median ± SD" of ``x``, or with ``numbers`` the two values in the
+    columns "name: median" and "name: SD" (for the table's CSV file)."""
+    if not numbers:
+        row[name] = _median_sd(x)
+        return
+    x = x.dropna()
+    row[f"{name}: median"] = float(np.median(x)) if len(x) else np.nan
+    row[f"{name}: SD"] = float(np.std(x, ddof=1)) if len(x) > 1 else np.nan
+
+
+def init_study_table(cfg: Config, *, numbers: bool = False) -> pd.DataFrame:
+    """The initialisation study side by side (beyond the paper): per A variant (its name
+    in code font: the value of ``eqlm.init`` that selects it) and protocol (offline updates
+    carried; online from the variant's start), the terminal median ± SD of Table 5's
+    metrics (with ``numbers``, the median and SD in columns of their own), landings,
+    diverged episodes, the rank of A kept and ||beta||_F, ||A||_F at the start and their
+    largest values over the updates."""
     from lander.pipeline.stages import load_records
     from lander.pipeline.study import STUDY_VARIANTS
 
@@ -155,15 +181,10 @@ def init_study_table(cfg: Config) -> pd.DataFrame:
             g = df[(df["variant"] == v) & (df["protocol"] == protocol)]
             ok = g[g["end_reason"] != "diverged"]
             vi = info[v]
-            row = {
-                "variant": v,
-                "protocol": protocol,
-                "episodes": len(g),
-                "reward": _median_sd(ok["reward"]),
-                "ij-position (m)": _median_sd(ok["ij_position"]),
-                "ij-velocity (m/s)": _median_sd(ok["ij_velocity"]),
-                "k-velocity (m/s)": _median_sd(ok["k_velocity"]),
-                "fuel (kg)": _median_sd(ok["fuel_used"]),
+            row = {"variant": Code(v), "protocol": protocol, "episodes": len(g)}
+            for name, col in _TERMINAL:
+                _put_median_sd(row, name, ok[col], numbers)
+            row |= {
                 "landed": int(ok["landed"].sum()),
                 "diverged": int(len(g) - len(ok)),
                 "rank of A": vi.get("rank", "-"),
@@ -178,6 +199,16 @@ def init_study_table(cfg: Config) -> pd.DataFrame:
     return pd.DataFrame(rows).set_index(["variant", "protocol"])
 
 
+#: Table 5's terminal metrics with their units, and their columns in the records.
+_TERMINAL = (
+    ("reward", "reward"),
+    ("ij-position (m)", "ij_position"),
+    ("ij-velocity (m/s)", "ij_velocity"),
+    ("k-velocity (m/s)", "k_velocity"),
+    ("fuel (kg)", "fuel_used"),
+)
+
+
 def a_seed_table(cfg: Config) -> pd.DataFrame:
     """Spread of the selection score over the best agent's A seeds, per A variant (the
     study's ``a_seeds`` x ``seed_episodes`` online episodes; lower scores are better)."""
@@ -186,7 +217,7 @@ def a_seed_table(cfg: Config) -> pd.DataFrame:
     for v, scores in summary["a_seed_scores"].items():
         x = np.asarray(scores, dtype=float)
         finite = x[np.isfinite(x)]
-        rows[v] = {
+        rows[Code(v)] = {
             "A seeds": len(x),
             "best": float(finite.min()) if finite.size else np.nan,
             "median": float(np.median(x)),
@@ -194,7 +225,9 @@ def a_seed_table(cfg: Config) -> pd.DataFrame:
             "worst - best": float(x.max() - finite.min()) if finite.size else np.nan,
             "diverged seeds": int((~np.isfinite(x)).sum()),
         }
-    return pd.DataFrame(rows).T
+    out = pd.DataFrame(rows).T
+    out.index.name = "variant"
+    return out
 
 
 def study_recommendation(cfg: Config) -> dict[str, object]:
@@ -224,6 +257,23 @@ def study_recommendation(cfg: Config) -> dict[str, object]:
     fixed = scores.get("fixed", {}).get("offline score", np.nan)
     beats_fixed = bool(pick is not None and scores[pick]["offline score"] < fixed)
     return {"pick": pick, "rule": rule, "scores": scores, "beats_fixed": beats_fixed}
+
+
+def recommendation_table(rec: dict[str, object]) -> pd.DataFrame:
+    """The scores behind :func:`study_recommendation`, one row per variant."""
+    out = pd.DataFrame(rec["scores"]).T
+    out.index = pd.Index([Code(v) for v in out.index], name="variant")
+    return out.rename(columns={"diverged": "diverged episodes", "updates": "updates weights"})
+
+
+def variants_table() -> pd.DataFrame:
+    """The variants of the study: the name (the value of ``eqlm.init``) and what it is."""
+    from lander.pipeline.study import STUDY_LABELS
+
+    return pd.DataFrame(
+        {"what it is": list(STUDY_LABELS.values())},
+        index=pd.Index([Code(v) for v in STUDY_LABELS], name="variant"),
+    )
 
 
 def closed_form_check(cfg: Config, variant: str, n_updates: int = 100) -> pd.DataFrame:
@@ -288,13 +338,16 @@ def closed_form_check(cfg: Config, variant: str, n_updates: int = 100) -> pd.Dat
         "||A||_2 at the start": float(np.linalg.norm(L @ R.T, 2)),
         "||A||_2 after the updates": float(np.linalg.norm(A, 2)),
     }
-    return pd.DataFrame({variant: pd.Series(rows, dtype=object)})
+    out = pd.DataFrame({Code(variant): pd.Series(rows, dtype=object)})
+    out.index.name = "check"
+    return out
 
 
-def long_agents_table(cfg: Config) -> pd.DataFrame:
+def long_agents_table(cfg: Config, *, numbers: bool = False) -> pd.DataFrame:
     """The long pretraining seeds flown with fixed weights on the evaluation episodes of
     Table 5's pretrained row, beside the book's selected agent on the same episodes:
-    median ± SD of the terminal metrics and landings."""
+    median ± SD of the terminal metrics (with ``numbers``, in columns of their own) and
+    landings."""
     from lander.pipeline.stages import load_records, load_selection
 
     long = artifacts.load_records(require_current(cfg, "pretrain-long") / "evaluation.npz")
@@ -307,13 +360,433 @@ def long_agents_table(cfg: Config) -> pd.DataFrame:
         groups[f"long seed {int(s)} ({cfg.long_pretrain.episodes:,} episodes)"] = g
     rows = {}
     for name, g in groups.items():
-        rows[name] = {
-            "episodes": len(g),
-            "reward": _median_sd(g["reward"]),
-            "ij-position (m)": _median_sd(g["ij_position"]),
-            "ij-velocity (m/s)": _median_sd(g["ij_velocity"]),
-            "k-velocity (m/s)": _median_sd(g["k_velocity"]),
-            "fuel (kg)": _median_sd(g["fuel_used"]),
-            "landed": int(g["landed"].sum()),
+        row: dict = {"episodes": len(g)}
+        for label, col in _TERMINAL:
+            _put_median_sd(row, label, g[col], numbers)
+        rows[name] = row | {"landed": int(g["landed"].sum())}
+    out = pd.DataFrame(rows).T
+    out.index.name = "agent"
+    return out
+
+
+# ---------------------------------------------------------------------------------------
+# Chapter 1: the environment
+# ---------------------------------------------------------------------------------------
+
+
+def thrust_levels_table(cfg: Config) -> pd.DataFrame:
+    """Thrust levels per axis (:mod:`lander.sim.env`), ours beside the paper's counts."""
+    from lander.sim.env import LEVELS_I, LEVELS_J, LEVELS_K
+
+    levels = (LEVELS_I, LEVELS_J, LEVELS_K)
+    return pd.DataFrame(
+        {
+            "levels (ours)": [len(lv) for lv in levels],
+            "levels (paper)": [paper.SCALARS[f"sec3_1.n_actions_{a}"].value for a in "ijk"],
+            "thrust of each level (kN)": [
+                ", ".join(f"{v / 1000:.2f}" for v in lv) for lv in levels
+            ],
+        },
+        index=pd.Index(["i", "j", "k"], name="axis"),
+    )
+
+
+def action_excerpt_table(actions: tuple[int, ...] = (0, 1, 2, 3, 72, 73, 74, 144, 145, 146)):
+    """The thrust per axis (kN) of a few actions of the action table."""
+    from lander.sim.env import THRUST_TABLE
+
+    out = pd.DataFrame(
+        THRUST_TABLE[list(actions)] / 1000, columns=["F_i (kN)", "F_j (kN)", "F_k (kN)"]
+    )
+    out.index = pd.Index(list(actions), name="action a")
+    return out
+
+
+#: Reader names of Table 1's variables (lander.paper.table1's index).
+TABLE1_NAMES = {
+    "i_position": "i-position",
+    "j_position": "j-position",
+    "k_position": "k-position (altitude)",
+    "i_velocity": "i-velocity",
+    "j_velocity": "j-velocity",
+    "k_velocity": "k-velocity",
+    "mass": "mass",
+}
+
+
+def table1_table(cfg: Config) -> pd.DataFrame:
+    """Table 1: the ranges of the uniform initial state, the paper's beside ours
+    (``env.init_low``, ``env.init_high``), each variable named with its unit."""
+    t1 = paper.table1()
+    out = pd.DataFrame(
+        {
+            "paper min": t1["min"].to_numpy(),
+            "ours min": np.asarray(cfg.env.init_low, dtype=float),
+            "paper max": t1["max"].to_numpy(),
+            "ours max": np.asarray(cfg.env.init_high, dtype=float),
+        },
+        index=pd.Index(
+            [f"{TABLE1_NAMES.get(v, v)} ({u})" for v, u in zip(t1.index, t1["unit"], strict=True)],
+            name="initial state",
+        ),
+    )
+    out["|ours - paper|, both ends"] = (out["ours min"] - out["paper min"]).abs() + (
+        out["ours max"] - out["paper max"]
+    ).abs()
+    return out
+
+
+def constants_table(cfg: Config) -> pd.DataFrame:
+    """The constants of section 3.1 and equations 18-26, the paper's
+    (:data:`lander.paper.SCALARS`) beside this preset's config."""
+    e = cfg.env
+    constants = [
+        ("gravity, k (N/kg)", "sec3_1.gravity_k", e.gravity),
+        ("I_sp (s)", "sec3_1.isp", e.isp),
+        ("g_0 (N/kg)", "sec3_1.g0", e.g0),
+        ("sampling time (s)", "sec3_1.dt", e.dt),
+        ("F_i max (N)", "sec3_1.f_max_i", e.thrust_max[0]),
+        ("F_j max (N)", "sec3_1.f_max_j", e.thrust_max[1]),
+        ("F_k max (N)", "sec3_1.f_max_k", e.thrust_max[2]),
+        ("disturbance SD (N)", "sec3_1.disturbance_sd", e.disturbance_std),
+        ("disturbance interval (steps)", "sec3_1.disturbance_interval", e.disturbance_period),
+        ("α (weight of the velocity error)", "eq18.alpha", e.alpha),
+        ("β (weight of the thrust)", "eq18.beta", e.beta),
+        ("η (reward per step)", "eq18.eta", e.eta),
+        ("κ (landing bonus)", "eq18.kappa", e.kappa),
+        ("x_lim (m)", "eq18.x_lim", e.x_lim),
+        ("v_lim (m/s)", "eq18.v_lim", e.v_lim),
+        ("r_z threshold (m, read as altitude)", "eq18.r_z_threshold", e.landing_altitude),
+        ("v_0 (m/s)", "eq20.v0", e.v0),
+        ("switch altitude (m)", "eq22.target_altitude", e.switch_altitude),
+        ("v-hat k offset above (m/s)", "eq23.v_offset_high", e.v_hat_offset_high),
+        ("v-hat k offset below (m/s)", "eq23.v_offset_low", e.v_hat_offset_low),
+        ("τ above (s)", "eq24.tau_high", e.tau_high),
+        ("τ below (s)", "eq24.tau_low", e.tau_low),
+    ] + [
+        (f"s_scale of {n}", f"eq26.s_scale_{n}", s)
+        for n, s in zip(("x_i", "x_j", "x_k", "v_i", "v_j", "v_k", "m"), e.state_scale, strict=True)
+    ]
+    out = pd.DataFrame(
+        [
+            {
+                "quantity": q,
+                "paper": paper.SCALARS[k].value,
+                "ours": float(v),
+                "where in the paper": paper.SCALARS[k].ref,
+            }
+            for q, k, v in constants
+        ]
+    ).set_index("quantity")
+    out.insert(2, "difference", out["ours"] - out["paper"])
+    return out
+
+
+def _split_doc(doc: str) -> tuple[str, str]:
+    """A config field's docstring as (what it sets, why): the first clause, up to its first
+    colon or full stop, and the rest."""
+    cuts = [i for i in (doc.find(": "), doc.find(". ")) if i >= 0]
+    if not cuts:
+        return doc.strip().rstrip("."), ""
+    i = min(cuts)
+    rest = doc[i + 2 :].strip()
+    return doc[:i].strip(), rest[:1].upper() + rest[1:]
+
+
+def choices_table(cfg: Config) -> pd.DataFrame:
+    """Every setting where the paper is silent (:func:`lander.config.documented_choices`):
+    what it sets with its config key below it (in code font: the name to override it
+    with, ``--set KEY=VALUE``), its value in this preset and why, from the field's
+    docstring."""
+    from lander.config import documented_choices
+
+    rows = []
+    for c in documented_choices(cfg):
+        what, why = _split_doc(c["doc"])
+        value = c["value"]
+        rows.append(
+            {
+                "setting and config key": Named(what, c["key"]),
+                "value": value if isinstance(value, int | float | str) else str(value),
+                "why": why or "-",
+            }
+        )
+    return pd.DataFrame(rows).set_index("setting and config key")
+
+
+# ---------------------------------------------------------------------------------------
+# Chapter 2: the demonstrations
+# ---------------------------------------------------------------------------------------
+
+
+def _counts_text(counts: dict | None) -> str:
+    """``{"time_limit": 3, "touchdown": 1}`` as "time limit 3, touchdown 1"."""
+    if not counts:
+        return "-"
+    return ", ".join(f"{str(k).replace('_', ' ')} {v:,}" for k, v in counts.items())
+
+
+def demo_memory_table(cfg: Config) -> pd.DataFrame:
+    """The demonstration and random-action memories of this preset (``demo_stats.json``)."""
+    stats = artifacts.load_json(require_current(cfg, "demos") / "demo_stats.json")
+    d, r = stats["demonstrations"], stats["random"]
+    rows = {
+        "objective": d.get("objective"),
+        "initial conditions attempted": d.get("attempted"),
+        "plans solved": d.get("solved"),
+        "tracked plans that landed (eq 18)": d.get("landed"),
+        "success rate (landed / attempted)": d.get("success_rate"),
+        "landing rate of solved plans": d.get("landing_rate_of_solved"),
+        "demonstration transitions": d.get("transitions"),
+        "mean episode reward of the landings": d.get("mean_reward_landed"),
+        "mean fuel of the landings (kg)": d.get("mean_fuel_landed"),
+        "mean solve time (s)": d.get("mean_solve_time"),
+        "how the tracked plans ended": _counts_text(d.get("end_reasons")),
+        "random-action transitions": r.get("transitions"),
+        "random-action episodes": r.get("episodes"),
+        "how the random-action episodes ended": _counts_text(r.get("end_reasons")),
+    }
+    out = pd.DataFrame({"ours": pd.Series(rows, dtype=object)})
+    out.index.name = "memory"
+    return out
+
+
+#: Reader names of the per-demonstration columns of demo_stats.json.
+_DEMO_COLUMNS = {
+    "total_reward": "episode reward (eq 18)",
+    "fuel_used": "fuel used (kg)",
+    "ij_position": "ij-position (m)",
+    "ij_velocity": "ij-velocity (m/s)",
+    "k_velocity": "k-velocity (m/s)",
+    "steps": "steps",
+}
+
+
+def demo_terminal_table(cfg: Config) -> pd.DataFrame:
+    """Terminal state and reward of every tracked plan: count, mean, median, minimum and
+    maximum over the demonstrations (empty when none are recorded)."""
+    stats = artifacts.load_json(require_current(cfg, "demos") / "demo_stats.json")
+    per_demo = pd.DataFrame(stats["demonstrations"].get("per_demo", []))
+    if not len(per_demo) or not set(_DEMO_COLUMNS) <= set(per_demo.columns):
+        return pd.DataFrame()
+    out = per_demo[list(_DEMO_COLUMNS)].describe().T[["count", "mean", "50%", "min", "max"]]
+    out = out.rename(columns={"50%": "median", "min": "minimum", "max": "maximum"})
+    out.index = pd.Index([_DEMO_COLUMNS[c] for c in out.index], name="over the demonstrations")
+    return out
+
+
+def initial_states_table(states: dict[str, np.ndarray]) -> pd.DataFrame:
+    """Initial states (name to the 7 numbers of a state), one row each, every component
+    named with its unit."""
+    names = ["x_i (m)", "x_j (m)", "x_k (m)", "v_i (m/s)", "v_j (m/s)", "v_k (m/s)", "m (kg)"]
+    out = pd.DataFrame(states, index=names).T
+    out.index.name = "initial state"
+    return out
+
+
+# ---------------------------------------------------------------------------------------
+# Chapter 3: pretraining
+# ---------------------------------------------------------------------------------------
+
+#: Table 2's parameters: the reader's name (the paper's symbol, what it is) and the
+#: dqn config field that sets it.
+TABLE2_ROWS = {
+    "hidden_units": ("hidden units per layer", "hidden"),
+    "learning_rate": ("learning rate (RMSProp)", "learning_rate"),
+    "epsilon_0": ("ε_0 (initial exploration rate)", "epsilon_start"),
+    "n_epsilon": ("n_ε (episodes over which ε decays)", "epsilon_episodes"),
+    "gamma": ("γ (discount factor)", "gamma"),
+    "k": ("k (agent transitions per minibatch)", "batch_agent"),
+    "k_demo": ("k_demo (demonstrations per minibatch)", "batch_demo"),
+    "n_T": ("n_T (updates between target-network copies)", "target_sync"),
+}
+
+
+def _difference(paper_value: object, ours: object) -> object:
+    if paper_value == ours:
+        return "same"
+    if np.isscalar(ours) and np.isscalar(paper_value):
+        return ours - paper_value
+    return "differs"
+
+
+def table2_table(cfg: Config) -> pd.DataFrame:
+    """Table 2: the DQN hyperparameters of the paper beside this preset's dqn section,
+    each named in words with the paper's symbol and its config key, and the number and
+    length of the pretraining runs."""
+    dq = cfg.dqn
+    t2 = paper.table2()
+    rows = []
+    for key, (label, field) in TABLE2_ROWS.items():
+        ours = getattr(dq, field)
+        rows.append((label, t2.loc[key, "value"], ours, Code(f"dqn.{field}")))
+    rows += [
+        (
+            "episodes per pretraining run",
+            paper.SCALARS["sec3_2.pretraining_episodes"].value,
+            dq.episodes,
+            Code("dqn.episodes"),
+        ),
+        ("pretraining runs (seeds)", 32, len(dq.seeds), Code("dqn.seeds")),
+    ]
+    out = pd.DataFrame(
+        [
+            {
+                "parameter": label,
+                "paper": p,
+                "ours": o,
+                "difference": _difference(p, o),
+                "config key": k,
+            }
+            for label, p, o, k in rows
+        ]
+    ).set_index("parameter")
+    return out.astype({"paper": object, "ours": object})
+
+
+def best_pretrained_seed(cfg: Config, logs: dict) -> tuple[int, str]:
+    """The seed Figure 4 shows and why: the EQLM selection's best agent (chapter 4) when
+    that stage is current, otherwise the seed with the highest mean reward over its last
+    100 episodes."""
+    from lander.pipeline.stages import load_selection, stage_status
+
+    if stage_status(cfg, "select")["current"]:
+        return int(load_selection(cfg)["best_agent"]), "chosen by the EQLM selection of chapter 4"
+    best = max(logs, key=lambda s: (np.mean(logs[s]["reward"][-100:]), -s))
+    return int(best), "highest last-100 mean reward; the EQLM selection has not run yet"
+
+
+def pretrain_seeds_table(logs: dict) -> pd.DataFrame:
+    """Every pretraining seed at the end of its run (from its per-episode log)."""
+    from lander.analysis.metrics import moving_average
+
+    out = pd.DataFrame(
+        {
+            s: {
+                "episodes": len(log["reward"]),
+                "last-100 mean reward": np.mean(log["reward"][-100:]),
+                "last-100 landing rate": np.mean(log["landed"][-100:]),
+                "last-100 median fuel (kg)": np.median(log["fuel_used"][-100:]),
+                "best-100 mean reward": np.max(moving_average(log["reward"], 100)),
+                "final epsilon": log["epsilon"][-1],
+                "gradient updates": int(log["updates"][-1]),
+            }
+            for s, log in logs.items()
         }
-    return pd.DataFrame(rows).T
+    ).T
+    out.index.name = "seed"
+    return out.astype({"episodes": int, "gradient updates": int})
+
+
+def best_reward_table(cfg: Config, logs: dict, best_seed: int) -> pd.DataFrame:
+    """Section 4.1: the best agent's mean reward over its last 100 pretraining episodes
+    beside the paper's -28.5."""
+    target = paper.SCALARS["sec4_1.best_pretrained_last100_mean_reward"].value
+    ours = float(np.mean(logs[best_seed]["reward"][-100:]))
+    return pd.DataFrame(
+        {"ours": [ours], "paper": [target], "difference": [ours - target]},
+        index=pd.Index([f"last-100 mean reward, best agent (seed {best_seed})"], name="claim"),
+    )
+
+
+def endings_table(logs: dict) -> pd.DataFrame:
+    """How the last 100 episodes of each seed ended (touchdown includes crashes), and how
+    many landed within eq 18's limits."""
+    from lander.sim.env import END_REASONS
+
+    out = (
+        pd.DataFrame(
+            {
+                s: pd.Series([END_REASONS[int(i)] for i in log["end_reason"][-100:]]).value_counts()
+                for s, log in logs.items()
+            }
+        )
+        .T.fillna(0)
+        .astype(int)
+    )
+    out.columns = [str(c).replace("_", " ") for c in out.columns]
+    out["landed (eq 18)"] = [int(np.sum(log["landed"][-100:])) for log in logs.values()]
+    out.index.name = "seed"
+    return out
+
+
+def long_pretrain_grades(cfg: Config) -> pd.DataFrame:
+    """Section 4.1's -28.5 graded against each finished long seed
+    (:func:`lander.book.report.long_pretrain_claims`), one row per seed; empty when none
+    has finished."""
+    from lander.book.report import long_pretrain_claims
+
+    graded = long_pretrain_claims(cfg)
+    if not len(graded):
+        return graded
+    out = graded[["seed", "ours", "paper", "ci_low", "ci_high", "verdict"]].rename(
+        columns={
+            "ours": "ours (last-100 mean)",
+            "ci_low": "our 95 % interval, low",
+            "ci_high": "our 95 % interval, high",
+        }
+    )
+    return out.set_index("seed")
+
+
+# ---------------------------------------------------------------------------------------
+# Chapter 6: offline and online updates
+# ---------------------------------------------------------------------------------------
+
+
+def protocol_table(cfg: Config) -> pd.DataFrame:
+    """The protocol of section 4.3: the agent, A seed and pair selected in chapters 4-5
+    and the number of offline and evaluation episodes, ours beside the paper's."""
+    from lander.pipeline.stages import load_pareto, load_records, load_selection
+
+    sel, par = load_selection(cfg), load_pareto(cfg)["selected"]
+    offline = load_records(cfg, "offline")
+    rows = {
+        "pretrained agent (seed)": (sel["best_agent"], "best of 32"),
+        "A seed": (sel["best_init_seed"], "best of 32"),
+        "(minibatch, steps per update)": (
+            f"({par['minibatch']}, {par['steps_per_update']})",
+            "(80, 4)",
+        ),
+        "offline episodes": (len(offline), 500),
+        "offline updates": (int(offline["updates"].sum()), "not stated"),
+        "evaluation episodes per agent": (cfg.evaluate.eval_episodes, 500),
+    }
+    out = pd.DataFrame(rows, index=["ours", "paper"]).T
+    out.index.name = "protocol"
+    return out
+
+
+def landing_table(groups: dict[str, pd.DataFrame]) -> pd.DataFrame:
+    """How often each agent lands by eq 18's limits and meets each limit alone (share of
+    its evaluation episodes, %)."""
+    out = pd.DataFrame(
+        {
+            "episodes": [len(g) for g in groups.values()],
+            "landed (eq 18), %": [100 * g["landed"].mean() for g in groups.values()],
+            "ij-position < 5 m, %": [100 * (g["ij_position"] < 5).mean() for g in groups.values()],
+            "|k-velocity| < 2 m/s, %": [
+                100 * (g["k_velocity"].abs() < 2).mean() for g in groups.values()
+            ],
+        },
+        index=pd.Index(list(groups), name="agent"),
+    )
+    return out
+
+
+def fuel_claim_table(groups: dict[str, pd.DataFrame]) -> pd.DataFrame:
+    """Section 4.3's fuel claim: the pretrained agent's median fuel minus the
+    online-updated agent's, ours beside Table 5's medians and the paper's text."""
+    t5 = paper.table5()
+    fuel = {label: g["fuel_used"].median() for label, g in groups.items()}
+    return pd.DataFrame(
+        {
+            "ours": [fuel["Pretrained"] - fuel["Online updated"]],
+            "paper (Table 5)": [
+                t5.loc["Pretrained", ("fuel_used", "median")]
+                - t5.loc["Online updated", ("fuel_used", "median")]
+            ],
+            "paper (text)": [paper.SCALARS["sec4_3.fuel_difference_pretrained_vs_online"].value],
+        },
+        index=pd.Index(["median fuel, pretrained minus online updated (kg)"], name="claim"),
+    )

@@ -68,7 +68,7 @@ VERDICT_RULE = (
     "does not prove equality. The intervals are conditional on our runs (episodes resampled "
     "within each run). "
     "**Scale**: a verdict grades the paper only at paper scale. Below it every verdict carries "
-    "'(reduced scale)' and the column `graded_at` states the scale; the smoke preset grades "
+    "'(reduced scale)' and the column *graded at* states the scale; the smoke preset grades "
     "nothing (*not graded (smoke)*)."
 )
 
