@@ -6,13 +6,15 @@ PYTHON ?= python3.11
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
-PRESET ?= book
+# auto: the paper-length `long` run once every stage of it is current, the shipped `book` run
+# until then (lander.book.build.default_book_preset)
+PRESET ?= auto
 JOBS ?= 2
 
 .PHONY: book book-run test unit lint format bench bench-gpu notebooks smoke-data smoke-book browser-deps verify clean help
 
 help:
-	@echo "make book [PRESET=book|smoke|paper]  execute the notebooks with papermill, build the book"
+	@echo "make book [PRESET=auto|book|long|smoke|paper]  execute the notebooks with papermill, build the book"
 	@echo "make test                            lint + unit tests + smoke book + browser check"
 	@echo "make book-run                        (hours) resume and finish the shipped book run"
 	@echo "make lint | format | bench | bench-gpu | verify | clean"
@@ -52,7 +54,7 @@ notebooks: $(STAMP)
 book: notebooks
 	$(VENV)/bin/jupyter-book build book --warningiserror --keep-going --quiet
 	$(PY) -m lander.book.checks offline book/_build/html
-	@echo "book built: book/_build/html/index.html ($(PRESET) preset)"
+	@echo "book built: book/_build/html/index.html (PRESET=$(PRESET); the intro names the preset)"
 
 # Every smoke stage recomputed from an empty data/smoke (the unit tests of the report read it).
 smoke-data: $(STAMP)

@@ -157,6 +157,19 @@ def update_vs_bare(repeats: int = 300) -> dict[str, float]:
     return {k: statistics.median(v) for k, v in times.items()}
 
 
+def bfloat16_vs_float32(batch: int) -> tuple[float, float]:
+    """GFLOP/s of one (batch x 300) @ (300 x 300) product in float32 and in bfloat16 on one
+    thread: whether the CPU has the bfloat16 hardware (AMX, AVX512-BF16) that would make
+    #19's optional bfloat16 products worth building."""
+    a = torch.randn(batch, 300)
+    w = torch.randn(300, 300)
+    a16, w16 = a.bfloat16(), w.bfloat16()
+    flops = 2.0 * batch * 300 * 300
+    t32 = _median_time(lambda: a @ w.T, 100)
+    t16 = _median_time(lambda: a16 @ w16.T, 100)
+    return flops / t32 / 1e9, flops / t16 / 1e9
+
+
 def _steps_per_episode() -> tuple[float, str]:
     """Mean episode length of the shipped pretraining logs (what sets a seed's step count)."""
     logs = sorted((DATA_ROOT / "book" / "pretrain").glob("seed_*/log.npz"))
@@ -244,6 +257,10 @@ def main() -> None:
     print(f"  ratio update / bare     {m['update'] / m['bare']:8.2f}   target <= 1.3")
     print(f"  ratio before #19 / bare {m['reference'] / m['bare']:8.2f}")
     print(f"  floor (bare + tanh)     {(m['bare'] + m['tanh']) / m['bare']:8.2f}   x bare")
+    print(f"bfloat16 products (CPU capability {torch.backends.cpu.get_cpu_capability()})")
+    for b in (200, 2000):
+        g32, g16 = bfloat16_vs_float32(b)
+        print(f"  batch {b:4d}: float32 {g32:7.1f} GFLOP/s, bfloat16 {g16:7.1f}, x{g16 / g32:.2f}")
     cost = pretraining_step_cost(max(args.episodes, 3))
     per_update = cost["per_step_s"] * cost["steps"] / max(cost["updates"], 1.0)
     print(f"pretraining step (act, env step, store, update) over {cost['steps']:.0f} steps")

@@ -123,6 +123,13 @@ def _cmd_checksum(args: argparse.Namespace) -> int:
 def _cmd_book_notebooks(args: argparse.Namespace) -> int:
     from lander.book import build as bookbuild
 
+    if args.preset == "auto":
+        args.preset = bookbuild.default_book_preset()
+        print(
+            f"building the book of preset {args.preset!r} (the first complete of "
+            f"{list(bookbuild.DEFAULT_BOOK_PRESETS)})",
+            flush=True,
+        )
     cfg = _config(args)
     return bookbuild.execute_notebooks(cfg, overrides=args.set or [])
 
@@ -190,7 +197,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     common(c)
     c.set_defaults(fn=_cmd_checksum)
-    b = sub.add_parser("book-notebooks", help="execute the notebooks with papermill")
+    b = sub.add_parser(
+        "book-notebooks",
+        help="execute the notebooks with papermill (--preset auto: the first complete of "
+        "long, book)",
+    )
     common(b)
     b.set_defaults(fn=_cmd_book_notebooks)
     return p

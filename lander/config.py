@@ -369,6 +369,22 @@ class StudyConfig:
 
 
 @dataclass(frozen=True)
+class GapConfig:
+    """Why our numbers differ from the paper's (stage ``gap``, chapter 11; beyond the paper)."""
+
+    freefall_k_velocity: float = -10.0
+    """An episode is a free fall when it ends with v_k below this (m/s; 5 v_lim of eq 18)."""
+    bins: int = 7
+    """Bins per Table 1 variable; the failure region is the worst bin of the best predictor."""
+    takeover_steps: tuple[int, ...] = (0, 5, 10, 15, 20, 30, 40)
+    """Control steps another controller flies before the agent does (the experiments)."""
+    experiment_episodes: int = 0
+    """Free-fall episodes flown in the experiments, the first ones (0: all)."""
+    long_source: str = "long/pretrain"
+    """``preset/stage`` of the paper-length seeds compared (read only; never an input)."""
+
+
+@dataclass(frozen=True)
 class RunConfig:
     """How the stages run (not part of any result's hash)."""
 
@@ -390,6 +406,10 @@ class Config:
     """Name of the preset this came from (recorded; part of the hash)."""
     scale_note: str
     """Human-readable statement of the scale, printed on every page and figure."""
+    compare_with: str = ""
+    """The preset whose run the book sets beside this one, to show what training length
+    buys (chapter 3's learning curves, the report's verdicts at both lengths): ``book``
+    (2,500 episodes per seed) and ``long`` (10,000) name each other; empty: none."""
     env: EnvConfig = field(default_factory=EnvConfig)
     demos: DemoConfig = field(default_factory=DemoConfig)
     dqn: DQNConfig = field(default_factory=DQNConfig)
@@ -399,6 +419,7 @@ class Config:
     pareto: ParetoConfig = field(default_factory=ParetoConfig)
     evaluate: EvalConfig = field(default_factory=EvalConfig)
     study: StudyConfig = field(default_factory=StudyConfig)
+    gap: GapConfig = field(default_factory=GapConfig)
     run: RunConfig = field(default_factory=RunConfig)
 
     @property
@@ -431,8 +452,10 @@ def _book() -> Config:
             "REDUCED SCALE (book preset): pretraining 4 seeds x 2,500 episodes "
             "(paper: 32 x 10,000); later stages at the paper's scale"
         ),
+        compare_with="long",
         dqn=DQNConfig(episodes=2_500, seeds=(0, 1, 2, 3)),
-        long_pretrain=LongPretrainConfig(seeds=(4, 5), episodes=10_000),
+        # the paper-length seeds 4-5 began here; they are the long preset's now
+        long_pretrain=LongPretrainConfig(seeds=(), episodes=10_000),
     )
 
 
@@ -443,6 +466,7 @@ def _long() -> Config:
             "REDUCED SCALE (long preset): pretraining 4 of the paper's 32 seeds x 10,000 "
             "episodes (the paper's length); later stages at the paper's scale"
         ),
+        compare_with="book",
         # seeds 4-7: seeds 4 and 5 began as the book preset's extra long seeds
         dqn=DQNConfig(episodes=10_000, seeds=(4, 5, 6, 7)),
     )
@@ -466,6 +490,7 @@ def _smoke() -> Config:
         pareto=ParetoConfig(steps_per_update=(4, 16), minibatch=(80, 160), episodes=2),
         evaluate=EvalConfig(offline_episodes=2, eval_episodes=3, timing_updates=20),
         study=StudyConfig(offline_episodes=2, online_episodes=2, a_seeds=2, seed_episodes=2),
+        gap=GapConfig(experiment_episodes=1, long_source="smoke/pretrain-long"),
     )
 
 
@@ -605,6 +630,10 @@ def validate(cfg: Config) -> Config:
         raise ConfigError("env.init_low must not exceed env.init_high")
     if cfg.dqn.batch_agent + cfg.dqn.batch_demo > cfg.dqn.buffer_size:
         raise ConfigError("dqn.buffer_size must hold at least one minibatch")
+    if cfg.compare_with and (cfg.compare_with not in PRESETS or cfg.compare_with == cfg.preset):
+        raise ConfigError(
+            f"compare_with must name another preset ({preset_names()}), got {cfg.compare_with!r}"
+        )
     return cfg
 
 

@@ -37,8 +37,8 @@ from lander.book.build import notebook_setup, scale_banner
 from lander.book.layout import show
 from lander.learn.dqn import seed_dir
 from lander.pipeline.stages import (
-    load_long_pretrain_logs,
     load_pretrain_logs,
+    logs_at_two_lengths,
     stage_path,
     stage_status,
 )
@@ -184,36 +184,49 @@ weights = seed_dir(stage_path(cfg, "pretrain"), best_seed) / "qnet.pt"
 display(Markdown(f"Best seed's weights: `{plots.artifact_label(weights)}`."))
 
 # %% [markdown]
-# ## At the paper's length: two seeds of 10,000 episodes
+# ## At both lengths: 2,500 and 10,000 episodes per seed
 #
-# The book's seeds run a quarter of the paper's 10,000 episodes (with $\epsilon$ decaying
-# over the same fraction), and the paper's -28.5 is the best of 32 seeds. Two extra seeds
-# run the paper's own length and schedule ($\epsilon$ from 0.6 to 0 over 4,000 episodes;
-# stage `pretrain-long`, nothing downstream uses them), so that the gap to -28.5 can be
-# split into what the number of episodes explains and what the best-of-32 selection does.
+# The `book` preset's seeds run a quarter of the paper's 10,000 episodes (with $\epsilon$
+# decaying over the same fraction), and the paper's -28.5 is the best of 32 seeds. The
+# `long` preset runs four seeds (4-7) at the paper's own length and schedule ($\epsilon$
+# from 0.6 to 0 over 4,000 episodes) through every later stage; each preset's book shows the
+# other's learning curves beside its own (`compare_with` in the config), so that the gap to
+# -28.5 splits into what the number of episodes explains and what the best-of-32 selection
+# does. Seeds still training are drawn to their last checkpoint.
 
 # %%
-long_logs = load_long_pretrain_logs(cfg)
+two = logs_at_two_lengths(cfg)
+long_logs = two["long"]
 if not long_logs:
-    display(Markdown("*No long pretraining seed has been run for this preset.*"))
+    display(Markdown("*No run at another length is available beside this preset's.*"))
 else:
     progress = {
         s: f"{len(log['reward']):,} of {int(log['planned_episodes']):,}"
         + (" (in progress)" if log["partial"] else "")
         for s, log in long_logs.items()
     }
-    display(Markdown("Long seeds: " + "; ".join(f"seed {s}: {p}" for s, p in progress.items())))
+    display(
+        Markdown(
+            f"Long seeds (preset `{two['long_preset']}`): "
+            + "; ".join(f"seed {s}: {p}" for s, p in progress.items())
+        )
+    )
     plots.show(
         plots.learning_curve_lengths(
-            logs, long_logs, window=window, scale_note=cfg.scale_note, paper_last100=target.value
+            two["short"],
+            long_logs,
+            window=window,
+            scale_note=cfg.scale_note,
+            paper_last100=target.value,
         ),
         cap(
             "Figure 4 (paper length)",
             f"The {window}-episode moving average of the long seeds (colour) beside the "
-            f"book's {len(logs)} seeds of {cfg.dqn.episodes:,} episodes (grey), on the "
-            "episode axis and on the fraction of each run's training; dotted: the paper's "
-            f"{target.value:g}. A seed still running is dashed.",
-            artifact=plots.artifact_label(stage_path(cfg, "pretrain-long") / "seed_XXX"),
+            f"{len(two['short'])} seeds of {two['short_episodes']:,} episodes of preset "
+            f"`{two['short_preset']}` (grey), on the episode axis and on the fraction of "
+            f"each run's training; dotted: the paper's {target.value:g}. A seed still "
+            "running is dashed, to its last checkpoint.",
+            artifact=plots.artifact_label(two["long_dir"] / "seed_XXX"),
             function="learning_curve_lengths",
         ),
         name="figure-4-paper-length",

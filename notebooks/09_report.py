@@ -29,7 +29,7 @@ recompute = False
 from IPython.display import Markdown, display
 
 from lander import paper
-from lander.book import report
+from lander.book import lengths, report
 from lander.book.build import report_setup
 from lander.book.layout import show, show_report
 
@@ -51,6 +51,26 @@ show(
     cfg,
     name="claims-per-item",
 )
+
+# %% [markdown]
+# ## At both training lengths
+#
+# The same claims graded at the other preset's pretraining length (`compare_with` in the
+# config: the `book` preset trains 2,500 episodes per seed, the `long` preset the paper's
+# 10,000, both with every later stage at the paper's scale): what training length buys,
+# claim by claim.
+
+# %%
+both, both_text = lengths.both_lengths(cfg, rep)
+display(Markdown(both_text))
+if both is not None:
+    show(
+        both.drop(columns=["key"]),
+        "Every claim's verdict at both training lengths, and where the outcome changes "
+        "(`lander.book.lengths.verdicts_at_both_lengths`).",
+        cfg,
+        name="report-both-lengths",
+    )
 
 # %% [markdown]
 # ## The verdict rule

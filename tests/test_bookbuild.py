@@ -167,3 +167,19 @@ def test_the_report_and_provenance_chapters_share_one_setup(monkeypatch):
     cfg = bookbuild.report_setup("smoke", namespace={})
     assert seen == [tuple(stages.STAGES)] and cfg.preset == "smoke"
     assert "Preset `smoke`" in shown[0].data
+
+
+def test_make_book_builds_the_paper_length_run_once_it_is_complete(monkeypatch):
+    """`--preset auto` (make book's default): `long` when every stage of it is current, the
+    shipped `book` until then."""
+    from lander.pipeline import stages
+
+    def status(done):
+        return lambda cfg, stage, root=None: {"current": cfg.preset in done, "reason": "x"}
+
+    monkeypatch.setattr(stages, "stage_status", status({"long", "book"}))
+    assert bookbuild.default_book_preset() == "long"
+    monkeypatch.setattr(stages, "stage_status", status({"book"}))
+    assert bookbuild.default_book_preset() == "book"
+    monkeypatch.setattr(stages, "stage_status", status(set()))
+    assert bookbuild.default_book_preset() == "book"

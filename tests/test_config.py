@@ -45,7 +45,9 @@ def test_presets_and_paper_constants():
         4_000,
         (4, 5, 6, 7),
     )
-    assert replace(long, preset="paper", dqn=p.dqn, scale_note=p.scale_note) == p
+    assert (long.compare_with, b.compare_with) == ("book", "long")
+    same = replace(long, preset="paper", dqn=p.dqn, scale_note=p.scale_note, compare_with="")
+    assert same == p  # every other setting is the paper's
     assert "REDUCED" in b.scale_note and "SMOKE" in load_config("smoke").scale_note
 
 
@@ -138,10 +140,12 @@ def test_long_pretraining_seeds_run_table_2_exactly_without_touching_the_shipped
     from lander.pipeline.stages import long_pretrain_config, stage_hash
 
     book = load_config("book")
-    long = long_pretrain_config(book)
+    assert book.long_pretrain.seeds == ()  # its paper-length seeds are the long preset's now
+    long = long_pretrain_config(load_config("book", {"long_pretrain.seeds": (4, 5)}))
     assert long.dqn.seeds == (4, 5) and long.dqn.episodes == 10_000
     assert long.dqn.epsilon_episodes == 4_000  # Table 2: epsilon over 4,000 of 10,000
-    assert not set(long.dqn.seeds) & set(book.dqn.seeds)
+    smoke = load_config("smoke")  # the one preset that still runs the stage (CI)
+    assert not set(long_pretrain_config(smoke).dqn.seeds) & set(smoke.dqn.seeds)
     # the long seeds have their own section: the book's pretraining hash ignores it
     changed = load_config("book", {"long_pretrain.episodes": 9_000})
     assert stage_hash(changed, "pretrain") == stage_hash(book, "pretrain")

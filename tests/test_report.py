@@ -421,3 +421,30 @@ def test_the_report_chapters_tables_under_reader_names(smoke_report: pd.DataFram
     prov = report.for_reading(report.provenance_table(SMOKE), "stage")
     assert prov.index.name == "stage" and "config hash" in prov.columns
     assert all(isinstance(s, report.Code) for s in prov.index)
+
+
+def test_verdicts_at_both_lengths_line_up_every_claim():
+    """Two reports side by side (here the smoke report beside itself): one row per claim, both
+    verdicts, no outcome change, and a claim only one side holds is kept."""
+    from dataclasses import replace
+
+    from lander.book import lengths
+
+    cfg = load_config("smoke")
+    rep = report.build_report(cfg, n_resamples=50)
+    other = replace(cfg, preset="smoke-copy", dqn=replace(cfg.dqn, episodes=8))
+    both = lengths.verdicts_at_both_lengths(cfg, rep, rep.iloc[:-1], other)
+    assert len(both) == len(rep) and list(both["key"]) == list(rep["key"])
+    assert (both["outcome changes"] == "").all()
+    assert both.iloc[-1]["verdict, 8 episodes (smoke-copy)"] == ""
+    assert "4 pretraining episodes per seed (smoke)" in lengths.lengths_sentence(
+        cfg, rep, rep, other
+    )
+
+
+def test_a_comparison_run_still_training_is_reported_where_it_stands():
+    from lander.book import lengths
+
+    text = lengths.progress_sentence(load_config("book"))
+    assert text.startswith("Preset `long`") or "is complete" in text
+    assert lengths.both_lengths(load_config("smoke"), None)[0] is None

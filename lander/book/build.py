@@ -30,6 +30,22 @@ PARAMETERS: dict[str, type] = {"preset": str, "recompute": bool}
 
 #: Presets whose missing stages `make book` computes on its own (seconds, not hours).
 AUTO_COMPUTE_PRESETS = ("smoke",)
+#: What ``make book`` builds when no preset is named (``--preset auto``): the first of these
+#: whose every stage is current, so the paper-length run becomes the book the moment it is
+#: complete and a fresh clone builds the shipped one at every commit before that.
+DEFAULT_BOOK_PRESETS = ("long", "book")
+
+
+def default_book_preset(root: Path | None = None) -> str:
+    """The first of :data:`DEFAULT_BOOK_PRESETS` with every pipeline stage current (the
+    last one when none is: its missing stages are then reported as usual)."""
+    from lander.pipeline import stages
+
+    for name in DEFAULT_BOOK_PRESETS:
+        cfg = load_config(name)
+        if all(stages.stage_status(cfg, s, root)["current"] for s in stages.STAGES):
+            return name
+    return DEFAULT_BOOK_PRESETS[-1]
 
 
 def notebook_sources() -> list[Path]:

@@ -283,11 +283,17 @@ def _run_pretraining(
 def load_long_pretrain_logs(
     cfg: Config, root: Path | None = None
 ) -> dict[int, dict[str, np.ndarray]]:
-    """Per-seed logs of the ``pretrain-long`` stage: finished seeds from their log, seeds
-    still running from their checkpoint (``log["partial"]`` says which), with
-    ``planned_episodes``; empty when none."""
+    """Per-seed logs of the paper-length seeds shown beside ``cfg``'s own: the
+    ``pretrain-long`` stage's seeds when ``cfg`` has them (the smoke preset), otherwise the
+    pretraining of the preset ``cfg.compare_with`` names when that one trains longer (the
+    book preset beside ``long``). Finished seeds come from their log, seeds still running
+    from their checkpoint (``log["partial"]`` says which), with ``planned_episodes``;
+    empty when none."""
     from lander.learn.dqn import seed_dir
 
+    if not cfg.long_pretrain.seeds:
+        other, logs = load_comparison_pretrain_logs(cfg, root)
+        return logs if other is not None and other.dqn.episodes > cfg.dqn.episodes else {}
     out = stage_path(cfg, "pretrain-long", root)
     logs = {}
     for s in cfg.long_pretrain.seeds:
@@ -300,6 +306,73 @@ def load_long_pretrain_logs(
         if s in logs:
             logs[s]["planned_episodes"] = cfg.long_pretrain.episodes
     return logs
+
+
+def load_comparison_pretrain_logs(
+    cfg: Config, root: Path | None = None
+) -> tuple[Config | None, dict[int, dict[str, np.ndarray]]]:
+    """(config, per-seed logs) of the preset ``cfg.compare_with`` names: finished seeds from
+    their log, seeds still running from their checkpoint (``log["partial"]`` says which),
+    with ``planned_episodes``; (None, {}) when ``cfg`` compares with nothing. Read only: the
+    comparison is never an input of ``cfg``'s stages, so its progress makes nothing stale."""
+    from lander.config import load_config
+    from lander.learn.dqn import legacy_seed_hash, seed_config_hash, seed_dir
+
+    if not cfg.compare_with:
+        return None, {}
+    other = load_config(cfg.compare_with)
+    out = stage_path(other, "pretrain", root)
+    hashes = (seed_config_hash(other), legacy_seed_hash(other))
+    logs: dict[int, dict[str, np.ndarray]] = {}
+    for s in other.dqn.seeds:
+        sd = seed_dir(out, s)
+        if (sd / "log.npz").exists() and (sd / "seed.json").exists():
+            if artifacts.load_json(sd / "seed.json")["config_hash"] not in hashes:
+                raise artifacts.ArtifactError(f"{sd} was trained under other settings")
+            logs[s] = {**artifacts.load_npz(sd / "log.npz"), "partial": False}
+        elif (sd / "checkpoint.pt").exists():
+            ck = artifacts.load_torch(sd / "checkpoint.pt")
+            if ck.get("config_hash") not in hashes:
+                raise artifacts.ArtifactError(f"{sd / 'checkpoint.pt'} is of other settings")
+            logs[s] = {**{k: v.numpy() for k, v in ck["log"].items()}, "partial": True}
+        if s in logs:
+            logs[s]["planned_episodes"] = other.dqn.episodes
+    return other, logs
+
+
+def logs_at_two_lengths(cfg: Config, root: Path | None = None) -> dict[str, Any]:
+    """The seeds of two training lengths for chapter 3's comparison: ``short`` and ``long``
+    (per-seed logs as :func:`load_long_pretrain_logs` gives them), ``short_episodes``,
+    ``short_preset``, ``long_preset`` and ``long_dir`` (the folder of the long seeds).
+    ``cfg``'s own (current) pretraining is the short side when the other run trains longer
+    and the long side when it trains shorter; ``long`` is empty when there is no other run."""
+    other, other_logs = load_comparison_pretrain_logs(cfg, root)
+    own = {
+        s: {**log, "partial": False, "planned_episodes": cfg.dqn.episodes}
+        for s, log in load_pretrain_logs(cfg, root).items()
+    }
+    if other is not None and other.dqn.episodes < cfg.dqn.episodes:
+        return {
+            "short": {s: log for s, log in other_logs.items() if not log["partial"]},
+            "short_episodes": other.dqn.episodes,
+            "short_preset": other.preset,
+            "long": own,
+            "long_preset": cfg.preset,
+            "long_dir": stage_path(cfg, "pretrain", root),
+        }
+    long_dir = (
+        stage_path(cfg, "pretrain-long", root)
+        if cfg.long_pretrain.seeds or other is None
+        else stage_path(other, "pretrain", root)
+    )
+    return {
+        "short": own,
+        "short_episodes": cfg.dqn.episodes,
+        "short_preset": cfg.preset,
+        "long": load_long_pretrain_logs(cfg, root),
+        "long_preset": cfg.preset if cfg.long_pretrain.seeds or other is None else other.preset,
+        "long_dir": long_dir,
+    }
 
 
 def load_pretrain_logs(cfg: Config, root: Path | None = None) -> dict[int, dict[str, np.ndarray]]:

@@ -1,0 +1,792 @@
+"""The figures and tables of chapter 11 (why our numbers differ from the paper's), drawn from
+the ``gap`` stage's artifacts (:mod:`lander.pipeline.gap`).
+
+Like :mod:`lander.book.figures`: every figure function takes data plus the configuration's
+``scale_note`` and stamps it on the figure; every table function returns a DataFrame for
+:func:`lander.book.layout.show`. The prose of the chapter is built here too
+(:func:`closing_rows` and the ``*_text`` helpers): every number in it comes from the
+artifacts, never from the notebook.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+
+from lander.analysis import gap as ga
+from lander.analysis.gap import STATE_UNITS, k_levels
+from lander.book.figure_base import _AXIS_COLORS, _GREY, _stamp, caption
+
+#: How the stage labels the two training lengths (lander.pipeline.gap.BOOK / LONG).
+PRESET_LENGTH, PAPER_LENGTH = "preset", "paper length"
+#: Reader names of the experiments.
+EXPERIMENTS = {
+    "takeover": "demonstrations' tracker first, then the agent",
+    "k_brake": "agent with full k thrust forced first",
+    "ij_brake": "agent with full i and j braking forced first",
+    "full_brake": "full braking on every axis first, then the agent",
+}
+
+
+def gap_caption(paper_figure: str, text: str, **kw: Any) -> str:
+    """:func:`lander.book.figure_base.caption` for a figure drawn by this module."""
+    return caption(paper_figure, text, **kw).replace(
+        "`lander.book.figures.", "`lander.book.gap_figures."
+    )
+
+
+def pct(x: float | None, digits: int = 1) -> str:
+    """A fraction as a percentage ("4.2 %"); "-" for None or NaN."""
+    if x is None or not math.isfinite(x):
+        return "-"
+    return f"{100 * x:.{digits}f} %"
+
+
+def count_text(r: Mapping[str, Any]) -> str:
+    """``{"k": 21, "n": 500, "low": .., "high": ..}`` as "21 of 500 (4.2 %, 95 % CI 2.8-6.3 %)"."""
+    if not r.get("n"):
+        return "none of 0"
+    return f"{r['k']} of {r['n']} ({pct(r['rate'])}, 95 % CI {pct(r['low'])}-{pct(r['high'])})"
+
+
+def _num(x: float | None, fmt: str = ".2f") -> str:
+    return "-" if x is None or not math.isfinite(x) else format(x, fmt)
+
+
+def rate_by_variable(
+    bins: Mapping[str, Sequence[Mapping[str, float]]],
+    *,
+    scale_note: str,
+    order: Sequence[str] | None = None,
+    marks: Mapping[str, Sequence[float]] | None = None,
+) -> Figure:
+    """The free-fall rate (%) in equal bins of each Table 1 variable, with 95 % Wilson
+    intervals; ``order`` the panels (most separating first), ``marks`` dashed lines per
+    variable (the failure region's edges)."""
+    names = list(order or bins)
+    fig, axes = plt.subplots(2, 3, figsize=(10.0, 6.0), sharey=True)
+    for ax, name in zip(axes.ravel(), names, strict=False):
+        t = pd.DataFrame(bins[name])
+        mid = 0.5 * (t["lo"] + t["hi"])
+        rate = 100 * t["rate"]
+        err = np.vstack([rate - 100 * t["low"], 100 * t["high"] - rate])
+        ax.errorbar(mid, rate, yerr=err, fmt="o", color="C3", ms=4, capsize=2, label="rate")
+        for edge in (marks or {}).get(name, ()):
+            ax.axvline(edge, color=_GREY, ls="--", lw=0.9)
+        ax.set(title=name, xlabel=f"initial {name} ({STATE_UNITS[name]})")
+    for ax in axes[:, 0]:
+        ax.set_ylabel("free falls (% of episodes)")
+    for ax in axes.ravel()[len(names) :]:
+        ax.set_visible(False)
+    return _stamp(fig, scale_note)
+
+
+def rate_map(rows: Sequence[Mapping[str, float]], x: str, y: str, *, scale_note: str) -> Figure:
+    """The free-fall rate over a grid of two initial variables: each cell coloured by its
+    rate, labelled with free falls / episodes."""
+    t = pd.DataFrame(rows)
+    fig, ax = plt.subplots(figsize=(8.0, 6.0))
+    cx, cy = 0.5 * (t["x_lo"] + t["x_hi"]), 0.5 * (t["y_lo"] + t["y_hi"])
+    w, h = float((t["x_hi"] - t["x_lo"]).max()), float((t["y_hi"] - t["y_lo"]).max())
+    sc = ax.scatter(cx, cy, c=100 * t["rate"], cmap="Reds", vmin=0, marker="s", s=1, alpha=0)
+    for (_, r), px, py in zip(t.iterrows(), cx, cy, strict=True):
+        if r["n"]:
+            ax.text(px, py, f"{int(r['k'])}/{int(r['n'])}", ha="center", va="center", fontsize=8)
+            colour = plt.get_cmap("Reds")(sc.norm(100 * r["rate"]))
+            ax.add_patch(plt.Rectangle((px - w / 2, py - h / 2), w, h, color=colour, lw=0))
+    fig.colorbar(sc, ax=ax, label="free falls (% of the cell's episodes)")
+    ax.set(
+        xlim=(t["x_lo"].min(), t["x_hi"].max()),
+        ylim=(t["y_lo"].min(), t["y_hi"].max()),
+        xlabel=f"initial {x} ({STATE_UNITS[x]})",
+        ylabel=f"initial {y} ({STATE_UNITS[y]})",
+        title=f"free-fall rate over initial {x} and {y}",
+    )
+    return _stamp(fig, scale_note)
+
+
+def rate_over_training(
+    windows: pd.DataFrame, *, scale_note: str, running: Sequence[tuple[str, int]] = ()
+) -> Figure:
+    """The free-fall rate (%) per window of pretraining episodes for every seed of both
+    lengths: all episodes (top), those starting in the failure region (middle), and the
+    window's mean exploration rate epsilon (bottom). Seeds of the preset grey, paper-length
+    seeds coloured; a seed still training (``running``: its (length, seed)) dashed."""
+    fig, axes = plt.subplots(3, 1, figsize=(9.0, 8.5), sharex=True)
+    for i, ((length, seed), w) in enumerate(windows.groupby(["length", "seed"], sort=True)):
+        mid = 0.5 * (w["start"] + w["stop"])
+        long = length == PAPER_LENGTH
+        colour = f"C{i % 10}" if long else "0.55"
+        style = "--" if (length, seed) in set(running) else "-"
+        label = f"seed {seed}, {length} ({int(w['episodes_logged'].iloc[0]):,} episodes)"
+        axes[0].plot(
+            mid, 100 * w["rate"], style, color=colour, lw=1.4 if long else 1.0, label=label
+        )
+        axes[1].plot(mid, 100 * w["rate_region"], style, color=colour, lw=1.4 if long else 1.0)
+        axes[2].plot(mid, w["epsilon"], style, color=colour, lw=1.4 if long else 1.0)
+    axes[0].set(ylabel="free falls (%)", title="all pretraining episodes")
+    axes[1].set(ylabel="free falls (%)", title="episodes starting in the failure region")
+    axes[2].set(ylabel="epsilon", xlabel="pretraining episode")
+    axes[0].legend(fontsize=7, loc="upper right")
+    return _stamp(fig, scale_note)
+
+
+def lengths_table(summary: Mapping[str, Any]) -> pd.DataFrame:
+    """Every agent flown on the evaluate episodes: its length, seed, training episodes and
+    free falls (overall and in the failure region), with the bulk's median k-velocity and
+    fuel, and the paper's bound from Table 5."""
+    rows = []
+    for r in summary["lengths"]:
+        planned = r.get("planned_episodes")
+        done = f"{r['trained_episodes']:,}" + (f" of {planned:,}" if planned else "")
+        rows.append(
+            {
+                "agent": f"seed {r['seed']}"
+                + (
+                    " (evaluated)"
+                    if r["length"] == PRESET_LENGTH and r["seed"] == summary["agent_seed"]
+                    else ""
+                ),
+                "length": r["length"] + (" (checkpoint)" if r["partial"] else ""),
+                "pretraining episodes": done,
+                "free falls": count_text(r),
+                "in the failure region": count_text(r["in_region"]),
+                "bulk median k-velocity (m/s)": _num(r["median_k_velocity_bulk"]),
+                "bulk median fuel (kg)": _num(r["median_fuel_bulk"], ".1f"),
+            }
+        )
+    return pd.DataFrame(rows).set_index("agent")
+
+
+def episode_figure(rep: Mapping[str, np.ndarray], *, scale_note: str, title: str) -> Figure:
+    """One episode of the agent step by step (``replay.npz`` arrays without their prefix):
+    altitude, distance from the site and the full-thrust stopping margin (m); velocities
+    with the eq 19-24 target dashed (m/s); the thrust on each axis (kN); and the Q-values of
+    the chosen action (the greedy maximum), of full braking on every axis, the best with
+    full k thrust, and the lowest."""
+    t, s = rep["t"], rep["states"]
+    q, a, brake = rep["q"].astype(float), rep["actions"], rep["brake_action"]
+    fig, axes = plt.subplots(4, 1, figsize=(9.0, 10.0), sharex=True)
+    ax = axes[0]
+    ax.plot(t, s[:, 2], color="C2", label="altitude $x_k$")
+    ax.plot(t, np.hypot(s[:, 0], s[:, 1]), color="C0", label="distance $\\|x_{ij}\\|$")
+    ax.plot(t, rep["margin"], color="C3", ls=":", label="stopping margin")
+    ax.axhline(0, color="0.6", lw=0.7)
+    ax.set(ylabel="m", title=title)
+    ax.legend(fontsize=8, ncols=3)
+    ax = axes[1]
+    for c, name in enumerate("ijk"):
+        ax.plot(t, s[:, 3 + c], color=_AXIS_COLORS[c], label=f"$v_{name}$")
+        ax.plot(t, rep["target"][:, c], color=_AXIS_COLORS[c], ls="--", lw=0.9)
+    ax.plot([], [], color="0.3", ls="--", lw=0.9, label="target (eqs 19-24)")
+    ax.set(ylabel="velocity (m/s)")
+    ax.legend(fontsize=8, ncols=4)
+    ax = axes[2]
+    f = rep["thrusts"] / 1000.0
+    edges = t[: len(f) + 1]
+    for c, name in enumerate("ijk"):
+        ax.stairs(f[:, c], edges, color=_AXIS_COLORS[c], lw=1.0, baseline=None, label=f"$F_{name}$")
+    ax.set(ylabel="thrust (kN)")
+    ax.legend(fontsize=8, ncols=3)
+    ax = axes[3]
+    tq = t[: len(a)]
+    full_k = k_levels(np.arange(q.shape[1])) == 2
+    ax.plot(tq, q[np.arange(len(a)), a], color="k", lw=1.2, label="chosen (max)")
+    ax.plot(tq, q[np.arange(len(a)), brake], color="C3", lw=1.0, label="full braking")
+    ax.plot(tq, q[:, full_k].max(axis=1), color="C1", lw=0.9, ls="--", label="best full-k")
+    ax.plot(tq, q.min(axis=1), color="0.6", lw=0.9, label="lowest")
+    ax.set(ylabel="Q-value", xlabel="time (s)")
+    ax.legend(fontsize=8, ncols=4)
+    return _stamp(fig, scale_note)
+
+
+def experiments_figure(
+    experiments: Sequence[Mapping[str, Any]],
+    rescue: Sequence[Mapping[str, Any]],
+    *,
+    dt: float,
+    scale_note: str,
+) -> Figure:
+    """Left: the share of the free-fall episodes that no longer free-fall when another
+    controller flies the first N steps (then the agent), per experiment; dotted: the
+    demonstrations' tracker for the whole episode. Right, per episode: when the agent's own
+    flight ends, the last handover time after which a new plan still lands, the first after
+    which it does not, and when full thrust can no longer stop the descent."""
+    t = pd.DataFrame(experiments)
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10.5, 6.2))
+    for i, (name, label) in enumerate(EXPERIMENTS.items()):
+        g = t[t["experiment"] == name].sort_values("steps_before")
+        if g.empty:
+            continue
+        saved = 100 * (1 - g["free_falls"] / g["n"])
+        a1.plot(g["steps_before"] * dt, saved, "o-", color=f"C{i}", label=label)
+    tr = t[t["experiment"] == "tracker"]
+    if not tr.empty:
+        a1.axhline(
+            100 * float(tr["landed"].sum() / tr["n"].sum()),
+            color="k",
+            ls=":",
+            label="tracker all the way (landed)",
+        )
+    a1.set(
+        xlabel="time flown by the other controller first (s)",
+        ylabel="episodes no longer free-falling (%)",
+        ylim=(-5, 105),
+        title="who flies the first seconds",
+    )
+    a1.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16))
+    r = pd.DataFrame(rescue)
+    if not r.empty:
+        r = r.sort_values("failure_steps").reset_index(drop=True)
+        y = np.arange(len(r))
+        a2.plot(r["failure_steps"] * dt, y, "x", color="k", label="agent's episode ends")
+        ok = r["last_rescued_step"] >= 0
+        a2.plot(
+            r.loc[ok, "last_rescued_step"] * dt, y[ok], "o", color="C2", label="plan still lands"
+        )
+        a2.plot(
+            r.loc[ok, "first_lost_step"] * dt,
+            y[ok],
+            "o",
+            color="C3",
+            mfc="none",
+            label="plan fails",
+        )
+        nr = r["kinematic_no_return_step"] >= 0
+        a2.plot(
+            r.loc[nr, "kinematic_no_return_step"] * dt,
+            y[nr],
+            "|",
+            color="C1",
+            ms=12,
+            label="full thrust cannot stop",
+        )
+        a2.set_yticks(y, [f"ep {int(e)}" for e in r["episode"]], fontsize=7)
+    a2.set(xlabel="time of the handover to a new plan (s)", title="until when can it be saved")
+    a2.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncols=2)
+    return _stamp(fig, scale_note)
+
+
+def experiments_table(summary: Mapping[str, Any], dt: float) -> pd.DataFrame:
+    """Per experiment and time flown first: free falls and landings among the experiment
+    episodes, and their median final k-velocity."""
+    names = {"tracker": "demonstrations' tracker all the way", **EXPERIMENTS}
+    rows = [
+        {
+            "controller first": names[r["experiment"]],
+            "time first (s)": "whole episode"
+            if r["steps_before"] < 0
+            else f"{r['steps_before'] * dt:g}",
+            "free falls": f"{r['free_falls']} of {r['n']}",
+            "landed (eq 18)": f"{r['landed']} of {r['n']}",
+            "median final k-velocity (m/s)": _num(r["median_k"]),
+        }
+        for r in summary["experiments"]
+        if r["experiment"] in names
+    ]
+    return pd.DataFrame(rows).set_index(["controller first", "time first (s)"])
+
+
+def _span(arrays: Sequence[np.ndarray], extra: Sequence[float]) -> tuple[float, float]:
+    """(lowest, highest) finite value of the arrays and ``extra``."""
+    values = np.concatenate([np.asarray(a, dtype=float).ravel() for a in arrays] + [extra])
+    values = values[np.isfinite(values)]
+    return float(values.min()), float(values.max())
+
+
+def bulk_figure(
+    agent: pd.DataFrame,
+    demos: pd.DataFrame,
+    target: Mapping[str, np.ndarray],
+    *,
+    gates: Mapping[str, float],
+    paper_k: float,
+    paper_fuel: float,
+    target_touchdown: float,
+    scale_note: str,
+) -> Figure:
+    """Left: touchdown k-velocity (m/s) of the agent's non-failing evaluation episodes and
+    of the demonstrations, with the paper's median (Table 5) and the touchdown of a lander
+    that follows eqs 19-24 exactly. Middle: fuel (kg), the paper's median. Right: the
+    descent speed against altitude of that lander, and the median k-velocity of the agent
+    and of the demonstrations where they cross each gate altitude (``gates``: name -> m,
+    the columns ``vk_<name>``) and at touchdown."""
+    fig, (a1, a2, a3) = plt.subplots(1, 3, figsize=(11.0, 4.6))
+    kv = [agent["k_velocity"].to_numpy(), demos["k_velocity"].to_numpy()]
+    lo = _span(kv, (paper_k, target_touchdown))[0] - 0.2
+    bins = np.linspace(lo, 0.0, 30)
+    a1.hist(kv[0], bins=bins, alpha=0.6, color="C0", label="agent (evaluation)", density=True)
+    a1.hist(kv[1], bins=bins, alpha=0.6, color="C2", label="demonstrations", density=True)
+    a1.axvline(paper_k, color="crimson", ls=":", label="paper median (Table 5)")
+    a1.axvline(target_touchdown, color="k", ls="--", label="following eqs 19-24")
+    a1.set(xlabel="touchdown k-velocity (m/s)", ylabel="density", title="touchdown speed")
+    a1.legend(fontsize=7)
+    fu = [agent["fuel_used"].to_numpy(), demos["fuel_used"].to_numpy()]
+    low, top = _span(fu, (paper_fuel,))
+    fb = np.linspace(low - 5, top + 5, 30)
+    a2.hist(fu[0], bins=fb, alpha=0.6, color="C0", label="agent", density=True)
+    a2.hist(fu[1], bins=fb, alpha=0.6, color="C2", label="demonstrations", density=True)
+    a2.axvline(paper_fuel, color="crimson", ls=":", label="paper median")
+    a2.set(xlabel="fuel used (kg)", title="fuel")
+    a2.legend(fontsize=7)
+    a3.plot(-target["speed"], target["altitude"], color="k", ls="--", label="following eqs 19-24")
+    heights = [*gates.values(), 0.0]
+    for frame, colour, label in ((agent, "C0", "agent"), (demos, "C2", "demonstrations")):
+        if frame.empty:
+            continue
+        med = [float(np.nanmedian(frame[f"vk_{g}"])) for g in gates]
+        med.append(float(np.nanmedian(frame["k_velocity"])))
+        a3.plot(med, heights, "o-", color=colour, label=f"{label} (medians)")
+    a3.axvline(paper_k, color="crimson", ls=":", label="paper touchdown median")
+    a3.set(xlabel="k-velocity (m/s)", ylabel="altitude (m)", title="the last metres")
+    a3.legend(fontsize=7, loc="lower left")
+    return _stamp(fig, scale_note)
+
+
+def bulk_table(summary: Mapping[str, Any]) -> pd.DataFrame:
+    """The bulk (episodes that do not free-fall) against the paper's Table 5 pretrained row
+    and the demonstrations: medians with 95 % bootstrap intervals."""
+    b = summary["bulk"]
+    names = {
+        "k_velocity": "touchdown k-velocity (m/s)",
+        "fuel_used": "fuel (kg)",
+        "duration_s": "flight duration (s)",
+        "ij_position": "ij-position (m)",
+        "ij_velocity": "ij-velocity (m/s)",
+    }
+
+    def cell(d: Mapping[str, float] | None) -> str:
+        if not d or not d.get("n"):
+            return "-"
+        return f"{d['median']:.2f} ({d['low']:.2f} to {d['high']:.2f})"
+
+    rows = []
+    for key, label in names.items():
+        p = b["paper"].get(key)
+        rows.append(
+            {
+                "metric": label,
+                "agent, median (95 % CI)": cell(b["agent"].get(key)),
+                "demonstrations": cell(b["demos"].get(key)),
+                "paper (Table 5, pretrained)": "not given" if p is None else f"{p['median']:g}",
+            }
+        )
+    return pd.DataFrame(rows).set_index("metric")
+
+
+def overview_text(summary: Mapping[str, Any]) -> str:
+    """The chapter's first numbers: the free falls and how the bulk compares with Table 5."""
+    ev = summary["evaluate"]["pretrained"]
+    b = summary["bulk"]
+    ak, af = b["agent"]["k_velocity"], b["agent"]["fuel_used"]
+    pk, pf = b["paper"]["k_velocity"]["median"], b["paper"]["fuel_used"]["median"]
+    text = f"In our evaluation of the pretrained agent, {count_text(ev)} episodes are free falls."
+    if ak.get("n"):
+        text += (
+            f" The other {ak['n']} touch down at a median {ak['median']:.2f} m/s "
+            f"({'harder' if ak['median'] < pk else 'softer'} than the paper's {pk:g}) and "
+            f"burn a median {af['median']:.1f} kg ({'less' if af['median'] < pf else 'more'} "
+            f"than its {pf:g})."
+        )
+    return text
+
+
+def reproduction_text(summary: Mapping[str, Any]) -> str:
+    """How many evaluate-stage episodes the stage's flights of the agent reproduce."""
+    text = (
+        f"The stage's own flights of the agent reproduce {summary['reproduced']} of the "
+        f"{summary['episodes']} evaluate-stage episodes exactly (reward, steps, touchdown "
+        "velocity)."
+    )
+    other = summary.get("not_reproduced") or []
+    if other:
+        text += (
+            f" In the other {len(other)} (episodes {', '.join(map(str, other))}) the evaluate "
+            "stage's own agent, run by today's code, flies "
+            f"{summary.get('pipeline_agent_agrees', 0)} exactly as the stage does: the shipped "
+            "records of those were written by another state of the code or its libraries."
+        )
+    return text
+
+
+def importance_table(importance: Sequence[Mapping[str, Any]]) -> pd.DataFrame:
+    """:func:`lander.analysis.gap.variable_importance` rows for the book."""
+    rows = [
+        {
+            "initial variable": r["variable"],
+            "AUC": _num(r["auc"]),
+            "95 % interval": f"{_num(r['low'])} to {_num(r['high'])}",
+            "separation |2 AUC - 1|": _num(r["separation"]),
+            "free falls start with": f"{r['direction']} values" if r["direction"] != "-" else "-",
+        }
+        for r in importance
+    ]
+    return pd.DataFrame(rows).set_index("initial variable")
+
+
+def region_desc(region: Mapping[str, Any]) -> str:
+    """The failure region (:func:`lander.analysis.gap.failure_region`) in words."""
+    v = region["variable"]
+    close = "]" if region["closed"] else ")"
+    return f"initial {v} in [{region['low']:g}, {region['high']:g}{close} {STATE_UNITS[v]}"
+
+
+def region_text(summary: Mapping[str, Any]) -> str:
+    """The free falls inside and outside the failure region, in one sentence."""
+    ev = summary["evaluate"]["pretrained"]
+    rule = summary["rule"]
+    return (
+        f"The failure region, the bin with the highest rate of the most separating "
+        f"variable, is {region_desc(rule['region'])} ({pct(rule['region_share_table1'], 0)} "
+        f"of its Table 1 range). Inside it: {count_text(ev['in_region'])}; outside it: "
+        f"{count_text(ev['outside_region'])}."
+    )
+
+
+def lengths_text(summary: Mapping[str, Any], provenance: Mapping[str, Any]) -> str:
+    """Where the paper-length seeds came from (checkpoint episode and SHA-256)."""
+    longs = provenance.get("long_seeds", {})
+    if not longs:
+        return (
+            f"No paper-length seed was found in `{provenance.get('long_source', '-')}` when "
+            "the stage ran."
+        )
+    parts = [
+        f"seed {s}: `{v['file']}` at episode {v['episode']:,}"
+        + (" (still training)" if v["partial"] else " (finished)")
+        + f", SHA-256 `{v['sha256'][:12]}...`"
+        for s, v in sorted(longs.items(), key=lambda kv: int(kv[0]))
+    ]
+    return "The paper-length seeds as read by the stage: " + "; ".join(parts) + "."
+
+
+def episode_text(facts: Mapping[str, Any], dt: float, episode: int, falls: bool) -> str:
+    """What the agent does in one replayed episode, from
+    :func:`lander.analysis.gap.episode_facts`; ``falls``: it is a free fall (then the time
+    its stopping margin turns negative is stated)."""
+    share = facts["k_share"]
+    nr = facts["no_return_s"]
+    text = (
+        f"Episode {episode}: {facts['steps']} steps ({facts['steps'] * dt:.1f} s), starting "
+        f"at {facts['start_speed']:.1f} m/s and ending at a k-velocity of "
+        f"{facts['final_k_velocity']:.2f} m/s. The agent uses k thrust 0, half and full in "
+        f"{pct(share[0], 0)}, {pct(share[1], 0)} and {pct(share[2], 0)} of its steps. Along "
+        "the episode the chosen action's Q-value exceeds full braking's by a median "
+        f"{facts['median_gap_to_brake']:.3f}, and all {facts['actions']} Q-values span a median "
+        f"{facts['median_spread']:.3f}."
+    )
+    if falls and math.isfinite(nr):
+        text += f" From {nr:.1f} s on, full k thrust could no longer stop the descent."
+    return text
+
+
+def demos_table(demos: pd.DataFrame, episodes: pd.DataFrame) -> pd.DataFrame:
+    """Demonstrations and the agent's evaluation episodes inside and outside the failure
+    region: how many, how many land (eq 18), free falls, median touchdown k-velocity and
+    fuel."""
+    rows = []
+    for who, frame, region in (
+        ("demonstrations", demos, demos["in_region"]),
+        ("agent (evaluation)", episodes, episodes["in_region"]),
+    ):
+        for where, mask in (("in the region", region), ("outside", ~region)):
+            f = frame[mask.to_numpy()]
+            falls = int(f["failed"].sum()) if "failed" in f else 0
+            rows.append(
+                {
+                    "episodes": f"{who}, {where}",
+                    "n": len(f),
+                    "landed (eq 18)": int(f["landed"].sum()),
+                    "free falls": falls,
+                    "median k-velocity (m/s)": _num(float(f["k_velocity"].median()))
+                    if len(f)
+                    else "-",
+                    "median fuel (kg)": _num(float(f["fuel_used"].median()), ".1f")
+                    if len(f)
+                    else "-",
+                }
+            )
+    return pd.DataFrame(rows).set_index("episodes")
+
+
+def experiments_text(summary: Mapping[str, Any], dt: float) -> str:
+    """The experiments' results in sentences."""
+    n = len(summary["experiment_episodes"])
+    tr = [r for r in summary["experiments"] if r["experiment"] == "tracker"]
+    parts = []
+    if tr:
+        parts.append(
+            f"The demonstrations' tracker lands {sum(r['landed'] for r in tr)} of the {n} "
+            "episodes from their own initial states and disturbances: the landing is "
+            "physically possible."
+        )
+    for name, label in EXPERIMENTS.items():
+        best = ga.takeover_threshold(summary, name)
+        if best is None:
+            continue
+        parts.append(
+            f"*{label[:1].upper() + label[1:]}*: at best {pct(best[1], 0)} no longer "
+            f"free-fall, from {best[0] * dt:g} s flown first."
+        )
+    r = pd.DataFrame(summary["rescue"])
+    if not r.empty and (r["last_rescued_step"] >= 0).any():
+        ok = r[r["last_rescued_step"] >= 0]
+        share = ok["last_rescued_step"] / ok["failure_steps"]
+        parts.append(
+            f"A new plan still lands after the agent has flown a median "
+            f"{ok['last_rescued_step'].median() * dt:.0f} s of episodes that last a median "
+            f"{ok['failure_steps'].median() * dt:.0f} s ({pct(float(share.median()), 0)} of "
+            "the way)."
+        )
+        best = ga.takeover_threshold(summary, "takeover")
+        if best is not None and best[1] > 0 and best[0] < ok["last_rescued_step"].median():
+            parts.append(
+                f"So the free fall is decided in the first {best[0] * dt:g} s, when the agent "
+                "chooses its first actions, but it stays recoverable for much longer: the agent "
+                "never corrects it."
+            )
+        nr = r[r["kinematic_no_return_step"] >= 0]
+        if len(nr):
+            parts.append(
+                "Full k thrust alone (the mass falling as it burns) could stop the descent until "
+                f"a median {nr['kinematic_no_return_step'].median() * dt:.0f} s, near where "
+                f"the rescue stops working (a median {ok['first_lost_step'].median() * dt:.0f} "
+                "s)."
+            )
+    return " ".join(parts)
+
+
+def bulk_text(summary: Mapping[str, Any], v_lim: float) -> str:
+    """The bulk against the paper, the demonstrations and eqs 19-24, in sentences."""
+    b = summary["bulk"]
+    ak, dk = b["agent"]["k_velocity"], b["demos"]["k_velocity"]
+    pk = b["paper"]["k_velocity"]["median"]
+    text = (
+        f"A lander that follows eqs 19-24 exactly touches down at {b['target_touchdown']:g} "
+        f"m/s (its speed falls towards it at {b['target_slope']:.3f} m/s per metre of "
+        f"altitude near the ground, and is {-b['target_gates']['switch']:.2f} m/s just "
+        f"below the {b['gates_m']['switch']:g} m switch). The paper's median, {pk:g} m/s, "
+        f"is {'slower' if abs(pk) < abs(b['target_touchdown']) else 'faster'} than that; our "
+        f"demonstrations' median is {_num(dk.get('median'))} m/s and the agent's "
+        f"{_num(ak.get('median'))} m/s."
+    )
+    if b.get("agent_within_v_lim") is not None:
+        text += (
+            f" {pct(b['agent_within_v_lim'], 0)} of the agent's non-failing touchdowns are "
+            f"within the {v_lim:g} m/s speed limit of eq 18's landing bonus."
+        )
+    return text
+
+
+def _range_text(rows: Sequence[Mapping[str, Any]], key: str, fmt) -> str:
+    """ "a" or "a to b": the smallest and largest ``key`` of ``rows``, each through ``fmt``."""
+    vals = [r[key] for r in rows if r.get(key) is not None]
+    if not vals:
+        return "-"
+    lo, hi = fmt(min(vals)), fmt(max(vals))
+    return lo if lo == hi else f"{lo} to {hi}"
+
+
+def free_fall_cause(summary: Mapping[str, Any], dt: float) -> tuple[str, str]:
+    """(measured cause, status) of the free fall, from the experiments."""
+    n = len(summary["experiment_episodes"])
+    tr = [r for r in summary["experiments"] if r["experiment"] == "tracker"]
+    if not tr:
+        return "no experiment ran", "unexplained"
+    parts = [f"the demonstrations' tracker lands {sum(r['landed'] for r in tr)} of the {n}"]
+    moved = False
+    for name, label in (
+        ("takeover", "the tracker"),
+        ("full_brake", "full braking on every axis"),
+        ("ij_brake", "full i, j braking (the agent's k)"),
+        ("k_brake", "full k thrust (the agent's i, j)"),
+    ):
+        best = ga.takeover_threshold(summary, name)
+        if best is None:
+            continue
+        moved |= best[1] > 0
+        parts.append(f"{label} for the first {best[0] * dt:g} s: {pct(best[1], 0)} avoid it")
+    return "; ".join(parts), "measured (experiment)" if moved else "unexplained"
+
+
+def closing_rows(
+    summary: Mapping[str, Any],
+    dt: float,
+    paper_episodes: int,
+    shared: Mapping[str, int] | None = None,
+    trajectory: Mapping[str, Any] | None = None,
+    paper_trajectory: Mapping[str, float] | None = None,
+) -> pd.DataFrame:
+    """Every difference from the paper this chapter measures, with its measured cause or
+    marked unexplained. A cause is *measured* when an experiment or a comparison of this
+    chapter shows it (the numbers are in the cell); *located* when the chapter finds where
+    the difference arises but tests no cause; *unexplained* otherwise. ``trajectory``: the
+    trajectory stage's summary (fuel_used kg, k_velocity m/s); ``paper_trajectory``: the
+    paper's values of the same keys (section 4.3); ``shared``: :func:`shared_free_falls`."""
+    ev = summary["evaluate"]
+    n_ev = summary["episodes"]
+    bound = summary["paper_free_fall_bound"].get("Table 5: Pretrained")
+    b = summary["bulk"]
+    rows = []
+
+    def add(difference, ours, paper, cause, status):
+        rows.append(
+            {
+                "difference": difference,
+                "ours": ours,
+                "paper": paper,
+                "measured cause": cause,
+                "status": status,
+            }
+        )
+
+    cause, status = free_fall_cause(summary, dt)
+    add(
+        "free falls of the pretrained agent",
+        count_text(ev["pretrained"]),
+        f"at most {bound} of {n_ev} (Table 5's SD)" if bound is not None else "-",
+        cause,
+        status,
+    )
+    imp = summary["importance"][0] if summary["importance"] else None
+    d = summary["demos"]
+    if imp is not None and math.isfinite(imp["auc"]):
+        add(
+            "where the free falls start",
+            f"{imp['direction']} initial {imp['variable']} (AUC {imp['auc']:.2f}); in the "
+            f"region: {count_text(ev['pretrained']['in_region'])}",
+            "not reported",
+            f"{d['in_region']} of {d['n']} demonstrations start in the region "
+            f"({region_desc(summary['rule']['region'])}) and "
+            f"{d['in_region_landed']} of them land: the region is demonstrated; the agent "
+            "does not brake there",
+            "measured (count)",
+        )
+    for agent in ("offline_updated", "online_updated"):
+        if agent in ev:
+            add(
+                f"free falls of the {agent.replace('_', '-')} agent",
+                count_text(ev[agent]),
+                f"at most {summary['paper_free_fall_bound'].get(_TABLE5_ROWS[agent], '-')} "
+                f"of {n_ev} (Table 5's SD)",
+                "EQLM changes only the output weights of the same network: "
+                f"{(shared or {}).get(agent, '-')} of them are free "
+                "falls of the pretrained agent too",
+                "inherited (count)",
+            )
+    shorts = [r for r in summary["lengths"] if r["length"] == PRESET_LENGTH]
+    longs = [r for r in summary["lengths"] if r["length"] == PAPER_LENGTH]
+    running = [r for r in longs if r["partial"]]
+    if shorts:
+        ours = (
+            f"preset seeds at {shorts[0]['trained_episodes']:,} episodes: "
+            f"{_range_text(shorts, 'rate', pct)}"
+        )
+        if longs:
+            ours += (
+                f"; paper-length seeds at {_range_text(longs, 'trained_episodes', '{:,}'.format)}"
+                f" episodes: {_range_text(longs, 'rate', pct)}"
+            )
+        if not longs:
+            cause, status = "no paper-length seed was found", "open"
+        else:
+            inside = ga.within_range(longs, shorts, "rate")
+            cause = (
+                "per seed, the paper-length seeds' rates lie "
+                + ("within" if inside else "outside")
+                + " the range of the preset's seeds"
+                + (
+                    f"; their rate at {paper_episodes:,} episodes is not measured yet"
+                    if running
+                    else ""
+                )
+            )
+            status = "open" if running else "measured (comparison)"
+        add(
+            "free falls against the training length",
+            ours,
+            f"{paper_episodes:,} episodes",
+            cause,
+            status,
+        )
+    ak, dk = b["agent"]["k_velocity"], b["demos"]["k_velocity"]
+    ag, dg = b["agent_gates"]["switch"], b["demo_gates"]["switch"]
+    pk = b["paper"]["k_velocity"]["median"]
+    if not ak.get("n"):
+        cause, status = "no episode without a free fall", "not measured"
+    elif ga.intervals_overlap(ak, dk):
+        cause, status = "the agent lands as its demonstrations do", "measured (comparison)"
+    else:
+        side = "harder" if ak["median"] < dk["median"] else "softer"
+        cause = (
+            f"the agent lands {side} than its demonstrations ({_num(dk.get('median'))} m/s) "
+            f"and than a lander following eqs 19-24 ({b['target_touchdown']:g} m/s); it "
+            f"already crosses {b['gates_m']['switch']:g} m at {_num(ag.get('median'))} m/s "
+            f"(demonstrations {_num(dg.get('median'))}, eqs 19-24 "
+            f"{_num(b['target_gates']['switch'])} m/s)"
+        )
+        if longs and longs[0].get("median_k_velocity_bulk") is not None:
+            cause += (
+                "; the paper-length seeds at their checkpoints land at "
+                f"{_range_text(longs, 'median_k_velocity_bulk', '{:.2f} m/s'.format)}"
+            )
+        cause += "; why the agent learns to fly faster than both is not tested"
+        status = "located, not caused" if ga.intervals_overlap(ag, dg) is False else "unexplained"
+    add(
+        "touchdown k-velocity of the bulk (median)",
+        f"{_num(ak.get('median'))} m/s",
+        f"{pk:g} m/s",
+        cause,
+        status,
+    )
+    af, df_ = b["agent"]["fuel_used"], b["demos"]["fuel_used"]
+    pf = b["paper"]["fuel_used"]["median"]
+    same = ga.intervals_overlap(af, df_)
+    cause = f"our demonstrations burn {_num(df_.get('median'), '.1f')} kg" + (
+        ": the evaluated agent burns what its demonstrations burn" if same else ""
+    )
+    if longs and longs[0].get("median_fuel_bulk") is not None:
+        cause += (
+            f"; the paper-length seeds at their checkpoints burn "
+            f"{_range_text(longs, 'median_fuel_bulk', '{:.0f} kg'.format)} in flights of "
+            f"{_range_text(longs, 'median_duration_bulk', '{:.0f} s'.format)} (the preset's: "
+            f"{_range_text(shorts, 'median_duration_bulk', '{:.0f} s'.format)}): the fuel "
+            "changes with the policy; the paper does not give its demonstrations' fuel"
+        )
+    add(
+        "fuel of the bulk (median)",
+        f"{_num(af.get('median'), '.1f')} kg",
+        f"{pf:g} kg",
+        cause,
+        "open" if running else ("measured (comparison)" if same else "unexplained"),
+    )
+    add(
+        "flight duration of the bulk (median)",
+        f"{_num(b['agent']['duration_s'].get('median'), '.1f')} s",
+        "not given",
+        f"demonstrations {_num(b['demos']['duration_s'].get('median'), '.1f')} s",
+        "no paper value",
+    )
+    if trajectory and paper_trajectory:
+        add(
+            "the sample trajectory (paper's initial state)",
+            f"{trajectory['fuel_used']:.1f} kg, v_k {trajectory['k_velocity']:.2f} m/s",
+            f"{paper_trajectory['fuel_used']:g} kg, v_k {paper_trajectory['k_velocity']:g} m/s",
+            "one episode of the same agents: its fuel and touchdown follow the bulk's (rows above)",
+            "as the bulk",
+        )
+    return pd.DataFrame(rows).set_index("difference")
+
+
+#: The paper's Table 5 row of each of our agents.
+_TABLE5_ROWS = {
+    "pretrained": "Table 5: Pretrained",
+    "offline_updated": "Table 5: Offline updated",
+    "online_updated": "Table 5: Online updated",
+}

@@ -1,0 +1,339 @@
+"""The gap analysis (chapter 11): the free-fall rule, rates and intervals, which variables
+matter, the bound a published SD puts on free falls, eqs 19-24 at touchdown, and the
+stage's flights and its reading of the paper-length seeds."""
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import stats
+
+from lander import artifacts
+from lander.analysis import gap as ga
+from lander.config import EnvConfig, load_config, section_hash
+from lander.sim import dynamics as dyn
+from lander.sim.env import MarsLanderEnv, action_to_thrust
+
+# ---------------------------------------------------------------------------------------
+# The rule, rates and intervals
+# ---------------------------------------------------------------------------------------
+
+
+def test_free_fall_is_a_final_k_velocity_below_the_threshold():
+    kv = np.array([-80.0, -10.0, -10.0001, -1.9, 3.0, np.nan])
+    assert ga.free_fall(kv, -10.0).tolist() == [True, False, True, False, False, False]
+
+
+def test_wilson_interval_matches_the_hand_computation():
+    z2 = stats.norm.ppf(0.975) ** 2
+    lo, hi = ga.wilson_interval(0, 10)
+    assert lo == 0.0 and hi == pytest.approx(z2 / (10 + z2))  # k = 0: [0, z^2 / (n + z^2)]
+    lo, hi = ga.wilson_interval(5, 10)  # the textbook 5 / 10: (0.2366, 0.7634)
+    assert (round(float(lo), 4), round(float(hi), 4)) == (0.2366, 0.7634)
+    lo, hi = ga.wilson_interval(np.array([0, 3]), np.array([0, 3]))
+    assert np.isnan(lo[0]) and hi[1] == 1.0
+    with pytest.raises(ValueError):
+        ga.wilson_interval(4, 3)
+
+
+def test_rate_by_bins_counts_every_value_once_the_last_bin_closed():
+    x = np.array([0.0, 0.5, 1.0, 1.5, 2.0, 2.0])
+    failed = np.array([True, False, True, True, False, True])
+    t = ga.rate_by_bins(x, failed, ga.bin_edges(0.0, 2.0, 2))
+    assert t["n"].tolist() == [2, 4] and t["k"].tolist() == [1, 3]
+    assert t["rate"].tolist() == [0.5, 0.75] and (t["low"] <= t["rate"]).all()
+    g = ga.rate_grid(x, x, failed, [0, 1, 2], [0, 1, 2])
+    assert g["n"].tolist() == [2, 0, 0, 4] and g["k"].sum() == failed.sum()
+    assert np.isnan(g["rate"].iloc[1])
+
+
+def test_window_rates_and_their_means():
+    failed = np.array([1, 0, 0, 1, 1, 1, 0], dtype=bool)
+    eps = np.arange(7.0)
+    w = ga.window_rates(failed, 3, means={"epsilon": eps})
+    assert w["start"].tolist() == [0, 3, 6] and w["stop"].tolist() == [3, 6, 7]
+    assert w["k"].tolist() == [1, 3, 0] and w["n"].tolist() == [3, 3, 1]
+    assert w["epsilon"].tolist() == [1.0, 4.0, 6.0]
+
+
+# ---------------------------------------------------------------------------------------
+# Which variables matter
+# ---------------------------------------------------------------------------------------
+
+
+def test_auc_is_the_mann_whitney_probability():
+    rng = np.random.default_rng(1)
+    x = rng.normal(size=60)
+    failed = rng.random(60) < 0.3
+    u = stats.mannwhitneyu(x[failed], x[~failed]).statistic
+    assert ga.auc(x, failed) == pytest.approx(u / (failed.sum() * (~failed).sum()))
+    assert ga.auc([1, 2, 3, 4], [False, False, True, True]) == 1.0
+    assert ga.auc([1, 2, 3, 4], [True, True, False, False]) == 0.0
+    assert ga.auc([5, 5, 5, 5], [True, False, True, False]) == 0.5
+    assert math.isnan(ga.auc([1, 2], [False, False]))
+
+
+def test_the_variable_that_decides_the_free_fall_ranks_first():
+    rng = np.random.default_rng(2)
+    states = rng.uniform(size=(300, 6))
+    failed = states[:, 3] < 0.15  # only v_i matters
+    imp = ga.variable_importance(states, failed, np.random.default_rng(0), n_resamples=200)
+    first = imp.iloc[0]
+    assert first["variable"] == "v_i" and first["direction"] == "lower"
+    assert first["separation"] == 1.0 and first["low"] <= first["auc"] <= first["high"]
+    assert (imp["separation"].iloc[1:] < 0.3).all()
+    out = ga.initial_state_rates(states, failed, [0] * 6, [1] * 6, 4, np.random.default_rng(0))
+    assert out["top_variables"][0] == "v_i" and out["grid"]["x"] == "v_i"
+    assert [r["k"] for r in out["bins"]["v_i"]][0] == failed.sum()
+
+
+def test_the_failure_region_is_the_worst_bin_of_the_best_predictor():
+    rng = np.random.default_rng(4)
+    states = rng.uniform(size=(400, 6))
+    failed = (states[:, 5] > 0.75) & (rng.random(400) < 0.6)  # v_k's top quarter
+    rates = ga.initial_state_rates(states, failed, [0] * 6, [1] * 6, 4, rng)
+    region = ga.failure_region(rates)
+    assert region == {"variable": "v_k", "low": 0.75, "high": 1.0, "closed": True}
+    inside = ga.in_region(states, region)
+    assert inside.sum() == rates["bins"]["v_k"][-1]["n"] and (failed <= inside).all()
+    open_bin = {"variable": "x_i", "low": 0.0, "high": 0.5, "closed": False}
+    assert ga.in_region(np.array([[0.5] * 6, [0.0] * 6]), open_bin).tolist() == [False, True]
+
+
+# ---------------------------------------------------------------------------------------
+# The bound a published median and SD put on free falls
+# ---------------------------------------------------------------------------------------
+
+
+def test_sd_lower_bound_matches_the_hand_computation_and_its_sample():
+    # 500 episodes, median -0.84 m/s, one at -10 m/s: SS = 1 x 250 / 251 x 9.16^2
+    assert ga.sd_lower_bound(1, -10.0, -0.84, 500) == pytest.approx(
+        9.16 * math.sqrt(250 / 251 / 499)
+    )
+    # the sample of the relaxation that attains it (1 at -10, 250 at the median, 249 at
+    # the mean): half its values are >= the median, as in any sample with that median
+    mean = (-10.0 + 250 * -0.84) / 251
+    sample = np.array([-10.0] + [-0.84] * 250 + [mean] * 249)
+    assert (sample >= -0.84).sum() == 250
+    assert np.std(sample, ddof=1) == pytest.approx(ga.sd_lower_bound(1, -10.0, -0.84, 500))
+
+
+def test_no_sample_beats_the_bound():
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        n, k = 40, int(rng.integers(1, 15))
+        rest = rng.normal(-1.0, rng.uniform(0.01, 3.0), n - k)
+        sample = np.concatenate([rng.uniform(-90, -10, k), rest])
+        med = float(np.median(sample))
+        if med <= -10:
+            continue
+        assert np.std(sample, ddof=1) >= ga.sd_lower_bound(k, -10.0, med, n) - 1e-12
+
+
+def test_max_count_below_of_table_5():
+    # Table 5's pretrained row (median -0.84, SD 0.56, 500 episodes): at most one episode
+    # at or below -10 m/s (two need an SD of at least 0.578)
+    assert ga.max_count_below(-10.0, -0.84, 0.56, 500) == 1
+    assert ga.sd_lower_bound(2, -10.0, -0.84, 500) > 0.56
+    assert ga.max_count_below(-10.0, -0.84, 0.40, 500) == 0
+    bounds = ga.paper_free_fall_bounds(
+        -10.0, {"T": {"row": {"k_velocity": (-0.84, 0.56)}, "low": {"k_velocity": (-20, 1)}}}, 500
+    )
+    assert bounds == {"T: row": 1}
+
+
+# ---------------------------------------------------------------------------------------
+# Eqs 19-24 at touchdown
+# ---------------------------------------------------------------------------------------
+
+
+def test_target_following_speed_is_its_own_target():
+    env = EnvConfig()
+    kw = dyn.target_velocity_args(env)
+    for h in (0.01, 1.0, 5.0, 14.99, 15.01, 40.0, 300.0):
+        u = ga.target_following_speed(h, env)
+        vt = dyn.target_velocity((0.0, 0.0, h), (0.0, 0.0, -u), dyn.SCALAR_OPS, **kw)
+        assert vt[0] == 0.0 and vt[1] == 0.0 and vt[2] == pytest.approx(-u, abs=1e-9)
+        c = 2.0 if h > env.switch_altitude else 1.0
+        assert u > c
+
+
+def test_target_following_speed_matches_the_hand_computation():
+    env = EnvConfig()
+    # just below the switch altitude: u = 70 (1 - exp(-15 / (100 (u - 1)))), solved by
+    # hand to 3.7353 m/s; near the ground u = 1 + h / (100 ln(70 / 69)) to first order
+    u15 = ga.target_following_speed(15.0, env)
+    assert u15 == pytest.approx(3.7353, abs=1e-4)
+    assert u15 == pytest.approx(70 * (1 - math.exp(-15 / (100 * (u15 - 1)))), abs=1e-9)
+    h = 1e-3
+    assert ga.target_following_speed(h, env) == pytest.approx(
+        1 + h / (100 * math.log(70 / 69)), abs=1e-6
+    )
+    assert ga.target_following_slope(env) == pytest.approx(1 / (100 * math.log(70 / 69)))
+
+
+def test_the_target_lands_at_the_low_offset_of_eq_23():
+    env = EnvConfig()
+    assert ga.target_following_touchdown(env) == -1.0
+    assert ga.target_following_speed(1e-8, env) == pytest.approx(1.0, abs=1e-7)
+    slow = replace(env, v_hat_offset_low=-0.5)
+    assert ga.target_following_touchdown(slow) == -0.5
+    assert ga.target_following_speed(1e-8, slow) == pytest.approx(0.5, abs=1e-7)
+    with pytest.raises(ValueError):
+        ga.target_following_speed(0.0, env)
+
+
+def test_crossing_values_interpolate_at_the_gate():
+    h = np.array([30.0, 20.0, 10.0, 0.0])
+    v = np.array([-6.0, -4.0, -2.0, -1.0])
+    out = ga.crossing_values(h, v, (15.0, 10.0, 40.0, -1.0))
+    assert out[0] == pytest.approx(-3.0) and out[1] == -2.0 and out[2] == -6.0
+    assert np.isnan(out[3])
+
+
+# ---------------------------------------------------------------------------------------
+# Kinematics and actions
+# ---------------------------------------------------------------------------------------
+
+
+def test_stopping_margin_against_an_integration_of_eqs_15_17():
+    env = EnvConfig()
+    state = (0.0, 0.0, 900.0, 0.0, 0.0, -70.0, 1900.0)
+    m = ga.stopping_margin(np.array([state]), env)[0]
+    # integrate eqs 15-17 under full k thrust with the environment's RK4 until v_k = 0
+    s, h = state, 1e-3
+    while s[5] < 0:
+        prev, s = s, dyn.rk4_step(s, (0, 0, 13_000.0), (0, 0, 0), (0, 0, 0), h, -3.72, 2060.1)
+    w = -prev[5] / (s[5] - prev[5])
+    assert m == pytest.approx(prev[2] + w * (s[2] - prev[2]), abs=1e-3)
+    # without the mass loss it would be the constant-deceleration bound x_k - v^2 / 2a
+    a = 13_000 / 1900 - 3.72
+    assert 900 - 70**2 / (2 * a) < m < 900 - 70**2 / (2 * 1.2 * a)
+    climbing = ga.stopping_margin(np.array([[0, 0, 100.0, 0, 0, 5.0, 2000.0]]), env)
+    assert climbing[0] == 100.0
+    assert ga.first_negative([3.0, 1.0, -0.5, -2.0]) == 2 and ga.first_negative([1.0]) == -1
+
+
+def test_braking_action_brakes_every_axis_at_full_thrust():
+    f = action_to_thrust(ga.braking_action([0, 0, 100, -30.0, 4.0, -50.0, 1800.0]))
+    assert f.tolist() == [10_000.0, -10_000.0, 13_000.0]
+    f = action_to_thrust(ga.braking_action([0, 0, 100, 0.0, 0.0, -5.0, 1800.0]))
+    assert f.tolist() == [0.0, 0.0, 13_000.0]
+    assert ga.k_levels([0, 1, 2, 73, 146]).tolist() == [0, 1, 2, 1, 2]
+
+
+def test_takeover_summary_counts_per_experiment_and_step():
+    df = pd.DataFrame(
+        {
+            "experiment": ["takeover"] * 3 + ["k_brake"],
+            "steps_before": [0, 0, 10, 0],
+            "failed": [True, False, False, True],
+            "landed": [False, True, True, False],
+            "k_velocity": [-80.0, -1.0, -2.0, -70.0],
+        }
+    )
+    t = ga.takeover_summary(df).set_index(["experiment", "steps_before"])
+    assert t.loc[("takeover", 0), "n"] == 2 and t.loc[("takeover", 0), "free_falls"] == 1
+    assert t.loc[("takeover", 10), "landed"] == 1 and t.loc[("k_brake", 0), "median_k"] == -70
+
+
+# ---------------------------------------------------------------------------------------
+# The stage: its place, its flights, the paper-length seeds
+# ---------------------------------------------------------------------------------------
+
+
+def test_the_stage_depends_on_its_section_and_nothing_depends_on_it():
+    from lander.pipeline import stages
+
+    assert "gap" in stages.STAGES
+    order = list(stages.STAGES)
+    assert order.index("gap") > order.index("evaluate")
+    assert all("gap" not in s.inputs for s in stages.ALL_STAGES.values())
+    assert all("gap" not in s.sections for n, s in stages.ALL_STAGES.items() if n != "gap")
+    a = load_config("book")
+    b = load_config("book", {"gap.freefall_k_velocity": -20.0})
+    assert stages.stage_hash(a, "evaluate") == stages.stage_hash(b, "evaluate")
+    assert stages.stage_hash(a, "gap") != stages.stage_hash(b, "gap")
+    assert section_hash(a, ("env", "demos", "dqn")) == section_hash(b, ("env", "demos", "dqn"))
+
+
+def test_fly_runs_its_phases_in_order_for_their_steps():
+    from lander.pipeline.gap import fly
+
+    env = MarsLanderEnv(config=EnvConfig())
+    seen = []
+
+    def const(a, tag):
+        def make(state):
+            return lambda obs, s, step: seen.append((tag, step)) or a
+
+        return make
+
+    rec = fly(env, 7, [(0, const(0, "never")), (3, const(146, "a")), (None, const(73, "b"))])
+    assert rec["flown"] and [t for t, _ in seen[:4]] == ["a", "a", "a", "b"]
+    assert [s for _, s in seen[:5]] == [0, 1, 2, 0, 1] and len(seen) == rec["steps"]
+    again = fly(
+        env, 7, [(3, lambda s: lambda *a: 146), (None, lambda s: lambda *a: 73)], trace=True
+    )
+    assert again["steps"] == rec["steps"] and again["k_velocity"] == rec["k_velocity"]
+    assert again["states"].shape == (rec["steps"] + 1, 7) and again["actions"][:4].tolist() == [
+        146,
+        146,
+        146,
+        73,
+    ]
+    assert fly(env, 7, [(None, lambda s: None)]) == {"flown": False, "steps": 0}
+
+
+def test_long_seeds_are_read_from_checkpoints_and_finished_seeds_unchanged(tmp_path):
+    import torch
+
+    from lander.learn.qnet import QNetwork
+    from lander.pipeline.gap import GreedyAgent, long_seed_weights
+
+    cfg = load_config("book")
+    root = tmp_path
+    net = QNetwork(cfg.dqn.hidden, generator=torch.Generator().manual_seed(0))
+    running = root / "long" / "pretrain" / "seed_004"
+    finished = root / "long" / "pretrain" / "seed_005"
+    running.mkdir(parents=True)
+    finished.mkdir(parents=True)
+    (root / "long" / "pretrain" / "seed_006").mkdir()  # not started: skipped
+    log = {"reward": torch.zeros(50, dtype=torch.float64), "epsilon": torch.ones(50)}
+    artifacts.save_torch(running / "checkpoint.pt", {"online": net.state_dict(), "log": log})
+    artifacts.save_torch(finished / "qnet.pt", net.state_dict())
+    artifacts.save_npz(finished / "log.npz", {"reward": np.zeros(80), "epsilon": np.zeros(80)})
+    before = {p: p.read_bytes() for p in (running / "checkpoint.pt", finished / "qnet.pt")}
+    seeds = long_seed_weights(cfg, root)
+    assert sorted(seeds) == [4, 5]
+    assert (seeds[4]["episode"], seeds[4]["partial"]) == (50, True)
+    assert (seeds[5]["episode"], seeds[5]["partial"]) == (80, False)
+    assert seeds[4]["sha256"] == artifacts.sha256_file(running / "checkpoint.pt")
+    assert seeds[4]["file"] == "long/pretrain/seed_004/checkpoint.pt"
+    assert all(p.read_bytes() == b for p, b in before.items())  # read only
+    obs = np.linspace(-1, 1, 7).astype(np.float32)
+    q = GreedyAgent(seeds[4]["net"]).q(obs)
+    with torch.no_grad():
+        direct = net(torch.from_numpy(obs[None])).double().numpy()[0]
+    assert q.shape == (147,) and np.allclose(q, direct, atol=1e-5)
+    assert int(np.argmax(q)) == int(np.argmax(direct))
+
+
+@pytest.mark.usefixtures("smoke_data")
+def test_the_smoke_stage_reproduces_the_evaluate_stage_and_says_what_it_read():
+    from lander.pipeline import stages
+
+    cfg = load_config("smoke")
+    out = stages.stage_path(cfg, "gap")
+    summary = artifacts.load_json(out / "summary.json")
+    assert summary["reproduced"] == summary["episodes"] == cfg.evaluate.eval_episodes
+    episodes = artifacts.load_records(out / "episodes.npz")
+    ev = stages.load_records(cfg, "evaluate", include_diverged=True)
+    pre = ev[ev["agent"] == "pretrained"].sort_values("episode")
+    assert episodes["k_velocity"].tolist() == pre["k_velocity"].tolist()
+    assert episodes["failed"].tolist() == ga.free_fall(pre["k_velocity"], -10.0).tolist()
+    prov = artifacts.load_json(out / "provenance.json")
+    assert prov["long_source"] == cfg.gap.long_source and "long_seeds" in prov
+    assert sum((out / f).stat().st_size for f in prov["outputs"]) < 2_000_000
