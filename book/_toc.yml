@@ -11,6 +11,6 @@ chapters:
   - file: notebooks/06_offline_online
   - file: notebooks/07_init_study
   - file: notebooks/08_timing
-  - file: notebooks/11_gap
-  - file: notebooks/09_report
-  - file: notebooks/10_provenance
+  - file: notebooks/09_gap
+  - file: notebooks/10_report
+  - file: notebooks/11_provenance

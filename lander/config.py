@@ -370,7 +370,7 @@ class StudyConfig:
 
 @dataclass(frozen=True)
 class GapConfig:
-    """Why our numbers differ from the paper's (stage ``gap``, chapter 11; beyond the paper)."""
+    """Why our numbers differ from the paper's (stage ``gap``, chapter 9; beyond the paper)."""
 
     freefall_k_velocity: float = -10.0
     """An episode is a free fall when it ends with v_k below this (m/s; 5 v_lim of eq 18)."""

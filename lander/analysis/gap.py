@@ -1,4 +1,4 @@
-"""Why our numbers differ from the paper's: the measures of the ``gap`` stage (chapter 11).
+"""Why our numbers differ from the paper's: the measures of the ``gap`` stage (chapter 9).
 
 Pure functions of per-episode records, logs and states; nothing here runs an episode. The
 stage (:mod:`lander.pipeline.gap`) flies the episodes and experiments, the chapter draws

@@ -1,4 +1,4 @@
-"""The figures and tables of chapter 11 (why our numbers differ from the paper's), drawn from
+"""The figures and tables of chapter 9 (why our numbers differ from the paper's), drawn from
 the ``gap`` stage's artifacts (:mod:`lander.pipeline.gap`).
 
 Like :mod:`lander.book.figures`: every figure function takes data plus the configuration's

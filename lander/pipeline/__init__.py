@@ -1,5 +1,5 @@
 """The pipeline: parallel tasks, the stage framework, the stages of sections 3-4 and the
-study beyond the paper, the gap analysis (chapter 11), verification. Importing it registers
+study beyond the paper, the gap analysis (chapter 9), verification. Importing it registers
 every stage, in order."""
 
 from lander.pipeline import gap, stages, study  # noqa: F401 - registers the stages

@@ -1,4 +1,4 @@
-"""The ``gap`` stage (beyond the paper; chapter 11): why our numbers differ from the paper's,
+"""The ``gap`` stage (beyond the paper; chapter 9): why our numbers differ from the paper's,
 measured.
 
 It reads the demos, pretrain and evaluate stages (its inputs) and, read only and outside

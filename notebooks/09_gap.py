@@ -11,9 +11,9 @@
 # ---
 
 # %% [markdown]
-# # 11. Why the numbers differ
+# # 9. Why the numbers differ
 #
-# The report of {doc}`chapter 9 <09_report>` grades each claim; this chapter asks why ours
+# The report of {doc}`chapter 10 <10_report>` grades each claim; this chapter asks why ours
 # differ where they do, and answers by measurement. Our evaluation of the pretrained agent
 # (Table 5) is measured in two parts: the *free falls*, episodes in which the agent hits the
 # ground at tens of metres per second, and the *bulk* of the other episodes, against the

@@ -11,7 +11,7 @@
 # ---
 
 # %% [markdown]
-# # 9. Reproduction report
+# # 10. Reproduction report
 #
 # This chapter sets every quantitative result of the paper beside ours: the cells of
 # Tables 3, 4 and 5, the pretraining reward of Section 4.1, the Pareto search of Section 4.2,
