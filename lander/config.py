@@ -469,6 +469,7 @@ def _long() -> Config:
         compare_with="book",
         # seeds 4-7: seeds 4 and 5 began as the book preset's extra long seeds
         dqn=DQNConfig(episodes=10_000, seeds=(4, 5, 6, 7)),
+        gap=GapConfig(long_source="book/pretrain"),  # chapter 9's other length
     )
 
 

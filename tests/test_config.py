@@ -16,6 +16,7 @@ from lander.config import (
     preset_names,
     section_hash,
     valid_keys,
+    validate,
 )
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -183,3 +184,12 @@ def test_the_shipped_demonstrations_are_current_under_the_hash_rule():
 
     st = stage_status(load_config("book"), "demos")
     assert st["current"], st["reason"]
+
+
+def test_each_length_compares_with_the_other():
+    """The book and long presets name each other, in the report and in the gap chapter."""
+    book, long = load_config("book"), load_config("long")
+    assert (book.compare_with, long.compare_with) == ("long", "book")
+    assert (book.gap.long_source, long.gap.long_source) == ("long/pretrain", "book/pretrain")
+    with pytest.raises(ConfigError, match="compare_with"):
+        validate(replace(book, compare_with="book"))
