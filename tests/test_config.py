@@ -47,7 +47,9 @@ def test_presets_and_paper_constants():
         (4, 5, 6, 7),
     )
     assert (long.compare_with, b.compare_with) == ("book", "long")
-    same = replace(long, preset="paper", dqn=p.dqn, scale_note=p.scale_note, compare_with="")
+    same = replace(
+        long, preset="paper", dqn=p.dqn, scale_note=p.scale_note, compare_with="", gap=p.gap
+    )
     assert same == p  # every other setting is the paper's
     assert "REDUCED" in b.scale_note and "SMOKE" in load_config("smoke").scale_note
 
