@@ -25,8 +25,9 @@ import torch
 import lander  # noqa: F401
 from lander.artifacts import DATA_ROOT
 from lander.config import load_config
-from lander.learn.dqn import dqn_update, make_learner, td_targets, train_seed
+from lander.learn.dqn import dqn_update, make_learner, train_seed
 from lander.learn.replay import Transitions
+from lander.testing import reference_dqn_update
 
 
 def _demos() -> tuple[Transitions, str]:
@@ -57,46 +58,6 @@ def _median_time(fn, repeats: int) -> float:
     return statistics.median(times)
 
 
-def _reference_update(learner, demos: Transitions, cfg) -> None:
-    """The update as written before #19: module forward of the target, the hand-written
-    backward with fresh gradient tensors, ``optimizer.step()``, ``load_state_dict`` copies.
-    Its results are the same; only its cost is of interest here."""
-    from torch import nn
-
-    agent = learner.memory.sample(cfg.batch_agent)
-    demo = demos.sample(cfg.batch_demo, learner.demo_rng)
-
-    def batch(a, b):
-        return torch.from_numpy(np.concatenate([a, b]))
-
-    obs, action = batch(agent.obs, demo.obs), batch(agent.action, demo.action)
-    reward, terminal = batch(agent.reward, demo.reward), batch(agent.terminal, demo.terminal)
-    with torch.no_grad():
-        nxt = learner.target(batch(agent.next_obs, demo.next_obs)).max(dim=1).values
-        y = td_targets(reward, nxt, terminal, cfg.gamma)
-        net = learner.online
-        linears = [m for m in net.body if isinstance(m, nn.Linear)]
-        acts = [obs]
-        for lin in linears:
-            acts.append(torch.tanh(torch.addmm(lin.bias, acts[-1], lin.weight.T)))
-        top, w_rows = acts[-1], net.head.weight[action]
-        err = (top * w_rows).sum(dim=1) - y
-        g = (2.0 / err.numel()) * err
-        head_grad = torch.zeros_like(net.head.weight)
-        head_grad.index_add_(0, action, g[:, None] * top)
-        net.head.weight.grad = head_grad
-        delta = (g[:, None] * w_rows) * (1.0 - top * top)
-        for i in range(len(linears) - 1, -1, -1):
-            linears[i].weight.grad = delta.T @ acts[i]
-            linears[i].bias.grad = delta.sum(dim=0)
-            if i > 0:
-                delta = (delta @ linears[i].weight) * (1.0 - acts[i] * acts[i])
-    learner.optimizer.step()
-    learner.updates += 1
-    if learner.updates % cfg.target_sync == 0:
-        learner.target.load_state_dict(learner.online.state_dict())
-
-
 def update_vs_bare(repeats: int = 300) -> dict[str, float]:
     """Median seconds of: the update, the pre-#19 update, the bare products, six tanh."""
     cfg = load_config("paper").dqn
@@ -110,7 +71,7 @@ def update_vs_bare(repeats: int = 300) -> dict[str, float]:
     demos, _ = _demos()
     for _ in range(20):
         dqn_update(learner, demos, cfg)
-        _reference_update(peer, demos, cfg)
+        reference_dqn_update(peer, demos, cfg)
 
     b = cfg.batch_agent + cfg.batch_demo
     widths = [7, *cfg.hidden, 147]
@@ -140,7 +101,7 @@ def update_vs_bare(repeats: int = 300) -> dict[str, float]:
 
     fns = {
         "update": lambda: dqn_update(learner, demos, cfg),
-        "reference": lambda: _reference_update(peer, demos, cfg),
+        "reference": lambda: reference_dqn_update(peer, demos, cfg),
         "bare": bare,
         "tanh": tanh_passes,
     }

@@ -1,5 +1,6 @@
 """Helpers for the tests of the parallel backends, at module level so that process-pool
-and Ray workers can import them by name. Not used by the pipeline itself."""
+and Ray workers can import them by name, and the pre-#19 DQN update that the tests and the
+benchmark compare against. Not used by the pipeline itself."""
 
 from __future__ import annotations
 
@@ -74,3 +75,51 @@ def report_pid_and_sleep(folder: str, delay: float) -> int:
     Path(folder, str(os.getpid())).touch()
     time.sleep(delay)
     return os.getpid()
+
+
+def reference_dqn_update(learner, demos, cfg) -> float:
+    """The DQN update as written before #19: the target through ``nn.Module`` calls, the
+    hand-written backward with fresh gradient tensors, ``optimizer.step()``, and
+    ``load_state_dict`` target copies; returns the loss. An independent formulation of
+    :func:`lander.learn.dqn.dqn_update`'s arithmetic: ``tests/test_dqn.py`` holds the two
+    bitwise equal, ``bench/bench_dqn.py`` times it as the pre-#19 peer."""
+    import numpy as np
+    import torch
+    from torch import nn
+
+    from lander.learn.dqn import td_targets
+
+    agent = learner.memory.sample(cfg.batch_agent)
+    demo = demos.sample(cfg.batch_demo, learner.demo_rng)
+
+    def batch(a, b):
+        return torch.from_numpy(np.concatenate([a, b]))
+
+    obs, action = batch(agent.obs, demo.obs), batch(agent.action, demo.action)
+    reward, terminal = batch(agent.reward, demo.reward), batch(agent.terminal, demo.terminal)
+    with torch.no_grad():
+        nxt = learner.target(batch(agent.next_obs, demo.next_obs)).max(dim=1).values
+        y = td_targets(reward, nxt, terminal, cfg.gamma)
+        net = learner.online
+        linears = [m for m in net.body if isinstance(m, nn.Linear)]
+        acts = [obs]
+        for lin in linears:
+            acts.append(torch.tanh(torch.addmm(lin.bias, acts[-1], lin.weight.T)))
+        top, w_rows = acts[-1], net.head.weight[action]
+        err = (top * w_rows).sum(dim=1) - y
+        loss = torch.mean(err * err)
+        g = (2.0 / err.numel()) * err
+        head_grad = torch.zeros_like(net.head.weight)
+        head_grad.index_add_(0, action, g[:, None] * top)
+        net.head.weight.grad = head_grad
+        delta = (g[:, None] * w_rows) * (1.0 - top * top)
+        for i in range(len(linears) - 1, -1, -1):
+            linears[i].weight.grad = delta.T @ acts[i]
+            linears[i].bias.grad = delta.sum(dim=0)
+            if i > 0:
+                delta = (delta @ linears[i].weight) * (1.0 - acts[i] * acts[i])
+    learner.optimizer.step()
+    learner.updates += 1
+    if learner.updates % cfg.target_sync == 0:
+        learner.target.load_state_dict(learner.online.state_dict())
+    return float(loss)

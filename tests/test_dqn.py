@@ -23,6 +23,7 @@ from lander.learn.dqn import (
     train_seed,
 )
 from lander.learn.replay import ReplayBuffer, Transitions
+from lander.testing import reference_dqn_update
 
 TINY = {
     "dqn.hidden": (16, 16, 16),
@@ -259,48 +260,6 @@ def test_a_corrupt_packed_memory_is_refused(tmp_path):
 # ---------------------------------------------------------------------------------------
 
 
-def _reference_update(learner, demos, cfg) -> float:
-    """The update as written before #19: the target through ``nn.Module`` calls, the
-    hand-written backward with fresh gradient tensors, ``optimizer.step()``, and
-    ``load_state_dict`` target copies. An independent formulation of the same arithmetic."""
-    from torch import nn
-
-    agent = learner.memory.sample(cfg.batch_agent)
-    demo = demos.sample(cfg.batch_demo, learner.demo_rng)
-
-    def batch(a, b):
-        return torch.from_numpy(np.concatenate([a, b]))
-
-    obs, action = batch(agent.obs, demo.obs), batch(agent.action, demo.action)
-    reward, terminal = batch(agent.reward, demo.reward), batch(agent.terminal, demo.terminal)
-    with torch.no_grad():
-        nxt = learner.target(batch(agent.next_obs, demo.next_obs)).max(dim=1).values
-        y = td_targets(reward, nxt, terminal, cfg.gamma)
-        net = learner.online
-        linears = [m for m in net.body if isinstance(m, nn.Linear)]
-        acts = [obs]
-        for lin in linears:
-            acts.append(torch.tanh(torch.addmm(lin.bias, acts[-1], lin.weight.T)))
-        top, w_rows = acts[-1], net.head.weight[action]
-        err = (top * w_rows).sum(dim=1) - y
-        loss = torch.mean(err * err)
-        g = (2.0 / err.numel()) * err
-        head_grad = torch.zeros_like(net.head.weight)
-        head_grad.index_add_(0, action, g[:, None] * top)
-        net.head.weight.grad = head_grad
-        delta = (g[:, None] * w_rows) * (1.0 - top * top)
-        for i in range(len(linears) - 1, -1, -1):
-            linears[i].weight.grad = delta.T @ acts[i]
-            linears[i].bias.grad = delta.sum(dim=0)
-            if i > 0:
-                delta = (delta @ linears[i].weight) * (1.0 - acts[i] * acts[i])
-    learner.optimizer.step()
-    learner.updates += 1
-    if learner.updates % cfg.target_sync == 0:
-        learner.target.load_state_dict(learner.online.state_dict())
-    return float(loss)
-
-
 def _state_bytes(learner) -> list[bytes]:
     out = [t.numpy().tobytes() for t in learner.online.state_dict().values()]
     out += [t.numpy().tobytes() for t in learner.target.state_dict().values()]
@@ -315,7 +274,7 @@ def test_fast_update_equals_the_plain_formulation_bit_for_bit(hidden):
     fast, plain = _learner_with_memory(cfg), _learner_with_memory(cfg)
     demos = _demos()
     for _ in range(16):  # two target copies; the optimizer's lazy state on the first
-        assert dqn_update(fast, demos, cfg) == _reference_update(plain, demos, cfg)
+        assert dqn_update(fast, demos, cfg) == reference_dqn_update(plain, demos, cfg)
     assert _state_bytes(fast) == _state_bytes(plain)
 
 
