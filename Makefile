@@ -11,12 +11,12 @@ STAMP := $(VENV)/.installed
 PRESET ?= auto
 JOBS ?= 2
 
-.PHONY: book book-run test unit lint format bench bench-gpu notebooks smoke-data smoke-book browser-deps verify clean help
+.PHONY: book book-run long-run test unit lint format bench bench-gpu notebooks smoke-data smoke-book browser-deps verify clean help
 
 help:
 	@echo "make book [PRESET=auto|book|long|smoke|paper]  execute the notebooks with papermill, build the book"
 	@echo "make test                            lint + unit tests + smoke book + browser check"
-	@echo "make book-run                        (hours) resume and finish the shipped book run"
+	@echo "make book-run | long-run             (hours) resume and finish a shipped run"
 	@echo "make lint | format | bench | bench-gpu | verify | clean"
 
 # The install step: create the venv when missing, (re)install when pyproject.toml changed.
@@ -56,27 +56,34 @@ book: notebooks
 	$(PY) -m lander.book.checks offline book/_build/html
 	@echo "book built: book/_build/html/index.html (PRESET=$(PRESET); the intro names the preset)"
 
-# Every smoke stage recomputed from an empty data/smoke (the unit tests of the report read it).
+# Every stage of smoke and of its longer twin recomputed from empty folders (the unit tests
+# of the report read them); the twin's gap stage once more at the end, so that each gap
+# stage finds the other's finished seeds.
 smoke-data: $(STAMP)
-	rm -rf data/smoke
+	rm -rf data/smoke data/smoke-long
+	$(PY) -m lander reproduce --preset smoke-long --quiet
 	$(PY) -m lander reproduce --preset smoke --quiet
-	$(PY) -m lander run pretrain-long --preset smoke --quiet
+	$(PY) -m lander run gap --preset smoke-long --quiet
 
 smoke-book: smoke-data
 	$(MAKE) book PRESET=smoke
 
-# The shipped run (hours): resume pretraining from its checkpoints, then every later stage.
-book-run: $(STAMP)
-	$(PY) -m lander run pretrain --preset book --resume
-	$(PY) -m lander reproduce --preset book
+# A shipped run (hours): resume pretraining from its checkpoints, then every later stage.
+book-run long-run: $(STAMP)
+	$(PY) -m lander run pretrain --preset $(@:-run=) --resume
+	$(PY) -m lander reproduce --preset $(@:-run=)
 
+# Every shipped run: book always, the paper-length long run once every stage of it is current.
 verify: $(STAMP)
 	$(PY) -m lander verify --preset book
+	@if $(PY) -m lander status --preset long --check >/dev/null; then \
+	  $(PY) -m lander verify --preset long; \
+	else echo "verify: preset long is not complete yet (lander status --preset long)"; fi
 
 # Chromium first: the unit tests of the browser check's rules open pages in it too.
 test: lint browser-deps smoke-data unit smoke-book
 	$(PY) -m lander.book.checks browser book/_build/html
-	$(PY) -m lander verify --preset book
+	$(MAKE) verify
 
 bench: $(STAMP)
 	$(PY) -m pip install --quiet -e ".[dev,bench]"
@@ -87,4 +94,4 @@ bench-gpu: $(STAMP)
 	$(PY) bench/bench_gpu.py
 
 clean:
-	rm -rf book/_build book/notebooks data/smoke .pytest_cache .ruff_cache
+	rm -rf book/_build book/notebooks data/smoke data/smoke-long .pytest_cache .ruff_cache

@@ -68,19 +68,12 @@ def _cmd_status(args: argparse.Namespace) -> int:
 
             done = ", ".join(f"seed {s}: {episodes_done(cfg, s)}" for s in cfg.dqn.seeds)
             print(f"  {'':<11} checkpoints: {done} of {cfg.dqn.episodes} episodes")
-    if cfg.long_pretrain.seeds:
-        from lander.book.build import episodes_done
+    if cfg.compare_with:
+        from lander.book.lengths import progress_sentence
 
-        r = stages.stage_status(cfg, "pretrain-long")
-        print("outside the pipeline (nothing depends on it):")
-        print(f"  {'pretrain-long':<13} {_mark(r):<8} {_reason(cfg, r)}")
-        if not r["current"]:
-            done = ", ".join(
-                f"seed {s}: {episodes_done(cfg, s, 'pretrain-long')}"
-                for s in cfg.long_pretrain.seeds
-            )
-            print(f"  {'':<13} {done} of {cfg.long_pretrain.episodes} episodes")
-    return 0
+        # the other length the book sets beside this run (read only: nothing depends on it)
+        print(f"compared with: {progress_sentence(cfg)}")
+    return 1 if args.check and not all(r["current"] for r in rows) else 0
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
@@ -177,6 +170,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.set_defaults(fn=_cmd_run)
     s = sub.add_parser("status", help="which artifacts exist and whether they are current")
     common(s)
+    s.add_argument("--check", action="store_true", help="exit with 1 unless every stage is current")
     s.set_defaults(fn=_cmd_status)
     rp = sub.add_parser("reproduce", help="run every stage that is missing or stale")
     common(rp)

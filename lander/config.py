@@ -250,18 +250,6 @@ class DQNConfig:
 
 
 @dataclass(frozen=True)
-class LongPretrainConfig:
-    """Extra pretraining seeds at another length, beside the preset's own (stage
-    ``pretrain-long``; nothing downstream uses them). Every other setting is ``dqn``'s."""
-
-    seeds: tuple[int, ...] = ()
-    """Seeds (none: the stage does not apply)."""
-    episodes: int = 10_000
-    """Episodes per seed; epsilon decays over dqn.epsilon_ratio of them (Table 2: 4,000 of
-    10,000)."""
-
-
-@dataclass(frozen=True)
 class EQLMConfig:
     """Extreme Q-Learning Machine updates (paper sections 2.3, 2.4, 3.2)."""
 
@@ -409,11 +397,11 @@ class Config:
     compare_with: str = ""
     """The preset whose run the book sets beside this one, to show what training length
     buys (chapter 3's learning curves, the report's verdicts at both lengths): ``book``
-    (2,500 episodes per seed) and ``long`` (10,000) name each other; empty: none."""
+    (2,500 episodes per seed) and ``long`` (10,000) name each other, as do ``smoke`` and
+    ``smoke-long``; empty: none."""
     env: EnvConfig = field(default_factory=EnvConfig)
     demos: DemoConfig = field(default_factory=DemoConfig)
     dqn: DQNConfig = field(default_factory=DQNConfig)
-    long_pretrain: LongPretrainConfig = field(default_factory=LongPretrainConfig)
     eqlm: EQLMConfig = field(default_factory=EQLMConfig)
     select: SelectConfig = field(default_factory=SelectConfig)
     pareto: ParetoConfig = field(default_factory=ParetoConfig)
@@ -421,6 +409,11 @@ class Config:
     study: StudyConfig = field(default_factory=StudyConfig)
     gap: GapConfig = field(default_factory=GapConfig)
     run: RunConfig = field(default_factory=RunConfig)
+
+    @property
+    def is_smoke(self) -> bool:
+        """True for the CI presets (``smoke`` and its longer twin ``smoke-long``)."""
+        return self.preset in ("smoke", "smoke-long")
 
     @property
     def is_paper_scale(self) -> bool:
@@ -432,9 +425,7 @@ class Config:
         return dataclasses.asdict(self)
 
 
-# ---------------------------------------------------------------------------------------
-# Presets
-# ---------------------------------------------------------------------------------------
+# ----------------------------------------- Presets -----------------------------------------
 
 
 def _paper() -> Config:
@@ -454,8 +445,6 @@ def _book() -> Config:
         ),
         compare_with="long",
         dqn=DQNConfig(episodes=2_500, seeds=(0, 1, 2, 3)),
-        # the paper-length seeds 4-5 began here; they are the long preset's now
-        long_pretrain=LongPretrainConfig(seeds=(), episodes=10_000),
     )
 
 
@@ -484,28 +473,40 @@ def _smoke() -> Config:
             buffer_size=5_000,
             checkpoint_every=2,
         ),
-        long_pretrain=LongPretrainConfig(seeds=(2,), episodes=6),
         eqlm=EQLMConfig(k0_demo=200, k0_random=200),
         select=SelectConfig(init_seeds=2, episodes=2, best_agent_seeds=3),
         # the two pairs the paper compares in Table 4, and their cross terms
         pareto=ParetoConfig(steps_per_update=(4, 16), minibatch=(80, 160), episodes=2),
         evaluate=EvalConfig(offline_episodes=2, eval_episodes=3, timing_updates=20),
         study=StudyConfig(offline_episodes=2, online_episodes=2, a_seeds=2, seed_episodes=2),
-        gap=GapConfig(experiment_episodes=1, long_source="smoke/pretrain-long"),
+        compare_with="smoke-long",
+        gap=GapConfig(experiment_episodes=1, long_source="smoke-long/pretrain"),
+    )
+
+
+def _smoke_long() -> Config:
+    # smoke's longer twin: CI runs the pages that set the book and long runs side by side
+    smoke = _smoke()
+    return replace(
+        smoke,
+        preset="smoke-long",
+        scale_note="SMOKE RUN (smoke's longer twin), for CI only; numbers mean nothing",
+        compare_with="smoke",
+        dqn=replace(smoke.dqn, episodes=6, seeds=(2, 3)),
+        gap=replace(smoke.gap, long_source="smoke/pretrain"),
     )
 
 
 PRESETS: dict[str, typing.Callable[[], Config]] = {
     "smoke": _smoke,
+    "smoke-long": _smoke_long,
     "book": _book,
     "long": _long,
     "paper": _paper,
 }
 
 
-# ---------------------------------------------------------------------------------------
-# Validation of ranges (beyond types)
-# ---------------------------------------------------------------------------------------
+# ---------------------------- Validation of ranges (beyond types) ----------------------------
 
 _POSITIVE = {
     "env.isp",
@@ -543,7 +544,6 @@ _POSITIVE = {
     "dqn.target_sync",
     "dqn.buffer_size",
     "dqn.checkpoint_every",
-    "long_pretrain.episodes",
     "eqlm.k0_demo",
     "eqlm.k0_random",
     "eqlm.minibatch",
@@ -638,9 +638,7 @@ def validate(cfg: Config) -> Config:
     return cfg
 
 
-# ---------------------------------------------------------------------------------------
-# Presets and overrides
-# ---------------------------------------------------------------------------------------
+# --------------------------------- Presets and overrides ---------------------------------
 
 
 def preset_names() -> list[str]:

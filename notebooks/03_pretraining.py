@@ -40,7 +40,6 @@ from lander.pipeline.stages import (
     load_pretrain_logs,
     logs_at_two_lengths,
     stage_path,
-    stage_status,
 )
 
 cfg = notebook_setup(preset, recompute, namespace=globals(), stages=("demos", "pretrain"))
@@ -243,14 +242,8 @@ else:
         )
     else:
         display(Markdown("*No long seed has finished yet, so the -28.5 claim is not graded.*"))
-    evaluation = stage_path(cfg, "pretrain-long") / "evaluation.npz"
-    if stage_status(cfg, "pretrain-long")["current"] and evaluation.exists():
-        show(
-            tables.long_agents_table(cfg),
-            "The long seeds flown with fixed weights on the evaluation episodes of Table 5's "
-            "pretrained row, beside the book's selected agent on the same episodes: median ± "
-            "SD (`pretrain-long/evaluation.npz`, `evaluate/episodes.npz`).",
-            cfg,
-            name="long-seeds-evaluated",
-            data=tables.long_agents_table(cfg, numbers=True),
-        )
+
+# %% [markdown]
+# How the agents of both lengths fly, with fixed weights, the same evaluation episodes as
+# Table 5's pretrained row (free falls, touchdown speed and fuel per seed) is in
+# {doc}`chapter 9 <09_gap>`.

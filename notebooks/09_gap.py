@@ -39,6 +39,7 @@ from IPython.display import Markdown, display
 from lander import artifacts, paper
 from lander.analysis import gap as ga
 from lander.book import figure_base as fb
+from lander.book import gap_closing
 from lander.book import gap_figures as gf
 from lander.book.build import notebook_setup, scale_banner
 from lander.book.figure_base import artifact_label
@@ -166,9 +167,10 @@ display(Markdown(gf.region_text(S)))
 # free falls during training; each episode's initial state is reproducible from its seed
 # (`lander.learn.dqn.episode_seed`), which places it in or out of the failure region. The
 # rate includes the exploration's random actions (epsilon, bottom panel), so it is high
-# early for every seed. Beside the preset's seeds are the paper-length seeds as far as they
-# have got (their checkpoints, read without making this stage stale: the provenance records
-# each checkpoint's episode and SHA-256).
+# early for every seed. Beside the preset's seeds are those of the run at the other
+# training length (`gap.long_source`), as far as they have got (a seed still training is
+# read from its checkpoint, without making this stage stale: the provenance records each
+# file's episode and SHA-256).
 
 # %%
 running = [(r["length"], r["seed"]) for r in S["lengths"] if r["partial"]]
@@ -179,8 +181,8 @@ fb.show(
         f"The free-fall rate per {rule['log_window']} pretraining episodes (Figure 4's "
         "window) of every seed, all "
         "episodes (top) and those starting in the failure region (middle), and the mean "
-        "exploration rate epsilon (bottom); grey, the preset's seeds; coloured, the "
-        "paper-length seeds; dashed, a seed still training (its checkpoint).",
+        "exploration rate epsilon (bottom); grey, the preset's seeds; coloured, those of "
+        "the other length; dashed, a seed still training (its checkpoint).",
         artifact=artifact_label(gap_dir / "pretrain_windows.npz"),
         function="rate_over_training",
     ),
@@ -363,7 +365,7 @@ sample = {
     "k_velocity": paper.SCALARS["sec4_3.sample.v_final_k"].value,
 }
 show(
-    gf.closing_rows(
+    gap_closing.closing_rows(
         S,
         dt,
         int(paper.SCALARS["sec3_2.pretraining_episodes"].value),

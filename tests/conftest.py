@@ -6,20 +6,25 @@ import pytest
 from lander.config import load_config
 from lander.pipeline import stages
 
-#: Every smoke stage the tests read.
-SMOKE_STAGES = (*stages.STAGES, "pretrain-long")
+#: The presets whose every stage the tests read: smoke, and the longer twin it is compared
+#: with (``compare_with``), as the book and long runs are.
+SMOKE_PRESETS = ("smoke-long", "smoke")
 
 
 @pytest.fixture(scope="session")
 def smoke_data():
-    """The smoke config, once every smoke stage is current; otherwise the test fails."""
-    cfg = load_config("smoke")
-    stale = [s for s in SMOKE_STAGES if not stages.stage_status(cfg, s)["current"]]
+    """The smoke config, once every stage of both smoke presets is current; otherwise the
+    test fails."""
+    stale = [
+        f"{p}/{s}"
+        for p in SMOKE_PRESETS
+        for s in stages.STAGES
+        if not stages.stage_status(load_config(p), s)["current"]
+    ]
     if stale:
         pytest.fail(
             f"the smoke artifacts of {stale} are missing or stale; make them with "
-            "`make smoke-data` (lander reproduce --preset smoke, then lander run "
-            "pretrain-long --preset smoke)",
+            "`make smoke-data` (lander reproduce --preset smoke-long, then --preset smoke)",
             pytrace=False,
         )
-    return cfg
+    return load_config("smoke")

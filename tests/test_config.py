@@ -23,7 +23,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def test_presets_and_paper_constants():
-    assert preset_names() == ["book", "long", "paper", "smoke"]
+    assert preset_names() == ["book", "long", "paper", "smoke", "smoke-long"]
     p = load_config("paper")
     assert p.dqn.episodes == 10_000 and len(p.dqn.seeds) == 32
     assert p.dqn.epsilon_episodes == 4000  # n_epsilon of Table 2
@@ -139,20 +139,17 @@ def test_pyproject_and_environment_yml_agree():
     assert not extra, f"environment.yml has packages pyproject.toml does not: {sorted(extra)}"
 
 
-def test_long_pretraining_seeds_run_table_2_exactly_without_touching_the_shipped_hashes():
-    from lander.pipeline.stages import long_pretrain_config, stage_hash
-
-    book = load_config("book")
-    assert book.long_pretrain.seeds == ()  # its paper-length seeds are the long preset's now
-    long = long_pretrain_config(load_config("book", {"long_pretrain.seeds": (4, 5)}))
-    assert long.dqn.seeds == (4, 5) and long.dqn.episodes == 10_000
-    assert long.dqn.epsilon_episodes == 4_000  # Table 2: epsilon over 4,000 of 10,000
-    smoke = load_config("smoke")  # the one preset that still runs the stage (CI)
-    assert not set(long_pretrain_config(smoke).dqn.seeds) & set(smoke.dqn.seeds)
-    # the long seeds have their own section: the book's pretraining hash ignores it
-    changed = load_config("book", {"long_pretrain.episodes": 9_000})
-    assert stage_hash(changed, "pretrain") == stage_hash(book, "pretrain")
-    assert stage_hash(changed, "pretrain-long") != stage_hash(book, "pretrain-long")
+def test_the_smoke_presets_pair_as_the_book_and_long_presets_do():
+    smoke, twin = load_config("smoke"), load_config("smoke-long")
+    assert (smoke.compare_with, twin.compare_with) == ("smoke-long", "smoke")
+    assert twin.dqn.episodes > smoke.dqn.episodes
+    assert not set(twin.dqn.seeds) & set(smoke.dqn.seeds)  # as seeds 4-7 beside 0-3
+    assert smoke.is_smoke and twin.is_smoke and not load_config("long").is_smoke
+    assert smoke.gap.long_source == "smoke-long/pretrain"
+    assert twin.gap.long_source == "smoke/pretrain"
+    # everything else is smoke's, so the twin's book differs in its pretraining alone
+    same = ("env", "demos", "eqlm", "select", "pareto", "evaluate", "study", "run")
+    assert all(getattr(smoke, f) == getattr(twin, f) for f in same)
 
 
 def test_fields_added_at_the_value_the_code_used_leave_the_hash_alone():

@@ -335,14 +335,22 @@ def test_seed_hash_ignores_the_list_of_seeds_only():
     assert seed_config_hash(long) != seed_config_hash(load_config("long", {"env.dt": 0.1}))
 
 
-def test_the_book_presets_long_seeds_train_as_the_long_presets():
-    """The precondition of moving seeds 4-5 from book's pretrain-long into the long preset."""
-    from lander.learn.dqn import seed_config_hash
-    from lander.pipeline.pretraining import long_pretrain_config
+def test_the_shipped_long_checkpoints_resume_under_the_long_preset():
+    """Seeds 4-5 began as the book preset's extra seeds; their checkpoints (or finished
+    seeds) carry the long preset's per-seed hash, so resuming them is training them."""
+    from lander.learn.dqn import legacy_seed_hash, seed_config_hash
+    from lander.pipeline import stages
 
-    book_long = long_pretrain_config(load_config("book"))
-    assert seed_config_hash(book_long) == seed_config_hash(load_config("long"))
-    assert set(book_long.dqn.seeds) <= set(load_config("long").dqn.seeds)
+    cfg = load_config("long")
+    out = stages.stage_path(cfg, "pretrain")
+    shipped = [seed_dir(out, s) for s in cfg.dqn.seeds if seed_dir(out, s).exists()]
+    assert shipped, "data/long/pretrain holds none of the long preset's seeds"
+    hashes = (seed_config_hash(cfg), legacy_seed_hash(cfg))
+    for d in shipped:
+        if (d / "seed.json").exists():
+            assert artifacts.load_json(d / "seed.json")["config_hash"] in hashes
+        elif (d / "checkpoint.pt").exists():
+            assert artifacts.load_torch(d / "checkpoint.pt")["config_hash"] in hashes
 
 
 def test_an_adopted_checkpoint_resumes_to_the_uninterrupted_run(tmp_path):

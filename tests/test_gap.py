@@ -290,6 +290,7 @@ def test_fly_runs_its_phases_in_order_for_their_steps():
 def test_long_seeds_are_read_from_checkpoints_and_finished_seeds_unchanged(tmp_path):
     import torch
 
+    from lander.learn.dqn import seed_config_hash
     from lander.learn.qnet import QNetwork
     from lander.pipeline.gap import GreedyAgent, long_seed_weights
 
@@ -301,15 +302,19 @@ def test_long_seeds_are_read_from_checkpoints_and_finished_seeds_unchanged(tmp_p
     running.mkdir(parents=True)
     finished.mkdir(parents=True)
     (root / "long" / "pretrain" / "seed_006").mkdir()  # not started: skipped
+    trained_under = seed_config_hash(load_config("long"))
     log = {"reward": torch.zeros(50, dtype=torch.float64), "epsilon": torch.ones(50)}
-    artifacts.save_torch(running / "checkpoint.pt", {"online": net.state_dict(), "log": log})
+    checkpoint = {"online": net.state_dict(), "log": log, "config_hash": trained_under}
+    artifacts.save_torch(running / "checkpoint.pt", checkpoint)
     artifacts.save_torch(finished / "qnet.pt", net.state_dict())
     artifacts.save_npz(finished / "log.npz", {"reward": np.zeros(80), "epsilon": np.zeros(80)})
+    artifacts.save_json(finished / "seed.json", {"config_hash": trained_under})
     before = {p: p.read_bytes() for p in (running / "checkpoint.pt", finished / "qnet.pt")}
     seeds = long_seed_weights(cfg, root)
     assert sorted(seeds) == [4, 5]
     assert (seeds[4]["episode"], seeds[4]["partial"]) == (50, True)
     assert (seeds[5]["episode"], seeds[5]["partial"]) == (80, False)
+    assert seeds[4]["planned_episodes"] == seeds[5]["planned_episodes"] == 10_000
     assert seeds[4]["sha256"] == artifacts.sha256_file(running / "checkpoint.pt")
     assert seeds[4]["file"] == "long/pretrain/seed_004/checkpoint.pt"
     assert all(p.read_bytes() == b for p, b in before.items())  # read only
@@ -319,6 +324,10 @@ def test_long_seeds_are_read_from_checkpoints_and_finished_seeds_unchanged(tmp_p
         direct = net(torch.from_numpy(obs[None])).double().numpy()[0]
     assert q.shape == (147,) and np.allclose(q, direct, atol=1e-5)
     assert int(np.argmax(q)) == int(np.argmax(direct))
+    # a seed trained under other settings than the long preset's is refused, not compared
+    artifacts.save_torch(running / "checkpoint.pt", {**checkpoint, "config_hash": "0" * 16})
+    with pytest.raises(artifacts.ArtifactError, match="other settings"):
+        long_seed_weights(cfg, root)
 
 
 @pytest.mark.usefixtures("smoke_data")
@@ -337,3 +346,31 @@ def test_the_smoke_stage_reproduces_the_evaluate_stage_and_says_what_it_read():
     prov = artifacts.load_json(out / "provenance.json")
     assert prov["long_source"] == cfg.gap.long_source and "long_seeds" in prov
     assert sum((out / f).stat().st_size for f in prov["outputs"]) < 2_000_000
+
+
+@pytest.mark.usefixtures("smoke_data")
+def test_the_closing_table_sets_the_longer_seeds_against_the_shorter_either_way_round():
+    """smoke (4 episodes) reads smoke-long's seeds (6) as the other length, and smoke-long
+    reads smoke's: both name the 6-episode seeds the longer, as long and book will."""
+    from lander.book.gap_closing import closing_rows
+    from lander.pipeline import stages
+
+    for preset in ("smoke", "smoke-long"):
+        cfg = load_config(preset)
+        summary = artifacts.load_json(stages.stage_path(cfg, "gap") / "summary.json")
+        assert {r["length"] for r in summary["lengths"]} == {"preset", "other length"}
+        row = closing_rows(summary, cfg.env.dt, 10_000).loc[
+            "free falls against the training length"
+        ]
+        assert "of the 2 rates of the 6-episode seeds lie within" in row["measured cause"]
+        assert row["measured cause"].endswith("the range of the 4-episode seeds")
+        assert row["status"] == "measured (comparison)"
+
+
+def test_ranges_are_compared_per_seed_and_as_a_whole():
+    rows = [{"x": 1.0}, {"x": 5.0}]
+    ref = [{"x": 2.0}, {"x": 6.0}]
+    assert ga.count_within_range(rows, ref, "x") == 1
+    assert ga.ranges_overlap(rows, ref, "x") and ga.ranges_overlap(ref, rows, "x")
+    assert not ga.ranges_overlap([{"x": 7.0}], ref, "x")
+    assert ga.count_within_range([{"x": 2.0}, {"x": 6.0}], ref, "x") == 2  # ends included

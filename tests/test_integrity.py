@@ -290,14 +290,14 @@ def test_checksum_leaves_modified_stale_and_unfinished_stages_alone(chain):
     cfg, root = chain
     sel = stages.stage_path(cfg, "select", root) / "selection.json"
     sel.write_text(sel.read_text().replace('"best_agent": 1', '"best_agent": 0'))
-    # pretrain-long has no provenance (a run in progress): its checkpoint stays untouched
-    ck = stages.stage_path(cfg, "pretrain-long", root) / "seed_002" / "checkpoint.pt"
-    artifacts.write_bytes(ck, b"in progress")
+    # offline has no provenance (a run in progress): its finished task stays untouched
+    task = stages.stage_path(cfg, "offline", root) / "tasks" / "a.npz"
+    artifacts.write_bytes(task, b"in progress")
     before = _files(root)
     done = dict(stages.add_checksums(cfg, root))
     assert done["select"].startswith("has checksums: modified: select/selection.json")
     assert done["pareto"].startswith("stale (input 'select' is not current)")
-    assert done["pretrain-long"].startswith("no provenance.json")
+    assert done["offline"].startswith("no provenance.json")
     assert _files(root) == before
     other = load_config("smoke", {"select.episodes": 9})
     assert dict(stages.add_checksums(other, root))["select"].startswith("stale (config hash")

@@ -443,8 +443,25 @@ def test_verdicts_at_both_lengths_line_up_every_claim():
 
 
 def test_a_comparison_run_still_training_is_reported_where_it_stands():
+    from dataclasses import replace
+
     from lander.book import lengths
 
     text = lengths.progress_sentence(load_config("book"))
     assert text.startswith("Preset `long`") or "is complete" in text
-    assert lengths.both_lengths(load_config("smoke"), None)[0] is None
+    alone = replace(load_config("smoke"), compare_with="")
+    table, text = lengths.both_lengths(alone, None)
+    assert table is None and "compared with no other preset" in text
+
+
+@pytest.mark.usefixtures("smoke_data")
+def test_the_smoke_book_sets_every_claim_beside_its_longer_twins():
+    """The path the book and long runs take once both are complete, on the smoke pair."""
+    from lander.book import lengths
+
+    cfg = load_config("smoke")
+    rep = report.build_report(cfg, n_resamples=50)
+    table, text = lengths.both_lengths(cfg, rep)
+    assert table is not None and list(table["key"])[: len(rep)] == list(rep["key"])
+    assert "verdict, 6 episodes (smoke-long)" in table.columns
+    assert "4 pretraining episodes per seed (smoke)" in text and "at 6 (smoke-long)" in text

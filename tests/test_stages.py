@@ -1,5 +1,7 @@
 """Stage plumbing: staleness, refusal of stale inputs, and diverged EQLM episodes."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -254,17 +256,18 @@ def test_verify_catches_a_changed_shipped_record(monkeypatch):
 
 
 @pytest.mark.usefixtures("smoke_data")
-def test_long_pretraining_seeds_are_finished_at_their_own_length():
-    from lander.learn.dqn import seed_dir
-
-    cfg = load_config("smoke")
-    out = stages.stage_path(cfg, "pretrain-long")
-    for s in cfg.long_pretrain.seeds:
-        meta = artifacts.load_json(seed_dir(out, s) / "seed.json")
-        assert meta["episodes"] == cfg.long_pretrain.episodes != cfg.dqn.episodes
-        assert not (seed_dir(out, s) / "checkpoint.pt").exists()
-    ev = artifacts.load_records(out / "evaluation.npz")
-    assert len(ev) == cfg.evaluate.eval_episodes * len(cfg.long_pretrain.seeds)
+def test_the_two_lengths_are_read_from_the_compared_preset_either_way_round():
+    smoke, twin = load_config("smoke"), load_config("smoke-long")
+    short, long = stages.logs_at_two_lengths(smoke), stages.logs_at_two_lengths(twin)
+    for two in (short, long):
+        assert (two["short_preset"], two["long_preset"]) == ("smoke", "smoke-long")
+        assert sorted(two["short"]) == list(smoke.dqn.seeds)
+        assert sorted(two["long"]) == list(twin.dqn.seeds)
+        assert two["long_dir"] == stages.stage_path(twin, "pretrain")
+        assert all(len(log["reward"]) == twin.dqn.episodes for log in two["long"].values())
+        assert not any(log["partial"] for log in two["long"].values())
+    alone = stages.logs_at_two_lengths(dataclasses.replace(smoke, compare_with=""))
+    assert alone["long"] == {} and alone["long_preset"] is None
 
 
 def test_seeds_of_the_eqlm_runs_are_keyword_only():

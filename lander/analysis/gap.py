@@ -659,9 +659,17 @@ def intervals_overlap(a: Mapping[str, float], b: Mapping[str, float]) -> bool | 
     return not (a["high"] < b["low"] or b["high"] < a["low"])
 
 
-def within_range(
+def count_within_range(
+    rows: Sequence[Mapping[str, Any]], ref: Sequence[Mapping[str, Any]], key: str
+) -> int:
+    """How many ``key`` values of ``rows`` lie within the range (min to max) of ``ref``'s."""
+    vals = [r[key] for r in ref]
+    return sum(min(vals) <= r[key] <= max(vals) for r in rows)
+
+
+def ranges_overlap(
     rows: Sequence[Mapping[str, Any]], ref: Sequence[Mapping[str, Any]], key: str
 ) -> bool:
-    """Whether every ``key`` of ``rows`` lies within the range of ``ref``'s."""
-    vals = [r[key] for r in ref]
-    return all(min(vals) <= r[key] <= max(vals) for r in rows)
+    """Whether the range (min to max) of ``rows``' ``key`` overlaps that of ``ref``'s."""
+    a, b = [r[key] for r in rows], [r[key] for r in ref]
+    return not (max(a) < min(b) or max(b) < min(a))

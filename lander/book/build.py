@@ -29,7 +29,7 @@ from lander.config import Config, ConfigError, load_config
 PARAMETERS: dict[str, type] = {"preset": str, "recompute": bool}
 
 #: Presets whose missing stages `make book` computes on its own (seconds, not hours).
-AUTO_COMPUTE_PRESETS = ("smoke",)
+AUTO_COMPUTE_PRESETS = ("smoke", "smoke-long")
 #: What ``make book`` builds when no preset is named (``--preset auto``): the first of these
 #: whose every stage is current, so the paper-length run becomes the book the moment it is
 #: complete and a fresh clone builds the shipped one at every commit before that.
@@ -171,15 +171,14 @@ def _estimate_seconds(cfg: Config, stage: str) -> float:
     return counts.get(stage, 0) * per_ep
 
 
-def episodes_done(cfg: Config, seed: int, stage: str = "pretrain") -> int:
-    """Pretraining episodes a seed of ``stage`` (``pretrain`` or ``pretrain-long``) has
-    finished (from its checkpoint), 0 when none."""
+def episodes_done(cfg: Config, seed: int) -> int:
+    """Pretraining episodes a seed has finished (from its checkpoint), 0 when none."""
     from lander.learn.dqn import seed_dir
     from lander.pipeline.stages import stage_path
 
-    d = seed_dir(stage_path(cfg, stage), seed)
+    d = seed_dir(stage_path(cfg, "pretrain"), seed)
     if (d / "qnet.pt").exists() and (d / "log.npz").exists():
-        return cfg.dqn.episodes if stage == "pretrain" else cfg.long_pretrain.episodes
+        return cfg.dqn.episodes
     ck = d / "checkpoint.pt"
     if not ck.exists():
         return 0

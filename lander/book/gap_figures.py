@@ -23,8 +23,9 @@ from lander.analysis import gap as ga
 from lander.analysis.gap import STATE_UNITS, k_levels
 from lander.book.figure_base import _AXIS_COLORS, _GREY, _stamp, caption
 
-#: How the stage labels the two training lengths (lander.pipeline.gap.BOOK / LONG).
-PRESET_LENGTH, PAPER_LENGTH = "preset", "paper length"
+#: How the stage labels the two training lengths (lander.pipeline.gap.BOOK / LONG): the
+#: preset's own seeds and those of ``gap.long_source``, the run at the other length.
+PRESET_LENGTH, OTHER_LENGTH = "preset", "other length"
 #: Reader names of the experiments.
 EXPERIMENTS = {
     "takeover": "demonstrations' tracker first, then the agent",
@@ -116,15 +117,15 @@ def rate_over_training(
 ) -> Figure:
     """The free-fall rate (%) per window of pretraining episodes for every seed of both
     lengths: all episodes (top), those starting in the failure region (middle), and the
-    window's mean exploration rate epsilon (bottom). Seeds of the preset grey, paper-length
-    seeds coloured; a seed still training (``running``: its (length, seed)) dashed."""
+    window's mean exploration rate epsilon (bottom). Seeds of the preset grey, those of the
+    other length coloured; a seed still training (``running``: its (length, seed)) dashed."""
     fig, axes = plt.subplots(3, 1, figsize=(9.0, 8.5), sharex=True)
     for i, ((length, seed), w) in enumerate(windows.groupby(["length", "seed"], sort=True)):
         mid = 0.5 * (w["start"] + w["stop"])
-        long = length == PAPER_LENGTH
+        long = length == OTHER_LENGTH
         colour = f"C{i % 10}" if long else "0.55"
         style = "--" if (length, seed) in set(running) else "-"
-        label = f"seed {seed}, {length} ({int(w['episodes_logged'].iloc[0]):,} episodes)"
+        label = f"seed {seed} ({int(w['episodes_logged'].iloc[0]):,} episodes logged)"
         axes[0].plot(
             mid, 100 * w["rate"], style, color=colour, lw=1.4 if long else 1.0, label=label
         )
@@ -450,12 +451,12 @@ def region_text(summary: Mapping[str, Any]) -> str:
 
 
 def lengths_text(summary: Mapping[str, Any], provenance: Mapping[str, Any]) -> str:
-    """Where the paper-length seeds came from (checkpoint episode and SHA-256)."""
+    """Where the other length's seeds came from (file, episode and SHA-256)."""
     longs = provenance.get("long_seeds", {})
     if not longs:
         return (
-            f"No paper-length seed was found in `{provenance.get('long_source', '-')}` when "
-            "the stage ran."
+            f"No seed of the other length was found in `{provenance.get('long_source', '-')}` "
+            "when the stage ran."
         )
     parts = [
         f"seed {s}: `{v['file']}` at episode {v['episode']:,}"
@@ -463,7 +464,7 @@ def lengths_text(summary: Mapping[str, Any], provenance: Mapping[str, Any]) -> s
         + f", SHA-256 `{v['sha256'][:12]}...`"
         for s, v in sorted(longs.items(), key=lambda kv: int(kv[0]))
     ]
-    return "The paper-length seeds as read by the stage: " + "; ".join(parts) + "."
+    return "The other length's seeds as read by the stage: " + "; ".join(parts) + "."
 
 
 def episode_text(facts: Mapping[str, Any], dt: float, episode: int, falls: bool) -> str:
@@ -582,211 +583,3 @@ def bulk_text(summary: Mapping[str, Any], v_lim: float) -> str:
             f"within the {v_lim:g} m/s speed limit of eq 18's landing bonus."
         )
     return text
-
-
-def _range_text(rows: Sequence[Mapping[str, Any]], key: str, fmt) -> str:
-    """ "a" or "a to b": the smallest and largest ``key`` of ``rows``, each through ``fmt``."""
-    vals = [r[key] for r in rows if r.get(key) is not None]
-    if not vals:
-        return "-"
-    lo, hi = fmt(min(vals)), fmt(max(vals))
-    return lo if lo == hi else f"{lo} to {hi}"
-
-
-def free_fall_cause(summary: Mapping[str, Any], dt: float) -> tuple[str, str]:
-    """(measured cause, status) of the free fall, from the experiments."""
-    n = len(summary["experiment_episodes"])
-    tr = [r for r in summary["experiments"] if r["experiment"] == "tracker"]
-    if not tr:
-        return "no experiment ran", "unexplained"
-    parts = [f"the demonstrations' tracker lands {sum(r['landed'] for r in tr)} of the {n}"]
-    moved = False
-    for name, label in (
-        ("takeover", "the tracker"),
-        ("full_brake", "full braking on every axis"),
-        ("ij_brake", "full i, j braking (the agent's k)"),
-        ("k_brake", "full k thrust (the agent's i, j)"),
-    ):
-        best = ga.takeover_threshold(summary, name)
-        if best is None:
-            continue
-        moved |= best[1] > 0
-        parts.append(f"{label} for the first {best[0] * dt:g} s: {pct(best[1], 0)} avoid it")
-    return "; ".join(parts), "measured (experiment)" if moved else "unexplained"
-
-
-def closing_rows(
-    summary: Mapping[str, Any],
-    dt: float,
-    paper_episodes: int,
-    shared: Mapping[str, int] | None = None,
-    trajectory: Mapping[str, Any] | None = None,
-    paper_trajectory: Mapping[str, float] | None = None,
-) -> pd.DataFrame:
-    """Every difference from the paper this chapter measures, with its measured cause or
-    marked unexplained. A cause is *measured* when an experiment or a comparison of this
-    chapter shows it (the numbers are in the cell); *located* when the chapter finds where
-    the difference arises but tests no cause; *unexplained* otherwise. ``trajectory``: the
-    trajectory stage's summary (fuel_used kg, k_velocity m/s); ``paper_trajectory``: the
-    paper's values of the same keys (section 4.3); ``shared``: :func:`shared_free_falls`."""
-    ev = summary["evaluate"]
-    n_ev = summary["episodes"]
-    bound = summary["paper_free_fall_bound"].get("Table 5: Pretrained")
-    b = summary["bulk"]
-    rows = []
-
-    def add(difference, ours, paper, cause, status):
-        rows.append(
-            {
-                "difference": difference,
-                "ours": ours,
-                "paper": paper,
-                "measured cause": cause,
-                "status": status,
-            }
-        )
-
-    cause, status = free_fall_cause(summary, dt)
-    add(
-        "free falls of the pretrained agent",
-        count_text(ev["pretrained"]),
-        f"at most {bound} of {n_ev} (Table 5's SD)" if bound is not None else "-",
-        cause,
-        status,
-    )
-    imp = summary["importance"][0] if summary["importance"] else None
-    d = summary["demos"]
-    if imp is not None and math.isfinite(imp["auc"]):
-        add(
-            "where the free falls start",
-            f"{imp['direction']} initial {imp['variable']} (AUC {imp['auc']:.2f}); in the "
-            f"region: {count_text(ev['pretrained']['in_region'])}",
-            "not reported",
-            f"{d['in_region']} of {d['n']} demonstrations start in the region "
-            f"({region_desc(summary['rule']['region'])}) and "
-            f"{d['in_region_landed']} of them land: the region is demonstrated; the agent "
-            "does not brake there",
-            "measured (count)",
-        )
-    for agent in ("offline_updated", "online_updated"):
-        if agent in ev:
-            add(
-                f"free falls of the {agent.replace('_', '-')} agent",
-                count_text(ev[agent]),
-                f"at most {summary['paper_free_fall_bound'].get(_TABLE5_ROWS[agent], '-')} "
-                f"of {n_ev} (Table 5's SD)",
-                "EQLM changes only the output weights of the same network: "
-                f"{(shared or {}).get(agent, '-')} of them are free "
-                "falls of the pretrained agent too",
-                "inherited (count)",
-            )
-    shorts = [r for r in summary["lengths"] if r["length"] == PRESET_LENGTH]
-    longs = [r for r in summary["lengths"] if r["length"] == PAPER_LENGTH]
-    running = [r for r in longs if r["partial"]]
-    if shorts:
-        ours = (
-            f"preset seeds at {shorts[0]['trained_episodes']:,} episodes: "
-            f"{_range_text(shorts, 'rate', pct)}"
-        )
-        if longs:
-            ours += (
-                f"; paper-length seeds at {_range_text(longs, 'trained_episodes', '{:,}'.format)}"
-                f" episodes: {_range_text(longs, 'rate', pct)}"
-            )
-        if not longs:
-            cause, status = "no paper-length seed was found", "open"
-        else:
-            inside = ga.within_range(longs, shorts, "rate")
-            cause = (
-                "per seed, the paper-length seeds' rates lie "
-                + ("within" if inside else "outside")
-                + " the range of the preset's seeds"
-                + (
-                    f"; their rate at {paper_episodes:,} episodes is not measured yet"
-                    if running
-                    else ""
-                )
-            )
-            status = "open" if running else "measured (comparison)"
-        add(
-            "free falls against the training length",
-            ours,
-            f"{paper_episodes:,} episodes",
-            cause,
-            status,
-        )
-    ak, dk = b["agent"]["k_velocity"], b["demos"]["k_velocity"]
-    ag, dg = b["agent_gates"]["switch"], b["demo_gates"]["switch"]
-    pk = b["paper"]["k_velocity"]["median"]
-    if not ak.get("n"):
-        cause, status = "no episode without a free fall", "not measured"
-    elif ga.intervals_overlap(ak, dk):
-        cause, status = "the agent lands as its demonstrations do", "measured (comparison)"
-    else:
-        side = "harder" if ak["median"] < dk["median"] else "softer"
-        cause = (
-            f"the agent lands {side} than its demonstrations ({_num(dk.get('median'))} m/s) "
-            f"and than a lander following eqs 19-24 ({b['target_touchdown']:g} m/s); it "
-            f"already crosses {b['gates_m']['switch']:g} m at {_num(ag.get('median'))} m/s "
-            f"(demonstrations {_num(dg.get('median'))}, eqs 19-24 "
-            f"{_num(b['target_gates']['switch'])} m/s)"
-        )
-        if longs and longs[0].get("median_k_velocity_bulk") is not None:
-            cause += (
-                "; the paper-length seeds at their checkpoints land at "
-                f"{_range_text(longs, 'median_k_velocity_bulk', '{:.2f} m/s'.format)}"
-            )
-        cause += "; why the agent learns to fly faster than both is not tested"
-        status = "located, not caused" if ga.intervals_overlap(ag, dg) is False else "unexplained"
-    add(
-        "touchdown k-velocity of the bulk (median)",
-        f"{_num(ak.get('median'))} m/s",
-        f"{pk:g} m/s",
-        cause,
-        status,
-    )
-    af, df_ = b["agent"]["fuel_used"], b["demos"]["fuel_used"]
-    pf = b["paper"]["fuel_used"]["median"]
-    same = ga.intervals_overlap(af, df_)
-    cause = f"our demonstrations burn {_num(df_.get('median'), '.1f')} kg" + (
-        ": the evaluated agent burns what its demonstrations burn" if same else ""
-    )
-    if longs and longs[0].get("median_fuel_bulk") is not None:
-        cause += (
-            f"; the paper-length seeds at their checkpoints burn "
-            f"{_range_text(longs, 'median_fuel_bulk', '{:.0f} kg'.format)} in flights of "
-            f"{_range_text(longs, 'median_duration_bulk', '{:.0f} s'.format)} (the preset's: "
-            f"{_range_text(shorts, 'median_duration_bulk', '{:.0f} s'.format)}): the fuel "
-            "changes with the policy; the paper does not give its demonstrations' fuel"
-        )
-    add(
-        "fuel of the bulk (median)",
-        f"{_num(af.get('median'), '.1f')} kg",
-        f"{pf:g} kg",
-        cause,
-        "open" if running else ("measured (comparison)" if same else "unexplained"),
-    )
-    add(
-        "flight duration of the bulk (median)",
-        f"{_num(b['agent']['duration_s'].get('median'), '.1f')} s",
-        "not given",
-        f"demonstrations {_num(b['demos']['duration_s'].get('median'), '.1f')} s",
-        "no paper value",
-    )
-    if trajectory and paper_trajectory:
-        add(
-            "the sample trajectory (paper's initial state)",
-            f"{trajectory['fuel_used']:.1f} kg, v_k {trajectory['k_velocity']:.2f} m/s",
-            f"{paper_trajectory['fuel_used']:g} kg, v_k {paper_trajectory['k_velocity']:g} m/s",
-            "one episode of the same agents: its fuel and touchdown follow the bulk's (rows above)",
-            "as the bulk",
-        )
-    return pd.DataFrame(rows).set_index("difference")
-
-
-#: The paper's Table 5 row of each of our agents.
-_TABLE5_ROWS = {
-    "pretrained": "Table 5: Pretrained",
-    "offline_updated": "Table 5: Offline updated",
-    "online_updated": "Table 5: Online updated",
-}

@@ -577,13 +577,14 @@ def beside_paper(
 
 def long_pretrain_claims(cfg: Config, n_resamples: int = 2000) -> pd.DataFrame:
     """Section 4.1's -28.5 (the paper's best agent's mean reward over its last 100 of 10,000
-    episodes) graded against each finished seed of the ``pretrain-long`` stage, beside the
-    book's selected agent; the interval rule of :func:`compare_claim`. Empty when no long
-    seed has finished."""
+    episodes) graded against each finished seed of the longer of the two runs chapter 3
+    sets side by side (:func:`lander.pipeline.stages.logs_at_two_lengths`: the ``long``
+    preset's seeds in both its book and the ``book`` preset's); the interval rule of
+    :func:`compare_claim`. Empty when no long seed has finished."""
     claim = paper.SCALARS["sec4_1.best_pretrained_last100_mean_reward"]
     rng = np.random.default_rng(0)
     rows = []
-    for s, log in stages.load_long_pretrain_logs(cfg).items():
+    for s, log in stages.logs_at_two_lengths(cfg)["long"].items():
         if log["partial"]:
             continue
         r = np.asarray(log["reward"], dtype=float)

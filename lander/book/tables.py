@@ -343,32 +343,6 @@ def closed_form_check(cfg: Config, variant: str, n_updates: int = 100) -> pd.Dat
     return out
 
 
-def long_agents_table(cfg: Config, *, numbers: bool = False) -> pd.DataFrame:
-    """The long pretraining seeds flown with fixed weights on the evaluation episodes of
-    Table 5's pretrained row, beside the book's selected agent on the same episodes:
-    median ± SD of the terminal metrics (with ``numbers``, in columns of their own) and
-    landings."""
-    from lander.pipeline.stages import load_records, load_selection
-
-    long = artifacts.load_records(require_current(cfg, "pretrain-long") / "evaluation.npz")
-    ev = load_records(cfg, "evaluate", include_diverged=True)
-    best = load_selection(cfg)["best_agent"]
-    groups = {
-        f"book agent (seed {best}, {cfg.dqn.episodes:,} episodes)": ev[ev["agent"] == "pretrained"]
-    }
-    for s, g in long.groupby("agent_seed"):
-        groups[f"long seed {int(s)} ({cfg.long_pretrain.episodes:,} episodes)"] = g
-    rows = {}
-    for name, g in groups.items():
-        row: dict = {"episodes": len(g)}
-        for label, col in _TERMINAL:
-            _put_median_sd(row, label, g[col], numbers)
-        rows[name] = row | {"landed": int(g["landed"].sum())}
-    out = pd.DataFrame(rows).T
-    out.index.name = "agent"
-    return out
-
-
 # ---------------------------------------------------------------------------------------
 # Chapter 1: the environment
 # ---------------------------------------------------------------------------------------

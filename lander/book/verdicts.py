@@ -135,7 +135,7 @@ def scale_of(cfg: Config) -> str:
     A ``paper`` preset changed by dotted overrides (its hash differs from the pristine
     preset's) counts as reduced (``Config.is_paper_scale``).
     """
-    if cfg.preset == "smoke":
+    if cfg.is_smoke:
         return "smoke"
     if cfg.is_paper_scale:
         return "paper"

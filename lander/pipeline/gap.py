@@ -2,14 +2,14 @@
 measured.
 
 It reads the demos, pretrain and evaluate stages (its inputs) and, read only and outside
-the staleness rule, the paper-length seeds of ``gap.long_source`` (their checkpoint's
-episode and SHA-256 go into the provenance's extra fields, so a checkpoint rewritten by a
-running pretraining never makes this stage stale). It writes:
+the staleness rule, the seeds of the run at the other training length, ``gap.long_source``
+(each file's episode and SHA-256 go into the provenance's extra fields, so a checkpoint
+rewritten by a running pretraining never makes this stage stale). It writes:
 
 * ``episodes.npz``: the evaluate stage's episodes, their initial states joined with the
   outcomes of its three agents (the free-fall rule of :mod:`lander.analysis.gap`);
 * ``agents.npz``: every pretrained agent of this preset (``dqn.seeds``) and every
-  paper-length seed found, fixed weights, greedy, on the same episodes;
+  other-length seed found, fixed weights, greedy, on the same episodes;
 * ``replay.npz``: one free-fall episode of the evaluated agent step by step (state, action,
   thrust, all 147 Q-values, the eq 19-24 target) and the landing in the same region
   nearest to it in initial state;
@@ -60,7 +60,7 @@ from lander.pipeline.stages import (
 )
 
 #: Labels of the two lengths in the artifacts.
-BOOK, LONG = "preset", "paper length"
+BOOK, LONG = "preset", "other length"
 #: Generator labels, beside evaluate.seed: bootstrap of the intervals.
 _BOOTSTRAP_STREAM = 18
 
@@ -109,11 +109,18 @@ def _net_from_state(cfg: Config, state: dict) -> Any:
 
 
 def long_seed_weights(cfg: Config, root: Path | None) -> dict[int, dict[str, Any]]:
-    """Every paper-length seed of ``gap.long_source`` (``preset/stage``): finished seeds from
+    """Every other-length seed of ``gap.long_source`` (``preset/stage``): finished seeds from
     qnet.pt and log.npz, running ones from checkpoint.pt (its online weights and log). Each
     file is read with :func:`lander.artifacts.load_torch` between two SHA-256 sums that must
-    agree (a checkpoint rewritten meanwhile is read again). Never writes there."""
+    agree (a checkpoint rewritten meanwhile is read again), and must carry that preset's
+    per-seed config hash (:class:`~lander.artifacts.ArtifactError` otherwise). Never
+    writes there."""
+    from lander.config import load_config
+    from lander.learn.dqn import legacy_seed_hash, seed_config_hash
+
     preset, stage = cfg.gap.long_source.split("/", 1)
+    other = load_config(preset)
+    hashes = (seed_config_hash(other), legacy_seed_hash(other))
     folder = artifacts.stage_dir(preset, stage, root)
     out: dict[int, dict[str, Any]] = {}
     for sd in sorted(folder.glob("seed_[0-9][0-9][0-9]")) if folder.is_dir() else []:
@@ -132,12 +139,16 @@ def long_seed_weights(cfg: Config, root: Path | None) -> dict[int, dict[str, Any
         if finished:
             log = artifacts.load_npz(sd / "log.npz")
             state = obj
+            trained_under = artifacts.load_json(sd / "seed.json")["config_hash"]
         else:
             log = {k: np.asarray(v, dtype=float) for k, v in obj["log"].items()}
             state = obj["online"]
-        planned = None
-        if (sd / "seed.json").exists():
-            planned = artifacts.load_json(sd / "seed.json").get("episodes")
+            trained_under = obj.get("config_hash")
+        if trained_under not in hashes:
+            raise artifacts.ArtifactError(
+                f"{path} was trained under other settings than preset {preset!r}'s "
+                f"(config hash {trained_under!r}, expected one of {list(hashes)})"
+            )
         out[seed] = {
             "net": _net_from_state(cfg, state),
             "log": log,
@@ -145,7 +156,7 @@ def long_seed_weights(cfg: Config, root: Path | None) -> dict[int, dict[str, Any
             "file": f"{preset}/{stage}/{sd.name}/{path.name}",
             "sha256": before,
             "partial": not finished,
-            "planned_episodes": planned,
+            "planned_episodes": other.dqn.episodes,
         }
     return out
 
@@ -520,7 +531,7 @@ def _pipeline_agent_agrees(cfg, root, agent_seed, init_seed, ref, episodes) -> i
     "why our numbers differ from the paper's: the free fall and the bulk, measured",
 )
 def run_gap(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
-    """The gap analysis (module docstring): every agent of the preset and every paper-length
+    """The gap analysis (module docstring): every agent of the preset and every other-length
     seed on the evaluate stage's episodes, one free fall replayed, the demonstrations in
     the failure region, the experiments, the pretraining logs, and eqs 19-24 at touchdown."""
     from lander import paper
@@ -569,7 +580,7 @@ def run_gap(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
             episodes[f"failed_{a}"] = ga.free_fall(grp["k_velocity"], thr)
     artifacts.save_records(out / "episodes.npz", episodes)
 
-    # every agent of the preset and every paper-length seed on the same episodes
+    # every agent of the preset and every other-length seed on the same episodes
     agents: dict[tuple[str, int], GreedyAgent] = {}
     logs: dict[tuple[str, int], dict] = {}
     lengths_meta: dict[tuple[str, int], dict[str, Any]] = {}

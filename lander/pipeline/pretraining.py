@@ -1,11 +1,11 @@
 """The stages before EQLM: the optimal-control demonstrations (paper section 2.2) and DQN
-pretraining (section 2.2, Table 2), plus the extra pretraining seeds at the paper's length."""
+pretraining (section 2.2, Table 2), and the pretraining logs of the run at another length
+that the book sets beside a preset's own (``Config.compare_with``)."""
 
 from __future__ import annotations
 
 import contextlib
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -13,7 +13,6 @@ import numpy as np
 
 from lander import artifacts
 from lander.config import Config
-from lander.pipeline.eqlm_runs import _records_frame, eqlm_run
 from lander.pipeline.framework import (
     StageRun,
     pool_options,
@@ -116,109 +115,35 @@ def run_pretrain(
 ) -> dict[str, Any]:
     """Pretrain every seed (parallel processes, one thread each). The stage is complete,
     and gets its provenance, when every seed of ``cfg.dqn.seeds`` has finished."""
-    return _run_pretraining(cfg, "pretrain", cfg, root, seeds, resume, stop_after, progress)
-
-
-def long_pretrain_config(cfg: Config) -> Config:
-    """``cfg`` with the ``long_pretrain`` seeds and episodes in its ``dqn`` section (the
-    epsilon schedule keeps its ratio, so 10,000 episodes give Table 2's 4,000)."""
-    from dataclasses import replace
-
-    lp = cfg.long_pretrain
-    return replace(cfg, dqn=replace(cfg.dqn, episodes=lp.episodes, seeds=lp.seeds))
-
-
-@register_stage(
-    "pretrain-long",
-    ("env", "demos", "dqn", "long_pretrain", "eqlm", "evaluate"),
-    ("demos",),
-    "extra pretraining seeds at the paper's length (nothing downstream uses them)",
-    pipeline=False,
-    shared_lock=True,
-)
-def run_pretrain_long(
-    cfg: Config,
-    root: Path | None = None,
-    *,
-    seeds: list[int] | None = None,
-    resume: bool = False,
-    stop_after: int | None = None,
-    progress: bool = False,
-    **_: Any,
-) -> dict[str, Any]:
-    """Pretrain the ``long_pretrain`` seeds for ``long_pretrain.episodes`` episodes each,
-    with the same demonstrations and every other setting of ``dqn``; resumable like
-    ``pretrain``. Not part of the pipeline: chapter 3 shows it beside the book's seeds."""
-    if not cfg.long_pretrain.seeds:
-        raise ValueError(f"preset {cfg.preset!r} has no long_pretrain.seeds")
-    lcfg = long_pretrain_config(cfg)
-    out = stage_path(cfg, "pretrain-long", root)
-    evaluation = out / "evaluation.npz"
-    if resume and evaluation.exists() and stage_status(cfg, "pretrain-long", root)["current"]:
-        return {"finished_seeds": list(cfg.long_pretrain.seeds), "evaluation": str(evaluation)}
-
-    def evaluate_agents() -> None:
-        # every agent with fixed weights on the evaluate stage's episodes (Table 5's
-        # pretrained row flies the same ones); before the provenance, whose checksums
-        # must cover evaluation.npz
-        from lander.learn.dqn import seed_dir
-        from lander.pipeline.parallel import run_tasks
-
-        demos_dir = str(stage_path(cfg, "demos", root))
-        tasks = [
-            dict(
-                cfg=cfg,
-                stage="evaluate",
-                qnet_path=str(seed_dir(out, s) / "qnet.pt"),
-                demos_dir=demos_dir,
-                agent_seed=s,
-                init_seed=0,
-                episodes=cfg.evaluate.eval_episodes,
-                mode="fixed",
-                labels={"agent_seed": s},
-            )
-            for s in cfg.long_pretrain.seeds
-        ]
-        rows = [r for run in run_tasks(eqlm_run, tasks, **pool_options(cfg)) for r in run]
-        artifacts.save_records(evaluation, _records_frame(rows))
-
-    summary = _run_pretraining(
-        cfg, "pretrain-long", lcfg, root, seeds, resume, stop_after, progress, evaluate_agents
-    )
-    if "provenance" in summary:
-        summary["evaluation"] = str(evaluation)
-    return summary
+    return _run_pretraining(cfg, root, seeds, resume, stop_after, progress)
 
 
 def _run_pretraining(
     cfg: Config,
-    stage: str,
-    train_cfg: Config,
     root: Path | None,
     seeds: list[int] | None,
     resume: bool,
     stop_after: int | None,
     progress: bool,
-    before_finish: Callable[[], None] | None = None,
 ) -> dict[str, Any]:
-    """The seeds of ``train_cfg.dqn`` into ``<stage>/seed_XXX``; provenance (under ``cfg``'s
-    hash of the stage's sections) once every seed has finished, checkpoints removed and
-    ``before_finish`` called. Each seed it trains is locked (``seed_XXX/.lock``) for the
-    run, so a second run of the same seeds is refused at once."""
+    """The seeds of ``cfg.dqn`` into ``pretrain/seed_XXX``; provenance once every seed has
+    finished and its checkpoint is removed. Each seed it trains is locked
+    (``seed_XXX/.lock``) for the run, so a second run of the same seeds is refused at once."""
     from lander.learn.dqn import legacy_seed_hash, seed_config_hash, seed_dir
     from lander.pipeline.parallel import run_tasks
 
+    stage = "pretrain"
     job = StageRun(cfg, stage, root)
     require_current(cfg, "demos", root)
     out = stage_path(cfg, stage, root)
-    d = train_cfg.dqn
+    d = cfg.dqn
     seeds = list(d.seeds if seeds is None else seeds)
     unknown = sorted(set(seeds) - set(d.seeds))
     if unknown:
         raise ValueError(f"seeds {unknown} are not in the stage's seeds {list(d.seeds)}")
     demos_path = str(stage_path(cfg, "demos", root) / "demonstrations.npz")
     # a seed's files depend on what shapes it, not on the list of seeds beside it
-    hashes = (seed_config_hash(train_cfg), legacy_seed_hash(train_cfg))
+    hashes = (seed_config_hash(cfg), legacy_seed_hash(cfg))
 
     def finished(s: int) -> bool:
         sd = seed_dir(out, s)
@@ -239,7 +164,7 @@ def _run_pretraining(
             locks.enter_context(artifacts.run_lock(seed_dir(out, s), f"stage {stage}"))
         tasks = [
             dict(
-                cfg=train_cfg,
+                cfg=cfg,
                 seed=s,
                 out_dir=str(out),
                 demos_path=demos_path,
@@ -259,8 +184,6 @@ def _run_pretraining(
         # checkpoints only serve to resume; the finished stage ships weights and logs
         for s in done:
             (seed_dir(out, s) / "checkpoint.pt").unlink(missing_ok=True)
-        if before_finish is not None:
-            before_finish()
         walls = {
             int(s): artifacts.load_json(seed_dir(out, s) / "seed.json").get("wall_time_s")
             for s in done
@@ -278,34 +201,6 @@ def _run_pretraining(
             },
         )
     return summary
-
-
-def load_long_pretrain_logs(
-    cfg: Config, root: Path | None = None
-) -> dict[int, dict[str, np.ndarray]]:
-    """Per-seed logs of the paper-length seeds shown beside ``cfg``'s own: the
-    ``pretrain-long`` stage's seeds when ``cfg`` has them (the smoke preset), otherwise the
-    pretraining of the preset ``cfg.compare_with`` names when that one trains longer (the
-    book preset beside ``long``). Finished seeds come from their log, seeds still running
-    from their checkpoint (``log["partial"]`` says which), with ``planned_episodes``;
-    empty when none."""
-    from lander.learn.dqn import seed_dir
-
-    if not cfg.long_pretrain.seeds:
-        other, logs = load_comparison_pretrain_logs(cfg, root)
-        return logs if other is not None and other.dqn.episodes > cfg.dqn.episodes else {}
-    out = stage_path(cfg, "pretrain-long", root)
-    logs = {}
-    for s in cfg.long_pretrain.seeds:
-        sd = seed_dir(out, s)
-        if (sd / "log.npz").exists():
-            logs[s] = {**artifacts.load_npz(sd / "log.npz"), "partial": False}
-        elif (sd / "checkpoint.pt").exists():
-            ck = artifacts.load_torch(sd / "checkpoint.pt")
-            logs[s] = {**{k: v.numpy() for k, v in ck["log"].items()}, "partial": True}
-        if s in logs:
-            logs[s]["planned_episodes"] = cfg.long_pretrain.episodes
-    return logs
 
 
 def load_comparison_pretrain_logs(
@@ -342,10 +237,12 @@ def load_comparison_pretrain_logs(
 
 def logs_at_two_lengths(cfg: Config, root: Path | None = None) -> dict[str, Any]:
     """The seeds of two training lengths for chapter 3's comparison: ``short`` and ``long``
-    (per-seed logs as :func:`load_long_pretrain_logs` gives them), ``short_episodes``,
-    ``short_preset``, ``long_preset`` and ``long_dir`` (the folder of the long seeds).
-    ``cfg``'s own (current) pretraining is the short side when the other run trains longer
-    and the long side when it trains shorter; ``long`` is empty when there is no other run."""
+    (per-seed logs with ``partial`` and ``planned_episodes``, as
+    :func:`load_comparison_pretrain_logs` gives them), ``short_episodes``, ``short_preset``,
+    ``long_preset`` and ``long_dir`` (the folder of the long seeds). ``cfg``'s own (current)
+    pretraining is the short side when the other run trains longer and the long side when
+    it trains shorter (only the other run's finished seeds are drawn then); ``long`` is
+    empty, and ``long_preset`` and ``long_dir`` None, when ``cfg`` compares with nothing."""
     other, other_logs = load_comparison_pretrain_logs(cfg, root)
     own = {
         s: {**log, "partial": False, "planned_episodes": cfg.dqn.episodes}
@@ -360,18 +257,13 @@ def logs_at_two_lengths(cfg: Config, root: Path | None = None) -> dict[str, Any]
             "long_preset": cfg.preset,
             "long_dir": stage_path(cfg, "pretrain", root),
         }
-    long_dir = (
-        stage_path(cfg, "pretrain-long", root)
-        if cfg.long_pretrain.seeds or other is None
-        else stage_path(other, "pretrain", root)
-    )
     return {
         "short": own,
         "short_episodes": cfg.dqn.episodes,
         "short_preset": cfg.preset,
-        "long": load_long_pretrain_logs(cfg, root),
-        "long_preset": cfg.preset if cfg.long_pretrain.seeds or other is None else other.preset,
-        "long_dir": long_dir,
+        "long": other_logs if other is not None else {},
+        "long_preset": None if other is None else other.preset,
+        "long_dir": None if other is None else stage_path(other, "pretrain", root),
     }
 
 

@@ -56,14 +56,11 @@ from lander.pipeline.framework import (  # noqa: F401 - re-exported
 )
 from lander.pipeline.pretraining import (  # noqa: F401 - re-exported
     load_comparison_pretrain_logs,
-    load_long_pretrain_logs,
     load_memories,
     load_pretrain_logs,
     logs_at_two_lengths,
-    long_pretrain_config,
     run_demos,
     run_pretrain,
-    run_pretrain_long,
 )
 
 # ---------------------------------------------------------------------------------------

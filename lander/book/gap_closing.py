@@ -1,0 +1,240 @@
+"""Chapter 9's closing table: every difference from the paper the gap stage measures, each
+with its measured cause or marked unexplained, written from the stage's summary alone."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import pandas as pd
+
+from lander.analysis import gap as ga
+from lander.book.gap_figures import (
+    OTHER_LENGTH,
+    PRESET_LENGTH,
+    _num,
+    count_text,
+    pct,
+    region_desc,
+)
+
+
+def _range_text(rows: Sequence[Mapping[str, Any]], key: str, fmt) -> str:
+    """ "a" or "a to b": the smallest and largest ``key`` of ``rows``, each through ``fmt``."""
+    vals = [r[key] for r in rows if r.get(key) is not None]
+    if not vals:
+        return "-"
+    lo, hi = fmt(min(vals)), fmt(max(vals))
+    return lo if lo == hi else f"{lo} to {hi}"
+
+
+def _planned(rows: Sequence[Mapping[str, Any]]) -> int:
+    """The pretraining length the seeds of ``rows`` (one length) run to."""
+    return int(rows[0].get("planned_episodes") or rows[0]["trained_episodes"])
+
+
+def _seeds_name(rows: Sequence[Mapping[str, Any]]) -> str:
+    """'the 10,000-episode seeds', with 'at their checkpoints' while one still trains."""
+    still = " at their checkpoints" if any(r["partial"] for r in rows) else ""
+    return f"the {_planned(rows):,}-episode seeds{still}"
+
+
+def free_fall_cause(summary: Mapping[str, Any], dt: float) -> tuple[str, str]:
+    """(measured cause, status) of the free fall, from the experiments."""
+    n = len(summary["experiment_episodes"])
+    tr = [r for r in summary["experiments"] if r["experiment"] == "tracker"]
+    if not tr:
+        return "no experiment ran", "unexplained"
+    parts = [f"the demonstrations' tracker lands {sum(r['landed'] for r in tr)} of the {n}"]
+    moved = False
+    for name, label in (
+        ("takeover", "the tracker"),
+        ("full_brake", "full braking on every axis"),
+        ("ij_brake", "full i, j braking (the agent's k)"),
+        ("k_brake", "full k thrust (the agent's i, j)"),
+    ):
+        best = ga.takeover_threshold(summary, name)
+        if best is None:
+            continue
+        moved |= best[1] > 0
+        parts.append(f"{label} for the first {best[0] * dt:g} s: {pct(best[1], 0)} avoid it")
+    return "; ".join(parts), "measured (experiment)" if moved else "unexplained"
+
+
+def closing_rows(
+    summary: Mapping[str, Any],
+    dt: float,
+    paper_episodes: int,
+    shared: Mapping[str, int] | None = None,
+    trajectory: Mapping[str, Any] | None = None,
+    paper_trajectory: Mapping[str, float] | None = None,
+) -> pd.DataFrame:
+    """Every difference from the paper this chapter measures, with its measured cause or
+    marked unexplained. A cause is *measured* when an experiment or a comparison of this
+    chapter shows it (the numbers are in the cell); *located* when the chapter finds where
+    the difference arises but tests no cause; *unexplained* otherwise. ``trajectory``: the
+    trajectory stage's summary (fuel_used kg, k_velocity m/s); ``paper_trajectory``: the
+    paper's values of the same keys (section 4.3); ``shared``: :func:`shared_free_falls`."""
+    ev = summary["evaluate"]
+    n_ev = summary["episodes"]
+    bound = summary["paper_free_fall_bound"].get("Table 5: Pretrained")
+    b = summary["bulk"]
+    rows = []
+
+    def add(difference, ours, paper, cause, status):
+        rows.append(
+            {
+                "difference": difference,
+                "ours": ours,
+                "paper": paper,
+                "measured cause": cause,
+                "status": status,
+            }
+        )
+
+    cause, status = free_fall_cause(summary, dt)
+    add(
+        "free falls of the pretrained agent",
+        count_text(ev["pretrained"]),
+        f"at most {bound} of {n_ev} (Table 5's SD)" if bound is not None else "-",
+        cause,
+        status,
+    )
+    imp = summary["importance"][0] if summary["importance"] else None
+    d = summary["demos"]
+    if imp is not None and math.isfinite(imp["auc"]):
+        add(
+            "where the free falls start",
+            f"{imp['direction']} initial {imp['variable']} (AUC {imp['auc']:.2f}); in the "
+            f"region: {count_text(ev['pretrained']['in_region'])}",
+            "not reported",
+            f"{d['in_region']} of {d['n']} demonstrations start in the region "
+            f"({region_desc(summary['rule']['region'])}) and "
+            f"{d['in_region_landed']} of them land: the region is demonstrated; the agent "
+            "does not brake there",
+            "measured (count)",
+        )
+    for agent in ("offline_updated", "online_updated"):
+        if agent in ev:
+            add(
+                f"free falls of the {agent.replace('_', '-')} agent",
+                count_text(ev[agent]),
+                f"at most {summary['paper_free_fall_bound'].get(_TABLE5_ROWS[agent], '-')} "
+                f"of {n_ev} (Table 5's SD)",
+                "EQLM changes only the output weights of the same network: "
+                f"{(shared or {}).get(agent, '-')} of them are free "
+                "falls of the pretrained agent too",
+                "inherited (count)",
+            )
+    own = [r for r in summary["lengths"] if r["length"] == PRESET_LENGTH]
+    other = [r for r in summary["lengths"] if r["length"] == OTHER_LENGTH]
+    running = [r for r in other if r["partial"]]
+    if own:
+        ours = f"{_seeds_name(own)}: {_range_text(own, 'rate', pct)}"
+        if other:
+            ours += (
+                f"; {_seeds_name(other)} (at "
+                f"{_range_text(other, 'trained_episodes', '{:,}'.format)} episodes): "
+                f"{_range_text(other, 'rate', pct)}"
+            )
+            short, long = (own, other) if _planned(own) < _planned(other) else (other, own)
+            inside = ga.count_within_range(long, short, "rate")
+            cause = (
+                f"per seed, {inside} of the {len(long)} rates of {_seeds_name(long)} lie "
+                f"within the range of {_seeds_name(short)}"
+                + (f"; they train on to {_planned(other):,} episodes" if running else "")
+            )
+            status = "open" if running else "measured (comparison)"
+        else:
+            cause, status = "no seed of the other length was found", "open"
+        add(
+            "free falls against the training length",
+            ours,
+            f"{paper_episodes:,} episodes",
+            cause,
+            status,
+        )
+    ak, dk = b["agent"]["k_velocity"], b["demos"]["k_velocity"]
+    ag, dg = b["agent_gates"]["switch"], b["demo_gates"]["switch"]
+    pk = b["paper"]["k_velocity"]["median"]
+    if not ak.get("n"):
+        cause, status = "no episode without a free fall", "not measured"
+    elif ga.intervals_overlap(ak, dk):
+        cause, status = "the agent lands as its demonstrations do", "measured (comparison)"
+    else:
+        side = "harder" if ak["median"] < dk["median"] else "softer"
+        cause = (
+            f"the agent lands {side} than its demonstrations ({_num(dk.get('median'))} m/s) "
+            f"and than a lander following eqs 19-24 ({b['target_touchdown']:g} m/s); it "
+            f"already crosses {b['gates_m']['switch']:g} m at {_num(ag.get('median'))} m/s "
+            f"(demonstrations {_num(dg.get('median'))}, eqs 19-24 "
+            f"{_num(b['target_gates']['switch'])} m/s)"
+        )
+        if other and other[0].get("median_k_velocity_bulk") is not None:
+            cause += (
+                f"; {_seeds_name(other)} land at "
+                f"{_range_text(other, 'median_k_velocity_bulk', '{:.2f} m/s'.format)}"
+            )
+        cause += "; why the agent learns to fly faster than both is not tested"
+        status = "located, not caused" if ga.intervals_overlap(ag, dg) is False else "unexplained"
+    add(
+        "touchdown k-velocity of the bulk (median)",
+        f"{_num(ak.get('median'))} m/s",
+        f"{pk:g} m/s",
+        cause,
+        status,
+    )
+    af, df_ = b["agent"]["fuel_used"], b["demos"]["fuel_used"]
+    pf = b["paper"]["fuel_used"]["median"]
+    same = ga.intervals_overlap(af, df_)
+    cause = f"our demonstrations burn {_num(df_.get('median'), '.1f')} kg" + (
+        ": the evaluated agent burns what its demonstrations burn" if same else ""
+    )
+    if other and other[0].get("median_fuel_bulk") is not None:
+        known = all(r.get("median_fuel_bulk") is not None for r in [*other, *own])
+        apart = known and not ga.ranges_overlap(other, own, "median_fuel_bulk")
+        cause += (
+            f"; {_seeds_name(other)} burn "
+            f"{_range_text(other, 'median_fuel_bulk', '{:.0f} kg'.format)} in flights of "
+            f"{_range_text(other, 'median_duration_bulk', '{:.0f} s'.format)} "
+            f"({_seeds_name(own)}: {_range_text(own, 'median_fuel_bulk', '{:.0f} kg'.format)}"
+            f", {_range_text(own, 'median_duration_bulk', '{:.0f} s'.format)})"
+            + (
+                ": the fuel changes with the training length"
+                if apart
+                else (": the two ranges overlap" if known else "")
+            )
+            + "; the paper does not give its demonstrations' fuel"
+        )
+    add(
+        "fuel of the bulk (median)",
+        f"{_num(af.get('median'), '.1f')} kg",
+        f"{pf:g} kg",
+        cause,
+        "open" if running else ("measured (comparison)" if same else "unexplained"),
+    )
+    add(
+        "flight duration of the bulk (median)",
+        f"{_num(b['agent']['duration_s'].get('median'), '.1f')} s",
+        "not given",
+        f"demonstrations {_num(b['demos']['duration_s'].get('median'), '.1f')} s",
+        "no paper value",
+    )
+    if trajectory and paper_trajectory:
+        add(
+            "the sample trajectory (paper's initial state)",
+            f"{trajectory['fuel_used']:.1f} kg, v_k {trajectory['k_velocity']:.2f} m/s",
+            f"{paper_trajectory['fuel_used']:g} kg, v_k {paper_trajectory['k_velocity']:g} m/s",
+            "one episode of the same agents: its fuel and touchdown follow the bulk's (rows above)",
+            "as the bulk",
+        )
+    return pd.DataFrame(rows).set_index("difference")
+
+
+#: The paper's Table 5 row of each of our agents.
+_TABLE5_ROWS = {
+    "pretrained": "Table 5: Pretrained",
+    "offline_updated": "Table 5: Offline updated",
+    "online_updated": "Table 5: Online updated",
+}
