@@ -384,6 +384,10 @@ class RunConfig:
     """Address of an existing Ray cluster; empty starts a local Ray instance."""
     device: str = "cpu"
     """Torch device of the networks: 'cpu' (the tested default) or 'cuda'."""
+    snapshots_before_end: tuple[int, ...] = ()
+    """Pretraining episodes before the end at which each seed keeps a copy of its online
+    network (``seed_XXX/snapshots/qnet_EEEEEE.pt``), for chapter 9's check of how much the
+    greedy policy still moves late in training; no number depends on it (empty: none)."""
 
 
 @dataclass(frozen=True)
@@ -458,6 +462,7 @@ def _long() -> Config:
         compare_with="book",
         # seeds 4-7: seeds 4 and 5 began as the book preset's extra long seeds
         dqn=DQNConfig(episodes=10_000, seeds=(4, 5, 6, 7)),
+        run=RunConfig(snapshots_before_end=(1000, 750, 500, 250)),
         gap=GapConfig(long_source="book/pretrain"),  # chapter 9's other length
     )
 
@@ -481,6 +486,7 @@ def _smoke() -> Config:
         study=StudyConfig(offline_episodes=2, online_episodes=2, a_seeds=2, seed_episodes=2),
         compare_with="smoke-long",
         gap=GapConfig(experiment_episodes=1, long_source="smoke-long/pretrain"),
+        run=RunConfig(snapshots_before_end=(1,)),
     )
 
 
@@ -562,6 +568,7 @@ _POSITIVE = {
     "study.a_seeds",
     "study.seed_episodes",
     "run.workers",
+    "run.snapshots_before_end",
 }
 _NON_NEGATIVE = {
     "env.disturbance_std",
@@ -629,6 +636,8 @@ def validate(cfg: Config) -> Config:
         raise ConfigError("env.dry_mass must be below the initial mass")
     if any(lo > hi for lo, hi in zip(cfg.env.init_low, cfg.env.init_high, strict=True)):
         raise ConfigError("env.init_low must not exceed env.init_high")
+    if any(k >= cfg.dqn.episodes for k in cfg.run.snapshots_before_end):
+        raise ConfigError("run.snapshots_before_end must all lie below dqn.episodes")
     if cfg.dqn.batch_agent + cfg.dqn.batch_demo > cfg.dqn.buffer_size:
         raise ConfigError("dqn.buffer_size must hold at least one minibatch")
     if cfg.compare_with and (cfg.compare_with not in PRESETS or cfg.compare_with == cfg.preset):

@@ -354,6 +354,40 @@ fb.show(
 display(Markdown(gf.bulk_text(S, cfg.env.v_lim)))
 
 # %% [markdown]
+# ### The bulk over pretraining, at both lengths
+#
+# The pretraining logs hold each episode's end, touchdown velocity, fuel and length, so the
+# bulk's medians (its touchdowns that are not free falls) can be followed over training,
+# with exploration's random actions included
+# while epsilon is above 0 (the top figure of the free-fall section shows it), and the
+# other length's seeds to where they have got.
+
+# %%
+fb.show(
+    gf.bulk_over_training(
+        windows,
+        paper_k=t5["k_velocity"].median,
+        paper_fuel=t5["fuel_used"].median,
+        demo_k=b["demos"]["k_velocity"]["median"],
+        demo_fuel=b["demos"]["fuel_used"]["median"],
+        scale_note=cfg.scale_note,
+        running=running,
+    ),
+    cap(
+        "Our figure",
+        f"The medians per {rule['log_window']} pretraining episodes of the episodes that "
+        "touch down without a free fall, every seed of both lengths: k-velocity (top), fuel "
+        "(middle) and flight duration (bottom); dotted, the paper's Table 5 pretrained "
+        "medians; dashed green, the demonstrations'; grey, the preset's seeds; coloured, "
+        "those of the other length; a dashed seed is still training.",
+        artifact=artifact_label(gap_dir / "pretrain_windows.npz"),
+        function="bulk_over_training",
+    ),
+    name="bulk-over-training",
+)
+display(Markdown(gf.bulk_over_training_text(windows)))
+
+# %% [markdown]
 # ## Every difference, and its cause
 #
 # Each difference this chapter measures, with the cause an experiment or comparison here

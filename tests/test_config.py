@@ -48,9 +48,16 @@ def test_presets_and_paper_constants():
     )
     assert (long.compare_with, b.compare_with) == ("book", "long")
     same = replace(
-        long, preset="paper", dqn=p.dqn, scale_note=p.scale_note, compare_with="", gap=p.gap
+        long,
+        preset="paper",
+        dqn=p.dqn,
+        scale_note=p.scale_note,
+        compare_with="",
+        gap=p.gap,
+        run=p.run,  # the late-training snapshots change no number
     )
     assert same == p  # every other setting is the paper's
+    assert config_hash(replace(long, run=p.run)) == config_hash(long)
     assert "REDUCED" in b.scale_note and "SMOKE" in load_config("smoke").scale_note
 
 
@@ -192,3 +199,16 @@ def test_each_length_compares_with_the_other():
     assert (book.gap.long_source, long.gap.long_source) == ("long/pretrain", "book/pretrain")
     with pytest.raises(ConfigError, match="compare_with"):
         validate(replace(book, compare_with="book"))
+
+
+def test_snapshots_must_lie_inside_the_run_and_change_no_hash():
+    with pytest.raises(ConfigError, match="snapshots_before_end"):
+        load_config("smoke", {"run.snapshots_before_end": (4,)})  # smoke runs 4 episodes
+    with pytest.raises(ConfigError, match="> 0"):
+        load_config("smoke", {"run.snapshots_before_end": (0,)})
+    from lander.learn.dqn import seed_config_hash
+
+    long = load_config("long")
+    assert seed_config_hash(long) == seed_config_hash(
+        load_config("long", {"run.snapshots_before_end": ()})
+    )

@@ -19,6 +19,8 @@ from lander.learn.dqn import (
     make_learner,
     save_checkpoint,
     seed_dir,
+    snapshot_path,
+    snapshot_paths,
     td_targets,
     train_seed,
 )
@@ -392,3 +394,29 @@ def test_adoption_refuses_other_settings_a_wrong_seed_and_overwriting(tmp_path):
     with pytest.raises(artifacts.ArtifactError, match="refusing to overwrite"):
         adopt_checkpoint(src, src_cfg, dst, src_cfg, 0)
     assert src.exists()
+
+
+def test_snapshots_copy_the_online_network_and_change_nothing_else(tmp_path):
+    """A snapshot ``k`` episodes before the end holds the online weights the checkpoint of
+    that episode holds; a run that keeps snapshots ends bitwise equal to one that does not,
+    and a resumed run writes the same snapshot again."""
+    demos = _demos()
+    plain = load_config("smoke", {**TINY, "run.snapshots_before_end": ()})
+    kept = load_config("smoke", {**TINY, "run.snapshots_before_end": (1,)})
+    a = train_seed(plain, 0, demos, tmp_path / "a", progress=False)
+    b = train_seed(kept, 0, demos, tmp_path / "b", progress=False)
+    assert all(np.array_equal(a[k], b[k]) for k in a)
+    qa = artifacts.load_torch(seed_dir(tmp_path / "a", 0) / "qnet.pt")
+    qb = artifacts.load_torch(seed_dir(tmp_path / "b", 0) / "qnet.pt")
+    assert all(torch.equal(qa[k], qb[k]) for k in qa)
+    assert not snapshot_paths(seed_dir(tmp_path / "a", 0))
+    shots = snapshot_paths(seed_dir(tmp_path / "b", 0))
+    assert list(shots) == [2]
+    snap = artifacts.load_torch(shots[2])
+    # the same run stopped after 2 episodes: its checkpoint's online network is the snapshot
+    train_seed(kept, 0, demos, tmp_path / "c", stop_after=2, progress=False)
+    ck = artifacts.load_torch(seed_dir(tmp_path / "c", 0) / "checkpoint.pt")
+    assert all(torch.equal(snap[k], ck["online"][k]) for k in snap)
+    before = shots[2].read_bytes()
+    train_seed(kept, 0, demos, tmp_path / "c", resume=True, progress=False)
+    assert snapshot_path(seed_dir(tmp_path / "c", 0), 2).read_bytes() == before

@@ -374,3 +374,16 @@ def test_ranges_are_compared_per_seed_and_as_a_whole():
     assert ga.ranges_overlap(rows, ref, "x") and ga.ranges_overlap(ref, rows, "x")
     assert not ga.ranges_overlap([{"x": 7.0}], ref, "x")
     assert ga.count_within_range([{"x": 2.0}, {"x": 6.0}], ref, "x") == 2  # ends included
+
+
+def test_window_medians_take_the_kept_episodes_of_each_window_only():
+    v = np.array([1.0, 9.0, 3.0, 5.0, 7.0, 2.0, 4.0])
+    keep = np.array([True, False, True, False, False, True, True])
+    out = ga.window_medians({"v": v}, keep, window=3)
+    # windows [0,3), [3,6), [6,7): kept values {1, 3}, {2}, {4}
+    assert out["v"].tolist() == [2.0, 2.0, 4.0]
+    none = ga.window_medians({"v": v}, np.zeros(7, dtype=bool), window=3)
+    assert none["v"].isna().all()
+    assert len(ga.window_rates(keep, 3)) == len(out)  # the same windows
+    with pytest.raises(ValueError):
+        ga.window_medians({"v": v}, keep, window=0)

@@ -19,7 +19,7 @@ LAYERS = (
 )
 #: Longest module, in lines; the paper's data and the config tree are allowed a little more.
 MAX_LINES = 800
-LONGER = {"lander.paper": 900, "lander.config": 850}
+LONGER = {"lander.paper": 900, "lander.config": 870}
 
 
 def _modules() -> dict[str, Path]:

@@ -46,7 +46,13 @@ def test_changed_config_makes_a_stage_and_its_dependants_stale(tmp_path):
         stages.require_current(changed, "demos", root=tmp_path)
     # a stage whose config is unchanged is current only while its inputs are
     other = load_config(
-        "smoke", {"demos.n_demos": 2, "demos.random_memory_size": 500, "dqn.episodes": 1}
+        "smoke",
+        {
+            "demos.n_demos": 2,
+            "demos.random_memory_size": 500,
+            "dqn.episodes": 1,
+            "run.snapshots_before_end": (),  # none can lie before the end of one episode
+        },
     )
     assert stages.stage_status(other, "demos", root=tmp_path)["current"]
 

@@ -34,7 +34,7 @@ from scipy import stats
 from lander.analysis.metrics import stratified_bootstrap_ci
 from lander.config import EnvConfig
 from lander.sim import dynamics as dyn
-from lander.sim.env import LEVELS_I, LEVELS_J, LEVELS_K
+from lander.sim.env import END_REASONS, LEVELS_I, LEVELS_J, LEVELS_K
 
 #: The Table 1 variables that vary (the mass is fixed at 2000 kg), in state order.
 STATE_NAMES: tuple[str, ...] = ("x_i", "x_j", "x_k", "v_i", "v_j", "v_k")
@@ -168,6 +168,79 @@ def window_rates(
         v = np.asarray(values, dtype=float)
         out[name] = [float(v[a:b].mean()) for a, b in zip(starts, stops, strict=True)]
     return out
+
+
+def window_medians(values: Mapping[str, Any], keep: Any, window: int) -> pd.DataFrame:
+    """The median of every array in ``values`` over the episodes ``keep`` marks, per window
+    of ``window`` consecutive episodes (the windows of :func:`window_rates`); NaN in a
+    window that keeps none."""
+    keep = np.asarray(keep, dtype=bool)
+    if window < 1:
+        raise ValueError("window must be >= 1")
+    starts = np.arange(0, keep.size, window)
+    stops = np.minimum(starts + window, keep.size)
+    out = {}
+    for name, v in values.items():
+        v = np.asarray(v, dtype=float)
+        out[name] = [
+            float(np.median(v[a:b][keep[a:b]])) if keep[a:b].any() else math.nan
+            for a, b in zip(starts, stops, strict=True)
+        ]
+    return pd.DataFrame(out)
+
+
+def seed_initial_states(env: Any, seed: int, episodes: int) -> np.ndarray:
+    """Initial states (m, m/s, kg) of a pretraining seed's first ``episodes`` episodes
+    (:func:`lander.learn.dqn.episode_seed`: each reproducible without the run's RNG)."""
+    from lander.learn.dqn import episode_seed
+
+    return np.array([env.reset(seed=episode_seed(seed, e))[1]["state"] for e in range(episodes)])
+
+
+def pretrain_windows(
+    env: Any,
+    logs: Mapping[tuple[str, int], Mapping],
+    threshold: float,
+    region: Mapping,
+    window: int,
+) -> pd.DataFrame:
+    """Per ``window`` pretraining episodes of every (length, seed) log: the free-fall rate
+    overall and among the episodes that start in the failure ``region``, the mean epsilon,
+    and the bulk's medians (the touchdowns that are not free falls, so that climb-aways
+    and time-outs of the exploring agent stay out): touchdown k-velocity (m/s), fuel (kg)
+    and flight duration (s, ``env.cfg.dt`` per logged step)."""
+    frames = []
+    for (length, seed), log in sorted(logs.items()):
+        kv = np.asarray(log["k_velocity"], dtype=float)
+        failed = free_fall(kv, threshold)
+        inside = in_region(seed_initial_states(env, seed, kv.size), region)
+        w = window_rates(failed, window, means={"epsilon": log["epsilon"]})
+        wr = [
+            rate_record(failed[a:b], inside[a:b])
+            for a, b in zip(w["start"], w["stop"], strict=True)
+        ]
+        bulk = window_medians(
+            {
+                "k_velocity_bulk": kv,
+                "fuel_bulk": log["fuel_used"],
+                "duration_bulk": np.asarray(log["steps"], dtype=float) * env.cfg.dt,
+            },
+            ~failed & (np.asarray(log["end_reason"]) == END_REASONS.index("touchdown")),
+            window,
+        )
+        frames.append(
+            pd.concat([w, bulk], axis=1).assign(
+                length=length,
+                seed=seed,
+                episodes_logged=kv.size,
+                n_region=[r["n"] for r in wr],
+                k_region=[r["k"] for r in wr],
+                rate_region=[r["rate"] for r in wr],
+                low_region=[r["low"] for r in wr],
+                high_region=[r["high"] for r in wr],
+            )
+        )
+    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
 
 
 # ---------------------------------------------------------------------------------------

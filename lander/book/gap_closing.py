@@ -40,6 +40,27 @@ def _seeds_name(rows: Sequence[Mapping[str, Any]]) -> str:
     return f"the {_planned(rows):,}-episode seeds{still}"
 
 
+def _seed_spread(
+    own: Sequence[Mapping[str, Any]],
+    other: Sequence[Mapping[str, Any]],
+    key: str,
+    paper: float,
+    fmt: str,
+) -> str:
+    """'; the preset's seeds ...: the paper's X lies within (outside) the range of our N
+    seeds' medians': whether the seed-to-seed spread at both lengths covers the paper's."""
+    seeds = [r for r in [*own, *other] if r.get(key) is not None]
+    if not seeds:
+        return ""
+    vals = [r[key] for r in seeds]
+    where = "within" if min(vals) <= paper <= max(vals) else "outside"
+    return (
+        f"; per seed, {_seeds_name(own)} give {_range_text(own, key, fmt.format)}: the "
+        f"paper's {fmt.format(paper)} lies {where} the range of our {len(seeds)} seeds' "
+        f"medians ({_range_text(seeds, key, fmt.format)})"
+    )
+
+
 def free_fall_cause(summary: Mapping[str, Any], dt: float) -> tuple[str, str]:
     """(measured cause, status) of the free fall, from the experiments."""
     n = len(summary["experiment_episodes"])
@@ -176,6 +197,7 @@ def closing_rows(
                 f"; {_seeds_name(other)} land at "
                 f"{_range_text(other, 'median_k_velocity_bulk', '{:.2f} m/s'.format)}"
             )
+        cause += _seed_spread(own, other, "median_k_velocity_bulk", pk, "{:.2f} m/s")
         cause += "; why the agent learns to fly faster than both is not tested"
         status = "located, not caused" if ga.intervals_overlap(ag, dg) is False else "unexplained"
     add(
@@ -207,6 +229,7 @@ def closing_rows(
             )
             + "; the paper does not give its demonstrations' fuel"
         )
+    cause += _seed_spread(own, other, "median_fuel_bulk", pf, "{:.0f} kg")
     add(
         "fuel of the bulk (median)",
         f"{_num(af.get('median'), '.1f')} kg",

@@ -138,6 +138,75 @@ def rate_over_training(
     return _stamp(fig, scale_note)
 
 
+def bulk_over_training(
+    windows: pd.DataFrame,
+    *,
+    paper_k: float,
+    paper_fuel: float,
+    demo_k: float,
+    demo_fuel: float,
+    scale_note: str,
+    running: Sequence[tuple[str, int]] = (),
+) -> Figure:
+    """The bulk's medians per window of pretraining episodes (the touchdowns that are not
+    free falls), every seed of both lengths: touchdown k-velocity (m/s, top), fuel (kg,
+    middle), flight duration (s, bottom); the paper's Table 5 pretrained medians dotted,
+    the demonstrations' dashed. Seeds of the preset grey, those of the other length
+    coloured; a seed still training (``running``) dashed."""
+    fig, axes = plt.subplots(3, 1, figsize=(9.0, 8.5), sharex=True)
+    for i, ((length, seed), w) in enumerate(windows.groupby(["length", "seed"], sort=True)):
+        mid = 0.5 * (w["start"] + w["stop"])
+        other = length == OTHER_LENGTH
+        style = dict(
+            ls="--" if (length, seed) in set(running) else "-",
+            color=f"C{i % 10}" if other else "0.55",
+            lw=1.4 if other else 1.0,
+        )
+        label = f"seed {seed} ({int(w['episodes_logged'].iloc[0]):,} episodes logged)"
+        axes[0].plot(mid, w["k_velocity_bulk"], label=label, **style)
+        axes[1].plot(mid, w["fuel_bulk"], **style)
+        axes[2].plot(mid, w["duration_bulk"], **style)
+    for ax, paper, demo in ((axes[0], paper_k, demo_k), (axes[1], paper_fuel, demo_fuel)):
+        ax.axhline(paper, color="crimson", ls=":", label="paper median (Table 5)")
+        ax.axhline(demo, color="C2", ls="--", label="demonstrations' median")
+    axes[0].set(ylabel="touchdown k-velocity (m/s)", title="the bulk's touchdowns (medians)")
+    axes[1].set(ylabel="fuel used (kg)")
+    axes[2].set(ylabel="flight duration (s)", xlabel="pretraining episode")
+    axes[0].legend(fontsize=7, loc="lower right", ncol=2)
+    return _stamp(fig, scale_note)
+
+
+def bulk_over_training_text(windows: pd.DataFrame) -> str:
+    """Each length's bulk medians in its seeds' last window, beside the first window in
+    which exploration has ended (mean epsilon 0)."""
+    parts = []
+    for length, g in windows.groupby("length", sort=False):
+        last = g.loc[g.groupby("seed")["stop"].idxmax()]
+        after = g[g["epsilon"] <= 0.0].groupby("seed").head(1)
+        name = "the preset's seeds" if length == PRESET_LENGTH else "the other length's seeds"
+
+        def rng(rows: pd.DataFrame, col: str, fmt: str) -> str:
+            vals = rows[col].dropna()
+            if vals.empty:
+                return "-"
+            lo, hi = format(vals.min(), fmt), format(vals.max(), fmt)
+            return lo if lo == hi else f"{lo} to {hi}"
+
+        text = (
+            f"In their last window ({rng(last, 'start', ',.0f')} on), {name} land at median "
+            f"{rng(last, 'k_velocity_bulk', '.2f')} m/s on "
+            f"{rng(last, 'fuel_bulk', '.0f')} kg in {rng(last, 'duration_bulk', '.0f')} s"
+        )
+        if len(after):
+            text += (
+                f"; in the first window without exploration ({rng(after, 'start', ',.0f')} on) "
+                f"at {rng(after, 'k_velocity_bulk', '.2f')} m/s on "
+                f"{rng(after, 'fuel_bulk', '.0f')} kg"
+            )
+        parts.append(text + ".")
+    return " ".join(parts)
+
+
 def lengths_table(summary: Mapping[str, Any]) -> pd.DataFrame:
     """Every agent flown on the evaluate episodes: its length, seed, training episodes and
     free falls (overall and in the failure region), with the bulk's median k-velocity and

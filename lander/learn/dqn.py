@@ -317,6 +317,17 @@ def seed_dir(out_dir: Path, seed: int) -> Path:
     return Path(out_dir) / f"seed_{seed:03d}"
 
 
+def snapshot_path(sdir: Path, episode: int) -> Path:
+    """Where a seed keeps its online network as it was after ``episode`` episodes."""
+    return Path(sdir) / "snapshots" / f"qnet_{episode:06d}.pt"
+
+
+def snapshot_paths(sdir: Path) -> dict[int, Path]:
+    """Every snapshot a seed folder holds: episode -> path, in episode order."""
+    found = sorted((Path(sdir) / "snapshots").glob("qnet_[0-9]*.pt"))
+    return {int(p.stem.split("_")[1]): p for p in found}
+
+
 def train_seed(
     cfg: Config,
     seed: int,
@@ -330,7 +341,9 @@ def train_seed(
 ) -> dict[str, np.ndarray]:
     """Pretrain one seed for ``cfg.dqn.episodes`` episodes; returns the per-episode log.
 
-    Writes ``seed_XXX/checkpoint.pt`` every ``checkpoint_every`` episodes, and at the end
+    Writes ``seed_XXX/checkpoint.pt`` every ``checkpoint_every`` episodes, a copy of the
+    online network ``run.snapshots_before_end`` episodes before the end
+    (:func:`snapshot_path`), and at the end
     ``seed_XXX/qnet.pt`` (final weights) and ``seed_XXX/log.npz``. ``stop_after`` ends
     the run early after that many episodes in total (after checkpointing), for resumable
     pieces and tests. ``log_lines`` prints one line per checkpoint (for background logs).
@@ -354,6 +367,7 @@ def train_seed(
         )
     env = make_env(cfg)
     end = d.episodes if stop_after is None else min(d.episodes, stop_after)
+    snapshot_at = {d.episodes - k for k in cfg.run.snapshots_before_end}
     show = sys.stderr.isatty() if progress is None else progress
     bar = None
     if show:
@@ -393,6 +407,9 @@ def train_seed(
         if bar is not None:
             bar.update(1)
             bar.set_postfix(mean100=f"{np.mean(log['reward'][-100:]):.1f}", eps=f"{epsilon:.2f}")
+        if episode + 1 in snapshot_at:
+            # a run resumed from an earlier checkpoint writes the same weights here again
+            artifacts.save_torch(snapshot_path(sdir, episode + 1), learner.online.state_dict())
         if (episode + 1) % d.checkpoint_every == 0 or episode + 1 == end:
             learner.wall_s = prior_wall + time.perf_counter() - wall
             save_checkpoint(ckpt, learner, log, episode + 1, h, seed)

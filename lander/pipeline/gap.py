@@ -409,45 +409,6 @@ def experiment_episode(env, cfg: Config, agent: GreedyAgent, ep: int, threshold:
 # ---------------------------------------------------------------------------------------
 
 
-def _initial_states(env, seed: int, episodes: int) -> np.ndarray:
-    """Initial states (m, m/s, kg) of a pretraining seed's episodes (:func:`lander.learn.dqn.
-    episode_seed`: each reproducible without the run's RNG state)."""
-    from lander.learn.dqn import episode_seed
-
-    return np.array([env.reset(seed=episode_seed(seed, e))[1]["state"] for e in range(episodes)])
-
-
-def pretrain_windows(
-    env, logs: dict[tuple[str, int], dict], threshold: float, region: dict, window: int
-) -> pd.DataFrame:
-    """Free-fall rate per ``window`` pretraining episodes of every (length, seed) log,
-    overall and among the episodes that start in the failure ``region``, with the mean
-    epsilon of each window."""
-    frames = []
-    for (length, seed), log in sorted(logs.items()):
-        kv = np.asarray(log["k_velocity"], dtype=float)
-        failed = ga.free_fall(kv, threshold)
-        inside = ga.in_region(_initial_states(env, seed, kv.size), region)
-        w = ga.window_rates(failed, window, means={"epsilon": log["epsilon"]})
-        wr = [
-            ga.rate_record(failed[a:b], inside[a:b])
-            for a, b in zip(w["start"], w["stop"], strict=True)
-        ]
-        frames.append(
-            w.assign(
-                length=length,
-                seed=seed,
-                episodes_logged=kv.size,
-                n_region=[r["n"] for r in wr],
-                k_region=[r["k"] for r in wr],
-                rate_region=[r["rate"] for r in wr],
-                low_region=[r["low"] for r in wr],
-                high_region=[r["high"] for r in wr],
-            )
-        )
-    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
-
-
 def demo_records(cfg: Config, root: Path | None, region: dict) -> pd.DataFrame:
     """Every demonstration of the demos stage: its initial state, whether it landed, its
     touchdown k-velocity (m/s), fuel (kg), steps, whether it starts in the failure region,
@@ -648,7 +609,7 @@ def run_gap(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
 
     # pretraining logs, both lengths
     window = int(paper.SCALARS["fig4.moving_average_window"].value)  # Figure 4's window
-    windows = pretrain_windows(env, logs, thr, region_def, window)
+    windows = ga.pretrain_windows(env, logs, thr, region_def, window)
     artifacts.save_records(out / "pretrain_windows.npz", windows)
 
     # eqs 19-24: the descent speed of a lander following the target exactly
