@@ -388,6 +388,26 @@ fb.show(
 display(Markdown(gf.bulk_over_training_text(windows)))
 
 # %% [markdown]
+# ### How much the policy still moves at the end of training
+#
+# Table 5 is one agent's weights at one moment. Where the pretraining kept copies of each
+# seed's network in its last episodes (`run.snapshots_before_end`), each copy flies the same
+# evaluation episodes with fixed weights, so the spread between copies of one seed, a few
+# hundred episodes apart, is measured against the differences from the paper.
+
+# %%
+snapshots = gf.snapshots_table(S)
+if len(snapshots):
+    show(
+        snapshots,
+        "Each seed's late-training snapshots and its final weights, fixed and greedy, on the "
+        f"same {S['episodes']} evaluation episodes (gap stage, snapshots.npz and agents.npz).",
+        cfg,
+        name="snapshots",
+    )
+display(Markdown(gf.snapshots_text(S, t5["k_velocity"].median, t5["fuel_used"].median)))
+
+# %% [markdown]
 # ## Every difference, and its cause
 #
 # Each difference this chapter measures, with the cause an experiment or comparison here

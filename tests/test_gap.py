@@ -387,3 +387,25 @@ def test_window_medians_take_the_kept_episodes_of_each_window_only():
     assert len(ga.window_rates(keep, 3)) == len(out)  # the same windows
     with pytest.raises(ValueError):
         ga.window_medians({"v": v}, keep, window=0)
+
+
+@pytest.mark.usefixtures("smoke_data")
+def test_the_late_snapshots_are_flown_beside_the_final_weights():
+    from lander.book import gap_figures as gf
+    from lander.learn.dqn import seed_dir, snapshot_paths
+    from lander.pipeline import stages
+
+    cfg = load_config("smoke")
+    summary = artifacts.load_json(stages.stage_path(cfg, "gap") / "summary.json")
+    kept = {
+        (s, e)
+        for s in cfg.dqn.seeds
+        for e in snapshot_paths(seed_dir(stages.stage_path(cfg, "pretrain"), s))
+    }
+    assert kept == {(s, cfg.dqn.episodes - 1) for s in cfg.dqn.seeds}
+    rows = {(r["seed"], r["trained_episodes"]): r for r in summary["snapshots"]}
+    assert set(rows) == kept | {(s, cfg.dqn.episodes) for s in cfg.dqn.seeds}
+    assert all(r["final"] == (e == cfg.dqn.episodes) for (_, e), r in rows.items())
+    assert all(r["n"] == cfg.evaluate.eval_episodes for r in rows.values())
+    assert len(gf.snapshots_table(summary)) == len(rows)
+    assert gf.snapshots_text({"snapshots": []}, -0.84, 437.2).startswith("This preset")

@@ -61,6 +61,22 @@ def _seed_spread(
     )
 
 
+def _snapshot_spread(summary: Mapping[str, Any], key: str, fmt: str) -> str:
+    """'; one seed's late snapshots span A to B': the widest range of ``key`` over one
+    seed's kept snapshots and final weights (nothing when the run kept none)."""
+    by_seed: dict[int, list[float]] = {}
+    for r in summary.get("snapshots", []):
+        if r.get(key) is not None:
+            by_seed.setdefault(r["seed"], []).append(r[key])
+    if not by_seed:
+        return ""
+    seed, vals = max(by_seed.items(), key=lambda kv: max(kv[1]) - min(kv[1]))
+    return (
+        f"; over its last snapshots one seed's greedy agent (seed {seed}) spans "
+        f"{fmt.format(min(vals))} to {fmt.format(max(vals))}"
+    )
+
+
 def free_fall_cause(summary: Mapping[str, Any], dt: float) -> tuple[str, str]:
     """(measured cause, status) of the free fall, from the experiments."""
     n = len(summary["experiment_episodes"])
@@ -198,6 +214,7 @@ def closing_rows(
                 f"{_range_text(other, 'median_k_velocity_bulk', '{:.2f} m/s'.format)}"
             )
         cause += _seed_spread(own, other, "median_k_velocity_bulk", pk, "{:.2f} m/s")
+        cause += _snapshot_spread(summary, "median_k_velocity_bulk", "{:.2f} m/s")
         cause += "; why the agent learns to fly faster than both is not tested"
         status = "located, not caused" if ga.intervals_overlap(ag, dg) is False else "unexplained"
     add(
@@ -230,6 +247,7 @@ def closing_rows(
             + "; the paper does not give its demonstrations' fuel"
         )
     cause += _seed_spread(own, other, "median_fuel_bulk", pf, "{:.0f} kg")
+    cause += _snapshot_spread(summary, "median_fuel_bulk", "{:.0f} kg")
     add(
         "fuel of the bulk (median)",
         f"{_num(af.get('median'), '.1f')} kg",

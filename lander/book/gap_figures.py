@@ -207,6 +207,65 @@ def bulk_over_training_text(windows: pd.DataFrame) -> str:
     return " ".join(parts)
 
 
+def snapshots_table(summary: Mapping[str, Any]) -> pd.DataFrame:
+    """Each seed's late-training snapshots and its final weights on the evaluation
+    episodes: free falls and the bulk's median touchdown k-velocity, fuel and duration."""
+    rows = [
+        {
+            "seed": r["seed"],
+            "after episode": f"{r['trained_episodes']:,}" + (" (final)" if r["final"] else ""),
+            "free falls": count_text(r),
+            "bulk median k-velocity (m/s)": _num(r["median_k_velocity_bulk"]),
+            "bulk median fuel (kg)": _num(r["median_fuel_bulk"], ".1f"),
+            "bulk median duration (s)": _num(r["median_duration_bulk"], ".1f"),
+        }
+        for r in summary.get("snapshots", [])
+    ]
+    return pd.DataFrame(rows).set_index(["seed", "after episode"]) if rows else pd.DataFrame()
+
+
+def snapshots_text(summary: Mapping[str, Any], paper_k: float, paper_fuel: float) -> str:
+    """How far each seed's greedy agent moves over its kept snapshots, against the paper's
+    medians; what to run when the preset kept none."""
+    shots = summary.get("snapshots", [])
+    if not shots:
+        return (
+            "This preset's pretraining kept no late-training snapshots "
+            "(`run.snapshots_before_end` is empty), so how much the greedy policy still "
+            "moves at the end of training is not measured here; the `long` preset keeps "
+            "four per seed."
+        )
+    parts = []
+    for seed in sorted({r["seed"] for r in shots}):
+        rows = [r for r in shots if r["seed"] == seed]
+        ks = [r["median_k_velocity_bulk"] for r in rows if r["median_k_velocity_bulk"] is not None]
+        fs = [r["median_fuel_bulk"] for r in rows if r["median_fuel_bulk"] is not None]
+        ff = [r["k"] for r in rows]
+        first = rows[0]["trained_episodes"]
+        text = f"seed {seed} (from episode {first:,}): {min(ff)} to {max(ff)} free falls"
+        if ks:
+            text += f", bulk touchdown {min(ks):.2f} to {max(ks):.2f} m/s"
+            text += f", fuel {min(fs):.0f} to {max(fs):.0f} kg"
+        parts.append(text)
+    ks = [r["median_k_velocity_bulk"] for r in shots if r["median_k_velocity_bulk"] is not None]
+    fs = [r["median_fuel_bulk"] for r in shots if r["median_fuel_bulk"] is not None]
+    where = ""
+    if ks:
+        inside_k = min(ks) <= paper_k <= max(ks)
+        inside_f = min(fs) <= paper_fuel <= max(fs)
+        where = (
+            f" The paper's touchdown median ({paper_k:g} m/s) lies "
+            f"{'within' if inside_k else 'outside'} the range of all these agents, its fuel "
+            f"({paper_fuel:g} kg) {'within' if inside_f else 'outside'}."
+        )
+    return (
+        "Over the last snapshots, the same seed's greedy agent gives: "
+        + "; ".join(parts)
+        + "."
+        + where
+    )
+
+
 def lengths_table(summary: Mapping[str, Any]) -> pd.DataFrame:
     """Every agent flown on the evaluate episodes: its length, seed, training episodes and
     free falls (overall and in the failure region), with the bulk's median k-velocity and

@@ -17,6 +17,8 @@ rewritten by a running pretraining never makes this stage stale). It writes:
 * ``experiments.npz``: the experiments on the free-fall episodes (below);
 * ``pretrain_windows.npz``: the free-fall rate per window of pretraining episodes, from
   the logs, overall and in the failure region, for both lengths;
+* ``snapshots.npz``: when the preset's pretraining kept late-training snapshots
+  (``run.snapshots_before_end``), each snapshot of each seed on the same episodes;
 * ``target.npz``: the descent speed of a lander that follows eqs 19-24 exactly;
 * ``summary.json``: the numbers the chapter states.
 
@@ -496,7 +498,7 @@ def run_gap(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
     seed on the evaluate stage's episodes, one free fall replayed, the demonstrations in
     the failure region, the experiments, the pretraining logs, and eqs 19-24 at touchdown."""
     from lander import paper
-    from lander.learn.dqn import load_qnet, seed_dir
+    from lander.learn.dqn import load_qnet, seed_dir, snapshot_paths
     from lander.pipeline.parallel import limit_threads
     from lander.sim.env import MarsLanderEnv
 
@@ -612,6 +614,21 @@ def run_gap(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
     windows = ga.pretrain_windows(env, logs, thr, region_def, window)
     artifacts.save_records(out / "pretrain_windows.npz", windows)
 
+    # how far the greedy policy still moves late in training: each kept snapshot, and the
+    # final weights (flown above), on the same episodes
+    shots = [
+        row
+        for s in cfg.dqn.seeds
+        for e, path in snapshot_paths(seed_dir(pre_dir, s)).items()
+        for row in _agent_rows(
+            env, cfg, GreedyAgent(load_qnet(path, cfg.dqn.hidden)), {"seed": s, "trained": e}
+        )
+    ]
+    snapshots = pd.DataFrame(shots)
+    if len(snapshots):
+        snapshots["failed"] = ga.free_fall(snapshots["k_velocity"], thr)
+        artifacts.save_records(out / "snapshots.npz", snapshots)
+
     # eqs 19-24: the descent speed of a lander following the target exactly
     heights = np.concatenate([np.geomspace(1e-3, cfg.env.switch_altitude, 60)])
     speeds = np.array([ga.target_following_speed(h, cfg.env) for h in heights])
@@ -627,6 +644,7 @@ def run_gap(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
         rescue,
         lengths_meta,
         rng,
+        snapshots=snapshots,
         rates=rates,
         region=region_def,
         window=window,
@@ -648,6 +666,9 @@ def run_gap(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
         episodes={
             "evaluate_episodes": n_ep,
             "agents_flown": len(agents),
+            "snapshots_flown": int(snapshots.groupby(["seed", "trained"]).ngroups)
+            if len(snapshots)
+            else 0,
             "experiment_episodes": len(exp_eps),
             "experiment_flights": len(exp_df),
         },
@@ -683,26 +704,40 @@ def _summary(
         for a, grp in by_agent.items()
         for f in [ga.free_fall(grp["k_velocity"], thr)]
     }
-    lengths = []
-    for (length, seed), grp in flights.groupby(["length", "seed"], sort=False):
+
+    def flown(grp: pd.DataFrame) -> dict[str, Any]:
+        # one agent's flights: free falls (overall, in the region) and the bulk's medians
         f = grp["failed"].to_numpy()
         ok = grp[~f]
+        return {
+            "trained_episodes": int(grp["trained"].iloc[0]),
+            **ga.rate_record(f),
+            "in_region": ga.rate_record(f, region[grp["episode"].to_numpy()]),
+            "median_k_velocity_bulk": float(ok["k_velocity"].median()) if len(ok) else None,
+            "median_fuel_bulk": float(ok["fuel_used"].median()) if len(ok) else None,
+            "median_duration_bulk": float(ok["steps"].median() * env.dt) if len(ok) else None,
+        }
+
+    lengths = []
+    for (length, seed), grp in flights.groupby(["length", "seed"], sort=False):
         meta = lengths_meta[(length, seed)]
         lengths.append(
             {
                 "length": length,
                 "seed": int(seed),
-                "trained_episodes": int(grp["trained"].iloc[0]),
                 "planned_episodes": meta.get("planned_episodes"),
                 "partial": bool(meta.get("partial", False)),
                 "sha256": meta.get("sha256"),
-                **ga.rate_record(f),
-                "in_region": ga.rate_record(f, region[grp["episode"].to_numpy()]),
-                "median_k_velocity_bulk": float(ok["k_velocity"].median()) if len(ok) else None,
-                "median_fuel_bulk": float(ok["fuel_used"].median()) if len(ok) else None,
-                "median_duration_bulk": float(ok["steps"].median() * env.dt) if len(ok) else None,
+                **flown(grp),
             }
         )
+    # each seed's kept snapshots beside its final weights (none when the run kept none)
+    shots, late = facts["snapshots"], []
+    if len(shots):
+        finals = flights[flights["length"] == BOOK].drop(columns="length")
+        both = pd.concat([shots.assign(final=False), finals.assign(final=True)])
+        for (seed, _), grp in both.groupby(["seed", "trained"], sort=True):
+            late.append({"seed": int(seed), "final": bool(grp["final"].iloc[0]), **flown(grp)})
     ref = flights[(flights["length"] == BOOK) & (flights["seed"] == facts["agent_seed"])]
     bulk_ref = ref[~ref["failed"].to_numpy()]
     landed = demos[demos["landed"]]
@@ -751,6 +786,7 @@ def _summary(
             "is_free_fall": bool(failed[facts["shown"]]),
         },
         "lengths": lengths,
+        "snapshots": late,
         "experiment_episodes": facts["experiment_episodes"],
         "experiments": ga.as_rows(ga.takeover_summary(exp_df)),
         "rescue": rescue,
