@@ -90,7 +90,7 @@ def test_words_that_a_browser_could_break_are_kept_whole():
 def test_long_text_cells_keep_a_readable_width():
     long = "x " * (layout.PROSE_CHARS // 2 + 1)
     out = table_html(pd.DataFrame({"why": [long], "n": [1]}), "c")
-    assert out.count('class="lander-text"') == 1
+    assert out.count('lander-text"') == 1  # the long cell, which is also the first
 
 
 def test_paper_layout_puts_ours_and_the_papers_in_one_cell():
@@ -266,3 +266,15 @@ def test_a_note_column_reads_across_the_table_under_its_row():
     assert _header_rows(out) == [["setting", "value"]]
     assert out.count('<tr class="lander-note">') == 1  # "-": no note
     assert '<td colspan="2" class="lander-first">one RK4 step is enough</td>' in out
+
+
+def test_a_long_first_cell_of_a_table_without_row_labels_stays_in_view():
+    """Its prose class and the first-column class share one attribute: a second class
+    attribute would be dropped by the browser, and the column would scroll away."""
+    df = pd.DataFrame(
+        {"claim": ["a claim that reads as a sentence of prose", "short"], "v": [1, 2]}
+    )
+    out = table_html(df, "c")  # a plain RangeIndex is not shown
+    assert '<td class="lander-first lander-text">a claim that reads' in out
+    assert '<td class="lander-first">short</td>' in out
+    assert not re.search(r'class="[^"]*"\s+class=', out)

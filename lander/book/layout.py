@@ -146,8 +146,12 @@ def _td(value: object) -> str:
 
 
 def _first(cell: str) -> str:
-    """Mark a cell of the first column (kept in view while a wide table scrolls)."""
+    """Mark a cell of the first column (kept in view while a wide table scrolls), joining
+    a class the cell already has (a second class attribute would be dropped by the
+    browser)."""
     tag_end = cell.index(">")
+    if ' class="' in cell[:tag_end]:
+        return cell.replace(' class="', ' class="lander-first ', 1)
     return cell[:tag_end] + ' class="lander-first"' + cell[tag_end:]
 
 
