@@ -27,7 +27,7 @@ recompute = False
 # ruff: noqa: E402 (papermill needs the parameters cell before the imports)
 from IPython.display import Markdown, display
 
-from lander.book import report
+from lander.book import provenance, report
 from lander.book.build import report_setup
 from lander.book.layout import show
 from lander.config import config_hash
@@ -104,6 +104,26 @@ show(
 if not env["same"].all():
     display(
         Markdown("Differs from the recording machine: " + ", ".join(env.loc[~env["same"], "item"]))
+    )
+
+# %% [markdown]
+# ## Where each pretraining seed ran
+#
+# A long pretraining run is resumed from its checkpoints over several sessions, possibly on
+# different machines; each piece records where it ran (`seed.json`, "segments"). Seeds
+# trained before the pieces were recorded say so.
+
+# %%
+segments = provenance.pretrain_segments_table(cfg)
+if segments.empty:
+    display(Markdown("*No pretraining seed of this preset has finished yet.*"))
+else:
+    show(
+        segments,
+        "The pieces of each pretraining seed's run: episodes, start (UTC), CPU, torch and "
+        "commit (pretrain stage, `seed_XXX/seed.json`).",
+        cfg,
+        name="pretrain-segments",
     )
 
 # %% [markdown]

@@ -420,3 +420,43 @@ def test_snapshots_copy_the_online_network_and_change_nothing_else(tmp_path):
     before = shots[2].read_bytes()
     train_seed(kept, 0, demos, tmp_path / "c", resume=True, progress=False)
     assert snapshot_path(seed_dir(tmp_path / "c", 0), 2).read_bytes() == before
+
+
+def test_each_piece_of_a_resumed_run_records_where_it_ran(tmp_path):
+    demos = _demos()
+    cfg = load_config("smoke", TINY)
+    train_seed(cfg, 0, demos, tmp_path, stop_after=2, progress=False)
+    train_seed(cfg, 0, demos, tmp_path, resume=True, progress=False)
+    segments = artifacts.load_json(seed_dir(tmp_path, 0) / "seed.json")["segments"]
+    assert [(g["from_episode"], g["to_episode"]) for g in segments] == [(0, 2), (2, 3)]
+    assert all(g["hardware"]["cpu"] is not None and "torch" in g["versions"] for g in segments)
+    # a checkpoint written before segments were recorded says so for its episodes
+    ck_path = seed_dir(tmp_path / "old", 0) / "checkpoint.pt"
+    train_seed(cfg, 0, demos, tmp_path / "old", stop_after=1, progress=False)
+    ck = artifacts.load_torch(ck_path)
+    del ck["segments"]
+    artifacts.save_torch(ck_path, ck)
+    train_seed(cfg, 0, demos, tmp_path / "old", resume=True, progress=False)
+    old = artifacts.load_json(seed_dir(tmp_path / "old", 0) / "seed.json")["segments"]
+    assert old[0] == {"from_episode": 0, "to_episode": 1, "recorded": False}
+    assert (old[1]["from_episode"], old[1]["to_episode"]) == (1, 3)
+
+
+def test_the_provenance_chapter_lists_the_pieces_of_each_seed(tmp_path, monkeypatch):
+    from lander.book.provenance import pretrain_segments_table
+    from lander.pipeline import stages
+
+    monkeypatch.setattr(artifacts, "DATA_ROOT", tmp_path)
+    cfg = load_config("smoke", {**TINY, "dqn.seeds": (0,)})
+    out = stages.stage_path(cfg, "pretrain")
+    demos = _demos()
+    train_seed(cfg, 0, demos, out, stop_after=2, progress=False)
+    train_seed(cfg, 0, demos, out, resume=True, progress=False)
+    table = pretrain_segments_table(cfg)
+    assert list(table.index) == [(0, "0 to 2"), (0, "2 to 3")]
+    assert (table["CPU"] != "not recorded").all()
+    # a seed from before the pieces were recorded (the book preset's): one row that says so
+    meta = artifacts.load_json(seed_dir(out, 0) / "seed.json")
+    del meta["segments"]
+    artifacts.save_json(seed_dir(out, 0) / "seed.json", meta)
+    assert pretrain_segments_table(cfg)["CPU"].tolist() == ["not recorded"]

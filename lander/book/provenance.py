@@ -157,3 +157,35 @@ def rerun_table(cfg: Config, *, root: Path | None = None) -> pd.DataFrame:
             }
         )
     return pd.DataFrame(rows)
+
+
+def pretrain_segments_table(cfg: Config, *, root: Path | None = None) -> pd.DataFrame:
+    """Where each piece of each pretraining seed's run ran (``seed.json`` "segments",
+    :func:`lander.learn.dqn.run_segment`): episodes, start, CPU, torch and commit; a seed
+    trained before the pieces were recorded says so. Empty before any seed finished."""
+    from lander.learn.dqn import seed_dir
+
+    out = stages.stage_path(cfg, "pretrain", root)
+    rows = []
+    for s in cfg.dqn.seeds:
+        meta_path = seed_dir(out, s) / "seed.json"
+        if not meta_path.exists():
+            continue
+        segments = artifacts.load_json(meta_path).get("segments") or [
+            {"from_episode": 0, "to_episode": cfg.dqn.episodes, "recorded": False}
+        ]
+        for g in segments:
+            recorded = g.get("recorded", True)
+            git = g.get("git") or {}
+            commit = (git.get("commit") or "-")[:10] + (" (dirty)" if git.get("dirty") else "")
+            rows.append(
+                {
+                    "seed": s,
+                    "episodes": f"{g['from_episode']:,} to {g['to_episode']:,}",
+                    "started": g.get("started", "-") if recorded else "not recorded",
+                    "CPU": g["hardware"]["cpu"] if recorded else "not recorded",
+                    "torch": g["versions"]["torch"] if recorded else "-",
+                    "commit": commit if recorded else "-",
+                }
+            )
+    return pd.DataFrame(rows).set_index(["seed", "episodes"]) if rows else pd.DataFrame()

@@ -18,7 +18,7 @@ from __future__ import annotations
 import json
 import sys
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -103,6 +103,23 @@ class Learner:
     demo_rng: np.random.Generator
     updates: int = 0
     wall_s: float = 0.0  # wall time of all pieces of the run so far (not part of the results)
+    # where each piece of the run ran (:func:`run_segment`; not part of the results)
+    segments: list[dict[str, Any]] = field(default_factory=list)
+
+
+def run_segment(start_episode: int) -> dict[str, Any]:
+    """One piece of a seed's run, from ``start_episode`` to ``to_episode`` (filled in at each
+    checkpoint): when it started, the machine and the package versions, so that a seed
+    trained over several sessions and machines says where each of its episodes ran."""
+    versions = artifacts.package_versions()
+    return {
+        "from_episode": int(start_episode),
+        "to_episode": int(start_episode),
+        "started": artifacts.now_iso(),
+        "hardware": artifacts.hardware(),
+        "versions": {k: versions[k] for k in ("lander", "numpy", "torch")},
+        "git": artifacts.git_state(),
+    }
 
 
 def make_learner(cfg: DQNConfig, seed: int, device: str = "cpu") -> Learner:
@@ -262,6 +279,7 @@ def save_checkpoint(
             "rng": json.dumps(rngs),
             "log": {k: torch.tensor(np.asarray(v, dtype=np.float64)) for k, v in log.items()},
             "wall_s": float(learner.wall_s),
+            "segments": json.dumps(learner.segments),
         },
     )
 
@@ -303,6 +321,12 @@ def load_checkpoint(
     _set_rng_state(learner.memory.rng, rngs["memory"])
     learner.updates = int(ck["updates"])
     learner.wall_s = float(ck.get("wall_s", 0.0))  # absent in checkpoints before 0.1.0
+    # absent in checkpoints written before the pieces of a run were recorded
+    learner.segments = (
+        json.loads(ck["segments"])
+        if "segments" in ck
+        else [{"from_episode": 0, "to_episode": int(ck["episode"]), "recorded": False}]
+    )
     log = {k: v.numpy().tolist() for k, v in ck["log"].items()}
     return int(ck["episode"]), log
 
@@ -365,6 +389,7 @@ def train_seed(
         raise artifacts.ArtifactError(
             f"{ckpt} exists; pass resume=True (--resume) to continue it, or delete it"
         )
+    learner.segments.append(run_segment(start))
     env = make_env(cfg)
     end = d.episodes if stop_after is None else min(d.episodes, stop_after)
     snapshot_at = {d.episodes - k for k in cfg.run.snapshots_before_end}
@@ -412,6 +437,7 @@ def train_seed(
             artifacts.save_torch(snapshot_path(sdir, episode + 1), learner.online.state_dict())
         if (episode + 1) % d.checkpoint_every == 0 or episode + 1 == end:
             learner.wall_s = prior_wall + time.perf_counter() - wall
+            learner.segments[-1]["to_episode"] = episode + 1
             save_checkpoint(ckpt, learner, log, episode + 1, h, seed)
             if log_lines:
                 print(
@@ -439,6 +465,7 @@ def train_seed(
                 "epsilon_episodes": d.epsilon_episodes,
                 "updates": learner.updates,
                 "wall_time_s": prior_wall + time.perf_counter() - wall,
+                "segments": learner.segments,
             },
         )
     return arrays
