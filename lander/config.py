@@ -370,6 +370,10 @@ class GapConfig:
     """Free-fall episodes flown in the experiments, the first ones (0: all)."""
     long_source: str = "long/pretrain"
     """``preset/stage`` of the paper-length seeds compared (read only; never an input)."""
+    follower_gains: tuple[float, ...] = (2.0, 5.0)
+    """(choice) Gains K (1/s) of the eq 19-24 velocity tracker flown on the evaluation
+    episodes, with and without the sigma-delta carry, for what following the target costs:
+    2 is chapter 2's ``demos.vt_gain``, 5 = 1 / dt asks for the target within one step."""
 
 
 @dataclass(frozen=True)

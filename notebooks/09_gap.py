@@ -41,6 +41,7 @@ from lander.analysis import gap as ga
 from lander.book import figure_base as fb
 from lander.book import gap_closing
 from lander.book import gap_figures as gf
+from lander.book import gap_followers as gfol
 from lander.book.build import notebook_setup, scale_banner
 from lander.book.figure_base import artifact_label
 from lander.book.layout import show
@@ -352,6 +353,31 @@ fb.show(
     name="bulk-figure",
 )
 display(Markdown(gf.bulk_text(S, cfg.env.v_lim)))
+
+# %% [markdown]
+# ### What following the target costs
+#
+# Eq 18 charges for the distance from the target velocity and for the thrust, but it does
+# not say how the 147 discrete levels are to be used. Chapter 2's velocity tracker,
+# $\mathbf F = m\,(K(\dot{\mathbf x}_{targ} - \dot{\mathbf x}) - \mathbf g)$, flies the
+# same evaluation episodes (the same disturbances) at the gains `gap.follower_gains`, once
+# with its sigma-delta carry (it switches between neighbouring levels so that the thrust
+# is the demanded one on average) and once with the nearest level. Beside it, every
+# pretrained agent of both lengths, with the fuel of the lateral (i, j) thrusters split
+# off: eq 17's mass flow is the sum of the three axes', so each step's mass drop divides
+# exactly by thrust (`lander.analysis.gap.lateral_fuel`).
+
+# %%
+show(
+    gfol.followers_table(S, t5["fuel_used"].median, t5["k_velocity"].median),
+    "The eq 19-24 velocity tracker at each gain and quantiser and every pretrained agent on "
+    f"the same {S['episodes']} evaluation episodes: free falls, then medians of the other "
+    "flights (gap stage, followers.npz and agents.npz), and the paper's Table 5 pretrained "
+    "medians.",
+    cfg,
+    name="followers",
+)
+display(Markdown(gfol.followers_text(S, t5["fuel_used"].median, t5["k_velocity"].median)))
 
 # %% [markdown]
 # ### The bulk over pretraining, at both lengths

@@ -193,6 +193,51 @@ def test_crossing_values_interpolate_at_the_gate():
     assert np.isnan(out[3])
 
 
+def test_lateral_fuel_integrates_the_lateral_mass_flow_of_eq_17():
+    env_cfg = EnvConfig()
+    isp_g0 = env_cfg.isp * env_cfg.g0
+    env = MarsLanderEnv(config=env_cfg)
+    _, info = env.reset(seed=3)
+    mass, thrusts = [info["state"][6]], []
+    rng = np.random.default_rng(0)
+    done = False
+    while not done:  # random actions, to the ground or the time limit
+        a = int(rng.integers(0, 147))
+        _, _, term, trunc, info = env.step(a)
+        mass.append(info["state"][6])
+        thrusts.append(action_to_thrust(a))
+        done = term or trunc
+    f = np.abs(np.array(thrusts))
+    # every full step: (|F_i| + |F_j|) dt / (I_sp g_0), the last step's share of its drop
+    full = (f[:-1, 0] + f[:-1, 1]).sum() * env_cfg.dt / isp_g0
+    last = (mass[-2] - mass[-1]) * (f[-1, 0] + f[-1, 1]) / f[-1].sum()
+    assert ga.lateral_fuel(mass, thrusts) == pytest.approx(full + last, rel=1e-9)
+    assert 0 < ga.lateral_fuel(mass, thrusts) < mass[0] - mass[-1]
+    assert ga.lateral_fuel([10.0, 10.0], [[0.0, 0.0, 0.0]]) == 0.0
+    with pytest.raises(ValueError):
+        ga.lateral_fuel(mass[:-1], thrusts)
+
+
+def test_the_target_tracker_asks_for_the_target_within_one_step_at_gain_one_over_dt():
+    from lander.demos.tracking import velocity_tracker
+    from lander.sim.env import thrust_to_action
+
+    env_cfg = EnvConfig()
+    state = np.array([500.0, -200.0, 1500.0, -20.0, 5.0, -40.0, 1900.0])
+    vt = np.array(dyn.target_velocity(state[:3], state[3:6], dyn.SCALAR_OPS))
+    # the demand that brings v to v_targ in dt under gravity alone, per axis, by hand
+    demand = state[6] * ((vt - state[3:6]) / env_cfg.dt - np.array([0, 0, env_cfg.gravity]))
+    demand = np.clip(demand, [-1e4, -1e4, 0.0], [1e4, 1e4, 1.3e4])
+    nearest = velocity_tracker(env_cfg, 1 / env_cfg.dt, carry=False)
+    assert nearest(0.0, state) == thrust_to_action(demand)
+    # with the carry, the mean thrust at a held state tends to an unsaturated demand
+    soft = velocity_tracker(env_cfg, 0.05, carry=True)
+    want = state[6] * (0.05 * (vt - state[3:6]) - np.array([0, 0, env_cfg.gravity]))
+    assert np.all(np.abs(want) < [1e4, 1e4, 1.3e4]) and want[2] > 0
+    mean = np.mean([action_to_thrust(soft(0.0, state)) for _ in range(4000)], axis=0)
+    assert mean == pytest.approx(want, abs=5.0)
+
+
 # ---------------------------------------------------------------------------------------
 # Kinematics and actions
 # ---------------------------------------------------------------------------------------
@@ -260,7 +305,7 @@ def test_the_stage_depends_on_its_section_and_nothing_depends_on_it():
 
 
 def test_fly_runs_its_phases_in_order_for_their_steps():
-    from lander.pipeline.gap import fly
+    from lander.pipeline.flights import fly
 
     env = MarsLanderEnv(config=EnvConfig())
     seen = []
@@ -292,7 +337,8 @@ def test_long_seeds_are_read_from_checkpoints_and_finished_seeds_unchanged(tmp_p
 
     from lander.learn.dqn import seed_config_hash
     from lander.learn.qnet import QNetwork
-    from lander.pipeline.gap import GreedyAgent, long_seed_weights
+    from lander.pipeline.flights import GreedyAgent
+    from lander.pipeline.gap import long_seed_weights
 
     cfg = load_config("book")
     root = tmp_path
@@ -306,17 +352,22 @@ def test_long_seeds_are_read_from_checkpoints_and_finished_seeds_unchanged(tmp_p
     log = {"reward": torch.zeros(50, dtype=torch.float64), "epsilon": torch.ones(50)}
     checkpoint = {"online": net.state_dict(), "log": log, "config_hash": trained_under}
     artifacts.save_torch(running / "checkpoint.pt", checkpoint)
+    before = {p: p.read_bytes() for p in (running / "checkpoint.pt",)}
+    seeds, left_out = long_seed_weights(cfg, root)  # no seed finished: the running one is read
+    assert sorted(seeds) == [4] and left_out == {}
+    assert (seeds[4]["episode"], seeds[4]["partial"]) == (50, True)
+    assert seeds[4]["planned_episodes"] == 10_000
+    assert seeds[4]["sha256"] == artifacts.sha256_file(running / "checkpoint.pt")
+    assert seeds[4]["file"] == "long/pretrain/seed_004/checkpoint.pt"
     artifacts.save_torch(finished / "qnet.pt", net.state_dict())
     artifacts.save_npz(finished / "log.npz", {"reward": np.zeros(80), "epsilon": np.zeros(80)})
     artifacts.save_json(finished / "seed.json", {"config_hash": trained_under})
-    before = {p: p.read_bytes() for p in (running / "checkpoint.pt", finished / "qnet.pt")}
-    seeds = long_seed_weights(cfg, root)
-    assert sorted(seeds) == [4, 5]
-    assert (seeds[4]["episode"], seeds[4]["partial"]) == (50, True)
-    assert (seeds[5]["episode"], seeds[5]["partial"]) == (80, False)
-    assert seeds[4]["planned_episodes"] == seeds[5]["planned_episodes"] == 10_000
-    assert seeds[4]["sha256"] == artifacts.sha256_file(running / "checkpoint.pt")
-    assert seeds[4]["file"] == "long/pretrain/seed_004/checkpoint.pt"
+    before[finished / "qnet.pt"] = (finished / "qnet.pt").read_bytes()
+    # once one has finished, only finished seeds are compared; the running one is named
+    finals, left_out = long_seed_weights(cfg, root)
+    assert sorted(finals) == [5] and left_out == {4: 50}
+    assert (finals[5]["episode"], finals[5]["partial"]) == (80, False)
+    assert finals[5]["file"] == "long/pretrain/seed_005/qnet.pt"
     assert all(p.read_bytes() == b for p, b in before.items())  # read only
     obs = np.linspace(-1, 1, 7).astype(np.float32)
     q = GreedyAgent(seeds[4]["net"]).q(obs)
@@ -362,9 +413,25 @@ def test_the_closing_table_sets_the_longer_seeds_against_the_shorter_either_way_
         row = closing_rows(summary, cfg.env.dt, 10_000).loc[
             "free falls against the training length"
         ]
-        assert "of the 2 rates of the 6-episode seeds lie within" in row["measured cause"]
+        cause = row["measured cause"]
+        inside = int(cause.split("per seed, ")[1].split(" of the 2 rates")[0])
+        verb = "lies" if inside == 1 else "lie"
+        assert f"{inside} of the 2 rates of the 6-episode seeds {verb} within" in cause
         assert row["measured cause"].endswith("the range of the 4-episode seeds")
         assert row["status"] == "measured (comparison)"
+
+
+def test_ranges_apart_are_given_as_the_near_and_far_gaps_longer_against_shorter():
+    from lander.book.gap_closing import _apart_text
+
+    def rows(planned, vals):
+        return [{"planned_episodes": planned, "partial": False, "f": v} for v in vals]
+
+    short, long = rows(2500, [374.0, 394.0]), rows(10_000, [371.0, 373.0])
+    text = ": the ranges do not overlap: the 10,000-episode seeds burn 1 to 23 kg less per seed"
+    assert _apart_text(short, long, "f") == _apart_text(long, short, "f") == text
+    more = _apart_text(rows(2500, [300.0]), rows(10_000, [310.0, 320.0]), "f")
+    assert more.endswith("burn 10 to 20 kg more per seed")
 
 
 def test_ranges_are_compared_per_seed_and_as_a_whole():
@@ -387,6 +454,41 @@ def test_window_medians_take_the_kept_episodes_of_each_window_only():
     assert len(ga.window_rates(keep, 3)) == len(out)  # the same windows
     with pytest.raises(ValueError):
         ga.window_medians({"v": v}, keep, window=0)
+
+
+@pytest.mark.usefixtures("smoke_data")
+def test_the_followers_fly_every_evaluation_episode_at_each_gain_and_quantiser():
+    from lander.book import gap_followers as gfol
+    from lander.pipeline import stages
+    from lander.pipeline.flights import follower_rows
+
+    cfg = load_config("smoke")
+    out = stages.stage_path(cfg, "gap")
+    summary = artifacts.load_json(out / "summary.json")
+    rows = artifacts.load_records(out / "followers.npz")
+    n = cfg.evaluate.eval_episodes
+    assert len(rows) == 2 * len(cfg.gap.follower_gains) * n
+    assert {(r["gain"], r["quantiser"]) for r in summary["followers"]} == {
+        (g, q) for g in cfg.gap.follower_gains for q in ("carry", "nearest")
+    }
+    assert all(r["n"] == n for r in summary["followers"])
+    assert (rows["fuel_ij"] >= 0).all() and (rows["fuel_ij"] < rows["fuel_used"]).all()
+    agents = artifacts.load_records(out / "agents.npz")
+    assert (agents["fuel_ij"] < agents["fuel_used"]).all()
+    demos = artifacts.load_records(out / "demos.npz")
+    landed = demos[demos["landed"]]
+    assert len(landed) and (landed["fuel_ij"] > 0).all()
+    assert (landed["fuel_ij"] < landed["fuel_used"]).all()
+    assert summary["bulk"]["demos"]["fuel_ij"]["n"] == len(landed)
+    # deterministic: flying them again gives the same records
+    env = MarsLanderEnv(config=cfg.env)
+    again = pd.DataFrame(follower_rows(env, cfg))
+    assert again["fuel_used"].tolist() == rows["fuel_used"].tolist()
+    table = gfol.followers_table(summary, 437.2, -0.84)
+    assert len(table) == len(summary["followers"]) + len(summary["lengths"]) + 2  # demos, paper
+    text = gfol.followers_text(summary, 437.2, -0.84)
+    assert "kg" in text and ("within" in text or "outside" in text)
+    assert gfol.follower_span({"followers": []}, 437.2) == ""
 
 
 @pytest.mark.usefixtures("smoke_data")

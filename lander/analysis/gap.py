@@ -333,7 +333,8 @@ def bulk_summary(
 ) -> dict[str, dict[str, float]]:
     """Medians with bootstrap intervals of the per-episode terminal metrics of ``records``
     (columns k_velocity m/s, fuel_used kg, ij_position m, ij_velocity m/s, steps) and the
-    flight duration ``steps * dt`` (s)."""
+    flight duration ``steps * dt`` (s); also of the lateral fuel (fuel_ij, kg) where the
+    records have it."""
     out = {}
     for col in ("k_velocity", "fuel_used", "ij_position", "ij_velocity"):
         if col in records:
@@ -341,6 +342,8 @@ def bulk_summary(
     out["duration_s"] = median_interval(
         np.asarray(records["steps"], dtype=float) * dt, rng, n_resamples, confidence
     )
+    if "fuel_ij" in records:
+        out["fuel_ij"] = median_interval(records["fuel_ij"], rng, n_resamples, confidence)
     return out
 
 
@@ -434,6 +437,20 @@ def target_following_slope(env_cfg: EnvConfig) -> float:
     (v0 - c))) with the values below the switch altitude (eqs 20, 23, 24)."""
     c = -env_cfg.v_hat_offset_low
     return 1.0 / (env_cfg.tau_low * math.log(env_cfg.v0 / (env_cfg.v0 - c)))
+
+
+def lateral_fuel(mass: Any, thrusts: Any) -> float:
+    """Fuel (kg) the i and j thrusters burn along one episode: each step's mass drop (kg)
+    times the share of |F_i| + |F_j| in |F_i| + |F_j| + |F_k|. Eq 17's mass flow is the sum
+    of the three axes' and constant over a step (the thrust is held), so the split is exact,
+    the shortened touchdown step included. ``mass`` (n + 1,) kg; ``thrusts`` (n, 3) N."""
+    m = np.asarray(mass, dtype=float)
+    f = np.abs(np.asarray(thrusts, dtype=float))
+    if f.ndim != 2 or f.shape[1] != 3 or m.shape != (f.shape[0] + 1,):
+        raise ValueError(f"need mass (n + 1,) and thrusts (n, 3), got {m.shape}, {f.shape}")
+    total = f.sum(axis=1)
+    share = np.divide(f[:, 0] + f[:, 1], total, out=np.zeros_like(total), where=total > 0)
+    return float(np.sum((m[:-1] - m[1:]) * share))
 
 
 def crossing_values(altitude: Any, values: Any, gates: Sequence[float]) -> np.ndarray:

@@ -18,6 +18,7 @@ from lander.book.gap_figures import (
     pct,
     region_desc,
 )
+from lander.book.gap_followers import follower_span
 
 
 def _range_text(rows: Sequence[Mapping[str, Any]], key: str, fmt) -> str:
@@ -38,6 +39,24 @@ def _seeds_name(rows: Sequence[Mapping[str, Any]]) -> str:
     """'the 10,000-episode seeds', with 'at their checkpoints' while one still trains."""
     still = " at their checkpoints" if any(r["partial"] for r in rows) else ""
     return f"the {_planned(rows):,}-episode seeds{still}"
+
+
+def _apart_text(
+    own: Sequence[Mapping[str, Any]], other: Sequence[Mapping[str, Any]], key: str
+) -> str:
+    """': the ranges do not overlap: the 10,000-episode seeds burn 1 to 23 kg less' (the
+    gap between the two ranges' near and far ends, longer training against shorter)."""
+    short, long = (own, other) if _planned(own) < _planned(other) else (other, own)
+    s = [r[key] for r in short]
+    v = [r[key] for r in long]
+    if max(v) < min(s):
+        near, far, side = min(s) - max(v), max(s) - min(v), "less"
+    else:
+        near, far, side = min(v) - max(s), max(v) - min(s), "more"
+    return (
+        f": the ranges do not overlap: {_seeds_name(long)} burn {near:.0f} to {far:.0f} kg "
+        f"{side} per seed"
+    )
 
 
 def _seed_spread(
@@ -178,8 +197,8 @@ def closing_rows(
             short, long = (own, other) if _planned(own) < _planned(other) else (other, own)
             inside = ga.count_within_range(long, short, "rate")
             cause = (
-                f"per seed, {inside} of the {len(long)} rates of {_seeds_name(long)} lie "
-                f"within the range of {_seeds_name(short)}"
+                f"per seed, {inside} of the {len(long)} rates of {_seeds_name(long)} "
+                f"{'lies' if inside == 1 else 'lie'} within the range of {_seeds_name(short)}"
                 + (f"; they train on to {_planned(other):,} episodes" if running else "")
             )
             status = "open" if running else "measured (comparison)"
@@ -215,6 +234,12 @@ def closing_rows(
             )
         cause += _seed_spread(own, other, "median_k_velocity_bulk", pk, "{:.2f} m/s")
         cause += _snapshot_spread(summary, "median_k_velocity_bulk", "{:.2f} m/s")
+        fol = [r["median_k_velocity"] for r in summary.get("followers", [])]
+        if fol and all(v is not None for v in fol):
+            cause += (
+                f"; the eq 19-24 tracker with the same actions lands at {min(fol):.2f} to "
+                f"{max(fol):.2f} m/s in the same episodes"
+            )
         cause += "; why the agent learns to fly faster than both is not tested"
         status = "located, not caused" if ga.intervals_overlap(ag, dg) is False else "unexplained"
     add(
@@ -239,15 +264,14 @@ def closing_rows(
             f"{_range_text(other, 'median_duration_bulk', '{:.0f} s'.format)} "
             f"({_seeds_name(own)}: {_range_text(own, 'median_fuel_bulk', '{:.0f} kg'.format)}"
             f", {_range_text(own, 'median_duration_bulk', '{:.0f} s'.format)})"
-            + (
-                ": the fuel changes with the training length"
-                if apart
-                else (": the two ranges overlap" if known else "")
-            )
+            + (_apart_text(own, other, "median_fuel_bulk") if apart else "")
+            + (": the two ranges overlap" if known and not apart else "")
             + "; the paper does not give its demonstrations' fuel"
         )
     cause += _seed_spread(own, other, "median_fuel_bulk", pf, "{:.0f} kg")
     cause += _snapshot_spread(summary, "median_fuel_bulk", "{:.0f} kg")
+    span = follower_span(summary, pf)
+    cause += f"; {span}" if span else ""
     add(
         "fuel of the bulk (median)",
         f"{_num(af.get('median'), '.1f')} kg",

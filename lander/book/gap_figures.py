@@ -485,6 +485,7 @@ def bulk_table(summary: Mapping[str, Any]) -> pd.DataFrame:
     names = {
         "k_velocity": "touchdown k-velocity (m/s)",
         "fuel_used": "fuel (kg)",
+        "fuel_ij": "of it on i and j (kg)",
         "duration_s": "flight duration (s)",
         "ij_position": "ij-position (m)",
         "ij_velocity": "ij-velocity (m/s)",
@@ -592,7 +593,18 @@ def lengths_text(summary: Mapping[str, Any], provenance: Mapping[str, Any]) -> s
         + f", SHA-256 `{v['sha256'][:12]}...`"
         for s, v in sorted(longs.items(), key=lambda kv: int(kv[0]))
     ]
-    return "The other length's seeds as read by the stage: " + "; ".join(parts) + "."
+    text = "The other length's seeds as read by the stage: " + "; ".join(parts) + "."
+    left = provenance.get("long_seeds_left_out", {})
+    if left:
+        text += (
+            " Not compared, because they were still training beside finished seeds: "
+            + ", ".join(
+                f"seed {s} (at episode {e:,})"
+                for s, e in sorted(left.items(), key=lambda kv: int(kv[0]))
+            )
+            + "."
+        )
+    return text
 
 
 def episode_text(facts: Mapping[str, Any], dt: float, episode: int, falls: bool) -> str:

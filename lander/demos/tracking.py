@@ -22,8 +22,9 @@ deceleration that reaches the plan's touchdown speed at the ground. The transiti
 recorded as the environment produces them (eq 18 rewards, eq 25-26 observations) and only
 landings by the kappa criterion of eq 18 (info["landed"]) are kept.
 
-:func:`velocity_tracker_rollout` is the baseline "track the eq 19 target velocity
-directly", F = m (K (v_targ - v) - g), with the same quantisation carry.
+:func:`velocity_tracker` is the baseline "track the eq 19 target velocity directly",
+F = m (K (v_targ - v) - g), with the same quantisation carry (chapter 2 flies it from a
+few fixed states, chapter 9 on every evaluation episode).
 
 :func:`build_random_memory` fills the random-action memory: uniformly random actions from
 Table 1 initial conditions in the *disturbed* environment.
@@ -303,6 +304,27 @@ def open_loop_rollout(plan: OCPResult, env_cfg: EnvConfig) -> Rollout:
     return track_plan(plan, env_cfg, feedback=False, carry=False)
 
 
+def velocity_tracker(env_cfg: EnvConfig, gain: float, *, carry: bool = True) -> Controller:
+    """Track the target velocity of eqs 19-24 directly: F = m (K (v_targ - v) - g).
+
+    The commanded acceleration K (v_targ - v) (``gain`` K in 1/s; K = 1 / dt asks for the
+    target within one control step) is turned into thrust with the current mass and gravity
+    compensation, clipped to the actuator range and quantised by :class:`SigmaDelta` (with
+    its carry, or the nearest action with ``carry=False``). No plan and no model of the
+    disturbance. The controller keeps its carry: make one per episode.
+    """
+    quantise = SigmaDelta(env_cfg, carry=carry)
+    g = np.array([0.0, 0.0, env_cfg.gravity])
+    tkw = dyn.target_velocity_args(env_cfg)
+
+    def control(t: float, state: np.ndarray) -> int:
+        s = tuple(float(c) for c in state)
+        vt = np.asarray(dyn.target_velocity(s[0:3], s[3:6], dyn.SCALAR_OPS, **tkw))
+        return quantise(s[6] * (gain * (vt - state[3:6]) - g))
+
+    return control
+
+
 def velocity_tracker_rollout(
     x0: np.ndarray | tuple[float, ...],
     env_cfg: EnvConfig,
@@ -313,24 +335,11 @@ def velocity_tracker_rollout(
     disturbance_std: float = 0.0,
     seed: int | None = None,
 ) -> Rollout:
-    """Track the target velocity of eqs 19-24 directly: F = m (K (v_targ - v) - g).
-
-    The commanded acceleration K (v_targ - v) (K in 1/s) is turned into thrust with the
-    current mass and gravity compensation, clipped to the actuator range and quantised with
-    the sigma-delta carry of :class:`SigmaDelta`. No plan: this is the comparison for "the
-    shaped optimum behaves much like a velocity tracker of eq 19". ``gain`` None takes
-    ``demo_cfg.vt_gain`` (default :class:`DemoConfig`'s).
-    """
+    """One episode of :func:`velocity_tracker` from ``x0``: the comparison for "the shaped
+    optimum behaves much like a velocity tracker of eq 19". ``gain`` None takes
+    ``demo_cfg.vt_gain`` (default :class:`DemoConfig`'s)."""
     gain = (DemoConfig() if demo_cfg is None else demo_cfg).vt_gain if gain is None else gain
-    quantise = SigmaDelta(env_cfg, carry=carry)
-    g = np.array([0.0, 0.0, env_cfg.gravity])
-    tkw = dyn.target_velocity_args(env_cfg)
-
-    def control(t: float, state: np.ndarray) -> int:
-        s = tuple(float(c) for c in state)
-        vt = np.asarray(dyn.target_velocity(s[0:3], s[3:6], dyn.SCALAR_OPS, **tkw))
-        return quantise(s[6] * (gain * (vt - state[3:6]) - g))
-
+    control = velocity_tracker(env_cfg, gain, carry=carry)
     return rollout(x0, control, env_cfg, disturbance_std=disturbance_std, seed=seed)
 
 

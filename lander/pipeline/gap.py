@@ -19,6 +19,8 @@ rewritten by a running pretraining never makes this stage stale). It writes:
   the logs, overall and in the failure region, for both lengths;
 * ``snapshots.npz``: when the preset's pretraining kept late-training snapshots
   (``run.snapshots_before_end``), each snapshot of each seed on the same episodes;
+* ``followers.npz``: the eq 19-24 velocity tracker (``gap.follower_gains``, with and
+  without its quantisation carry) on the same episodes: what following the target costs;
 * ``target.npz``: the descent speed of a lander that follows eqs 19-24 exactly;
 * ``summary.json``: the numbers the chapter states.
 
@@ -41,7 +43,6 @@ The experiments, on the free-fall episodes of the evaluated agent, each the same
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -52,6 +53,14 @@ from lander import artifacts
 from lander.analysis import gap as ga
 from lander.config import Config
 from lander.pipeline import study  # noqa: F401 - every other stage registers before this one
+from lander.pipeline.flights import (
+    GreedyAgent,
+    Policy,
+    agent_rows,
+    fly,
+    follower_rows,
+    net_from_state,
+)
 from lander.pipeline.stages import (
     StageRun,
     eval_episode_seed,
@@ -65,58 +74,27 @@ from lander.pipeline.stages import (
 BOOK, LONG = "preset", "other length"
 #: Generator labels, beside evaluate.seed: bootstrap of the intervals.
 _BOOTSTRAP_STREAM = 18
-
-Policy = Callable[[np.ndarray, np.ndarray, int], int]
-"""A controller inside :func:`fly`: (scaled observation, state, step since it took over)
--> action."""
+#: The medians of each eq 19-24 follower in the summary.
+_FOLLOWER_COLUMNS = ("fuel_used", "fuel_ij", "k_velocity", "ij_position", "reward")
 
 
 # ---------------------------------------------------------------------------------------
-# The agents
+# The other length's seeds
 # ---------------------------------------------------------------------------------------
 
 
-class GreedyAgent:
-    """A pretrained network with fixed weights acting greedily, computed exactly as the
-    evaluate stage's fixed-weight agent does (features of eq 3 in float32 through the same
-    operations as ``net.body``, then Q = h beta in float64), so its episodes are the
-    evaluate stage's bit for bit."""
-
-    def __init__(self, net):
-        import torch
-
-        from lander.learn.qnet import body_activations
-
-        self._torch, self._body = torch, body_activations
-        self.net = net
-        self.beta = net.beta()
-
-    def q(self, obs: np.ndarray) -> np.ndarray:
-        """The 147 Q-values of one scaled observation."""
-        x = self._torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32)[None])
-        h = self._body(self.net, x)[-1].double().numpy()[0]
-        return h @ self.beta
-
-    def __call__(self, obs: np.ndarray, state: np.ndarray, step: int) -> int:
-        return int(np.argmax(self.q(obs)))
-
-
-def _net_from_state(cfg: Config, state: dict) -> Any:
-    from lander.learn.qnet import QNetwork
-
-    net = QNetwork(cfg.dqn.hidden)
-    net.load_state_dict(state)
-    net.eval()
-    return net
-
-
-def long_seed_weights(cfg: Config, root: Path | None) -> dict[int, dict[str, Any]]:
-    """Every other-length seed of ``gap.long_source`` (``preset/stage``): finished seeds from
-    qnet.pt and log.npz, running ones from checkpoint.pt (its online weights and log). Each
-    file is read with :func:`lander.artifacts.load_torch` between two SHA-256 sums that must
-    agree (a checkpoint rewritten meanwhile is read again), and must carry that preset's
-    per-seed config hash (:class:`~lander.artifacts.ArtifactError` otherwise). Never
-    writes there."""
+def long_seed_weights(
+    cfg: Config, root: Path | None
+) -> tuple[dict[int, dict[str, Any]], dict[int, int]]:
+    """The other-length seeds of ``gap.long_source`` (``preset/stage``) to compare, and those
+    left out (seed -> episodes trained). Finished seeds are read from qnet.pt and log.npz,
+    running ones from checkpoint.pt (its online weights and log). Once any seed has
+    finished, the seeds still training are left out: one a few hundred episodes in would set
+    its exploration beside finished agents; before that, every running seed is read at its
+    checkpoint. Each file is read with :func:`lander.artifacts.load_torch` between two
+    SHA-256 sums that must agree (a checkpoint rewritten meanwhile is read again), and must
+    carry that preset's per-seed config hash (:class:`~lander.artifacts.ArtifactError`
+    otherwise), whether it is compared or not. Never writes there."""
     from lander.config import load_config
     from lander.learn.dqn import legacy_seed_hash, seed_config_hash
 
@@ -152,7 +130,7 @@ def long_seed_weights(cfg: Config, root: Path | None) -> dict[int, dict[str, Any
                 f"(config hash {trained_under!r}, expected one of {list(hashes)})"
             )
         out[seed] = {
-            "net": _net_from_state(cfg, state),
+            "net": net_from_state(cfg, state),
             "log": log,
             "episode": int(len(log["reward"])),
             "file": f"{preset}/{stage}/{sd.name}/{path.name}",
@@ -160,73 +138,15 @@ def long_seed_weights(cfg: Config, root: Path | None) -> dict[int, dict[str, Any
             "partial": not finished,
             "planned_episodes": other.dqn.episodes,
         }
-    return out
+    if any(not v["partial"] for v in out.values()):
+        left_out = {s: v["episode"] for s, v in out.items() if v["partial"]}
+        return {s: v for s, v in out.items() if not v["partial"]}, left_out
+    return out, {}
 
 
 # ---------------------------------------------------------------------------------------
-# Flying an episode
+# The controllers of the experiments
 # ---------------------------------------------------------------------------------------
-
-
-def fly(
-    env,
-    seed: int,
-    phases: list[tuple[int | None, Callable[[np.ndarray], Policy | None]]],
-    *,
-    trace: bool = False,
-) -> dict[str, Any]:
-    """One episode of the evaluate stage's environment (``env.reset(seed=seed)``: its
-    initial state and disturbances) flown by a sequence of controllers: each phase is
-    (steps, make) where ``make(state)`` builds the controller at the state where it takes
-    over (None: it cannot, e.g. no plan; the episode is then recorded as not flown) and
-    ``steps`` is how long it flies (None: to the end). Returns the end-of-episode metrics
-    (fuel kg, norms m and m/s, k-velocity m/s), reward, steps, end reason, landed, and with
-    ``trace`` the states (n + 1, 7), actions (n,) and observations (n, 7)."""
-    obs, info = env.reset(seed=seed)
-    state = info["state"]
-    states, actions, observations = [state], [], []
-    t, done, total = 0, False, 0.0
-    for steps, make in phases:
-        if done:
-            break
-        if steps == 0:
-            continue
-        policy = make(state)
-        if policy is None:
-            return {"flown": False, "steps": t}
-        start = t
-        while not done and (steps is None or t - start < steps):
-            a = int(policy(obs, state, t - start))
-            if trace:
-                observations.append(obs)
-                actions.append(a)
-            obs, reward, terminated, truncated, info = env.step(a)
-            state = info["state"]
-            total += reward
-            t += 1
-            done = terminated or truncated
-            if trace:
-                states.append(state)
-    if not done:
-        raise ValueError("the last phase must fly to the end of the episode (steps None)")
-    rec = {
-        "flown": True,
-        "reward": total,
-        "steps": t,
-        "k_velocity": info["k_velocity"],
-        "fuel_used": info["fuel_used"],
-        "ij_position": info["ij_position"],
-        "ij_velocity": info["ij_velocity"],
-        "landed": bool(info["landed"]),
-        "end_reason": info["end_reason"],
-    }
-    if trace:
-        rec.update(
-            states=np.array(states),
-            actions=np.array(actions, dtype=np.int64),
-            observations=np.array(observations, dtype=np.float32),
-        )
-    return rec
 
 
 def solve_plan(cfg: Config, state: np.ndarray, rescue: bool):
@@ -273,22 +193,6 @@ def _ij_brake(agent: GreedyAgent) -> Policy:
         return b - ga.k_levels([b])[0] + ga.k_levels([a])[0]
 
     return policy
-
-
-def _agent_rows(env, cfg: Config, agent: GreedyAgent, labels: dict[str, Any]) -> list[dict]:
-    """The agent on every evaluate episode, with the k-velocity (m/s) where it crosses the
-    switch altitude of eq 22 and the braking-floor altitude of the demonstrations."""
-    gates = (cfg.env.switch_altitude, cfg.demos.brake_floor_altitude)
-    rows = []
-    for ep in range(cfg.evaluate.eval_episodes):
-        rec = fly(
-            env, eval_episode_seed(cfg, "evaluate", ep), [(None, lambda s: agent)], trace=True
-        )
-        s = rec.pop("states")
-        rec.pop("actions"), rec.pop("observations"), rec.pop("flown")
-        vk = ga.crossing_values(s[:, 2], s[:, 5], gates)
-        rows.append({**labels, "episode": ep, **rec, "vk_switch": vk[0], "vk_floor": vk[1]})
-    return rows
 
 
 def _replay(env, cfg: Config, agent: GreedyAgent, episode: int) -> dict[str, np.ndarray]:
@@ -414,9 +318,11 @@ def experiment_episode(env, cfg: Config, agent: GreedyAgent, ep: int, threshold:
 def demo_records(cfg: Config, root: Path | None, region: dict) -> pd.DataFrame:
     """Every demonstration of the demos stage: its initial state, whether it landed, its
     touchdown k-velocity (m/s), fuel (kg), steps, whether it starts in the failure region,
-    and its k-velocity where it crosses the switch and braking-floor altitudes (from the
-    demonstration memory, which holds the landed ones in order)."""
+    its k-velocity where it crosses the switch and braking-floor altitudes and the fuel of
+    its i and j thrusters (kg; from the demonstration memory, which holds the landed ones in
+    order, the mass read off the float32 observations, to about 2e-4 kg a step)."""
     from lander.learn.replay import Transitions
+    from lander.sim.env import THRUST_TABLE
 
     d = require_current(cfg, "demos", root)
     per = artifacts.load_json(d / "demo_stats.json")["demonstrations"]["per_demo"]
@@ -425,15 +331,18 @@ def demo_records(cfg: Config, root: Path | None, region: dict) -> pd.DataFrame:
     ends = np.flatnonzero(mem.terminal > 0.5)
     starts = np.concatenate([[0], ends[:-1] + 1])
     gates = (cfg.env.switch_altitude, cfg.demos.brake_floor_altitude)
-    crossings = []
+    crossings, lateral = [], []
     for a, b in zip(starts, ends, strict=True):
         s = np.vstack([mem.obs[a : b + 1], mem.next_obs[b : b + 1]]).astype(float) / scale
         crossings.append(ga.crossing_values(s[:, 2], s[:, 5], gates))
+        lateral.append(ga.lateral_fuel(s[:, 6], THRUST_TABLE[mem.action[a : b + 1]]))
     rows, landed_i = [], 0
     for r in per:
         x0 = np.asarray(r["x0"], dtype=float)
         landed = bool(r.get("landed", False))
-        vk = crossings[landed_i] if landed and landed_i < len(crossings) else (math.nan,) * 2
+        known = landed and landed_i < len(crossings)
+        vk = crossings[landed_i] if known else (math.nan,) * 2
+        fuel_ij = lateral[landed_i] if known else math.nan
         landed_i += int(landed)
         rows.append(
             {
@@ -447,6 +356,7 @@ def demo_records(cfg: Config, root: Path | None, region: dict) -> pd.DataFrame:
                 "in_region": bool(ga.in_region(x0, region)[0]),
                 "vk_switch": vk[0],
                 "vk_floor": vk[1],
+                "fuel_ij": fuel_ij,
             }
         )
     return pd.DataFrame(rows)
@@ -552,7 +462,7 @@ def run_gap(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
         agents[(BOOK, s)] = GreedyAgent(load_qnet(seed_dir(pre_dir, s) / "qnet.pt", cfg.dqn.hidden))
         logs[(BOOK, s)] = artifacts.load_npz(seed_dir(pre_dir, s) / "log.npz")
         lengths_meta[(BOOK, s)] = {"partial": False, "planned_episodes": cfg.dqn.episodes}
-    long_seeds = long_seed_weights(cfg, root)
+    long_seeds, long_left_out = long_seed_weights(cfg, root)
     for s, info in long_seeds.items():
         agents[(LONG, s)] = GreedyAgent(info["net"])
         logs[(LONG, s)] = info["log"]
@@ -560,10 +470,12 @@ def run_gap(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
     rows = []
     for (length, s), agent in agents.items():
         trained = int(len(logs[(length, s)]["reward"]))
-        rows += _agent_rows(env, cfg, agent, {"length": length, "seed": s, "trained": trained})
+        rows += agent_rows(env, cfg, agent, {"length": length, "seed": s, "trained": trained})
     flights = pd.DataFrame(rows)
     flights["failed"] = ga.free_fall(flights["k_velocity"], thr)
     artifacts.save_records(out / "agents.npz", flights)
+    followers = pd.DataFrame(follower_rows(env, cfg))
+    artifacts.save_records(out / "followers.npz", followers)
     ref = flights[(flights["length"] == BOOK) & (flights["seed"] == agent_seed)]
     same = (
         (ref["reward"].to_numpy() == pre["reward"].to_numpy())
@@ -620,7 +532,7 @@ def run_gap(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
         row
         for s in cfg.dqn.seeds
         for e, path in snapshot_paths(seed_dir(pre_dir, s)).items()
-        for row in _agent_rows(
+        for row in agent_rows(
             env, cfg, GreedyAgent(load_qnet(path, cfg.dqn.hidden)), {"seed": s, "trained": e}
         )
     ]
@@ -645,6 +557,7 @@ def run_gap(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
         lengths_meta,
         rng,
         snapshots=snapshots,
+        followers=followers,
         rates=rates,
         region=region_def,
         window=window,
@@ -672,7 +585,11 @@ def run_gap(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
             "experiment_episodes": len(exp_eps),
             "experiment_flights": len(exp_df),
         },
-        extra={"long_seeds": long_extra, "long_source": g.long_source},
+        extra={
+            "long_seeds": long_extra,
+            "long_seeds_left_out": {str(s): e for s, e in long_left_out.items()},
+            "long_source": g.long_source,
+        },
     )
 
 
@@ -715,6 +632,8 @@ def _summary(
             "in_region": ga.rate_record(f, region[grp["episode"].to_numpy()]),
             "median_k_velocity_bulk": float(ok["k_velocity"].median()) if len(ok) else None,
             "median_fuel_bulk": float(ok["fuel_used"].median()) if len(ok) else None,
+            "median_fuel_ij_bulk": float(ok["fuel_ij"].median()) if len(ok) else None,
+            "median_reward_bulk": float(ok["reward"].median()) if len(ok) else None,
             "median_duration_bulk": float(ok["steps"].median() * env.dt) if len(ok) else None,
         }
 
@@ -759,6 +678,23 @@ def _summary(
         else None,
     }
     in_demos = demos[demos["in_region"]]
+    followers = []  # each follower: free falls, landings, the medians of its other flights
+    for (gain, q), grp in facts["followers"].groupby(["gain", "quantiser"], sort=False):
+        f = ga.free_fall(grp["k_velocity"], thr)
+        ok = grp[~f]
+        followers.append(
+            {
+                "gain": float(gain),
+                "quantiser": str(q),
+                **ga.rate_record(f),
+                "landed": int(grp["landed"].sum()),
+                **{
+                    f"median_{c}": float(ok[c].median()) if len(ok) else None
+                    for c in _FOLLOWER_COLUMNS
+                },
+                "median_duration": float(ok["steps"].median() * env.dt) if len(ok) else None,
+            }
+        )
     return {
         "rule": {
             "freefall_k_velocity": thr,
@@ -791,6 +727,7 @@ def _summary(
         "experiments": ga.as_rows(ga.takeover_summary(exp_df)),
         "rescue": rescue,
         "bulk": bulk,
+        "followers": followers,
         "paper_free_fall_bound": ga.paper_free_fall_bounds(
             thr, {"Table 5": paper.TABLE5, "Table 3": paper.TABLE3}, len(episodes)
         ),
