@@ -428,10 +428,10 @@ def test_ranges_apart_are_given_as_the_near_and_far_gaps_longer_against_shorter(
         return [{"planned_episodes": planned, "partial": False, "f": v} for v in vals]
 
     short, long = rows(2500, [374.0, 394.0]), rows(10_000, [371.0, 373.0])
-    text = ": the ranges do not overlap: the 10,000-episode seeds burn 1 to 23 kg less per seed"
+    text = ": the ranges do not overlap: the 10,000-episode seeds burn 1.0 to 23.0 kg less per seed"
     assert _apart_text(short, long, "f") == _apart_text(long, short, "f") == text
     more = _apart_text(rows(2500, [300.0]), rows(10_000, [310.0, 320.0]), "f")
-    assert more.endswith("burn 10 to 20 kg more per seed")
+    assert more.endswith("burn 10.0 to 20.0 kg more per seed")
 
 
 def test_ranges_are_compared_per_seed_and_as_a_whole():

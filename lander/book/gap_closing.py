@@ -54,9 +54,33 @@ def _apart_text(
     else:
         near, far, side = min(v) - max(s), max(v) - min(s), "more"
     return (
-        f": the ranges do not overlap: {_seeds_name(long)} burn {near:.0f} to {far:.0f} kg "
+        f": the ranges do not overlap: {_seeds_name(long)} burn {near:.1f} to {far:.1f} kg "
         f"{side} per seed"
     )
+
+
+def _follower_touchdown(summary: Mapping[str, Any]) -> str:
+    """'; the eq 19-24 tracker with the same actions lands at A to B m/s in the same episodes
+    and earns C to D by eq 18 (the agents' flights without a free fall: E to F)'."""
+    fol = summary.get("followers", [])
+    if not fol or any(r["median_k_velocity"] is None for r in fol):
+        return ""
+    text = (
+        f"; the eq 19-24 tracker with the same actions lands at "
+        f"{_range_text(fol, 'median_k_velocity', '{:.2f}'.format)} m/s in the same episodes "
+        f"and earns {_range_text(fol, 'median_reward', '{:.1f}'.format)} by eq 18"
+    )
+    agents = [r for r in summary["lengths"] if r.get("median_reward_bulk") is not None]
+    if agents:
+        text += (
+            f" (the agents' flights without a free fall: "
+            f"{_range_text(agents, 'median_reward_bulk', '{:.1f}'.format)}"
+        )
+        best_f = max(r["median_reward"] for r in fol)
+        best_a = max(r["median_reward_bulk"] for r in agents)
+        better = "): eq 18 rates the tracker's flights, softer at touchdown, above every agent's"
+        text += better if best_f > best_a else ")"
+    return text
 
 
 def _seed_spread(
@@ -234,12 +258,7 @@ def closing_rows(
             )
         cause += _seed_spread(own, other, "median_k_velocity_bulk", pk, "{:.2f} m/s")
         cause += _snapshot_spread(summary, "median_k_velocity_bulk", "{:.2f} m/s")
-        fol = [r["median_k_velocity"] for r in summary.get("followers", [])]
-        if fol and all(v is not None for v in fol):
-            cause += (
-                f"; the eq 19-24 tracker with the same actions lands at {min(fol):.2f} to "
-                f"{max(fol):.2f} m/s in the same episodes"
-            )
+        cause += _follower_touchdown(summary)
         cause += "; why the agent learns to fly faster than both is not tested"
         status = "located, not caused" if ga.intervals_overlap(ag, dg) is False else "unexplained"
     add(
