@@ -421,6 +421,23 @@ def test_the_closing_table_sets_the_longer_seeds_against_the_shorter_either_way_
         assert row["status"] == "measured (comparison)"
 
 
+def test_the_touchdown_row_sets_the_followers_return_beside_the_agents():
+    from lander.book.gap_closing import _follower_touchdown
+
+    fol = [
+        {"median_k_velocity": -0.44, "median_reward": -13.1},
+        {"median_k_velocity": -0.97, "median_reward": -14.7},
+    ]
+    agents = [{"median_reward_bulk": -18.6}, {"median_reward_bulk": -32.2}]
+    text = _follower_touchdown({"followers": fol, "lengths": agents})
+    assert "lands at -0.97 to -0.44 m/s" in text and "earns -14.7 to -13.1" in text
+    assert "(the agents' flights without a free fall: -32.2 to -18.6)" in text
+    assert text.endswith("above every agent's")
+    better_agent = [{"median_reward_bulk": -10.0}]
+    assert _follower_touchdown({"followers": fol, "lengths": better_agent}).endswith("-10.0)")
+    assert _follower_touchdown({"followers": [], "lengths": agents}) == ""
+
+
 def test_ranges_apart_are_given_as_the_near_and_far_gaps_longer_against_shorter():
     from lander.book.gap_closing import _apart_text
 
