@@ -130,7 +130,7 @@ def followers_text(summary: Mapping[str, Any], paper_fuel: float, paper_k: float
         f"thrusters' share stays within {_span(k_fuel, 'k', '.0f')[0]} kg: the carry, which "
         "switches between neighbouring levels so that the thrust is the demanded one on "
         "average, and a higher gain both spend lateral fuel. The followers land at "
-        f"{vk} m/s (paper {paper_k:g}), with {falls} free falls in {flights} flights, and "
+        f"{vk} m/s (paper {paper_k:g}), with {falls} free falls in {flights:,} flights, and "
         f"earn a median return of {ret} (eq 18)."
     )
     if agents:
