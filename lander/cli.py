@@ -54,6 +54,17 @@ def _reason(cfg, r: dict[str, Any]) -> str:
     return f"{r['reason']}; being run by {holder}" if holder else r["reason"]
 
 
+def _episodes_done_text(cfg, seed: int) -> str:
+    """A seed's pretraining episodes for the status line, or why its checkpoint is unusable."""
+    from lander.artifacts import ArtifactError
+    from lander.book.build import episodes_done
+
+    try:
+        return str(episodes_done(cfg, seed))
+    except ArtifactError as exc:
+        return f"UNREADABLE ({exc})"
+
+
 def _cmd_status(args: argparse.Namespace) -> int:
     from lander.pipeline import stages
 
@@ -64,9 +75,7 @@ def _cmd_status(args: argparse.Namespace) -> int:
         h = r.get("config_hash", "-")
         print(f"  {r['stage']:<11} {_mark(r):<8} hash={h!s:<17} {_reason(cfg, r)}")
         if r["stage"] == "pretrain" and not r["current"]:
-            from lander.book.build import episodes_done
-
-            done = ", ".join(f"seed {s}: {episodes_done(cfg, s)}" for s in cfg.dqn.seeds)
+            done = ", ".join(f"seed {s}: {_episodes_done_text(cfg, s)}" for s in cfg.dqn.seeds)
             print(f"  {'':<11} checkpoints: {done} of {cfg.dqn.episodes} episodes")
     if cfg.compare_with:
         from lander.book.lengths import progress_sentence

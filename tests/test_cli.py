@@ -34,3 +34,25 @@ def test_stage_with_missing_inputs_exits_3(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(artifacts, "DATA_ROOT", tmp_path)
     assert main(["run", "select", "--preset", "smoke", "--quiet"]) == 3
     assert "lander run pretrain" in capsys.readouterr().err
+
+
+def test_status_names_a_corrupt_checkpoint_instead_of_counting_it_as_not_started(
+    tmp_path, monkeypatch, capsys
+):
+    import pytest
+
+    from lander import artifacts
+    from lander.book.build import episodes_done
+    from lander.config import load_config
+
+    monkeypatch.setattr(artifacts, "DATA_ROOT", tmp_path)
+    seed_dir = tmp_path / "smoke" / "pretrain" / "seed_000"
+    seed_dir.mkdir(parents=True)
+    (seed_dir / "checkpoint.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(artifacts.ArtifactError):
+        episodes_done(load_config("smoke"), 0)
+    assert main(["status", "--preset", "smoke"]) == 0
+    assert "seed 0: UNREADABLE" in capsys.readouterr().out
+    artifacts.save_torch(seed_dir / "checkpoint.pt", {"no": "episode"})
+    with pytest.raises(artifacts.ArtifactError, match="not a pretraining checkpoint"):
+        episodes_done(load_config("smoke"), 0)

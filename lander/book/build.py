@@ -172,7 +172,11 @@ def _estimate_seconds(cfg: Config, stage: str) -> float:
 
 
 def episodes_done(cfg: Config, seed: int) -> int:
-    """Pretraining episodes a seed has finished (from its checkpoint), 0 when none."""
+    """Pretraining episodes a seed has finished (from its checkpoint), 0 when it has none.
+
+    Raises :class:`lander.artifacts.ArtifactError` for a checkpoint that cannot be read or
+    is not a pretraining checkpoint: a status line must not report a corrupt file as a seed
+    that has not started (resuming from it would refuse it too)."""
     from lander.learn.dqn import seed_dir
     from lander.pipeline.stages import stage_path
 
@@ -184,8 +188,8 @@ def episodes_done(cfg: Config, seed: int) -> int:
         return 0
     try:
         return int(artifacts.load_torch(ck)["episode"])
-    except (artifacts.ArtifactError, KeyError, TypeError):
-        return 0
+    except (KeyError, TypeError, ValueError) as exc:
+        raise artifacts.ArtifactError(f"{ck} is not a pretraining checkpoint ({exc!r})") from exc
 
 
 def _duration(seconds: float) -> str:
