@@ -514,17 +514,25 @@ def test_the_late_snapshots_are_flown_beside_the_final_weights():
     from lander.learn.dqn import seed_dir, snapshot_paths
     from lander.pipeline import stages
 
-    cfg = load_config("smoke")
-    summary = artifacts.load_json(stages.stage_path(cfg, "gap") / "summary.json")
-    kept = {
-        (s, e)
-        for s in cfg.dqn.seeds
-        for e in snapshot_paths(seed_dir(stages.stage_path(cfg, "pretrain"), s))
-    }
-    assert kept == {(s, cfg.dqn.episodes - 1) for s in cfg.dqn.seeds}
+    cfg, other = load_config("smoke"), load_config("smoke-long")
+    gap_dir = stages.stage_path(cfg, "gap")
+    summary = artifacts.load_json(gap_dir / "summary.json")
+    kept, finals = set(), set()
+    for c in (cfg, other):  # this preset's seeds and the other length's (finished) ones
+        for s in c.dqn.seeds:
+            kept |= {(s, e) for e in snapshot_paths(seed_dir(stages.stage_path(c, "pretrain"), s))}
+            finals.add((s, c.dqn.episodes))
+    assert kept == {(s, c.dqn.episodes - 1) for c in (cfg, other) for s in c.dqn.seeds}
     rows = {(r["seed"], r["trained_episodes"]): r for r in summary["snapshots"]}
-    assert set(rows) == kept | {(s, cfg.dqn.episodes) for s in cfg.dqn.seeds}
-    assert all(r["final"] == (e == cfg.dqn.episodes) for (_, e), r in rows.items())
+    assert set(rows) == kept | finals
+    assert all(r["final"] == ((s, e) in finals) for (s, e), r in rows.items())
+    assert {r["length"] for r in rows.values()} == {"preset", "other length"}
     assert all(r["n"] == cfg.evaluate.eval_episodes for r in rows.values())
     assert len(gf.snapshots_table(summary)) == len(rows)
+    # the other length's snapshots are read only, their SHA-256 recorded
+    prov = artifacts.load_json(gap_dir / "provenance.json")
+    for s in other.dqn.seeds:
+        shas = prov["long_seeds"][str(s)]["snapshots"]
+        path = snapshot_paths(seed_dir(stages.stage_path(other, "pretrain"), s))
+        assert shas == {str(e): artifacts.sha256_file(p) for e, p in path.items()}
     assert gf.snapshots_text({"snapshots": []}, -0.84, 437.2).startswith("This preset")

@@ -17,8 +17,8 @@ rewritten by a running pretraining never makes this stage stale). It writes:
 * ``experiments.npz``: the experiments on the free-fall episodes (below);
 * ``pretrain_windows.npz``: the free-fall rate per window of pretraining episodes, from
   the logs, overall and in the failure region, for both lengths;
-* ``snapshots.npz``: when the preset's pretraining kept late-training snapshots
-  (``run.snapshots_before_end``), each snapshot of each seed on the same episodes;
+* ``snapshots.npz``: the late-training snapshots (``run.snapshots_before_end``) of this
+  preset's seeds and of the other length's finished seeds, each on the same episodes;
 * ``followers.npz``: the eq 19-24 velocity tracker (``gap.follower_gains``, with and
   without its quantisation carry) on the same episodes: what following the target costs;
 * ``target.npz``: the descent speed of a lander that follows eqs 19-24 exactly;
@@ -96,7 +96,7 @@ def long_seed_weights(
     carry that preset's per-seed config hash (:class:`~lander.artifacts.ArtifactError`
     otherwise), whether it is compared or not. Never writes there."""
     from lander.config import load_config
-    from lander.learn.dqn import legacy_seed_hash, seed_config_hash
+    from lander.learn.dqn import legacy_seed_hash, seed_config_hash, snapshot_paths
 
     preset, stage = cfg.gap.long_source.split("/", 1)
     other = load_config(preset)
@@ -137,6 +137,9 @@ def long_seed_weights(
             "sha256": before,
             "partial": not finished,
             "planned_episodes": other.dqn.episodes,
+            # a finished seed's late-training snapshots (episode -> file), as its own
+            # preset's gap stage flies them
+            "snapshots": snapshot_paths(sd) if finished else {},
         }
     if any(not v["partial"] for v in out.values()):
         left_out = {s: v["episode"] for s, v in out.items() if v["partial"]}
@@ -466,7 +469,9 @@ def run_gap(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
     for s, info in long_seeds.items():
         agents[(LONG, s)] = GreedyAgent(info["net"])
         logs[(LONG, s)] = info["log"]
-        lengths_meta[(LONG, s)] = {k: v for k, v in info.items() if k not in ("net", "log")}
+        lengths_meta[(LONG, s)] = {
+            k: v for k, v in info.items() if k not in ("net", "log", "snapshots")
+        }
     rows = []
     for (length, s), agent in agents.items():
         trained = int(len(logs[(length, s)]["reward"]))
@@ -526,14 +531,20 @@ def run_gap(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
     windows = ga.pretrain_windows(env, logs, thr, region_def, window)
     artifacts.save_records(out / "pretrain_windows.npz", windows)
 
-    # how far the greedy policy still moves late in training: each kept snapshot, and the
-    # final weights (flown above), on the same episodes
+    # how far the greedy policy still moves late in training: each kept snapshot of this
+    # preset's seeds and of the other length's finished ones, and the final weights (flown
+    # above), on the same episodes
+    kept = [(BOOK, s, snapshot_paths(seed_dir(pre_dir, s))) for s in cfg.dqn.seeds]
+    kept += [(LONG, s, info["snapshots"]) for s, info in long_seeds.items()]
     shots = [
         row
-        for s in cfg.dqn.seeds
-        for e, path in snapshot_paths(seed_dir(pre_dir, s)).items()
+        for length, s, paths in kept
+        for e, path in paths.items()
         for row in agent_rows(
-            env, cfg, GreedyAgent(load_qnet(path, cfg.dqn.hidden)), {"seed": s, "trained": e}
+            env,
+            cfg,
+            GreedyAgent(load_qnet(path, cfg.dqn.hidden)),
+            {"length": length, "seed": s, "trained": e},
         )
     ]
     snapshots = pd.DataFrame(shots)
@@ -571,8 +582,11 @@ def run_gap(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
     )
     artifacts.save_json(out / "summary.json", summary)
     long_extra = {
-        str(s): {k: lengths_meta[(LONG, s)][k] for k in ("file", "episode", "sha256", "partial")}
-        for s in long_seeds
+        str(s): {
+            **{k: lengths_meta[(LONG, s)][k] for k in ("file", "episode", "sha256", "partial")},
+            "snapshots": {str(e): artifacts.sha256_file(p) for e, p in info["snapshots"].items()},
+        }
+        for s, info in long_seeds.items()
     }
     return job.finish(
         seeds=[int(agent_seed), int(init_seed)],
@@ -653,10 +667,15 @@ def _summary(
     # each seed's kept snapshots beside its final weights (none when the run kept none)
     shots, late = facts["snapshots"], []
     if len(shots):
-        finals = flights[flights["length"] == BOOK].drop(columns="length")
+        kept = set(zip(shots["length"], shots["seed"], strict=True))
+        with_shots = [
+            (a, b) in kept for a, b in zip(flights["length"], flights["seed"], strict=True)
+        ]
+        finals = flights[np.array(with_shots, dtype=bool)]
         both = pd.concat([shots.assign(final=False), finals.assign(final=True)])
-        for (seed, _), grp in both.groupby(["seed", "trained"], sort=True):
-            late.append({"seed": int(seed), "final": bool(grp["final"].iloc[0]), **flown(grp)})
+        for (length, seed, _), grp in both.groupby(["length", "seed", "trained"], sort=True):
+            final = bool(grp["final"].iloc[0])
+            late.append({"length": length, "seed": int(seed), "final": final, **flown(grp)})
     ref = flights[(flights["length"] == BOOK) & (flights["seed"] == facts["agent_seed"])]
     bulk_ref = ref[~ref["failed"].to_numpy()]
     landed = demos[demos["landed"]]
