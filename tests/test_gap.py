@@ -417,7 +417,7 @@ def test_the_closing_table_sets_the_longer_seeds_against_the_shorter_either_way_
         inside = int(cause.split("per seed, ")[1].split(" of the 2 rates")[0])
         verb = "lies" if inside == 1 else "lie"
         assert f"{inside} of the 2 rates of the 6-episode seeds {verb} within" in cause
-        assert row["measured cause"].endswith("the range of the 4-episode seeds")
+        assert "within the range of the 4-episode seeds; over its last snapshots" in cause
         assert row["status"] == "measured (comparison)"
 
 

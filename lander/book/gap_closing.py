@@ -4,7 +4,7 @@ with its measured cause or marked unexplained, written from the stage's summary 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import pandas as pd
@@ -104,9 +104,11 @@ def _seed_spread(
     )
 
 
-def _snapshot_spread(summary: Mapping[str, Any], key: str, fmt: str) -> str:
+def _snapshot_spread(summary: Mapping[str, Any], key: str, fmt: str | Callable) -> str:
     """'; one seed's late snapshots span A to B': the widest range of ``key`` over one
-    seed's kept snapshots and final weights (nothing when the run kept none)."""
+    seed's kept snapshots and final weights (nothing when the run kept none); ``fmt`` a
+    format string or a function."""
+    show = fmt.format if isinstance(fmt, str) else fmt
     by_seed: dict[int, list[float]] = {}
     for r in summary.get("snapshots", []):
         if r.get(key) is not None:
@@ -116,7 +118,7 @@ def _snapshot_spread(summary: Mapping[str, Any], key: str, fmt: str) -> str:
     seed, vals = max(by_seed.items(), key=lambda kv: max(kv[1]) - min(kv[1]))
     return (
         f"; over its last snapshots one seed's greedy agent (seed {seed}) spans "
-        f"{fmt.format(min(vals))} to {fmt.format(max(vals))}"
+        f"{show(min(vals))} to {show(max(vals))}"
     )
 
 
@@ -224,6 +226,7 @@ def closing_rows(
                 f"per seed, {inside} of the {len(long)} rates of {_seeds_name(long)} "
                 f"{'lies' if inside == 1 else 'lie'} within the range of {_seeds_name(short)}"
                 + (f"; they train on to {_planned(other):,} episodes" if running else "")
+                + _snapshot_spread(summary, "rate", pct)
             )
             status = "open" if running else "measured (comparison)"
         else:
