@@ -69,9 +69,12 @@ smoke-book: smoke-data
 	$(MAKE) book PRESET=smoke
 
 # A shipped run (hours): resume pretraining from its checkpoints, then every later stage.
+# long-run ends with the book run's gap stage: it reads the long seeds (read only, outside
+# its hash), so chapter 9 of the comparison book then holds every one of them.
 book-run long-run: $(STAMP)
 	$(PY) -m lander run pretrain --preset $(@:-run=) --resume
 	$(PY) -m lander reproduce --preset $(@:-run=)
+	$(if $(filter long-run,$@),$(PY) -m lander run gap --preset book)
 
 # Every shipped run: book always, the paper-length long run once every stage of it is current.
 verify: $(STAMP)

@@ -374,6 +374,9 @@ class GapConfig:
     """(choice) Gains K (1/s) of the eq 19-24 velocity tracker flown on the evaluation
     episodes, with and without the sigma-delta carry, for what following the target costs:
     2 is chapter 2's ``demos.vt_gain``, 5 = 1 / dt asks for the target within one step."""
+    branch_altitudes: tuple[float, ...] = (50.0, 15.0)
+    """(choice) Altitudes (m) from which each agent's flights are continued by the tracker
+    at those gains, the last metres' experiment (15 m is eq 22's switch altitude)."""
 
 
 @dataclass(frozen=True)
@@ -573,6 +576,8 @@ _POSITIVE = {
     "study.seed_episodes",
     "run.workers",
     "run.snapshots_before_end",
+    "gap.follower_gains",
+    "gap.branch_altitudes",
 }
 _NON_NEGATIVE = {
     "env.disturbance_std",

@@ -23,7 +23,9 @@
 # that region, and we test causes by experiment: other controllers fly the same episodes
 # (the same initial states and disturbances) in place of the agent, for the whole episode or
 # its first seconds. For the bulk we compare the agent with its demonstrations and with what
-# the target velocity of eqs 19-24 implies at touchdown. Everything here is the `gap`
+# the target velocity of eqs 19-24 implies at touchdown, and test whether its touchdown is
+# what its own discounted objective asks for by continuing its flights from the last
+# metres under a tracker of that target. Everything here is the `gap`
 # stage's artifacts (`lander.pipeline.gap`), beyond the paper.
 
 # %% tags=["parameters"]
@@ -42,6 +44,7 @@ from lander.book import figure_base as fb
 from lander.book import gap_closing
 from lander.book import gap_figures as gf
 from lander.book import gap_followers as gfol
+from lander.book import gap_touchdown as gtd
 from lander.book.build import notebook_setup, scale_banner
 from lander.book.figure_base import artifact_label
 from lander.book.layout import show
@@ -378,6 +381,36 @@ show(
     name="followers",
 )
 display(Markdown(gfol.followers_text(S, t5["fuel_used"].median, t5["k_velocity"].median)))
+
+# %% [markdown]
+# ### The last metres: is the touchdown what the agent's objective asks for?
+#
+# A plain tracker earning more by eq 18 does not yet say the agent learnt badly: DQN
+# maximises the *discounted* return of eq 1 ($\gamma$ = 0.926, Table 2, a horizon of
+# about 13 steps or 2.7 s), while the returns in this book, like the paper's learning
+# curves, are eq 18's rewards summed without discount. So every flight of every agent that
+# is not a free fall is continued from its first state below each of
+# `gap.branch_altitudes`, in the same episode and disturbances (the environment is copied
+# there, its generator with it), by the tracker above with the nearest action, whole
+# ("tracker") or for the k thrust only, keeping the agent's own i and j thrust ("k thrust
+# of the tracker", which changes the vertical profile alone). Each continuation is scored
+# both ways (`lander.analysis.touchdown`).
+
+# %%
+branches = gtd.branches_table(S)
+if len(branches):
+    show(
+        branches,
+        "Each agent's flights without a free fall continued from the first state below each "
+        "altitude: the agent's own continuation (eq 18 landings, median touchdown k-velocity, "
+        "median time to the ground, mean of max_a Q minus the discounted return it then "
+        "earned) and, per controller, the share of the flights where its continuation earns "
+        f"more discounted return (gamma = {S['gamma']:g}) / more eq 18 return than the "
+        "agent's own, and its median touchdown k-velocity (gap stage, branches.npz).",
+        cfg,
+        name="branches",
+    )
+display(Markdown(gtd.branches_text(S)))
 
 # %% [markdown]
 # ### The bulk over pretraining, at both lengths

@@ -19,6 +19,7 @@ from lander.book.gap_figures import (
     region_desc,
 )
 from lander.book.gap_followers import follower_span
+from lander.book.gap_touchdown import touchdown_cause
 
 
 def _range_text(rows: Sequence[Mapping[str, Any]], key: str, fmt) -> str:
@@ -262,8 +263,11 @@ def closing_rows(
         cause += _seed_spread(own, other, "median_k_velocity_bulk", pk, "{:.2f} m/s")
         cause += _snapshot_spread(summary, "median_k_velocity_bulk", "{:.2f} m/s")
         cause += _follower_touchdown(summary)
-        cause += "; why the agent learns to fly faster than both is not tested"
-        status = "located, not caused" if ga.intervals_overlap(ag, dg) is False else "unexplained"
+        clause, measured = touchdown_cause(summary, _planned(own)) if own else ("", None)
+        cause += clause or "; why the agent learns to fly faster than both is not tested"
+        status = measured or (
+            "located, not caused" if ga.intervals_overlap(ag, dg) is False else "unexplained"
+        )
     add(
         "touchdown k-velocity of the bulk (median)",
         f"{_num(ak.get('median'))} m/s",

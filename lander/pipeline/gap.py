@@ -21,6 +21,10 @@ rewritten by a running pretraining never makes this stage stale). It writes:
   preset's seeds and of the other length's finished seeds, each on the same episodes;
 * ``followers.npz``: the eq 19-24 velocity tracker (``gap.follower_gains``, with and
   without its quantisation carry) on the same episodes: what following the target costs;
+* ``branches.npz``: each agent's flights that are not free falls, continued from the first
+  state below each ``gap.branch_altitudes`` by itself and by the tracker (whole, or for
+  the k thrust only), with the return and discounted return from there
+  (:mod:`lander.analysis.touchdown`): is the touchdown what the agent's objective asks?
 * ``target.npz``: the descent speed of a lander that follows eqs 19-24 exactly;
 * ``summary.json``: the numbers the chapter states.
 
@@ -51,11 +55,13 @@ import pandas as pd
 
 from lander import artifacts
 from lander.analysis import gap as ga
+from lander.analysis import touchdown as td
 from lander.config import Config
 from lander.pipeline import study  # noqa: F401 - every other stage registers before this one
 from lander.pipeline.flights import (
     GreedyAgent,
     Policy,
+    agent_flights,
     agent_rows,
     fly,
     follower_rows,
@@ -472,13 +478,19 @@ def run_gap(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
         lengths_meta[(LONG, s)] = {
             k: v for k, v in info.items() if k not in ("net", "log", "snapshots")
         }
-    rows = []
+    rows, branch = [], []
     for (length, s), agent in agents.items():
         trained = int(len(logs[(length, s)]["reward"]))
-        rows += agent_rows(env, cfg, agent, {"length": length, "seed": s, "trained": trained})
+        labels = {"length": length, "seed": s, "trained": trained}
+        r, b = agent_flights(env, cfg, agent, labels)
+        rows += r
+        branch += b
     flights = pd.DataFrame(rows)
     flights["failed"] = ga.free_fall(flights["k_velocity"], thr)
     artifacts.save_records(out / "agents.npz", flights)
+    branches = pd.DataFrame(branch)
+    if len(branches):
+        artifacts.save_records(out / "branches.npz", branches)
     followers = pd.DataFrame(follower_rows(env, cfg))
     artifacts.save_records(out / "followers.npz", followers)
     ref = flights[(flights["length"] == BOOK) & (flights["seed"] == agent_seed)]
@@ -569,6 +581,7 @@ def run_gap(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
         rng,
         snapshots=snapshots,
         followers=followers,
+        branches=branches,
         rates=rates,
         region=region_def,
         window=window,
@@ -747,6 +760,8 @@ def _summary(
         "rescue": rescue,
         "bulk": bulk,
         "followers": followers,
+        "branches": td.branch_summary(facts["branches"], env.dt),
+        "gamma": cfg.dqn.gamma,
         "paper_free_fall_bound": ga.paper_free_fall_bounds(
             thr, {"Table 5": paper.TABLE5, "Table 3": paper.TABLE3}, len(episodes)
         ),
