@@ -225,3 +225,27 @@ def test_the_book_names_a_shortfall_and_a_discounted_preference_from_the_records
     empty = {"branches": [], "lengths": [], "gamma": 0.926}
     assert gtd.touchdown_cause(empty, 2500) == ("", None) and gtd.branches_table(empty).empty
     assert gtd.branches_text(empty).startswith("No flight was continued")
+
+
+def test_agent_flights_are_agent_rows_with_the_branches_of_the_flights_kept():
+    from dataclasses import replace
+
+    cfg = load_config("smoke")
+    # a threshold no flight ends below: every flight that passes an altitude is branched
+    cfg = replace(cfg, gap=replace(cfg.gap, freefall_k_velocity=-1e6))
+    agent = _agent(cfg)
+    env = MarsLanderEnv(config=cfg.env)
+    labels = {"length": "preset", "seed": 9, "trained": 1}
+    rows, branches = fl.agent_flights(env, cfg, agent, labels)
+    same = pd.DataFrame(fl.agent_rows(env, cfg, agent, labels))
+    assert pd.DataFrame(rows).equals(same)  # watching changes no flight (NaN where NaN)
+    df = pd.DataFrame(branches)
+    n_ctrl = 1 + 2 * len(cfg.gap.follower_gains)
+    assert len(df) and len(df) % n_ctrl == 0
+    assert set(df["episode"]) <= {r["episode"] for r in rows}
+    assert (df[["length", "seed", "trained"]] == ["preset", 9, 1]).all().all()
+    # with the usual threshold the free falls are not branched
+    strict = replace(cfg, gap=replace(cfg.gap, freefall_k_velocity=-10.0))
+    _, kept = fl.agent_flights(env, strict, agent, labels)
+    falls = {r["episode"] for r in rows if r["k_velocity"] < -10.0}
+    assert {b["episode"] for b in kept} == {b["episode"] for b in branches} - falls
