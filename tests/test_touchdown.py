@@ -207,6 +207,13 @@ def test_the_book_names_a_shortfall_and_a_discounted_preference_from_the_records
     assert "none of these softer touchdowns pays by the discounted objective" in text
     assert "in 23 to 28 % (K = 2/s) and 23 to 28 % (K = 5/s) of the flights" in text
     assert "max_a Q exceeds the discounted return they then earn by +0.70" in text
+    assert (  # from the highest altitude, the whole tracker; only the long seeds branch there
+        "From 50 m the whole tracker lands by eq 18 in 80 % (K = 2/s) and 80 % (K = 5/s) of "
+        "the 10,000-episode agents' flights, against their own 75 %, and earns more eq 18 "
+        "return in 70 % (K = 2/s) and 70 % (K = 5/s) of them but more discounted return in "
+        "23 to 28 %"
+    ) in text
+    assert text.count("From 50 m") == 1
     clause, status = gtd.touchdown_cause(s, 2500)
     assert "96 % (K = 2/s) and 96 % (K = 5/s) of the 2,500-episode agents' flights; in 23" in clause
     assert clause.endswith("a learning shortfall (K = 2/s pays)")

@@ -65,14 +65,14 @@ def branches_table(summary: Mapping[str, Any]) -> pd.DataFrame:
 
 
 def _by_length(
-    summary: Mapping[str, Any], altitude: float
+    summary: Mapping[str, Any], altitude: float, controller: str = "k_tracker"
 ) -> list[tuple[int, dict[float, list[Mapping[str, Any]]]]]:
-    """[(planned episodes, {gain: that length's k-tracker records at ``altitude``})],
+    """[(planned episodes, {gain: that length's ``controller`` records at ``altitude``})],
     shorter training first."""
     planned = _planned(summary)
     groups: dict[int, dict[float, list[Mapping[str, Any]]]] = {}
     for r in summary.get("branches", []):
-        if r["altitude"] == altitude and r["controller"] == "k_tracker":
+        if r["altitude"] == altitude and r["controller"] == controller:
             eps = planned.get((r["length"], int(r["seed"])), r["trained"])
             groups.setdefault(eps, {}).setdefault(r["gain"], []).append(r)
     return sorted(groups.items())
@@ -89,7 +89,9 @@ def _rates(recs: Sequence[Mapping[str, Any]], key: str) -> str:
 
 
 def _values(recs: Sequence[Mapping[str, Any]], key: str, fmt: str = ".2f") -> str:
-    """'a to b' of ``key`` over the records."""
+    """'a to b' of ``key`` over the records; ``fmt`` '%' gives percent ('75 %')."""
+    if fmt == "%":
+        return _range([r[key] for r in recs], lambda x: f"{100 * x:.0f}") + " %"
     return _range([r[key] for r in recs], lambda x: format(x, fmt))
 
 
@@ -172,7 +174,30 @@ def branches_text(summary: Mapping[str, Any]) -> str:
             f"by {_range(bias, '{:+.2f}'.format)} on average."
         )
         parts.append(text)
+    parts += _far_text(summary)
     return " ".join(parts)
+
+
+def _far_text(summary: Mapping[str, Any]) -> list[str]:
+    """From the highest branch altitude, the whole tracker against the agents: eq 18
+    landings, and how often it earns more by the plain sum and by the discounted one."""
+    hs = [r["altitude"] for r in summary.get("branches", []) if r["controller"] == "tracker"]
+    if not hs or max(hs) == _lowest_altitude(summary):
+        return []
+    h = max(hs)
+    out = []
+    for eps, by_gain in _by_length(summary, h, "tracker"):
+        recs = [r for rs in by_gain.values() for r in rs]
+        but = "but" if all(r["better"]["rate"] < 0.5 for r in recs) else "and"
+        out.append(
+            f"From {h:g} m the whole tracker lands by eq 18 in "
+            f"{_per_gain(by_gain, 'landed', '%', '')} of the {eps:,}-episode agents' "
+            f"flights, against their own {_values(recs, 'landed_agent', '%')}, and earns "
+            f"more eq 18 return in {_per_gain(by_gain, 'better_return', 'rate', ' %')} of "
+            f"them {but} more discounted return in "
+            f"{_per_gain(by_gain, 'better', 'rate', ' %')}."
+        )
+    return out
 
 
 def touchdown_cause(summary: Mapping[str, Any], own_episodes: int) -> tuple[str, str | None]:
