@@ -141,7 +141,7 @@ def test_branch_summary_compares_each_continuation_with_the_agents_own():
 
 
 def _rate(x):
-    return {"k": int(100 * x), "rate": x, "low": x / 2, "high": (1 + x) / 2}
+    return {"k": int(100 * x), "rate": x, "low": x - 0.04, "high": x + 0.04}
 
 
 def _record(length, seed, trained, controller, gain, better, better_return, altitude=15.0):
@@ -226,7 +226,9 @@ def test_the_book_names_a_shortfall_and_a_discounted_preference_from_the_records
     assert gtd.verdict(by_gain) == ("short", 5.0)
     by_gain[5.0] = [_record("p", 1, 1, "k_tracker", 5.0, x, 0.5) for x in (0.1, 0.2)]
     assert gtd.verdict(by_gain) == ("mixed", None)
-    mixed = _summary(0.96, 0.45)  # seed 4 45 %, seed 5 50 %: not every seed one way
+    # a majority whose interval still reaches one half decides nothing
+    assert gtd.verdict({2.0: [_record("p", 1, 1, "k_tracker", 2.0, 0.52, 0.5)]}) == ("mixed", None)
+    mixed = _summary(0.96, 0.44)  # seeds 4, 5: 44 and 49 %, intervals reaching 0.5
     assert gtd.touchdown_cause(mixed, 10000)[1] is None
     assert "do not agree" in gtd.branches_text(mixed)
     empty = {"branches": [], "lengths": [], "gamma": 0.926}

@@ -109,13 +109,14 @@ def _per_gain(
 def verdict(by_gain: Mapping[float, Sequence[Mapping[str, Any]]]) -> tuple[str, float | None]:
     """Whether the agents' own touchdown is what their objective asks for, from the k-only
     continuations of one length: ('short', K) when at some gain K the continuation earns
-    more discounted return than the agent's own in most flights of every seed (a better
-    policy exists); ('prefers', None) when at every gain it does so in a minority of every
-    seed's flights (no softer touchdown tried pays); ('mixed', None) otherwise."""
+    more discounted return than the agent's own in most flights of every seed, the 95 %
+    Wilson interval of that share above one half (a better policy exists); ('prefers',
+    None) when at every gain that interval lies below one half for every seed (no softer
+    touchdown tried pays); ('mixed', None) otherwise."""
     for g, recs in sorted(by_gain.items()):
-        if all(r["better"]["rate"] > 0.5 for r in recs):
+        if all(r["better"]["low"] > 0.5 for r in recs):
             return "short", g
-    if all(r["better"]["rate"] < 0.5 for recs in by_gain.values() for r in recs):
+    if all(r["better"]["high"] < 0.5 for recs in by_gain.values() for r in recs):
         return "prefers", None
     return "mixed", None
 
