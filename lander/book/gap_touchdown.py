@@ -9,17 +9,13 @@ from typing import Any
 
 import pandas as pd
 
-from lander.book.gap_figures import _num
+from lander.book.gap_figures import _num, pct
 
 #: The controllers that continue a branch, as the book names them.
 CONTROLLER_NAMES = {
     "tracker": "tracker",
     "k_tracker": "k thrust of the tracker",
 }
-
-
-def _pct(x: float) -> str:
-    return f"{100.0 * x:.0f} %"
 
 
 def _planned(summary: Mapping[str, Any]) -> dict[tuple[str, int], int]:
@@ -50,13 +46,13 @@ def branches_table(summary: Mapping[str, Any]) -> pd.DataFrame:
             rows[key] = {
                 "agent, from": f"seed {r['seed']} ({eps:,} episodes{at}), {r['altitude']:g} m",
                 "flights": f"{r['n']}",
-                "agent lands": _pct(r["landed_agent"]),
+                "agent lands": pct(r["landed_agent"], 0),
                 "agent touchdown (m/s)": _num(r["k_velocity_agent"]),
                 "agent to ground (s)": _num(r["time_to_go_agent"], ".1f"),
                 "max Q - earned": _num(r["q_max_mean"] - r["discounted_agent_mean"]),
             }
         rows[key][_controller(r)] = (
-            f"{_pct(r['better']['rate'])} / {_pct(r['better_return']['rate'])}, "
+            f"{pct(r['better']['rate'], 0)} / {pct(r['better_return']['rate'], 0)}, "
             f"{_num(r['k_velocity'])} m/s"
         )
     if not rows:
