@@ -438,6 +438,53 @@ def test_the_touchdown_row_sets_the_followers_return_beside_the_agents():
     assert _follower_touchdown({"followers": [], "lengths": agents}) == ""
 
 
+def test_the_lateral_rows_grade_the_bulk_median_against_the_paper_and_compare_lengths():
+    from lander.book.gap_closing import _lateral_row
+
+    def seeds(planned, vals, partial=False):
+        return [
+            {
+                "planned_episodes": planned,
+                "partial": partial,
+                "seed": i,
+                "median_ij_position_bulk": v,
+            }
+            for i, v in enumerate(vals)
+        ]
+
+    def summary(median, low, high):
+        return {
+            "bulk": {
+                "agent": {"ij_position": {"median": median, "low": low, "high": high, "n": 480}},
+                "paper": {"ij_position": {"median": 7.39, "sd": 6.01}},
+            },
+            "followers": [{"median_ij_position": 0.37}, {"median_ij_position": 2.12}],
+        }
+
+    own, other = seeds(2500, [10.9, 12.0]), seeds(10_000, [3.1, 3.4])
+    diff, ours, paper, cause, status = _lateral_row(
+        summary(10.88, 10.04, 11.35), "ij_position", own, other, "m", running=False
+    )
+    assert (diff, paper, status) == ("ij-position of the bulk (median)", "7.39 m", "unexplained")
+    assert ours == "10.88 m (95 % CI 10.04 to 11.35)"
+    assert cause.startswith("the evaluated agent's flights end further from the site")
+    assert "the 10,000-episode seeds give 3.10 m to 3.40 m" in cause
+    assert (
+        "the paper's 7.39 m lies within the range of our 4 seeds' medians (3.10 m to 12.00 m)"
+        in cause
+    )
+    assert "following eqs 19-24 with the agent's actions ends at 0.37 m to 2.12 m" in cause
+    closer = _lateral_row(summary(3.2, 3.0, 3.5), "ij_position", other, own, "m", running=True)
+    assert closer[3].startswith("the evaluated agent's flights end closer to the site")
+    assert closer[4] == "open"
+    same = _lateral_row(summary(7.5, 6.9, 8.0), "ij_position", own, other, "m", running=False)
+    assert same[3:] == ("none: the paper's median lies in our interval", "no difference")
+    # a gap stage written before the per-seed medians were recorded: no per-seed part
+    old = [{k: v for k, v in r.items() if k != "median_ij_position_bulk"} for r in own]
+    text = _lateral_row(summary(10.88, 10.04, 11.35), "ij_position", old, [], "m", False)[3]
+    assert "per seed" not in text and text.endswith("no experiment here tests why")
+
+
 def test_ranges_apart_are_given_as_the_near_and_far_gaps_longer_against_shorter():
     from lander.book.gap_closing import _apart_text
 

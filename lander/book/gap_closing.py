@@ -123,6 +123,55 @@ def _snapshot_spread(summary: Mapping[str, Any], key: str, fmt: str | Callable) 
     )
 
 
+def _lateral_row(
+    summary: Mapping[str, Any],
+    key: str,
+    own: Sequence[Mapping[str, Any]],
+    other: Sequence[Mapping[str, Any]],
+    unit: str,
+    running: bool,
+) -> tuple[str, str, str, str, str]:
+    """(difference, ours, paper, cause, status) of the bulk's median norm ij-position or
+    ij-velocity (``key``; Table 5, pretrained) against the paper's: no difference when the
+    paper's median lies in our 95 % interval; otherwise the comparisons this chapter makes
+    (both lengths, the seeds' spread, late snapshots, the eq 19-24 followers where they
+    record ``key``) and, as no experiment tests a cause, unexplained."""
+    ours, paper = summary["bulk"]["agent"][key], summary["bulk"]["paper"][key]["median"]
+    fmt, col = "{:.2f} " + unit, f"median_{key}_bulk"
+    shown = "-"
+    if not ours.get("n"):
+        cause, status = "no episode without a free fall", "not measured"
+    elif ours["low"] <= paper <= ours["high"]:
+        cause, status = "none: the paper's median lies in our interval", "no difference"
+    else:
+        closer = ours["median"] < paper
+        if key == "ij_position":
+            side = "closer to the site" if closer else "further from the site"
+        else:
+            side = "slower" if closer else "faster"
+        cause = f"the evaluated agent's flights end {side} than the paper's"
+        if other and all(r.get(col) is not None for r in [*own, *other]):
+            cause += f"; {_seeds_name(other)} give {_range_text(other, col, fmt.format)}"
+            cause += f" (they train on to {_planned(other):,} episodes)" if running else ""
+        if own and all(r.get(col) is not None for r in own):
+            cause += _seed_spread(own, other, col, paper, fmt)
+            cause += _snapshot_spread(summary, col, fmt)
+        fol = [r for r in summary.get("followers", []) if r.get(f"median_{key}") is not None]
+        if fol:
+            cause += (
+                "; a lander following eqs 19-24 with the agent's actions ends at "
+                f"{_range_text(fol, f'median_{key}', fmt.format)} in the same episodes"
+            )
+        cause += "; no experiment here tests why"
+        status = "open" if running else "unexplained"
+    if ours.get("n"):
+        shown = (
+            f"{_num(ours['median'])} {unit} (95 % CI {_num(ours['low'])} to {_num(ours['high'])})"
+        )
+    difference = f"{key.replace('_', '-')} of the bulk (median)"
+    return difference, shown, f"{paper:g} {unit}", cause, status
+
+
 def free_fall_cause(summary: Mapping[str, Any], dt: float) -> tuple[str, str]:
     """(measured cause, status) of the free fall, from the experiments."""
     n = len(summary["experiment_episodes"])
@@ -239,6 +288,8 @@ def closing_rows(
             cause,
             status,
         )
+    for key, unit in (("ij_position", "m"), ("ij_velocity", "m/s")):
+        add(*_lateral_row(summary, key, own, other, unit, bool(running)))
     ak, dk = b["agent"]["k_velocity"], b["demos"]["k_velocity"]
     ag, dg = b["agent_gates"]["switch"], b["demo_gates"]["switch"]
     pk = b["paper"]["k_velocity"]["median"]

@@ -660,6 +660,8 @@ def _summary(
             "median_k_velocity_bulk": float(ok["k_velocity"].median()) if len(ok) else None,
             "median_fuel_bulk": float(ok["fuel_used"].median()) if len(ok) else None,
             "median_fuel_ij_bulk": float(ok["fuel_ij"].median()) if len(ok) else None,
+            "median_ij_position_bulk": float(ok["ij_position"].median()) if len(ok) else None,
+            "median_ij_velocity_bulk": float(ok["ij_velocity"].median()) if len(ok) else None,
             "median_reward_bulk": float(ok["reward"].median()) if len(ok) else None,
             "median_duration_bulk": float(ok["steps"].median() * env.dt) if len(ok) else None,
         }
