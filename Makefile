@@ -69,12 +69,14 @@ smoke-book: smoke-data
 	$(MAKE) book PRESET=smoke
 
 # A shipped run (hours): resume pretraining from its checkpoints, then every later stage.
-# long-run ends with the book run's gap stage: it reads the long seeds (read only, outside
-# its hash), so chapter 9 of the comparison book then holds every one of them.
+# long-run also reruns the book run's gap stage, which reads the long seeds (read only,
+# outside its hash) so that chapter 9 of the comparison book holds every one of them; it
+# needs only the finished pretraining and runs on one core, so it runs beside the long
+# run's later stages instead of after them.
 book-run long-run: $(STAMP)
 	$(PY) -m lander run pretrain --preset $(@:-run=) --resume
-	$(PY) -m lander reproduce --preset $(@:-run=)
-	$(if $(filter long-run,$@),$(PY) -m lander run gap --preset book)
+	@set -e; $(if $(filter long-run,$@),$(PY) -m lander run gap --preset book & gap=$$!;) \
+	$(PY) -m lander reproduce --preset $(@:-run=); $(if $(filter long-run,$@),wait $$gap)
 
 # Every shipped run: book always, the paper-length long run once every stage of it is current.
 verify: $(STAMP)
