@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -276,6 +277,30 @@ def agent_flights(
         if not ga.free_fall(row["k_velocity"], thr):
             branches += [{**labels, **b} for b in branch_rows(cfg, agent, row, rewards, points)]
     return rows, branches
+
+
+def agent_task(
+    cfg: Config,
+    labels: dict[str, Any],
+    branches: bool,
+    path: str | None = None,
+    state: dict | None = None,
+) -> tuple[list[dict], list[dict]]:
+    """One agent's flights as a pool task (:func:`lander.pipeline.parallel.run_tasks`): its
+    network from ``path`` (a ``qnet.pt``) or from its ``state`` dict, flown in this
+    process's own environment. Every episode starts from ``env.reset(seed=...)``, so the
+    rows are the same whichever process flies them. With ``branches``
+    :func:`agent_flights`, else :func:`agent_rows` and no branches."""
+    from lander.learn.dqn import load_qnet
+    from lander.sim.env import MarsLanderEnv
+
+    if (path is None) == (state is None):
+        raise ValueError("agent_task needs exactly one of path and state")
+    net = load_qnet(Path(path), cfg.dqn.hidden) if path is not None else net_from_state(cfg, state)
+    env, agent = MarsLanderEnv(config=cfg.env), GreedyAgent(net)
+    if branches:
+        return agent_flights(env, cfg, agent, labels)
+    return agent_rows(env, cfg, agent, labels), []
 
 
 def follower_rows(env, cfg: Config) -> list[dict]:

@@ -61,8 +61,7 @@ from lander.pipeline import study  # noqa: F401 - every other stage registers be
 from lander.pipeline.flights import (
     GreedyAgent,
     Policy,
-    agent_flights,
-    agent_rows,
+    agent_task,
     fly,
     follower_rows,
     net_from_state,
@@ -418,7 +417,8 @@ def run_gap(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
     the failure region, the experiments, the pretraining logs, and eqs 19-24 at touchdown."""
     from lander import paper
     from lander.learn.dqn import load_qnet, seed_dir, snapshot_paths
-    from lander.pipeline.parallel import limit_threads
+    from lander.pipeline.framework import pool_options
+    from lander.pipeline.parallel import limit_threads, run_tasks
     from lander.sim.env import MarsLanderEnv
 
     job = StageRun(cfg, "gap", root)
@@ -478,13 +478,30 @@ def run_gap(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
         lengths_meta[(LONG, s)] = {
             k: v for k, v in info.items() if k not in ("net", "log", "snapshots")
         }
-    rows, branch = [], []
-    for (length, s), agent in agents.items():
-        trained = int(len(logs[(length, s)]["reward"]))
-        labels = {"length": length, "seed": s, "trained": trained}
-        r, b = agent_flights(env, cfg, agent, labels)
-        rows += r
-        branch += b
+    # every agent's flights (with their branches), then every kept snapshot's, one pool
+    # task each: each episode starts from its own reset, so no task depends on another.
+    # The snapshots (run.snapshots_before_end) show how far the greedy policy still moves
+    # late in training: this preset's seeds' and the other length's finished ones'.
+    tasks = []
+    for length, s in agents:
+        labels = {"length": length, "seed": s, "trained": int(len(logs[(length, s)]["reward"]))}
+        src = (
+            {"path": str(seed_dir(pre_dir, s) / "qnet.pt")}
+            if length == BOOK
+            else {"state": long_seeds[s]["net"].state_dict()}
+        )
+        tasks.append({"cfg": cfg, "labels": labels, "branches": True, **src})
+    kept = [(BOOK, s, snapshot_paths(seed_dir(pre_dir, s))) for s in cfg.dqn.seeds]
+    kept += [(LONG, s, info["snapshots"]) for s, info in long_seeds.items()]
+    for length, s, paths in kept:
+        for e, path in paths.items():
+            labels = {"length": length, "seed": s, "trained": e}
+            tasks.append({"cfg": cfg, "labels": labels, "branches": False, "path": str(path)})
+    flown = run_tasks(agent_task, tasks, **pool_options(cfg))
+    n = len(agents)
+    rows = [row for agent_rows, _ in flown[:n] for row in agent_rows]
+    branch = [row for _, agent_branches in flown[:n] for row in agent_branches]
+    shots = [row for shot_rows, _ in flown[n:] for row in shot_rows]
     flights = pd.DataFrame(rows)
     flights["failed"] = ga.free_fall(flights["k_velocity"], thr)
     artifacts.save_records(out / "agents.npz", flights)
@@ -543,22 +560,7 @@ def run_gap(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
     windows = ga.pretrain_windows(env, logs, thr, region_def, window)
     artifacts.save_records(out / "pretrain_windows.npz", windows)
 
-    # how far the greedy policy still moves late in training: each kept snapshot of this
-    # preset's seeds and of the other length's finished ones, and the final weights (flown
-    # above), on the same episodes
-    kept = [(BOOK, s, snapshot_paths(seed_dir(pre_dir, s))) for s in cfg.dqn.seeds]
-    kept += [(LONG, s, info["snapshots"]) for s, info in long_seeds.items()]
-    shots = [
-        row
-        for length, s, paths in kept
-        for e, path in paths.items()
-        for row in agent_rows(
-            env,
-            cfg,
-            GreedyAgent(load_qnet(path, cfg.dqn.hidden)),
-            {"length": length, "seed": s, "trained": e},
-        )
-    ]
+    # the snapshots flown above, beside the final weights
     snapshots = pd.DataFrame(shots)
     if len(snapshots):
         snapshots["failed"] = ga.free_fall(snapshots["k_velocity"], thr)
