@@ -33,7 +33,7 @@ from IPython.display import Markdown, display
 
 from lander import artifacts, paper
 from lander.book import figures as plots
-from lander.book import report, tables
+from lander.book import online_updates, report, tables
 from lander.book.build import notebook_setup, scale_banner
 from lander.book.layout import show, show_beside
 from lander.pipeline.stages import diverged_note, load_pareto, load_records, stage_path
@@ -151,6 +151,16 @@ show(
     cfg,
     name="fuel-claim",
 )
+
+# %% [markdown]
+# ### What the online updates change
+#
+# The paper reads Figures 5-6 as the online updates steering the agent back toward the
+# pretrained one. Whether ours steer at all shows flight by flight, since both updated
+# agents fly the same episodes:
+
+# %%
+display(Markdown(online_updates.online_effect_text(online_updates.online_effect(cfg))))
 
 # %% [markdown]
 # ## Figures 5-7: terminal states

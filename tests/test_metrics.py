@@ -372,3 +372,51 @@ def test_paper_sample_landing_fails_own_criterion() -> None:
     assert distance == pytest.approx(9.0115, abs=1e-3)
     assert distance > paper.SCALARS["eq18.x_lim"].value
     assert len(paper.KNOWN_ISSUES) >= 1
+
+
+def test_same_flights_needs_every_column_equal_to_the_bit_and_the_same_episodes():
+    from lander.analysis.metrics import FLIGHT_COLUMNS, same_flights
+
+    rng = np.random.default_rng(0)
+    a = pd.DataFrame({c: rng.normal(size=4) for c in FLIGHT_COLUMNS} | {"episode": range(4)})
+    b = a.copy().iloc[::-1]  # order does not matter: rows are matched by episode
+    assert same_flights(a, b).tolist() == [True] * 4
+    b.loc[b["episode"] == 2, "fuel_used"] += 1e-12  # one bit off is another flight
+    assert same_flights(a, b).tolist() == [True, True, False, True]
+    with pytest.raises(ValueError, match="same episodes"):
+        same_flights(a, b.assign(episode=b["episode"] + 1))
+
+
+def test_online_effect_counts_the_smoke_runs_flights_and_states_them(smoke_data):
+    from lander.analysis.metrics import same_flights
+    from lander.book.online_updates import identical_note, online_effect, online_effect_text
+    from lander.pipeline.stages import load_records
+
+    effect = online_effect(smoke_data)
+    ev = load_records(smoke_data, "evaluate")
+    off, on = (ev[ev["agent"] == a] for a in ("offline_updated", "online_updated"))
+    assert effect["n"] == smoke_data.evaluate.eval_episodes
+    assert effect["identical"] == int(same_flights(off, on).sum())
+    assert effect["A_init"] > 0 and effect["A_after"] > 0
+    text = online_effect_text(effect)
+    assert f"It flies {effect['identical']} of the {effect['n']} episodes" in text
+    assert effect["A_init_label"] in text
+    assert identical_note(effect).startswith(
+        f"the online-updated agent flies {effect['identical']}"
+    )
+
+
+def test_online_effect_text_links_the_small_matrix_to_the_flights_only_when_most_are_unchanged():
+    from lander.book.online_updates import online_effect_text
+
+    moved = {"ij_position": 0.14, "k_velocity": 0.10, "fuel_used": 0.2}
+    base = {"n": 500, "moved": moved, "A_after": 2e-6, "A_init": 3.6e-3, "offline_episodes": 500}
+    base["A_init_label"] = "eq 9"
+    most = online_effect_text({**base, "identical": 460})
+    assert "It flies 460 of the 500 episodes" in most and "In the other 40" in most
+    assert "1,800 times smaller" in most and "agrees with how few flights" in most
+    few = online_effect_text({**base, "identical": 100})
+    assert "times smaller" in few and "agrees with how few flights" not in few
+    grew = online_effect_text({**base, "identical": 460, "A_after": 5e-3})
+    assert "times smaller" not in grew and "to 0.005" in grew
+    assert "went from" not in online_effect_text({**base, "identical": 460, "A_init": None})

@@ -43,6 +43,7 @@ __all__ = [
     "moving_average",
     "sample_sd",
     "stratified_bootstrap_ci",
+    "same_flights",
     "terminal_record",
     "terminal_summary",
 ]
@@ -103,6 +104,24 @@ def terminal_record(
         "k_velocity": v[..., 2],
         "fuel_used": np.asarray(fuel_used, dtype=float),
     }
+
+
+#: The per-episode record columns two flights must share to be the same flight.
+FLIGHT_COLUMNS: tuple[str, ...] = ("reward", "steps", *METRICS)
+
+
+def same_flights(a: pd.DataFrame, b: pd.DataFrame) -> np.ndarray:
+    """Per episode (in ``episode`` order), whether two agents' records of the same episodes
+    are equal in every :data:`FLIGHT_COLUMNS` entry, to the bit: the two flew the same
+    flight (same initial state and disturbances, so the same actions to the end). Raises
+    ValueError when the two do not hold the same episodes."""
+    a, b = a.sort_values("episode"), b.sort_values("episode")
+    if not np.array_equal(a["episode"].to_numpy(), b["episode"].to_numpy()):
+        raise ValueError("the two records do not hold the same episodes")
+    same = np.ones(len(a), dtype=bool)
+    for col in FLIGHT_COLUMNS:
+        same &= a[col].to_numpy() == b[col].to_numpy()
+    return same
 
 
 def terminal_summary(

@@ -13,6 +13,7 @@ import pandas as pd
 
 from lander import artifacts, paper
 from lander.analysis import metrics
+from lander.book.online_updates import identical_note, online_effect
 from lander.book.verdicts import (
     _HARDWARE,
     _TABLE5_AGENTS,
@@ -255,6 +256,7 @@ def _qualitative(cfg, root) -> list[dict[str, Any]]:
             "pretrained agent's and the online-updated agent's is below the offline one's",
             cfg=cfg,
             n=len(ev),
+            note=identical_note(online_effect(cfg, root)),
         )
     )
 

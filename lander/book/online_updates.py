@@ -1,0 +1,103 @@
+"""How much the online updates change (chapter 6, and the note of the report's Figures 5-6
+claim): the online-updated agent's evaluation flights against the offline-updated one's,
+which start every episode from the same weights, and ||A||_F before and after the offline
+updates that the online ones continue from."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lander import artifacts
+from lander.analysis.metrics import same_flights
+from lander.config import Config
+from lander.pipeline import stages
+
+
+def online_effect(cfg: Config, root: Path | None = None) -> dict[str, Any]:
+    """The evaluate stage's online- against offline-updated flights: ``n`` episodes,
+    ``identical`` flights (:func:`lander.analysis.metrics.same_flights`), and over those
+    that differ the median absolute change of the terminal ij-position (m), k-velocity (m/s)
+    and fuel (kg); ``A_after`` (||A||_F after the offline episodes, offline_state.npz) and
+    ``A_init`` and ``A_init_label`` (||A||_F as this preset's initialisation gives it for the
+    same agent and A seed, and that initialisation's name, from the init-study stage when
+    it is current, else None)."""
+    ev = stages.load_records(cfg, "evaluate", root)
+    off, on = (
+        ev[ev["agent"] == a].sort_values("episode") for a in ("offline_updated", "online_updated")
+    )
+    same = same_flights(off, on)
+    moved = {
+        col: float(np.median(np.abs(on[col].to_numpy() - off[col].to_numpy())[~same]))
+        if (~same).any()
+        else None
+        for col in ("ij_position", "k_velocity", "fuel_used")
+    }
+    state = artifacts.load_npz(stages.require_current(cfg, "offline", root) / "offline_state.npz")
+    init = {}
+    if stages.stage_status(cfg, "init-study", root)["current"]:
+        study = artifacts.load_json(stages.stage_path(cfg, "init-study", root) / "study.json")
+        init = next((v for v in study["variants"].values() if v.get("is_config")), {})
+    return {
+        "n": int(len(same)),
+        "identical": int(same.sum()),
+        "moved": moved,
+        "A_after": float(np.linalg.norm(state["A"])),
+        "A_init": init.get("A_norm_fro"),
+        "A_init_label": init.get("label"),
+        "offline_episodes": cfg.evaluate.offline_episodes,
+    }
+
+
+def identical_note(effect: dict[str, Any]) -> str:
+    """'the online-updated agent flies 460 of 500 evaluation episodes exactly as the
+    offline-updated one (chapter 6)'."""
+    return (
+        f"the online-updated agent flies {effect['identical']} of {effect['n']} evaluation "
+        "episodes exactly as the offline-updated one (chapter 6)"
+    )
+
+
+def online_effect_text(effect: dict[str, Any]) -> str:
+    """The measurement in sentences, for chapter 6."""
+    n, same = effect["n"], effect["identical"]
+    text = (
+        "The online-updated agent starts every evaluation episode from the offline-updated "
+        f"agent's weights and updates them as it flies. It flies {same} of the {n} episodes "
+        "exactly as the offline-updated agent does (the same reward, length and terminal "
+        "state to the last bit)" + (": in those its updates changed nothing." if same else ".")
+    )
+    m = effect["moved"]
+    if m["ij_position"] is not None:
+        text += (
+            f" In the other {n - same} the median change is {m['ij_position']:.2f} m of "
+            f"terminal ij-position, {m['k_velocity']:.2f} m/s of k-velocity and "
+            f"{m['fuel_used']:.1f} kg of fuel."
+        )
+    a0, a1 = effect["A_init"], effect["A_after"]
+    if a0:
+        text += (
+            f" The online updates continue from the offline ones: over the "
+            f"{effect['offline_episodes']} offline episodes $\\|A^\\dagger\\|_F$ went from "
+            f"{a0:.3g} at its initialisation ({effect['A_init_label']}) to {a1:.3g}"
+        )
+        if a1 < a0:
+            ratio = f"{a0 / a1:,.0f}" if a0 / a1 >= 10 else f"{a0 / a1:.2f}"
+            text += (
+                f", {ratio} times smaller. Each change of $\\beta$ by eqs 12-14 is "
+                r"$A_{t+1}^\dagger \mathbf{H}_{IC}^T (\mathbf{T}_{IC} - \mathbf{H}_{IC} \beta_t)$, "
+                r"in proportion to $A^\dagger$"
+                + (
+                    ": the small matrix the offline updates leave agrees with how few flights "
+                    "the online ones change"
+                    if 2 * same > n
+                    else ""
+                )
+            )
+        text += (
+            " ({doc}`chapter 7 <07_init_study>` derives the updates in closed form and follows "
+            r"$\|A^\dagger\|_F$ over them)."
+        )
+    return text
