@@ -71,8 +71,8 @@ smoke-book: smoke-data
 # A shipped run (hours): resume pretraining from its checkpoints, then every later stage.
 # long-run also reruns the book run's gap stage, which reads the long seeds (read only,
 # outside its hash) so that chapter 9 of the comparison book holds every one of them; it
-# needs only the finished pretraining and runs on one core, so it runs beside the long
-# run's later stages instead of after them.
+# needs only the finished pretraining, so it runs beside the long run's later stages
+# instead of after them.
 book-run long-run: $(STAMP)
 	$(PY) -m lander run pretrain --preset $(@:-run=) --resume
 	@set -e; $(if $(filter long-run,$@),$(PY) -m lander run gap --preset book & gap=$$!;) \
