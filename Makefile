@@ -36,10 +36,12 @@ format: $(STAMP)
 	$(VENV)/bin/ruff format lander tests bench notebooks
 	$(VENV)/bin/ruff check --fix lander tests bench notebooks
 
-# The Ray tests start real Ray instances; run them in their own process after the rest.
+# The Ray tests start real Ray instances; run them in their own processes after the rest
+# (the two-node cluster's teardown is `ray stop --force`: every Ray process of the machine).
 unit: $(STAMP)
-	$(PY) -m pytest --ignore=tests/test_ray.py
+	$(PY) -m pytest --ignore=tests/test_ray.py --ignore=tests/test_ray_cluster.py
 	$(PY) -m pytest tests/test_ray.py
+	$(PY) -m pytest tests/test_ray_cluster.py
 
 # Chromium for the browser check (Debian package); installed only when missing.
 browser-deps:
@@ -58,12 +60,15 @@ book: notebooks
 
 # Every stage of smoke and of its longer twin recomputed from empty folders (the unit tests
 # of the report read them); the twin's gap stage once more at the end, so that each gap
-# stage finds the other's finished seeds.
+# stage finds the other's finished seeds; then both sensitivity stages (chapter 10; outside
+# the pipeline, so `lander reproduce` does not run them).
 smoke-data: $(STAMP)
 	rm -rf data/smoke data/smoke-long
 	$(PY) -m lander reproduce --preset smoke-long --quiet
 	$(PY) -m lander reproduce --preset smoke --quiet
 	$(PY) -m lander run gap --preset smoke-long --quiet
+	$(PY) -m lander run sensitivity --preset smoke-long --quiet
+	$(PY) -m lander run sensitivity --preset smoke --quiet
 
 smoke-book: smoke-data
 	$(MAKE) book PRESET=smoke

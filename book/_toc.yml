@@ -12,5 +12,7 @@ chapters:
   - file: notebooks/07_init_study
   - file: notebooks/08_timing
   - file: notebooks/09_gap
-  - file: notebooks/10_report
-  - file: notebooks/11_provenance
+  - file: notebooks/10_leaves_open
+  - file: notebooks/11_report
+  - file: notebooks/12_provenance
+  - file: notebooks/13_reproducing

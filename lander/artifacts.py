@@ -394,8 +394,66 @@ def package_versions() -> dict[str, str]:
     return out
 
 
+#: The CPU flags that select the numerical kernels (torch's and the BLAS's dispatch): two
+#: machines with the same ones run the same kernels and give the same numbers bit for bit.
+KERNEL_FLAGS = (
+    "fma",
+    "avx",
+    "avx2",
+    "avx512f",
+    "avx512_vnni",
+    "avx512_bf16",
+    "avx_vnni",
+    "amx_tile",
+    "amx_bf16",
+    "amx_int8",
+)
+
+
+def cpu_flags() -> list[str]:
+    """The :data:`KERNEL_FLAGS` this CPU has (from ``/proc/cpuinfo``; empty elsewhere)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("flags"):
+                have = set(line.split(":", 1)[1].split())
+                return [f for f in KERNEL_FLAGS if f in have]
+    except OSError:
+        pass
+    return []
+
+
+def numeric_libraries() -> dict[str, Any]:
+    """What runs the arithmetic: torch's CPU capability (its kernel dispatch level) and each
+    BLAS/OpenMP library threadpoolctl finds loaded, with its version and core (OpenBLAS's
+    ``architecture``: the kernels it picked for this CPU)."""
+    out: dict[str, Any] = {}
+    try:
+        import torch
+
+        out["torch_cpu_capability"] = torch.backends.cpu.get_cpu_capability()
+    except (ImportError, AttributeError):
+        out["torch_cpu_capability"] = None
+    try:
+        import numpy  # noqa: F401 - loads its BLAS, so that threadpoolctl sees it
+        import threadpoolctl
+
+        out["libraries"] = [
+            {
+                k: lib.get(k)
+                for k in ("internal_api", "prefix", "version", "architecture", "threading_layer")
+                if lib.get(k) is not None
+            }
+            for lib in threadpoolctl.threadpool_info()
+        ]
+    except ImportError:
+        out["libraries"] = []
+    return out
+
+
 def hardware() -> dict[str, Any]:
-    """CPU model, core count and OS of this machine."""
+    """CPU model, core count and OS of this machine, the instruction sets that select the
+    kernels (:func:`cpu_flags`) and the numerical libraries' kernels
+    (:func:`numeric_libraries`): what decides whether another machine matches bit for bit."""
     cpu = platform.processor() or ""
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -409,6 +467,8 @@ def hardware() -> dict[str, Any]:
         "cores": os.cpu_count(),
         "machine": platform.machine(),
         "system": f"{platform.system()} {platform.release()}",
+        "cpu_flags": cpu_flags(),
+        **numeric_libraries(),
     }
 
 

@@ -77,12 +77,31 @@ def _cmd_status(args: argparse.Namespace) -> int:
         if r["stage"] == "pretrain" and not r["current"]:
             done = ", ".join(f"seed {s}: {_episodes_done_text(cfg, s)}" for s in cfg.dqn.seeds)
             print(f"  {'':<11} checkpoints: {done} of {cfg.dqn.episodes} episodes")
+    _print_sensitivity_status(cfg)
     if cfg.compare_with:
         from lander.book.lengths import progress_sentence
 
         # the other length the book sets beside this run (read only: nothing depends on it)
         print(f"compared with: {progress_sentence(cfg)}")
     return 1 if args.check and not all(r["current"] for r in rows) else 0
+
+
+def _print_sensitivity_status(cfg) -> None:
+    """The sensitivity stage (outside the pipeline: run by `lander run sensitivity`)."""
+    from lander.pipeline import sensitivity, stages
+
+    r = stages.stage_status(cfg, "sensitivity")
+    try:
+        done = sensitivity.finished_tasks(cfg)
+        planned = sensitivity.planned_tasks(cfg)
+    except ConfigError as exc:  # e.g. dqn.seeds overridden without sensitivity.seeds
+        print(f"beyond the pipeline:\n  {'sensitivity':<11} not planned: {exc}")
+        return
+    print(
+        f"beyond the pipeline (lander run sensitivity --preset {cfg.preset}):\n"
+        f"  {'sensitivity':<11} {_mark(r):<8} {len(done)} of {len(planned)} (variant, seed) "
+        f"tasks finished; variants {', '.join(cfg.sensitivity.variants) or 'none'}"
+    )
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
@@ -105,6 +124,21 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     from lander.pipeline import verify
 
     cfg = _config(args)
+    if args.full:
+        from pathlib import Path
+
+        from lander.book.reproducing import verdict_moves
+        from lander.pipeline import rerun
+
+        scratch = Path(args.scratch) if args.scratch else None
+        rec = rerun.full_rerun(cfg, args.full, scratch=scratch, report=verdict_moves)
+        path = rerun.write_record(cfg, rec)
+        print(rerun.record_sentence(rec))
+        for name, f in rec["files"].items():
+            for d in f.get("differing", [])[:20]:
+                print(f"  {name}: {d}")
+        print(f"record: {path}")
+        return 0
     ok = verify.verify(cfg, quiet=args.quiet)
     return 0 if ok else 1
 
@@ -186,6 +220,13 @@ def build_parser() -> argparse.ArgumentParser:
     rp.set_defaults(fn=_cmd_reproduce)
     v = sub.add_parser("verify", help="re-run short prefixes and compare with shipped records")
     common(v)
+    v.add_argument(
+        "--full",
+        metavar="STAGE",
+        help="re-run the whole stage into a scratch folder, compare every episode, and "
+        "write the record data/<preset>/reruns/<stage>-<cpu>.json",
+    )
+    v.add_argument("--scratch", help="keep the re-run in this folder (default: a temporary one)")
     v.set_defaults(fn=_cmd_verify)
     c = sub.add_parser(
         "checksum",

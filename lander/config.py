@@ -166,6 +166,12 @@ class DemoConfig:
     mean reward over 120 shaped plans."""
     track_kd: float = 0.3
     """(choice) Velocity gain K_d of the plan tracker (1/s; times the mass gives N s/m)."""
+    tracking: str = "closed_loop"
+    """(choice) How a plan is flown into a demonstration: 'closed_loop' (the plan tracker's
+    PD feedback on the plan's state, ours) or 'open_loop' (the plan's own thrust, rounded to
+    the actions with the sigma-delta carry and no feedback: ref [11]'s abstract describes
+    its demonstrations as "open-loop control for optimal trajectories"). Either way only
+    the landings are kept."""
     brake_floor_altitude: float = 5.0
     """(choice) Altitude (m) below which the plan tracker's k thrust is at least the
     constant-deceleration braking to the touchdown speed. On 40 Table 1 states the worst
@@ -234,6 +240,29 @@ class DQNConfig:
     """(choice) Capacity of the agent's replay memory (transitions)."""
     learning_starts: int = 200
     """(choice) Environment steps before the first update (one full minibatch available)."""
+    td_target: str = "taken_action"
+    """(choice) What the loss of eq 2 compares: 'taken_action' (Q(s, a) of the taken action
+    against eq 1's y, the minibatch mean of the squared errors) or 'vector' (the authors'
+    public Q-network agent: the target network's 147 Q(s) with the taken action's entry
+    replaced by y, the squared errors summed over the 147 actions, then averaged over the
+    minibatch). The sensitivity stage measures the difference (chapter 10)."""
+    double_q: bool = False
+    """(beyond the paper) Double-DQN targets: eq 1's max_a' Q_target(s', a') replaced by
+    Q_target(s', argmax_a' Q_online(s', a')). Off in the paper; a remedy the sensitivity
+    stage tries on the free fall."""
+    optimizer: str = "rmsprop"
+    """(choice) 'rmsprop': torch's RMSprop, which is TF2/Keras's (mean square v starts at 0,
+    update lr g / (sqrt(v) + eps)); 'tf1_rmsprop': TF1's tf.train.RMSPropOptimizer, which
+    the authors' public code uses (v starts at 1, update lr g / sqrt(v + eps); with
+    rmsprop_eps = 1e-10, its default)."""
+    init: str = "glorot"
+    """(choice) Initial weights: 'glorot' (Keras's default: Glorot-uniform weights, zero
+    biases) or 'uniform_0_0.1' (the authors' public code: every weight uniform in [0, 0.1],
+    zero biases)."""
+    timeout_terminal: bool = False
+    """(choice) Whether the end of an episode at the 600-step time limit is stored as
+    terminal (no bootstrap in eq 1, as the authors' public code does for every end). False:
+    truncation bootstraps, as Gymnasium separates termination from truncation."""
     margin_loss: float = 0.0
     """Weight of an optional DQfD large-margin loss on demonstrations; 0 = off (paper)."""
     margin: float = 0.8
@@ -380,6 +409,31 @@ class GapConfig:
 
 
 @dataclass(frozen=True)
+class SensitivityConfig:
+    """What the paper leaves open, measured (stage ``sensitivity``, chapter 10; beyond the
+    paper): pretraining variants of its silent choices (:data:`lander.choices.VARIANTS`),
+    each seed trained for ``dqn.episodes`` and flown greedily on the evaluate stage's
+    episodes beside the preset's own pretrained seeds."""
+
+    variants: tuple[str, ...] = ()
+    """Names of the variants trained (keys of :data:`lander.choices.VARIANTS`)."""
+    seeds: tuple[int, ...] = (0, 1)
+    """Pretraining seeds of every variant: seeds of ``dqn.seeds``, so that each variant
+    seed is paired with the preset's own seed of the same number (same episodes, same
+    exploration draws until the policies part)."""
+    eval_episodes: int = 1000
+    """Greedy evaluation episodes per agent, the evaluate stage's episodes 0, 1, ... (its
+    first ``evaluate.eval_episodes`` are exactly the evaluate stage's)."""
+    objective_steps: tuple[int, ...] = (0, 10)
+    """(choice) Control steps after which each free-fall flight is continued by other
+    controllers in the objective test (:mod:`lander.pipeline.objective`): the initial
+    state, and 2 s later."""
+    objective_brake_steps: tuple[int, ...] = (10, 25)
+    """(choice) Steps of full braking (2 s and 5 s) before the agent takes over again in the
+    objective test's braking continuations."""
+
+
+@dataclass(frozen=True)
 class RunConfig:
     """How the stages run (not part of any result's hash)."""
 
@@ -419,6 +473,7 @@ class Config:
     evaluate: EvalConfig = field(default_factory=EvalConfig)
     study: StudyConfig = field(default_factory=StudyConfig)
     gap: GapConfig = field(default_factory=GapConfig)
+    sensitivity: SensitivityConfig = field(default_factory=SensitivityConfig)
     run: RunConfig = field(default_factory=RunConfig)
 
     @property
@@ -456,6 +511,20 @@ def _book() -> Config:
         ),
         compare_with="long",
         dqn=DQNConfig(episodes=2_500, seeds=(0, 1, 2, 3)),
+        # chapter 10's variants, in the order they run (2 x 77 core-minutes each)
+        sensitivity=SensitivityConfig(
+            variants=(
+                "authors_target",
+                "tf1_rmsprop",
+                "double_dqn",
+                "open_loop_demos",
+                "per_sample_standin",
+                "authors_init",
+                "timeout_terminal",
+                "min_fuel_demos",
+            ),
+            seeds=(0, 1),
+        ),
     )
 
 
@@ -471,6 +540,8 @@ def _long() -> Config:
         dqn=DQNConfig(episodes=10_000, seeds=(4, 5, 6, 7)),
         run=RunConfig(snapshots_before_end=(1000, 750, 500, 250)),
         gap=GapConfig(long_source="book/pretrain"),  # chapter 9's other length
+        # a variant that beats every book seed's free-fall rate reruns here at 10,000
+        sensitivity=SensitivityConfig(variants=(), seeds=(4, 5)),
     )
 
 
@@ -493,6 +564,9 @@ def _smoke() -> Config:
         study=StudyConfig(offline_episodes=2, online_episodes=2, a_seeds=2, seed_episodes=2),
         compare_with="smoke-long",
         gap=GapConfig(experiment_episodes=1, long_source="smoke-long/pretrain"),
+        sensitivity=SensitivityConfig(
+            variants=("authors_target", "double_dqn"), seeds=(0,), eval_episodes=3
+        ),
         run=RunConfig(snapshots_before_end=(1,)),
     )
 
@@ -507,6 +581,7 @@ def _smoke_long() -> Config:
         compare_with="smoke",
         dqn=replace(smoke.dqn, episodes=6, seeds=(2, 3)),
         gap=replace(smoke.gap, long_source="smoke/pretrain"),
+        sensitivity=replace(smoke.sensitivity, seeds=(2,)),
     )
 
 
@@ -578,9 +653,12 @@ _POSITIVE = {
     "run.snapshots_before_end",
     "gap.follower_gains",
     "gap.branch_altitudes",
+    "sensitivity.eval_episodes",
+    "sensitivity.objective_brake_steps",
 }
 _NON_NEGATIVE = {
     "env.disturbance_std",
+    "sensitivity.objective_steps",
     "demos.max_retries",
     "demos.brake_floor_altitude",
     "dqn.learning_starts",
@@ -600,6 +678,10 @@ _CHOICES = {
     "demos.ipopt_mu_strategy": ("monotone", "adaptive"),
     "eqlm.dtype": ("float32", "float64"),
     "eqlm.init": ("eq9", "ridge_prior"),
+    "dqn.td_target": ("taken_action", "vector"),
+    "demos.tracking": ("closed_loop", "open_loop"),
+    "dqn.optimizer": ("rmsprop", "tf1_rmsprop"),
+    "dqn.init": ("glorot", "uniform_0_0.1"),
     "run.backend": ("local", "ray"),
     "run.device": ("cpu", "cuda"),
 }
@@ -649,6 +731,10 @@ def validate(cfg: Config) -> Config:
         raise ConfigError("run.snapshots_before_end must all lie below dqn.episodes")
     if cfg.dqn.batch_agent + cfg.dqn.batch_demo > cfg.dqn.buffer_size:
         raise ConfigError("dqn.buffer_size must hold at least one minibatch")
+    # the variants' names and seeds are checked where they are used
+    # (lander.choices.check_variants), so that overriding dqn.seeds alone still loads
+    if len(set(cfg.sensitivity.variants)) != len(cfg.sensitivity.variants):
+        raise ConfigError("sensitivity.variants must not repeat a name")
     if cfg.compare_with and (cfg.compare_with not in PRESETS or cfg.compare_with == cfg.preset):
         raise ConfigError(
             f"compare_with must name another preset ({preset_names()}), got {cfg.compare_with!r}"
@@ -794,6 +880,12 @@ HASH_LEGACY_VALUES: dict[str, Any] = {
     "demos.ipopt_max_iter": 2000,
     "demos.ipopt_linear_solver": "mumps",
     "demos.ipopt_retry_mu_init": [1e-3, 1e-2],
+    "dqn.td_target": "taken_action",
+    "demos.tracking": "closed_loop",
+    "dqn.double_q": False,
+    "dqn.optimizer": "rmsprop",
+    "dqn.init": "glorot",
+    "dqn.timeout_terminal": False,
 }
 
 

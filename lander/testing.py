@@ -123,3 +123,20 @@ def reference_dqn_update(learner, demos, cfg) -> float:
     if learner.updates % cfg.target_sync == 0:
         learner.target.load_state_dict(learner.online.state_dict())
     return float(loss)
+
+
+def pretrain_hang_on_node(marker: str, hang_node: str, **task: Any) -> dict[str, Any]:
+    """Test helper for a node killed mid-sweep: on the node whose ``LANDER_TEST_NODE``
+    environment is ``hang_node``, the first attempt (no ``marker`` yet) pretrains one
+    episode (its checkpoint), creates ``marker`` and then waits to be killed with its node;
+    anywhere else, or once ``marker`` exists, it runs
+    :func:`lander.pipeline.pretraining._pretrain_one` as given (``resume=True`` continues
+    the checkpoint). Never call it in the test process itself."""
+    from lander.pipeline.pretraining import _pretrain_one
+
+    path = Path(marker)
+    if os.environ.get("LANDER_TEST_NODE") == hang_node and not path.exists():
+        _pretrain_one(**{**task, "stop_after": 1})
+        path.touch()
+        time.sleep(600)  # the test kills this node long before
+    return _pretrain_one(**task)

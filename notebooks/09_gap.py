@@ -13,7 +13,7 @@
 # %% [markdown]
 # # 9. Why the numbers differ
 #
-# The report of {doc}`chapter 10 <10_report>` grades each claim; this chapter asks why ours
+# The report of {doc}`chapter 11 <11_report>` grades each claim; this chapter asks why ours
 # differ where they do, and answers by measurement. Our evaluation of the pretrained agent
 # (Table 5) is measured in two parts: the *free falls*, episodes in which the agent hits the
 # ground at tens of metres per second, and the *bulk* of the other episodes, against the
@@ -41,7 +41,7 @@ from IPython.display import Markdown, display
 from lander import artifacts, paper
 from lander.analysis import gap as ga
 from lander.book import figure_base as fb
-from lander.book import gap_closing
+from lander.book import gap_closing, leaves_open
 from lander.book import gap_figures as gf
 from lander.book import gap_followers as gfol
 from lander.book import gap_touchdown as gtd
@@ -485,6 +485,7 @@ show(
         shared=ga.shared_free_falls(episodes),
         trajectory=artifacts.load_json(stage_path(cfg, "trajectory") / "summary.json"),
         paper_trajectory=sample,
+        why=leaves_open.closing_row(leaves_open.findings(cfg)),
     ),
     "The differences from the paper measured in this chapter, each with its measured cause "
     "or marked unexplained (gap stage).",

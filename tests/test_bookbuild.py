@@ -155,7 +155,7 @@ def test_the_report_and_provenance_chapters_share_one_setup(monkeypatch):
     from lander.config import load_config
     from lander.pipeline import stages
 
-    for stem in ("10_report", "11_provenance"):
+    for stem in ("11_report", "12_provenance"):
         text = (bookbuild.NOTEBOOK_DIR / f"{stem}.py").read_text()
         assert "report_setup(preset, recompute, namespace=globals())" in text, stem
         assert "notebook_setup" not in text and '"trajectory",' not in text, stem

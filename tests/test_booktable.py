@@ -239,7 +239,7 @@ def test_the_report_shows_one_block_per_paper_item(tmp_path, monkeypatch):
     shown = []
     monkeypatch.setattr(layout, "_display_html", shown.append)
     monkeypatch.setattr(datafiles, "DATA_DIR", tmp_path)
-    monkeypatch.setenv(datafiles.PAGE_ENV, "10_report")
+    monkeypatch.setenv(datafiles.PAGE_ENV, "11_report")
     rep = _report(4)
     layout.show_report(rep, "Every claim.", name="report", group_of=lambda k: k.split(".")[0])
     (out,) = shown
@@ -250,9 +250,9 @@ def test_the_report_shows_one_block_per_paper_item(tmp_path, monkeypatch):
     ]
     # the item of one source says so once; every claim and each item has its CSV
     assert "(all from Table 3)" in out and out.count("lander-data-link") == 5
-    files = sorted(p.name for p in (tmp_path / "10_report").iterdir())
+    files = sorted(p.name for p in (tmp_path / "11_report").iterdir())
     assert files == ["report-fig7.csv", "report-table3.csv", "report.csv"]
-    full = pd.read_csv(tmp_path / "10_report" / "report.csv")
+    full = pd.read_csv(tmp_path / "11_report" / "report.csv")
     assert len(full) == 6 and "our 95 % interval, low" in full.columns
     assert "graded_at" not in out and "no." in out
 

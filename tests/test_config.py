@@ -54,6 +54,7 @@ def test_presets_and_paper_constants():
         scale_note=p.scale_note,
         compare_with="",
         gap=p.gap,
+        sensitivity=p.sensitivity,  # beyond the paper: which variants, paired with which seeds
         run=p.run,  # the late-training snapshots change no number
     )
     assert same == p  # every other setting is the paper's

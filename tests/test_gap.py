@@ -1,4 +1,4 @@
-"""The gap analysis (chapter 11): the free-fall rule, rates and intervals, which variables
+"""The gap analysis (chapter 9): the free-fall rule, rates and intervals, which variables
 matter, the bound a published SD puts on free falls, eqs 19-24 at touchdown, and the
 stage's flights and its reading of the paper-length seeds."""
 
@@ -295,8 +295,11 @@ def test_the_stage_depends_on_its_section_and_nothing_depends_on_it():
     assert "gap" in stages.STAGES
     order = list(stages.STAGES)
     assert order.index("gap") > order.index("evaluate")
-    assert all("gap" not in s.inputs for s in stages.ALL_STAGES.values())
-    assert all("gap" not in s.sections for n, s in stages.ALL_STAGES.items() if n != "gap")
+    # only chapter 10's sensitivity stage, outside the pipeline, reads it (its region)
+    assert [n for n, s in stages.ALL_STAGES.items() if "gap" in s.inputs] == ["sensitivity"]
+    assert "sensitivity" not in stages.STAGES
+    readers = ("gap", "sensitivity")
+    assert all("gap" not in s.sections for n, s in stages.ALL_STAGES.items() if n not in readers)
     a = load_config("book")
     b = load_config("book", {"gap.freefall_k_velocity": -20.0})
     assert stages.stage_hash(a, "evaluate") == stages.stage_hash(b, "evaluate")

@@ -8,7 +8,7 @@ LANDER = Path(__file__).resolve().parent.parent / "lander"
 
 #: Layers, lowest first: a module may import only from its own layer or a lower one.
 LAYERS = (
-    ("lander.config", "lander.artifacts", "lander.paper"),
+    ("lander.config", "lander.artifacts", "lander.paper", "lander.choices"),
     ("lander.sim",),
     ("lander.learn",),
     ("lander.demos",),
@@ -19,7 +19,9 @@ LAYERS = (
 )
 #: Longest module, in lines; the paper's data and the config tree are allowed a little more.
 MAX_LINES = 800
-LONGER = {"lander.paper": 900, "lander.config": 870}
+#: (the config tree: every leaf a documented choice; chapter 10's sensitivity section and
+#: the pretraining choices it varies took it past 870)
+LONGER = {"lander.paper": 900, "lander.config": 1000}
 
 
 def _modules() -> dict[str, Path]:

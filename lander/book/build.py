@@ -126,8 +126,8 @@ def scale_banner(cfg: Config) -> str:
 
 
 def report_setup(preset: str, recompute: bool = False, *, namespace: dict[str, Any]) -> Config:
-    """The setup of the chapters that read every stage (the report, chapter 10, and the
-    provenance, chapter 11): :func:`notebook_setup` over every stage of the pipeline, then
+    """The setup of the chapters that read every stage (the report, chapter 11, and the
+    provenance, chapter 12): :func:`notebook_setup` over every stage of the pipeline, then
     the scale banner shown; returns the config."""
     from IPython.display import Markdown, display
 

@@ -201,13 +201,16 @@ def closing_rows(
     shared: Mapping[str, int] | None = None,
     trajectory: Mapping[str, Any] | None = None,
     paper_trajectory: Mapping[str, float] | None = None,
+    why: Mapping[str, str] | None = None,
 ) -> pd.DataFrame:
     """Every difference from the paper this chapter measures, with its measured cause or
     marked unexplained. A cause is *measured* when an experiment or a comparison of this
     chapter shows it (the numbers are in the cell); *located* when the chapter finds where
     the difference arises but tests no cause; *unexplained* otherwise. ``trajectory``: the
     trajectory stage's summary (fuel_used kg, k_velocity m/s); ``paper_trajectory``: the
-    paper's values of the same keys (section 4.3); ``shared``: :func:`shared_free_falls`."""
+    paper's values of the same keys (section 4.3); ``shared``: :func:`shared_free_falls`;
+    ``why``: chapter 10's row on why the agent free-falls
+    (:func:`lander.book.leaves_open.closing_row`), set after the free fall's."""
     ev = summary["evaluate"]
     n_ev = summary["episodes"]
     bound = summary["paper_free_fall_bound"].get("Table 5: Pretrained")
@@ -233,6 +236,8 @@ def closing_rows(
         cause,
         status,
     )
+    if why is not None:
+        add(**why)
     imp = summary["importance"][0] if summary["importance"] else None
     d = summary["demos"]
     if imp is not None and math.isfinite(imp["auc"]):

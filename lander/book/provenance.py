@@ -74,7 +74,7 @@ def provenance_table(
                 "git_dirty": git.get("dirty"),
                 "versions": _join({k: versions[k] for k in _KEY_PACKAGES if k in versions}),
                 "hardware": f"{hw.get('cpu', '?')}, {hw.get('cores', '?')} cores, "
-                f"{hw.get('system', '?')}",
+                f"{hw.get('system', '?')}" + kernels_text(hw),
                 "started": prov.get("started"),
                 "finished": prov.get("finished"),
                 "wall_time_s": prov.get("wall_time_s"),
@@ -109,15 +109,56 @@ def notebook_table(record: dict[str, Any] | None = None) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["notebook", "preset", "parameters", "duration_s"])
 
 
+def libraries_text(libraries: list[dict[str, Any]]) -> str:
+    """threadpoolctl's libraries (:func:`lander.artifacts.numeric_libraries`) in a line:
+    ``openblas 0.3.31 (core Haswell, pthreads); openmp libgomp``."""
+    parts = []
+    for lib in libraries:
+        detail = ", ".join(
+            x
+            for x in (
+                f"core {lib['architecture']}" if lib.get("architecture") else "",
+                lib.get("threading_layer", ""),
+            )
+            if x
+        )
+        name = f"{lib.get('internal_api', '?')} {lib.get('version') or lib.get('prefix', '')}"
+        parts.append(f"{name} ({detail})" if detail else name)
+    return "; ".join(parts)
+
+
+def _value_text(value: Any) -> Any:
+    if isinstance(value, list) and all(isinstance(v, dict) for v in value):
+        return libraries_text(value)
+    if isinstance(value, list):
+        return " ".join(str(v) for v in value)
+    return value
+
+
+def kernels_text(hw: dict[str, Any]) -> str:
+    """The kernel-selecting part of a recorded machine (``cpu_flags``, torch's CPU
+    capability, the BLAS core), as an addition to its description; empty for a record
+    written before they were recorded (#31)."""
+    if "cpu_flags" not in hw:
+        return ""
+    parts = [f"flags {' '.join(hw['cpu_flags']) or 'none'}"]
+    if hw.get("torch_cpu_capability"):
+        parts.append(f"torch {hw['torch_cpu_capability']}")
+    if hw.get("libraries"):
+        parts.append(libraries_text(hw["libraries"]))
+    return "; " + "; ".join(parts)
+
+
 def environment_table(cfg: Config, *, root: Path | None = None) -> pd.DataFrame:
     """Package versions and hardware of this machine beside those recorded by the stages.
 
-    Columns: item, this_machine, recorded (distinct values over the stages' provenance),
-    same (whether every stage recorded this machine's value).
+    Columns: item, this_machine, recorded (distinct values over the stages' provenance;
+    "not recorded" where none has it), same (whether every stage that recorded the item
+    recorded this machine's value).
     """
     now: dict[str, Any] = artifacts.package_versions()
     hw = artifacts.hardware()
-    now |= {f"hardware.{k}": v for k, v in hw.items()}
+    now |= {f"hardware.{k}": _value_text(v) for k, v in hw.items()}
     recorded: dict[str, set[str]] = {k: set() for k in now}
     for stage in stages.STAGES:
         p = stages.stage_path(cfg, stage, root) / "provenance.json"
@@ -125,7 +166,7 @@ def environment_table(cfg: Config, *, root: Path | None = None) -> pd.DataFrame:
             continue
         prov = artifacts.load_json(p)
         seen = dict(prov.get("versions", {}))
-        seen |= {f"hardware.{k}": v for k, v in prov.get("hardware", {}).items()}
+        seen |= {f"hardware.{k}": _value_text(v) for k, v in prov.get("hardware", {}).items()}
         for k in now:
             if k in seen:
                 recorded[k].add(str(seen[k]))
@@ -133,7 +174,8 @@ def environment_table(cfg: Config, *, root: Path | None = None) -> pd.DataFrame:
         {
             "item": k,
             "this_machine": str(v),
-            "recorded": ", ".join(sorted(recorded[k])),
+            # kernel details are recorded since #31; older records do not have them
+            "recorded": ", ".join(sorted(recorded[k])) or "not recorded",
             "same": recorded[k] <= {str(v)},
         }
         for k, v in now.items()

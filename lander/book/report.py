@@ -192,12 +192,12 @@ def summary_markdown(report: pd.DataFrame, cfg: Config) -> str:
             + table_html(
                 grid,
                 f"Claims of the paper reproduced, not reproduced and not graded, per item; "
-                f"preset {cfg.preset}: {cfg.scale_note} (chapter 10 lists every claim).",
+                f"preset {cfg.preset}: {cfg.scale_note} (chapter 11 lists every claim).",
                 grid_href,
             )
             + "\n```",
             "```{raw} html\n"
-            + table_html(rule, "How a claim is graded (the full rule is in chapter 10).", rule_href)
+            + table_html(rule, "How a claim is graded (the full rule is in chapter 11).", rule_href)
             + "\n```",
         ]
     )

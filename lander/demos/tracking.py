@@ -368,7 +368,8 @@ def _demonstrate(
     record.update(solved=plan.success, solve=plan.summary(), status=plan.status)
     if not plan.success:
         return record, None
-    run = track_plan(plan, env_cfg, demo_cfg)
+    # open loop (demos.tracking): the plan's thrust with the quantisation carry, no feedback
+    run = track_plan(plan, env_cfg, demo_cfg, feedback=demo_cfg.tracking == "closed_loop")
     record.update(run.metrics())
     return record, (run.transitions if run.landed else None)
 

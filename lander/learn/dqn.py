@@ -30,6 +30,7 @@ from lander import artifacts
 from lander.config import Config, DQNConfig, section_hash
 from lander.learn.qnet import QNetwork, greedy_actions, max_q, squared_td_loss_backward
 from lander.learn.replay import ReplayBuffer, Transitions
+from lander.learn.tf1_rmsprop import TF1RMSprop
 from lander.sim.env import END_REASONS, N_ACTIONS
 
 #: 2: the replay memory packed (:meth:`ReplayBuffer.packed_state`); 1 (still read): raw.
@@ -126,14 +127,22 @@ def make_learner(cfg: DQNConfig, seed: int, device: str = "cpu") -> Learner:
     """Fresh networks (Glorot init on the CPU from ``torch.Generator(seed)``, so every device
     starts from the same weights) on ``device``, and seeded RNGs."""
     gen = torch.Generator().manual_seed(seed)
-    online = QNetwork(cfg.hidden, generator=gen).to(device)
+    online = QNetwork(cfg.hidden, generator=gen, init=cfg.init).to(device)
     target = QNetwork(cfg.hidden).to(device)
     target.load_state_dict(online.state_dict())
     for p in target.parameters():
         p.requires_grad_(False)
-    optimizer = torch.optim.RMSprop(
-        online.parameters(), lr=cfg.learning_rate, alpha=cfg.rmsprop_alpha, eps=cfg.rmsprop_eps
-    )
+    optimizer: torch.optim.Optimizer
+    if cfg.optimizer == "tf1_rmsprop":
+        optimizer = TF1RMSprop(
+            online.parameters(), lr=cfg.learning_rate, alpha=cfg.rmsprop_alpha, eps=cfg.rmsprop_eps
+        )
+    elif cfg.optimizer == "rmsprop":
+        optimizer = torch.optim.RMSprop(
+            online.parameters(), lr=cfg.learning_rate, alpha=cfg.rmsprop_alpha, eps=cfg.rmsprop_eps
+        )
+    else:
+        raise ValueError(f"unknown dqn.optimizer {cfg.optimizer!r}")
     return Learner(
         online=online,
         target=target,
@@ -148,7 +157,10 @@ def dqn_update(learner: Learner, demos: Transitions, cfg: DQNConfig) -> float:
     """One gradient step on k agent + k_demo demonstration samples; returns the loss.
 
     The loss is the mean over the minibatch of the squared TD error (eq 2), plus, only
-    when ``cfg.margin_loss > 0``, a DQfD large-margin loss on the demonstration part.
+    when ``cfg.margin_loss > 0``, a DQfD large-margin loss on the demonstration part. The
+    variants of the sensitivity stage: ``cfg.double_q`` (double-DQN targets),
+    ``cfg.td_target == "vector"`` (the authors' 147-vector target, :func:`_vector_loss_backward`)
+    and ``cfg.optimizer == "tf1_rmsprop"``; the paper's path is the hand-written one.
     """
     agent = learner.memory.sample(cfg.batch_agent)
     demo = demos.sample(cfg.batch_demo, learner.demo_rng)
@@ -163,17 +175,48 @@ def dqn_update(learner: Learner, demos: Transitions, cfg: DQNConfig) -> float:
     next_obs = batch(agent.next_obs, demo.next_obs)
     terminal = batch(agent.terminal, demo.terminal)
 
-    y = td_targets(reward, max_q(learner.target, next_obs), terminal, cfg.gamma)
+    if cfg.double_q:
+        next_q = double_q_values(learner.online, learner.target, next_obs)
+    else:
+        next_q = max_q(learner.target, next_obs)
+    y = td_targets(reward, next_q, terminal, cfg.gamma)
     if cfg.margin_loss > 0:
         loss = _autograd_loss_backward(learner, obs, action, y, cfg)
-        learner.optimizer.step()
+    elif cfg.td_target == "vector":
+        loss = _vector_loss_backward(learner, obs, action, y)
     else:
         loss = squared_td_loss_backward(learner.online, obs, action, y)
+    if isinstance(learner.optimizer, torch.optim.RMSprop):
         rmsprop_step(learner.optimizer)
+    else:
+        learner.optimizer.step()
     learner.updates += 1
     if learner.updates % cfg.target_sync == 0:
         sync_target(learner)
     return float(loss.detach())
+
+
+@torch.no_grad()
+def double_q_values(online: QNetwork, target: QNetwork, next_obs: torch.Tensor) -> torch.Tensor:
+    """Double-DQN's replacement for eq 1's max (van Hasselt et al. 2016):
+    Q_target(s', argmax_a' Q_online(s', a')) for each row of ``next_obs``."""
+    best = greedy_actions(online, next_obs)
+    return target(next_obs).gather(1, best[:, None]).squeeze(1)
+
+
+def _vector_loss_backward(learner: Learner, obs, action, y) -> torch.Tensor:
+    """The authors' loss (strath-ace/smart-ml ``ELM-RL/qnet_agent.py``), through autograd:
+    the target is the target network's 147 Q(s) with the taken action's entry replaced by
+    eq 1's y; the squared errors are summed over the actions and averaged over the
+    minibatch (their code takes one step per sample; here one step per minibatch)."""
+    with torch.no_grad():
+        t = learner.target(obs)
+        t[torch.arange(len(action)), action] = y
+    err = learner.online(obs) - t
+    loss = torch.mean(torch.sum(err * err, dim=1))
+    learner.optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    return loss.detach()
 
 
 def _autograd_loss_backward(learner: Learner, obs, action, y, cfg: DQNConfig) -> torch.Tensor:
@@ -411,7 +454,10 @@ def train_seed(
             else:
                 action = greedy_action(learner.online, obs)
             next_obs, reward, terminated, truncated, info = env.step(action)
-            learner.memory.add(obs, action, reward, next_obs, terminated)
+            # the authors' code stores every end as terminal (dqn.timeout_terminal)
+            learner.memory.add(
+                obs, action, reward, next_obs, terminated or (truncated and d.timeout_terminal)
+            )
             if len(learner.memory) >= max(d.learning_starts, d.batch_agent):
                 dqn_update(learner, demos, d)
             obs, total, steps = next_obs, total + reward, steps + 1

@@ -34,6 +34,7 @@ class QNetwork(nn.Module):
         n_obs: int = N_OBS,
         n_actions: int = N_ACTIONS,
         generator: torch.Generator | None = None,
+        init: str = "glorot",
     ):
         super().__init__()
         layers: list[nn.Module] = []
@@ -45,16 +46,23 @@ class QNetwork(nn.Module):
         self.head = nn.Linear(width, n_actions, bias=False)
         self.n_features = width
         self.n_actions = n_actions
-        self.reset_parameters(generator)
+        self.reset_parameters(generator, init)
 
     @torch.no_grad()
-    def reset_parameters(self, generator: torch.Generator | None) -> None:
-        """Glorot-uniform weights, zero biases, from ``generator``."""
+    def reset_parameters(self, generator: torch.Generator | None, init: str = "glorot") -> None:
+        """Zero biases and, from ``generator``, weights Glorot-uniform (``init='glorot'``,
+        Keras's default) or uniform in [0, 0.1] (``'uniform_0_0.1'``, the authors' public
+        code, ``dqn.init``)."""
+        if init not in ("glorot", "uniform_0_0.1"):
+            raise ValueError(f"unknown init {init!r}: 'glorot' or 'uniform_0_0.1'")
         for m in self.modules():
             if isinstance(m, nn.Linear):
                 fan_out, fan_in = m.weight.shape
                 bound = (6.0 / (fan_in + fan_out)) ** 0.5
-                m.weight.uniform_(-bound, bound, generator=generator)
+                if init == "glorot":
+                    m.weight.uniform_(-bound, bound, generator=generator)
+                else:
+                    m.weight.uniform_(0.0, 0.1, generator=generator)
                 if m.bias is not None:
                     m.bias.zero_()
 

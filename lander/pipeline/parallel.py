@@ -16,15 +16,17 @@ Two backends, with the same results:
   loopback only, no dashboard, no usage statistics) and shut down afterwards; with an
   ``address`` the pieces go to that existing cluster, whose every node needs the same
   ``lander`` installed and the artifact folders at the same path (a shared filesystem).
-  A worker process that dies mid-task (killed, out of memory, node lost) has its task
-  re-run by Ray; a Python exception raised by a task is a real error and propagates.
+  That folder is checked before any task starts (:func:`check_shared_folder`). A worker
+  process that dies mid-task (killed, out of memory, node lost) has its task re-run by Ray
+  (measured on a two-node cluster on loopback: ``tests/test_ray_cluster.py``); a Python
+  exception raised by a task is a real error and propagates.
   When the driver (the ``lander`` process) is killed, Ray ends its work itself: a private
   local instance's GCS and raylet are started with ``PR_SET_PDEATHSIG`` on Linux (Ray's
   kernel fate-sharing) and die at once, and the task workers exit when their raylet has
   gone (measured with ``kill -9`` of a driver running two tasks: workers gone after about
   2.5 s; Ray's dashboard and runtime-env agents, which write nothing of ours, after about
-  60 s). On an existing cluster (not measured here) the GCS marks the dead driver's job
-  finished and the raylets end the job's workers: a task does not outlive its owner.
+  60 s). On an existing cluster (a killed driver not measured here; a killed node is) the
+  GCS marks the dead driver's job finished and the raylets end the job's workers.
 """
 
 from __future__ import annotations
@@ -104,23 +106,32 @@ def _init_worker(parent_pid: int | None = None) -> None:
     limit_threads()
 
 
+class SharedFilesystemError(RuntimeError):
+    """A node of a Ray cluster cannot see the artifact folder the driver writes to."""
+
+
 def run_tasks(
     fn: Callable[..., Any],
     tasks: Sequence[dict[str, Any]],
     workers: int,
     backend: str = "local",
     address: str | None = None,
+    shared_dir: str | os.PathLike | None = None,
 ) -> list[Any]:
     """Run ``fn(**task)`` for every task and return the results in task order.
 
     ``fn`` must be importable by name in the workers (a module-level function of an
     installed module). ``backend`` is ``"local"`` or ``"ray"``; ``address`` (Ray only) is
-    an existing cluster's address, ``None`` or empty for a private local instance.
+    an existing cluster's address, ``None`` or empty for a private local instance. On an
+    existing cluster every node must see ``shared_dir`` (default: the artifact folder,
+    :data:`lander.artifacts.DATA_ROOT`) at the same path: it is checked first
+    (:func:`check_shared_folder`), and a node that cannot is a
+    :class:`SharedFilesystemError` before any task starts.
     """
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; valid backends: {', '.join(BACKENDS)}")
     if backend == "ray":
-        return _run_ray(fn, tasks, workers, address or None)
+        return _run_ray(fn, tasks, workers, address or None, shared_dir)
     return _run_local(fn, tasks, workers)
 
 
@@ -239,13 +250,72 @@ def _ray_call(fn: Callable[..., Any], task: dict[str, Any]) -> Any:
     return fn(**task)
 
 
+def _sees_marker(path: str, token: str) -> tuple[str, bool]:
+    """Body of the probe task: (this node's id, whether ``path`` holds ``token``)."""
+    import ray
+
+    node = ray.get_runtime_context().get_node_id()
+    try:
+        with open(path) as f:
+            return node, f.read() == token
+    except OSError:
+        return node, False
+
+
+def check_shared_folder(ray: Any, folder: str | os.PathLike) -> None:
+    """Every alive node of the cluster sees ``folder`` as the driver does: the driver
+    writes a marker file with a random token there and one probe task pinned to each node
+    reads it back. Raises :class:`SharedFilesystemError` naming the nodes that cannot."""
+    import secrets
+    from pathlib import Path
+
+    from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+    folder = Path(folder).resolve()
+    folder.mkdir(parents=True, exist_ok=True)
+    token = secrets.token_hex(16)
+    marker = folder / f".lander-shared-{token[:12]}"
+    marker.write_text(token)
+    try:
+        probe = ray.remote(num_cpus=0)(_sees_marker)
+        nodes = [n for n in ray.nodes() if n.get("Alive")]
+        refs = [
+            probe.options(
+                scheduling_strategy=NodeAffinitySchedulingStrategy(n["NodeID"], soft=False)
+            ).remote(str(marker), token)
+            for n in nodes
+        ]
+        blind = [
+            f"{n['NodeManagerAddress']} ({node[:12]})"
+            for n, (node, seen) in zip(nodes, ray.get(refs), strict=True)
+            if not seen
+        ]
+    finally:
+        marker.unlink(missing_ok=True)
+    if blind:
+        raise SharedFilesystemError(
+            f"Ray node(s) {', '.join(blind)} cannot see the artifact folder {folder}: the ray "
+            "backend on an existing cluster needs every node to see the artifact folders at "
+            "the same path (a shared filesystem; set LANDER_DATA to a path every node mounts)"
+        )
+
+
 def _run_ray(
-    fn: Callable[..., Any], tasks: Sequence[dict[str, Any]], workers: int, address: str | None
+    fn: Callable[..., Any],
+    tasks: Sequence[dict[str, Any]],
+    workers: int,
+    address: str | None,
+    shared_dir: str | os.PathLike | None = None,
 ) -> list[Any]:
-    """One Ray task per piece (1 CPU, 1 thread, retried if its worker dies)."""
+    """One Ray task per piece (1 CPU, 1 thread, retried if its worker dies); on an existing
+    cluster, the shared folder checked first."""
     if not tasks:
         return []
     with ray_session(workers, address) as ray:
+        if address:
+            from lander.artifacts import DATA_ROOT
+
+            check_shared_folder(ray, DATA_ROOT if shared_dir is None else shared_dir)
         remote = ray.remote(_ray_call).options(
             num_cpus=1,
             max_retries=RAY_MAX_RETRIES,

@@ -2,12 +2,13 @@
 and re-derive the decisions the stages took from their records.
 
 Anyone can confirm that the shipped numbers came from this code: the first episodes of
-one pretraining seed, and the first episodes of runs of every EQLM stage (select, pareto,
-offline, evaluate), are recomputed from the committed inputs and must equal the committed
-per-episode records exactly (same machine type; floating-point results can differ across
-CPU instruction sets). The best agent and A seed are re-derived from the select stage's
-records and the Pareto front and pair from the pareto stage's, by the functions the
-stages decide with (:func:`lander.pipeline.stages.selection_summary`,
+one pretraining seed and of one sensitivity variant's, and the first episodes of runs of
+every EQLM stage (select, pareto, offline, evaluate), are recomputed from the committed
+inputs and must equal the committed per-episode records exactly (same machine type;
+floating-point results can differ across CPU instruction sets). The best agent and A
+seed are re-derived from the select stage's records and the Pareto front and pair from
+the pareto stage's, by the functions the stages decide with
+(:func:`lander.pipeline.stages.selection_summary`,
 :func:`~lander.pipeline.stages.pareto_summary`), and must equal ``selection.json`` and
 ``pareto.json``; the stages after them must have run with that choice.
 """
@@ -62,6 +63,47 @@ def verify_pretrain(cfg: Config, seed: int, episodes: int = PRETRAIN_PREFIX) -> 
     if bad:
         return False, f"pretrain seed {seed}: first {n} episodes differ in {bad}"
     return True, f"pretrain seed {seed}: first {n} episodes identical ({len(log)} fields)"
+
+
+def _variant_log(cfg: Config, variant: str, seed: int) -> dict[str, np.ndarray] | None:
+    from lander.learn.dqn import seed_dir
+    from lander.pipeline.sensitivity import variant_dir
+
+    d = seed_dir(variant_dir(cfg, variant), seed)
+    if (d / "log.npz").exists():
+        return artifacts.load_npz(d / "log.npz")
+    if (d / "checkpoint.pt").exists():  # a variant still training: its checkpointed log
+        ck = artifacts.load_torch(d / "checkpoint.pt")
+        return {k: v.numpy() for k, v in ck["log"].items()}
+    return None
+
+
+def verify_sensitivity(cfg: Config, episodes: int = PRETRAIN_PREFIX) -> tuple[bool | None, str]:
+    """Recompute the first ``episodes`` pretraining episodes of the first variant of
+    ``sensitivity.variants`` with a shipped log (finished, or checkpointed in a run still
+    going), under that variant's config, and compare; skipped (None) when no variant has
+    trained that far yet."""
+    from lander.choices import variant_config
+    from lander.learn.dqn import train_seed
+    from lander.learn.replay import Transitions
+    from lander.pipeline.sensitivity import variant_demos
+
+    for variant in cfg.sensitivity.variants:
+        for seed in cfg.sensitivity.seeds:
+            shipped = _variant_log(cfg, variant, seed)
+            if shipped is None or len(shipped["reward"]) < min(episodes, cfg.dqn.episodes):
+                continue
+            vcfg = variant_config(cfg, variant)
+            n = min(episodes, cfg.dqn.episodes)
+            demos = Transitions.load(variant_demos(cfg, variant) / "demonstrations.npz")
+            with tempfile.TemporaryDirectory() as tmp:
+                log = train_seed(vcfg, seed, demos, Path(tmp), stop_after=n, progress=False)
+            bad = [k for k in log if not np.array_equal(log[k][:n], shipped[k][:n])]
+            label = f"sensitivity {variant} seed {seed}"
+            if bad:
+                return False, f"{label}: first {n} pretraining episodes differ in {bad}"
+            return True, f"{label}: first {n} pretraining episodes identical ({len(log)} fields)"
+    return None, "sensitivity: no variant has trained its first episodes yet (skipped)"
 
 
 def _same(a: np.ndarray, b: np.ndarray) -> bool:
@@ -266,8 +308,9 @@ EQLM_CHECKS = ("select", "pareto", "offline", "evaluate")
 
 
 def verify(cfg: Config, quiet: bool = False) -> bool:
-    """Re-derive the pretraining prefix and, for every EQLM stage with shipped artifacts,
-    its prefixes and (select, pareto) its decisions. Fails if a check fails or none ran; a
+    """Re-derive the pretraining prefix, for every EQLM stage with shipped artifacts its
+    prefixes and (select, pareto) its decisions, and a prefix of one sensitivity variant's
+    pretraining. Fails if a check fails or none ran; a
     stage not shipped yet is reported as skipped (``lander status`` says which), and a
     stage shipped but stale or modified fails."""
     results = _guarded("pretrain prefix", lambda: verify_pretrain(cfg, cfg.dqn.seeds[0]))
@@ -292,6 +335,7 @@ def verify(cfg: Config, quiet: bool = False) -> bool:
                 results.extend(_guarded(label, check))
         else:
             results.append((None, f"{stage}: not shipped yet for this preset (skipped)"))
+    results.extend(_guarded("sensitivity prefix", lambda: verify_sensitivity(cfg)))
     for ok, msg in results:
         if not quiet or ok is False:
             mark = {True: "ok  ", False: "FAIL", None: "skip"}[ok]

@@ -11,7 +11,7 @@
 # ---
 
 # %% [markdown]
-# # 11. Provenance
+# # 12. Provenance
 #
 # Where every number in this book comes from: which artifact of which stage, made from which
 # configuration, at which commit, with which packages, on which computer, and how long it

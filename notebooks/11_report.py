@@ -11,7 +11,7 @@
 # ---
 
 # %% [markdown]
-# # 10. Reproduction report
+# # 11. Reproduction report
 #
 # This chapter sets every quantitative result of the paper beside ours: the cells of
 # Tables 3, 4 and 5, the pretraining reward of Section 4.1, the Pareto search of Section 4.2,
@@ -29,7 +29,7 @@ recompute = False
 from IPython.display import Markdown, display
 
 from lander import paper
-from lander.book import lengths, report
+from lander.book import leaves_open, lengths, report
 from lander.book.build import report_setup
 from lander.book.layout import show, show_report
 
@@ -147,6 +147,15 @@ display(Markdown(report.selection_gap_markdown(seeds)))
 
 # %%
 display(Markdown(report.supports_markdown(rep, cfg)))
+
+# %% [markdown]
+# ## What the paper leaves open
+#
+# Why the largest difference, the free fall, arises, from chapter 10's objective test and
+# pretraining variants (beyond the paper; not graded here).
+
+# %%
+display(Markdown(leaves_open.findings_markdown(leaves_open.findings(cfg), cfg.dqn.gamma)))
 
 # %% [markdown]
 # ## The paper's own inconsistencies

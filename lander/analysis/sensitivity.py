@@ -1,0 +1,123 @@
+"""The sensitivity stage's numbers (chapter 10): per (variant, seed) the free-fall rate
+overall and in chapter 9's failure region with Wilson intervals, and the bulk's touchdown.
+
+Pure functions of the stage's records: no file is read here except the gap stage's
+``summary.json`` by :func:`failure_region_of`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from lander import artifacts
+from lander.analysis import gap as ga
+
+#: Initial-state columns of the flights, in :data:`lander.analysis.gap.STATE_NAMES` order.
+STATE_COLUMNS = tuple(f"x0_{i}" for i in range(6))
+#: Episodes at the end of pretraining whose mean reward the table gives (as the paper).
+LAST_EPISODES = 100
+
+
+def failure_region_of(gap_dir: Path) -> dict[str, Any]:
+    """Chapter 9's failure region (variable, low, high, closed) from the gap stage's
+    ``summary.json``."""
+    path = Path(gap_dir) / "summary.json"
+    if not path.exists():
+        raise artifacts.ArtifactError(f"{path} is missing: run the gap stage first")
+    return dict(artifacts.load_json(path)["rule"]["region"])
+
+
+def agent_summary(
+    flights: pd.DataFrame,
+    logs: Mapping[tuple[str, int], Mapping[str, np.ndarray]],
+    region: Mapping[str, Any],
+    threshold: float,
+) -> pd.DataFrame:
+    """One row per (variant, seed) of ``flights``: the last-100 mean pretraining reward and
+    share landed (eq 18), the free fall (k, n, rate and 95 % Wilson interval) over all
+    episodes and in ``region``, and the bulk's (not free falls) median touchdown k-velocity
+    (m/s), fuel (kg), ij-position (m) and ij-velocity (m/s)."""
+    rows = []
+    if not len(flights):
+        return pd.DataFrame(rows)
+    for (variant, seed), df in flights.groupby(["variant", "seed"], sort=False):
+        fell = ga.free_fall(df["k_velocity"].to_numpy(), threshold)
+        inside = ga.in_region(df[list(STATE_COLUMNS)].to_numpy(), region)
+        bulk = df[~fell]
+        log = logs[(variant, int(seed))]
+        row: dict[str, Any] = {
+            "variant": variant,
+            "seed": int(seed),
+            "episodes_trained": len(log["reward"]),
+            "reward_last100": float(np.mean(log["reward"][-LAST_EPISODES:])),
+            "landed_last100": float(np.mean(log["landed"][-LAST_EPISODES:])),
+        }
+        for name, mask in (("all", None), ("region", inside), ("outside", ~inside)):
+            rec = ga.rate_record(fell, mask)
+            row.update({f"ff_{name}_{k}": v for k, v in rec.items()})
+        for col in ("k_velocity", "fuel_used", "ij_position", "ij_velocity"):
+            row[f"bulk_{col}"] = float(np.median(bulk[col])) if len(bulk) else np.nan
+        row["landed_share"] = float(np.mean(df["landed"]))
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def best_of_n(
+    counts: Any,
+    episodes: int,
+    n_pick: int,
+    bound: float,
+    rng: np.random.Generator,
+    draws: int = 20_000,
+) -> dict[str, Any]:
+    """What keeping the best of ``n_pick`` pretrained seeds would give, from the free-fall
+    counts ``counts`` of our seeds (each of ``episodes`` evaluation episodes), if the
+    paper's selection had picked by the free-fall rate itself (the most its selection by
+    the learning curve could do):
+
+    * ``resampled``: ``n_pick`` seeds drawn with replacement from ours, the best measured
+      rate of each draw (it can never beat our best seed);
+    * ``logit_normal``: per-seed true rates drawn from a logit-normal fitted to ours (mean
+      and SD of the logits of (k + 0.5) / (n + 1)), each measured on ``episodes`` episodes
+      (binomial), the best measured rate of each draw;
+
+    each with its median, 5 % and 95 % points and the share of draws whose best is at or
+    below ``bound`` (the paper's, 1 of 500 from Table 5's SD). Draws from ``rng``."""
+    k = np.asarray(counts, dtype=float)
+    if k.ndim != 1 or k.size < 2:
+        raise ValueError(f"best_of_n needs the counts of at least two seeds, got {k!r}")
+    rates = k / episodes
+    picks = rng.integers(0, k.size, size=(draws, n_pick))
+    resampled = rates[picks].min(axis=1)
+    logits = np.log((k + 0.5) / (episodes - k + 0.5))
+    mu, sd = float(np.mean(logits)), float(np.std(logits, ddof=1))
+    true = 1.0 / (1.0 + np.exp(-(mu + sd * rng.standard_normal((draws, n_pick)))))
+    measured = rng.binomial(episodes, true) / episodes
+    fitted = measured.min(axis=1)
+
+    def describe(best: np.ndarray) -> dict[str, float]:
+        q05, q50, q95 = np.quantile(best, [0.05, 0.5, 0.95])
+        return {
+            "median": float(q50),
+            "q05": float(q05),
+            "q95": float(q95),
+            "p_at_or_below_bound": float(np.mean(best <= bound)),
+        }
+
+    return {
+        "seeds": int(k.size),
+        "episodes": int(episodes),
+        "n_pick": int(n_pick),
+        "bound": float(bound),
+        "our_best": float(rates.min()),
+        "our_median": float(np.median(rates)),
+        "logit_mean": mu,
+        "logit_sd": sd,
+        "resampled": describe(resampled),
+        "logit_normal": describe(fitted),
+    }

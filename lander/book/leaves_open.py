@@ -1,0 +1,539 @@
+"""Chapter 10, "What the paper leaves open": its tables, figures and computed sentences.
+
+It reads the sensitivity stage of the page's preset and, read only, of the preset it is
+compared with (``compare_with``: the other training length), so the page of either length
+shows every pretrained agent of both. Everything here is a pure function of the records
+:func:`load_chapter` loads once.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+
+from lander import artifacts, paper
+from lander.analysis import objective as ob
+from lander.analysis import sensitivity as sa
+from lander.book.figure_base import _stamp
+from lander.choices import VARIANTS, ledger_rows
+from lander.config import Config, load_config
+
+BASELINE = "baseline"
+#: The paper's pretrained agent (Table 5 medians), beside each variant's bulk.
+PAPER_BULK = {k: v.median for k, v in paper.TABLE5["Pretrained"].items()}
+#: The paper's last-100 mean reward of its best pretrained agent (section 4.1).
+PAPER_LAST100 = paper.get_claim("sec4_1.best_pretrained_last100_mean_reward").value
+#: The best-of-32 table's column of the chance of reaching the paper's bound.
+P_COLUMN = "P(best of 32 <= paper's bound)"
+#: Generator label of the best-of-32 draws (beside the evaluate stage's seed).
+_BEST_OF_STREAM = 30
+
+
+@dataclass(frozen=True)
+class LengthRecords:
+    """One preset's sensitivity stage as the chapter reads it."""
+
+    preset: str
+    episodes: int
+    """Pretraining episodes per seed."""
+    summary: dict[str, Any]
+    agents: pd.DataFrame
+    flights: pd.DataFrame
+    objective: pd.DataFrame
+    complete: bool
+    """Whether every planned (variant, seed) has finished (the stage's provenance exists)."""
+
+
+def load_length(cfg: Config, root: Path | None = None) -> LengthRecords | None:
+    """The sensitivity stage of ``cfg``'s preset (None when nothing of it has finished)."""
+    out = artifacts.stage_dir(cfg.preset, "sensitivity", root)
+    path = out / "summary.json"
+    if not path.exists() or not (out / "agents.npz").exists():
+        return None
+    summary = artifacts.load_json(path)
+    obj = out / "objective.npz"
+    return LengthRecords(
+        preset=cfg.preset,
+        episodes=cfg.dqn.episodes,
+        summary=summary,
+        agents=artifacts.load_records(out / "agents.npz"),
+        flights=artifacts.load_records(out / "flights.npz"),
+        objective=artifacts.load_records(obj) if obj.exists() else pd.DataFrame(),
+        complete=(out / artifacts.PROVENANCE_NAME).exists() and not summary["missing"],
+    )
+
+
+def load_chapter(cfg: Config, root: Path | None = None) -> list[LengthRecords]:
+    """This preset's records, then the compared preset's (each only when present), the
+    shorter training length first."""
+    lengths = [load_length(cfg, root)]
+    if cfg.compare_with:
+        lengths.append(load_length(load_config(cfg.compare_with), root))
+    found = [x for x in lengths if x is not None]
+    return sorted(found, key=lambda x: x.episodes)
+
+
+def ledger_table(cfg: Config) -> pd.DataFrame:
+    """The ledger of silent choices (:data:`lander.choices.LEDGER`) with ``cfg``'s values."""
+    return pd.DataFrame(ledger_rows(cfg))
+
+
+def status_text(lengths: list[LengthRecords]) -> str:
+    """Which runs of the stage have finished, per preset: a partial run says so."""
+    parts = []
+    for x in lengths:
+        s = x.summary
+        done, missing = len(s["finished"]), len(s["missing"])
+        state = (
+            "complete"
+            if x.complete
+            else f"**STILL RUNNING: {done} of {done + missing} (variant, seed) tasks finished**"
+            f" (missing: {', '.join(s['missing'])})"
+        )
+        parts.append(
+            f"Preset `{x.preset}` ({x.episodes:,} pretraining episodes per seed, "
+            f"{s['eval_episodes']:,} evaluation episodes per agent): {state}."
+        )
+    return " ".join(parts)
+
+
+# ---------------------------------------------------------------------------------------
+# The objective test
+# ---------------------------------------------------------------------------------------
+
+
+def objective_table(lengths: list[LengthRecords], step: int = 0) -> pd.DataFrame:
+    """Per pretrained agent (the baseline seeds of both lengths, then the variants), the
+    objective test's verdict from branch step ``step``: all free falls, in the failure
+    region and outside it."""
+    frames = []
+    for x in lengths:
+        if not len(x.objective):
+            continue
+        region = x.summary["region"]
+        t = ob.episode_table(x.objective, x.flights, region)
+        v = ob.agent_verdicts(t)
+        v.insert(0, "episodes", x.episodes)
+        frames.append(v[v["branch_step"] == step])
+    if not frames:
+        return pd.DataFrame()
+    out = pd.concat(frames, ignore_index=True)
+    out["agent"] = out["variant"] + " seed " + out["seed"].astype(str)
+    return out
+
+
+def objective_display(table: pd.DataFrame) -> pd.DataFrame:
+    """The objective table as the page shows it."""
+    rows = []
+    for _, r in table.iterrows():
+        rows.append(
+            {
+                "Length (episodes)": f"{r['episodes']:,}",
+                "Agent": r["agent"],
+                "Part": r["part"],
+                "Free falls": int(r["n"]),
+                "Beaten by a landing controller": f"{r['beaten_k']} "
+                f"({_pct(r['beaten_rate'])}; {_pct(r['beaten_low'])}-{_pct(r['beaten_high'])})"
+                if r["n"]
+                else "-",
+                "Mean gain": _num(r["mean_gain"], 2),
+                "Mean max_a Q": _num(r["mean_q_max"], 2),
+                "Mean earned": _num(r["mean_agent"], 2),
+                "Verdict": r["verdict"],
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def objective_verdict(table: pd.DataFrame) -> dict[str, Any]:
+    """The chapter's verdict over every baseline agent (all free falls pooled, step 0): the
+    pooled counts, their verdict by :func:`lander.analysis.objective.verdict`, the agents'
+    verdicts and the mean bias of max_a Q over what the agent then earns."""
+    base = table[(table["variant"] == BASELINE) & (table["part"] == "all")]
+    k, n = int(base["beaten_k"].sum()), int(base["n"].sum())
+    w = base["n"] / max(1, n)
+    return {
+        "agents": int(len(base)),
+        "k": k,
+        "n": n,
+        "verdict": ob.verdict(k, n),
+        "agent_verdicts": base["verdict"].value_counts().to_dict(),
+        "q_bias": float((base["q_bias"] * w).sum()) if n else float("nan"),
+        "mean_q_max": float((base["mean_q_max"] * w).sum()) if n else float("nan"),
+        "mean_earned": float((base["mean_agent"] * w).sum()) if n else float("nan"),
+        "mean_gain": float((base["mean_gain"] * w).sum()) if n else float("nan"),
+    }
+
+
+def objective_sentence(v: Mapping[str, Any], gamma: float) -> str:
+    """The verdict in words, with its numbers."""
+    if not v["n"]:
+        return "No baseline agent has a free fall to test yet."
+    what = {
+        "Q-function fails": "**the free fall is a failure of the learnt Q-function, not "
+        "what the objective asks for**",
+        "objective asks for it": "**the objective itself asks for the free fall**",
+        "undecided": "the test does not decide between the two",
+    }[v["verdict"]]
+    return (
+        f"Over the {v['n']} free falls of the {v['agents']} pretrained agents of both "
+        f"lengths, a controller that lands earns more of the agent's own discounted return "
+        f"(gamma = {gamma}) than the agent's own continuation in **{v['k']} of {v['n']}**, "
+        f"by {v['mean_gain']:.2f} on average: {what}. At the first state the agent's "
+        f"max_a Q is {v['mean_q_max']:.2f} on average while it then earns "
+        f"{v['mean_earned']:.2f}: it "
+        + (
+            f"over-estimates the free fall's value by {v['q_bias']:.2f}"
+            + (
+                f", more than the {v['mean_gain']:.2f} that a landing would gain."
+                if v["q_bias"] > v["mean_gain"]
+                else f" (a landing would gain {v['mean_gain']:.2f})."
+            )
+            if v["q_bias"] > 0
+            else f"under-estimates it by {-v['q_bias']:.2f}."
+        )
+    )
+
+
+def crash_weight_sentence(lengths: list[LengthRecords], gamma: float, dt: float) -> str:
+    """How far the crash lies beyond the objective's horizon: the median steps from the
+    first state to the end of a free fall (``dt``: the control step, s), and the weight
+    gamma^(T - 1) its last reward (the crash) gets in the discounted return."""
+    steps = []
+    for x in lengths:
+        o = x.objective
+        if len(o):
+            own = o[(o["variant"] == BASELINE) & (o["controller"] == "agent")]
+            steps.append(own[own["branch_step"] == 0]["steps_to_go"].to_numpy())
+    if not steps or not sum(len(s) for s in steps):
+        return ""
+    t = float(np.median(np.concatenate(steps)))
+    return (
+        f"A free fall ends a median {t:.0f} steps ({t * dt:.0f} s) after its first state: "
+        f"its crash enters the discounted return with weight gamma^{t - 1:.0f} = "
+        f"{gamma ** (t - 1):.1e}, so what decides the comparison is the shaped reward of "
+        "eq 18 over the first seconds, which the landing controllers earn more of, not the "
+        "crash."
+    )
+
+
+def controller_display(lengths: list[LengthRecords]) -> pd.DataFrame:
+    """Each continuing controller pooled over the baseline agents of each length."""
+    frames = []
+    for x in lengths:
+        if not len(x.objective):
+            continue
+        o = x.objective[x.objective["variant"] == BASELINE]
+        c = ob.controller_table(o)
+        c.insert(0, "episodes", x.episodes)
+        frames.append(c)
+    if not frames:
+        return pd.DataFrame()
+    c = pd.concat(frames, ignore_index=True)
+    c["param"] = c["param"].map(lambda p: "" if pd.isna(p) else f"{p:g}")
+    return c.rename(
+        columns={
+            "episodes": "Length (episodes)",
+            "branch_step": "Branch step",
+            "controller": "Controller",
+            "param": "Gain (1/s) or brake steps",
+            "n": "Free falls",
+            "discounted": "Mean discounted return",
+            "undiscounted": "Mean return (eq 18)",
+            "landed": "Share landed",
+            "beats_agent": "Share beating the agent",
+        }
+    ).drop(columns=["variant"])
+
+
+def objective_figure(lengths: list[LengthRecords], scale_note: str) -> Figure:
+    """Per free fall of each baseline agent (branch step 0): the agent's own discounted
+    return (x) against the best landing continuation's (y); above the diagonal the landing
+    earns more of the agent's own objective."""
+    fig, ax = plt.subplots(figsize=(6.4, 4.8))
+    lo, hi = np.inf, -np.inf
+    for i, x in enumerate(lengths):
+        if not len(x.objective):
+            continue
+        t = ob.episode_table(x.objective, x.flights, x.summary["region"])
+        t = t[(t["variant"] == BASELINE) & (t["branch_step"] == 0)]
+        for inside, marker in ((False, "o"), (True, "^")):
+            s = t[t["in_region"] == inside]
+            if not len(s):
+                continue
+            ax.scatter(
+                s["agent"],
+                s["best_landing"],
+                s=14,
+                marker=marker,
+                color=f"C{i}",
+                alpha=0.7,
+                label=f"{x.episodes:,} episodes, {'in' if inside else 'outside'} the region",
+            )
+        vals = pd.concat([t["agent"], t["best_landing"]]).dropna()
+        if len(vals):
+            lo, hi = min(lo, float(vals.min())), max(hi, float(vals.max()))
+    if np.isfinite(lo):
+        ax.plot([lo, hi], [lo, hi], color="0.4", lw=1, label="equal")
+    ax.set_xlabel("agent's own continuation: discounted return")
+    ax.set_ylabel("best landing continuation: discounted return")
+    ax.legend(loc="upper left", fontsize=8)
+    return _stamp(fig, scale_note)
+
+
+# ---------------------------------------------------------------------------------------
+# The variants
+# ---------------------------------------------------------------------------------------
+
+
+def all_agents(lengths: list[LengthRecords]) -> pd.DataFrame:
+    """Every (variant, seed) of every length, with its ``episodes`` and ``preset``."""
+    frames = []
+    for x in lengths:
+        a = x.agents.copy()
+        a.insert(0, "preset", x.preset)
+        a.insert(0, "episodes", x.episodes)
+        frames.append(a)
+    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+
+
+def all_verdicts(lengths: list[LengthRecords]) -> pd.DataFrame:
+    """:func:`variant_verdicts` of every length (each against its own baseline seeds)."""
+    frames = []
+    for x in lengths:
+        v = variant_verdicts(x.agents)
+        if len(v):
+            v.insert(0, "episodes", x.episodes)
+            frames.append(v)
+    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+
+
+def baseline_range(agents: pd.DataFrame, col: str) -> tuple[float, float]:
+    base = agents[agents["variant"] == BASELINE][col]
+    return float(base.min()), float(base.max())
+
+
+def variant_verdicts(agents: pd.DataFrame) -> pd.DataFrame:
+    """The chapter's rule, per variant with every planned seed finished: it *moves* a
+    measure when every seed of it lies outside the baseline seeds' range on the same side
+    (for the free-fall rate: its 95 % Wilson interval lies wholly outside). ``qualifies``:
+    its free-fall rate is below every baseline seed's (the 10,000-episode rerun's rule)."""
+    out = []
+    lo_ff, hi_ff = baseline_range(agents, "ff_all_rate")
+    for variant, g in agents[agents["variant"] != BASELINE].groupby("variant", sort=False):
+        moves = {}
+        below_ff = bool((g["ff_all_high"] < lo_ff).all())
+        above_ff = bool((g["ff_all_low"] > hi_ff).all())
+        moves["free fall"] = "down" if below_ff else "up" if above_ff else ""
+        for col, name in (
+            ("bulk_fuel_used", "fuel"),
+            ("bulk_k_velocity", "touchdown k-velocity"),
+            ("bulk_ij_position", "ij-position"),
+        ):
+            lo, hi = baseline_range(agents, col)
+            vals = g[col]
+            moves[name] = (
+                "down" if bool((vals < lo).all()) else "up" if bool((vals > hi).all()) else ""
+            )
+        moved = [f"{k} {v}" for k, v in moves.items() if v]
+        out.append(
+            {
+                "variant": variant,
+                "seeds": ", ".join(str(s) for s in g["seed"]),
+                "verdict": "moves " + ", ".join(moved) if moved else "nothing measurable",
+                "qualifies": bool((g["ff_all_rate"] < lo_ff).all()),
+            }
+        )
+    return pd.DataFrame(out)
+
+
+def variants_display(agents: pd.DataFrame) -> pd.DataFrame:
+    """The per-(variant, seed) table as the page shows it, the paper's values last."""
+    rows = []
+    for _, r in agents.iterrows():
+        v = r["variant"]
+        rows.append(
+            {
+                "Length (episodes)": f"{r['episodes']:,}",
+                "Variant": v if v == BASELINE else f"{v}: {VARIANTS[v].title}",
+                "Seed": int(r["seed"]),
+                "Last-100 reward": _num(r["reward_last100"], 1),
+                "Free fall, all": _rate(r, "ff_all"),
+                "Free fall, in the region": _rate(r, "ff_region"),
+                "Bulk k-velocity (m/s)": _num(r["bulk_k_velocity"], 2),
+                "Bulk fuel (kg)": _num(r["bulk_fuel_used"], 1),
+                "Bulk ij-position (m)": _num(r["bulk_ij_position"], 2),
+            }
+        )
+    rows.append(
+        {
+            "Length (episodes)": "10,000",
+            "Variant": "paper (Table 5, pretrained; section 4.1)",
+            "Seed": "best of 32",
+            "Last-100 reward": _num(PAPER_LAST100, 1),
+            "Free fall, all": "at most 1 of 500",
+            "Free fall, in the region": "-",
+            "Bulk k-velocity (m/s)": _num(PAPER_BULK["k_velocity"], 2),
+            "Bulk fuel (kg)": _num(PAPER_BULK["fuel_used"], 1),
+            "Bulk ij-position (m)": _num(PAPER_BULK["ij_position"], 2),
+        }
+    )
+    return pd.DataFrame(rows)
+
+
+def variants_figure(agents: pd.DataFrame, scale_note: str) -> Figure:
+    """Each agent's free-fall rate with its 95 % interval, coloured by training length; the
+    bands are each length's baseline seeds' range."""
+    fig, ax = plt.subplots(figsize=(7.0, 0.35 * len(agents) + 1.8))
+    lengths = sorted(agents["episodes"].unique())
+    for i, n in enumerate(lengths):
+        lo, hi = baseline_range(agents[agents["episodes"] == n], "ff_all_rate")
+        ax.axvspan(100 * lo, 100 * hi, color=f"C{i}", alpha=0.15,
+                   label=f"{n:,} episodes: baseline seeds' range")  # fmt: skip
+    labels = []
+    for k, (_, r) in enumerate(agents.iterrows()):
+        y = len(agents) - 1 - k
+        c = f"C{lengths.index(r['episodes'])}"
+        rate, low, high = 100 * r["ff_all_rate"], 100 * r["ff_all_low"], 100 * r["ff_all_high"]
+        marker = "s" if r["variant"] == BASELINE else "o"
+        ax.errorbar(rate, y, xerr=[[rate - low], [high - rate]], fmt=marker, color=c, capsize=3)
+        labels.append((y, f"{r['variant']} seed {int(r['seed'])}"))
+    ax.axvline(100 * 1 / 500, color="C3", ls="--", lw=1, label="paper: at most 1 of 500")
+    ax.set_yticks([y for y, _ in labels], [t for _, t in labels])
+    ax.set_xlabel("free-fall rate on the evaluation episodes (%), 95 % Wilson interval")
+    ax.legend(loc="lower right", fontsize=8)
+    return _stamp(fig, scale_note)
+
+
+# ---------------------------------------------------------------------------------------
+# Best of 32
+# ---------------------------------------------------------------------------------------
+
+
+def best_of_32_table(lengths: list[LengthRecords], cfg: Config, bound: float) -> pd.DataFrame:
+    """:func:`lander.analysis.sensitivity.best_of_n` of each length's baseline seeds (and of
+    both pooled), for the paper's 32 seeds."""
+    rows = []
+    groups = [
+        (f"{x.episodes:,} episodes", x.agents[x.agents["variant"] == BASELINE]) for x in lengths
+    ]
+    if len(groups) > 1:
+        groups.append(("both lengths", pd.concat([g for _, g in groups])))
+    for i, (name, g) in enumerate(groups):
+        if len(g) < 2:
+            continue
+        n = int(g["ff_all_n"].iloc[0])
+        rng = np.random.default_rng([cfg.evaluate.seed, _BEST_OF_STREAM, i])
+        r = sa.best_of_n(g["ff_all_k"].to_numpy(), n, 32, bound, rng)
+        for method in ("resampled", "logit_normal"):
+            d = r[method]
+            rows.append(
+                {
+                    "Seeds": f"{name} ({r['seeds']} seeds)",
+                    "Our best / median seed": f"{_pct(r['our_best'])} / {_pct(r['our_median'])}",
+                    "Method": method.replace("_", "-"),
+                    "Best of 32: median (5-95 %)": f"{_pct(d['median'])} "
+                    f"({_pct(d['q05'])}-{_pct(d['q95'])})",
+                    P_COLUMN: f"{d['p_at_or_below_bound']:.3f}",
+                }
+            )
+    return pd.DataFrame(rows)
+
+
+# ---------------------------------------------------------------------------------------
+# Formatting
+# ---------------------------------------------------------------------------------------
+
+
+def _pct(x: Any) -> str:
+    return "-" if x is None or not np.isfinite(x) else f"{100 * float(x):.1f} %"
+
+
+def _num(x: Any, digits: int) -> str:
+    return "-" if x is None or not np.isfinite(x) else f"{float(x):.{digits}f}"
+
+
+def _rate(r: Mapping[str, Any], prefix: str) -> str:
+    n = r[f"{prefix}_n"]
+    if not n:
+        return "-"
+    return (
+        f"{int(r[f'{prefix}_k'])}/{int(n)} ({_pct(r[f'{prefix}_rate'])}; "
+        f"{_pct(r[f'{prefix}_low'])}-{_pct(r[f'{prefix}_high'])})"
+    )
+
+
+# ---------------------------------------------------------------------------------------
+# What the chapter found, for chapter 9's closing table and chapter 11's report
+# ---------------------------------------------------------------------------------------
+
+
+def findings(cfg: Config, root: Path | None = None) -> dict[str, Any] | None:
+    """The chapter's findings from the records: the objective test's verdict, each
+    finished variant's verdict per length, and the best of 32 (None before any record)."""
+    lengths = load_chapter(cfg, root)
+    if not lengths:
+        return None
+    obj = objective_table(lengths, step=0)
+    best = best_of_32_table(lengths, cfg, 1 / 500)
+    return {
+        "status": status_text(lengths),
+        "objective": objective_verdict(obj) if len(obj) else None,
+        "variants": all_verdicts(lengths),
+        "best_of_32": best,
+    }
+
+
+def findings_markdown(found: Mapping[str, Any] | None, gamma: float) -> str:
+    """Chapter 10's findings in a paragraph (chapter 11 shows it)."""
+    if found is None:
+        return "Chapter 10's sensitivity stage has not run for this preset."
+    parts = [f"From {{doc}}`chapter 10 <10_leaves_open>`: {found['status']}"]
+    if found["objective"] is not None:
+        parts.append(objective_sentence(found["objective"], gamma))
+    v = found["variants"]
+    if len(v):
+        parts.append(
+            "The variants measured so far: "
+            + "; ".join(
+                f"{r['variant']} ({r['episodes']:,} episodes, seeds {r['seeds']}): {r['verdict']}"
+                for _, r in v.iterrows()
+            )
+            + "."
+        )
+    b = found["best_of_32"]
+    if len(b):
+        fit = b[b["Method"] == "logit-normal"].iloc[-1]
+        parts.append(
+            f"Keeping the best of 32 seeds by free-fall rate ({fit['Seeds']}, logit-normal "
+            f"spread) gives a median best of {fit['Best of 32: median (5-95 %)']}, and reaches "
+            f"the paper's bound of 1 in 500 with probability "
+            f"{fit[P_COLUMN]}."
+        )
+    return " ".join(parts)
+
+
+def closing_row(found: Mapping[str, Any] | None) -> dict[str, str] | None:
+    """Chapter 9's closing-table row on why the agent free-falls, as keyword arguments of its
+    rows (difference, ours, paper, cause, status; None before any record)."""
+    if found is None or found["objective"] is None:
+        return None
+    o = found["objective"]
+    return {
+        "difference": "why the agent free-falls",
+        "ours": f"a landing controller earns more of the agent's own discounted return in "
+        f"{o['k']} of {o['n']} free falls ({o['agents']} agents); max_a Q over-estimates "
+        f"the free fall by {o['q_bias']:.2f}",
+        "paper": "-",
+        "cause": "the learnt Q-function, not the objective (chapter 10's objective test)"
+        if o["verdict"] == "Q-function fails"
+        else f"chapter 10's objective test: {o['verdict']}",
+        "status": "measured (experiment)" if o["verdict"] != "undecided" else "unexplained",
+    }

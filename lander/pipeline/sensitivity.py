@@ -1,0 +1,395 @@
+"""The ``sensitivity`` stage (beyond the paper; chapter 10): what the paper leaves open,
+measured.
+
+Each variant of :data:`lander.choices.VARIANTS` named in ``sensitivity.variants`` is
+pretrained for ``dqn.episodes`` episodes with each of ``sensitivity.seeds`` (the preset's
+own seed numbers, so each variant seed is paired with an existing baseline seed), then
+flown greedily with fixed weights on the evaluate stage's episodes 0 ..
+``sensitivity.eval_episodes`` - 1, exactly as chapter 9's gap stage flies the preset's
+own agents. The preset's own seeds (``dqn.seeds``, variant ``baseline``) fly the same
+episodes from their shipped weights.
+
+One task per (variant, seed), resumable at that granularity: a variant seed trains into
+``sensitivity/<variant>/seed_XXX`` with the pretraining's own checkpoints (its config hash
+is the variant's, so a checkpoint of other settings is refused), and its flights are
+cached beside it (``flights.npz``, keyed by the seed's hash and the episodes flown). It
+writes:
+
+* ``<variant>/demos-run/<preset>/demos/``: a variant's own demonstrations, when it changes
+  a ``demos`` setting (:func:`variant_demos`);
+* ``<variant>/seed_XXX/``: ``qnet.pt``, ``log.npz``, ``seed.json`` (as the pretrain stage),
+  ``flights.npz`` and ``flights.json``, ``objective.npz`` and ``objective.json``;
+* ``agents.npz``: one row per (variant, seed) (:func:`lander.analysis.sensitivity.agent_summary`);
+* ``flights.npz``: every flight, with the episode's initial state;
+* ``objective.npz``: the objective test on every agent's free falls
+  (:mod:`lander.pipeline.objective`);
+* ``summary.json``: the region, the counts and what is still missing.
+
+Every run ends by summarising what has finished; the provenance is written only once
+every task has.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from lander import artifacts
+from lander.config import Config
+from lander.pipeline.framework import (
+    StageRun,
+    pool_options,
+    register_stage,
+    require_current,
+    stage_path,
+    stage_status,
+)
+
+#: The label of the preset's own pretrained seeds among the variants.
+BASELINE = "baseline"
+#: Version of the cached flights' format (a change invalidates every cache).
+FLIGHTS_FORMAT = 1
+#: Version of the cached objective test's format.
+OBJECTIVE_FORMAT = 1
+
+
+def variant_dir(cfg: Config, variant: str, root: Path | None = None) -> Path:
+    """Folder of one variant's seeds (the baseline's flights sit in ``baseline/``)."""
+    return stage_path(cfg, "sensitivity", root) / variant
+
+
+def _variant_cfg(cfg: Config, variant: str) -> Config:
+    from lander.choices import variant_config
+
+    return cfg if variant == BASELINE else variant_config(cfg, variant)
+
+
+def _flights_key(cfg: Config, vcfg: Config, seed: int) -> dict[str, Any]:
+    """What a seed's cached flights depend on: its weights' settings and the episodes."""
+    import json
+
+    from lander.learn.dqn import seed_config_hash
+
+    key = {
+        "format": FLIGHTS_FORMAT,
+        "seed": int(seed),
+        "seed_config_hash": seed_config_hash(vcfg),
+        "eval_episodes": cfg.sensitivity.eval_episodes,
+        "evaluate_seed": cfg.evaluate.seed,
+        "env": cfg.to_dict()["env"],
+    }
+    return json.loads(json.dumps(key))  # as it reads back from flights.json (lists, not tuples)
+
+
+def fly_agent(cfg: Config, qnet_path: Path, episodes: int) -> pd.DataFrame:
+    """A pretrained network, greedy with fixed weights, on the evaluate stage's episodes
+    0 .. ``episodes`` - 1 (:func:`lander.pipeline.flights._flight_row`: the rows chapter 9
+    flies), each row with the episode's initial state (m, m/s, kg)."""
+    from lander.learn.dqn import load_qnet
+    from lander.pipeline.flights import GreedyAgent, _flight_row
+    from lander.pipeline.stages import eval_episode_seed
+    from lander.sim.env import MarsLanderEnv
+
+    env = MarsLanderEnv(config=cfg.env)
+    agent = GreedyAgent(load_qnet(qnet_path, cfg.dqn.hidden))
+    rows = []
+    for ep in range(episodes):
+        _, info = env.reset(seed=eval_episode_seed(cfg, "evaluate", ep))
+        x0 = {f"x0_{i}": float(v) for i, v in enumerate(info["state"])}
+        rows.append({**_flight_row(env, cfg, ep, lambda s: agent), **x0})
+    return pd.DataFrame(rows)
+
+
+def variant_task(
+    cfg: Config,
+    variant: str,
+    seed: int,
+    root: str | None,
+    stop_after: int | None = None,
+    log_lines: bool = True,
+) -> dict[str, Any]:
+    """One (variant, seed), holding its folder's lock (a task another run holds is left
+    to it: ``busy``): pretrain it (resuming its checkpoint) unless it is the baseline, fly
+    it unless its cached flights are current, then the objective test on its free falls
+    unless that is current (:mod:`lander.pipeline.objective`). Returns what it did."""
+    from lander.learn.dqn import seed_dir
+
+    base = None if root is None else Path(root)
+    sdir = seed_dir(variant_dir(cfg, variant, base), seed)
+    try:
+        with artifacts.run_lock(sdir, f"sensitivity {variant} seed {seed}"):
+            return _variant_task(cfg, variant, seed, base, sdir, stop_after, log_lines)
+    except artifacts.StageBusy as exc:
+        return {"variant": variant, "seed": seed, "finished": False, "busy": str(exc)}
+
+
+def _variant_task(cfg, variant, seed, base, sdir, stop_after, log_lines) -> dict[str, Any]:
+    from lander.learn.dqn import seed_dir, train_seed
+    from lander.learn.replay import Transitions
+    from lander.pipeline.parallel import limit_threads
+
+    limit_threads()
+    vcfg = _variant_cfg(cfg, variant)
+    t0 = time.perf_counter()
+    if variant == BASELINE:
+        qnet = seed_dir(stage_path(cfg, "pretrain", base), seed) / "qnet.pt"
+    else:
+        qnet = sdir / "qnet.pt"
+        if not (qnet.exists() and _seed_current(vcfg, sdir)):
+            demos = Transitions.load(variant_demos(cfg, variant, base) / "demonstrations.npz")
+            log = train_seed(
+                vcfg,
+                seed,
+                demos,
+                sdir.parent,
+                resume=True,
+                stop_after=stop_after,
+                progress=False,
+                log_lines=log_lines,
+            )
+            if len(log["reward"]) < vcfg.dqn.episodes:
+                return {"variant": variant, "seed": seed, "finished": False}
+    key = _flights_key(cfg, vcfg, seed)
+    meta = sdir / "flights.json"
+    if not (meta.exists() and artifacts.load_json(meta) == key):
+        df = fly_agent(cfg, qnet, cfg.sensitivity.eval_episodes)
+        artifacts.save_records(sdir / "flights.npz", df)
+        artifacts.save_json(meta, key)
+    okey = _objective_key(cfg, key)
+    ometa = sdir / "objective.json"
+    if not (ometa.exists() and artifacts.load_json(ometa) == okey):
+        _fly_objective(cfg, qnet, sdir)
+        artifacts.save_json(ometa, okey)
+    return {
+        "variant": variant,
+        "seed": seed,
+        "finished": True,
+        "wall_time_s": time.perf_counter() - t0,
+    }
+
+
+def variant_demos(cfg: Config, variant: str, root: Path | None = None) -> Path:
+    """The demonstrations a variant trains with: the preset's own demos stage, or, for a
+    variant that changes a ``demos`` setting, its own demos stage run into
+    ``sensitivity/<variant>/demos-run/`` (the same code, the variant's config, one
+    process), made the first time it is needed."""
+    from lander.pipeline.pretraining import run_demos
+
+    vcfg = _variant_cfg(cfg, variant)
+    if vcfg.to_dict()["demos"] == cfg.to_dict()["demos"]:
+        return stage_path(cfg, "demos", root)
+    vroot = variant_dir(cfg, variant, root) / "demos-run"
+    if not stage_status(vcfg, "demos", vroot)["current"]:
+        run_demos(replace(vcfg, run=replace(vcfg.run, workers=1)), vroot)
+    return stage_path(vcfg, "demos", vroot)
+
+
+def _objective_key(cfg: Config, flights_key: dict[str, Any]) -> dict[str, Any]:
+    """What a seed's objective test depends on: its flights, the branch steps, the
+    controllers' settings and gamma."""
+    import json
+
+    key = {
+        "format": OBJECTIVE_FORMAT,
+        "flights": flights_key,
+        "objective_steps": cfg.sensitivity.objective_steps,
+        "objective_brake_steps": cfg.sensitivity.objective_brake_steps,
+        "follower_gains": cfg.gap.follower_gains,
+        "freefall_k_velocity": cfg.gap.freefall_k_velocity,
+        "gamma": cfg.dqn.gamma,
+    }
+    return json.loads(json.dumps(key))
+
+
+def _fly_objective(cfg: Config, qnet: Path, sdir: Path) -> None:
+    from lander.learn.dqn import load_qnet
+    from lander.pipeline.flights import GreedyAgent
+    from lander.pipeline.objective import objective_rows
+    from lander.sim.env import MarsLanderEnv
+
+    flights = artifacts.load_records(sdir / "flights.npz")
+    agent = GreedyAgent(load_qnet(qnet, cfg.dqn.hidden))
+    rows = objective_rows(MarsLanderEnv(config=cfg.env), cfg, agent, flights)
+    artifacts.save_records(sdir / "objective.npz", rows)
+
+
+def _seed_current(vcfg: Config, sdir: Path) -> bool:
+    from lander.learn.dqn import seed_config_hash
+
+    f = sdir / "seed.json"
+    return f.exists() and artifacts.load_json(f)["config_hash"] == seed_config_hash(vcfg)
+
+
+def planned_tasks(cfg: Config) -> list[tuple[str, int]]:
+    """Every (variant, seed) of the stage: the baseline's seeds first (minutes), then each
+    variant's seeds in the order ``sensitivity.variants`` lists them."""
+    from lander.choices import check_variants
+
+    check_variants(cfg)
+    return [(BASELINE, s) for s in cfg.dqn.seeds] + [
+        (v, s) for v in cfg.sensitivity.variants for s in cfg.sensitivity.seeds
+    ]
+
+
+def finished_tasks(cfg: Config, root: Path | None = None) -> list[tuple[str, int]]:
+    """The (variant, seed) whose cached flights are current (read only)."""
+    from lander.learn.dqn import seed_dir
+
+    done = []
+    for variant, seed in planned_tasks(cfg):
+        sdir = seed_dir(variant_dir(cfg, variant, root), seed)
+        meta = sdir / "flights.json"
+        vcfg = _variant_cfg(cfg, variant)
+        ometa = sdir / "objective.json"
+        if (
+            meta.exists()
+            and ometa.exists()
+            and (sdir / "flights.npz").exists()
+            and (sdir / "objective.npz").exists()
+            and artifacts.load_json(meta) == (key := _flights_key(cfg, vcfg, seed))
+            and artifacts.load_json(ometa) == _objective_key(cfg, key)
+        ):
+            done.append((variant, seed))
+    return done
+
+
+@register_stage(
+    "sensitivity",
+    ("env", "demos", "dqn", "evaluate", "gap", "sensitivity"),
+    ("demos", "pretrain", "gap"),
+    "pretraining variants of the paper's silent choices, flown on the same episodes",
+    # not in the pipeline: `make book` and `lander reproduce` never start hours of
+    # variants; chapter 10 reads what has finished, `lander status` lists it apart
+    pipeline=False,
+    shared_lock=True,  # runs may overlap; each (variant, seed) is locked on its own
+)
+def run_sensitivity(
+    cfg: Config,
+    root: Path | None = None,
+    *,
+    stop_after: int | None = None,
+    progress: bool = False,
+    **_: Any,
+) -> dict[str, Any]:
+    """Every (variant, seed) of :func:`planned_tasks` not yet finished, as parallel tasks
+    (one another run holds is left to it); the summary of what has finished before and
+    after them; the provenance once all have. ``stop_after=0`` (``lander run sensitivity
+    --stop-after 0``) only brings the summary up to date, beside a run in progress."""
+    from lander.pipeline.parallel import run_tasks
+
+    job = StageRun(cfg, "sensitivity", root)
+    require_current(cfg, "demos", root)
+    require_current(cfg, "pretrain", root)
+    done = set(finished_tasks(cfg, root))
+    todo = [t for t in planned_tasks(cfg) if t not in done]
+    write_summary(cfg, root)  # what has finished so far, for the chapter, before hours of work
+    if stop_after == 0:  # `--stop-after 0`: the summary only, no task started
+        todo = []
+    # each task takes its own (variant, seed) lock when it starts, so that two runs of
+    # the stage share the work: what one holds, the other leaves to it
+    tasks = [
+        dict(
+            cfg=cfg,
+            variant=v,
+            seed=s,
+            root=None if root is None else str(root),
+            stop_after=stop_after,
+            log_lines=True,
+        )
+        for v, s in todo
+    ]
+    results = run_tasks(variant_task, tasks, **pool_options(cfg)) if tasks else []
+    summary = write_summary(cfg, root)
+    out: dict[str, Any] = {"ran": results, "summary": summary}
+    if not summary["missing"]:
+        out["provenance"] = job.finish(
+            seeds=sorted({s for _, s in planned_tasks(cfg)}),
+            episodes={
+                "per_seed": cfg.dqn.episodes,
+                "eval_episodes": cfg.sensitivity.eval_episodes,
+            },
+            extra={"variants": list(cfg.sensitivity.variants)},
+        )
+    return out
+
+
+def load_flights(cfg: Config, root: Path | None = None) -> pd.DataFrame:
+    """Every finished (variant, seed)'s flights, one table with ``variant`` and ``seed``."""
+    from lander.learn.dqn import seed_dir
+
+    frames = []
+    for variant, seed in finished_tasks(cfg, root):
+        sdir = seed_dir(variant_dir(cfg, variant, root), seed)
+        df = artifacts.load_records(sdir / "flights.npz")
+        df.insert(0, "seed", seed)
+        df.insert(0, "variant", variant)
+        frames.append(df)
+    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+
+
+def load_objective(cfg: Config, root: Path | None = None) -> pd.DataFrame:
+    """Every finished (variant, seed)'s objective test rows, with ``variant`` and ``seed``."""
+    from lander.learn.dqn import seed_dir
+
+    frames = []
+    for variant, seed in finished_tasks(cfg, root):
+        sdir = seed_dir(variant_dir(cfg, variant, root), seed)
+        df = artifacts.load_records(sdir / "objective.npz")
+        df.insert(0, "seed", seed)
+        df.insert(0, "variant", variant)
+        frames.append(df)
+    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+
+
+def load_logs(cfg: Config, root: Path | None = None) -> dict[tuple[str, int], dict]:
+    """The pretraining log of every finished (variant, seed) (the baseline's from the
+    pretrain stage)."""
+    from lander.learn.dqn import seed_dir
+
+    logs = {}
+    for variant, seed in finished_tasks(cfg, root):
+        parent = (
+            stage_path(cfg, "pretrain", root)
+            if variant == BASELINE
+            else variant_dir(cfg, variant, root)
+        )
+        logs[(variant, seed)] = artifacts.load_npz(seed_dir(parent, seed) / "log.npz")
+    return logs
+
+
+def write_summary(cfg: Config, root: Path | None = None) -> dict[str, Any]:
+    """``agents.npz``, ``flights.npz`` and ``summary.json`` of what has finished."""
+    from lander.analysis import sensitivity as sa
+
+    out = stage_path(cfg, "sensitivity", root)
+    region = sa.failure_region_of(stage_path(cfg, "gap", root))
+    flights = load_flights(cfg, root)
+    logs = load_logs(cfg, root)
+    agents = sa.agent_summary(flights, logs, region, cfg.gap.freefall_k_velocity)
+    missing = [f"{v} seed {s}" for v, s in planned_tasks(cfg) if (v, s) not in logs]
+    objective = load_objective(cfg, root)
+    if len(flights):
+        artifacts.save_records(out / "flights.npz", flights)
+        artifacts.save_records(out / "agents.npz", agents)
+    if len(objective):
+        artifacts.save_records(out / "objective.npz", objective)
+    summary = {
+        "region": region,
+        "eval_episodes": cfg.sensitivity.eval_episodes,
+        "episodes_per_seed": cfg.dqn.episodes,
+        "finished": [f"{v} seed {s}" for v, s in logs],
+        "missing": missing,
+        "freefall_k_velocity": cfg.gap.freefall_k_velocity,
+    }
+    artifacts.save_json(out / "summary.json", summary)
+    return summary
+
+
+def summary_rows(cfg: Config, root: Path | None = None) -> pd.DataFrame:
+    """``agents.npz`` (empty when nothing has finished)."""
+    path = stage_path(cfg, "sensitivity", root) / "agents.npz"
+    return artifacts.load_records(path) if path.exists() else pd.DataFrame()

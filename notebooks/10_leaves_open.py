@@ -1,0 +1,179 @@
+# ---
+# jupyter:
+#   jupytext:
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # 10. What the paper leaves open
+#
+# {doc}`Chapter 9 <09_gap>` locates our largest difference from the paper, the free fall:
+# a few per cent of our pretrained agents' episodes hit the ground at tens of metres per
+# second, where Table 5's SD allows the paper's agent at most 1 in 500. This chapter asks
+# *why*. Two explanations were open. Either the agent's own objective (eq 1 with
+# gamma = 0.926) prefers the free fall, so that any faithful replication learns it, or a
+# choice the paper leaves open, made differently by the authors, decides it. We test the
+# first on every free fall of every pretrained agent of both lengths (the *objective test*),
+# list every silent choice that can change what the agent learns (the *ledger*), and
+# pretrain variants of those choices on the same seeds and fly them on the same episodes
+# (the *sensitivity* stage, `lander.pipeline.sensitivity`). Everything here is beyond the
+# paper.
+
+# %% tags=["parameters"]
+preset = "book"
+recompute = False
+
+# %%
+# ruff: noqa: E402 (imports follow papermill's parameters cell)
+from IPython.display import Markdown, display
+
+from lander.book import figure_base as fb
+from lander.book import leaves_open as lo
+from lander.book.build import notebook_setup, scale_banner
+from lander.book.layout import show
+
+cfg = notebook_setup(preset, recompute, namespace=globals(), stages=("demos", "pretrain", "gap"))
+display(Markdown(scale_banner(cfg)))
+lengths = lo.load_chapter(cfg)
+display(Markdown(lo.status_text(lengths) or "The sensitivity stage has not run for this preset."))
+
+# %% [markdown]
+# ## The ledger of silent choices
+#
+# Every place where the paper is silent and the choice can change what the agent learns,
+# with our choice (the config values this preset ran), the alternatives, the evidence for
+# each, and the sensitivity variant that measures it. The table is `lander.choices.LEDGER`;
+# the environment's and the solver's numerical choices that cannot change the policy
+# (integrator substeps, IPOPT's tolerances) are listed in {doc}`chapter 1 <01_environment>`.
+
+# %%
+show(
+    lo.ledger_table(cfg),
+    "The paper's silent choices in pretraining, ours and the alternatives, with the "
+    "evidence for each (`lander.choices.LEDGER`).",
+    cfg,
+    name="ledger",
+    columns=["choice", "ours", "alternatives", "measured by"],
+)
+
+# %% [markdown]
+# ## The objective test: is the free fall what the agent's objective asks for?
+#
+# DQN learns Q-values that estimate the discounted return of eq 1 with gamma = 0.926, whose
+# horizon is about 1 / (1 - gamma) = 14 steps (2.7 s). From the first state of every free
+# fall (and 10 steps later), the same episode, with its disturbances, is continued by the
+# agent itself and by controllers that do not free-fall: the eq 19-24 velocity tracker (whole,
+# or for the k thrust only), and full braking for 2 s or 5 s before the agent takes over
+# (`lander.pipeline.objective`). Each continuation is scored by the agent's own discounted
+# return from there. **The rule**: the free fall is a *failure of the learnt Q-function*
+# when the 95 % Wilson interval of the share of free falls in which a landing continuation
+# earns more discounted return than the agent's own lies wholly above one half; the
+# *objective asks for it* when that interval lies wholly below one half; otherwise the test
+# is undecided.
+
+# %%
+obj = lo.objective_table(lengths, step=0)
+if len(obj):
+    verdict = lo.objective_verdict(obj)
+    display(Markdown(lo.objective_sentence(verdict, cfg.dqn.gamma)))
+    display(Markdown(lo.crash_weight_sentence(lengths, cfg.dqn.gamma, cfg.env.dt)))
+    show(
+        lo.objective_display(obj),
+        "The objective test from the first state of every free fall, per pretrained agent: "
+        "how many a landing controller's continuation beats on the agent's own discounted "
+        "return (95 % Wilson interval), the mean gain, the agent's mean max_a Q and what "
+        "it then earns (sensitivity stage, objective.npz).",
+        cfg,
+        name="objective",
+        data=obj,
+    )
+    fb.show(
+        lo.objective_figure(lengths, cfg.scale_note),
+        "**Our figure.** Each free fall of a baseline agent from its first state: the "
+        "agent's own discounted return against the best landing continuation's. Above the "
+        f"diagonal, landing earns more of the objective the agent maximises. *Preset "
+        f"`{cfg.preset}`: {cfg.scale_note}.* Data: `data/*/sensitivity/objective.npz`. "
+        "Drawn by `lander.book.leaves_open.objective_figure`.",
+        name="objective-scatter",
+    )
+    show(
+        lo.controller_display(lengths),
+        "Every continuing controller, pooled over the baseline agents of each length "
+        "(sensitivity stage, objective.npz).",
+        cfg,
+        name="objective-controllers",
+    )
+else:
+    display(Markdown("No free fall has been tested yet for this preset."))
+
+# %% [markdown]
+# ## The variants
+#
+# Each variant changes one silent choice (`lander.choices.VARIANTS`) and is pretrained with
+# the seeds of this preset's own first seeds, so its seed *s* meets the same episodes and,
+# until the policies part, the same exploration draws as baseline seed *s*. Each agent then
+# flies the evaluate stage's first episodes greedily with fixed weights, as chapter 9 flies
+# the baseline. **The rule**: a variant *moves* a measure when every one of its seeds lies
+# outside the baseline seeds' range on the same side (for the free-fall rate, its whole
+# 95 % interval); otherwise it moves nothing measurable at this number of seeds. A variant
+# whose free-fall rate lies below every baseline seed of its length runs again at 10,000
+# episodes.
+
+# %%
+agents = lo.all_agents(lengths)
+verdicts = lo.all_verdicts(lengths)
+if len(verdicts):
+    show(
+        lo.variants_display(agents),
+        "Every pretrained agent of both lengths on the same evaluation episodes: last-100 "
+        "pretraining reward, free falls (k/n, rate, 95 % Wilson interval) overall and in "
+        "chapter 9's failure region, and the bulk's medians, with the paper's last "
+        "(sensitivity stage, agents.npz).",
+        cfg,
+        name="variants",
+        data=agents,
+    )
+    fb.show(
+        lo.variants_figure(agents, cfg.scale_note),
+        "**Our figure.** Free-fall rate of each agent with its 95 % interval; the bands are "
+        "each length's baseline seeds' range, the dashed line the paper's bound. *Preset "
+        f"`{cfg.preset}`: {cfg.scale_note}.* Data: `data/*/sensitivity/agents.npz`. Drawn by "
+        "`lander.book.leaves_open.variants_figure`.",
+        name="variants-freefall",
+    )
+    show(
+        verdicts,
+        "Each variant's verdict by the rule above against its own length's baseline seeds, "
+        "and whether it qualifies for the 10,000-episode rerun.",
+        cfg,
+        name="variant-verdicts",
+    )
+else:
+    display(Markdown("No variant has finished its pretraining yet."))
+
+# %% [markdown]
+# ## The best of 32
+#
+# The paper pretrains 32 agents and keeps the best. Could that selection alone explain a
+# free-fall rate of at most 1 in 500? From our seeds' free-fall counts: drawing 32 seeds
+# from ours (which can never beat our best seed), and drawing 32 seeds from a logit-normal
+# spread of per-seed rates fitted to ours, each measured on as many episodes as ours, then
+# keeping the best *by its free-fall rate itself*, the most any selection could achieve.
+
+# %%
+bound = 1 / 500
+best = lo.best_of_32_table(lengths, cfg, bound)
+if len(best):
+    show(
+        best,
+        "What keeping the best of 32 seeds by free-fall rate would give, from our seeds "
+        "(`lander.analysis.sensitivity.best_of_n`, 20,000 draws).",
+        cfg,
+        name="best-of-32",
+    )

@@ -1,0 +1,374 @@
+"""What the paper leaves open: the pretraining variants against independent formulations,
+the ledger, the config's guards and the objective test's rule."""
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+
+from lander import artifacts
+from lander.analysis import objective as ob
+from lander.choices import LEDGER, VARIANTS, ledger_rows, variant_config
+from lander.config import ConfigError, config_hash, load_config
+from lander.learn.dqn import (
+    double_q_values,
+    dqn_update,
+    legacy_seed_hash,
+    make_learner,
+    seed_config_hash,
+    sync_target,
+    train_seed,
+)
+from lander.learn.qnet import QNetwork
+from lander.learn.replay import ReplayBuffer, Transitions
+from lander.learn.tf1_rmsprop import TF1RMSprop
+from lander.pipeline.sensitivity import planned_tasks
+
+SMALL = {"dqn.hidden": (16, 16, 16)}
+
+
+def _demos(n=500, seed=0):
+    rng = np.random.default_rng(seed)
+    return Transitions.from_lists(
+        rng.normal(size=(n, 7)),
+        rng.integers(0, 147, n),
+        rng.normal(size=n),
+        rng.normal(size=(n, 7)),
+        (rng.random(n) < 0.05).astype(float),
+    )
+
+
+def _filled(cfg, seed=0):
+    learner = make_learner(cfg, seed)
+    rng = np.random.default_rng(1)
+    for _ in range(300):
+        learner.memory.add(
+            rng.normal(size=7), int(rng.integers(147)), 0.1, rng.normal(size=7), False
+        )
+    return learner
+
+
+# ----------------------------------------- TF1 RMSProp -----------------------------------
+
+
+def test_tf1_rmsprop_follows_tf1s_update_rule():
+    """ms <- rho ms + (1 - rho) g^2 from ms = 1; p <- p - lr g / sqrt(ms + eps), in numpy."""
+    g = np.random.default_rng(0)
+    p0 = g.normal(size=(4, 3))
+    grads = [g.normal(size=(4, 3)) * 10.0 ** g.integers(-3, 2) for _ in range(6)]
+    lr, rho, eps = 1e-2, 0.9, 1e-10
+    p = torch.tensor(p0, requires_grad=True)
+    opt = TF1RMSprop([p], lr=lr, alpha=rho, eps=eps)
+    ms, ref = np.ones_like(p0), p0.copy()
+    for gr in grads:
+        p.grad = torch.tensor(gr)
+        opt.step()
+        ms = rho * ms + (1 - rho) * gr**2
+        ref = ref - lr * gr / np.sqrt(ms + eps)
+    np.testing.assert_allclose(p.detach().numpy(), ref, rtol=1e-12, atol=1e-15)
+
+
+def test_tf1_rmsprop_differs_from_torchs_where_tf1_does():
+    """From ms = 0 (torch) the first step is lr sign(g)-sized; from ms = 1 (TF1) lr g."""
+    a = torch.zeros(3, requires_grad=True)
+    b = torch.zeros(3, requires_grad=True)
+    ta, tb = TF1RMSprop([a], lr=0.1), torch.optim.RMSprop([b], lr=0.1, alpha=0.9, eps=1e-7)
+    a.grad = b.grad = torch.tensor([1e-3, 1.0, -2.0])
+    ta.step()
+    tb.step()
+    tf1 = -0.1 * a.grad / torch.sqrt(0.9 + 0.1 * a.grad**2)
+    torch.testing.assert_close(a.detach(), tf1)
+    assert abs(float(b.detach()[0])) > 100 * abs(
+        float(a.detach()[0])
+    )  # torch's first step is ~ lr / sqrt(0.1)
+
+
+def test_tf1_rmsprop_refuses_bad_settings():
+    with pytest.raises(ValueError, match="invalid TF1RMSprop"):
+        TF1RMSprop([torch.zeros(1, requires_grad=True)], lr=0.0)
+
+
+# ----------------------------------------- the vector target -----------------------------
+
+
+def _vector_loss_reference(online, target, obs, action, y):
+    """The authors' loss written out per sample: for each j, the target network's 147
+    Q(s_j), entry a_j replaced by y_j, squared errors summed over actions; then the mean."""
+    total = 0.0
+    for j in range(len(action)):
+        t = target(obs[j : j + 1]).detach().clone()[0]
+        t[action[j]] = y[j]
+        total = total + torch.sum((online(obs[j : j + 1])[0] - t) ** 2)
+    return total / len(action)
+
+
+def test_vector_loss_equals_the_per_sample_formulation():
+    from lander.learn.dqn import _vector_loss_backward
+
+    cfg = load_config("smoke", {**SMALL, "dqn.td_target": "vector"}).dqn
+    learner = make_learner(cfg, 0)
+    with torch.no_grad():  # the two networks apart, so the 146 other entries matter
+        for p in learner.target.parameters():
+            p.add_(0.05 * torch.randn(p.shape, generator=torch.Generator().manual_seed(1)))
+    g = torch.Generator().manual_seed(2)
+    obs = torch.randn(12, 7, generator=g)
+    action = torch.randint(0, 147, (12,), generator=g)
+    action[:3] = 4
+    y = torch.randn(12, generator=g)
+    loss = _vector_loss_backward(learner, obs, action, y)
+    got = [p.grad.clone() for p in learner.online.parameters()]
+    learner.online.zero_grad()
+    ref = _vector_loss_reference(learner.online, learner.target, obs, action, y)
+    ref.backward()
+    assert float(loss) == pytest.approx(float(ref.detach()), rel=1e-5)
+    for a, b in zip(got, (p.grad for p in learner.online.parameters()), strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-7)
+
+
+def test_vector_loss_at_a_sync_has_the_taken_action_gradient():
+    """With the target network a copy of the online one, the 146 other entries have zero
+    error: the vector loss's gradient is the paper's (taken action, minibatch mean)."""
+    from lander.learn.dqn import _vector_loss_backward
+    from lander.learn.qnet import squared_td_loss_backward
+
+    cfg = load_config("smoke", SMALL).dqn
+    learner = make_learner(cfg, 3)
+    sync_target(learner)
+    g = torch.Generator().manual_seed(4)
+    obs, action = torch.randn(20, 7, generator=g), torch.randint(0, 147, (20,), generator=g)
+    y = torch.randn(20, generator=g)
+    _vector_loss_backward(learner, obs, action, y)
+    vec = [p.grad.clone() for p in learner.online.parameters()]
+    squared_td_loss_backward(learner.online, obs, action, y)
+    for a, b in zip(vec, (p.grad for p in learner.online.parameters()), strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-7)
+
+
+# ----------------------------------------- double DQN ------------------------------------
+
+
+def test_double_q_values_take_the_online_argmax_and_the_target_value():
+    gen = torch.Generator().manual_seed(0)
+    online = QNetwork((8, 8, 8), generator=gen)
+    target = QNetwork((8, 8, 8), generator=gen)
+    x = torch.randn(9, 7, generator=gen)
+    got = double_q_values(online, target, x)
+    for i in range(9):
+        with torch.no_grad():
+            a = int(torch.argmax(online(x[i : i + 1])[0]))
+            assert float(got[i]) == pytest.approx(float(target(x[i : i + 1])[0, a]), rel=1e-6)
+    # with the same network, double-DQN is eq 1's max
+    same = double_q_values(online, online, x)
+    torch.testing.assert_close(same, online(x).max(dim=1).values.detach())
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        {"dqn.double_q": True},
+        {"dqn.td_target": "vector"},
+        {"dqn.optimizer": "tf1_rmsprop", "dqn.rmsprop_eps": 1e-10},
+    ],
+)
+def test_each_variant_update_is_finite_and_deterministic(overrides):
+    cfg = load_config("smoke", {**SMALL, **overrides}).dqn
+    losses, weights = [], []
+    for _ in range(2):
+        learner, demos = _filled(cfg), _demos()
+        losses.append([dqn_update(learner, demos, cfg) for _ in range(5)])
+        weights.append(learner.online.head.weight.detach().clone())
+    assert np.all(np.isfinite(losses[0])) and losses[0] == losses[1]
+    assert torch.equal(weights[0], weights[1])
+
+
+# ----------------------------------------- initialisation --------------------------------
+
+
+def test_authors_init_draws_weights_in_0_01_and_zero_biases():
+    a = QNetwork((16, 16, 16), generator=torch.Generator().manual_seed(5), init="uniform_0_0.1")
+    b = QNetwork((16, 16, 16), generator=torch.Generator().manual_seed(5), init="uniform_0_0.1")
+    for (name, p), q in zip(a.state_dict().items(), b.state_dict().values(), strict=True):
+        assert torch.equal(p, q)
+        if name.endswith("bias"):
+            assert torch.all(p == 0)
+        else:
+            assert float(p.min()) >= 0.0 and float(p.max()) <= 0.1 and float(p.std()) > 0.02
+    with pytest.raises(ValueError, match="unknown init"):
+        QNetwork((4, 4, 4), init="he")
+
+
+# ----------------------------------------- the time limit as terminal --------------------
+
+
+@pytest.mark.parametrize("timeout_terminal", [False, True])
+def test_the_time_limit_is_stored_as_terminal_only_when_asked(
+    tmp_path, monkeypatch, timeout_terminal
+):
+    cfg = load_config(
+        "smoke",
+        {
+            **SMALL,
+            "env.max_steps": 5,
+            "dqn.episodes": 2,
+            "dqn.timeout_terminal": timeout_terminal,
+        },
+    )
+    flags = []
+    orig = ReplayBuffer.add
+
+    def spy(self, obs, action, reward, next_obs, terminal):
+        flags.append(bool(terminal))
+        return orig(self, obs, action, reward, next_obs, terminal)
+
+    monkeypatch.setattr(ReplayBuffer, "add", spy)
+    train_seed(cfg, 0, _demos(), tmp_path, progress=False)
+    # 5-step episodes from Table 1's altitudes end by the time limit only
+    assert len(flags) == 10
+    assert flags[4] is timeout_terminal and flags[9] is timeout_terminal
+    assert not any(flags[:4]) and not any(flags[5:9])
+
+
+# ----------------------------------------- the config ------------------------------------
+
+
+def test_the_shipped_runs_keep_their_hashes():
+    """The new dqn choices sit at their defaults in the hash's legacy values: the shipped
+    seeds' recorded hashes are what the presets compute."""
+    for preset in ("book", "long"):
+        cfg = load_config(preset)
+        seed = cfg.dqn.seeds[0]
+        rec = artifacts.load_json(
+            artifacts.stage_dir(preset, "pretrain") / f"seed_{seed:03d}" / "seed.json"
+        )
+        # the book's seeds 0-3 carry the hash rule before #18 (legacy_seed_hash)
+        assert rec["config_hash"] in (seed_config_hash(cfg), legacy_seed_hash(cfg))
+
+
+def test_every_variant_validates_and_trains_under_its_own_hash():
+    cfg = load_config("book")
+    hashes = {seed_config_hash(cfg)}
+    for name in VARIANTS:
+        vcfg = variant_config(cfg, name)
+        hashes.add(seed_config_hash(vcfg))
+        assert config_hash(vcfg) != config_hash(cfg)
+    assert len(hashes) == len(VARIANTS) + 1
+
+
+def test_bad_sensitivity_settings_are_refused():
+    with pytest.raises(ConfigError, match="unknown sensitivity variants"):
+        planned_tasks(load_config("book", {"sensitivity.variants": ["authors_target", "nope"]}))
+    with pytest.raises(ConfigError, match="must be seeds of dqn.seeds"):
+        planned_tasks(load_config("book", {"sensitivity.seeds": [0, 9]}))
+    with pytest.raises(ConfigError, match="must not repeat"):
+        load_config("book", {"sensitivity.variants": ["double_dqn", "double_dqn"]})
+    with pytest.raises(ConfigError, match="dqn.td_target"):
+        load_config("book", {"dqn.td_target": "both"})
+    with pytest.raises(ConfigError, match="unknown sensitivity variant"):
+        variant_config(load_config("book"), "nope")
+
+
+# ----------------------------------------- the ledger ------------------------------------
+
+
+def test_the_ledger_names_at_least_12_choices_each_with_a_real_key_and_variant():
+    assert len(LEDGER) >= 12
+    rows = ledger_rows(load_config("book"))  # every key read from the config
+    assert len(rows) == len(LEDGER) and all(r["evidence"] for r in rows)
+    named = {v for c in LEDGER for v in c.variants}
+    assert named <= set(VARIANTS)
+    assert set(VARIANTS) <= named, "every measured variant has its ledger line"
+
+
+# ----------------------------------------- the objective test's rule ---------------------
+
+
+def test_the_objective_verdict_rule():
+    assert ob.verdict(40, 40) == "Q-function fails"
+    assert ob.verdict(0, 40) == "objective asks for it"
+    assert ob.verdict(20, 40) == "undecided"
+    assert ob.verdict(2, 2) == "undecided"  # too few to decide
+    assert ob.verdict(0, 0) == "undecided"
+
+
+def test_the_episode_table_takes_the_best_landing_continuation():
+    base = {"variant": "v", "seed": 0, "episode": 3, "branch_step": 0, "q_max": -1.0}
+    rows = pd.DataFrame(
+        [
+            {
+                **base,
+                "controller": "agent",
+                "param": np.nan,
+                "discounted_to_go": -5.0,
+                "return_to_go": -100.0,
+                "landed": False,
+            },
+            {
+                **base,
+                "controller": "brake",
+                "param": 10.0,
+                "discounted_to_go": -2.0,
+                "return_to_go": -90.0,
+                "landed": False,
+            },
+            {
+                **base,
+                "controller": "tracker",
+                "param": 2.0,
+                "discounted_to_go": -4.0,
+                "return_to_go": -10.0,
+                "landed": True,
+            },
+        ]
+    )
+    flights = pd.DataFrame(
+        [{"variant": "v", "seed": 0, "episode": 3, **{f"x0_{i}": 0.0 for i in range(6)}}]
+    )
+    flights["x0_3"] = -70.0
+    region = {"variable": "v_i", "low": -75.0, "high": -65.0, "closed": False}
+    t = ob.episode_table(rows, flights, region)
+    assert t.loc[0, "best_landing"] == -4.0 and t.loc[0, "best_other"] == -2.0
+    assert t.loc[0, "best_landing_by"] == "tracker@2" and bool(t.loc[0, "in_region"])
+    v = ob.agent_verdicts(t)
+    row = v[v["part"] == "all"].iloc[0]
+    assert row["beaten_k"] == 1 and row["q_bias"] == pytest.approx(4.0)
+
+
+# ----------------------------------------- variants' verdicts and the best of 32 ---------
+
+
+def _agent_row(variant, seed, k, n=1000, fuel=370.0):
+    from lander.analysis.gap import wilson_interval
+
+    lo, hi = wilson_interval(k, n)
+    return {
+        "variant": variant, "seed": seed, "ff_all_k": k, "ff_all_n": n, "ff_all_rate": k / n,
+        "ff_all_low": float(lo), "ff_all_high": float(hi), "bulk_fuel_used": fuel,
+        "bulk_k_velocity": -2.0, "bulk_ij_position": 3.4,
+    }  # fmt: skip
+
+
+def test_a_variant_moves_a_measure_only_with_every_seed_outside_the_baselines_range():
+    from lander.book.leaves_open import variant_verdicts
+
+    agents = pd.DataFrame(
+        [_agent_row("baseline", s, k) for s, k in enumerate((30, 45, 50, 140))]
+        + [_agent_row("good", 0, 2, fuel=440.0), _agent_row("good", 1, 4, fuel=438.0)]
+        + [_agent_row("mixed", 0, 2), _agent_row("mixed", 1, 60)]
+    )
+    v = variant_verdicts(agents).set_index("variant")
+    assert v.loc["good", "verdict"] == "moves free fall down, fuel up"
+    assert bool(v.loc["good", "qualifies"])
+    assert v.loc["mixed", "verdict"] == "nothing measurable" and not v.loc["mixed", "qualifies"]
+
+
+def test_best_of_32_from_resampled_seeds_never_beats_our_best():
+    from lander.analysis.sensitivity import best_of_n
+
+    a = best_of_n([30, 45, 50, 140], 1000, 32, 0.002, np.random.default_rng(0), draws=2000)
+    b = best_of_n([30, 45, 50, 140], 1000, 32, 0.002, np.random.default_rng(0), draws=2000)
+    assert a == b  # one explicit generator: the same numbers
+    assert a["resampled"]["q05"] >= a["our_best"] == 0.03
+    assert a["logit_normal"]["median"] < a["our_best"]  # 32 draws reach below our 4
+    assert 0.0 <= a["logit_normal"]["p_at_or_below_bound"] <= 1.0
+    with pytest.raises(ValueError, match="at least two seeds"):
+        best_of_n([3], 1000, 32, 0.002, np.random.default_rng(0))

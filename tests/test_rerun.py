@@ -1,0 +1,65 @@
+"""Whole-stage re-runs (``lander verify --full``) and the machine facts that decide whether
+two machines agree bit for bit."""
+
+import numpy as np
+import pandas as pd
+
+from lander import artifacts
+from lander.book.provenance import kernels_text, libraries_text
+from lander.pipeline import rerun
+
+
+def test_hardware_names_the_kernels():
+    hw = artifacts.hardware()
+    assert set(hw["cpu_flags"]) <= set(artifacts.KERNEL_FLAGS)
+    assert "torch_cpu_capability" in hw and isinstance(hw["libraries"], list)
+    assert any(lib.get("internal_api") == "openblas" for lib in hw["libraries"])
+    assert kernels_text(hw).startswith("; flags ")
+    assert kernels_text({"cpu": "old record"}) == ""  # written before #31
+
+
+def test_cpu_slug_names_the_widest_vector_set():
+    assert rerun.cpu_slug({"cpu": "AMD EPYC", "cpu_flags": ["avx", "avx2", "avx512f"]}) == (
+        "amd-epyc-avx512"
+    )
+    assert rerun.cpu_slug(
+        {"cpu": "Intel(R) Xeon(R) Processor", "cpu_flags": ["avx2", "amx_tile"]}
+    ) == ("intel-r-xeon-r-processor-amx")
+    assert rerun.cpu_slug({"cpu": "x", "cpu_flags": []}) == "x-generic"
+
+
+def test_libraries_text():
+    libs = [
+        {"internal_api": "openblas", "version": "0.3.30", "architecture": "Haswell",
+         "threading_layer": "pthreads"},
+        {"internal_api": "openmp", "prefix": "libgomp"},
+    ]  # fmt: skip
+    assert libraries_text(libs) == "openblas 0.3.30 (core Haswell, pthreads); openmp libgomp"
+
+
+def test_compare_records_finds_each_differing_episode():
+    rng = np.random.default_rng(0)
+    a = pd.DataFrame(
+        {
+            "agent": ["pretrained"] * 4,
+            "episode": [0, 1, 2, 3],
+            "fuel_used": rng.normal(400, 10, 4),
+            "end_reason": ["landed"] * 4,
+        }
+    )
+    b = a.copy()
+    b.loc[2, "fuel_used"] += 1e-9
+    b.loc[3, "end_reason"] = "crashed"
+    out = rerun.compare_records(a, b)
+    assert out["rows"] == 4 and out["identical"] == 2
+    first, second = out["differing"]
+    assert first["episode"] == 2 and first["columns"] == ["fuel_used"]
+    assert 0 < first["abs_difference"]["fuel_used"] < 1e-8
+    assert second["episode"] == 3 and second["columns"] == ["end_reason"]
+    assert rerun.compare_records(a, b.iloc[:3])["identical"] == 0  # shapes differ
+
+
+def test_a_full_rerun_of_the_smoke_evaluate_stage_is_identical_here(smoke_data, tmp_path):
+    rec = rerun.full_rerun(smoke_data, "evaluate", scratch=tmp_path)
+    assert rec["rows"] > 0 and rec["identical"] == rec["rows"]
+    assert rec["hardware"]["cpu_flags"] == artifacts.hardware()["cpu_flags"]

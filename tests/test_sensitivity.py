@@ -1,0 +1,60 @@
+"""The sensitivity stage (chapter 10) on the smoke artifacts: complete, cached, paired with
+the baseline's episodes, and its summary-only run."""
+
+import numpy as np
+
+from lander import artifacts
+from lander.config import load_config
+from lander.pipeline import sensitivity as S
+from lander.pipeline import stages
+
+
+def test_the_smoke_stage_is_complete_and_pairs_every_agent_with_the_same_episodes(smoke_data):
+    cfg = smoke_data
+    st = stages.stage_status(cfg, "sensitivity")
+    assert st["current"], st["reason"]
+    summary = artifacts.load_json(stages.stage_path(cfg, "sensitivity") / "summary.json")
+    assert summary["missing"] == []
+    agents = S.summary_rows(cfg)
+    assert len(agents) == len(S.planned_tasks(cfg))
+    flights = S.load_flights(cfg)
+    # every agent flew the same initial states: the evaluate stage's episodes 0..N-1
+    x0 = flights.pivot_table(index="episode", columns=["variant", "seed"], values="x0_3")
+    assert x0.shape[0] == cfg.sensitivity.eval_episodes
+    assert np.all(x0.to_numpy() == x0.to_numpy()[:, :1])
+
+
+def test_the_baseline_flights_are_the_gap_stages_flights(smoke_data):
+    """Flown from the shipped weights on the same episodes, the baseline's flights equal the
+    gap stage's own flights of the same seed (as chapter 9 flies them), episode by episode."""
+    cfg = smoke_data
+    gap = artifacts.load_records(stages.stage_path(cfg, "gap") / "agents.npz")
+    mine = S.load_flights(cfg)
+    seed = cfg.dqn.seeds[0]
+    g = gap[(gap["seed"] == seed) & (gap["length"] == "preset")].set_index("episode")
+    m = mine[(mine["variant"] == S.BASELINE) & (mine["seed"] == seed)].set_index("episode")
+    common = g.index.intersection(m.index)
+    assert len(common) > 0
+    for col in ("reward", "k_velocity", "fuel_used", "steps"):
+        np.testing.assert_array_equal(g.loc[common, col].to_numpy(), m.loc[common, col].to_numpy())
+
+
+def test_a_second_run_finds_everything_cached(smoke_data):
+    out = S.run_sensitivity(smoke_data)
+    assert out["ran"] == [] and out["summary"]["missing"] == []
+
+
+def test_stop_after_zero_only_writes_the_summary(smoke_data, monkeypatch):
+    cfg = load_config("smoke", {"sensitivity.variants": ["tf1_rmsprop"]})
+    ran, summaries = [], []
+    monkeypatch.setattr("lander.pipeline.parallel.run_tasks", lambda *a, **k: ran.append(a))
+    monkeypatch.setattr(
+        S,
+        "write_summary",
+        lambda c, root=None: (
+            summaries.append(c) or {"missing": [f"{v} seed {s}" for v, s in S.planned_tasks(c)]}
+        ),
+    )
+    out = S.run_sensitivity(cfg, stop_after=0)
+    assert ran == [] and len(summaries) == 2
+    assert "tf1_rmsprop seed 0" in out["summary"]["missing"] and "provenance" not in out
