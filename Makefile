@@ -11,12 +11,13 @@ STAMP := $(VENV)/.installed
 PRESET ?= auto
 JOBS ?= 2
 
-.PHONY: book book-run long-run test unit lint format bench bench-gpu notebooks smoke-data smoke-book browser-deps verify clean help
+.PHONY: book book-run long-run test unit lint format bench bench-gpu notebooks smoke-data smoke-book browser-deps verify clean help lab
 
 help:
 	@echo "make book [PRESET=auto|book|long|smoke|paper]  execute the notebooks with papermill, build the book"
 	@echo "make test                            lint + unit tests + smoke book + browser check"
 	@echo "make book-run | long-run             (hours) resume and finish a shipped run"
+	@echo "make lab                            JupyterLab on the chapters (each .py opens as a notebook)"
 	@echo "make lint | format | bench | bench-gpu | verify | clean"
 
 # The install step: create the venv when missing, (re)install when pyproject.toml changed.
@@ -102,6 +103,12 @@ bench: $(STAMP)
 # GPU throughput and the paper preset's extrapolated wall time (runs, slowly, on a CPU too).
 bench-gpu: $(STAMP)
 	$(PY) bench/bench_gpu.py
+
+# JupyterLab on the chapters: each notebooks/NN_*.py opens as a notebook (right-click ->
+# Open With -> Jupytext Notebook); set `preset` in its parameters cell and run it.
+lab: $(STAMP)
+	$(PY) -m pip install --quiet -e ".[dev,ray,lab]"
+	$(VENV)/bin/jupyter lab --notebook-dir=notebooks $$([ "$$(id -u)" = 0 ] && echo --allow-root)
 
 clean:
 	rm -rf book/_build book/notebooks data/smoke data/smoke-long .pytest_cache .ruff_cache

@@ -183,3 +183,26 @@ def test_make_book_builds_the_paper_length_run_once_it_is_complete(monkeypatch):
     assert bookbuild.default_book_preset() == "book"
     monkeypatch.setattr(stages, "stage_status", status(set()))
     assert bookbuild.default_book_preset() == "book"
+
+
+def test_a_chapter_opened_as_a_notebook_runs_under_the_smoke_preset(smoke_data, tmp_path):
+    """As `make lab` opens it: the chapter's .py read by jupytext as a notebook, the reader
+    sets `preset` in its parameters cell, and every cell runs in a plain kernel."""
+    import jupytext
+    from nbclient import NotebookClient
+
+    nb = jupytext.read(bookbuild.NOTEBOOK_DIR / "01_environment.py")
+    params = next(c for c in nb.cells if "parameters" in c.metadata.get("tags", []))
+    assert 'preset = "book"' in params.source
+    params.source = params.source.replace('preset = "book"', 'preset = "smoke"')
+    NotebookClient(
+        nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}
+    ).execute()
+    errors = [o for c in nb.cells for o in c.get("outputs", []) if o.get("output_type") == "error"]
+    assert not errors
+    shown = "".join(
+        str(o.get("data", {}).get("text/markdown", ""))
+        for c in nb.cells
+        for o in c.get("outputs", [])
+    )
+    assert "Preset `smoke`" in shown
