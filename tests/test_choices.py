@@ -372,3 +372,40 @@ def test_best_of_32_from_resampled_seeds_never_beats_our_best():
     assert 0.0 <= a["logit_normal"]["p_at_or_below_bound"] <= 1.0
     with pytest.raises(ValueError, match="at least two seeds"):
         best_of_n([3], 1000, 32, 0.002, np.random.default_rng(0))
+
+
+# ----------------------------------------- divergence ------------------------------------
+
+
+def test_a_non_finite_loss_stops_pretraining_with_a_clear_error(tmp_path, monkeypatch):
+    import lander.learn.dqn as dqn
+
+    monkeypatch.setattr(dqn, "dqn_update", lambda *a, **k: float("nan"))
+    cfg = load_config("smoke", {**SMALL, "dqn.episodes": 2})
+    with pytest.raises(dqn.TrainingDiverged, match="seed 0 diverged"):
+        train_seed(cfg, 0, _demos(), tmp_path, progress=False)
+
+
+def test_a_diverged_variant_seed_is_recorded_not_rerun(tmp_path, monkeypatch):
+    import lander.learn.dqn as dqn
+    from lander.pipeline import sensitivity as S
+
+    cfg = load_config("smoke", {"sensitivity.variants": ["tf1_rmsprop"]})
+    calls = []
+
+    def diverge(*a, **k):
+        calls.append(1)
+        raise dqn.TrainingDiverged(0, 3, 120, float("inf"))
+
+    monkeypatch.setattr(dqn, "train_seed", diverge)
+    monkeypatch.setattr(S, "variant_demos", lambda c, v, root=None: tmp_path)
+    _demos().save(tmp_path / "demonstrations.npz")
+    sdir = tmp_path / "seed_000"
+    out = S._variant_task(cfg, "tf1_rmsprop", 0, tmp_path, sdir, None, False)
+    assert out["diverged"] and (sdir / S.DIVERGED).exists()
+    again = S._variant_task(cfg, "tf1_rmsprop", 0, tmp_path, sdir, None, False)
+    assert again["diverged"] and len(calls) == 1  # not trained again
+    rec = artifacts.load_json(sdir / S.DIVERGED)
+    assert rec["update"] == 120 and rec["seed_config_hash"] == seed_config_hash(
+        variant_config(cfg, "tf1_rmsprop")
+    )

@@ -101,6 +101,11 @@ def status_text(lengths: list[LengthRecords]) -> str:
             f"Preset `{x.preset}` ({x.episodes:,} pretraining episodes per seed, "
             f"{s['eval_episodes']:,} evaluation episodes per agent): {state}."
         )
+        for task, rec in s.get("diverged", {}).items():
+            parts.append(
+                f"**{task} diverged** (a non-finite loss at update {rec['update']:,}, "
+                f"episode {rec['episode']:,}): it has no agent to fly."
+            )
     return " ".join(parts)
 
 

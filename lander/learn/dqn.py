@@ -16,6 +16,7 @@ to an uninterrupted run.
 from __future__ import annotations
 
 import json
+import math
 import sys
 import time
 from dataclasses import dataclass, field, replace
@@ -90,6 +91,18 @@ def episode_seed(seed: int, episode: int) -> int:
 def make_env(cfg: Config) -> gym.Env:
     """The registered environment (with its 600-step time limit) built from ``cfg.env``."""
     return gym.make("lander/MarsLander-v0", config=cfg.env)
+
+
+class TrainingDiverged(FloatingPointError):
+    """A DQN update gave a loss that is not finite: the run has diverged (its last
+    checkpoint is kept; resuming it would diverge again)."""
+
+    def __init__(self, seed: int, episode: int, update: int, loss: float) -> None:
+        super().__init__(
+            f"pretraining seed {seed} diverged: update {update} (episode {episode}) gave a "
+            f"loss of {loss}"
+        )
+        self.seed, self.episode, self.update, self.loss = seed, episode, update, loss
 
 
 @dataclass
@@ -459,7 +472,9 @@ def train_seed(
                 obs, action, reward, next_obs, terminated or (truncated and d.timeout_terminal)
             )
             if len(learner.memory) >= max(d.learning_starts, d.batch_agent):
-                dqn_update(learner, demos, d)
+                loss = dqn_update(learner, demos, d)
+                if not math.isfinite(loss):
+                    raise TrainingDiverged(seed, episode, learner.updates, loss)
             obs, total, steps = next_obs, total + reward, steps + 1
             done = terminated or truncated
         for key, value in (

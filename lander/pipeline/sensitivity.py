@@ -128,7 +128,7 @@ def variant_task(
 
 
 def _variant_task(cfg, variant, seed, base, sdir, stop_after, log_lines) -> dict[str, Any]:
-    from lander.learn.dqn import seed_dir, train_seed
+    from lander.learn.dqn import TrainingDiverged, seed_dir, train_seed
     from lander.learn.replay import Transitions
     from lander.pipeline.parallel import limit_threads
 
@@ -139,18 +139,24 @@ def _variant_task(cfg, variant, seed, base, sdir, stop_after, log_lines) -> dict
         qnet = seed_dir(stage_path(cfg, "pretrain", base), seed) / "qnet.pt"
     else:
         qnet = sdir / "qnet.pt"
+        if _diverged(vcfg, sdir) is not None:
+            return {"variant": variant, "seed": seed, "finished": False, "diverged": True}
         if not (qnet.exists() and _seed_current(vcfg, sdir)):
             demos = Transitions.load(variant_demos(cfg, variant, base) / "demonstrations.npz")
-            log = train_seed(
-                vcfg,
-                seed,
-                demos,
-                sdir.parent,
-                resume=True,
-                stop_after=stop_after,
-                progress=False,
-                log_lines=log_lines,
-            )
+            try:
+                log = train_seed(
+                    vcfg,
+                    seed,
+                    demos,
+                    sdir.parent,
+                    resume=True,
+                    stop_after=stop_after,
+                    progress=False,
+                    log_lines=log_lines,
+                )
+            except TrainingDiverged as exc:  # a result of the variant, not a crash
+                artifacts.save_json(sdir / DIVERGED, _diverged_record(vcfg, exc))
+                return {"variant": variant, "seed": seed, "finished": False, "diverged": True}
             if len(log["reward"]) < vcfg.dqn.episodes:
                 return {"variant": variant, "seed": seed, "finished": False}
     key = _flights_key(cfg, vcfg, seed)
@@ -215,6 +221,48 @@ def _fly_objective(cfg: Config, qnet: Path, sdir: Path) -> None:
     agent = GreedyAgent(load_qnet(qnet, cfg.dqn.hidden))
     rows = objective_rows(MarsLanderEnv(config=cfg.env), cfg, agent, flights)
     artifacts.save_records(sdir / "objective.npz", rows)
+
+
+#: The record a variant seed whose pretraining diverged leaves (it is not re-run).
+DIVERGED = "diverged.json"
+
+
+def _diverged_record(vcfg: Config, exc) -> dict[str, Any]:
+    from lander.learn.dqn import seed_config_hash
+
+    return {
+        "seed_config_hash": seed_config_hash(vcfg),
+        "episode": int(exc.episode),
+        "update": int(exc.update),
+        "loss": str(exc.loss),
+        "message": str(exc),
+    }
+
+
+def _diverged(vcfg: Config, sdir: Path) -> dict[str, Any] | None:
+    """The divergence record of a variant seed under these settings, if it diverged."""
+    from lander.learn.dqn import seed_config_hash
+
+    f = sdir / DIVERGED
+    if not f.exists():
+        return None
+    rec = artifacts.load_json(f)
+    return rec if rec.get("seed_config_hash") == seed_config_hash(vcfg) else None
+
+
+def diverged_tasks(cfg: Config, root: Path | None = None) -> dict[str, dict[str, Any]]:
+    """'variant seed N' -> its divergence record, for every planned variant seed that
+    diverged (a finished outcome: it has no flights)."""
+    from lander.learn.dqn import seed_dir
+
+    out = {}
+    for variant, seed in planned_tasks(cfg):
+        if variant == BASELINE:
+            continue
+        rec = _diverged(_variant_cfg(cfg, variant), seed_dir(variant_dir(cfg, variant, root), seed))
+        if rec is not None:
+            out[f"{variant} seed {seed}"] = rec
+    return out
 
 
 def _seed_current(vcfg: Config, sdir: Path) -> bool:
@@ -370,7 +418,12 @@ def write_summary(cfg: Config, root: Path | None = None) -> dict[str, Any]:
     flights = load_flights(cfg, root)
     logs = load_logs(cfg, root)
     agents = sa.agent_summary(flights, logs, region, cfg.gap.freefall_k_velocity)
-    missing = [f"{v} seed {s}" for v, s in planned_tasks(cfg) if (v, s) not in logs]
+    diverged = diverged_tasks(cfg, root)
+    missing = [
+        f"{v} seed {s}"
+        for v, s in planned_tasks(cfg)
+        if (v, s) not in logs and f"{v} seed {s}" not in diverged
+    ]
     objective = load_objective(cfg, root)
     if len(flights):
         artifacts.save_records(out / "flights.npz", flights)
@@ -383,6 +436,7 @@ def write_summary(cfg: Config, root: Path | None = None) -> dict[str, Any]:
         "episodes_per_seed": cfg.dqn.episodes,
         "finished": [f"{v} seed {s}" for v, s in logs],
         "missing": missing,
+        "diverged": diverged,
         "freefall_k_velocity": cfg.gap.freefall_k_velocity,
     }
     artifacts.save_json(out / "summary.json", summary)
