@@ -105,6 +105,24 @@ VARIANTS: dict[str, Variant] = {
             "evidenced",
         ),
         Variant(
+            "authors_code",
+            {
+                "dqn.td_target": "vector",
+                "dqn.learning_rate": 2e-3,
+                "dqn.optimizer": "tf1_rmsprop",
+                "dqn.rmsprop_eps": 1e-10,
+                "dqn.init": "uniform_0_0.1",
+                "dqn.timeout_terminal": True,
+            },
+            "the authors' public code's choices together",
+            "Each of the authors' choices alone is one variant; together (their vector target "
+            "and summed loss, per-sample steps by the stand-in, TF1's RMSProp, U[0, 0.1] "
+            "weights, every end terminal) they may act differently from each alone: the "
+            "vector target's pull toward the target network is answered by 200 steps' "
+            "worth of learning per environment step.",
+            "evidenced",
+        ),
+        Variant(
             "min_fuel_demos",
             {"demos.objective": "min_fuel"},
             "minimum-fuel demonstrations",
@@ -192,7 +210,7 @@ LEDGER: tuple[Choice, ...] = (
         "every end terminal (no bootstrap)",
         "The authors' public code (strath-ace/smart-ml ELM-RL/qnet_agent.py) stores every "
         "done as terminal; Gymnasium separates termination from truncation.",
-        ("timeout_terminal",),
+        ("timeout_terminal", "authors_code"),
     ),
     Choice(
         "episode end: dry mass and flying away",
@@ -211,7 +229,7 @@ LEDGER: tuple[Choice, ...] = (
         "summed over actions",
         "The authors' public code builds the vector target and sums over actions; the paper "
         "writes the target t_j in bold (a vector).",
-        ("authors_target",),
+        ("authors_target", "authors_code"),
     ),
     Choice(
         "one optimiser step per minibatch or per sample",
@@ -222,7 +240,7 @@ LEDGER: tuple[Choice, ...] = (
         "The authors' public code loops over the minibatch, one step per sample; at 200 "
         "steps per environment step a 2,500-episode seed would take days on our cores, so "
         "a stand-in is measured: one step at 200 x the learning rate.",
-        ("per_sample_standin",),
+        ("per_sample_standin", "authors_code"),
     ),
     Choice(
         "RMSProp constants",
@@ -232,7 +250,7 @@ LEDGER: tuple[Choice, ...] = (
         "TF1 RMSPropOptimizer: eps 1e-10 inside the root, mean square from 1",
         "The authors' public code uses TF1's tf.train.RMSPropOptimizer with its defaults; "
         "Table 2 gives the learning rate only.",
-        ("tf1_rmsprop",),
+        ("tf1_rmsprop", "authors_code"),
     ),
     Choice(
         "initial weights",
@@ -241,7 +259,7 @@ LEDGER: tuple[Choice, ...] = (
         "Glorot-uniform weights, zero biases (Keras's default)",
         "every weight uniform in [0, 0.1]",
         "The authors' public code draws tf.random_uniform(0, 0.1) weights and zero biases.",
-        ("authors_init",),
+        ("authors_init", "authors_code"),
     ),
     Choice(
         "target network: start and sync",

@@ -121,3 +121,35 @@ def best_of_n(
         "resampled": describe(resampled),
         "logit_normal": describe(fitted),
     }
+
+
+def training_curves(
+    logs: Mapping[tuple[str, int], Mapping[str, np.ndarray]],
+    window: int,
+    threshold: float,
+    partial: frozenset[tuple[str, int]] = frozenset(),
+) -> pd.DataFrame:
+    """Per (variant, seed) and window of ``window`` consecutive pretraining episodes: the
+    mean eq 18 reward, the share landed and the share ending below ``threshold`` m/s (a
+    free fall, exploration included); ``partial`` names the seeds still training (their
+    logs so far)."""
+    rows = []
+    for (variant, seed), log in logs.items():
+        reward = np.asarray(log["reward"], dtype=float)
+        for a in range(0, reward.size, window):
+            b = min(a + window, reward.size)
+            rows.append(
+                {
+                    "variant": variant,
+                    "seed": int(seed),
+                    "partial": (variant, seed) in partial,
+                    "start": a,
+                    "stop": b,
+                    "reward": float(reward[a:b].mean()),
+                    "landed": float(np.mean(np.asarray(log["landed"][a:b], dtype=float))),
+                    "free_fall": float(
+                        np.mean(ga.free_fall(np.asarray(log["k_velocity"][a:b]), threshold))
+                    ),
+                }
+            )
+    return pd.DataFrame(rows)

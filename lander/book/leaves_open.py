@@ -47,6 +47,8 @@ class LengthRecords:
     agents: pd.DataFrame
     flights: pd.DataFrame
     objective: pd.DataFrame
+    curves: pd.DataFrame
+    """Pretraining curves per 100 episodes (the seeds still training from checkpoints)."""
     complete: bool
     """Whether every planned (variant, seed) has finished (the stage's provenance exists)."""
 
@@ -58,7 +60,7 @@ def load_length(cfg: Config, root: Path | None = None) -> LengthRecords | None:
     if not path.exists() or not (out / "agents.npz").exists():
         return None
     summary = artifacts.load_json(path)
-    obj = out / "objective.npz"
+    obj, curves = out / "objective.npz", out / "curves.npz"
     return LengthRecords(
         preset=cfg.preset,
         episodes=cfg.dqn.episodes,
@@ -66,6 +68,7 @@ def load_length(cfg: Config, root: Path | None = None) -> LengthRecords | None:
         agents=artifacts.load_records(out / "agents.npz"),
         flights=artifacts.load_records(out / "flights.npz"),
         objective=artifacts.load_records(obj) if obj.exists() else pd.DataFrame(),
+        curves=artifacts.load_records(curves) if curves.exists() else pd.DataFrame(),
         complete=(out / artifacts.PROVENANCE_NAME).exists() and not summary["missing"],
     )
 
@@ -318,6 +321,38 @@ def all_verdicts(lengths: list[LengthRecords]) -> pd.DataFrame:
             v.insert(0, "episodes", x.episodes)
             frames.append(v)
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+
+
+def curves_figure(lengths: list[LengthRecords], scale_note: str) -> Figure:
+    """Mean pretraining reward per 100 episodes of each variant seed of the shortest
+    length with variants, the baseline seeds in grey; dashed: a seed still training."""
+    x = next(
+        (x for x in lengths if len(x.curves) and (x.curves["variant"] != BASELINE).any()), None
+    )
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(9.0, 3.8), sharex=True)
+    if x is None:
+        return _stamp(fig, scale_note)
+    variants = [v for v in dict.fromkeys(x.curves["variant"]) if v != BASELINE]
+    first_base = x.curves[x.curves["variant"] == BASELINE]["seed"].min()
+    for (variant, seed), g in x.curves.groupby(["variant", "seed"], sort=False):
+        mid = (g["start"] + g["stop"]) / 2
+        base = variant == BASELINE
+        style = dict(
+            color="0.6" if base else f"C{variants.index(variant)}",
+            lw=1.0 if base else 1.6,
+            ls="--" if bool(g["partial"].iloc[0]) else "-",
+            label=("baseline seeds" if seed == first_base else None)
+            if base
+            else f"{variant} seed {seed}",
+        )
+        a1.plot(mid, g["reward"], **style)
+        a2.plot(mid, 100 * g["free_fall"], **{**style, "label": None})
+    a1.set_ylabel("mean reward per 100 episodes (eq 18)")
+    a2.set_ylabel("free falls per 100 training episodes (%)")
+    for ax in (a1, a2):
+        ax.set_xlabel(f"pretraining episode ({x.episodes:,} per seed)")
+    a1.legend(loc="lower right", fontsize=7)
+    return _stamp(fig, scale_note)
 
 
 def baseline_range(agents: pd.DataFrame, col: str) -> tuple[float, float]:

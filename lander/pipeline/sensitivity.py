@@ -21,6 +21,8 @@ writes:
   ``flights.npz`` and ``flights.json``, ``objective.npz`` and ``objective.json``;
 * ``agents.npz``: one row per (variant, seed) (:func:`lander.analysis.sensitivity.agent_summary`);
 * ``flights.npz``: every flight, with the episode's initial state;
+* ``curves.npz``: every seed's pretraining curve per 100 episodes (the seeds still training
+  from their checkpoints);
 * ``objective.npz``: the objective test on every agent's free falls
   (:mod:`lander.pipeline.objective`);
 * ``summary.json``: the region, the counts and what is still missing.
@@ -36,6 +38,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
 from lander import artifacts
@@ -409,6 +412,31 @@ def load_logs(cfg: Config, root: Path | None = None) -> dict[tuple[str, int], di
     return logs
 
 
+#: Episodes per window of the pretraining curves (``curves.npz``).
+CURVE_WINDOW = 100
+
+
+def partial_logs(cfg: Config, root: Path | None = None) -> dict[tuple[str, int], dict]:
+    """The checkpointed logs of the variant seeds still training (read only; a checkpoint
+    of other settings is left out)."""
+    from lander.learn.dqn import legacy_seed_hash, seed_config_hash, seed_dir
+
+    done = set(finished_tasks(cfg, root))
+    out = {}
+    for variant, seed in planned_tasks(cfg):
+        if variant == BASELINE or (variant, seed) in done:
+            continue
+        vcfg = _variant_cfg(cfg, variant)
+        ck = seed_dir(variant_dir(cfg, variant, root), seed) / "checkpoint.pt"
+        if not ck.exists():
+            continue
+        obj = artifacts.load_torch(ck)
+        if obj.get("config_hash") not in (seed_config_hash(vcfg), legacy_seed_hash(vcfg)):
+            continue
+        out[(variant, seed)] = {k: np.asarray(v, dtype=float) for k, v in obj["log"].items()}
+    return out
+
+
 def write_summary(cfg: Config, root: Path | None = None) -> dict[str, Any]:
     """``agents.npz``, ``flights.npz`` and ``summary.json`` of what has finished."""
     from lander.analysis import sensitivity as sa
@@ -425,6 +453,12 @@ def write_summary(cfg: Config, root: Path | None = None) -> dict[str, Any]:
         if (v, s) not in logs and f"{v} seed {s}" not in diverged
     ]
     objective = load_objective(cfg, root)
+    running = partial_logs(cfg, root)
+    curves = sa.training_curves(
+        {**logs, **running}, CURVE_WINDOW, cfg.gap.freefall_k_velocity, frozenset(running)
+    )
+    if len(curves):
+        artifacts.save_records(out / "curves.npz", curves)
     if len(flights):
         artifacts.save_records(out / "flights.npz", flights)
         artifacts.save_records(out / "agents.npz", agents)
@@ -437,6 +471,7 @@ def write_summary(cfg: Config, root: Path | None = None) -> dict[str, Any]:
         "finished": [f"{v} seed {s}" for v, s in logs],
         "missing": missing,
         "diverged": diverged,
+        "training": {f"{v} seed {s}": int(len(log["reward"])) for (v, s), log in running.items()},
         "freefall_k_velocity": cfg.gap.freefall_k_velocity,
     }
     artifacts.save_json(out / "summary.json", summary)
