@@ -515,8 +515,8 @@ def _book() -> Config:
         sensitivity=SensitivityConfig(
             variants=(
                 "authors_target",
-                "tf1_rmsprop",
                 "double_dqn",
+                "tf1_rmsprop",
                 "per_sample_standin",
                 "authors_code",
                 "open_loop_demos",
