@@ -99,9 +99,18 @@ def _print_sensitivity_status(cfg) -> None:
         return
     print(
         f"beyond the pipeline (lander run sensitivity --preset {cfg.preset}):\n"
-        f"  {'sensitivity':<11} {_mark(r):<8} {len(done)} of {len(planned)} (variant, seed) "
-        f"tasks finished; variants {', '.join(cfg.sensitivity.variants) or 'none'}"
+        f"  {'sensitivity':<11} {_mark(r):<8} {len(done)} of {len(planned)} tasks finished "
+        f"(variant, seed); variants {', '.join(cfg.sensitivity.variants) or 'none'}"
     )
+    running = sensitivity.partial_logs(cfg)
+    if running:
+        print(
+            f"  {'':<11} in progress: "
+            + ", ".join(
+                f"{v} seed {s}: {len(log['reward']):,} of {cfg.dqn.episodes:,} episodes"
+                for (v, s), log in running.items()
+            )
+        )
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:

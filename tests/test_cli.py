@@ -27,7 +27,7 @@ def test_status_lists_every_stage(capsys):
         assert stage in out
     assert "SMOKE" in out
     # the sensitivity stage, outside the pipeline, on its own line with its tasks
-    assert "beyond the pipeline" in out and "(variant, seed) tasks finished" in out
+    assert "beyond the pipeline" in out and "tasks finished (variant, seed)" in out
 
 
 def test_stage_with_missing_inputs_exits_3(tmp_path, monkeypatch, capsys):
