@@ -78,7 +78,7 @@ sphinx:
     # MathJax 3 from the vendored copy: html_extra_path copies _vendor/* to the output root
     # (so the file lands at mathjax/tex-svg-full.js), and Sphinx prefixes mathjax_path with
     # "_static/" and then makes it relative to each page.
-    # generated/html/ holds the CSV file of every table and figure (lander.book.datafiles,
+    # generated/html/ holds the CSV file of every table and figure (lander.book.kit.datafiles,
     # written while the notebooks run): copied to the output root as data/<page>/<name>.csv.
     html_extra_path: [_vendor, generated/html]
     mathjax_path: ../mathjax/tex-svg-full.js

@@ -79,7 +79,7 @@ def _cmd_status(args: argparse.Namespace) -> int:
             print(f"  {'':<11} checkpoints: {done} of {cfg.dqn.episodes} episodes")
     _print_sensitivity_status(cfg)
     if cfg.compare_with:
-        from lander.book.lengths import progress_sentence
+        from lander.book.report.lengths import progress_sentence
 
         # the other length the book sets beside this run (read only: nothing depends on it)
         print(f"compared with: {progress_sentence(cfg)}")
@@ -127,7 +127,7 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     if args.full:
         from pathlib import Path
 
-        from lander.book.reproducing import verdict_moves
+        from lander.book.chapters.ch13_reproducing import verdict_moves
         from lander.pipeline import rerun
 
         scratch = Path(args.scratch) if args.scratch else None

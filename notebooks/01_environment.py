@@ -30,15 +30,15 @@ import numpy as np
 from IPython.display import Markdown, display
 
 from lander import paper
-from lander.book import figures as plots
-from lander.book import tables
 from lander.book.build import notebook_setup, scale_banner
-from lander.book.layout import show
+from lander.book.chapters import ch01_environment as ch
+from lander.book.kit import figure_base as fb
+from lander.book.kit.layout import show
 from lander.pipeline.stages import load_memories, stage_path
 from lander.sim.env import N_ACTIONS
 
 cfg = notebook_setup(preset, recompute, namespace=globals(), stages=("demos",))
-cap = partial(plots.caption, preset=cfg.preset, scale_note=cfg.scale_note)
+cap = partial(ch.caption, preset=cfg.preset, scale_note=cfg.scale_note)
 display(Markdown(scale_banner(cfg)))
 
 # %% [markdown]
@@ -114,7 +114,7 @@ display(Markdown(scale_banner(cfg)))
 
 # %%
 show(
-    tables.thrust_levels_table(cfg),
+    ch.thrust_levels_table(cfg),
     "Thrust levels per axis, ours beside the paper's counts (`lander.sim.env`).",
     cfg,
     name="thrust-levels",
@@ -128,7 +128,7 @@ display(
     )
 )
 show(
-    tables.action_excerpt_table(),
+    ch.action_excerpt_table(),
     "An excerpt of the action table: thrust per axis of ten of the 147 actions.",
     cfg,
     name="action-excerpt",
@@ -142,7 +142,7 @@ show(
 
 # %%
 show(
-    tables.table1_table(cfg),
+    ch.table1_table(cfg),
     "Table 1: the ranges of the uniform initial state, the paper's (`lander.paper.table1`) "
     "beside ours (`env.init_low`, `env.init_high`).",
     cfg,
@@ -154,7 +154,7 @@ show(
 
 # %%
 show(
-    tables.constants_table(cfg),
+    ch.constants_table(cfg),
     "The constants of section 3.1 and equations 18-26, the paper's (`lander.paper.SCALARS`) "
     "beside this preset's config.",
     cfg,
@@ -172,7 +172,7 @@ show(
 
 # %%
 show(
-    tables.choices_table(cfg),
+    ch.choices_table(cfg),
     "Documented choices: every setting where the paper is silent, with its value, its "
     "config key and the reason, read from the field docstrings of `lander/config.py` "
     "(`lander.config.documented_choices`).",
@@ -199,8 +199,8 @@ demo_memory, random_memory = load_memories(cfg)
 end = int(np.flatnonzero(demo_memory.terminal)[0])
 demo_states = np.vstack([demo_memory.obs[: end + 1], demo_memory.next_obs[end]])
 demo_states = demo_states / np.asarray(cfg.env.state_scale)
-fig = plots.target_velocity_field(cfg.env, demo_states, scale_note=cfg.scale_note)
-plots.show(
+fig = ch.target_velocity_field(cfg.env, demo_states, scale_note=cfg.scale_note)
+fb.show(
     fig,
     cap(
         "Our figure (the paper has none)",
@@ -208,7 +208,7 @@ plots.show(
         "at $x_i = 0$ and the last 40 m, coloured by the target speed of a lander flying at "
         f"the target; the red line is the first stored demonstration ({end + 1} steps of "
         "0.2 s), projected on each plane. The dotted line is the 15 m switch altitude.",
-        artifact=plots.artifact_label(stage_path(cfg, "demos") / "demonstrations.npz"),
+        artifact=fb.artifact_label(stage_path(cfg, "demos") / "demonstrations.npz"),
         function="target_velocity_field",
     ),
     name="target-velocity-field",

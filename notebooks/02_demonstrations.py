@@ -32,15 +32,15 @@ import numpy as np
 import pandas as pd
 from IPython.display import Markdown, display
 
-from lander.book import figures as plots
-from lander.book import tables
 from lander.book.build import notebook_setup, scale_banner
-from lander.book.layout import show
+from lander.book.chapters import ch02_demonstrations as ch
+from lander.book.kit import figure_base as fb
+from lander.book.kit.layout import show
 from lander.demos import ocp
 from lander.demos import tracking as demos
 
 cfg = notebook_setup(preset, recompute, namespace=globals(), stages=("demos",))
-cap = partial(plots.caption, preset=cfg.preset, scale_note=cfg.scale_note)
+cap = partial(ch.caption, preset=cfg.preset, scale_note=cfg.scale_note)
 display(Markdown(scale_banner(cfg)))
 
 # %% [markdown]
@@ -77,7 +77,7 @@ display(Markdown(scale_banner(cfg)))
 
 # %%
 show(
-    tables.demo_memory_table(cfg),
+    ch.demo_memory_table(cfg),
     "The demonstration and random-action memories of this preset (demos stage, `demo_stats.json`).",
     cfg,
     name="memories",
@@ -87,7 +87,7 @@ show(
 # Across all demonstrations, the terminal state and reward of each tracked plan:
 
 # %%
-per_demo = tables.demo_terminal_table(cfg)
+per_demo = ch.demo_terminal_table(cfg)
 if len(per_demo):
     show(
         per_demo,
@@ -119,7 +119,7 @@ initial_states = {
     "Table 1 corner": np.where([1, 1, 1, 0, 1, 0, 1], high, low).astype(float),
 }
 show(
-    tables.initial_states_table(initial_states),
+    ch.initial_states_table(initial_states),
     "The three initial states flown below.",
     cfg,
     name="initial-states",
@@ -188,8 +188,8 @@ display(
 # %%
 labels = list(initial_states)
 complete = min(len(v) for v in runs.values())
-fig = plots.demo_comparison(runs, cfg.env, scale_note=cfg.scale_note, ic_labels=labels)
-plots.show(
+fig = ch.demo_comparison(runs, cfg.env, scale_note=cfg.scale_note, ic_labels=labels)
+fb.show(
     fig,
     cap(
         "Our figure (the paper has none)",

@@ -31,10 +31,10 @@ from functools import partial
 from IPython.display import Markdown, display
 
 from lander import paper
-from lander.book import figures as plots
-from lander.book import tables
 from lander.book.build import notebook_setup, scale_banner
-from lander.book.layout import show
+from lander.book.chapters import ch03_pretraining as ch
+from lander.book.kit import figure_base as fb
+from lander.book.kit.layout import show
 from lander.learn.dqn import seed_dir
 from lander.pipeline.stages import (
     load_pretrain_logs,
@@ -43,7 +43,7 @@ from lander.pipeline.stages import (
 )
 
 cfg = notebook_setup(preset, recompute, namespace=globals(), stages=("demos", "pretrain"))
-cap = partial(plots.caption, preset=cfg.preset, scale_note=cfg.scale_note)
+cap = partial(ch.caption, preset=cfg.preset, scale_note=cfg.scale_note)
 display(Markdown(scale_banner(cfg)))
 
 # %% [markdown]
@@ -63,8 +63,8 @@ display(Markdown(scale_banner(cfg)))
 # minimised with RMSProp. The whole loop is `lander.learn.dqn.train_seed`.
 
 # %%
-plots.show(
-    plots.schematic_pretraining(),
+fb.show(
+    ch.schematic_pretraining(),
     cap(
         "Figure 1",
         "Pretraining with optimal-control demonstrations, redrawn from section 2.2: both "
@@ -81,7 +81,7 @@ plots.show(
 
 # %%
 show(
-    tables.table2_table(cfg),
+    ch.table2_table(cfg),
     "Table 2: the DQN hyperparameters of the paper (`lander.paper.table2`) beside this "
     "preset's dqn section, and the number and length of the pretraining runs; the config "
     "key is the setting to change with `--set`.",
@@ -118,10 +118,10 @@ display(
 
 # %%
 logs = load_pretrain_logs(cfg)
-best_seed, rule = tables.best_pretrained_seed(cfg, logs)
+best_seed, rule = ch.best_pretrained_seed(cfg, logs)
 display(Markdown(f"Best pretrained agent: **seed {best_seed}** ({rule})."))
 show(
-    tables.pretrain_seeds_table(logs),
+    ch.pretrain_seeds_table(logs),
     "Every pretraining seed at the end of its run (pretrain stage, `seed_XXX/log.npz`).",
     cfg,
     name="seeds",
@@ -130,7 +130,7 @@ show(
 # %%
 target = paper.SCALARS["sec4_1.best_pretrained_last100_mean_reward"]
 show(
-    tables.best_reward_table(cfg, logs, best_seed),
+    ch.best_reward_table(cfg, logs, best_seed),
     "Section 4.1: the best agent's mean reward over its last 100 pretraining episodes, "
     f"ours ({dq.episodes:,} episodes, best of {len(dq.seeds)}) beside the paper's "
     "(10,000 episodes, best of 32).",
@@ -144,7 +144,7 @@ show(
 
 # %%
 show(
-    tables.endings_table(logs),
+    ch.endings_table(logs),
     "How the last 100 episodes of each seed ended, and how many landed (eq 18's limits).",
     cfg,
     name="endings",
@@ -155,10 +155,10 @@ show(
 
 # %%
 window = int(paper.SCALARS["fig4.moving_average_window"].value)
-fig = plots.learning_curve(
+fig = ch.learning_curve(
     logs, best_seed, window=window, scale_note=cfg.scale_note, paper_last100=target.value
 )
-plots.show(
+fb.show(
     fig,
     cap(
         "Figure 4",
@@ -167,7 +167,7 @@ plots.show(
         f"{len(logs) - 1} seeds (grey); the dashed line is the paper's last-100-episode mean "
         f"of its best agent ({target.value:g}). Below: the best seed's landing rate (same "
         "moving average) and its exploration rate.",
-        artifact=plots.artifact_label(stage_path(cfg, "pretrain") / "seed_XXX" / "log.npz"),
+        artifact=fb.artifact_label(stage_path(cfg, "pretrain") / "seed_XXX" / "log.npz"),
         function="learning_curve",
     ),
     name="figure-4",
@@ -180,7 +180,7 @@ plots.show(
 
 # %%
 weights = seed_dir(stage_path(cfg, "pretrain"), best_seed) / "qnet.pt"
-display(Markdown(f"Best seed's weights: `{plots.artifact_label(weights)}`."))
+display(Markdown(f"Best seed's weights: `{fb.artifact_label(weights)}`."))
 
 # %% [markdown]
 # ## At both lengths: 2,500 and 10,000 episodes per seed
@@ -210,8 +210,8 @@ else:
             + "; ".join(f"seed {s}: {p}" for s, p in progress.items())
         )
     )
-    plots.show(
-        plots.learning_curve_lengths(
+    fb.show(
+        ch.learning_curve_lengths(
             two["short"],
             long_logs,
             window=window,
@@ -225,18 +225,18 @@ else:
             f"`{two['short_preset']}` (grey), on the episode axis and on the fraction of "
             f"each run's training; dotted: the paper's {target.value:g}. A seed still "
             "running is dashed, to its last checkpoint.",
-            artifact=plots.artifact_label(two["long_dir"] / "seed_XXX"),
+            artifact=fb.artifact_label(two["long_dir"] / "seed_XXX"),
             function="learning_curve_lengths",
         ),
         name="figure-4-paper-length",
     )
-    graded = tables.long_pretrain_grades(cfg)
+    graded = ch.long_pretrain_grades(cfg)
     if len(graded):
         show(
             graded,
             "Section 4.1's -28.5 (the paper's best agent, last 100 of 10,000 episodes) graded "
             "against each long seed: its last-100 mean with a 95 % bootstrap interval "
-            "(`lander.book.report.long_pretrain_claims`).",
+            "(`lander.book.report.report.long_pretrain_claims`).",
             cfg,
             name="long-seeds-graded",
         )

@@ -33,10 +33,11 @@ import pandas as pd
 from IPython.display import Markdown, display
 
 from lander import paper
-from lander.book import figures as plots
-from lander.book import report, tables
 from lander.book.build import notebook_setup, scale_banner
-from lander.book.layout import show, show_beside
+from lander.book.chapters import ch04_eqlm_selection as ch
+from lander.book.kit import figure_base as fb
+from lander.book.kit.layout import show, show_beside
+from lander.book.report import report
 from lander.pipeline.stages import (
     SELECTION_RULE,
     diverged_note,
@@ -46,7 +47,7 @@ from lander.pipeline.stages import (
 )
 
 cfg = notebook_setup(preset, recompute, namespace=globals(), stages=("select",))
-cap = partial(plots.caption, preset=cfg.preset, scale_note=cfg.scale_note)
+cap = partial(ch.caption, preset=cfg.preset, scale_note=cfg.scale_note)
 rng = np.random.default_rng(0)
 display(Markdown(scale_banner(cfg)))
 
@@ -88,8 +89,8 @@ display(Markdown(scale_banner(cfg)))
 # `lander.learn.eqlm.agent.EQLMAgent.initialise`.
 
 # %%
-plots.show(
-    plots.schematic_initialisation(),
+fb.show(
+    ch.schematic_initialisation(),
     cap(
         "Figure 2",
         "Initialising the matrix for EQLM updates, redrawn from section 2.3: the frozen "
@@ -128,9 +129,9 @@ plots.show(
 
 # %%
 show(
-    tables.eq9_matrix_table(cfg),
+    ch.eq9_matrix_table(cfg),
     "Equation 9's matrix for the selected agent and A seed, recomputed from the shipped "
-    "network and memories (lander.book.tables.eq9_matrix_table).",
+    "network and memories (lander.book.chapters.ch04_eqlm_selection.eq9_matrix_table).",
     cfg,
     name="eq9-matrix",
 )
@@ -252,5 +253,5 @@ display(Markdown(f"Episodes per row: {', '.join(str(len(g)) for g in groups.valu
 # compare with that.
 
 # %%
-caption_data = plots.artifact_label(stage_path(cfg, "select") / "episodes.npz")
+caption_data = fb.artifact_label(stage_path(cfg, "select") / "episodes.npz")
 display(Markdown(f"Data of this chapter: `{caption_data}` and `selection.json` beside it."))

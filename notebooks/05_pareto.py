@@ -36,10 +36,11 @@ from IPython.display import Markdown, display
 
 from lander import paper
 from lander.analysis.metrics import terminal_summary
-from lander.book import figures as plots
-from lander.book import report
 from lander.book.build import notebook_setup, scale_banner
-from lander.book.layout import metric_labels, show, show_beside
+from lander.book.chapters import ch05_pareto as ch
+from lander.book.kit import figure_base as fb
+from lander.book.kit.layout import metric_labels, show, show_beside
+from lander.book.report import report
 from lander.pipeline.stages import (
     diverged_note,
     load_pareto,
@@ -49,7 +50,7 @@ from lander.pipeline.stages import (
 )
 
 cfg = notebook_setup(preset, recompute, namespace=globals(), stages=("pareto",))
-cap = partial(plots.caption, preset=cfg.preset, scale_note=cfg.scale_note)
+cap = partial(ch.caption, preset=cfg.preset, scale_note=cfg.scale_note)
 rng = np.random.default_rng(0)
 display(Markdown(scale_banner(cfg)))
 
@@ -138,10 +139,10 @@ show(
 # %%
 mask = episodes["pareto_optimal"].to_numpy(dtype=bool)
 selected = (par["selected"]["minibatch"], par["selected"]["steps_per_update"])
-fig = plots.pareto_scatter(
+fig = ch.pareto_scatter(
     episodes, mask, freq.to_dict(), scale_note=cfg.scale_note, selected=selected
 )
-plots.show(
+fb.show(
     fig,
     cap(
         "Our figure (section 4.2 has none)",
@@ -149,7 +150,7 @@ plots.show(
         f"episodes (grey) and the {int(mask.sum())} non-dominated ones (blue; stars: the "
         f"selected pair {selected}). Bottom: non-dominated episodes per pair; * marks the "
         "paper's two most frequent pairs, (80, 4) and (160, 16), with 4 each.",
-        artifact=plots.artifact_label(stage_path(cfg, "pareto") / "episodes.npz"),
+        artifact=fb.artifact_label(stage_path(cfg, "pareto") / "episodes.npz"),
         function="pareto_scatter",
     ),
     name="pareto-front",

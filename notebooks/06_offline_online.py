@@ -32,16 +32,18 @@ import numpy as np
 from IPython.display import Markdown, display
 
 from lander import artifacts, paper
-from lander.book import figures as plots
-from lander.book import online_updates, report, tables
 from lander.book.build import notebook_setup, scale_banner
-from lander.book.layout import show, show_beside
+from lander.book.chapters import ch06_offline_online as ch
+from lander.book.kit import figure_base as fb
+from lander.book.kit.layout import show, show_beside
+from lander.book.report import report
+from lander.book.report.online_effect import online_effect
 from lander.pipeline.stages import diverged_note, load_pareto, load_records, stage_path
 
 cfg = notebook_setup(
     preset, recompute, namespace=globals(), stages=("offline", "evaluate", "trajectory")
 )
-cap = partial(plots.caption, preset=cfg.preset, scale_note=cfg.scale_note)
+cap = partial(ch.caption, preset=cfg.preset, scale_note=cfg.scale_note)
 rng = np.random.default_rng(0)
 display(Markdown(scale_banner(cfg)))
 
@@ -72,8 +74,8 @@ display(Markdown(scale_banner(cfg)))
 # every online episode restarts the target with $\beta$.
 
 # %%
-plots.show(
-    plots.schematic_onboard(
+fb.show(
+    ch.schematic_onboard(
         minibatch=load_pareto(cfg)["selected"]["minibatch"],
         steps_per_update=load_pareto(cfg)["selected"]["steps_per_update"],
     ),
@@ -102,7 +104,7 @@ plots.show(
 
 # %%
 show(
-    tables.protocol_table(cfg),
+    ch.protocol_table(cfg),
     "The protocol of section 4.3: the agent, A seed and pair selected in chapters 4-5 and "
     "the number of offline and evaluation episodes, ours beside the paper's.",
     cfg,
@@ -116,7 +118,7 @@ show(
 evaluation = load_records(cfg, "evaluate")
 display(Markdown(diverged_note(evaluation)))
 groups = {
-    label: evaluation[evaluation["agent"] == agent] for agent, label in plots.AGENT_LABELS.items()
+    label: evaluation[evaluation["agent"] == agent] for agent, label in ch.AGENT_LABELS.items()
 }
 
 
@@ -138,14 +140,14 @@ show_beside(
 
 # %%
 show(
-    tables.landing_table(groups),
+    ch.landing_table(groups),
     "How often each agent lands by eq 18's limits and meets each limit alone, in % of its "
     "evaluation episodes (not reported in the paper; evaluate stage).",
     cfg,
     name="landings",
 )
 show(
-    tables.fuel_claim_table(groups),
+    ch.fuel_claim_table(groups),
     "Section 4.3's fuel claim: the pretrained agent's median fuel minus the online-updated "
     "agent's, ours beside Table 5's medians and the paper's text.",
     cfg,
@@ -160,13 +162,13 @@ show(
 # agents fly the same episodes:
 
 # %%
-display(Markdown(online_updates.online_effect_text(online_updates.online_effect(cfg))))
+display(Markdown(ch.online_effect_text(online_effect(cfg))))
 
 # %% [markdown]
 # ## Figures 5-7: terminal states
 
 # %%
-evaluate_file = plots.artifact_label(stage_path(cfg, "evaluate") / "episodes.npz")
+evaluate_file = fb.artifact_label(stage_path(cfg, "evaluate") / "episodes.npz")
 n_eval = cfg.evaluate.eval_episodes
 components = {"x_i", "x_j", "v_i", "v_j"} <= set(evaluation.columns)
 how = (
@@ -174,8 +176,8 @@ how = (
     if components
     else "histogram of the norm (the i and j components are not in the per-episode records)"
 )
-plots.show(
-    plots.terminal_positions(evaluation, scale_note=cfg.scale_note, x_lim=cfg.env.x_lim),
+fb.show(
+    ch.terminal_positions(evaluation, scale_note=cfg.scale_note, x_lim=cfg.env.x_lim),
     cap(
         "Figure 5",
         f"Terminal ij-positions of each agent over its {n_eval} evaluation episodes, {how}; "
@@ -187,8 +189,8 @@ plots.show(
 )
 
 # %%
-plots.show(
-    plots.terminal_velocities(evaluation, scale_note=cfg.scale_note, v_lim=cfg.env.v_lim),
+fb.show(
+    ch.terminal_velocities(evaluation, scale_note=cfg.scale_note, v_lim=cfg.env.v_lim),
     cap(
         "Figure 6",
         f"Terminal ij-velocities of each agent over its {n_eval} evaluation episodes, {how}; "
@@ -200,8 +202,8 @@ plots.show(
 )
 
 # %%
-plots.show(
-    plots.terminal_k_velocity(evaluation, scale_note=cfg.scale_note, v_lim=cfg.env.v_lim),
+fb.show(
+    ch.terminal_k_velocity(evaluation, scale_note=cfg.scale_note, v_lim=cfg.env.v_lim),
     cap(
         "Figure 7",
         f"Terminal k-velocities of each agent over its {n_eval} evaluation episodes. The "
@@ -232,7 +234,7 @@ tr = artifacts.load_npz(trajectory_file)
 summary = artifacts.load_json(stage_path(cfg, "trajectory") / "summary.json")
 t, states, thrusts = tr["t"], tr["states"], tr["thrusts"]
 show(
-    tables.trajectory_table(cfg),
+    ch.trajectory_table(cfg),
     "The end of the sample trajectory, ours beside the paper's (section 4.3; trajectory "
     "stage, summary.json and trajectory.npz).",
     cfg,
@@ -253,9 +255,9 @@ display(
 # the altitude, its final 0.024 m also exceeds the 0.01 threshold.)
 
 # %%
-traj_label = plots.artifact_label(trajectory_file)
-plots.show(
-    plots.trajectory_positions(t, states, scale_note=cfg.scale_note),
+traj_label = fb.artifact_label(trajectory_file)
+fb.show(
+    ch.trajectory_positions(t, states, scale_note=cfg.scale_note),
     cap(
         "Figure 8",
         "Positions over the sample trajectory of the online-updating agent, and its ground track.",
@@ -266,8 +268,8 @@ plots.show(
 )
 
 # %%
-plots.show(
-    plots.trajectory_velocities(t, states, scale_note=cfg.scale_note, env_cfg=cfg.env),
+fb.show(
+    ch.trajectory_velocities(t, states, scale_note=cfg.scale_note, env_cfg=cfg.env),
     cap(
         "Figure 9",
         "Velocities over the sample trajectory; dashed, the eq 19 target velocity at each "
@@ -280,8 +282,8 @@ plots.show(
 )
 
 # %%
-plots.show(
-    plots.trajectory_thrusts(t, thrusts, scale_note=cfg.scale_note, env_cfg=cfg.env),
+fb.show(
+    ch.trajectory_thrusts(t, thrusts, scale_note=cfg.scale_note, env_cfg=cfg.env),
     cap(
         "Figure 10",
         "Thrusts over the sample trajectory, one discrete action per 0.2 s step; the grey "

@@ -35,19 +35,19 @@ import pandas as pd
 from IPython.display import Markdown, display
 
 from lander import artifacts
-from lander.book import figures as plots
-from lander.book import tables
 from lander.book.build import notebook_setup, scale_banner
-from lander.book.layout import show
+from lander.book.chapters import ch07_init_study as ch
+from lander.book.kit import figure_base as fb
+from lander.book.kit.layout import show
 from lander.pipeline.stages import load_records, stage_path
 from lander.pipeline.study import STUDY_LABELS, STUDY_VARIANTS
 
 cfg = notebook_setup(preset, recompute, namespace=globals(), stages=("init-study",))
-cap = partial(plots.caption, preset=cfg.preset, scale_note=cfg.scale_note)
+cap = partial(ch.caption, preset=cfg.preset, scale_note=cfg.scale_note)
 display(Markdown(scale_banner(cfg)))
 study_dir = stage_path(cfg, "init-study")
 study = artifacts.load_json(study_dir / "study.json")
-data_file = plots.artifact_label(study_dir / "episodes.npz")
+data_file = fb.artifact_label(study_dir / "episodes.npz")
 
 # %% [markdown]
 # ## The closed form of the updates
@@ -87,12 +87,12 @@ data_file = plots.artifact_label(study_dir / "episodes.npz")
 # `tests/test_eqlm_algebra.py` checks the same on random matrices):
 
 # %%
-check = pd.concat([tables.closed_form_check(cfg, v) for v in ("eq9_tf32", "eq9_numpy")], axis=1)
+check = pd.concat([ch.closed_form_check(cfg, v) for v in ("eq9_tf32", "eq9_numpy")], axis=1)
 show(
     check,
     "Equations 12-14 beside the closed form on the selected agent, from equation 9's "
-    "matrix with the TensorFlow float32 and the numpy cut-offs (lander.book.tables."
-    "closed_form_check).",
+    "matrix with the TensorFlow float32 and the numpy cut-offs (lander.book.chapters."
+    "ch07_init_study.closed_form_check).",
     cfg,
     name="closed-form-check",
 )
@@ -111,15 +111,15 @@ cutoffs = {
     for v, spec in STUDY_VARIANTS.items()
     if spec is not None and spec[0] == "eq9"
 }
-plots.show(
-    plots.singular_values_cutoffs(sv, cutoffs, scale_note=cfg.scale_note),
+fb.show(
+    ch.singular_values_cutoffs(sv, cutoffs, scale_note=cfg.scale_note),
     cap(
         "Study figure 1",
         "Singular values of $H^T T$ for the selected agent's initialisation batch "
         f"($k_0 = {cfg.eqlm.k0_demo + cfg.eqlm.k0_random}$, A seed "
         f"{study['selected']['init_seed']}), with each pseudo-inverse cut-off and how many "
         "values it keeps.",
-        artifact=plots.artifact_label(study_dir / "singular_values.npz"),
+        artifact=fb.artifact_label(study_dir / "singular_values.npz"),
         function="singular_values_cutoffs",
     ),
     name="study-figure-1",
@@ -137,17 +137,18 @@ plots.show(
 # Terminal statistics are median ± SD over the episodes that did not diverge (as in Table 5).
 
 # %%
-study_table = tables.init_study_table(cfg)
+study_table = ch.init_study_table(cfg)
 terminal = ["reward", "ij-position (m)", "ij-velocity (m/s)", "k-velocity (m/s)"]
 show(
     study_table[[*terminal, "fuel (kg)", "landed", "diverged"]],
     "Study table 1: every initialisation of A on the same episodes, median ± SD of the "
     f"terminal state over the episodes that did not diverge; offline "
     f"{cfg.study.offline_episodes} episodes (carried), online {cfg.study.online_episodes} "
-    f"episodes per variant (init-study stage, {data_file}; lander.book.tables.init_study_table).",
+    f"episodes per variant (init-study stage, {data_file}; "
+    "lander.book.chapters.ch07_init_study.init_study_table).",
     cfg,
     name="study-table-1",
-    data=tables.init_study_table(cfg, numbers=True),
+    data=ch.init_study_table(cfg, numbers=True),
 )
 norms = ["rank of A", "||A||_F start", "||A||_F max", "||beta||_F start", "||beta||_F max"]
 ranks = study_table.xs("offline", level="protocol")["rank of A"]
@@ -171,7 +172,7 @@ show(
     name="study-table-2",
 )
 show(
-    tables.variants_table(),
+    ch.variants_table(),
     "The variants of the study (lander.pipeline.study.STUDY_VARIANTS).",
     cfg,
     name="variants",
@@ -182,8 +183,8 @@ offline_runs = load_records(cfg, "init-study", include_diverged=True)
 offline_runs = offline_runs[
     (offline_runs["protocol"] == "offline") & (offline_runs["variant"] != "fixed")
 ]
-plots.show(
-    plots.norm_growth(offline_runs, scale_note=cfg.scale_note, labels=STUDY_LABELS),
+fb.show(
+    ch.norm_growth(offline_runs, scale_note=cfg.scale_note, labels=STUDY_LABELS),
     cap(
         "Study figure 2",
         "Largest $||\\beta||_F$ and $||A||_F$ within each offline episode of every updating "
@@ -206,7 +207,7 @@ plots.show(
 
 # %%
 show(
-    tables.a_seed_table(cfg),
+    ch.a_seed_table(cfg),
     f"Study table 3: the selection score over {cfg.study.a_seeds} A seeds x "
     f"{cfg.study.seed_episodes} online episodes per variant (init-study stage and the "
     f"select stage's records). Score rule: {study['score_rule']}.",
@@ -218,11 +219,11 @@ show(
 # ## Which $A^\dagger$ to use
 
 # %%
-rec = tables.study_recommendation(cfg)
+rec = ch.study_recommendation(cfg)
 show(
-    tables.recommendation_table(rec),
+    ch.recommendation_table(rec),
     "Median selection score of each variant's offline and online runs and its diverged "
-    "episodes (lander.book.tables.study_recommendation).",
+    "episodes (lander.book.chapters.ch07_init_study.study_recommendation).",
     cfg,
     name="study-scores",
 )

@@ -29,14 +29,14 @@ from functools import partial
 from IPython.display import Markdown, display
 
 from lander import artifacts, paper
-from lander.book import figures as plots
-from lander.book import tables
 from lander.book.build import notebook_setup, scale_banner
-from lander.book.layout import show
+from lander.book.chapters import ch08_timing as ch
+from lander.book.kit import figure_base as fb
+from lander.book.kit.layout import show
 from lander.pipeline.stages import stage_path
 
 cfg = notebook_setup(preset, recompute, namespace=globals(), stages=("timing",))
-cap = partial(plots.caption, preset=cfg.preset, scale_note=cfg.scale_note)
+cap = partial(ch.caption, preset=cfg.preset, scale_note=cfg.scale_note)
 display(Markdown(scale_banner(cfg)))
 
 # %% [markdown]
@@ -63,7 +63,7 @@ dt = cfg.env.dt
 paper_max = paper.SCALARS["fig11.max_update_time"].value
 lo, hi = (paper.SCALARS[f"fig11.typical_update_time_{b}"].value for b in ("low", "high"))
 show(
-    tables.timing_table(cfg),
+    ch.timing_table(cfg),
     "Figure 11's numbers: our timed online updates beside the paper's Jetson Nano "
     "(timing stage, timing.npz and summary.json).",
     cfg,
@@ -74,7 +74,7 @@ paper_note = (
     f"Paper, Jetson Nano 2 GB (ARM A57, TensorFlow, unoptimised): most of its 500 updates "
     f"took {lo:g}-{hi:g} s, 2 took longer than {dt:g} s, the longest {paper_max:g} s."
 )
-fig = plots.update_time_histogram(
+fig = ch.update_time_histogram(
     total,
     dt,
     cfg.scale_note,
@@ -83,7 +83,7 @@ fig = plots.update_time_histogram(
     paper_max=paper_max,
     algebra_s=algebra,
 )
-plots.show(
+fb.show(
     fig,
     cap(
         "Figure 11",
@@ -91,7 +91,7 @@ plots.show(
         "with the part spent in eqs 12-14 alone (outline). The shaded band is where most of "
         "the paper's Jetson Nano updates fell, the dotted line its longest update and the "
         "dashed line the 0.2 s sampling time.",
-        artifact=plots.artifact_label(timing_dir / "timing.npz"),
+        artifact=fb.artifact_label(timing_dir / "timing.npz"),
         function="update_time_histogram",
     ),
     name="figure-11",
@@ -106,7 +106,7 @@ plots.show(
 
 # %%
 show(
-    tables.hardware_table(cfg),
+    ch.hardware_table(cfg),
     "The machine that timed our updates beside the paper's Jetson Nano 2 GB (timing "
     "stage, summary.json).",
     cfg,
@@ -124,7 +124,7 @@ show(
 
 # %%
 show(
-    tables.memory_table(cfg),
+    ch.memory_table(cfg),
     "The onboard memory of the agent (bytes and MB), measured on the timed agent "
     "(lander.learn.eqlm.agent.EQLMAgent.memory_bytes).",
     cfg,

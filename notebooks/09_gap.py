@@ -40,14 +40,15 @@ from IPython.display import Markdown, display
 
 from lander import artifacts, paper
 from lander.analysis import gap as ga
-from lander.book import figure_base as fb
-from lander.book import gap_closing, leaves_open
-from lander.book import gap_figures as gf
-from lander.book import gap_followers as gfol
-from lander.book import gap_touchdown as gtd
 from lander.book.build import notebook_setup, scale_banner
-from lander.book.figure_base import artifact_label
-from lander.book.layout import show
+from lander.book.chapters.ch09_gap import closing as gap_closing
+from lander.book.chapters.ch09_gap import figures as gf
+from lander.book.chapters.ch09_gap import followers as gfol
+from lander.book.chapters.ch09_gap import touchdown as gtd
+from lander.book.kit import figure_base as fb
+from lander.book.kit.figure_base import artifact_label
+from lander.book.kit.layout import show
+from lander.book.report import sensitivity
 from lander.pipeline.stages import stage_path
 
 cfg = notebook_setup(
@@ -485,7 +486,7 @@ show(
         shared=ga.shared_free_falls(episodes),
         trajectory=artifacts.load_json(stage_path(cfg, "trajectory") / "summary.json"),
         paper_trajectory=sample,
-        why=leaves_open.closing_row(leaves_open.findings(cfg)),
+        why=sensitivity.closing_row(sensitivity.findings(cfg)),
     ),
     "The differences from the paper measured in this chapter, each with its measured cause "
     "or marked unexplained (gap stage).",

@@ -33,15 +33,20 @@ recompute = False
 # ruff: noqa: E402 (imports follow papermill's parameters cell)
 from IPython.display import Markdown, display
 
-from lander.book import figure_base as fb
-from lander.book import leaves_open as lo
 from lander.book.build import notebook_setup, scale_banner
-from lander.book.layout import show
+from lander.book.chapters import ch10_leaves_open as lo
+from lander.book.kit import figure_base as fb
+from lander.book.kit.layout import show
+from lander.book.report import sensitivity
 
 cfg = notebook_setup(preset, recompute, namespace=globals(), stages=("demos", "pretrain", "gap"))
 display(Markdown(scale_banner(cfg)))
-lengths = lo.load_chapter(cfg)
-display(Markdown(lo.status_text(lengths) or "The sensitivity stage has not run for this preset."))
+lengths = sensitivity.load_chapter(cfg)
+display(
+    Markdown(
+        sensitivity.status_text(lengths) or "The sensitivity stage has not run for this preset."
+    )
+)
 
 # %% [markdown]
 # ## The ledger of silent choices
@@ -78,10 +83,10 @@ show(
 # is undecided.
 
 # %%
-obj = lo.objective_table(lengths, step=0)
+obj = sensitivity.objective_table(lengths, step=0)
 if len(obj):
-    verdict = lo.objective_verdict(obj)
-    display(Markdown(lo.objective_sentence(verdict, cfg.dqn.gamma)))
+    verdict = sensitivity.objective_verdict(obj)
+    display(Markdown(sensitivity.objective_sentence(verdict, cfg.dqn.gamma)))
     display(Markdown(lo.crash_weight_sentence(lengths, cfg.dqn.gamma, cfg.env.dt)))
     show(
         lo.objective_display(obj),
@@ -99,7 +104,7 @@ if len(obj):
         "agent's own discounted return against the best landing continuation's. Above the "
         f"diagonal, landing earns more of the objective the agent maximises. *Preset "
         f"`{cfg.preset}`: {cfg.scale_note}.* Data: `data/*/sensitivity/objective.npz`. "
-        "Drawn by `lander.book.leaves_open.objective_figure`.",
+        "Drawn by `lander.book.chapters.ch10_leaves_open.objective_figure`.",
         name="objective-scatter",
     )
     show(
@@ -132,11 +137,11 @@ fb.show(
     "length: mean reward and the share of free falls per 100 training episodes (exploration "
     "included); dashed, a seed still training, from its last checkpoint. *Preset "
     f"`{cfg.preset}`: {cfg.scale_note}.* Data: `data/*/sensitivity/curves.npz`. Drawn by "
-    "`lander.book.leaves_open.curves_figure`.",
+    "`lander.book.chapters.ch10_leaves_open.curves_figure`.",
     name="variant-curves",
 )
 agents = lo.all_agents(lengths)
-verdicts = lo.all_verdicts(lengths)
+verdicts = sensitivity.all_verdicts(lengths)
 if len(verdicts):
     show(
         lo.variants_display(agents),
@@ -153,7 +158,7 @@ if len(verdicts):
         "**Our figure.** Free-fall rate of each agent with its 95 % interval; the bands are "
         "each length's baseline seeds' range, the dashed line the paper's bound. *Preset "
         f"`{cfg.preset}`: {cfg.scale_note}.* Data: `data/*/sensitivity/agents.npz`. Drawn by "
-        "`lander.book.leaves_open.variants_figure`.",
+        "`lander.book.chapters.ch10_leaves_open.variants_figure`.",
         name="variants-freefall",
     )
     show(
@@ -177,7 +182,7 @@ else:
 
 # %%
 bound = 1 / 500
-best = lo.best_of_32_table(lengths, cfg, bound)
+best = sensitivity.best_of_32_table(lengths, cfg, bound)
 if len(best):
     show(
         best,

@@ -29,9 +29,9 @@ recompute = False
 from IPython.display import Markdown, display
 
 from lander import paper
-from lander.book import leaves_open, lengths, report
 from lander.book.build import report_setup
-from lander.book.layout import show, show_report
+from lander.book.kit.layout import show, show_report
+from lander.book.report import lengths, report, sensitivity
 
 cfg = report_setup(preset, recompute, namespace=globals())
 
@@ -46,7 +46,7 @@ rep = report.build_report(cfg, rng_seed=0)
 display(Markdown(report.summary_sentence(rep, cfg)))
 show(
     report.verdict_grid(rep),
-    "Claims per paper item and verdict (`lander.book.report.build_report`); below paper "
+    "Claims per paper item and verdict (`lander.book.report.claims.build_report`); below paper "
     "scale every graded verdict is at reduced scale.",
     cfg,
     name="claims-per-item",
@@ -67,7 +67,7 @@ if both is not None:
     show(
         both.drop(columns=["key"]),
         "Every claim's verdict at both training lengths, and where the outcome changes "
-        "(`lander.book.lengths.verdicts_at_both_lengths`).",
+        "(`lander.book.report.lengths.verdicts_at_both_lengths`).",
         cfg,
         name="report-both-lengths",
     )
@@ -101,7 +101,7 @@ display(
 show_report(
     rep,
     "Every claim of the paper, ours beside it, with the verdict of the stated rule "
-    "(`lander.book.report.build_report`).",
+    "(`lander.book.report.claims.build_report`).",
     cfg,
     name="report",
     group_of=report.claim_group,
@@ -132,7 +132,7 @@ seeds = report.across_seeds(cfg, rng_seed=0)
 show(
     report.across_seeds_for_reading(seeds),
     "Terminal metrics over three scopes of seeds, with stratified-bootstrap 95 % intervals "
-    "(`lander.book.report.across_seeds`).",
+    "(`lander.book.report.report.across_seeds`).",
     cfg,
     name="across-seeds",
     columns=report.ACROSS_SEEDS_SHOWN,
@@ -155,7 +155,7 @@ display(Markdown(report.supports_markdown(rep, cfg)))
 # pretraining variants (beyond the paper; not graded here).
 
 # %%
-display(Markdown(leaves_open.findings_markdown(leaves_open.findings(cfg), cfg.dqn.gamma)))
+display(Markdown(sensitivity.findings_markdown(sensitivity.findings(cfg), cfg.dqn.gamma)))
 
 # %% [markdown]
 # ## The paper's own inconsistencies

@@ -27,9 +27,9 @@ recompute = False
 # ruff: noqa: E402 (papermill needs the parameters cell before the imports)
 from IPython.display import Markdown, display
 
-from lander.book import provenance, report
 from lander.book.build import report_setup
-from lander.book.layout import show
+from lander.book.kit.layout import show
+from lander.book.report import provenance, report
 from lander.config import config_hash
 
 cfg = report_setup(preset, recompute, namespace=globals())
@@ -47,7 +47,7 @@ prov = report.provenance_table(cfg)
 show(
     report.for_reading(prov, "stage"),
     "Every stage's artifacts: status, config hash, seeds, episode counts, commit and wall "
-    "time (`provenance.json` of each stage; `lander.book.report.provenance_table`).",
+    "time (`provenance.json` of each stage; `lander.book.report.provenance.provenance_table`).",
     cfg,
     name="stages",
     columns=["status", "config hash", "commit", "wall time (s)"],

@@ -39,9 +39,9 @@ recompute = False
 from IPython.display import Markdown, display
 
 from lander.artifacts import hardware
-from lander.book import reproducing as rp
 from lander.book.build import report_setup
-from lander.book.layout import show
+from lander.book.chapters import ch13_reproducing as rp
+from lander.book.kit.layout import show
 
 cfg = report_setup(preset, recompute, namespace=globals())
 here = hardware()
@@ -63,7 +63,7 @@ display(
 show(
     rp.kernels_table(cfg),
     "The CPU, kernel-selecting instruction sets, torch CPU capability and BLAS core each "
-    "stage recorded (`provenance.json`; `lander.book.reproducing.kernels_table`).",
+    "stage recorded (`provenance.json`; `lander.book.chapters.ch13_reproducing.kernels_table`).",
     cfg,
     name="kernels",
 )
@@ -81,7 +81,7 @@ if len(reruns):
     show(
         reruns,
         "Recorded whole-stage re-runs (`data/<preset>/reruns/`; "
-        "`lander.book.reproducing.reruns_table`).",
+        "`lander.book.chapters.ch13_reproducing.reruns_table`).",
         cfg,
         name="reruns",
     )

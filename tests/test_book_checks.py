@@ -6,9 +6,9 @@ from pathlib import Path
 
 import pytest
 
-from lander.book import checks as book_checks
-from lander.book.browser_check import html_pages, is_local_request
-from lander.book.offline_check import ExternalResource, is_external_url, scan_tree
+from lander.book.checks import cli as book_checks
+from lander.book.checks.browser_check import html_pages, is_local_request
+from lander.book.checks.offline_check import ExternalResource, is_external_url, scan_tree
 
 CLEAN_PAGE = """<!DOCTYPE html>
 <html lang="en">
@@ -290,7 +290,7 @@ def _table(**kw):
 
 
 def test_layout_problems_are_reported() -> None:
-    from lander.book.browser_rules import PageReport, judge_layout
+    from lander.book.checks.browser_rules import PageReport, judge_layout
 
     report = PageReport("ch.html")
     judge_layout(
@@ -386,15 +386,15 @@ def test_the_browser_finds_split_words_index_rows_and_missing_data_links(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """The in-page script, in headless Chromium: the pandas-style table in a narrow column
-    fails every table rule; the same numbers through lander.book.layout pass them all,
+    fails every table rule; the same numbers through lander.book.kit.layout pass them all,
     even in a column too narrow for them (the table scrolls, its labels kept)."""
     import shutil
 
     import pandas as pd
 
-    from lander.book import datafiles
-    from lander.book.browser_check import run_browser
-    from lander.book.layout import table_html
+    from lander.book.checks.browser_check import run_browser
+    from lander.book.kit import datafiles
+    from lander.book.kit.layout import table_html
 
     if shutil.which("chromium") is None:
         pytest.skip("chromium is not installed (make browser-deps)")

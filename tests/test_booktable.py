@@ -13,8 +13,11 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 import pytest  # noqa: E402
 
-from lander.book import datafiles, layout  # noqa: E402
-from lander.book.layout import Code, Named, cell_text, paper_layout, table_html  # noqa: E402
+from lander.book.kit import (
+    datafiles,  # noqa: E402
+    layout,  # noqa: E402
+)
+from lander.book.kit.layout import Code, Named, cell_text, paper_layout, table_html  # noqa: E402
 
 
 def test_cells_read_as_a_person_writes_them():
@@ -81,8 +84,8 @@ def test_words_that_a_browser_could_break_are_kept_whole():
     assert cell.startswith("<code>") and "lander-nowrap" in cell
     named = layout.cell_html(Named("RK4 substeps per control step", "env.rk4_substeps"))
     assert named.startswith("RK4 substeps") and '<code class="lander-name">' in named
-    assert layout.prose_html("see `lander.book.layout` & `a_b`") == (
-        'see <code>lander.book.layout</code> &amp; <code><span class="lander-nowrap">a_b</span>'
+    assert layout.prose_html("see `lander.book.kit.layout` & `a_b`") == (
+        'see <code>lander.book.kit.layout</code> &amp; <code><span class="lander-nowrap">a_b</span>'
         "</code>"
     )
 
@@ -191,8 +194,8 @@ def test_a_figure_writes_exactly_what_it_plots():
 
 
 def test_a_figure_of_data_needs_a_name():
-    from lander.book.figure_base import _stamp, is_schematic, show
-    from lander.book.schematics import schematic_pretraining
+    from lander.book.chapters.ch03_pretraining import schematic_pretraining
+    from lander.book.kit.figure_base import _stamp, is_schematic, show
 
     fig, ax = plt.subplots()
     ax.plot([0, 1], [0, 1])

@@ -348,7 +348,7 @@ def _agent_row(variant, seed, k, n=1000, fuel=370.0):
 
 
 def test_a_variant_moves_a_measure_only_with_every_seed_outside_the_baselines_range():
-    from lander.book.leaves_open import variant_verdicts
+    from lander.book.report.sensitivity import variant_verdicts
 
     agents = pd.DataFrame(
         [_agent_row("baseline", s, k) for s, k in enumerate((30, 45, 50, 140))]

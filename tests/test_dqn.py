@@ -443,7 +443,7 @@ def test_each_piece_of_a_resumed_run_records_where_it_ran(tmp_path):
 
 
 def test_the_provenance_chapter_lists_the_pieces_of_each_seed(tmp_path, monkeypatch):
-    from lander.book.provenance import pretrain_segments_table
+    from lander.book.report.provenance import pretrain_segments_table
     from lander.pipeline import stages
 
     monkeypatch.setattr(artifacts, "DATA_ROOT", tmp_path)

@@ -406,7 +406,7 @@ def test_the_smoke_stage_reproduces_the_evaluate_stage_and_says_what_it_read():
 def test_the_closing_table_sets_the_longer_seeds_against_the_shorter_either_way_round():
     """smoke (4 episodes) reads smoke-long's seeds (6) as the other length, and smoke-long
     reads smoke's: both name the 6-episode seeds the longer, as long and book will."""
-    from lander.book.gap_closing import closing_rows
+    from lander.book.chapters.ch09_gap.closing import closing_rows
     from lander.pipeline import stages
 
     for preset in ("smoke", "smoke-long"):
@@ -425,7 +425,7 @@ def test_the_closing_table_sets_the_longer_seeds_against_the_shorter_either_way_
 
 
 def test_the_touchdown_row_sets_the_followers_return_beside_the_agents():
-    from lander.book.gap_closing import _follower_touchdown
+    from lander.book.chapters.ch09_gap.closing import _follower_touchdown
 
     fol = [
         {"median_k_velocity": -0.44, "median_reward": -13.1},
@@ -442,7 +442,7 @@ def test_the_touchdown_row_sets_the_followers_return_beside_the_agents():
 
 
 def test_the_lateral_rows_grade_the_bulk_median_against_the_paper_and_compare_lengths():
-    from lander.book.gap_closing import _lateral_row
+    from lander.book.chapters.ch09_gap.closing import _lateral_row
 
     def seeds(planned, vals, partial=False):
         return [
@@ -489,7 +489,7 @@ def test_the_lateral_rows_grade_the_bulk_median_against_the_paper_and_compare_le
 
 
 def test_ranges_apart_are_given_as_the_near_and_far_gaps_longer_against_shorter():
-    from lander.book.gap_closing import _apart_text
+    from lander.book.chapters.ch09_gap.closing import _apart_text
 
     def rows(planned, vals):
         return [{"planned_episodes": planned, "partial": False, "f": v} for v in vals]
@@ -525,7 +525,7 @@ def test_window_medians_take_the_kept_episodes_of_each_window_only():
 
 @pytest.mark.usefixtures("smoke_data")
 def test_the_followers_fly_every_evaluation_episode_at_each_gain_and_quantiser():
-    from lander.book import gap_followers as gfol
+    from lander.book.chapters.ch09_gap import followers as gfol
     from lander.pipeline import stages
     from lander.pipeline.flights import follower_rows
 
@@ -560,7 +560,7 @@ def test_the_followers_fly_every_evaluation_episode_at_each_gain_and_quantiser()
 
 @pytest.mark.usefixtures("smoke_data")
 def test_the_late_snapshots_are_flown_beside_the_final_weights():
-    from lander.book import gap_figures as gf
+    from lander.book.chapters.ch09_gap import figures as gf
     from lander.learn.dqn import seed_dir, snapshot_paths
     from lander.pipeline import stages
 

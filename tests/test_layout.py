@@ -98,3 +98,55 @@ def test_at_least_three_subpackages_and_no_oversized_module():
         if len(p.read_text().splitlines()) > LONGER.get(n, MAX_LINES)
     }
     assert not long, long
+
+
+#: The book's rooms, lowest first: the kit every chapter uses; the report and its grading
+#: (and the checks of the built book, which read no chapter); one module per chapter; the
+#: papermill build. A module of the book may import only from its own room or a lower one.
+BOOK_LAYERS = (
+    ("lander.book.kit",),
+    ("lander.book.report", "lander.book.checks"),
+    ("lander.book.chapters",),
+    ("lander.book.build",),
+)
+NOTEBOOKS = LANDER.parent / "notebooks"
+
+
+def _book_layer(name: str) -> int:
+    for i, prefixes in enumerate(BOOK_LAYERS):
+        if any(name == p or name.startswith(p + ".") for p in prefixes):
+            return i
+    raise AssertionError(f"module {name} belongs to no room of the book")
+
+
+def _chapter_of(name: str) -> str | None:
+    """``lander.book.chapters.ch09_gap.closing`` -> ``ch09_gap``; None outside a chapter."""
+    parts = name.split(".")
+    return parts[3] if len(parts) > 3 and parts[2] == "chapters" else None
+
+
+def test_book_rooms_import_one_way():
+    modules = _modules()
+    bad = []
+    for name, path in modules.items():
+        if not name.startswith("lander.book."):
+            continue
+        for dep in _imports(path, modules):
+            if not dep.startswith("lander.book"):
+                continue
+            if dep == "lander.book" or _book_layer(dep) > _book_layer(name):
+                bad.append(f"{name} -> {dep}")
+            elif _chapter_of(dep) and _chapter_of(dep) != _chapter_of(name):
+                bad.append(f"{name} -> {dep} (another chapter's module)")
+    assert not bad, bad
+
+
+def test_each_chapter_module_is_named_after_a_notebook():
+    notebooks = {p.stem for p in NOTEBOOKS.glob("[0-9][0-9]_*.py")}
+    chapters = LANDER / "book" / "chapters"
+    rooms = [p for p in chapters.iterdir() if p.name != "__init__.py" and p.name[:1] != "_"]
+    rooms = [p for p in rooms if p.suffix == ".py" or (p / "__init__.py").exists()]
+    assert rooms
+    for p in rooms:
+        stem = p.stem if p.suffix == ".py" else p.name
+        assert stem.startswith("ch") and stem[2:] in notebooks, f"{p.name}: no notebook {stem[2:]}"

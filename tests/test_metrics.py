@@ -389,7 +389,8 @@ def test_same_flights_needs_every_column_equal_to_the_bit_and_the_same_episodes(
 
 def test_online_effect_counts_the_smoke_runs_flights_and_states_them(smoke_data):
     from lander.analysis.metrics import same_flights
-    from lander.book.online_updates import identical_note, online_effect, online_effect_text
+    from lander.book.chapters.ch06_offline_online import online_effect_text
+    from lander.book.report.online_effect import identical_note, online_effect
     from lander.pipeline.stages import load_records
 
     effect = online_effect(smoke_data)
@@ -407,7 +408,7 @@ def test_online_effect_counts_the_smoke_runs_flights_and_states_them(smoke_data)
 
 
 def test_online_effect_text_links_the_small_matrix_to_the_flights_only_when_most_are_unchanged():
-    from lander.book.online_updates import online_effect_text
+    from lander.book.chapters.ch06_offline_online import online_effect_text
 
     moved = {"ij_position": 0.14, "k_velocity": 0.10, "fuel_used": 0.2}
     base = {"n": 500, "moved": moved, "A_after": 2e-6, "A_init": 3.6e-3, "offline_episodes": 500}

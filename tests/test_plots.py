@@ -1,5 +1,5 @@
-"""Tests for lander.book.figures: every figure renders from small synthetic data and carries the
-scale note; the method schematics (paper Figures 1-3) render."""
+"""Tests for the figures of lander.book.chapters: every figure renders from small synthetic
+data and carries the scale note; the method schematics (paper Figures 1-3) render."""
 
 from __future__ import annotations
 
@@ -16,7 +16,14 @@ import pandas as pd  # noqa: E402
 import pytest  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from lander.book import figures as plots  # noqa: E402
+from lander.book.chapters import ch01_environment as ch01  # noqa: E402
+from lander.book.chapters import ch02_demonstrations as ch02  # noqa: E402
+from lander.book.chapters import ch03_pretraining as ch03  # noqa: E402
+from lander.book.chapters import ch04_eqlm_selection as ch04  # noqa: E402
+from lander.book.chapters import ch05_pareto as ch05  # noqa: E402
+from lander.book.chapters import ch06_offline_online as ch06  # noqa: E402
+from lander.book.chapters import ch08_timing as ch08  # noqa: E402
+from lander.book.kit import figure_base as fb  # noqa: E402
 from lander.config import EnvConfig  # noqa: E402
 
 NOTE = "SMOKE RUN: synthetic data for the plotting tests; a long note that has to wrap " * 2
@@ -35,7 +42,7 @@ def rng() -> np.random.Generator:
 
 def stamped_note(fig: Figure) -> str:
     """The scale-note text of a figure, unwrapped."""
-    texts = [t for t in fig.texts if t.get_gid() == plots.SCALE_NOTE_GID]
+    texts = [t for t in fig.texts if t.get_gid() == fb.SCALE_NOTE_GID]
     assert len(texts) == 1, "a figure carries exactly one scale note"
     return " ".join(texts[0].get_text().split("\n"))
 
@@ -48,7 +55,7 @@ def check(fig: Figure, note: str = NOTE) -> None:
     # every text shows at least MIN_TEXT_PX tall once the figure is scaled to the column
     from matplotlib.text import Text
 
-    need = plots.min_font_pt(fig)
+    need = fb.min_font_pt(fig)
     small = [
         (t.get_text(), t.get_fontsize())
         for t in fig.findobj(Text)
@@ -69,7 +76,7 @@ def terminal_frame(rng: np.random.Generator, with_components: bool) -> pd.DataFr
     n = 20
     df = pd.DataFrame(
         {
-            "agent": np.repeat(plots.AGENTS, n),
+            "agent": np.repeat(fb.AGENTS, n),
             "x_i": rng.normal(0, 6, 3 * n),
             "x_j": rng.normal(0, 6, 3 * n),
             "v_i": rng.normal(0, 0.7, 3 * n),
@@ -84,11 +91,11 @@ def terminal_frame(rng: np.random.Generator, with_components: bool) -> pd.DataFr
 
 @pytest.mark.parametrize(
     "schematic",
-    [plots.schematic_pretraining, plots.schematic_initialisation, plots.schematic_onboard],
+    [ch03.schematic_pretraining, ch04.schematic_initialisation, ch06.schematic_onboard],
 )
 def test_schematics_render(schematic) -> None:
     fig = schematic()
-    check(fig, plots.SCHEMATIC_NOTE)
+    check(fig, fb.SCHEMATIC_NOTE)
     ax = fig.axes[0]
     assert len(ax.patches) >= 8, "boxes and arrows are drawn"
     assert any("Demonstration" in t.get_text() for t in ax.texts)
@@ -96,13 +103,13 @@ def test_schematics_render(schematic) -> None:
 
 
 def test_target_velocity_field(rng: np.random.Generator) -> None:
-    check(plots.target_velocity_field(EnvConfig(), synthetic_states(), scale_note=NOTE))
-    check(plots.target_velocity_field(EnvConfig(), None, scale_note=NOTE))
+    check(ch01.target_velocity_field(EnvConfig(), synthetic_states(), scale_note=NOTE))
+    check(ch01.target_velocity_field(EnvConfig(), None, scale_note=NOTE))
 
 
 def test_on_target_velocity_points_at_the_target_point() -> None:
     xi, xj, xk = np.array([500.0]), np.array([0.0]), np.array([1015.0])
-    v = plots._on_target_velocity(EnvConfig(), xi, xj, xk)
+    v = ch01._on_target_velocity(EnvConfig(), xi, xj, xk)
     direction = v[:, 0] / np.linalg.norm(v[:, 0])
     expected = -np.array([500.0, 0.0, 1000.0]) / np.hypot(500.0, 1000.0)
     assert np.allclose(direction, expected)
@@ -121,7 +128,7 @@ def test_demo_comparison() -> None:
     }
     crash = {**run, "total_reward": -90.0, "landed": False, "reward_terms": {}}
     runs = {"shaped": [run, run], "min-fuel": [crash, crash], "tracker": [run, crash]}
-    check(plots.demo_comparison(runs, EnvConfig(), scale_note=NOTE, ic_labels=["a", "b"]))
+    check(ch02.demo_comparison(runs, EnvConfig(), scale_note=NOTE, ic_labels=["a", "b"]))
 
 
 def test_learning_curve(rng: np.random.Generator) -> None:
@@ -133,15 +140,15 @@ def test_learning_curve(rng: np.random.Generator) -> None:
         }
         for s in range(3)
     }
-    check(plots.learning_curve(logs, 1, window=50, scale_note=NOTE, paper_last100=-28.5))
+    check(ch03.learning_curve(logs, 1, window=50, scale_note=NOTE, paper_last100=-28.5))
     # a single seed with a reward-only log (fewer episodes than the window)
-    check(plots.learning_curve({7: {"reward": np.arange(5.0)}}, 7, scale_note=NOTE))
+    check(ch03.learning_curve({7: {"reward": np.arange(5.0)}}, 7, scale_note=NOTE))
 
 
 @pytest.mark.parametrize("with_components", [True, False])
 def test_terminal_figures(rng: np.random.Generator, with_components: bool) -> None:
     df = terminal_frame(rng, with_components)
-    for fn in (plots.terminal_positions, plots.terminal_velocities, plots.terminal_k_velocity):
+    for fn in (ch06.terminal_positions, ch06.terminal_velocities, ch06.terminal_k_velocity):
         fig = fn(df, scale_note=NOTE)
         check(fig)
         assert len([ax for ax in fig.axes if ax.get_title()]) == 3, "one panel per agent"
@@ -149,7 +156,7 @@ def test_terminal_figures(rng: np.random.Generator, with_components: bool) -> No
 
 def test_terminal_figures_subset_of_agents(rng: np.random.Generator) -> None:
     df = terminal_frame(rng, True)
-    fig = plots.terminal_positions(df, scale_note=NOTE, agents=["online_updated"])
+    fig = ch06.terminal_positions(df, scale_note=NOTE, agents=["online_updated"])
     check(fig)
     assert len(fig.axes) == 1
 
@@ -158,16 +165,16 @@ def test_trajectory_figures() -> None:
     states = synthetic_states()
     t = np.arange(len(states)) * 0.2
     thrusts = np.tile([3333.3, -10000.0, 13000.0], (len(states) - 1, 1))
-    check(plots.trajectory_positions(t, states, scale_note=NOTE))
-    check(plots.trajectory_velocities(t, states, scale_note=NOTE))
-    check(plots.trajectory_velocities(t, states, scale_note=NOTE, env_cfg=EnvConfig()))
-    check(plots.trajectory_thrusts(t, thrusts, scale_note=NOTE))
-    check(plots.trajectory_thrusts(t, thrusts, scale_note=NOTE, env_cfg=EnvConfig()))
+    check(ch06.trajectory_positions(t, states, scale_note=NOTE))
+    check(ch06.trajectory_velocities(t, states, scale_note=NOTE))
+    check(ch06.trajectory_velocities(t, states, scale_note=NOTE, env_cfg=EnvConfig()))
+    check(ch06.trajectory_thrusts(t, thrusts, scale_note=NOTE))
+    check(ch06.trajectory_thrusts(t, thrusts, scale_note=NOTE, env_cfg=EnvConfig()))
 
 
 def test_update_time_histogram(rng: np.random.Generator) -> None:
     total = rng.lognormal(np.log(1.2e-3), 0.2, 100)
-    fig = plots.update_time_histogram(
+    fig = ch08.update_time_histogram(
         total, 0.2, NOTE, "paper: 0.05-0.10 s, max 0.276 s", algebra_s=0.7 * total
     )
     check(fig)
@@ -193,16 +200,16 @@ def test_pareto_scatter(rng: np.random.Generator) -> None:
     )
     mask = np.zeros(len(df), dtype=bool)
     mask[[0, 11, 25, 33]] = True
-    check(plots.pareto_scatter(df, mask, scale_note=NOTE, selected=(80, 4)))
+    check(ch05.pareto_scatter(df, mask, scale_note=NOTE, selected=(80, 4)))
     freq = pd.Series({(40, 2): 1, (40, 4): 1, (80, 4): 1, (160, 16): 1})
-    check(plots.pareto_scatter(df, mask, freq, scale_note=NOTE))
+    check(ch05.pareto_scatter(df, mask, freq, scale_note=NOTE))
 
 
 def test_save_figure_and_captions(tmp_path: Path) -> None:
-    fig = plots.trajectory_positions(np.arange(3.0), synthetic_states(3), scale_note=NOTE)
-    out = plots.save_figure(fig, tmp_path / "sub" / "fig.png")
+    fig = ch06.trajectory_positions(np.arange(3.0), synthetic_states(3), scale_note=NOTE)
+    out = fb.save_figure(fig, tmp_path / "sub" / "fig.png")
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    text = plots.caption(
+    text = ch06.caption(
         "Figure 8",
         "Positions.",
         preset="smoke",
@@ -215,9 +222,9 @@ def test_save_figure_and_captions(tmp_path: Path) -> None:
         "smoke",
         "SMOKE RUN",
         "trajectory.npz",
-        "lander.book.figures.trajectory",
+        "lander.book.chapters.ch06_offline_online.trajectory_positions",
     ):
         assert part in text
     from lander.artifacts import REPO_ROOT
 
-    assert plots.artifact_label(REPO_ROOT / "data" / "x.npz") == "data/x.npz"
+    assert fb.artifact_label(REPO_ROOT / "data" / "x.npz") == "data/x.npz"

@@ -1,4 +1,4 @@
-"""Tests for lander.book.report: the verdict logic on synthetic inputs, and the report, the
+"""Tests for lander.book.report.report: the verdict logic on synthetic inputs, and the report, the
 across-seeds table and the provenance tables on the smoke artifacts when they are current.
 
 CI runs the smoke stages before the notebooks, so the smoke-artifact tests skip only in a
@@ -14,7 +14,7 @@ import pandas as pd
 import pytest
 
 from lander import artifacts, paper
-from lander.book import report
+from lander.book.report import report
 from lander.config import load_config
 from lander.paper import PaperValue
 from lander.pipeline import stages
@@ -319,7 +319,7 @@ def test_build_report_is_deterministic(smoke_report: pd.DataFrame) -> None:
 
 @needs_smoke
 def test_build_report_reduced_scale_marks_every_grade(monkeypatch) -> None:
-    from lander.book import verdicts
+    from lander.book.report import verdicts
 
     monkeypatch.setattr(verdicts, "scale_of", lambda cfg: "reduced")
     rep = report.build_report(SMOKE, n_resamples=100)
@@ -398,7 +398,7 @@ def test_summary_grid_counts_every_claim_once(smoke_report: pd.DataFrame) -> Non
     # each of the intro's two tables links its CSV, written beside the intro
     assert md.count('class="lander-data-link"') == 2
     assert 'href="data/intro/claims-per-item.csv"' in md
-    from lander.book import datafiles
+    from lander.book.kit import datafiles
 
     back = pd.read_csv(datafiles.DATA_DIR / "intro" / "claims-per-item.csv")
     assert back["reproduced"].sum() + back["not graded"].sum() + back["not reproduced"].sum() == (
@@ -428,7 +428,7 @@ def test_verdicts_at_both_lengths_line_up_every_claim():
     verdicts, no outcome change, and a claim only one side holds is kept."""
     from dataclasses import replace
 
-    from lander.book import lengths
+    from lander.book.report import lengths
 
     cfg = load_config("smoke")
     rep = report.build_report(cfg, n_resamples=50)
@@ -445,7 +445,7 @@ def test_verdicts_at_both_lengths_line_up_every_claim():
 def test_a_comparison_run_still_training_is_reported_where_it_stands():
     from dataclasses import replace
 
-    from lander.book import lengths
+    from lander.book.report import lengths
 
     text = lengths.progress_sentence(load_config("book"))
     assert text.startswith("Preset `long`") or "is complete" in text
@@ -457,7 +457,7 @@ def test_a_comparison_run_still_training_is_reported_where_it_stands():
 @pytest.mark.usefixtures("smoke_data")
 def test_the_smoke_book_sets_every_claim_beside_its_longer_twins():
     """The path the book and long runs take once both are complete, on the smoke pair."""
-    from lander.book import lengths
+    from lander.book.report import lengths
 
     cfg = load_config("smoke")
     rep = report.build_report(cfg, n_resamples=50)

@@ -5,7 +5,7 @@ import numpy as np
 import pandas as pd
 
 from lander import artifacts
-from lander.book.provenance import kernels_text, libraries_text
+from lander.book.report.provenance import kernels_text, libraries_text
 from lander.pipeline import rerun
 
 

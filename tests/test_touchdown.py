@@ -192,7 +192,7 @@ def _summary(short_better, long_better):
 
 
 def test_the_book_names_a_shortfall_and_a_discounted_preference_from_the_records():
-    from lander.book import gap_touchdown as gtd
+    from lander.book.chapters.ch09_gap import touchdown as gtd
 
     s = _summary(0.96, 0.23)
     table = gtd.branches_table(s)

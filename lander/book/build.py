@@ -17,8 +17,8 @@ from pathlib import Path
 from typing import Any
 
 from lander import artifacts
-from lander.book.provenance import (  # noqa: F401 - execution_record re-exported
-    BOOK_DIR,
+from lander.book.kit.datafiles import BOOK_DIR
+from lander.book.report.provenance import (  # noqa: F401 - execution_record re-exported
     EXECUTED_DIR,
     NOTEBOOK_DIR,
     execution_record,
@@ -240,7 +240,7 @@ def execute_notebooks(cfg: Config, overrides: list[str] | None = None) -> int:
     import jupytext
     import papermill as pm
 
-    from lander.book import datafiles
+    from lander.book.kit import datafiles
 
     EXECUTED_DIR.mkdir(parents=True, exist_ok=True)
     datafiles.reset()
@@ -296,7 +296,7 @@ SUMMARY_PATH = BOOK_DIR / "generated" / "summary.md"
 def write_summary(cfg: Config, path: Path = SUMMARY_PATH) -> Path:
     """The one-screen summary the intro includes: claims reproduced per paper item and the
     grading rule, computed from this preset's artifacts (``report.summary_markdown``)."""
-    from lander.book import report
+    from lander.book.report import report
 
     text = report.summary_markdown(report.build_report(cfg, rng_seed=0), cfg)
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -123,7 +123,7 @@ def full_rerun(
     """Re-run ``stage`` of ``cfg``'s preset into a scratch data folder and compare it with
     the shipped one (module docstring); ``report(cfg, scratch)``, when given, says how the
     report's claims move with the re-run in place (the book layer's
-    :func:`lander.book.reproducing.verdict_moves`). Returns the record (written to
+    :func:`lander.book.chapters.ch13_reproducing.verdict_moves`). Returns the record (written to
     ``data/<preset>/reruns/<stage>-<cpu>.json`` by :func:`write_record`)."""
     if stage not in stages.ALL_STAGES:
         raise artifacts.ArtifactError(f"unknown stage {stage!r}; valid: {list(stages.ALL_STAGES)}")

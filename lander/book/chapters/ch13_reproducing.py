@@ -9,7 +9,7 @@ from typing import Any
 import pandas as pd
 
 from lander import artifacts
-from lander.book.provenance import libraries_text
+from lander.book.report.provenance import libraries_text
 from lander.config import Config, load_config
 from lander.pipeline import rerun, stages
 
@@ -111,7 +111,7 @@ def verdict_moves(cfg: Config, root: Path) -> dict[str, Any] | None:
     """Every claim of the report whose verdict or value moves when the re-run stage
     replaces the shipped one; ``error`` instead when the report refuses the scratch folder
     (a stage that reads the re-run one is then stale there)."""
-    from lander.book.claims import build_report
+    from lander.book.report.claims import build_report
 
     try:
         a = build_report(cfg, rng_seed=0)

@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from lander.analysis import metrics
+from lander.book.kit.verdict_words import AGREE, DIFFER, REDUCED_SUFFIX  # noqa: F401
 from lander.config import Config
 from lander.paper import PaperValue
 from lander.pipeline import stages
@@ -89,11 +90,6 @@ TABLE4_MAPPING = (
 #: Stages the report reads, in pipeline order (notebook_setup checks they are current).
 REPORT_STAGES: tuple[str, ...] = tuple(stages.STAGES)
 
-#: Outcomes that agree with the paper / disagree with it (before the scale suffix).
-AGREE: tuple[str, ...] = ("consistent", "matches", "supports")
-DIFFER: tuple[str, ...] = ("differs", "does not support")
-#: Appended to every graded verdict below paper scale.
-REDUCED_SUFFIX = " (reduced scale)"
 #: The verdict of every claim under the smoke preset.
 SMOKE_VERDICT = "not graded (smoke)"
 _NOT_AVAILABLE = "not available"

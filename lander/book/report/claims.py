@@ -1,5 +1,5 @@
 """The claims of the paper, each compared with ours by the rules of
-:mod:`lander.book.verdicts`; :func:`build_report` assembles them."""
+:mod:`lander.book.report.verdicts`; :func:`build_report` assembles them."""
 
 from __future__ import annotations
 
@@ -13,8 +13,8 @@ import pandas as pd
 
 from lander import artifacts, paper
 from lander.analysis import metrics
-from lander.book.online_updates import identical_note, online_effect
-from lander.book.verdicts import (
+from lander.book.report.online_effect import identical_note, online_effect
+from lander.book.report.verdicts import (
     _HARDWARE,
     _TABLE5_AGENTS,
     QUALITATIVE_RULES,

@@ -20,8 +20,8 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import urljoin, urlsplit
 
-from lander.book.browser_rules import INSPECT_PAGE_JS, PageReport, judge_layout
-from lander.book.offline_check import LOCAL_SCHEMES
+from lander.book.checks.browser_rules import INSPECT_PAGE_JS, PageReport, judge_layout
+from lander.book.checks.offline_check import LOCAL_SCHEMES
 
 # ---------------------------------------------------------------------------------------------
 # Browser check

@@ -95,8 +95,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from lander.book.browser_check import DEFAULT_CHROMIUM, run_browser
-from lander.book.offline_check import run_offline
+from lander.book.checks.browser_check import DEFAULT_CHROMIUM, run_browser
+from lander.book.checks.offline_check import run_offline
 
 # ---------------------------------------------------------------------------------------------
 # Command line

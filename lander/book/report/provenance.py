@@ -10,6 +10,7 @@ from typing import Any
 import pandas as pd
 
 from lander import artifacts
+from lander.book.kit.datafiles import BOOK_DIR
 from lander.config import Config
 from lander.pipeline import stages
 
@@ -19,7 +20,6 @@ from lander.pipeline import stages
 
 #: Where the notebooks' sources are, and where the book build writes the executed ones.
 NOTEBOOK_DIR = artifacts.REPO_ROOT / "notebooks"
-BOOK_DIR = artifacts.REPO_ROOT / "book"
 EXECUTED_DIR = BOOK_DIR / "notebooks"
 
 

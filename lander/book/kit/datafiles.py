@@ -1,7 +1,7 @@
 """The numbers behind the book's tables and figures, as CSV files beside them.
 
-Every table that :mod:`lander.book.layout` shows and every figure that
-:func:`lander.book.figure_base.show` shows writes its numbers, while the notebook runs, to
+Every table that :mod:`lander.book.kit.layout` shows and every figure that
+:func:`lander.book.kit.figure_base.show` shows writes its numbers, while the notebook runs, to
 ``book/generated/html/data/<page>/<name>.csv``. The book's ``html_extra_path`` copies
 ``book/generated/html/`` into the built site, so the file lands at
 ``book/_build/html/data/<page>/<name>.csv`` and the page links it with a relative URL that
@@ -31,8 +31,9 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from lander import artifacts
-from lander.book.provenance import BOOK_DIR
 
+#: The book's folder (sources, the executed notebooks, the build).
+BOOK_DIR = artifacts.REPO_ROOT / "book"
 #: The folder html_extra_path copies into the site (book/_config.yml).
 EXTRA_DIR = BOOK_DIR / "generated" / "html"
 #: Where the data files go (``data/`` at the root of the built site).
@@ -100,7 +101,7 @@ def _check_name(name: str) -> None:
 def csv_frame(frame: pd.DataFrame) -> pd.DataFrame:
     """``frame`` as it goes into its CSV: columns flattened to text, the index as leading
     columns unless it is an unnamed 0..n-1 range, and the identifier of every
-    :class:`lander.book.layout.Named` label in a column of its own after it."""
+    :class:`lander.book.kit.layout.Named` label in a column of its own after it."""
     out = _flat_frame(frame)
     for pos, col in reversed(list(enumerate(out.columns))):
         codes = [getattr(v, "code", None) for v in out[col]]

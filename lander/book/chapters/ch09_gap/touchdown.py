@@ -9,7 +9,7 @@ from typing import Any
 
 import pandas as pd
 
-from lander.book.gap_figures import _num, pct
+from lander.book.chapters.ch09_gap.figures import _num, pct
 
 #: The controllers that continue a branch, as the book names them.
 CONTROLLER_NAMES = {

@@ -9,7 +9,7 @@ from typing import Any
 
 import pandas as pd
 
-from lander.book.gap_figures import _num, count_text
+from lander.book.chapters.ch09_gap.figures import _num, count_text
 
 
 def _follower_name(r: Mapping[str, Any]) -> str:

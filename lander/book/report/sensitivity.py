@@ -1,10 +1,7 @@
-"""Chapter 10, "What the paper leaves open": its tables, figures and computed sentences.
-
-It reads the sensitivity stage of the page's preset and, read only, of the preset it is
-compared with (``compare_with``: the other training length), so the page of either length
-shows every pretrained agent of both. Everything here is a pure function of the records
-:func:`load_chapter` loads once.
-"""
+"""Chapter 10's records read once and graded with pure functions: the sensitivity stage of
+each training length (:class:`LengthRecords`), the objective test's verdict, each variant's
+verdict, the best of 32 seeds, and the findings that chapters 9 and 11 quote
+(:func:`findings`, :func:`findings_markdown`, :func:`closing_row`)."""
 
 from __future__ import annotations
 
@@ -13,25 +10,21 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
-from matplotlib.figure import Figure
 
-from lander import artifacts, paper
+from lander import artifacts
 from lander.analysis import objective as ob
 from lander.analysis import sensitivity as sa
-from lander.book.figure_base import _stamp
-from lander.choices import VARIANTS, ledger_rows
 from lander.config import Config, load_config
 
 BASELINE = "baseline"
-#: The paper's pretrained agent (Table 5 medians), beside each variant's bulk.
-PAPER_BULK = {k: v.median for k, v in paper.TABLE5["Pretrained"].items()}
-#: The paper's last-100 mean reward of its best pretrained agent (section 4.1).
-PAPER_LAST100 = paper.get_claim("sec4_1.best_pretrained_last100_mean_reward").value
+
+
 #: The best-of-32 table's column of the chance of reaching the paper's bound.
 P_COLUMN = "P(best of 32 <= paper's bound)"
+
+
 #: Generator label of the best-of-32 draws (beside the evaluate stage's seed).
 _BEST_OF_STREAM = 30
 
@@ -83,11 +76,6 @@ def load_chapter(cfg: Config, root: Path | None = None) -> list[LengthRecords]:
     return sorted(found, key=lambda x: x.episodes)
 
 
-def ledger_table(cfg: Config) -> pd.DataFrame:
-    """The ledger of silent choices (:data:`lander.choices.LEDGER`) with ``cfg``'s values."""
-    return pd.DataFrame(ledger_rows(cfg))
-
-
 def status_text(lengths: list[LengthRecords]) -> str:
     """Which runs of the stage have finished, per preset: a partial run says so."""
     parts = []
@@ -112,11 +100,6 @@ def status_text(lengths: list[LengthRecords]) -> str:
     return " ".join(parts)
 
 
-# ---------------------------------------------------------------------------------------
-# The objective test
-# ---------------------------------------------------------------------------------------
-
-
 def objective_table(lengths: list[LengthRecords], step: int = 0) -> pd.DataFrame:
     """Per pretrained agent (the baseline seeds of both lengths, then the variants), the
     objective test's verdict from branch step ``step``: all free falls, in the failure
@@ -135,29 +118,6 @@ def objective_table(lengths: list[LengthRecords], step: int = 0) -> pd.DataFrame
     out = pd.concat(frames, ignore_index=True)
     out["agent"] = out["variant"] + " seed " + out["seed"].astype(str)
     return out
-
-
-def objective_display(table: pd.DataFrame) -> pd.DataFrame:
-    """The objective table as the page shows it."""
-    rows = []
-    for _, r in table.iterrows():
-        rows.append(
-            {
-                "Length (episodes)": f"{r['episodes']:,}",
-                "Agent": r["agent"],
-                "Part": r["part"],
-                "Free falls": int(r["n"]),
-                "Beaten by a landing controller": f"{r['beaten_k']} "
-                f"({_pct(r['beaten_rate'])}; {_pct(r['beaten_low'])}-{_pct(r['beaten_high'])})"
-                if r["n"]
-                else "-",
-                "Mean gain": _num(r["mean_gain"], 2),
-                "Mean max_a Q": _num(r["mean_q_max"], 2),
-                "Mean earned": _num(r["mean_agent"], 2),
-                "Verdict": r["verdict"],
-            }
-        )
-    return pd.DataFrame(rows)
 
 
 def objective_verdict(table: pd.DataFrame) -> dict[str, Any]:
@@ -210,108 +170,6 @@ def objective_sentence(v: Mapping[str, Any], gamma: float) -> str:
     )
 
 
-def crash_weight_sentence(lengths: list[LengthRecords], gamma: float, dt: float) -> str:
-    """How far the crash lies beyond the objective's horizon: the median steps from the
-    first state to the end of a free fall (``dt``: the control step, s), and the weight
-    gamma^(T - 1) its last reward (the crash) gets in the discounted return."""
-    steps = []
-    for x in lengths:
-        o = x.objective
-        if len(o):
-            own = o[(o["variant"] == BASELINE) & (o["controller"] == "agent")]
-            steps.append(own[own["branch_step"] == 0]["steps_to_go"].to_numpy())
-    if not steps or not sum(len(s) for s in steps):
-        return ""
-    t = float(np.median(np.concatenate(steps)))
-    return (
-        f"A free fall ends a median {t:.0f} steps ({t * dt:.0f} s) after its first state: "
-        f"its crash enters the discounted return with weight gamma^{t - 1:.0f} = "
-        f"{gamma ** (t - 1):.1e}, so what decides the comparison is the shaped reward of "
-        "eq 18 over the first seconds, which the landing controllers earn more of, not the "
-        "crash."
-    )
-
-
-def controller_display(lengths: list[LengthRecords]) -> pd.DataFrame:
-    """Each continuing controller pooled over the baseline agents of each length."""
-    frames = []
-    for x in lengths:
-        if not len(x.objective):
-            continue
-        o = x.objective[x.objective["variant"] == BASELINE]
-        c = ob.controller_table(o)
-        c.insert(0, "episodes", x.episodes)
-        frames.append(c)
-    if not frames:
-        return pd.DataFrame()
-    c = pd.concat(frames, ignore_index=True)
-    c["param"] = c["param"].map(lambda p: "" if pd.isna(p) else f"{p:g}")
-    return c.rename(
-        columns={
-            "episodes": "Length (episodes)",
-            "branch_step": "Branch step",
-            "controller": "Controller",
-            "param": "Gain (1/s) or brake steps",
-            "n": "Free falls",
-            "discounted": "Mean discounted return",
-            "undiscounted": "Mean return (eq 18)",
-            "landed": "Share landed",
-            "beats_agent": "Share beating the agent",
-        }
-    ).drop(columns=["variant"])
-
-
-def objective_figure(lengths: list[LengthRecords], scale_note: str) -> Figure:
-    """Per free fall of each baseline agent (branch step 0): the agent's own discounted
-    return (x) against the best landing continuation's (y); above the diagonal the landing
-    earns more of the agent's own objective."""
-    fig, ax = plt.subplots(figsize=(6.4, 4.8))
-    lo, hi = np.inf, -np.inf
-    for i, x in enumerate(lengths):
-        if not len(x.objective):
-            continue
-        t = ob.episode_table(x.objective, x.flights, x.summary["region"])
-        t = t[(t["variant"] == BASELINE) & (t["branch_step"] == 0)]
-        for inside, marker in ((False, "o"), (True, "^")):
-            s = t[t["in_region"] == inside]
-            if not len(s):
-                continue
-            ax.scatter(
-                s["agent"],
-                s["best_landing"],
-                s=14,
-                marker=marker,
-                color=f"C{i}",
-                alpha=0.7,
-                label=f"{x.episodes:,} episodes, {'in' if inside else 'outside'} the region",
-            )
-        vals = pd.concat([t["agent"], t["best_landing"]]).dropna()
-        if len(vals):
-            lo, hi = min(lo, float(vals.min())), max(hi, float(vals.max()))
-    if np.isfinite(lo):
-        ax.plot([lo, hi], [lo, hi], color="0.4", lw=1, label="equal")
-    ax.set_xlabel("agent's own continuation: discounted return")
-    ax.set_ylabel("best landing continuation: discounted return")
-    ax.legend(loc="upper left", fontsize=8)
-    return _stamp(fig, scale_note)
-
-
-# ---------------------------------------------------------------------------------------
-# The variants
-# ---------------------------------------------------------------------------------------
-
-
-def all_agents(lengths: list[LengthRecords]) -> pd.DataFrame:
-    """Every (variant, seed) of every length, with its ``episodes`` and ``preset``."""
-    frames = []
-    for x in lengths:
-        a = x.agents.copy()
-        a.insert(0, "preset", x.preset)
-        a.insert(0, "episodes", x.episodes)
-        frames.append(a)
-    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
-
-
 def all_verdicts(lengths: list[LengthRecords]) -> pd.DataFrame:
     """:func:`variant_verdicts` of every length (each against its own baseline seeds)."""
     frames = []
@@ -321,38 +179,6 @@ def all_verdicts(lengths: list[LengthRecords]) -> pd.DataFrame:
             v.insert(0, "episodes", x.episodes)
             frames.append(v)
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
-
-
-def curves_figure(lengths: list[LengthRecords], scale_note: str) -> Figure:
-    """Mean pretraining reward per 100 episodes of each variant seed of the shortest
-    length with variants, the baseline seeds in grey; dashed: a seed still training."""
-    x = next(
-        (x for x in lengths if len(x.curves) and (x.curves["variant"] != BASELINE).any()), None
-    )
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(9.0, 3.8), sharex=True)
-    if x is None:
-        return _stamp(fig, scale_note)
-    variants = [v for v in dict.fromkeys(x.curves["variant"]) if v != BASELINE]
-    first_base = x.curves[x.curves["variant"] == BASELINE]["seed"].min()
-    for (variant, seed), g in x.curves.groupby(["variant", "seed"], sort=False):
-        mid = (g["start"] + g["stop"]) / 2
-        base = variant == BASELINE
-        style = dict(
-            color="0.6" if base else f"C{variants.index(variant)}",
-            lw=1.0 if base else 1.6,
-            ls="--" if bool(g["partial"].iloc[0]) else "-",
-            label=("baseline seeds" if seed == first_base else None)
-            if base
-            else f"{variant} seed {seed}",
-        )
-        a1.plot(mid, g["reward"], **style)
-        a2.plot(mid, 100 * g["free_fall"], **{**style, "label": None})
-    a1.set_ylabel("mean reward per 100 episodes (eq 18)")
-    a2.set_ylabel("free falls per 100 training episodes (%)")
-    for ax in (a1, a2):
-        ax.set_xlabel(f"pretraining episode ({x.episodes:,} per seed)")
-    a1.legend(loc="lower right", fontsize=7)
-    return _stamp(fig, scale_note)
 
 
 def baseline_range(agents: pd.DataFrame, col: str) -> tuple[float, float]:
@@ -394,69 +220,6 @@ def variant_verdicts(agents: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(out)
 
 
-def variants_display(agents: pd.DataFrame) -> pd.DataFrame:
-    """The per-(variant, seed) table as the page shows it, the paper's values last."""
-    rows = []
-    for _, r in agents.iterrows():
-        v = r["variant"]
-        rows.append(
-            {
-                "Length (episodes)": f"{r['episodes']:,}",
-                "Variant": v if v == BASELINE else f"{v}: {VARIANTS[v].title}",
-                "Seed": int(r["seed"]),
-                "Last-100 reward": _num(r["reward_last100"], 1),
-                "Free fall, all": _rate(r, "ff_all"),
-                "Free fall, in the region": _rate(r, "ff_region"),
-                "Bulk k-velocity (m/s)": _num(r["bulk_k_velocity"], 2),
-                "Bulk fuel (kg)": _num(r["bulk_fuel_used"], 1),
-                "Bulk ij-position (m)": _num(r["bulk_ij_position"], 2),
-            }
-        )
-    rows.append(
-        {
-            "Length (episodes)": "10,000",
-            "Variant": "paper (Table 5, pretrained; section 4.1)",
-            "Seed": "best of 32",
-            "Last-100 reward": _num(PAPER_LAST100, 1),
-            "Free fall, all": "at most 1 of 500",
-            "Free fall, in the region": "-",
-            "Bulk k-velocity (m/s)": _num(PAPER_BULK["k_velocity"], 2),
-            "Bulk fuel (kg)": _num(PAPER_BULK["fuel_used"], 1),
-            "Bulk ij-position (m)": _num(PAPER_BULK["ij_position"], 2),
-        }
-    )
-    return pd.DataFrame(rows)
-
-
-def variants_figure(agents: pd.DataFrame, scale_note: str) -> Figure:
-    """Each agent's free-fall rate with its 95 % interval, coloured by training length; the
-    bands are each length's baseline seeds' range."""
-    fig, ax = plt.subplots(figsize=(7.0, 0.35 * len(agents) + 1.8))
-    lengths = sorted(agents["episodes"].unique())
-    for i, n in enumerate(lengths):
-        lo, hi = baseline_range(agents[agents["episodes"] == n], "ff_all_rate")
-        ax.axvspan(100 * lo, 100 * hi, color=f"C{i}", alpha=0.15,
-                   label=f"{n:,} episodes: baseline seeds' range")  # fmt: skip
-    labels = []
-    for k, (_, r) in enumerate(agents.iterrows()):
-        y = len(agents) - 1 - k
-        c = f"C{lengths.index(r['episodes'])}"
-        rate, low, high = 100 * r["ff_all_rate"], 100 * r["ff_all_low"], 100 * r["ff_all_high"]
-        marker = "s" if r["variant"] == BASELINE else "o"
-        ax.errorbar(rate, y, xerr=[[rate - low], [high - rate]], fmt=marker, color=c, capsize=3)
-        labels.append((y, f"{r['variant']} seed {int(r['seed'])}"))
-    ax.axvline(100 * 1 / 500, color="C3", ls="--", lw=1, label="paper: at most 1 of 500")
-    ax.set_yticks([y for y, _ in labels], [t for _, t in labels])
-    ax.set_xlabel("free-fall rate on the evaluation episodes (%), 95 % Wilson interval")
-    ax.legend(loc="lower right", fontsize=8)
-    return _stamp(fig, scale_note)
-
-
-# ---------------------------------------------------------------------------------------
-# Best of 32
-# ---------------------------------------------------------------------------------------
-
-
 def best_of_32_table(lengths: list[LengthRecords], cfg: Config, bound: float) -> pd.DataFrame:
     """:func:`lander.analysis.sensitivity.best_of_n` of each length's baseline seeds (and of
     both pooled), for the paper's 32 seeds."""
@@ -487,32 +250,8 @@ def best_of_32_table(lengths: list[LengthRecords], cfg: Config, bound: float) ->
     return pd.DataFrame(rows)
 
 
-# ---------------------------------------------------------------------------------------
-# Formatting
-# ---------------------------------------------------------------------------------------
-
-
 def _pct(x: Any) -> str:
     return "-" if x is None or not np.isfinite(x) else f"{100 * float(x):.1f} %"
-
-
-def _num(x: Any, digits: int) -> str:
-    return "-" if x is None or not np.isfinite(x) else f"{float(x):.{digits}f}"
-
-
-def _rate(r: Mapping[str, Any], prefix: str) -> str:
-    n = r[f"{prefix}_n"]
-    if not n:
-        return "-"
-    return (
-        f"{int(r[f'{prefix}_k'])}/{int(n)} ({_pct(r[f'{prefix}_rate'])}; "
-        f"{_pct(r[f'{prefix}_low'])}-{_pct(r[f'{prefix}_high'])})"
-    )
-
-
-# ---------------------------------------------------------------------------------------
-# What the chapter found, for chapter 9's closing table and chapter 11's report
-# ---------------------------------------------------------------------------------------
 
 
 def findings(cfg: Config, root: Path | None = None) -> dict[str, Any] | None:

@@ -161,6 +161,7 @@ def caption(
     scale_note: str,
     artifact: str,
     function: str,
+    module: str,
 ) -> str:
     """Markdown caption naming what a figure reproduces, its scale, data and drawing code.
 
@@ -169,11 +170,12 @@ def caption(
         text: what the reader sees.
         preset, scale_note: the configuration's preset name and :attr:`Config.scale_note`.
         artifact: the stage artifact(s) the data come from, e.g. ``data/book/evaluate/...``.
-        function: the :mod:`lander.book.figures` function that drew it.
+        function: the function that drew it, in ``module`` (a chapter module's ``__name__``:
+            each chapter module's ``caption`` passes its own).
     """
     return (
         f"**{paper_figure}.** {text} *Preset `{preset}`: {scale_note}.* "
-        f"Data: `{artifact}`. Drawn by `lander.book.figures.{function}`."
+        f"Data: `{artifact}`. Drawn by `{module}.{function}`."
     )
 
 
@@ -188,12 +190,12 @@ def is_schematic(fig: Figure) -> bool:
 
 def show(fig: Figure, caption_markdown: str, *, name: str | None) -> None:
     """In a notebook: display ``fig``, close it, and display its caption under it and the
-    data line under that: the figure's plotted data (:func:`lander.book.datafiles.
+    data line under that: the figure's plotted data (:func:`lander.book.kit.datafiles.
     figure_frame`) written to the page's CSV file ``name`` and linked. ``name=None`` is for
     a method schematic only (:func:`is_schematic`), whose line says it plots no data."""
     from IPython.display import HTML, Markdown, display
 
-    from lander.book import datafiles
+    from lander.book.kit import datafiles
 
     if name is None:
         if not is_schematic(fig):

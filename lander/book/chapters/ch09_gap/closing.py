@@ -10,7 +10,7 @@ from typing import Any
 import pandas as pd
 
 from lander.analysis import gap as ga
-from lander.book.gap_figures import (
+from lander.book.chapters.ch09_gap.figures import (
     OTHER_LENGTH,
     PRESET_LENGTH,
     _num,
@@ -18,8 +18,8 @@ from lander.book.gap_figures import (
     pct,
     region_desc,
 )
-from lander.book.gap_followers import follower_span
-from lander.book.gap_touchdown import touchdown_cause
+from lander.book.chapters.ch09_gap.followers import follower_span
+from lander.book.chapters.ch09_gap.touchdown import touchdown_cause
 
 
 def _range_text(rows: Sequence[Mapping[str, Any]], key: str, fmt) -> str:
@@ -210,7 +210,7 @@ def closing_rows(
     trajectory stage's summary (fuel_used kg, k_velocity m/s); ``paper_trajectory``: the
     paper's values of the same keys (section 4.3); ``shared``: :func:`shared_free_falls`;
     ``why``: chapter 10's row on why the agent free-falls
-    (:func:`lander.book.leaves_open.closing_row`), set after the free fall's."""
+    (:func:`lander.book.report.sensitivity.closing_row`), set after the free fall's."""
     ev = summary["evaluate"]
     n_ev = summary["episodes"]
     bound = summary["paper_free_fall_bound"].get("Table 5: Pretrained")

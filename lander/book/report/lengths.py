@@ -12,9 +12,9 @@ from pathlib import Path
 
 import pandas as pd
 
-from lander.book.claims import build_report
-from lander.book.report import _base, verdict_counts
-from lander.book.verdicts import AGREE, DIFFER, REPORT_STAGES
+from lander.book.report.claims import build_report
+from lander.book.report.report import _base, verdict_counts
+from lander.book.report.verdicts import AGREE, DIFFER, REPORT_STAGES
 from lander.config import Config, load_config
 from lander.pipeline import stages
 

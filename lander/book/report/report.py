@@ -30,7 +30,8 @@ import pandas as pd
 
 from lander import paper
 from lander.analysis import metrics
-from lander.book.claims import (  # noqa: F401
+from lander.book.kit.layout import Code
+from lander.book.report.claims import (  # noqa: F401
     _claims,
     _custom,
     _figure7,
@@ -48,8 +49,7 @@ from lander.book.claims import (  # noqa: F401
     build_report,
     require_stages,
 )
-from lander.book.layout import Code
-from lander.book.provenance import (  # noqa: F401
+from lander.book.report.provenance import (  # noqa: F401
     _KEY_PACKAGES,
     _join,
     environment_table,
@@ -57,7 +57,7 @@ from lander.book.provenance import (  # noqa: F401
     provenance_table,
     rerun_table,
 )
-from lander.book.verdicts import (  # noqa: F401
+from lander.book.report.verdicts import (  # noqa: F401
     _HARDWARE,
     _NOT_AVAILABLE,
     _TABLE5_AGENTS,
@@ -176,9 +176,9 @@ GRADING_TABLE: tuple[tuple[str, str, str], ...] = (
 
 def summary_markdown(report: pd.DataFrame, cfg: Config) -> str:
     """The one-screen summary the intro opens with: the sentence, the grid and the rule,
-    each table's CSV written to the intro's data files (:mod:`lander.book.datafiles`)."""
-    from lander.book import datafiles
-    from lander.book.layout import table_html
+    each table's CSV written to the intro's data files (:mod:`lander.book.kit.datafiles`)."""
+    from lander.book.kit import datafiles
+    from lander.book.kit.layout import table_html
 
     grid = summary_grid(report)
     rule = pd.DataFrame(GRADING_TABLE, columns=["claim kind", "statistic", "pass rule"])

@@ -1,9 +1,9 @@
 """The figures and tables of chapter 9 (why our numbers differ from the paper's), drawn from
 the ``gap`` stage's artifacts (:mod:`lander.pipeline.gap`).
 
-Like :mod:`lander.book.figures`: every figure function takes data plus the configuration's
+Like the other chapter modules: every figure function takes data plus the configuration's
 ``scale_note`` and stamps it on the figure; every table function returns a DataFrame for
-:func:`lander.book.layout.show`. The prose of the chapter is built here too
+:func:`lander.book.kit.layout.show`. The prose of the chapter is built here too
 (:func:`closing_rows` and the ``*_text`` helpers): every number in it comes from the
 artifacts, never from the notebook.
 """
@@ -21,7 +21,7 @@ from matplotlib.figure import Figure
 
 from lander.analysis import gap as ga
 from lander.analysis.gap import STATE_UNITS, k_levels
-from lander.book.figure_base import _AXIS_COLORS, _GREY, _stamp, caption
+from lander.book.kit.figure_base import _AXIS_COLORS, _GREY, _stamp, caption
 
 #: How the stage labels the two training lengths (lander.pipeline.gap.BOOK / LONG): the
 #: preset's own seeds and those of ``gap.long_source``, the run at the other length.
@@ -36,10 +36,8 @@ EXPERIMENTS = {
 
 
 def gap_caption(paper_figure: str, text: str, **kw: Any) -> str:
-    """:func:`lander.book.figure_base.caption` for a figure drawn by this module."""
-    return caption(paper_figure, text, **kw).replace(
-        "`lander.book.figures.", "`lander.book.gap_figures."
-    )
+    """:func:`lander.book.kit.figure_base.caption` for a figure drawn by this module."""
+    return caption(paper_figure, text, module=__name__, **kw)
 
 
 def pct(x: float | None, digits: int = 1) -> str:

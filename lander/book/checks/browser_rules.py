@@ -7,7 +7,7 @@ scrolling with its first column kept in view, readable text, no word split over 
 no header row holding only an index name, a data link beside it), figures (a data link
 under the caption, or a schematic's statement that it plots none), data links that answer
 with a CSV, display equations within the column and not clipped, no object repr, no
-parameter cell. :mod:`lander.book.browser_check` drives Chromium and adds the rules about
+parameter cell. :mod:`lander.book.checks.browser_check` drives Chromium and adds the rules about
 requests, the console, images and MathJax.
 """
 

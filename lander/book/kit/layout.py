@@ -3,7 +3,7 @@
 Every table a notebook shows goes through :func:`show` (or :func:`show_beside`,
 :func:`show_report`), which formats each cell for a reader (integers as integers,
 thousands separated, about three significant digits, NaN as "-"), writes the frame's own
-numbers to a CSV file (:mod:`lander.book.datafiles`) and renders the table in a box: the
+numbers to a CSV file (:mod:`lander.book.kit.datafiles`) and renders the table in a box: the
 caption above it (what the table is, where its data came from, the preset's scale), the
 table, and the link to its CSV below.
 
@@ -26,7 +26,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 import pandas as pd
 
-from lander.book import datafiles
+from lander.book.kit import datafiles
 from lander.config import Config
 
 #: The CSS class of every book table (styled in book/_static/lander.css).
@@ -351,7 +351,7 @@ def metric_labels(frame: pd.DataFrame) -> pd.DataFrame:
 
 def verdict_kind(verdict: str) -> str:
     """'reproduced', 'not reproduced' or 'not graded', whatever the scale suffix."""
-    from lander.book.verdicts import AGREE, DIFFER, REDUCED_SUFFIX
+    from lander.book.kit.verdict_words import AGREE, DIFFER, REDUCED_SUFFIX
 
     base = str(verdict).removesuffix(REDUCED_SUFFIX)
     if base in AGREE:
@@ -370,9 +370,9 @@ def _mark(verdict: str) -> str:
 
 
 def paper_layout(wide: pd.DataFrame) -> pd.DataFrame:
-    """A :func:`lander.book.report.beside_paper` table in the paper's layout: one row per paper
-    row and metric (named with its unit), one cell "ours / paper" per statistic, and the
-    verdict of the median marked."""
+    """A :func:`lander.book.report.report.beside_paper` table in the paper's layout: one row
+    per paper row and metric (named with its unit), one cell "ours / paper" per statistic,
+    and the verdict of the median marked."""
     out = pd.DataFrame(index=wide.index)
     for stat, label in (("median", "Median"), ("sd", "SD")):
         ours, theirs = wide[(stat, "ours")], wide[(stat, "paper")]
@@ -390,7 +390,7 @@ def paper_layout(wide: pd.DataFrame) -> pd.DataFrame:
 
 #: Reader names of the row-label levels of the paper tables.
 _ROW_NAMES = {"agent": "Agent", "metric": "Metric", "row": "Row", "pair": "Pair"}
-#: Reader names of the statistics of :func:`lander.book.report.beside_paper`.
+#: Reader names of the statistics of :func:`lander.book.report.report.beside_paper`.
 _STAT_NAMES = {
     "ours": "ours",
     "paper": "paper",
@@ -401,7 +401,7 @@ _STAT_NAMES = {
 
 
 def flat_beside(wide: pd.DataFrame) -> pd.DataFrame:
-    """A :func:`lander.book.report.beside_paper` table with one header row ("median: ours",
+    """A :func:`lander.book.report.report.beside_paper` table with one header row ("median: ours",
     "sd: difference (ours - paper)", ...) and metrics named with their units."""
     flat = wide.copy()
     flat.columns = [
@@ -429,7 +429,7 @@ def show_beside(wide: pd.DataFrame, caption: str, cfg: Config | None = None, *, 
     _display_html(table_html(paper_layout(wide), caption, href) + details)
 
 
-#: Reader names of the report's fields (:data:`lander.book.verdicts.REPORT_COLUMNS`).
+#: Reader names of the report's fields (:data:`lander.book.report.verdicts.REPORT_COLUMNS`).
 REPORT_FIELD_NAMES = {
     "key": "key",
     "claim": "claim",

@@ -1,0 +1,256 @@
+"""Chapter 10 (what the paper leaves open): the ledger of the authors' choices, the objective
+test's and the variants' tables and figures, and the pretraining curves of every variant
+seed. The records and their grading are :mod:`lander.book.report.sensitivity`."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+
+from lander import paper
+from lander.analysis import objective as ob
+from lander.book.kit.figure_base import _stamp
+from lander.book.report.sensitivity import BASELINE, LengthRecords, _pct, baseline_range
+from lander.choices import VARIANTS, ledger_rows
+from lander.config import Config
+
+#: The paper's pretrained agent (Table 5 medians), beside each variant's bulk.
+PAPER_BULK = {k: v.median for k, v in paper.TABLE5["Pretrained"].items()}
+
+
+#: The paper's last-100 mean reward of its best pretrained agent (section 4.1).
+PAPER_LAST100 = paper.get_claim("sec4_1.best_pretrained_last100_mean_reward").value
+
+
+def ledger_table(cfg: Config) -> pd.DataFrame:
+    """The ledger of silent choices (:data:`lander.choices.LEDGER`) with ``cfg``'s values."""
+    return pd.DataFrame(ledger_rows(cfg))
+
+
+def objective_display(table: pd.DataFrame) -> pd.DataFrame:
+    """The objective table as the page shows it."""
+    rows = []
+    for _, r in table.iterrows():
+        rows.append(
+            {
+                "Length (episodes)": f"{r['episodes']:,}",
+                "Agent": r["agent"],
+                "Part": r["part"],
+                "Free falls": int(r["n"]),
+                "Beaten by a landing controller": f"{r['beaten_k']} "
+                f"({_pct(r['beaten_rate'])}; {_pct(r['beaten_low'])}-{_pct(r['beaten_high'])})"
+                if r["n"]
+                else "-",
+                "Mean gain": _num(r["mean_gain"], 2),
+                "Mean max_a Q": _num(r["mean_q_max"], 2),
+                "Mean earned": _num(r["mean_agent"], 2),
+                "Verdict": r["verdict"],
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def crash_weight_sentence(lengths: list[LengthRecords], gamma: float, dt: float) -> str:
+    """How far the crash lies beyond the objective's horizon: the median steps from the
+    first state to the end of a free fall (``dt``: the control step, s), and the weight
+    gamma^(T - 1) its last reward (the crash) gets in the discounted return."""
+    steps = []
+    for x in lengths:
+        o = x.objective
+        if len(o):
+            own = o[(o["variant"] == BASELINE) & (o["controller"] == "agent")]
+            steps.append(own[own["branch_step"] == 0]["steps_to_go"].to_numpy())
+    if not steps or not sum(len(s) for s in steps):
+        return ""
+    t = float(np.median(np.concatenate(steps)))
+    return (
+        f"A free fall ends a median {t:.0f} steps ({t * dt:.0f} s) after its first state: "
+        f"its crash enters the discounted return with weight gamma^{t - 1:.0f} = "
+        f"{gamma ** (t - 1):.1e}, so what decides the comparison is the shaped reward of "
+        "eq 18 over the first seconds, which the landing controllers earn more of, not the "
+        "crash."
+    )
+
+
+def controller_display(lengths: list[LengthRecords]) -> pd.DataFrame:
+    """Each continuing controller pooled over the baseline agents of each length."""
+    frames = []
+    for x in lengths:
+        if not len(x.objective):
+            continue
+        o = x.objective[x.objective["variant"] == BASELINE]
+        c = ob.controller_table(o)
+        c.insert(0, "episodes", x.episodes)
+        frames.append(c)
+    if not frames:
+        return pd.DataFrame()
+    c = pd.concat(frames, ignore_index=True)
+    c["param"] = c["param"].map(lambda p: "" if pd.isna(p) else f"{p:g}")
+    return c.rename(
+        columns={
+            "episodes": "Length (episodes)",
+            "branch_step": "Branch step",
+            "controller": "Controller",
+            "param": "Gain (1/s) or brake steps",
+            "n": "Free falls",
+            "discounted": "Mean discounted return",
+            "undiscounted": "Mean return (eq 18)",
+            "landed": "Share landed",
+            "beats_agent": "Share beating the agent",
+        }
+    ).drop(columns=["variant"])
+
+
+def objective_figure(lengths: list[LengthRecords], scale_note: str) -> Figure:
+    """Per free fall of each baseline agent (branch step 0): the agent's own discounted
+    return (x) against the best landing continuation's (y); above the diagonal the landing
+    earns more of the agent's own objective."""
+    fig, ax = plt.subplots(figsize=(6.4, 4.8))
+    lo, hi = np.inf, -np.inf
+    for i, x in enumerate(lengths):
+        if not len(x.objective):
+            continue
+        t = ob.episode_table(x.objective, x.flights, x.summary["region"])
+        t = t[(t["variant"] == BASELINE) & (t["branch_step"] == 0)]
+        for inside, marker in ((False, "o"), (True, "^")):
+            s = t[t["in_region"] == inside]
+            if not len(s):
+                continue
+            ax.scatter(
+                s["agent"],
+                s["best_landing"],
+                s=14,
+                marker=marker,
+                color=f"C{i}",
+                alpha=0.7,
+                label=f"{x.episodes:,} episodes, {'in' if inside else 'outside'} the region",
+            )
+        vals = pd.concat([t["agent"], t["best_landing"]]).dropna()
+        if len(vals):
+            lo, hi = min(lo, float(vals.min())), max(hi, float(vals.max()))
+    if np.isfinite(lo):
+        ax.plot([lo, hi], [lo, hi], color="0.4", lw=1, label="equal")
+    ax.set_xlabel("agent's own continuation: discounted return")
+    ax.set_ylabel("best landing continuation: discounted return")
+    ax.legend(loc="upper left", fontsize=8)
+    return _stamp(fig, scale_note)
+
+
+def all_agents(lengths: list[LengthRecords]) -> pd.DataFrame:
+    """Every (variant, seed) of every length, with its ``episodes`` and ``preset``."""
+    frames = []
+    for x in lengths:
+        a = x.agents.copy()
+        a.insert(0, "preset", x.preset)
+        a.insert(0, "episodes", x.episodes)
+        frames.append(a)
+    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+
+
+def curves_figure(lengths: list[LengthRecords], scale_note: str) -> Figure:
+    """Mean pretraining reward per 100 episodes of each variant seed of the shortest
+    length with variants, the baseline seeds in grey; dashed: a seed still training."""
+    x = next(
+        (x for x in lengths if len(x.curves) and (x.curves["variant"] != BASELINE).any()), None
+    )
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(9.0, 3.8), sharex=True)
+    if x is None:
+        return _stamp(fig, scale_note)
+    variants = [v for v in dict.fromkeys(x.curves["variant"]) if v != BASELINE]
+    first_base = x.curves[x.curves["variant"] == BASELINE]["seed"].min()
+    for (variant, seed), g in x.curves.groupby(["variant", "seed"], sort=False):
+        mid = (g["start"] + g["stop"]) / 2
+        base = variant == BASELINE
+        style = dict(
+            color="0.6" if base else f"C{variants.index(variant)}",
+            lw=1.0 if base else 1.6,
+            ls="--" if bool(g["partial"].iloc[0]) else "-",
+            label=("baseline seeds" if seed == first_base else None)
+            if base
+            else f"{variant} seed {seed}",
+        )
+        a1.plot(mid, g["reward"], **style)
+        a2.plot(mid, 100 * g["free_fall"], **{**style, "label": None})
+    a1.set_ylabel("mean reward per 100 episodes (eq 18)")
+    a2.set_ylabel("free falls per 100 training episodes (%)")
+    for ax in (a1, a2):
+        ax.set_xlabel(f"pretraining episode ({x.episodes:,} per seed)")
+    a1.legend(loc="lower right", fontsize=7)
+    return _stamp(fig, scale_note)
+
+
+def variants_display(agents: pd.DataFrame) -> pd.DataFrame:
+    """The per-(variant, seed) table as the page shows it, the paper's values last."""
+    rows = []
+    for _, r in agents.iterrows():
+        v = r["variant"]
+        rows.append(
+            {
+                "Length (episodes)": f"{r['episodes']:,}",
+                "Variant": v if v == BASELINE else f"{v}: {VARIANTS[v].title}",
+                "Seed": int(r["seed"]),
+                "Last-100 reward": _num(r["reward_last100"], 1),
+                "Free fall, all": _rate(r, "ff_all"),
+                "Free fall, in the region": _rate(r, "ff_region"),
+                "Bulk k-velocity (m/s)": _num(r["bulk_k_velocity"], 2),
+                "Bulk fuel (kg)": _num(r["bulk_fuel_used"], 1),
+                "Bulk ij-position (m)": _num(r["bulk_ij_position"], 2),
+            }
+        )
+    rows.append(
+        {
+            "Length (episodes)": "10,000",
+            "Variant": "paper (Table 5, pretrained; section 4.1)",
+            "Seed": "best of 32",
+            "Last-100 reward": _num(PAPER_LAST100, 1),
+            "Free fall, all": "at most 1 of 500",
+            "Free fall, in the region": "-",
+            "Bulk k-velocity (m/s)": _num(PAPER_BULK["k_velocity"], 2),
+            "Bulk fuel (kg)": _num(PAPER_BULK["fuel_used"], 1),
+            "Bulk ij-position (m)": _num(PAPER_BULK["ij_position"], 2),
+        }
+    )
+    return pd.DataFrame(rows)
+
+
+def variants_figure(agents: pd.DataFrame, scale_note: str) -> Figure:
+    """Each agent's free-fall rate with its 95 % interval, coloured by training length; the
+    bands are each length's baseline seeds' range."""
+    fig, ax = plt.subplots(figsize=(7.0, 0.35 * len(agents) + 1.8))
+    lengths = sorted(agents["episodes"].unique())
+    for i, n in enumerate(lengths):
+        lo, hi = baseline_range(agents[agents["episodes"] == n], "ff_all_rate")
+        ax.axvspan(100 * lo, 100 * hi, color=f"C{i}", alpha=0.15,
+                   label=f"{n:,} episodes: baseline seeds' range")  # fmt: skip
+    labels = []
+    for k, (_, r) in enumerate(agents.iterrows()):
+        y = len(agents) - 1 - k
+        c = f"C{lengths.index(r['episodes'])}"
+        rate, low, high = 100 * r["ff_all_rate"], 100 * r["ff_all_low"], 100 * r["ff_all_high"]
+        marker = "s" if r["variant"] == BASELINE else "o"
+        ax.errorbar(rate, y, xerr=[[rate - low], [high - rate]], fmt=marker, color=c, capsize=3)
+        labels.append((y, f"{r['variant']} seed {int(r['seed'])}"))
+    ax.axvline(100 * 1 / 500, color="C3", ls="--", lw=1, label="paper: at most 1 of 500")
+    ax.set_yticks([y for y, _ in labels], [t for _, t in labels])
+    ax.set_xlabel("free-fall rate on the evaluation episodes (%), 95 % Wilson interval")
+    ax.legend(loc="lower right", fontsize=8)
+    return _stamp(fig, scale_note)
+
+
+def _num(x: Any, digits: int) -> str:
+    return "-" if x is None or not np.isfinite(x) else f"{float(x):.{digits}f}"
+
+
+def _rate(r: Mapping[str, Any], prefix: str) -> str:
+    n = r[f"{prefix}_n"]
+    if not n:
+        return "-"
+    return (
+        f"{int(r[f'{prefix}_k'])}/{int(n)} ({_pct(r[f'{prefix}_rate'])}; "
+        f"{_pct(r[f'{prefix}_low'])}-{_pct(r[f'{prefix}_high'])})"
+    )
