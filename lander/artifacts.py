@@ -443,7 +443,14 @@ def numeric_libraries() -> dict[str, Any]:
                 for k in ("internal_api", "prefix", "version", "architecture", "threading_layer")
                 if lib.get(k) is not None
             }
-            for lib in threadpoolctl.threadpool_info()
+            for lib in sorted(
+                threadpoolctl.threadpool_info(),  # in load order, which varies: sorted
+                key=lambda d: (
+                    d.get("internal_api", ""),
+                    d.get("prefix", ""),
+                    d.get("version") or "",
+                ),
+            )
         ]
     except ImportError:
         out["libraries"] = []

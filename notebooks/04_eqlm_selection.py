@@ -124,8 +124,8 @@ fb.show(
 # `--set eqlm.pinv_rcond=6.66e-14`), and {doc}`chapter 7 <07_init_study>` flies both. The table
 # shows the matrix of the
 # selected agent and A seed, computed now from the shipped network and memories
-# (`lander.book.tables.eq9_matrix_table`); {doc}`chapter 6 <06_offline_online>` shows what the
-# updates do with it.
+# (`lander.book.chapters.ch04_eqlm_selection.eq9_matrix_table`);
+# {doc}`chapter 6 <06_offline_online>` shows what the updates do with it.
 
 # %%
 show(

@@ -83,7 +83,7 @@ data_file = fb.artifact_label(study_dir / "episodes.npz")
 # kept, the smaller $L$ and the less room for that growth.
 #
 # The recursion and the closed form agree on the shipped agent (100 updates on its own
-# memory minibatches; `lander.book.tables.closed_form_check`, and
+# memory minibatches; `lander.book.chapters.ch07_init_study.closed_form_check`, and
 # `tests/test_eqlm_algebra.py` checks the same on random matrices):
 
 # %%

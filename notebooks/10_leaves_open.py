@@ -131,15 +131,16 @@ else:
 # episodes.
 
 # %%
-fb.show(
-    lo.curves_figure(lengths, cfg.scale_note),
-    "**Our figure.** Pretraining of every variant seed beside the baseline seeds of the same "
-    "length: mean reward and the share of free falls per 100 training episodes (exploration "
-    "included); dashed, a seed still training, from its last checkpoint. *Preset "
-    f"`{cfg.preset}`: {cfg.scale_note}.* Data: `data/*/sensitivity/curves.npz`. Drawn by "
-    "`lander.book.chapters.ch10_leaves_open.curves_figure`.",
-    name="variant-curves",
-)
+if lo.has_variant_curves(lengths):
+    fb.show(
+        lo.curves_figure(lengths, cfg.scale_note),
+        "**Our figure.** Pretraining of every variant seed beside the baseline seeds of the same "
+        "length: mean reward and the share of free falls per 100 training episodes (exploration "
+        "included); dashed, a seed still training, from its last checkpoint. *Preset "
+        f"`{cfg.preset}`: {cfg.scale_note}.* Data: `data/*/sensitivity/curves.npz`. Drawn by "
+        "`lander.book.chapters.ch10_leaves_open.curves_figure`.",
+        name="variant-curves",
+    )
 agents = lo.all_agents(lengths)
 verdicts = sensitivity.all_verdicts(lengths)
 if len(verdicts):

@@ -75,8 +75,8 @@ if both is not None:
 # %% [markdown]
 # ## The verdict rule
 #
-# The rule is fixed in `lander.book.report.VERDICT_RULE` before any number is looked at, and is
-# printed here from the code:
+# The rule is fixed in `lander.book.report.verdicts.VERDICT_RULE` before any number is looked
+# at, and is printed here from the code:
 
 # %%
 display(Markdown(report.VERDICT_RULE))

@@ -152,6 +152,11 @@ def all_agents(lengths: list[LengthRecords]) -> pd.DataFrame:
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
 
 
+def has_variant_curves(lengths: list[LengthRecords]) -> bool:
+    """Whether any variant seed has a pretraining curve to draw (finished or running)."""
+    return any(len(x.curves) and (x.curves["variant"] != BASELINE).any() for x in lengths)
+
+
 def curves_figure(lengths: list[LengthRecords], scale_note: str) -> Figure:
     """Mean pretraining reward per 100 episodes of each variant seed of the shortest
     length with variants, the baseline seeds in grey; dashed: a seed still training."""
