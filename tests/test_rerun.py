@@ -60,6 +60,11 @@ def test_compare_records_finds_each_differing_episode():
 
 
 def test_a_full_rerun_of_the_smoke_evaluate_stage_is_identical_here(smoke_data, tmp_path):
-    rec = rerun.full_rerun(smoke_data, "evaluate", scratch=tmp_path)
+    from lander.book.chapters.ch13_reproducing import verdict_moves
+
+    rec = rerun.full_rerun(smoke_data, "evaluate", scratch=tmp_path, report=verdict_moves)
     assert rec["rows"] > 0 and rec["identical"] == rec["rows"]
+    # identical records move no claim; the gap stage (it reads evaluate) is read as shipped
+    assert rec["verdicts"]["claims"] > 100 and rec["verdicts"]["moved"] == []
+    assert rec["verdicts"]["read_as_shipped"] == ["gap"]
     assert rec["hardware"]["cpu_flags"] == artifacts.hardware()["cpu_flags"]

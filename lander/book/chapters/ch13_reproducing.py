@@ -113,9 +113,13 @@ def verdict_moves(cfg: Config, root: Path) -> dict[str, Any] | None:
     (a stage that reads the re-run one is then stale there)."""
     from lander.book.report.claims import build_report
 
+    # the stages after the re-run one are stale in the scratch copy only because their
+    # input was re-run: they are read as shipped, so the claims that read the re-run stage
+    # move and no other can
+    after = tuple(s for s in stages.STAGES if not stages.stage_status(cfg, s, root)["current"])
     try:
         a = build_report(cfg, rng_seed=0)
-        b = build_report(cfg, rng_seed=0, root=root)
+        b = build_report(cfg, rng_seed=0, root=root, stale_ok=after)
     except artifacts.ArtifactError as exc:
         # e.g. the gap stage reads evaluate: with the re-run in its place it is stale, and
         # the report refuses stale stages rather than grade them
@@ -127,4 +131,4 @@ def verdict_moves(cfg: Config, root: Path) -> dict[str, Any] | None:
         oa, ob = a.loc[key].get("ours"), b.loc[key].get("ours") if key in b.index else None
         if va != vb or str(oa) != str(ob):
             moved.append({"key": key, "verdict": [va, vb], "ours": [str(oa), str(ob)]})
-    return {"claims": int(len(a)), "moved": moved}
+    return {"claims": int(len(a)), "moved": moved, "read_as_shipped": list(after)}

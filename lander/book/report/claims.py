@@ -613,7 +613,12 @@ def _trajectory(claims, cfg, root) -> list[dict[str, Any]]:
 
 
 def build_report(
-    cfg: Config, rng_seed: int = 0, *, root: Path | None = None, n_resamples: int = 2000
+    cfg: Config,
+    rng_seed: int = 0,
+    *,
+    root: Path | None = None,
+    n_resamples: int = 2000,
+    stale_ok: tuple[str, ...] = (),
 ) -> pd.DataFrame:
     """One row per result claim of the paper, ours beside it, with a verdict.
 
@@ -635,7 +640,9 @@ def build_report(
     Raises:
         ArtifactError: if a stage the report reads is missing or stale.
     """
-    require_stages(cfg, REPORT_STAGES, root)
+    # stale_ok: stages read as they are although an input changed (only `lander verify
+    # --full`, whose re-run stage replaces an input of the stages after it in a scratch copy)
+    require_stages(cfg, [s for s in REPORT_STAGES if s not in stale_ok], root)
     rng = np.random.default_rng(rng_seed)
     claims = _claims()
     rows: list[dict[str, Any]] = []
