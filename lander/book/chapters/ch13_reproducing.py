@@ -65,14 +65,22 @@ def reruns_table(cfgs: list[Config], root: Path | None = None) -> pd.DataFrame:
                     ),
                     "identical records": f"{rec['identical']} of {rec['rows']}",
                     "differing": ", ".join(_which(d) for d in diff) or "none",
-                    "claims moved": str(len(moved))
-                    if moved is not None
-                    else "not graded" + (": a later stage is stale" if "error" in verdicts else ""),
+                    "claims moved (values / verdicts)": _moved_text(moved, verdicts),
                     "wall time (min)": round(rec["wall_time_s"] / 60, 1),
                     "when": rec["when"],
                 }
             )
     return pd.DataFrame(rows)
+
+
+def _moved_text(moved: list[dict] | None, verdicts: dict[str, Any]) -> str:
+    """How many of the report's claims moved in value and how many changed verdict."""
+    if moved is None:
+        return "not graded" + (
+            " (recorded before the report could be graded)" if "error" in verdicts else ""
+        )
+    changed = sum(1 for m in moved if m["verdict"][0] != m["verdict"][1])
+    return f"{len(moved)} of {verdicts.get('claims', '?')} / {changed}"
 
 
 def _which(d: dict[str, Any]) -> str:
