@@ -337,6 +337,7 @@ def run_sensitivity(
     require_current(cfg, "pretrain", root)
     done = set(finished_tasks(cfg, root))
     todo = [t for t in planned_tasks(cfg) if t not in done]
+    _drop_finished_checkpoints(cfg, root)
     write_summary(cfg, root)  # what has finished so far, for the chapter, before hours of work
     if stop_after == 0:  # `--stop-after 0`: the summary only, no task started
         todo = []
@@ -366,6 +367,18 @@ def run_sensitivity(
             extra={"variants": list(cfg.sensitivity.variants)},
         )
     return out
+
+
+def _drop_finished_checkpoints(cfg: Config, root: Path | None = None) -> None:
+    """A finished variant seed's checkpoint only served to resume it: removed (its weights,
+    log and seed.json stay), as the pretrain stage does for its finished seeds."""
+    from lander.learn.dqn import seed_dir
+
+    for variant, seed in finished_tasks(cfg, root):
+        if variant != BASELINE:
+            (seed_dir(variant_dir(cfg, variant, root), seed) / "checkpoint.pt").unlink(
+                missing_ok=True
+            )
 
 
 def load_flights(cfg: Config, root: Path | None = None) -> pd.DataFrame:
