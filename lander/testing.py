@@ -140,3 +140,20 @@ def pretrain_hang_on_node(marker: str, hang_node: str, **task: Any) -> dict[str,
         path.touch()
         time.sleep(600)  # the test kills this node long before
     return _pretrain_one(**task)
+
+
+def random_transitions(n: int = 500, seed: int = 0):
+    """Test helper: ``n`` random (obs, action, reward, next obs, terminal) transitions
+    standing in for a demonstration memory, from ``default_rng(seed)``."""
+    import numpy as np
+
+    from lander.learn.replay import Transitions
+
+    rng = np.random.default_rng(seed)
+    return Transitions.from_lists(
+        rng.normal(size=(n, 7)),
+        rng.integers(0, 147, n),
+        rng.normal(size=n),
+        rng.normal(size=(n, 7)),
+        (rng.random(n) < 0.05).astype(float),
+    )

@@ -20,22 +20,16 @@ from lander.learn.dqn import (
     train_seed,
 )
 from lander.learn.qnet import QNetwork
-from lander.learn.replay import ReplayBuffer, Transitions
+from lander.learn.replay import ReplayBuffer
 from lander.learn.tf1_rmsprop import TF1RMSprop
 from lander.pipeline.sensitivity import planned_tasks
+from lander.testing import random_transitions
 
 SMALL = {"dqn.hidden": (16, 16, 16)}
 
 
 def _demos(n=500, seed=0):
-    rng = np.random.default_rng(seed)
-    return Transitions.from_lists(
-        rng.normal(size=(n, 7)),
-        rng.integers(0, 147, n),
-        rng.normal(size=n),
-        rng.normal(size=(n, 7)),
-        (rng.random(n) < 0.05).astype(float),
-    )
+    return random_transitions(n, seed)
 
 
 def _filled(cfg, seed=0):

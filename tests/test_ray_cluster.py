@@ -27,10 +27,9 @@ ray = pytest.importorskip("ray", reason="the Ray backend needs the extra: pip in
 from lander import artifacts  # noqa: E402
 from lander.config import load_config  # noqa: E402
 from lander.learn.dqn import seed_dir  # noqa: E402
-from lander.learn.replay import Transitions  # noqa: E402
 from lander.pipeline.parallel import SharedFilesystemError, run_tasks  # noqa: E402
 from lander.pipeline.pretraining import _pretrain_one  # noqa: E402
-from lander.testing import pretrain_hang_on_node  # noqa: E402
+from lander.testing import pretrain_hang_on_node, random_transitions  # noqa: E402
 
 TINY = {"dqn.hidden": (16, 16, 16), "dqn.episodes": 3, "dqn.checkpoint_every": 1}
 RAY = str(Path(sys.executable).with_name("ray"))
@@ -127,14 +126,7 @@ def cluster(tmp_path_factory):
 
 
 def _demos_file(path, n=500, seed=0):
-    rng = np.random.default_rng(seed)
-    Transitions.from_lists(
-        rng.normal(size=(n, 7)),
-        rng.integers(0, 147, n),
-        rng.normal(size=n),
-        rng.normal(size=(n, 7)),
-        (rng.random(n) < 0.05).astype(float),
-    ).save(path)
+    random_transitions(n, seed).save(path)
     return str(path)
 
 

@@ -381,32 +381,28 @@ def _drop_finished_checkpoints(cfg: Config, root: Path | None = None) -> None:
             )
 
 
-def load_flights(cfg: Config, root: Path | None = None) -> pd.DataFrame:
-    """Every finished (variant, seed)'s flights, one table with ``variant`` and ``seed``."""
+def _load_finished(cfg: Config, root: Path | None, name: str) -> pd.DataFrame:
+    """Record file ``name`` of every finished (variant, seed), one table with ``variant``
+    and ``seed`` in front."""
     from lander.learn.dqn import seed_dir
 
     frames = []
     for variant, seed in finished_tasks(cfg, root):
-        sdir = seed_dir(variant_dir(cfg, variant, root), seed)
-        df = artifacts.load_records(sdir / "flights.npz")
+        df = artifacts.load_records(seed_dir(variant_dir(cfg, variant, root), seed) / name)
         df.insert(0, "seed", seed)
         df.insert(0, "variant", variant)
         frames.append(df)
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+
+
+def load_flights(cfg: Config, root: Path | None = None) -> pd.DataFrame:
+    """Every finished (variant, seed)'s flights, one table with ``variant`` and ``seed``."""
+    return _load_finished(cfg, root, "flights.npz")
 
 
 def load_objective(cfg: Config, root: Path | None = None) -> pd.DataFrame:
     """Every finished (variant, seed)'s objective test rows, with ``variant`` and ``seed``."""
-    from lander.learn.dqn import seed_dir
-
-    frames = []
-    for variant, seed in finished_tasks(cfg, root):
-        sdir = seed_dir(variant_dir(cfg, variant, root), seed)
-        df = artifacts.load_records(sdir / "objective.npz")
-        df.insert(0, "seed", seed)
-        df.insert(0, "variant", variant)
-        frames.append(df)
-    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+    return _load_finished(cfg, root, "objective.npz")
 
 
 def load_logs(cfg: Config, root: Path | None = None) -> dict[tuple[str, int], dict]:
