@@ -21,9 +21,9 @@ dependencies:
   - pytest>=8,<10
   - ruff>=0.6,<1
   - hypothesis>=6.100,<7
-  - websocket-client>=1.7,<2
   - pip
   - pip:
       - torch==2.13.0
+      - playwright>=1.66,<2  # the browser check (drives the system's Chromium)
       - -e .
 # optional: the Ray backend (lander --backend ray) is `pip install -e ".[ray]"` (ray[default]>=2.61,<3)

@@ -422,3 +422,67 @@ def test_the_browser_finds_split_words_index_rows_and_missing_data_links(
     assert "header row with only an index name ('parameter')" in broken
     assert "table without a data link" in broken and "figure(s) without a data link" in broken
     assert "ok   good.html" in out, out
+
+
+#: A page that breaks every rule the browser itself sees: a script from another host, a
+#: WebSocket to another host, a console error, an uncaught exception, a missing image and a
+#: missing stylesheet (HTTP 404), an image that does not decode, and math MathJax never typeset.
+_MISBEHAVING = """<!DOCTYPE html><html><head><meta charset="utf-8">
+<script src="https://cdn.example.invalid/lib.js"></script>
+<link rel="stylesheet" href="missing.css"></head>
+<body><main><p>text</p><img src="gone.png" alt="gone"><img src="not-an-image.png" alt="bad">
+<span class="math">x^2</span>
+<script>
+console.error("boom from the page");
+try { new WebSocket("ws://socket.example.invalid/feed"); } catch (e) {}
+setTimeout(() => { throw new Error("late failure"); }, 10);
+</script></main></body></html>"""
+
+
+def test_the_browser_sees_requests_console_errors_and_broken_images(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Each browser-side rule fires on a page made to break it, and a clean page passes."""
+    import shutil
+
+    from lander.book.checks.browser_check import run_browser
+
+    if shutil.which("chromium") is None:
+        pytest.skip("chromium is not installed (make browser-deps)")
+    write(tmp_path, "bad.html", _MISBEHAVING)
+    write(tmp_path, "not-an-image.png", "this is text, not a PNG")
+    write(tmp_path, "zz_clean.html", _PAGE.format(body="<p>Nothing here breaks a rule.</p>"))
+    shutil.copy(Path(__file__).resolve().parents[1] / "book/_static/lander.css", tmp_path)
+    assert run_browser(tmp_path, timeout=20) == 1
+    out = capsys.readouterr().out
+    bad = out[out.index("bad.html") : out.index("zz_clean.html")]
+    assert "request leaves localhost: https://cdn.example.invalid/lib.js" in bad, bad
+    assert "WebSocket leaves localhost: ws://socket.example.invalid/feed" in bad, bad
+    assert "console error: boom from the page" in bad, bad
+    assert "uncaught exception: late failure" in bad, bad
+    assert "HTTP 404 for" in bad and "missing.css" in bad and "gone.png" in bad, bad
+    assert "image did not decode (naturalWidth 0)" in bad and "not-an-image.png" in bad, bad
+    assert "MathJax did not finish typesetting" in bad, bad
+    assert "ok   zz_clean.html" in out, out
+
+
+def test_page_text_keeps_what_a_reader_sees(tmp_path: Path) -> None:
+    """The text of a page: prose, headings, table cells and cell outputs in order; code
+    cells, scripts, styles and header links left out; the navigation outside the article
+    too."""
+    from lander.book.checks.page_text import page_text
+
+    html = """<html><head><style>p { color: red }</style></head><body>
+    <nav><p>Chapter list</p></nav>
+    <article class="bd-article"><h1>Pareto<a class="headerlink" href="#x">#</a></h1>
+    <p>The front   has
+    <em>42</em> points.</p>
+    <div class="cell docutils"><div class="cell_input"><pre>print(42)</pre></div>
+    <div class="cell_output"><table><tr><th>pair</th><td>(80, 4)</td></tr></table></div></div>
+    <script>var hidden = 1;</script><p>Last<br>line</p></article>
+    <footer><p>By the project</p></footer></body></html>"""
+    assert page_text(html) == "Pareto\nThe front has 42 points.\npair | (80, 4)\nLast\nline\n"
+    write(tmp_path, "html/a.html", html)
+    write(tmp_path, "html/sub/b.html", html.replace("42", "43"))
+    assert book_checks.main(["text", str(tmp_path / "html"), str(tmp_path / "out")]) == 0
+    assert (tmp_path / "out/sub/b.html.txt").read_text().count("43") == 1

@@ -586,3 +586,34 @@ def test_the_late_snapshots_are_flown_beside_the_final_weights():
         path = snapshot_paths(seed_dir(stages.stage_path(other, "pretrain"), s))
         assert shas == {str(e): artifacts.sha256_file(p) for e, p in path.items()}
     assert gf.snapshots_text({"snapshots": []}, -0.84, 437.2).startswith("This preset")
+
+
+def test_the_bulk_figure_draws_no_density_of_nothing():
+    """A smoke agent with no touchdown inside the bins gets a labelled empty entry, not a
+    density of zero episodes (numpy's division warning printed into the book)."""
+    import warnings
+
+    import matplotlib.pyplot as plt
+
+    from lander.book.chapters.ch09_gap import figures as gf
+
+    gates = {"g15": 15.0}
+    agent = pd.DataFrame({"k_velocity": [], "fuel_used": [], "vk_g15": []}, dtype=float)
+    demos = pd.DataFrame({"k_velocity": [-0.8, -1.0], "fuel_used": [380.0, 390.0],
+                          "vk_g15": [-2.0, -2.1]})  # fmt: skip
+    target = {"speed": np.array([2.0, 0.5]), "altitude": np.array([15.0, 0.0])}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        fig = gf.bulk_figure(
+            agent,
+            demos,
+            target,
+            gates=gates,
+            paper_k=-0.9,
+            paper_fuel=437.2,
+            target_touchdown=-0.5,
+            scale_note="test",
+        )
+    labels = fig.axes[0].get_legend_handles_labels()[1]
+    assert "agent (evaluation): none in range" in labels and "demonstrations" in labels
+    plt.close(fig)

@@ -265,6 +265,24 @@ def smoke_report() -> pd.DataFrame:
 
 
 @needs_smoke
+def test_the_report_grades_records_loaded_once_without_the_data(
+    smoke_report: pd.DataFrame, tmp_path
+) -> None:
+    """The graders are pure: records read from a copy of the smoke data grade to the same
+    report after the copy is gone."""
+    import shutil
+
+    from lander.book.report.claims import grade_report, load_report_records
+
+    for preset in ("smoke", "smoke-long"):
+        shutil.copytree(artifacts.DATA_ROOT / preset, tmp_path / preset)
+    records = load_report_records(SMOKE, root=tmp_path)
+    shutil.rmtree(tmp_path)
+    graded = grade_report(records, SMOKE, rng_seed=0, n_resamples=200)
+    pd.testing.assert_frame_equal(graded, smoke_report)
+
+
+@needs_smoke
 def test_build_report_on_smoke(smoke_report: pd.DataFrame) -> None:
     rep = smoke_report
     assert tuple(rep.columns) == report.REPORT_COLUMNS

@@ -1,21 +1,18 @@
-"""The browser check of the built book: every page in headless Chromium over the DevTools
-Protocol, its requests, console, images, MathJax and layout (see :mod:`lander.book.checks`)."""
+"""The browser check of the built book: every page in the system's headless Chromium, driven
+by Playwright (no browser download), its requests, console, images, MathJax and layout (see
+:mod:`lander.book.checks`)."""
 
 from __future__ import annotations
 
 import contextlib
 import functools
 import http.server
-import json
 import shutil
 import socket
-import subprocess
 import sys
-import tempfile
 import threading
 import time
-from collections import deque
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 from urllib.parse import urljoin, urlsplit
@@ -30,7 +27,6 @@ from lander.book.checks.offline_check import LOCAL_SCHEMES
 DEFAULT_CHROMIUM = "/usr/bin/chromium"
 LOCAL_HOSTS = frozenset({"127.0.0.1", "localhost", "::1"})
 CHROMIUM_FLAGS = (
-    "--headless",
     "--no-sandbox",
     "--disable-gpu",
     "--disable-quic",
@@ -41,84 +37,19 @@ CHROMIUM_FLAGS = (
     "--disable-sync",
     "--disable-extensions",
     "--disable-dev-shm-usage",
-    "--remote-debugging-address=127.0.0.1",
-    "--remote-debugging-port=0",
-    # the reader's window of the layout checks: tables and equations must fit the column
-    "--window-size=1280,1000",
 )
-SETTLE_SECONDS = 0.5
+#: The reader's window of the layout checks: tables and equations must fit the column.
+VIEWPORT = {"width": 1280, "height": 1000}
+#: A page has settled when no request has been in flight for this long (Playwright's
+#: ``networkidle``: 500 ms).
+SETTLE = "networkidle"
+#: Failures that are not the book's: a request the check itself blocked (already reported as
+#: leaving localhost) or one the page cancelled by navigating on.
+IGNORED_FAILURES = ("net::ERR_BLOCKED_BY_CLIENT", "net::ERR_ABORTED")
 
 
 class BrowserCheckError(RuntimeError):
     """The browser check could not run (as opposed to finding problems in the book)."""
-
-
-class CDPError(RuntimeError):
-    """A DevTools Protocol command returned an error."""
-
-
-class CDPConnection:
-    """A minimal synchronous Chrome DevTools Protocol client over one WebSocket.
-
-    Uses flattened sessions: commands for a page carry its ``sessionId``. Events that arrive
-    while waiting for a command's reply are queued and handed out by :meth:`next_event`.
-    """
-
-    def __init__(self, ws_url: str, timeout: float) -> None:
-        import websocket  # the websocket-client package
-
-        self._websocket = websocket
-        self._ws = websocket.create_connection(ws_url, timeout=timeout, suppress_origin=True)
-        self._timeout = timeout
-        self._next_id = 0
-        self._events: deque[dict[str, Any]] = deque()
-
-    def close(self) -> None:
-        """Close the WebSocket."""
-        with contextlib.suppress(Exception):
-            self._ws.close()
-
-    def _receive(self, deadline: float) -> dict[str, Any] | None:
-        """One message, or None if none arrives before ``deadline`` (a ``time.monotonic``)."""
-        remaining = deadline - time.monotonic()
-        if remaining <= 0:
-            return None
-        self._ws.settimeout(remaining)
-        try:
-            raw = self._ws.recv()
-        except self._websocket.WebSocketTimeoutException:
-            return None
-        return json.loads(raw)
-
-    def send(
-        self, method: str, params: dict[str, Any] | None = None, session_id: str | None = None
-    ) -> dict[str, Any]:
-        """Send a command and wait for its result."""
-        self._next_id += 1
-        message: dict[str, Any] = {"id": self._next_id, "method": method, "params": params or {}}
-        if session_id is not None:
-            message["sessionId"] = session_id
-        self._ws.send(json.dumps(message))
-        deadline = time.monotonic() + self._timeout
-        while True:
-            reply = self._receive(deadline)
-            if reply is None:
-                raise CDPError(f"{method}: no reply within {self._timeout:.0f} s")
-            if reply.get("id") == self._next_id:
-                if "error" in reply:
-                    raise CDPError(f"{method}: {reply['error'].get('message', reply['error'])}")
-                return reply.get("result", {})
-            if "method" in reply:
-                self._events.append(reply)
-
-    def next_event(self, timeout: float) -> dict[str, Any] | None:
-        """The next queued or incoming event, or None after ``timeout`` seconds."""
-        if self._events:
-            return self._events.popleft()
-        message = self._receive(time.monotonic() + timeout)
-        while message is not None and "method" not in message:
-            message = self._receive(time.monotonic() + timeout)
-        return message
 
 
 def is_local_request(url: str) -> bool:
@@ -130,91 +61,6 @@ def is_local_request(url: str) -> bool:
     if scheme in ("http", "https", "ws", "wss"):
         return (parts.hostname or "").lower() in LOCAL_HOSTS
     return False
-
-
-class _PageRecorder:
-    """Turns the CDP events of one page's session into problems and counts."""
-
-    def __init__(self, session_id: str, report: PageReport) -> None:
-        self.session_id = session_id
-        self.report = report
-        self.pending: set[str] = set()
-        self.request_urls: dict[str, str] = {}
-        self.request_loaders: dict[str, str] = {}
-        self.loaded = False
-        self.main_frame: str | None = None
-        self.last_activity = time.monotonic()
-
-    def handle(self, event: dict[str, Any]) -> None:
-        """Record one event (events of other sessions are ignored)."""
-        if event.get("sessionId") != self.session_id:
-            return
-        method = event["method"]
-        params = event.get("params", {})
-        problems = self.report.problems
-        self.last_activity = time.monotonic()
-        if method == "Network.requestWillBeSent":
-            url = params["request"]["url"]
-            self.report.requests += 1
-            self.request_urls[params["requestId"]] = url
-            self.request_loaders[params["requestId"]] = params.get("loaderId", "")
-            # The browser's own favicon request may never report that it finished.
-            if not url.startswith(("data:", "blob:")) and not url.endswith("/favicon.ico"):
-                self.pending.add(params["requestId"])
-            if not is_local_request(url):
-                problems.append(f"request leaves localhost: {url}")
-        elif method == "Network.webSocketCreated":
-            if not is_local_request(params["url"]):
-                problems.append(f"WebSocket leaves localhost: {params['url']}")
-        elif method == "Network.responseReceived":
-            status = params["response"].get("status", 0)
-            if status >= 400:
-                problems.append(f"HTTP {status} for {params['response']['url']}")
-        elif method == "Network.loadingFinished":
-            self.pending.discard(params["requestId"])
-        elif method == "Network.loadingFailed":
-            self.pending.discard(params["requestId"])
-            url = self.request_urls.get(params["requestId"], "?")
-            if not params.get("canceled"):
-                problems.append(f"load failed ({params.get('errorText', '')}): {url}")
-        elif method == "Runtime.consoleAPICalled":
-            if params.get("type") in ("error", "assert"):
-                problems.append("console error: " + _console_text(params.get("args", [])))
-        elif method == "Runtime.exceptionThrown":
-            details = params.get("exceptionDetails", {})
-            text = details.get("exception", {}).get("description") or details.get("text", "")
-            problems.append(f"uncaught exception: {text.splitlines()[0] if text else details}")
-        elif method == "Log.entryAdded":
-            entry = params.get("entry", {})
-            if entry.get("level") == "error":
-                problems.append(f"browser error: {entry.get('text', '')} {entry.get('url', '')}")
-        elif method == "Page.loadEventFired":
-            self.loaded = True
-        elif method == "Page.frameNavigated":
-            frame = params.get("frame", {})
-            if frame.get("id") == self.main_frame:
-                # Requests of the document that was replaced (a redirect) no longer count.
-                loader = frame.get("loaderId")
-                self.pending = {r for r in self.pending if self.request_loaders.get(r) == loader}
-        elif method == "Page.frameStartedLoading":
-            if params.get("frameId") == self.main_frame:
-                self.loaded = False
-
-    def settled(self) -> bool:
-        """Loaded, nothing in flight, and quiet for :data:`SETTLE_SECONDS`."""
-        quiet = time.monotonic() - self.last_activity >= SETTLE_SECONDS
-        return self.loaded and not self.pending and quiet
-
-
-def _console_text(args: Sequence[dict[str, Any]]) -> str:
-    """Readable text of the arguments of a console call."""
-    parts = []
-    for arg in args:
-        if "value" in arg:
-            parts.append(str(arg["value"]))
-        else:
-            parts.append(arg.get("description", arg.get("type", "?")))
-    return " ".join(parts)
 
 
 class _QuietHandler(http.server.SimpleHTTPRequestHandler):
@@ -268,120 +114,105 @@ def _dead_port() -> Iterator[int]:
 
 
 @contextlib.contextmanager
-def launch_chromium(executable: str, timeout: float) -> Iterator[CDPConnection]:
-    """Start headless Chromium with a fresh profile; yield a CDP connection to the browser."""
-    with tempfile.TemporaryDirectory(prefix="lander-chromium-") as tmp, _dead_port() as port:
-        profile = Path(tmp) / "profile"
-        log_path = Path(tmp) / "chromium.log"
-        command = [
-            executable,
-            *CHROMIUM_FLAGS,
-            f"--user-data-dir={profile}",
+def launch_chromium(executable: str, timeout: float) -> Iterator[Any]:
+    """Start headless Chromium (the system's, through Playwright) and yield a browser context
+    whose every request is routed through :func:`is_local_request`."""
+    from playwright.sync_api import sync_playwright
+
+    with _dead_port() as port, sync_playwright() as playwright:
+        browser = playwright.chromium.launch(
+            executable_path=executable,
             # Everything not on loopback goes to a proxy that refuses connections, so no
-            # request can leave the machine even if a page asks for one.
-            f"--proxy-server=http://127.0.0.1:{port}",
-            "about:blank",
-        ]
-        with log_path.open("wb") as log:
-            process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT)
-        connection: CDPConnection | None = None
+            # request can leave the machine even if the route below let one through. (Given
+            # as a flag: Playwright's ``proxy`` option would send loopback through it too.)
+            args=[*CHROMIUM_FLAGS, f"--proxy-server=http://127.0.0.1:{port}"],
+            timeout=timeout * 1000,
+        )
         try:
-            ws_url = _wait_for_devtools(profile, process, timeout, log_path)
-            connection = CDPConnection(ws_url, timeout)
-            yield connection
+            context = browser.new_context(viewport=VIEWPORT, service_workers="block")
+            context.set_default_timeout(timeout * 1000)
+            # Routing every request also turns off the HTTP cache: each page fetches all
+            # its resources, so each page's report sees them.
+            context.route("**/*", _local_only)
+            yield context
         finally:
-            if connection is not None:
-                with contextlib.suppress(Exception):
-                    connection.send("Browser.close")
-                connection.close()
-            try:
-                process.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                process.kill()
-                process.wait(timeout=10)
+            browser.close()
 
 
-def _wait_for_devtools(
-    profile: Path, process: subprocess.Popen[bytes], timeout: float, log_path: Path
-) -> str:
-    """Wait for Chromium's ``DevToolsActivePort`` file; return the browser's WebSocket URL."""
-    marker = profile / "DevToolsActivePort"
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if process.poll() is not None:
-            log = log_path.read_text(errors="replace")[-2000:]
-            raise BrowserCheckError(f"chromium exited with status {process.returncode}:\n{log}")
-        if marker.is_file():
-            lines = marker.read_text().split()
-            if len(lines) >= 2:
-                return f"ws://127.0.0.1:{lines[0]}{lines[1]}"
-        time.sleep(0.05)
-    raise BrowserCheckError(f"chromium did not open its DevTools port within {timeout:.0f} s")
+def _local_only(route: Any) -> None:
+    """Let a request through when it stays on this machine; block it otherwise (the page's
+    ``request`` handler has recorded it as a problem)."""
+    if is_local_request(route.request.url):
+        route.continue_()
+    else:
+        route.abort("blockedbyclient")
 
 
-def check_page(cdp: CDPConnection, url: str, page: str, timeout: float) -> PageReport:
-    """Open ``url`` in a fresh tab and check it (see the module docstring)."""
+def check_page(context: Any, url: str, page: str, timeout: float) -> PageReport:
+    """Open ``url`` in a new tab of ``context`` and check it (see :mod:`lander.book.checks`)."""
+    from playwright.sync_api import Error as PlaywrightError
+
     report = PageReport(page)
-    target = cdp.send("Target.createTarget", {"url": "about:blank"})["targetId"]
+    problems = report.problems
+    tab = context.new_page()
+
+    def on_request(request: Any) -> None:
+        report.requests += 1
+        if not is_local_request(request.url):
+            problems.append(f"request leaves localhost: {request.url}")
+
+    def on_failed(request: Any) -> None:
+        failure = request.failure or ""
+        if not failure.startswith(IGNORED_FAILURES):
+            problems.append(f"load failed ({failure}): {request.url}")
+
+    def on_console(message: Any) -> None:
+        # Chromium's own log entries (a failed load, blocked content) arrive here too.
+        if message.type in ("error", "assert"):
+            where = message.location.get("url", "")
+            problems.append(f"console error: {message.text}" + (f" {where}" if where else ""))
+
+    def on_websocket(socket: Any) -> None:
+        if not is_local_request(socket.url):
+            problems.append(f"WebSocket leaves localhost: {socket.url}")
+
+    tab.on("request", on_request)
+    tab.on("requestfailed", on_failed)
+    tab.on("websocket", on_websocket)
+    tab.on("console", on_console)
+    tab.on("pageerror", lambda error: problems.append(f"uncaught exception: {error.message}"))
+    tab.on(
+        "response",
+        lambda r: problems.append(f"HTTP {r.status} for {r.url}") if r.status >= 400 else None,
+    )
     try:
-        session = cdp.send("Target.attachToTarget", {"targetId": target, "flatten": True})
-        session_id = session["sessionId"]
-        recorder = _PageRecorder(session_id, report)
-        for domain in ("Page", "Runtime", "Log", "Network"):
-            cdp.send(f"{domain}.enable", session_id=session_id)
-        cdp.send("Network.setCacheDisabled", {"cacheDisabled": True}, session_id=session_id)
-        tree = cdp.send("Page.getFrameTree", session_id=session_id)
-        recorder.main_frame = tree["frameTree"]["frame"]["id"]
-        recorder.loaded = False
-        result = cdp.send("Page.navigate", {"url": url}, session_id=session_id)
-        if result.get("errorText"):
-            report.problems.append(f"navigation failed: {result['errorText']}")
+        try:
+            tab.goto(url, wait_until=SETTLE, timeout=timeout * 1000)
+        except PlaywrightError as error:
+            first = str(error).splitlines()[0]
+            problems.append(f"page did not settle in {timeout:.0f} s ({first})")
             return report
-        _wait_until_settled(cdp, recorder, timeout)
-        inspection = _inspect(cdp, recorder, session_id, timeout)
-        while (event := cdp.next_event(0)) is not None:
-            recorder.handle(event)
-        _judge(report, inspection)
+        _judge(report, _inspect(tab, report, timeout))
     finally:
-        with contextlib.suppress(CDPError):
-            cdp.send("Target.closeTarget", {"targetId": target})
+        tab.close()
     return report
 
 
-def _wait_until_settled(cdp: CDPConnection, recorder: _PageRecorder, timeout: float) -> None:
-    """Feed events to ``recorder`` until the page has settled or ``timeout`` has passed."""
-    deadline = time.monotonic() + timeout
-    while not recorder.settled():
-        if time.monotonic() > deadline:
-            state = "loading" if not recorder.loaded else f"{len(recorder.pending)} requests open"
-            recorder.report.problems.append(f"page did not settle in {timeout:.0f} s ({state})")
-            return
-        event = cdp.next_event(0.1)
-        if event is not None:
-            recorder.handle(event)
-
-
-def _inspect(
-    cdp: CDPConnection, recorder: _PageRecorder, session_id: str, timeout: float
-) -> dict[str, Any] | None:
+def _inspect(tab: Any, report: PageReport, timeout: float) -> dict[str, Any] | None:
     """Run the in-page inspection script; None (with a problem recorded) if it fails."""
-    # Two waits inside the script, each capped, so the reply comes well within the CDP timeout.
+    from playwright.sync_api import Error as PlaywrightError
+
+    # Two waits inside the script, each capped, so the reply comes well within the timeout.
     expression = INSPECT_PAGE_JS % {"timeout_ms": int(timeout * 1000 / 3)}
-    params = {"expression": expression, "awaitPromise": True, "returnByValue": True}
     last_error = ""
     for _ in range(3):  # a late navigation (e.g. a redirect page) destroys the context
         try:
-            result = cdp.send("Runtime.evaluate", params, session_id=session_id)
-        except CDPError as error:
-            last_error = str(error)
-            _wait_until_settled(cdp, recorder, timeout)
-            continue
-        if "exceptionDetails" in result:
-            last_error = result["exceptionDetails"].get("text", "exception")
-            _wait_until_settled(cdp, recorder, timeout)
-            continue
-        return result["result"]["value"]
-    recorder.report.problems.append(f"could not inspect the page: {last_error}")
+            return tab.evaluate(expression)
+        except PlaywrightError as error:
+            last_error = str(error).splitlines()[0]
+            with contextlib.suppress(PlaywrightError):
+                tab.wait_for_load_state(SETTLE, timeout=timeout * 1000)
+    report.problems.append(f"could not inspect the page: {last_error}")
     return None
 
 
@@ -441,23 +272,26 @@ def run_browser(root: Path, executable: str | None = None, timeout: float = 30.0
         return 1
     try:
         chromium = find_chromium(executable)
-        import websocket  # noqa: F401 - fail early with a clear message
+        import playwright.sync_api  # noqa: F401 - fail early with a clear message
     except ImportError:
         print(
-            "browser: the websocket-client package is missing; "
-            "install it with: pip install 'websocket-client>=1.7,<2'",
+            "browser: the playwright package is missing; install it with: "
+            "pip install 'playwright>=1.66,<2' (no browser download: the system's Chromium "
+            "is used)",
             file=sys.stderr,
         )
         return 2
     except BrowserCheckError as error:
         print(f"browser: {error}", file=sys.stderr)
         return 2
+    from playwright.sync_api import Error as PlaywrightError
+
     start = time.monotonic()
     reports: list[PageReport] = []
     try:
-        with serve_directory(root) as base, launch_chromium(chromium, timeout) as cdp:
+        with serve_directory(root) as base, launch_chromium(chromium, timeout) as context:
             for page in pages:
-                report = check_page(cdp, urljoin(base, page), page, timeout)
+                report = check_page(context, urljoin(base, page), page, timeout)
                 reports.append(report)
                 status = "ok  " if report.ok else "FAIL"
                 print(
@@ -467,7 +301,7 @@ def run_browser(root: Path, executable: str | None = None, timeout: float = 30.0
                 )
                 for problem in report.problems:
                     print(f"       {problem}")
-    except (BrowserCheckError, CDPError, OSError) as error:
+    except (BrowserCheckError, PlaywrightError, OSError) as error:
         print(f"browser: could not run the check: {error}", file=sys.stderr)
         return 2
     failed = [r for r in reports if not r.ok]

@@ -5,11 +5,16 @@ Two checks, both run against a built HTML folder (normally ``book/_build/html``)
     python -m lander.book.checks offline BUILD_HTML_DIR
     python -m lander.book.checks browser BUILD_HTML_DIR
 
+and one that is not a check but serves comparisons of two builds::
+
+    python -m lander.book.checks text BUILD_HTML_DIR OUT_DIR   # then: diff -r OUT_A OUT_B
+
 ``offline`` is a static scan; it needs nothing beyond the standard library.
 
 ``browser`` serves the folder on 127.0.0.1 and opens every page in headless Chromium, driven
-through the Chrome DevTools Protocol (CDP) with the ``websocket-client`` package. It needs
-``/usr/bin/chromium`` (Debian: ``apt-get install chromium``).
+by Playwright for Python, which launches the system's browser (``executable_path``) and so
+downloads none. It needs ``/usr/bin/chromium`` (Debian: ``apt-get install chromium``) and the
+``playwright`` package (the ``dev`` extra).
 
 Exit status: 0 when the check passes, 1 when it finds problems (each one is listed), 2 when
 it cannot run (missing folder, browser or Python package).
@@ -67,12 +72,13 @@ The browser check
 =================
 
 For every page (every ``.html`` file outside ``_static/`` and ``_sources/``, which hold theme
-template fragments and downloadable sources), in a fresh tab with the cache disabled, after
-the page has loaded and gone quiet (no request in flight and no navigation for half a
-second):
+template fragments and downloadable sources), in a fresh tab with the cache disabled (every
+request is routed through the check, which turns Playwright's cache off), after the page has
+loaded and gone quiet (Playwright's ``networkidle``: no request in flight for half a second):
 
 * no console error: ``console.error`` / ``console.assert`` calls, uncaught exceptions, and
-  browser log entries of level ``error`` (failed loads, blocked content, ...);
+  the browser's own log entries of level ``error`` (failed loads, blocked content, ...),
+  which Playwright hands over as console messages;
 * no HTTP error (status 400 or above) and no failed load for any request;
 * every ``<img>`` has decoded with ``naturalWidth > 0`` (lazy images are switched to eager
   loading first);
@@ -80,9 +86,9 @@ second):
   around every equation), MathJax has finished its first typeset, every math element holds
   an ``mjx-container``, and none shows a TeX error (``data-mjx-error`` / ``mjx-merror``);
 * every request (including WebSockets) goes to 127.0.0.1, localhost or [::1], or uses
-  ``data:`` / ``blob:`` / ``about:``. As a guard, Chromium is also pointed at a proxy address
-  on 127.0.0.1 where nothing listens, so a request for another host is recorded but can
-  never leave the machine.
+  ``data:`` / ``blob:`` / ``about:``. Any other request is recorded and then aborted by the
+  check's route; as a second guard, Chromium is also pointed at a proxy address on 127.0.0.1
+  where nothing listens, so a request for another host can never leave the machine.
 
 The browser's own request for ``/favicon.ico`` (made when a page names no icon) is answered
 with "204 No Content" when the book has no such file, since it is not the book's request.
@@ -97,6 +103,7 @@ from pathlib import Path
 
 from lander.book.checks.browser_check import DEFAULT_CHROMIUM, run_browser
 from lander.book.checks.offline_check import run_offline
+from lander.book.checks.page_text import run_text
 
 # ---------------------------------------------------------------------------------------------
 # Command line
@@ -120,6 +127,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     browser.add_argument(
         "--timeout", type=float, default=30.0, help="seconds allowed per page (default 30)"
     )
+    text = commands.add_parser("text", help="write every page's rendered text, for diff -r")
+    text.add_argument("html_dir", type=Path, help="built HTML folder (book/_build/html)")
+    text.add_argument("out_dir", type=Path, help="folder for one .txt per page")
     args = parser.parse_args(argv)
     root: Path = args.html_dir
     if not root.is_dir():
@@ -127,6 +137,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     if args.command == "offline":
         return run_offline(root)
+    if args.command == "text":
+        return run_text(root, args.out_dir)
     return run_browser(root, args.chromium, args.timeout)
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -63,6 +64,58 @@ def _custom(key: str, value: float, unit: str, ref: str, description: str) -> Pa
     return PaperValue(key=key, value=float(value), unit=unit, ref=ref, description=description)
 
 
+@dataclass(frozen=True)
+class ReportRecords:
+    """What the report grades, each stage read once (:func:`load_report_records`); the
+    graders below are pure functions of it, the configuration's constants and the RNG."""
+
+    selection: dict[str, Any]
+    """select stage: selection.json (the best agent and its A seed)."""
+    select: pd.DataFrame
+    """select stage: every episode of every (agent, A seed) run."""
+    pareto: dict[str, Any]
+    """pareto stage: pareto.json (front, frequencies, the selected pair)."""
+    pareto_records: pd.DataFrame
+    """pareto stage: every episode of every hyperparameter pair."""
+    evaluate: pd.DataFrame
+    """evaluate stage: the three agents' evaluation episodes."""
+    pretrain_logs: dict[int, Any]
+    """pretrain stage: each seed's training log."""
+    timing_total_s: np.ndarray
+    """timing stage: each online update's total time (s)."""
+    timing_summary: dict[str, Any]
+    """timing stage: summary.json (with the hardware)."""
+    trajectory_final: np.ndarray
+    """trajectory stage: the sample episode's final state (x_ijk m, v_ijk m/s, ...)."""
+    trajectory_summary: dict[str, Any]
+    """trajectory stage: summary.json (end reason, steps, fuel)."""
+    online_effect: dict[str, Any]
+    """:func:`~lander.book.report.online_effect.online_effect` of the evaluate records."""
+
+
+def load_report_records(cfg: Config, root: Path | None = None) -> ReportRecords:
+    """Read every stage of :data:`REPORT_STAGES` once (each must be current)."""
+    evaluate = stages.load_records(cfg, "evaluate", root)
+    timing = stages.require_current(cfg, "timing", root)
+    trajectory = stages.require_current(cfg, "trajectory", root)
+    states = artifacts.load_npz(trajectory / "trajectory.npz")["states"]
+    return ReportRecords(
+        selection=stages.load_selection(cfg, root),
+        select=stages.load_records(cfg, "select", root),
+        pareto=stages.load_pareto(cfg, root),
+        pareto_records=stages.load_records(cfg, "pareto", root),
+        evaluate=evaluate,
+        pretrain_logs=stages.load_pretrain_logs(cfg, root),
+        timing_total_s=np.asarray(
+            artifacts.load_npz(timing / "timing.npz")["total_s"], dtype=float
+        ),
+        timing_summary=artifacts.load_json(timing / "summary.json"),
+        trajectory_final=np.asarray(states, dtype=float)[-1],
+        trajectory_summary=artifacts.load_json(trajectory / "summary.json"),
+        online_effect=online_effect(cfg, root, evaluate=evaluate),
+    )
+
+
 def _table_rows(
     claims: dict[str, PaperValue],
     table: str,
@@ -94,9 +147,8 @@ def _table_rows(
     return rows
 
 
-def _table3(claims, cfg, rng, root, n_resamples) -> list[dict[str, Any]]:
-    sel = stages.load_selection(cfg, root)
-    df = stages.load_records(cfg, "select", root)
+def _table3(claims, rec: ReportRecords, cfg, rng, n_resamples) -> list[dict[str, Any]]:
+    sel, df = rec.selection, rec.select
     best = df[df["agent_seed"] == sel["best_agent"]]
     rows = []
     for label in paper.TABLE3:
@@ -114,9 +166,8 @@ def _table3(claims, cfg, rng, root, n_resamples) -> list[dict[str, Any]]:
     return rows
 
 
-def _table4(claims, cfg, rng, root, n_resamples) -> list[dict[str, Any]]:
-    df = stages.load_records(cfg, "pareto", root)
-    par = stages.load_pareto(cfg, root)
+def _table4(claims, rec: ReportRecords, cfg, rng, n_resamples) -> list[dict[str, Any]]:
+    df, par = rec.pareto_records, rec.pareto
     freq = {(f["minibatch"], f["steps_per_update"]): f["count"] for f in par["frequencies"]}
     ranked = list(freq)
     rows = []
@@ -138,8 +189,8 @@ def _table4(claims, cfg, rng, root, n_resamples) -> list[dict[str, Any]]:
     return rows
 
 
-def _table5(claims, cfg, rng, root, n_resamples) -> list[dict[str, Any]]:
-    df = stages.load_records(cfg, "evaluate", root)
+def _table5(claims, rec: ReportRecords, cfg, rng, n_resamples) -> list[dict[str, Any]]:
+    df = rec.evaluate
     rows = []
     for label, agent in _TABLE5_AGENTS.items():
         run = df[df["agent"] == agent]
@@ -148,10 +199,10 @@ def _table5(claims, cfg, rng, root, n_resamples) -> list[dict[str, Any]]:
     return rows
 
 
-def _fuel_difference(claims, cfg, rng, root, n_resamples) -> list[dict[str, Any]]:
+def _fuel_difference(claims, rec: ReportRecords, cfg, rng, n_resamples) -> list[dict[str, Any]]:
     claim = claims["sec4_3.fuel_difference_pretrained_vs_online"]
     rule = "paper value in our 95 % paired-bootstrap CI of the difference of medians"
-    df = stages.load_records(cfg, "evaluate", root)
+    df = rec.evaluate
     a = df[df["agent"] == "pretrained"].set_index("episode")["fuel_used"]
     b = df[df["agent"] == "online_updated"].set_index("episode")["fuel_used"]
     both = pd.concat([a.rename("a"), b.rename("b")], axis=1, join="inner")
@@ -179,8 +230,8 @@ def _fuel_difference(claims, cfg, rng, root, n_resamples) -> list[dict[str, Any]
     ]
 
 
-def _figure7(claims, cfg, root) -> list[dict[str, Any]]:
-    df = stages.load_records(cfg, "evaluate", root)
+def _figure7(claims, rec: ReportRecords, cfg) -> list[dict[str, Any]]:
+    df = rec.evaluate
     speed = df["k_velocity"].abs()
     frac = speed.lt(2.0).groupby(df["agent"]).mean()
     c1 = claims["fig7.k_velocity_majority_below"]
@@ -217,12 +268,12 @@ def _supports(ok: bool) -> str:
     return "supports" if ok else "does not support"
 
 
-def _qualitative(cfg, root) -> list[dict[str, Any]]:
+def _qualitative(rec: ReportRecords, cfg) -> list[dict[str, Any]]:
     """The paper's qualitative readings of Figures 5-6, Table 5, Table 3 and Section 4.1,
     each graded by a stated rule, evaluated on the paper's own numbers too where it gives
     them."""
     rows: list[dict[str, Any]] = []
-    ev = stages.load_records(cfg, "evaluate", root)
+    ev = rec.evaluate
     agents = {"pretrained": "Pretrained", "offline_updated": "Offline updated"}
     agents["online_updated"] = "Online updated"
     by = {label: ev[ev["agent"] == a] for a, label in agents.items()}
@@ -256,7 +307,7 @@ def _qualitative(cfg, root) -> list[dict[str, Any]]:
             "pretrained agent's and the online-updated agent's is below the offline one's",
             cfg=cfg,
             n=len(ev),
-            note=identical_note(online_effect(cfg, root)),
+            note=identical_note(rec.online_effect),
         )
     )
 
@@ -290,8 +341,7 @@ def _qualitative(cfg, root) -> list[dict[str, Any]]:
         )
     )
 
-    sel = stages.load_selection(cfg, root)
-    recs = stages.load_records(cfg, "select", root)
+    sel, recs = rec.selection, rec.select
     best = recs[recs["agent_seed"] == sel["best_agent"]]
     first = [best[best["init_seed"] == i] for i in range(cfg.select.init_seeds)]
     first = [g for g in first if len(g) > 1]
@@ -343,7 +393,7 @@ def _qualitative(cfg, root) -> list[dict[str, Any]]:
         )
     )
 
-    logs = stages.load_pretrain_logs(cfg, root)
+    logs = rec.pretrain_logs
     r = np.asarray(logs[sel["best_agent"]]["reward"], dtype=float)
     landed = np.asarray(logs[sel["best_agent"]]["landed"], dtype=float)
     window = int(paper.SCALARS["fig4.moving_average_window"].value)
@@ -398,9 +448,8 @@ def _qualitative(cfg, root) -> list[dict[str, Any]]:
     return rows
 
 
-def _pretrain_reward(claims, cfg, rng, root, n_resamples) -> list[dict[str, Any]]:
-    sel = stages.load_selection(cfg, root)
-    logs = stages.load_pretrain_logs(cfg, root)
+def _pretrain_reward(claims, rec: ReportRecords, cfg, rng, n_resamples) -> list[dict[str, Any]]:
+    sel, logs = rec.selection, rec.pretrain_logs
     reward = np.asarray(logs[sel["best_agent"]]["reward"], dtype=float)
     last = reward[-100:]
     note = (
@@ -420,9 +469,8 @@ def _pretrain_reward(claims, cfg, rng, root, n_resamples) -> list[dict[str, Any]
     ]
 
 
-def _pareto_claims(claims, cfg, root) -> list[dict[str, Any]]:
-    par = stages.load_pareto(cfg, root)
-    df = stages.load_records(cfg, "pareto", root)
+def _pareto_claims(claims, rec: ReportRecords, cfg) -> list[dict[str, Any]]:
+    par, df = rec.pareto, rec.pareto_records
     rule = "exact match"
     rows = []
     for key, ours in (
@@ -502,10 +550,8 @@ def _pareto_claims(claims, cfg, root) -> list[dict[str, Any]]:
     return rows
 
 
-def _timing(claims, cfg, root) -> list[dict[str, Any]]:
-    d = stages.require_current(cfg, "timing", root)
-    total = np.asarray(artifacts.load_npz(d / "timing.npz")["total_s"], dtype=float)
-    summary = artifacts.load_json(d / "summary.json")
+def _timing(claims, rec: ReportRecords, cfg) -> list[dict[str, Any]]:
+    total, summary = rec.timing_total_s, rec.timing_summary
     hw = summary.get("hardware", {})
     where = f"timed on {hw.get('cpu', '?')} ({hw.get('cores', '?')} cores), 1 thread"
     dt = cfg.env.dt
@@ -565,10 +611,8 @@ def _timing(claims, cfg, root) -> list[dict[str, Any]]:
     return rows
 
 
-def _trajectory(claims, cfg, root) -> list[dict[str, Any]]:
-    d = stages.require_current(cfg, "trajectory", root)
-    final = np.asarray(artifacts.load_npz(d / "trajectory.npz")["states"], dtype=float)[-1]
-    summary = artifacts.load_json(d / "summary.json")
+def _trajectory(claims, rec: ReportRecords, cfg) -> list[dict[str, Any]]:
+    final, summary = rec.trajectory_final, rec.trajectory_summary
     tol = TRAJECTORY_TOLERANCE
     end = (
         f"our episode ended by {summary.get('end_reason', '?')} after {summary.get('steps')} steps"
@@ -643,19 +687,27 @@ def build_report(
     # stale_ok: stages read as they are although an input changed (only `lander verify
     # --full`, whose re-run stage replaces an input of the stages after it in a scratch copy)
     require_stages(cfg, [s for s in REPORT_STAGES if s not in stale_ok], root)
+    return grade_report(load_report_records(cfg, root), cfg, rng_seed, n_resamples=n_resamples)
+
+
+def grade_report(
+    rec: ReportRecords, cfg: Config, rng_seed: int = 0, *, n_resamples: int = 2000
+) -> pd.DataFrame:
+    """The report of :func:`build_report` from records already loaded: a pure function of
+    ``rec``, the constants of ``cfg`` (scale, tolerances, seeds) and ``rng_seed``."""
     rng = np.random.default_rng(rng_seed)
     claims = _claims()
     rows: list[dict[str, Any]] = []
-    rows += _table3(claims, cfg, rng, root, n_resamples)
-    rows += _table4(claims, cfg, rng, root, n_resamples)
-    rows += _table5(claims, cfg, rng, root, n_resamples)
-    rows += _fuel_difference(claims, cfg, rng, root, n_resamples)
-    rows += _pretrain_reward(claims, cfg, rng, root, n_resamples)
-    rows += _pareto_claims(claims, cfg, root)
-    rows += _figure7(claims, cfg, root)
-    rows += _timing(claims, cfg, root)
-    rows += _trajectory(claims, cfg, root)
-    rows += _qualitative(cfg, root)
+    rows += _table3(claims, rec, cfg, rng, n_resamples)
+    rows += _table4(claims, rec, cfg, rng, n_resamples)
+    rows += _table5(claims, rec, cfg, rng, n_resamples)
+    rows += _fuel_difference(claims, rec, cfg, rng, n_resamples)
+    rows += _pretrain_reward(claims, rec, cfg, rng, n_resamples)
+    rows += _pareto_claims(claims, rec, cfg)
+    rows += _figure7(claims, rec, cfg)
+    rows += _timing(claims, rec, cfg)
+    rows += _trajectory(claims, rec, cfg)
+    rows += _qualitative(rec, cfg)
     out = pd.DataFrame(rows, columns=list(REPORT_COLUMNS))
     out["paper"] = out["paper"].astype(object)
     out["ours"] = out["ours"].astype(object)

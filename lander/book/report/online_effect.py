@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pandas as pd
 
 from lander import artifacts
 from lander.analysis.metrics import same_flights
@@ -16,15 +17,18 @@ from lander.config import Config
 from lander.pipeline import stages
 
 
-def online_effect(cfg: Config, root: Path | None = None) -> dict[str, Any]:
+def online_effect(
+    cfg: Config, root: Path | None = None, *, evaluate: pd.DataFrame | None = None
+) -> dict[str, Any]:
     """The evaluate stage's online- against offline-updated flights: ``n`` episodes,
     ``identical`` flights (:func:`lander.analysis.metrics.same_flights`), and over those
     that differ the median absolute change of the terminal ij-position (m), k-velocity (m/s)
     and fuel (kg); ``A_after`` (||A||_F after the offline episodes, offline_state.npz) and
     ``A_init`` and ``A_init_label`` (||A||_F as this preset's initialisation gives it for the
     same agent and A seed, and that initialisation's name, from the init-study stage when
-    it is current, else None)."""
-    ev = stages.load_records(cfg, "evaluate", root)
+    it is current, else None). ``evaluate``: the evaluate stage's records when the caller
+    has read them already."""
+    ev = stages.load_records(cfg, "evaluate", root) if evaluate is None else evaluate
     off, on = (
         ev[ev["agent"] == a].sort_values("episode") for a in ("offline_updated", "online_updated")
     )

@@ -32,35 +32,16 @@ from lander import paper
 from lander.analysis import metrics
 from lander.book.kit.layout import Code
 from lander.book.report.claims import (  # noqa: F401
-    _claims,
-    _custom,
-    _figure7,
-    _fuel_difference,
-    _pareto_claims,
-    _pretrain_reward,
-    _qualitative,
-    _supports,
-    _table3,
-    _table4,
-    _table5,
-    _table_rows,
-    _timing,
-    _trajectory,
     build_report,
     require_stages,
 )
 from lander.book.report.provenance import (  # noqa: F401
-    _KEY_PACKAGES,
-    _join,
     environment_table,
     notebook_table,
     provenance_table,
     rerun_table,
 )
 from lander.book.report.verdicts import (  # noqa: F401
-    _HARDWARE,
-    _NOT_AVAILABLE,
-    _TABLE5_AGENTS,
     AGREE,
     DIFFER,
     QUALITATIVE_RULES,
@@ -73,10 +54,6 @@ from lander.book.report.verdicts import (  # noqa: F401
     TABLE4_MAPPING,
     TRAJECTORY_TOLERANCE,
     VERDICT_RULE,
-    _missing_row,
-    _row,
-    _row_key,
-    _strata,
     compare_claim,
     exact_outcome,
     grade,

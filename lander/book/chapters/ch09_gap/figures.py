@@ -17,6 +17,7 @@ from typing import Any
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 from lander.analysis import gap as ga
@@ -427,6 +428,17 @@ def _span(arrays: Sequence[np.ndarray], extra: Sequence[float]) -> tuple[float, 
     return float(values.min()), float(values.max())
 
 
+def _density(ax: Axes, values: np.ndarray, bins: np.ndarray, *, color: str, label: str) -> None:
+    """A density histogram of ``values`` over ``bins``; with no value inside the bins (a
+    smoke run whose agent never lands gently) the label says so and nothing is drawn, as a
+    density of nothing is undefined."""
+    inside = np.count_nonzero((values >= bins[0]) & (values <= bins[-1]))
+    if inside:
+        ax.hist(values, bins=bins, alpha=0.6, color=color, label=label, density=True)
+    else:
+        ax.plot([], [], color=color, label=f"{label}: none in range")
+
+
 def bulk_figure(
     agent: pd.DataFrame,
     demos: pd.DataFrame,
@@ -448,8 +460,8 @@ def bulk_figure(
     kv = [agent["k_velocity"].to_numpy(), demos["k_velocity"].to_numpy()]
     lo = _span(kv, (paper_k, target_touchdown))[0] - 0.2
     bins = np.linspace(lo, 0.0, 30)
-    a1.hist(kv[0], bins=bins, alpha=0.6, color="C0", label="agent (evaluation)", density=True)
-    a1.hist(kv[1], bins=bins, alpha=0.6, color="C2", label="demonstrations", density=True)
+    _density(a1, kv[0], bins, color="C0", label="agent (evaluation)")
+    _density(a1, kv[1], bins, color="C2", label="demonstrations")
     a1.axvline(paper_k, color="crimson", ls=":", label="paper median (Table 5)")
     a1.axvline(target_touchdown, color="k", ls="--", label="following eqs 19-24")
     a1.set(xlabel="touchdown k-velocity (m/s)", ylabel="density", title="touchdown speed")
@@ -457,8 +469,8 @@ def bulk_figure(
     fu = [agent["fuel_used"].to_numpy(), demos["fuel_used"].to_numpy()]
     low, top = _span(fu, (paper_fuel,))
     fb = np.linspace(low - 5, top + 5, 30)
-    a2.hist(fu[0], bins=fb, alpha=0.6, color="C0", label="agent", density=True)
-    a2.hist(fu[1], bins=fb, alpha=0.6, color="C2", label="demonstrations", density=True)
+    _density(a2, fu[0], fb, color="C0", label="agent")
+    _density(a2, fu[1], fb, color="C2", label="demonstrations")
     a2.axvline(paper_fuel, color="crimson", ls=":", label="paper median")
     a2.set(xlabel="fuel used (kg)", title="fuel")
     a2.legend(fontsize=7)
