@@ -97,5 +97,7 @@ if len(reruns):
             )
         )
     )
+    for sentence in rp.kernel_agreement(rp.presets_shown(cfg)):
+        display(Markdown(sentence))
 else:
     display(Markdown("No whole-stage re-run is recorded for this preset yet."))

@@ -68,3 +68,61 @@ def test_a_full_rerun_of_the_smoke_evaluate_stage_is_identical_here(smoke_data, 
     assert rec["verdicts"]["claims"] > 100 and rec["verdicts"]["moved"] == []
     assert rec["verdicts"]["read_as_shipped"] == ["gap"]
     assert rec["hardware"]["cpu_flags"] == artifacts.hardware()["cpu_flags"]
+    # identical records, identical digest; one changed value, another digest
+    shipped = artifacts.load_records(artifacts.stage_dir("smoke", "evaluate") / "episodes.npz")
+    assert rec["files"]["episodes.npz"]["rerun_digest"] == rerun.records_digest(shipped)
+    moved = shipped.copy()
+    moved.loc[0, "fuel_used"] = np.nextafter(moved.loc[0, "fuel_used"], np.inf)
+    assert rerun.records_digest(moved) != rerun.records_digest(shipped)
+
+
+def _record(flags, capability, differing, digest=None):
+    files = {"episodes.npz": {"rows": 10, "identical": 10 - len(differing), "differing": differing}}
+    if digest is not None:
+        files["episodes.npz"]["rerun_digest"] = digest
+    hw = {
+        "cpu": "AMD EPYC",
+        "cpu_flags": flags,
+        "torch_cpu_capability": capability,
+        "libraries": [{"internal_api": "openblas", "architecture": "Haswell"}],
+    }
+    return {
+        "stage": "evaluate",
+        "preset": "smoke",
+        "hardware": hw,
+        "shipped_hardware": {"cpu": "Intel(R) Xeon(R) Processor"},
+        "rows": 10,
+        "identical": 10 - len(differing),
+        "files": files,
+    }
+
+
+def test_kernel_agreement_tells_the_shipped_machine_from_the_rerun_kernels(tmp_path):
+    from lander.book.chapters.ch13_reproducing import kernel_agreement
+    from lander.config import load_config
+
+    cfg = load_config("smoke")
+    folder = artifacts.stage_dir("smoke", rerun.RERUNS, tmp_path)
+    folder.mkdir(parents=True)
+    one = [{"agent": "pretrained", "episode": 3, "abs_difference": {"fuel_used": 0.5}}]
+    avx2 = _record(["avx", "avx2"], "AVX2", one)
+    avx512 = _record(["avx", "avx2", "avx512f"], "AVX512", one)
+
+    def write(*records):
+        for f in folder.iterdir():
+            f.unlink()
+        for i, r in enumerate(records):
+            artifacts.save_json(folder / f"evaluate-{i}.json", r)
+        return kernel_agreement([cfg], tmp_path)
+
+    assert write(avx2) == []  # one CPU kind: nothing to compare
+    (text,) = write(avx2, avx512)
+    assert "same 1 records by the same amounts" in text and "Intel(R) Xeon(R)" in text
+    assert "torch CPU capability AVX2 and AVX512" in text and "moved none" in text
+    other = [{**one[0], "abs_difference": {"fuel_used": 0.25}}]
+    (text,) = write(avx2, _record(["avx", "avx2", "avx512f"], "AVX512", other))
+    assert "disagree" in text
+    same = [_record(["avx", "avx2"], "AVX2", [], "d1"), _record(["avx512f"], "AVX512", [], "d1")]
+    assert "same digest" in write(*same)[0]
+    same[1]["files"]["episodes.npz"]["rerun_digest"] = "d2"
+    assert "disagree" in write(*same)[0]

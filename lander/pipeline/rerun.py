@@ -16,6 +16,7 @@ them.
 
 from __future__ import annotations
 
+import hashlib
 import re
 import shutil
 import tempfile
@@ -100,6 +101,18 @@ def compare_records(shipped: pd.DataFrame, rerun: pd.DataFrame) -> dict[str, Any
     return {"rows": int(len(shipped)), "identical": int(same.sum()), "differing": differing}
 
 
+def records_digest(df: pd.DataFrame) -> str:
+    """SHA-256 of a record table's values, column by column in order (names, dtypes and
+    bytes), so that two re-runs on different machines can be told identical or not without
+    either being the shipped one."""
+    h = hashlib.sha256()
+    for col in df.columns:
+        values = df[col].to_numpy()
+        h.update(f"{col}:{values.dtype.str}:".encode())
+        h.update(values.tobytes() if values.dtype.kind in "biuf" else values.astype(str).tobytes())
+    return h.hexdigest()
+
+
 def _plain(x: Any) -> Any:
     return x.item() if isinstance(x, np.generic) else x
 
@@ -149,6 +162,7 @@ def full_rerun(
         for name in sorted(set(shipped) | set(rerun)):
             if name in shipped and name in rerun:
                 files[name] = compare_records(shipped[name], rerun[name])
+                files[name]["rerun_digest"] = records_digest(rerun[name])
             else:
                 files[name] = {
                     "error": "only in the " + ("shipped" if name in shipped else "re-run")

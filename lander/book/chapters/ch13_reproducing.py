@@ -110,6 +110,72 @@ def median_moves(cfgs: list[Config], root: Path | None = None) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def _signature(rec: dict[str, Any]) -> tuple[str, str]:
+    """What two re-runs of one stage can be compared by: the digests of their records when
+    both recorded them, else which records differ from the shipped ones and by how much."""
+    files = rec["files"]
+    if files and all("rerun_digest" in f for f in files.values()):
+        return "digest", " ".join(f"{n}:{f['rerun_digest']}" for n, f in sorted(files.items()))
+    return "differing", repr(sorted((n, repr(f.get("differing"))) for n, f in files.items()))
+
+
+def kernel_agreement(cfgs: list[Config], root: Path | None = None) -> list[str]:
+    """One sentence per (preset, stage) re-run on at least two CPU kinds: whether those
+    re-runs agree with each other, and so whether what differs from the shipped stage comes
+    from the re-runs' kernels or from the machine that made the shipped one."""
+    sentences = []
+    for cfg in cfgs:
+        by_stage: dict[str, dict[str, dict[str, Any]]] = {}
+        for rec in rerun.load_records(cfg, root):
+            by_stage.setdefault(rec["stage"], {})[rerun.cpu_slug(rec["hardware"])] = rec
+        for stage, kinds in by_stage.items():
+            if len(kinds) < 2:
+                continue
+            recs = list(kinds.values())
+            signatures = {_signature(r) for r in recs}
+            caps = sorted({str(r["hardware"].get("torch_cpu_capability")) for r in recs})
+            cores = sorted(
+                {
+                    lib.get("architecture", "?")
+                    for r in recs
+                    for lib in r["hardware"].get("libraries", [])
+                    if lib.get("internal_api") != "openmp"
+                }
+            )
+            where = (
+                f"The re-runs of `{stage}` of `{cfg.preset}` on {len(kinds)} CPU kinds "
+                f"({', '.join(sorted(kinds))}; torch CPU capability {' and '.join(caps)}; "
+                f"BLAS core {' and '.join(cores)})"
+            )
+            n_diff = {r["rows"] - r["identical"] for r in recs}
+            if len(signatures) > 1:
+                sentences.append(f"{where}: the re-runs disagree with each other.")
+                continue
+            kind = next(iter(signatures))[0]
+            shipped = recs[0].get("shipped_hardware", {}).get("cpu", "?")
+            (n,) = n_diff
+            same = (
+                "give records with the same digest"
+                if kind == "digest"
+                else f"differ from the shipped stage in the same {n} records by the same "
+                "amounts in every column"
+                if n
+                else "are identical to the shipped stage, record for record"
+            )
+            tail = (
+                f"; so those {n} come from the machine that made the shipped stage "
+                f"({shipped}), not from the re-runs' kernels"
+                if n
+                else ""
+            )
+            moved_caps = len(caps) > 1
+            sentences.append(
+                f"{where} {same}{tail}."
+                + (" The torch CPU capability moved none of its records." if moved_caps else "")
+            )
+    return sentences
+
+
 def presets_shown(cfg: Config) -> list[Config]:
     """This preset and the one it is compared with."""
     return [cfg] + ([load_config(cfg.compare_with)] if cfg.compare_with else [])
