@@ -173,6 +173,26 @@ else:
     display(Markdown("No variant has finished its pretraining yet."))
 
 # %% [markdown]
+# ### Table 5's columns, agent by agent
+#
+# Table 5 gives the pretrained agent's median and SD over all its evaluation episodes. The
+# same statistics of every agent's flights above, with the SD again without its free falls:
+# a free fall ends tens of metres per second down and hundreds of metres off target, so a
+# few per cent of them set the SDs.
+
+# %%
+threshold = cfg.gap.freefall_k_velocity
+show(
+    lo.table5_display(lengths, threshold),
+    "Table 5's pretrained columns for every agent on the sensitivity stage's evaluation "
+    "episodes: median / SD, and in brackets the SD without the agent's free falls "
+    f"(k-velocity below {threshold:g} m/s; `lander.analysis.sensitivity.table5_columns`).",
+    cfg,
+    name="table5-per-agent",
+)
+display(Markdown(lo.sd_share_sentence(lengths, threshold)))
+
+# %% [markdown]
 # ## The best of 32
 #
 # The paper pretrains 32 agents and keeps the best. Could that selection alone explain a

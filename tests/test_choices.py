@@ -368,6 +368,34 @@ def test_best_of_32_from_resampled_seeds_never_beats_our_best():
         best_of_n([3], 1000, 32, 0.002, np.random.default_rng(0))
 
 
+def test_table5_columns_take_every_episode_and_again_without_the_free_falls():
+    import pandas as pd
+
+    from lander.analysis.sensitivity import table5_columns
+
+    rng = np.random.default_rng(3)
+    n = 9
+    flights = pd.DataFrame(
+        {
+            "variant": ["v"] * n,
+            "seed": [2] * n,
+            "ij_position": rng.uniform(0, 10, n),
+            "ij_velocity": rng.uniform(0, 2, n),
+            "k_velocity": np.r_[rng.uniform(-2, 0, n - 2), -40.0, -60.0],
+            "fuel_used": rng.uniform(300, 400, n),
+        }
+    )
+    flights.loc[n - 2 :, "ij_position"] = [500.0, 900.0]  # the free falls land far away
+    (row,) = table5_columns(flights, threshold=-10.0).to_dict("records")
+    assert row["n"] == n and row["free_falls"] == 2
+    kept = flights.iloc[: n - 2]
+    for m in ("ij_position", "ij_velocity", "k_velocity", "fuel_used"):
+        assert row[f"{m}_median"] == float(np.median(flights[m]))
+        assert np.isclose(row[f"{m}_sd"], np.std(flights[m], ddof=1))
+        assert np.isclose(row[f"{m}_sd_without"], np.std(kept[m], ddof=1))
+    assert row["ij_position_sd"] > 50 * row["ij_position_sd_without"]
+
+
 # ----------------------------------------- divergence ------------------------------------
 
 

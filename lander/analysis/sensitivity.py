@@ -16,6 +16,7 @@ import pandas as pd
 
 from lander import artifacts
 from lander.analysis import gap as ga
+from lander.analysis import metrics
 
 #: Initial-state columns of the flights, in :data:`lander.analysis.gap.STATE_NAMES` order.
 STATE_COLUMNS = tuple(f"x0_{i}" for i in range(6))
@@ -63,6 +64,33 @@ def agent_summary(
         for col in ("k_velocity", "fuel_used", "ij_position", "ij_velocity"):
             row[f"bulk_{col}"] = float(np.median(bulk[col])) if len(bulk) else np.nan
         row["landed_share"] = float(np.mean(df["landed"]))
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def table5_columns(flights: pd.DataFrame, threshold: float) -> pd.DataFrame:
+    """Table 5's statistics of each (variant, seed)'s evaluation flights: the median and
+    sample SD (:func:`lander.analysis.metrics.terminal_summary`) of the ij-position (m),
+    ij-velocity (m/s), signed k-velocity (m/s) and fuel (kg) over every episode, as Table 5
+    takes them for its pretrained agent, and over the episodes that do not free-fall
+    (k-velocity below ``threshold``), so that the free fall's share of each SD shows. One
+    row per (variant, seed, episodes) with columns ``<metric>_<median|sd>`` and
+    ``<metric>_sd_without``, and the counts ``n`` and ``free_falls``."""
+    rows = []
+    for (variant, seed), df in flights.groupby(["variant", "seed"], sort=False):
+        fell = ga.free_fall(df["k_velocity"].to_numpy(), threshold)
+        every = metrics.terminal_summary(df).iloc[0]
+        rest = metrics.terminal_summary(df[~fell]).iloc[0] if (~fell).sum() > 1 else None
+        row: dict[str, Any] = {
+            "variant": variant,
+            "seed": int(seed),
+            "n": len(df),
+            "free_falls": int(fell.sum()),
+        }
+        for m in metrics.METRIC_COLUMNS:
+            row[f"{m}_median"] = float(every[(m, "median")])
+            row[f"{m}_sd"] = float(every[(m, "sd")])
+            row[f"{m}_sd_without"] = float(rest[(m, "sd")]) if rest is not None else np.nan
         rows.append(row)
     return pd.DataFrame(rows)
 

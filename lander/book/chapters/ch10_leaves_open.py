@@ -14,6 +14,7 @@ from matplotlib.figure import Figure
 
 from lander import paper
 from lander.analysis import objective as ob
+from lander.analysis import sensitivity as sa
 from lander.book.kit.figure_base import _stamp
 from lander.book.report.sensitivity import BASELINE, LengthRecords, _pct, baseline_range
 from lander.choices import VARIANTS, ledger_rows
@@ -245,6 +246,75 @@ def variants_figure(agents: pd.DataFrame, scale_note: str) -> Figure:
     ax.set_xlabel("free-fall rate on the evaluation episodes (%), 95 % Wilson interval")
     ax.legend(loc="lower right", fontsize=8)
     return _stamp(fig, scale_note)
+
+
+def table5_display(lengths: list[LengthRecords], threshold: float) -> pd.DataFrame:
+    """Table 5's pretrained columns for every agent of every length: median / SD over its
+    evaluation flights and, in brackets, the SD without its free falls
+    (:func:`lander.analysis.sensitivity.table5_columns`); the paper's row last."""
+    rows = []
+    for x in lengths:
+        for _, r in sa.table5_columns(x.flights, threshold).iterrows():
+            row = {
+                "Length (episodes)": f"{x.episodes:,}",
+                "Agent": f"{r['variant']} seed {int(r['seed'])}",
+                "Free falls": f"{int(r['free_falls'])}/{int(r['n'])}",
+            }
+            for m in paper.METRICS:
+                row[_TABLE5_HEADS[m]] = (
+                    f"{r[f'{m}_median']:.2f} / {r[f'{m}_sd']:.2f} ({_num(r[f'{m}_sd_without'], 2)})"
+                )
+            rows.append(row)
+    ours = paper.TABLE5["Pretrained"]
+    row = {"Length (episodes)": "10,000", "Agent": "paper (Table 5, pretrained)"}
+    row["Free falls"] = "at most 1 of 500"
+    for m in paper.METRICS:
+        row[_TABLE5_HEADS[m]] = f"{ours[m].median:.2f} / {ours[m].sd:.2f}"
+    rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def sd_share_sentence(lengths: list[LengthRecords], threshold: float) -> str:
+    """How much of the baseline seeds' ij-position SD the free falls make, per length, and
+    how many of their other episodes end without touching down (time limit, climbing
+    away), which keep the SD above the paper's where they occur."""
+    parts = []
+    for x in lengths:
+        base = x.flights[x.flights["variant"] == BASELINE]
+        t = sa.table5_columns(base, threshold)
+        if not len(t):
+            continue
+        fell = base["k_velocity"].to_numpy() < threshold
+        away = int(base["end_reason"][~fell].isin(["time_limit", "climb_away"]).sum())
+        without = t["ij_position_sd_without"].dropna()
+        rest = (
+            f"{without.min():.2f}-{without.max():.2f} m without them"
+            if len(without)
+            else "none without them (fewer than two other episodes)"
+        )
+        parts.append(
+            f"at {x.episodes:,} episodes, {t['ij_position_sd'].min():.1f}-"
+            f"{t['ij_position_sd'].max():.1f} m with the free falls and {rest} ({away} of the "
+            f"{int((~fell).sum())} other episodes end by the time limit or by climbing away)"
+        )
+    if not parts:
+        return ""
+    paper_sd = paper.TABLE5["Pretrained"]["ij_position"].sd
+    return (
+        "The baseline seeds' ij-position SD, "
+        + "; ".join(parts)
+        + f". The paper's is {paper_sd:.2f} m; a variant's Table 5 SDs can come near it only "
+        "if it removes the free falls and those other failures."
+    )
+
+
+#: Column heads of :func:`table5_display`, Table 5's metrics with their units.
+_TABLE5_HEADS = {
+    "ij_position": "ij-position (m)",
+    "ij_velocity": "ij-velocity (m/s)",
+    "k_velocity": "k-velocity (m/s)",
+    "fuel_used": "fuel (kg)",
+}
 
 
 def _num(x: Any, digits: int) -> str:
