@@ -431,3 +431,25 @@ def test_a_diverged_variant_seed_is_recorded_not_rerun(tmp_path, monkeypatch):
     assert rec["update"] == 120 and rec["seed_config_hash"] == seed_config_hash(
         variant_config(cfg, "tf1_rmsprop")
     )
+
+
+def test_the_status_names_the_seeds_still_training_with_their_episodes():
+    import pandas as pd
+
+    from lander.book.report.sensitivity import LengthRecords, status_text
+
+    summary = {
+        "finished": ["baseline seed 0"],
+        "missing": ["double_dqn seed 0"],
+        "training": {"double_dqn seed 0": 1050},
+        "episodes_per_seed": 2500,
+        "eval_episodes": 1000,
+        "diverged": {},
+    }
+    empty = pd.DataFrame()
+    x = LengthRecords("book", 2500, summary, empty, empty, empty, empty, complete=False)
+    text = status_text([x])
+    assert "STILL RUNNING: 1 of 2" in text and "double_dqn seed 0 at 1,050 of 2,500" in text
+    done = LengthRecords("long", 10000, {**summary, "missing": [], "training": {}}, empty,
+                         empty, empty, empty, complete=True)  # fmt: skip
+    assert "complete" in status_text([done]) and "in training" not in status_text([done])

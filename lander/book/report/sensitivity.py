@@ -82,11 +82,20 @@ def status_text(lengths: list[LengthRecords]) -> str:
     for x in lengths:
         s = x.summary
         done, missing = len(s["finished"]), len(s["missing"])
+        training = s.get("training", {})
+        running = (
+            "; in training, from their checkpoints: "
+            + ", ".join(
+                f"{t} at {n:,} of {s['episodes_per_seed']:,} episodes" for t, n in training.items()
+            )
+            if training
+            else ""
+        )
         state = (
             "complete"
             if x.complete
             else f"**STILL RUNNING: {done} of {done + missing} (variant, seed) tasks finished**"
-            f" (missing: {', '.join(s['missing'])})"
+            f" (missing: {', '.join(s['missing'])}{running})"
         )
         parts.append(
             f"Preset `{x.preset}` ({x.episodes:,} pretraining episodes per seed, "
