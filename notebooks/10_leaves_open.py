@@ -190,7 +190,7 @@ show(
     cfg,
     name="table5-per-agent",
 )
-display(Markdown(lo.sd_share_sentence(lengths, threshold)))
+display(Markdown(lo.sd_share_sentence(lengths)))
 
 # %% [markdown]
 # ## The best of 32

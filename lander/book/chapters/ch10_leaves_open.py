@@ -16,7 +16,14 @@ from lander import paper
 from lander.analysis import objective as ob
 from lander.analysis import sensitivity as sa
 from lander.book.kit.figure_base import _stamp
-from lander.book.report.sensitivity import BASELINE, LengthRecords, _pct, baseline_range
+from lander.book.report.sensitivity import (
+    BASELINE,
+    PAPER_IJ_SD,
+    LengthRecords,
+    _pct,
+    baseline_range,
+    sd_without_free_falls,
+)
 from lander.choices import VARIANTS, ledger_rows
 from lander.config import Config
 
@@ -274,36 +281,27 @@ def table5_display(lengths: list[LengthRecords], threshold: float) -> pd.DataFra
     return pd.DataFrame(rows)
 
 
-def sd_share_sentence(lengths: list[LengthRecords], threshold: float) -> str:
-    """How much of the baseline seeds' ij-position SD the free falls make, per length, and
-    how many of their other episodes end without touching down (time limit, climbing
-    away), which keep the SD above the paper's where they occur."""
+def sd_share_sentence(lengths: list[LengthRecords]) -> str:
+    """How much of the baseline seeds' ij-position SD the free falls make, per length
+    (:func:`lander.book.report.sensitivity.sd_without_free_falls`)."""
     parts = []
-    for x in lengths:
-        base = x.flights[x.flights["variant"] == BASELINE]
-        t = sa.table5_columns(base, threshold)
-        if not len(t):
-            continue
-        fell = base["k_velocity"].to_numpy() < threshold
-        away = int(base["end_reason"][~fell].isin(["time_limit", "climb_away"]).sum())
-        without = t["ij_position_sd_without"].dropna()
+    for d in sd_without_free_falls(lengths):
         rest = (
-            f"{without.min():.2f}-{without.max():.2f} m without them"
-            if len(without)
+            f"{d['without'][0]:.2f}-{d['without'][1]:.2f} m without them"
+            if d["without"] is not None
             else "none without them (fewer than two other episodes)"
         )
         parts.append(
-            f"at {x.episodes:,} episodes, {t['ij_position_sd'].min():.1f}-"
-            f"{t['ij_position_sd'].max():.1f} m with the free falls and {rest} ({away} of the "
-            f"{int((~fell).sum())} other episodes end by the time limit or by climbing away)"
+            f"at {d['episodes']:,} episodes, {d['with'][0]:.1f}-{d['with'][1]:.1f} m with the "
+            f"free falls and {rest} ({d['away']} of the {d['other']} other episodes end by the "
+            "time limit or by climbing away)"
         )
     if not parts:
         return ""
-    paper_sd = paper.TABLE5["Pretrained"]["ij_position"].sd
     return (
         "The baseline seeds' ij-position SD, "
         + "; ".join(parts)
-        + f". The paper's is {paper_sd:.2f} m; a variant's Table 5 SDs can come near it only "
+        + f". The paper's is {PAPER_IJ_SD:.2f} m; a variant's Table 5 SDs can come near it only "
         "if it removes the free falls and those other failures."
     )
 

@@ -13,12 +13,15 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from lander import artifacts
+from lander import artifacts, paper
 from lander.analysis import objective as ob
 from lander.analysis import sensitivity as sa
 from lander.config import Config, load_config
 
 BASELINE = "baseline"
+
+#: Table 5's SD of the pretrained agent's ij-position (m).
+PAPER_IJ_SD = paper.TABLE5["Pretrained"]["ij_position"].sd
 
 
 #: The best-of-32 table's column of the chance of reaching the paper's bound.
@@ -263,6 +266,32 @@ def _pct(x: Any) -> str:
     return "-" if x is None or not np.isfinite(x) else f"{100 * float(x):.1f} %"
 
 
+def sd_without_free_falls(lengths: list[LengthRecords]) -> list[dict[str, Any]]:
+    """Per length, the baseline seeds' ij-position SD (m) over every evaluation flight and
+    without the free falls (lowest and highest seed;
+    :func:`lander.analysis.sensitivity.table5_columns`), and how many of the other flights
+    end by the time limit or by climbing away."""
+    out = []
+    for x in lengths:
+        base = x.flights[x.flights["variant"] == BASELINE] if len(x.flights) else x.flights
+        if not len(base):
+            continue
+        threshold = float(x.summary["freefall_k_velocity"])
+        t = sa.table5_columns(base, threshold)
+        kept = base["k_velocity"].to_numpy() >= threshold
+        without = t["ij_position_sd_without"].dropna()
+        out.append(
+            {
+                "episodes": x.episodes,
+                "with": (float(t["ij_position_sd"].min()), float(t["ij_position_sd"].max())),
+                "without": (float(without.min()), float(without.max())) if len(without) else None,
+                "other": int(kept.sum()),
+                "away": int(base["end_reason"][kept].isin(["time_limit", "climb_away"]).sum()),
+            }
+        )
+    return out
+
+
 def findings(cfg: Config, root: Path | None = None) -> dict[str, Any] | None:
     """The chapter's findings from the records: the objective test's verdict, each
     finished variant's verdict per length, and the best of 32 (None before any record)."""
@@ -276,6 +305,7 @@ def findings(cfg: Config, root: Path | None = None) -> dict[str, Any] | None:
         "objective": objective_verdict(obj) if len(obj) else None,
         "variants": all_verdicts(lengths),
         "best_of_32": best,
+        "sd": sd_without_free_falls(lengths),
     }
 
 
@@ -295,6 +325,17 @@ def findings_markdown(found: Mapping[str, Any] | None, gamma: float) -> str:
                 for _, r in v.iterrows()
             )
             + "."
+        )
+    sds = [d for d in found.get("sd", []) if d["without"] is not None]
+    if sds:
+        parts.append(
+            "Without their free falls, the baseline seeds' ij-position SD falls from "
+            + "; ".join(
+                f"{d['with'][0]:.0f}-{d['with'][1]:.0f} m to {d['without'][0]:.1f}-"
+                f"{d['without'][1]:.1f} m at {d['episodes']:,} episodes"
+                for d in sds
+            )
+            + f" (Table 5: {PAPER_IJ_SD:.2f} m)."
         )
     b = found["best_of_32"]
     if len(b):
