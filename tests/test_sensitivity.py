@@ -58,3 +58,18 @@ def test_stop_after_zero_only_writes_the_summary(smoke_data, monkeypatch):
     out = S.run_sensitivity(cfg, stop_after=0)
     assert ran == [] and len(summaries) == 2
     assert "tf1_rmsprop seed 0" in out["summary"]["missing"] and "provenance" not in out
+
+
+def test_the_findings_give_the_sd_with_and_without_the_free_falls(smoke_data):
+    from lander.book.report.sensitivity import findings, findings_markdown, load_chapter
+
+    found = findings(smoke_data)
+    lengths = load_chapter(smoke_data)
+    assert [d["episodes"] for d in found["sd"]] == [x.episodes for x in lengths]
+    for d in found["sd"]:
+        assert d["with"][0] <= d["with"][1] and 0 <= d["away"] <= d["other"]
+        if d["without"] is not None:
+            assert d["without"][0] <= d["with"][1]
+    text = findings_markdown(found, smoke_data.dqn.gamma)
+    has_without = any(d["without"] is not None for d in found["sd"])
+    assert ("Without their free falls" in text) == has_without
