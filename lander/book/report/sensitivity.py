@@ -14,6 +14,7 @@ import numpy as np
 import pandas as pd
 
 from lander import artifacts, paper
+from lander.analysis import gap as ga
 from lander.analysis import objective as ob
 from lander.analysis import sensitivity as sa
 from lander.config import Config, load_config
@@ -278,7 +279,7 @@ def sd_without_free_falls(lengths: list[LengthRecords]) -> list[dict[str, Any]]:
             continue
         threshold = float(x.summary["freefall_k_velocity"])
         t = sa.table5_columns(base, threshold)
-        kept = base["k_velocity"].to_numpy() >= threshold
+        kept = ~ga.free_fall(base["k_velocity"].to_numpy(), threshold)
         without = t["ij_position_sd_without"].dropna()
         out.append(
             {
