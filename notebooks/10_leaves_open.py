@@ -173,6 +173,31 @@ else:
     display(Markdown("No variant has finished its pretraining yet."))
 
 # %% [markdown]
+# ### What the variants do to the over-estimation
+#
+# The objective test finds every free fall over-estimated at its first state: the agent's
+# max_a Q lies above the discounted return it then earns. Double-DQN targets, the remedy, are
+# aimed at one source of such a bias, eq 1's max over the target network's own noisy
+# estimates. The same numbers, per variant seed, say whether a variant removes it, by the
+# variants' rule (every seed outside the baseline seeds' range on one side).
+
+# %%
+over = sensitivity.over_estimation_table(obj)
+if len(over):
+    show(
+        over,
+        "Over-estimation of each variant seed's free falls at their first state: the mean of "
+        "max_a Q minus the discounted return the agent then earns (the objective test, all "
+        "its free falls), against the baseline seeds of the same length "
+        "(`lander.book.report.sensitivity.over_estimation_table`).",
+        cfg,
+        name="over-estimation",
+    )
+    display(Markdown(sensitivity.remedy_sentences(over, verdicts)))
+else:
+    display(Markdown("No variant's free falls have been tested yet."))
+
+# %% [markdown]
 # ### Table 5's columns, agent by agent
 #
 # Table 5 gives the pretrained agent's median and SD over all its evaluation episodes. The

@@ -355,6 +355,38 @@ def test_a_variant_moves_a_measure_only_with_every_seed_outside_the_baselines_ra
     assert v.loc["mixed", "verdict"] == "nothing measurable" and not v.loc["mixed", "qualifies"]
 
 
+def test_the_over_estimation_is_judged_by_the_variants_rule_per_length():
+    from lander.book.report.sensitivity import over_estimation_table, remedy_sentences
+
+    def row(episodes, variant, seed, bias, part="all"):
+        return {"episodes": episodes, "variant": variant, "seed": seed, "part": part,
+                "n": 10, "q_bias": bias}  # fmt: skip
+
+    obj = pd.DataFrame(
+        [row(100, "baseline", s, b) for s, b in enumerate((2.0, 3.0))]
+        + [row(100, "double_dqn", 0, 1.0), row(100, "double_dqn", 1, 1.5)]
+        + [row(100, "authors_init", 0, 2.5), row(100, "authors_init", 1, 4.0)]
+        + [row(100, "double_dqn", 0, 9.0, part="region")]  # only "all" is judged
+        # another length, with its own baseline range: the same 1.0 is inside it there
+        + [row(400, "baseline", s, b) for s, b in ((4, 0.5), (5, 1.2))]
+        + [row(400, "double_dqn", 4, 1.0), row(400, "double_dqn", 5, 0.7)]
+    )
+    t = over_estimation_table(obj).set_index(["episodes", "variant"])
+    assert t.loc[(100, "double_dqn"), "verdict"] == "moves it down"
+    assert t.loc[(100, "double_dqn"), "over-estimation per seed"] == "1.00, 1.50"
+    assert t.loc[(100, "double_dqn"), "baseline seeds"] == "2.00-3.00"
+    assert t.loc[(100, "authors_init"), "verdict"] == "nothing measurable"
+    assert t.loc[(400, "double_dqn"), "verdict"] == "nothing measurable"
+    verdicts = pd.DataFrame(
+        [{"episodes": 100, "variant": "double_dqn", "verdict": "moves free fall down"}]
+    )
+    said = remedy_sentences(t.reset_index(), verdicts)
+    # the remedy only (authors_init is not one), at each length, with its free-fall verdict
+    assert "authors_init" not in said and said.count("the remedy double_dqn") == 2
+    assert "**moves free fall down**" in said and "**not yet judged**" in said
+    assert over_estimation_table(pd.DataFrame()).empty
+
+
 def test_best_of_32_from_resampled_seeds_never_beats_our_best():
     from lander.analysis.sensitivity import best_of_n
 

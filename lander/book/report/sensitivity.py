@@ -207,20 +207,14 @@ def variant_verdicts(agents: pd.DataFrame) -> pd.DataFrame:
     out = []
     lo_ff, hi_ff = baseline_range(agents, "ff_all_rate")
     for variant, g in agents[agents["variant"] != BASELINE].groupby("variant", sort=False):
-        moves = {}
-        below_ff = bool((g["ff_all_high"] < lo_ff).all())
-        above_ff = bool((g["ff_all_low"] > hi_ff).all())
-        moves["free fall"] = "down" if below_ff else "up" if above_ff else ""
+        # the free-fall rate by its interval: the whole interval outside the range
+        moves = {"free fall": _side(g["ff_all_high"], g["ff_all_low"], lo_ff, hi_ff)}
         for col, name in (
             ("bulk_fuel_used", "fuel"),
             ("bulk_k_velocity", "touchdown k-velocity"),
             ("bulk_ij_position", "ij-position"),
         ):
-            lo, hi = baseline_range(agents, col)
-            vals = g[col]
-            moves[name] = (
-                "down" if bool((vals < lo).all()) else "up" if bool((vals > hi).all()) else ""
-            )
+            moves[name] = _side(g[col], g[col], *baseline_range(agents, col))
         moved = [f"{k} {v}" for k, v in moves.items() if v]
         out.append(
             {
@@ -231,6 +225,83 @@ def variant_verdicts(agents: pd.DataFrame) -> pd.DataFrame:
             }
         )
     return pd.DataFrame(out)
+
+
+def _side(upper: pd.Series, lower: pd.Series, lo: float, hi: float) -> str:
+    """The variants' rule for one measure: 'down' when every seed's ``upper`` end lies below
+    the baseline seeds' range [lo, hi], 'up' when every ``lower`` end lies above it, else ''
+    (a missing value never moves anything)."""
+    if bool((upper < lo).all()):
+        return "down"
+    return "up" if bool((lower > hi).all()) else ""
+
+
+def over_estimation_table(objective: pd.DataFrame) -> pd.DataFrame:
+    """Per variant of each length: how far its agents over-estimate their free falls at the
+    first state (mean max_a Q minus the discounted return the agent then earns, the
+    objective test's ``q_bias`` over all its free falls; :func:`objective_table`), each seed
+    against the same length's baseline seeds, judged by the variants' rule
+    (:func:`variant_verdicts`). Double-DQN, the remedy, is aimed at exactly this."""
+    if not len(objective):
+        return pd.DataFrame()
+    rows = []
+    whole = objective[objective["part"] == "all"]
+    for episodes, g in whole.groupby("episodes", sort=True):
+        base = g[g["variant"] == BASELINE]["q_bias"].dropna()
+        if not len(base):
+            continue
+        lo, hi = float(base.min()), float(base.max())
+        for variant, v in g[g["variant"] != BASELINE].groupby("variant", sort=False):
+            side = _side(v["q_bias"], v["q_bias"], lo, hi)
+            rows.append(
+                {
+                    "episodes": int(episodes),
+                    "variant": variant,
+                    "seeds": ", ".join(str(s) for s in v["seed"]),
+                    "free falls": ", ".join(str(int(n)) for n in v["n"]),
+                    "over-estimation per seed": ", ".join(_num(b) for b in v["q_bias"]),
+                    "baseline seeds": f"{lo:.2f}-{hi:.2f}",
+                    "verdict": f"moves it {side}" if side else "nothing measurable",
+                }
+            )
+    return pd.DataFrame(rows)
+
+
+def remedy_sentences(over: pd.DataFrame, verdicts: pd.DataFrame) -> str:
+    """Each finished remedy variant (``kind == 'remedy'`` in :data:`lander.choices.VARIANTS`)
+    in words: what it does to the over-estimation it is aimed at, and to the free fall."""
+    from lander.choices import VARIANTS
+
+    if not len(over):
+        return ""
+    said = []
+    verdict_of = (
+        {(r["episodes"], r["variant"]): r["verdict"] for _, r in verdicts.iterrows()}
+        if len(verdicts)
+        else {}
+    )
+    for _, r in over.iterrows():
+        v = VARIANTS.get(r["variant"])
+        if v is None or v.kind != "remedy":
+            continue
+        effect = (
+            "leaves the over-estimation within the baseline seeds' range"
+            if r["verdict"] == "nothing measurable"
+            else f"{r['verdict']}, beyond every baseline seed"
+        )
+        judged = verdict_of.get((r["episodes"], r["variant"]), "not yet judged")
+        said.append(
+            f"At {r['episodes']:,} episodes the remedy {r['variant']} over-estimates its free "
+            f"falls by {r['over-estimation per seed']} at their first state (seeds "
+            f"{r['seeds']}), against the baseline seeds' {r['baseline seeds']}: it {effect}. "
+            f"Its verdict on the free fall, fuel, touchdown k-velocity and ij-position: "
+            f"**{judged}**."
+        )
+    return " ".join(said)
+
+
+def _num(x: Any) -> str:
+    return "-" if x is None or not np.isfinite(x) else f"{float(x):.2f}"
 
 
 def best_of_32_table(lengths: list[LengthRecords], cfg: Config, bound: float) -> pd.DataFrame:
@@ -305,6 +376,7 @@ def findings(cfg: Config, root: Path | None = None) -> dict[str, Any] | None:
         "status": status_text(lengths),
         "objective": objective_verdict(obj) if len(obj) else None,
         "variants": all_verdicts(lengths),
+        "over_estimation": over_estimation_table(obj),
         "best_of_32": best,
         "sd": sd_without_free_falls(lengths),
     }
@@ -324,6 +396,18 @@ def findings_markdown(found: Mapping[str, Any] | None, gamma: float) -> str:
             + "; ".join(
                 f"{r['variant']} ({r['episodes']:,} episodes, seeds {r['seeds']}): {r['verdict']}"
                 for _, r in v.iterrows()
+            )
+            + "."
+        )
+    over = found.get("over_estimation", pd.DataFrame())
+    if len(over):
+        parts.append(
+            "What each variant does to the over-estimation of its free falls at their first "
+            "state: "
+            + "; ".join(
+                f"{r['variant']} ({r['episodes']:,} episodes): {r['over-estimation per seed']} "
+                f"against the baseline seeds' {r['baseline seeds']}, {r['verdict']}"
+                for _, r in over.iterrows()
             )
             + "."
         )
