@@ -54,6 +54,19 @@ VARIANTS: dict[str, Variant] = {
             "remedy",
         ),
         Variant(
+            "dqfd_margin",
+            {"dqn.margin_loss": 1.0, "dqn.margin": 0.8},
+            "DQfD's large-margin loss (remedy)",
+            "Beyond the paper, the second remedy: the objective test finds the free fall a "
+            "failure of the learnt Q-function in a region the demonstrations cover (chapter "
+            "9: every demonstration that starts there lands), and double-DQN targets leave "
+            "its over-estimation where it was. DQfD's large-margin loss (Hester et al. 2018, "
+            "weight 1 and margin 0.8 as there) asks, on every demonstration of the minibatch, "
+            "that the demonstrated action's Q lie a margin above every other action's: it "
+            "pushes down exactly the over-valued actions of demonstrated states.",
+            "remedy",
+        ),
+        Variant(
             "tf1_rmsprop",
             {"dqn.optimizer": "tf1_rmsprop", "dqn.rmsprop_eps": 1e-10},
             "TF1's RMSProp",
@@ -279,6 +292,17 @@ LEDGER: tuple[Choice, ...] = (
         "Beyond the paper: a remedy for over-estimation (van Hasselt et al. 2016), aimed at "
         "the free fall.",
         ("double_dqn",),
+    ),
+    Choice(
+        "what the loss asks of the demonstrations",
+        ("dqn.margin_loss", "dqn.margin"),
+        "lander.learn.dqn.dqn_update",
+        "eq 2 alone: a demonstration is a transition like any other of the minibatch",
+        "DQfD's large-margin term: the demonstrated action's Q a margin above every other",
+        "Beyond the paper (its eq 2 has no such term): a remedy from Hester et al. 2018, whose "
+        "demonstrations enter the minibatch as here, aimed at the free fall in the "
+        "demonstrated region.",
+        ("dqfd_margin",),
     ),
     Choice(
         "replay memory and first update",

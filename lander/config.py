@@ -520,6 +520,7 @@ def _book() -> Config:
                 "per_sample_standin",
                 "authors_code",
                 "open_loop_demos",
+                "dqfd_margin",
                 "authors_init",
                 "timeout_terminal",
                 "min_fuel_demos",
