@@ -275,11 +275,7 @@ def remedy_sentences(over: pd.DataFrame, verdicts: pd.DataFrame) -> str:
     if not len(over):
         return ""
     said = []
-    verdict_of = (
-        {(r["episodes"], r["variant"]): r["verdict"] for _, r in verdicts.iterrows()}
-        if len(verdicts)
-        else {}
-    )
+    verdict_of = {(r["episodes"], r["variant"]): r["verdict"] for _, r in verdicts.iterrows()}
     for _, r in over.iterrows():
         v = VARIANTS.get(r["variant"])
         if v is None or v.kind != "remedy":
