@@ -107,21 +107,23 @@ VARIANTS: dict[str, Variant] = {
         ),
         Variant(
             "per_sample_standin",
-            {"dqn.learning_rate": 2e-3},
-            "per-sample steps, stand-in: learning rate x 200",
+            {"dqn.per_sample": True},
+            "per-sample steps, by the mean-field stand-in",
             "The authors' public code takes one optimiser step per sampled experience, 200 "
-            "per environment step; at that cost a seed would take days here. RMSProp steps "
-            "are about lr long whatever the gradient's size, so 200 small steps in a shared "
-            "direction move the weights about as far as one step of 200 lr: the stand-in "
-            "keeps one step per minibatch at lr = 200 x 1e-5 (it keeps the distance, not the "
-            "sample-by-sample noise).",
+            "per environment step; in that loop RMSProp divides each sample's gradient by "
+            "the running mean of the per-sample squares, so the stand-in takes one step of "
+            "lr x (the sum of the 200 per-sample gradients) / (their RMS), at the paper's "
+            "lr = 1e-5 (lander.learn.per_sample; chapter 10 measures it against the loop). "
+            "A first stand-in, one step of 200 x lr on the minibatch mean, moves the weights "
+            "many times as far as the loop (the same table) and was replaced before it "
+            "finished.",
             "evidenced",
         ),
         Variant(
             "authors_code",
             {
                 "dqn.td_target": "vector",
-                "dqn.learning_rate": 2e-3,
+                "dqn.per_sample": True,
                 "dqn.optimizer": "tf1_rmsprop",
                 "dqn.rmsprop_eps": 1e-10,
                 "dqn.init": "uniform_0_0.1",
@@ -246,13 +248,14 @@ LEDGER: tuple[Choice, ...] = (
     ),
     Choice(
         "one optimiser step per minibatch or per sample",
-        (),
-        "lander.learn.dqn.dqn_update",
+        ("dqn.per_sample",),
+        "lander.learn.dqn.dqn_update, lander.learn.per_sample",
         "one step on the minibatch of k + k_demo = 200",
         "one step per sampled experience (200 steps per environment step)",
         "The authors' public code loops over the minibatch, one step per sample; at 200 "
         "steps per environment step a 2,500-episode seed would take days on our cores, so "
-        "a stand-in is measured: one step at 200 x the learning rate.",
+        "a stand-in is measured: the loop's RMSProp steps summed at the minibatch's "
+        "weights, each sample's mean square replaced by their mean.",
         ("per_sample_standin", "authors_code"),
     ),
     Choice(

@@ -246,6 +246,14 @@ class DQNConfig:
     public Q-network agent: the target network's 147 Q(s) with the taken action's entry
     replaced by y, the squared errors summed over the 147 actions, then averaged over the
     minibatch). The sensitivity stage measures the difference (chapter 10)."""
+    per_sample: bool = False
+    """(choice) False: one optimiser step per minibatch on its mean loss (ours). True: the
+    authors' public code's one step per sampled experience (200 per environment step), by
+    the mean-field stand-in of :mod:`lander.learn.per_sample` (same learning rate)."""
+    per_sample_chunks: int = 8
+    """(choice) Chunks of the minibatch the per-sample stand-in steps through in turn, each
+    at the weights the previous left, so that it follows the weights' motion within the
+    authors' 200-step loop (chapter 10 measures how closely, against 1 chunk)."""
     double_q: bool = False
     """(beyond the paper) Double-DQN targets: eq 1's max_a' Q_target(s', a') replaced by
     Q_target(s', argmax_a' Q_online(s', a')). Off in the paper; a remedy the sensitivity
@@ -511,18 +519,19 @@ def _book() -> Config:
         ),
         compare_with="long",
         dqn=DQNConfig(episodes=2_500, seeds=(0, 1, 2, 3)),
-        # chapter 10's variants, in the order they run (2 x 77 core-minutes each)
+        # chapter 10's variants, in the order they run (2 x 100 core-minutes each on AMD
+        # EPYC AVX2; the per-sample stand-in and authors_code about 2.5 times that)
         sensitivity=SensitivityConfig(
             variants=(
                 "authors_target",
                 "double_dqn",
                 "tf1_rmsprop",
-                "per_sample_standin",
-                "authors_code",
                 "open_loop_demos",
                 "dqfd_margin",
-                "authors_init",
+                "per_sample_standin",
                 "timeout_terminal",
+                "authors_init",
+                "authors_code",
                 "min_fuel_demos",
             ),
             seeds=(0, 1),
@@ -632,6 +641,7 @@ _POSITIVE = {
     "dqn.batch_agent",
     "dqn.batch_demo",
     "dqn.target_sync",
+    "dqn.per_sample_chunks",
     "dqn.buffer_size",
     "dqn.checkpoint_every",
     "eqlm.k0_demo",
@@ -885,6 +895,8 @@ HASH_LEGACY_VALUES: dict[str, Any] = {
     "dqn.td_target": "taken_action",
     "demos.tracking": "closed_loop",
     "dqn.double_q": False,
+    "dqn.per_sample": False,
+    "dqn.per_sample_chunks": 8,
     "dqn.optimizer": "rmsprop",
     "dqn.init": "glorot",
     "dqn.timeout_terminal": False,

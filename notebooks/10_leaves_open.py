@@ -173,6 +173,32 @@ else:
     display(Markdown("No variant has finished its pretraining yet."))
 
 # %% [markdown]
+# ### The per-sample stand-in against the authors' loop
+#
+# The authors' code takes one RMSProp step per sampled experience, 200 per environment
+# step; the `per_sample_standin` and `authors_code` variants replace that loop by the
+# stand-in of `lander.learn.per_sample`: the loop's steps summed at fixed weights, each
+# sample's mean square replaced by the minibatch's mean, taken in chunks. How closely it
+# follows the loop is measured here, on this preset's own data (random-action transitions
+# standing in for the agent's replay, with demonstrations), at the first seed's initial
+# and pretrained weights: the cosine of each stand-in's weight change with the loop's, and
+# the ratio of their lengths (1 is the loop's). The first stand-in tried, one step of
+# 200 x lr on the minibatch mean, is measured beside it; it was replaced before it
+# finished.
+
+# %%
+fidelity = lo.fidelity_rows(cfg)
+show(
+    lo.fidelity_display(fidelity),
+    "Stand-ins of the authors' 200 per-sample RMSProp steps against the loop itself, per "
+    "network and loop order: median (range) over minibatches "
+    "(`lander.pipeline.sensitivity.stand_in_fidelity_rows`).",
+    cfg,
+    name="stand-in-fidelity",
+    data=fidelity,
+)
+
+# %% [markdown]
 # ### What the variants do to the over-estimation
 #
 # The objective test finds every free fall over-estimated at its first state: the agent's

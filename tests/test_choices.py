@@ -138,6 +138,150 @@ def test_vector_loss_at_a_sync_has_the_taken_action_gradient():
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-7)
 
 
+# ----------------------------------------- per-sample steps ------------------------------
+
+
+def _autograd_per_sample_grads(net, obs, sample_loss):
+    """Each row's gradient on its own, through autograd (the authors' loop's gradients)."""
+    out = []
+    for i in range(len(obs)):
+        net.zero_grad()
+        sample_loss(net(obs[i : i + 1])[0], i).backward()
+        out.append([p.grad.clone() for p in net.parameters()])
+    return out
+
+
+@pytest.mark.parametrize("target", ["taken_action", "vector"])
+def test_per_sample_moments_equal_the_sums_of_autograds_per_sample_gradients(target):
+    from lander.learn.per_sample import per_sample_moments
+    from lander.learn.qnet import body_activations
+
+    gen = torch.Generator().manual_seed(7)
+    net = QNetwork((12, 10, 12), generator=gen).double()  # float64: exact sums to compare
+    obs = torch.randn(9, 7, generator=gen, dtype=torch.float64)
+    y = torch.randn(9, generator=gen, dtype=torch.float64)
+    action = torch.randint(0, 147, (9,), generator=gen)
+    action[:3] = 4  # repeated actions share a head row
+    vec = torch.randn(9, 147, generator=gen, dtype=torch.float64)
+    vec[torch.arange(9), action] = y
+    with torch.no_grad():
+        q = net(obs)
+    if target == "vector":
+        dq = 2.0 * (q - vec)
+
+        def loss(qrow, i):
+            return torch.sum((qrow - vec[i]) ** 2)
+    else:
+        dq = torch.zeros_like(q)
+        dq[torch.arange(9), action] = 2.0 * (q[torch.arange(9), action] - y)
+
+        def loss(qrow, i):
+            return (qrow[action[i]] - y[i]) ** 2
+
+    grads = _autograd_per_sample_grads(net, obs, loss)
+    moments = per_sample_moments(net, body_activations(net, obs), dq)
+    for k, p in enumerate(net.parameters()):
+        total, squares = moments[p]
+        torch.testing.assert_close(total, sum(g[k] for g in grads), rtol=1e-10, atol=1e-12)
+        torch.testing.assert_close(squares, sum(g[k] ** 2 for g in grads), rtol=1e-10, atol=1e-12)
+
+
+@pytest.mark.parametrize("tf1", [False, True])
+def test_the_mean_field_step_is_the_loops_steps_with_the_mean_square_of_the_samples(tf1):
+    """n tiny per-sample steps from a mean square already at m2 are, to first order, the
+    stand-in's one step: checked against the loop written out with torch's own RMSprop
+    (or TF1RMSprop) at a learning rate small enough that the weights barely move."""
+    from lander.learn.per_sample import mean_field_step, per_sample_moments
+    from lander.learn.qnet import body_activations
+
+    gen = torch.Generator().manual_seed(8)
+    net = QNetwork((6, 6, 6), generator=gen).double()  # float64: steps of 1e-7 resolved
+    n, lr, eps = 40, 1e-10, 1e-7
+    obs = torch.randn(n, 7, generator=gen, dtype=torch.float64)
+    y = torch.randn(n, generator=gen, dtype=torch.float64)
+    action = torch.randint(0, 147, (n,), generator=gen)
+
+    def loss(qrow, i):
+        return (qrow[action[i]] - y[i]) ** 2
+
+    grads = _autograd_per_sample_grads(net, obs, loss)
+    m2 = [sum(g[k] ** 2 for g in grads) / n for k in range(len(grads[0]))]
+    # the loop, with its mean square held at m2 (rho = 1 keeps it there)
+    loop = QNetwork((6, 6, 6)).double()
+    loop.load_state_dict(net.state_dict())
+    opt_cls = TF1RMSprop if tf1 else torch.optim.RMSprop
+    opt = opt_cls(loop.parameters(), lr=lr, alpha=1.0 - 1e-12 if tf1 else 1.0, eps=eps)
+    for p, v in zip(loop.parameters(), m2, strict=True):
+        opt.state[p]["ms" if tf1 else "square_avg"] = v.clone()
+        if not tf1:
+            opt.state[p]["step"] = torch.zeros(())
+    for i in range(n):
+        opt.zero_grad()
+        loss(loop(obs[i : i + 1])[0], i).backward()
+        opt.step()
+    field = QNetwork((6, 6, 6)).double()
+    field.load_state_dict(net.state_dict())
+    fopt = opt_cls(field.parameters(), lr=lr, alpha=0.9, eps=eps)
+    with torch.no_grad():
+        acts = body_activations(field, obs)
+        q = acts[-1] @ field.head.weight.T
+    dq = torch.zeros_like(q)
+    dq[torch.arange(n), action] = 2.0 * (q[torch.arange(n), action] - y)
+    mean_field_step(fopt, per_sample_moments(field, acts, dq), n)
+    for a, b, p0 in zip(loop.parameters(), field.parameters(), net.parameters(), strict=True):
+        # each sample moves a weight by about lr: agree to a thousandth of one step
+        torch.testing.assert_close(b - p0, a.detach() - p0, rtol=1e-3, atol=1e-3 * lr)
+
+
+def test_the_per_sample_update_in_one_chunk_per_sample_is_sign_steps_of_each_sample():
+    """With as many chunks as samples each chunk's mean square is its own g^2: the update
+    is the loop of steps lr sign(g_i) (Keras's eps aside), written out here by autograd."""
+    cfg = load_config("smoke", {**SMALL, "dqn.per_sample": True, "dqn.per_sample_chunks": 4}).dqn
+    learner = _filled(cfg)
+    gen = torch.Generator().manual_seed(9)
+    obs, y = torch.randn(4, 7, generator=gen), torch.randn(4, generator=gen)
+    action = torch.randint(0, 147, (4,), generator=gen)
+    ref = QNetwork(cfg.hidden)
+    ref.load_state_dict(learner.online.state_dict())
+    for i in range(4):
+        ref.zero_grad()
+        ((ref(obs[i : i + 1])[0, action[i]] - y[i]) ** 2).backward()
+        with torch.no_grad():
+            for p in ref.parameters():
+                p -= cfg.learning_rate * p.grad / (p.grad.abs() + cfg.rmsprop_eps)
+    from lander.learn.dqn import _per_sample_update
+
+    _per_sample_update(learner, obs, action, y, cfg)
+    for a, b in zip(learner.online.parameters(), ref.parameters(), strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-9)
+
+
+def test_the_stand_in_follows_the_loop_far_closer_than_one_large_step():
+    from lander.learn.per_sample import stand_in_fidelity
+
+    gen = torch.Generator().manual_seed(10)
+    net = QNetwork((32, 32, 32), generator=gen)
+    batches = [
+        (
+            torch.randn(50, 7, generator=gen),
+            torch.randint(0, 147, (50,), generator=gen),
+            torch.randn(50, generator=gen),
+        )
+        for _ in range(2)
+    ]
+    (wo, wa, wy), (o, a, y) = batches
+    got = stand_in_fidelity(net, o, a, y, lr=1e-5, chunks=5, warm=(wo, wa, wy))
+    assert got["chunks"]["cosine"] > 0.9
+    assert abs(np.log(got["chunks"]["length_ratio"])) < np.log(1.5)
+    assert got["lr_x_n"]["length_ratio"] > 3.0
+
+
+def test_the_per_sample_stand_in_refuses_the_margin_loss():
+    cfg = load_config("smoke", {**SMALL, "dqn.per_sample": True, "dqn.margin_loss": 1.0}).dqn
+    with pytest.raises(ValueError, match="margin"):
+        dqn_update(_filled(cfg), _demos(), cfg)
+
+
 # ----------------------------------------- double DQN ------------------------------------
 
 
@@ -162,6 +306,8 @@ def test_double_q_values_take_the_online_argmax_and_the_target_value():
         {"dqn.double_q": True},
         {"dqn.td_target": "vector"},
         {"dqn.optimizer": "tf1_rmsprop", "dqn.rmsprop_eps": 1e-10},
+        {"dqn.per_sample": True},
+        {"dqn.per_sample": True, "dqn.td_target": "vector", "dqn.optimizer": "tf1_rmsprop"},
     ],
 )
 def test_each_variant_update_is_finite_and_deterministic(overrides):

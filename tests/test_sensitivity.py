@@ -73,3 +73,23 @@ def test_the_findings_give_the_sd_with_and_without_the_free_falls(smoke_data):
     text = findings_markdown(found, smoke_data.dqn.gamma)
     has_without = any(d["without"] is not None for d in found["sd"])
     assert ("Without their free falls" in text) == has_without
+
+
+def test_a_variants_own_demonstrations_are_made_before_its_seeds_start(smoke_data, monkeypatch):
+    """Made inside the first seed's task, they held the demos stage's lock and the
+    variant's other seed, finding it busy, was skipped: they are made first, once."""
+    cfg = load_config(
+        "smoke", {"sensitivity.variants": ["open_loop_demos"], "sensitivity.seeds": [0, 1]}
+    )
+    events = []
+    monkeypatch.setattr(S, "variant_demos", lambda c, v, root=None: events.append(("demos", v)))
+    monkeypatch.setattr(
+        "lander.pipeline.parallel.run_tasks",
+        lambda fn, tasks, **k: (
+            events.append(("tasks", [(t["variant"], t["seed"]) for t in tasks])) or []
+        ),
+    )
+    monkeypatch.setattr(S, "write_summary", lambda c, root=None: {"missing": ["x"]})
+    S.run_sensitivity(cfg)
+    assert events[0] == ("demos", "open_loop_demos") and len(events) == 2
+    assert ("open_loop_demos", 0) in events[1][1] and ("open_loop_demos", 1) in events[1][1]

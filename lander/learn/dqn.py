@@ -29,7 +29,13 @@ import torch
 
 from lander import artifacts
 from lander.config import Config, DQNConfig, section_hash
-from lander.learn.qnet import QNetwork, greedy_actions, max_q, squared_td_loss_backward
+from lander.learn.per_sample import per_sample_update
+from lander.learn.qnet import (
+    QNetwork,
+    greedy_actions,
+    max_q,
+    squared_td_loss_backward,
+)
 from lander.learn.replay import ReplayBuffer, Transitions
 from lander.learn.tf1_rmsprop import TF1RMSprop
 from lander.sim.env import END_REASONS, N_ACTIONS
@@ -172,8 +178,9 @@ def dqn_update(learner: Learner, demos: Transitions, cfg: DQNConfig) -> float:
     The loss is the mean over the minibatch of the squared TD error (eq 2), plus, only
     when ``cfg.margin_loss > 0``, a DQfD large-margin loss on the demonstration part. The
     variants of the sensitivity stage: ``cfg.double_q`` (double-DQN targets),
-    ``cfg.td_target == "vector"`` (the authors' 147-vector target, :func:`_vector_loss_backward`)
-    and ``cfg.optimizer == "tf1_rmsprop"``; the paper's path is the hand-written one.
+    ``cfg.td_target == "vector"`` (the authors' 147-vector target, :func:`_vector_loss_backward`),
+    ``cfg.per_sample`` (their step per sample, :func:`_per_sample_update`) and
+    ``cfg.optimizer == "tf1_rmsprop"``; the paper's path is the hand-written one.
     """
     agent = learner.memory.sample(cfg.batch_agent)
     demo = demos.sample(cfg.batch_demo, learner.demo_rng)
@@ -193,16 +200,19 @@ def dqn_update(learner: Learner, demos: Transitions, cfg: DQNConfig) -> float:
     else:
         next_q = max_q(learner.target, next_obs)
     y = td_targets(reward, next_q, terminal, cfg.gamma)
-    if cfg.margin_loss > 0:
-        loss = _autograd_loss_backward(learner, obs, action, y, cfg)
-    elif cfg.td_target == "vector":
-        loss = _vector_loss_backward(learner, obs, action, y)
+    if cfg.per_sample:  # computes its own step
+        loss = _per_sample_update(learner, obs, action, y, cfg)
     else:
-        loss = squared_td_loss_backward(learner.online, obs, action, y)
-    if isinstance(learner.optimizer, torch.optim.RMSprop):
-        rmsprop_step(learner.optimizer)
-    else:
-        learner.optimizer.step()
+        if cfg.margin_loss > 0:
+            loss = _autograd_loss_backward(learner, obs, action, y, cfg)
+        elif cfg.td_target == "vector":
+            loss = _vector_loss_backward(learner, obs, action, y)
+        else:
+            loss = squared_td_loss_backward(learner.online, obs, action, y)
+        if isinstance(learner.optimizer, torch.optim.RMSprop):
+            rmsprop_step(learner.optimizer)
+        else:
+            learner.optimizer.step()
     learner.updates += 1
     if learner.updates % cfg.target_sync == 0:
         sync_target(learner)
@@ -230,6 +240,19 @@ def _vector_loss_backward(learner: Learner, obs, action, y) -> torch.Tensor:
     learner.optimizer.zero_grad(set_to_none=True)
     loss.backward()
     return loss.detach()
+
+
+@torch.no_grad()
+def _per_sample_update(learner: Learner, obs, action, y, cfg: DQNConfig) -> torch.Tensor:
+    """The stand-in of one optimiser step per sampled experience, in
+    ``cfg.per_sample_chunks`` chunks (:func:`lander.learn.per_sample.per_sample_update`), on
+    each sample's eq 2 error or the authors' vector error (``cfg.td_target``)."""
+    if cfg.margin_loss > 0:
+        raise ValueError("dqn.per_sample does not combine with the margin loss")
+    target_q = learner.target(obs) if cfg.td_target == "vector" else None
+    return per_sample_update(
+        learner.online, learner.optimizer, obs, action, y, cfg.per_sample_chunks, target_q
+    )
 
 
 def _autograd_loss_backward(learner: Learner, obs, action, y, cfg: DQNConfig) -> torch.Tensor:

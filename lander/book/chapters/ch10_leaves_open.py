@@ -231,6 +231,35 @@ def variants_display(agents: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def fidelity_rows(cfg: Config) -> pd.DataFrame:
+    """The stand-in's fidelity on ``cfg``'s shipped data
+    (:func:`lander.pipeline.sensitivity.stand_in_fidelity_rows`, seconds)."""
+    from lander.pipeline.sensitivity import stand_in_fidelity_rows
+
+    return stand_in_fidelity_rows(cfg)
+
+
+def fidelity_display(rows: pd.DataFrame) -> pd.DataFrame:
+    """:func:`lander.pipeline.sensitivity.stand_in_fidelity_rows` as the page shows it: per
+    network, loop order and stand-in, the median cosine and length ratio over the
+    minibatches with their range."""
+    out = []
+    keys = ["network", "loop order", "stand-in"]
+    for key, g in rows.groupby(keys, sort=False):
+        cell = dict(zip(keys, key, strict=True))
+        for col, label, digits in (
+            ("cosine", "cosine with the loop's change", 3),
+            ("length_ratio", "length / the loop's", 2),
+        ):
+            v = g[col]
+            cell[label] = (
+                f"{_num(v.median(), digits)} ({_num(v.min(), digits)}-{_num(v.max(), digits)})"
+            )
+        cell["minibatches"] = len(g)
+        out.append(cell)
+    return pd.DataFrame(out)
+
+
 def variants_figure(agents: pd.DataFrame, scale_note: str) -> Figure:
     """Each agent's free-fall rate with its 95 % interval, coloured by training length; the
     bands are each length's baseline seeds' range."""
