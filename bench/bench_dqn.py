@@ -118,6 +118,47 @@ def update_vs_bare(repeats: int = 300) -> dict[str, float]:
     return {k: statistics.median(v) for k, v in times.items()}
 
 
+def variant_update_costs(repeats: int = 100) -> dict[str, float]:
+    """Median seconds of one update of each sensitivity variant's settings that changes
+    the update (:data:`lander.choices.VARIANTS`), interleaved with the paper's update on
+    the same memories: what sets each variant's cost per environment step."""
+    from dataclasses import replace
+
+    base = load_config("paper").dqn
+    settings = {
+        "paper": base,
+        "double_q": replace(base, double_q=True),
+        "vector target": replace(base, td_target="vector"),
+        "tf1_rmsprop": replace(base, optimizer="tf1_rmsprop", rmsprop_eps=1e-10),
+        "margin loss": replace(base, margin_loss=1.0),
+        "per-sample, 1 chunk": replace(base, per_sample=True, per_sample_chunks=1),
+        f"per-sample, {base.per_sample_chunks} chunks": replace(base, per_sample=True),
+        "authors_code update": replace(
+            base, per_sample=True, td_target="vector", optimizer="tf1_rmsprop", rmsprop_eps=1e-10
+        ),
+    }
+    demos, _ = _demos()
+    rng = np.random.default_rng(2)
+    memory = [
+        (rng.normal(size=7), int(rng.integers(147)), 0.0, rng.normal(size=7), False)
+        for _ in range(1000)
+    ]
+    learners = {}
+    for name, c in settings.items():
+        learners[name] = make_learner(c, 0)
+        for row in memory:
+            learners[name].memory.add(*row)
+        for _ in range(10):
+            dqn_update(learners[name], demos, c)
+    times: dict[str, list[float]] = {k: [] for k in settings}
+    for _ in range(repeats):
+        for name, c in settings.items():
+            t = time.perf_counter()
+            dqn_update(learners[name], demos, c)
+            times[name].append(time.perf_counter() - t)
+    return {k: statistics.median(v) for k, v in times.items()}
+
+
 def bfloat16_vs_float32(batch: int) -> tuple[float, float]:
     """GFLOP/s of one (batch x 300) @ (300 x 300) product in float32 and in bfloat16 on one
     thread: whether the CPU has the bfloat16 hardware (AMX, AVX512-BF16) that would make
@@ -218,6 +259,10 @@ def main() -> None:
     print(f"  ratio update / bare     {m['update'] / m['bare']:8.2f}   target <= 1.3")
     print(f"  ratio before #19 / bare {m['reference'] / m['bare']:8.2f}")
     print(f"  floor (bare + tanh)     {(m['bare'] + m['tanh']) / m['bare']:8.2f}   x bare")
+    costs = variant_update_costs()
+    print("sensitivity variants' updates (interleaved; ratio to the paper's update)")
+    for name, t in costs.items():
+        print(f"  {name:<23} {t * 1e3:8.3f} ms  x{t / costs['paper']:.2f}")
     print(f"bfloat16 products (CPU capability {torch.backends.cpu.get_cpu_capability()})")
     for b in (200, 2000):
         g32, g16 = bfloat16_vs_float32(b)
