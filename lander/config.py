@@ -743,6 +743,10 @@ def validate(cfg: Config) -> Config:
         raise ConfigError("run.snapshots_before_end must all lie below dqn.episodes")
     if cfg.dqn.batch_agent + cfg.dqn.batch_demo > cfg.dqn.buffer_size:
         raise ConfigError("dqn.buffer_size must hold at least one minibatch")
+    if cfg.dqn.per_sample and cfg.dqn.margin_loss > 0:
+        raise ConfigError("dqn.per_sample (the per-sample stand-in) has no margin loss")
+    if cfg.dqn.per_sample_chunks > cfg.dqn.batch_agent + cfg.dqn.batch_demo:
+        raise ConfigError("dqn.per_sample_chunks must not exceed the minibatch's size")
     # the variants' names and seeds are checked where they are used
     # (lander.choices.check_variants), so that overriding dqn.seeds alone still loads
     if len(set(cfg.sensitivity.variants)) != len(cfg.sensitivity.variants):

@@ -276,10 +276,17 @@ def test_the_stand_in_follows_the_loop_far_closer_than_one_large_step():
     assert got["lr_x_n"]["length_ratio"] > 3.0
 
 
-def test_the_per_sample_stand_in_refuses_the_margin_loss():
-    cfg = load_config("smoke", {**SMALL, "dqn.per_sample": True, "dqn.margin_loss": 1.0}).dqn
+def test_the_per_sample_stand_in_refuses_the_margin_loss_and_too_many_chunks():
+    with pytest.raises(ConfigError, match="margin"):
+        load_config("smoke", {**SMALL, "dqn.per_sample": True, "dqn.margin_loss": 1.0})
+    with pytest.raises(ConfigError, match="per_sample_chunks"):
+        load_config("smoke", {"dqn.per_sample_chunks": 201})
+    # a config built around the loader is refused by the update itself
+    cfg = load_config("smoke", {**SMALL, "dqn.per_sample": True}).dqn
+    from dataclasses import replace
+
     with pytest.raises(ValueError, match="margin"):
-        dqn_update(_filled(cfg), _demos(), cfg)
+        dqn_update(_filled(cfg), _demos(), replace(cfg, margin_loss=1.0))
 
 
 # ----------------------------------------- double DQN ------------------------------------

@@ -30,12 +30,7 @@ import torch
 from lander import artifacts
 from lander.config import Config, DQNConfig, section_hash
 from lander.learn.per_sample import per_sample_update
-from lander.learn.qnet import (
-    QNetwork,
-    greedy_actions,
-    max_q,
-    squared_td_loss_backward,
-)
+from lander.learn.qnet import QNetwork, greedy_actions, max_q, squared_td_loss_backward
 from lander.learn.replay import ReplayBuffer, Transitions
 from lander.learn.tf1_rmsprop import TF1RMSprop
 from lander.sim.env import END_REASONS, N_ACTIONS
