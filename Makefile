@@ -61,8 +61,9 @@ book: notebooks
 
 # Every stage of smoke and of its longer twin recomputed from empty folders (the unit tests
 # of the report read them); the twin's gap stage once more at the end, so that each gap
-# stage finds the other's finished seeds; then both sensitivity stages (chapter 10; outside
-# the pipeline, so `lander reproduce` does not run them).
+# stage finds the other's finished seeds; then both sensitivity stages and the longer
+# twin's protocol stage (chapter 10; outside the pipeline, so `lander reproduce` does not
+# run them).
 smoke-data: $(STAMP)
 	rm -rf data/smoke data/smoke-long
 	$(PY) -m lander reproduce --preset smoke-long --quiet
@@ -70,6 +71,7 @@ smoke-data: $(STAMP)
 	$(PY) -m lander run gap --preset smoke-long --quiet
 	$(PY) -m lander run sensitivity --preset smoke-long --quiet
 	$(PY) -m lander run sensitivity --preset smoke --quiet
+	$(PY) -m lander run protocol --preset smoke-long --quiet
 
 smoke-book: smoke-data
 	$(MAKE) book PRESET=smoke

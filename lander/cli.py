@@ -102,6 +102,7 @@ def _print_sensitivity_status(cfg) -> None:
         f"  {'sensitivity':<11} {_mark(r):<8} {len(done)} of {len(planned)} tasks finished "
         f"(variant, seed); variants {', '.join(cfg.sensitivity.variants) or 'none'}"
     )
+    _print_protocol_status(cfg)
     running = sensitivity.partial_logs(cfg)
     if running:
         print(
@@ -111,6 +112,22 @@ def _print_sensitivity_status(cfg) -> None:
                 for (v, s), log in running.items()
             )
         )
+
+
+def _print_protocol_status(cfg) -> None:
+    """The protocol stage, when the preset lists variants for it (outside the pipeline:
+    run by `lander run protocol`)."""
+    from lander.pipeline import stages
+
+    variants = cfg.sensitivity.protocol_variants
+    if not variants:
+        return
+    r = stages.stage_status(cfg, "protocol")
+    why = "" if r["current"] else f"; {_reason(cfg, r)}"
+    print(
+        f"  {'protocol':<11} {_mark(r):<8} the paper's protocol under {', '.join(variants)} "
+        f"(lander run protocol --preset {cfg.preset}){why}"
+    )
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:

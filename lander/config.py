@@ -439,6 +439,13 @@ class SensitivityConfig:
     objective_brake_steps: tuple[int, ...] = (10, 25)
     """(choice) Steps of full braking (2 s and 5 s) before the agent takes over again in the
     objective test's braking continuations."""
+    protocol_variants: tuple[str, ...] = ()
+    """(rule) Variants of ``variants`` that also fly the paper's whole protocol (select,
+    pareto, offline, evaluate) with ``seeds`` as the pretrained agents, for a Table 5 row
+    beside the paper's (stage ``protocol``, :mod:`lander.pipeline.protocol`). The
+    paper-length preset lists every variant whose free-fall rate at 2,500 episodes lies
+    below every baseline seed's (chapter 10's rule); a test holds the list to the shipped
+    results."""
 
 
 @dataclass(frozen=True)
@@ -592,7 +599,9 @@ def _smoke_long() -> Config:
         compare_with="smoke",
         dqn=replace(smoke.dqn, episodes=6, seeds=(2, 3)),
         gap=replace(smoke.gap, long_source="smoke/pretrain"),
-        sensitivity=replace(smoke.sensitivity, seeds=(2,)),
+        # as the long preset would for a variant that qualified: double_dqn flies the
+        # protocol here only so that CI runs the stage (no rule chose it)
+        sensitivity=replace(smoke.sensitivity, seeds=(2,), protocol_variants=("double_dqn",)),
     )
 
 
@@ -751,6 +760,13 @@ def validate(cfg: Config) -> Config:
     # (lander.choices.check_variants), so that overriding dqn.seeds alone still loads
     if len(set(cfg.sensitivity.variants)) != len(cfg.sensitivity.variants):
         raise ConfigError("sensitivity.variants must not repeat a name")
+    protocol = cfg.sensitivity.protocol_variants
+    if len(set(protocol)) != len(protocol) or not set(protocol) <= set(cfg.sensitivity.variants):
+        raise ConfigError(
+            f"sensitivity.protocol_variants {list(protocol)} must be "
+            f"distinct names of sensitivity.variants {list(cfg.sensitivity.variants)}: the "
+            "protocol flies the seeds that stage trains"
+        )
     if cfg.compare_with and (cfg.compare_with not in PRESETS or cfg.compare_with == cfg.preset):
         raise ConfigError(
             f"compare_with must name another preset ({preset_names()}), got {cfg.compare_with!r}"
@@ -904,6 +920,7 @@ HASH_LEGACY_VALUES: dict[str, Any] = {
     "dqn.optimizer": "rmsprop",
     "dqn.init": "glorot",
     "dqn.timeout_terminal": False,
+    "sensitivity.protocol_variants": [],
 }
 
 

@@ -173,6 +173,31 @@ else:
     display(Markdown("No variant has finished its pretraining yet."))
 
 # %% [markdown]
+# ### The paper's protocol under a variant that qualified
+#
+# A variant that qualifies is pretrained again at the paper's length (2 seeds x 10,000
+# episodes, in the long preset's sensitivity stage) and then flies the paper's whole
+# protocol with those two seeds as its pretrained agents: the selection of the best agent
+# and A seed (chapter 4), the Pareto front (chapter 5), offline updating and the
+# evaluation of section 4.3 (chapter 6). The `protocol` stage (`lander.pipeline.protocol`)
+# runs the pipeline's own stages under the variant's settings, reusing its demonstrations
+# and trained seeds, so that its Table 5 can be set beside the paper's.
+
+# %%
+display(Markdown(sensitivity.protocol_text(lengths)))
+protocol_rows = lo.protocol_table5(lengths)
+if len(protocol_rows):
+    show(
+        protocol_rows,
+        "Table 5 under each variant that flew the paper's protocol: its pretrained, "
+        "offline- and online-updated agents on the evaluate stage's episodes, ours / the "
+        "paper's, median and SD; the verdict grades the median by the interval rule "
+        "(protocol stage, evaluate.npz).",
+        cfg,
+        name="protocol-table-5",
+    )
+
+# %% [markdown]
 # ### The per-sample stand-in against the authors' loop
 #
 # The authors' code takes one RMSProp step per sampled experience, 200 per environment

@@ -2,4 +2,4 @@
 study beyond the paper, the gap analysis (chapter 9), verification. Importing it registers
 every stage, in order."""
 
-from lander.pipeline import gap, sensitivity, stages, study  # noqa: F401 - registers the stages
+from lander.pipeline import gap, protocol, sensitivity, stages, study  # noqa: F401 - registers the stages

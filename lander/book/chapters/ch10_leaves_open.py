@@ -310,6 +310,31 @@ def table5_display(lengths: list[LengthRecords], threshold: float) -> pd.DataFra
     return pd.DataFrame(rows)
 
 
+def protocol_table5(lengths: list[LengthRecords]) -> pd.DataFrame:
+    """Table 5 of every variant that flew the paper's protocol (the protocol stage's
+    evaluation episodes, pretrained / offline- / online-updated agents) beside the paper's,
+    as chapter 6 sets the preset's own (:func:`lander.book.report.report.beside_paper`,
+    bootstrap generator seeded 0 per variant, as chapter 6's); empty when none has."""
+    from lander.book.kit.figure_base import AGENT_LABELS
+    from lander.book.report.report import beside_paper
+    from lander.config import load_config
+
+    parts = {}
+    for x in lengths:
+        if x.protocol is None:
+            continue
+        cfg = load_config(x.preset)
+        for variant, g in x.protocol.groupby("variant", sort=False):
+            groups = {label: g[g["agent"] == agent] for agent, label in AGENT_LABELS.items()}
+            rng = np.random.default_rng(0)
+            parts[(f"{x.episodes:,}", variant)] = beside_paper(
+                groups, paper.table5(), cfg, rng, ("agent",)
+            )
+    if not parts:
+        return pd.DataFrame()
+    return pd.concat(parts, names=["episodes", "variant"])
+
+
 def sd_share_sentence(lengths: list[LengthRecords]) -> str:
     """How much of the baseline seeds' ij-position SD the free falls make, per length
     (:func:`lander.book.report.sensitivity.sd_without_free_falls`)."""

@@ -24,7 +24,7 @@ def kernels_table(cfg: Config, root: Path | None = None) -> pd.DataFrame:
     instruction sets that select kernels, torch's CPU capability and the BLAS core ("not
     recorded" for a stage written before they were, #31)."""
     rows = []
-    for stage in [*stages.STAGES, "sensitivity"]:
+    for stage in [*stages.STAGES, "sensitivity", "protocol"]:
         p = stages.stage_path(cfg, stage, root) / artifacts.PROVENANCE_NAME
         if not p.exists():
             continue

@@ -18,6 +18,7 @@ from lander.analysis import gap as ga
 from lander.analysis import objective as ob
 from lander.analysis import sensitivity as sa
 from lander.config import Config, load_config
+from lander.pipeline.protocol import load_protocol
 
 BASELINE = "baseline"
 
@@ -48,6 +49,12 @@ class LengthRecords:
     """Pretraining curves per 100 episodes (the seeds still training from checkpoints)."""
     complete: bool
     """Whether every planned (variant, seed) has finished (the stage's provenance exists)."""
+    protocol_variants: tuple[str, ...] = ()
+    """The variants this preset flies the paper's protocol under
+    (``sensitivity.protocol_variants``)."""
+    protocol: pd.DataFrame | None = None
+    """Their evaluation episodes (the protocol stage's ``evaluate.npz``), None until the
+    stage is current (:func:`lander.pipeline.protocol.load_protocol`)."""
 
 
 def load_length(cfg: Config, root: Path | None = None) -> LengthRecords | None:
@@ -67,6 +74,8 @@ def load_length(cfg: Config, root: Path | None = None) -> LengthRecords | None:
         objective=artifacts.load_records(obj) if obj.exists() else pd.DataFrame(),
         curves=artifacts.load_records(curves) if curves.exists() else pd.DataFrame(),
         complete=(out / artifacts.PROVENANCE_NAME).exists() and not summary["missing"],
+        protocol_variants=tuple(cfg.sensitivity.protocol_variants),
+        protocol=load_protocol(cfg, root) if cfg.sensitivity.protocol_variants else None,
     )
 
 
@@ -110,6 +119,61 @@ def status_text(lengths: list[LengthRecords]) -> str:
                 f"**{task} diverged** (a non-finite loss at update {rec['update']:,}, "
                 f"episode {rec['episode']:,}): it has no agent to fly."
             )
+    return " ".join(parts)
+
+
+def qualifying(lengths: list[LengthRecords]) -> tuple[int, list[str]] | None:
+    """The shortest length's episodes and its variants that qualify for the paper-length
+    rerun (:func:`variant_verdicts`), None when none of its variants has finished."""
+    if not lengths:
+        return None
+    v = variant_verdicts(lengths[0].agents)
+    if not len(v):
+        return None
+    return lengths[0].episodes, [str(n) for n in v.loc[v["qualifies"], "variant"]]
+
+
+def protocol_text(lengths: list[LengthRecords]) -> str:
+    """Which variants qualify for the rerun at the paper's length, which the longest length
+    lists for the paper's protocol, and where each of them stands."""
+    found = qualifying(lengths)
+    if found is None:
+        return "No variant has finished at the shorter length yet, so none can qualify."
+    episodes, qualified = found
+    lo = baseline_range(lengths[0].agents, "ff_all_rate")[0]
+    longest = lengths[-1]
+    listed = list(longest.protocol_variants) if longest is not lengths[0] else []
+    parts = [
+        f"At {episodes:,} episodes, "
+        + (
+            f"**{', '.join(qualified)}** bring the free-fall rate below every baseline seed's "
+            f"(the lowest {100 * lo:.1f} %)."
+            if qualified
+            else f"no finished variant brings the free-fall rate below every baseline seed's "
+            f"(the lowest {100 * lo:.1f} %): none qualifies for the rerun at the paper's "
+            + ("length." if listed else "length, and none has flown the paper's protocol.")
+        )
+    ]
+    unlisted = [v for v in qualified if v not in listed]
+    if unlisted:
+        parts.append(
+            f"**Not yet rerun**: {', '.join(unlisted)} "
+            f"{'is' if len(unlisted) == 1 else 'are'} not yet among "
+            f"`sensitivity.protocol_variants` of preset `{longest.preset}`."
+        )
+    for v in listed:
+        why = (
+            "it qualified" if v in qualified else "**it did not qualify**: listed to run the stage"
+        )
+        state = (
+            "its Table 5 row is below"
+            if longest.protocol is not None
+            else f"**not yet run** (`lander run protocol --preset {longest.preset}`)"
+        )
+        parts.append(
+            f"Preset `{longest.preset}` ({longest.episodes:,} episodes) flies the paper's "
+            f"protocol under {v} ({why}): {state}."
+        )
     return " ".join(parts)
 
 
