@@ -276,6 +276,9 @@ display(Markdown(lo.sd_share_sentence(lengths)))
 # from ours (which can never beat our best seed), and drawing 32 seeds from a logit-normal
 # spread of per-seed rates fitted to ours, each measured on as many episodes as ours, then
 # keeping the best *by its free-fall rate itself*, the most any selection could achieve.
+# The last rows draw from every agent of a length, the variants' seeds with the baseline's,
+# as if the authors' silent choices were themselves drawn from ours: selection over seeds
+# and choices together.
 
 # %%
 bound = 1 / 500

@@ -553,6 +553,26 @@ def test_best_of_32_from_resampled_seeds_never_beats_our_best():
         best_of_n([3], 1000, 32, 0.002, np.random.default_rng(0))
 
 
+def test_best_of_32_draws_from_every_agent_after_the_baseline_rows_unchanged():
+    from lander.book.report.sensitivity import LengthRecords, best_of_32_table
+    from lander.config import load_config
+
+    def length(agents):
+        empty = pd.DataFrame()
+        return LengthRecords("book", 2500, {}, pd.DataFrame(agents), empty, empty, empty, True)
+
+    base = [_agent_row("baseline", s, k) for s, k in enumerate((30, 45, 50, 140))]
+    cfg = load_config("book")
+    alone = best_of_32_table([length(base)], cfg, 0.002)
+    both = best_of_32_table(
+        [length(base + [_agent_row("v", 0, 2), _agent_row("v", 1, 90)])], cfg, 0.002
+    )
+    assert len(alone) == 2 and len(both) == 4
+    pd.testing.assert_frame_equal(both.iloc[:2], alone)  # the baseline's own draws kept
+    assert both["Seeds"].iloc[2] == "2,500 episodes, every variant's seeds too (6 seeds)"
+    assert both["Our best / median seed"].iloc[2].startswith("0.2 %")  # the variant's best
+
+
 def test_table5_columns_take_every_episode_and_again_without_the_free_falls():
     import pandas as pd
 

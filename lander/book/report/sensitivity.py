@@ -364,15 +364,24 @@ def _num(x: Any) -> str:
     return "-" if x is None or not np.isfinite(x) else f"{float(x):.2f}"
 
 
+#: The label of the best-of-32 rows that draw from the variants' seeds with the baseline's.
+_EVERY_AGENT = "every variant's seeds too"
+
+
 def best_of_32_table(lengths: list[LengthRecords], cfg: Config, bound: float) -> pd.DataFrame:
     """:func:`lander.analysis.sensitivity.best_of_n` of each length's baseline seeds (and of
-    both pooled), for the paper's 32 seeds."""
+    both pooled), for the paper's 32 seeds; then of each length's every agent, the variants'
+    seeds with the baseline's, as if the authors' silent choices were drawn from ours too
+    (appended, so that the baseline rows keep their generators)."""
     rows = []
     groups = [
         (f"{x.episodes:,} episodes", x.agents[x.agents["variant"] == BASELINE]) for x in lengths
     ]
     if len(groups) > 1:
         groups.append(("both lengths", pd.concat([g for _, g in groups])))
+    for x in lengths:
+        if (x.agents["variant"] != BASELINE).any():
+            groups.append((f"{x.episodes:,} episodes, {_EVERY_AGENT}", x.agents))
     for i, (name, g) in enumerate(groups):
         if len(g) < 2:
             continue
@@ -484,13 +493,21 @@ def findings_markdown(found: Mapping[str, Any] | None, gamma: float) -> str:
         )
     b = found["best_of_32"]
     if len(b):
-        fit = b[b["Method"] == "logit-normal"].iloc[-1]
+        fits = b[b["Method"] == "logit-normal"]
+        mixed = fits["Seeds"].str.contains(_EVERY_AGENT)
+        fit = fits[~mixed].iloc[-1]
         parts.append(
             f"Keeping the best of 32 seeds by free-fall rate ({fit['Seeds']}, logit-normal "
             f"spread) gives a median best of {fit['Best of 32: median (5-95 %)']}, and reaches "
             f"the paper's bound of 1 in 500 with probability "
             f"{fit[P_COLUMN]}."
         )
+        for _, m in fits[mixed].iterrows():
+            parts.append(
+                f"Drawn from every agent ({m['Seeds']}), as if the authors' silent choices "
+                f"were drawn from ours too: a median best of "
+                f"{m['Best of 32: median (5-95 %)']}, the bound with probability {m[P_COLUMN]}."
+            )
     return " ".join(parts)
 
 
