@@ -173,6 +173,26 @@ else:
     display(Markdown("No variant has finished its pretraining yet."))
 
 # %% [markdown]
+# ### What each agent's free falls are
+#
+# The count above takes every episode that ends faster than the threshold below, and that
+# holds two failures: chapter 9's free fall, tens of metres per second down after a short
+# flight on little fuel, and a hard landing, just over the threshold after a descent of
+# normal length and fuel. Their touchdown velocities, lengths and fuel tell which one each
+# agent makes, so that a variant's verdict on the count is read with it.
+
+# %%
+show(
+    lo.failure_profile_display(lengths, cfg.gap.freefall_k_velocity),
+    "The free falls of every agent: the 10 %, 50 % and 90 % points of their touchdown "
+    f"k-velocity (below {cfg.gap.freefall_k_velocity:g} m/s), and their median length "
+    f"({cfg.env.dt:g} s control steps) and fuel (`lander.analysis.sensitivity.failure_profile`; "
+    "sensitivity stage, flights.npz).",
+    cfg,
+    name="failure-profile",
+)
+
+# %% [markdown]
 # ### The paper's protocol under a variant that qualified
 #
 # A variant that qualifies is pretrained again at the paper's length (2 seeds x 10,000

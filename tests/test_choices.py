@@ -573,6 +573,28 @@ def test_best_of_32_draws_from_every_agent_after_the_baseline_rows_unchanged():
     assert both["Our best / median seed"].iloc[2].startswith("0.2 %")  # the variant's best
 
 
+def test_the_failure_profile_describes_only_the_counted_free_falls():
+    from lander.analysis.sensitivity import failure_profile
+
+    k = [-1.0, -2.0, -11.0, -12.0, -13.0, -90.0] + [-0.5, -3.0]
+    flights = pd.DataFrame(
+        {
+            "variant": ["a"] * 6 + ["b"] * 2,
+            "seed": [0] * 6 + [1] * 2,
+            "k_velocity": k,
+            "steps": [300, 310, 320, 330, 340, 120, 300, 300],
+            "fuel_used": [380.0, 390.0, 370.0, 360.0, 350.0, 90.0, 400.0, 400.0],
+        }
+    )
+    p = failure_profile(flights, -10.0).set_index("variant")
+    a, b = p.loc["a"], p.loc["b"]
+    assert (a["n"], a["free_falls"]) == (6, 4) and b["free_falls"] == 0
+    assert a["k_velocity_median"] == np.median([-11.0, -12.0, -13.0, -90.0])
+    assert a["k_velocity_q10"] == np.quantile([-11.0, -12.0, -13.0, -90.0], 0.1)
+    assert (a["steps_median"], a["fuel_median"]) == (325.0, 355.0)
+    assert np.isnan(b["k_velocity_median"]) and np.isnan(b["steps_median"])
+
+
 def test_table5_columns_take_every_episode_and_again_without_the_free_falls():
     import pandas as pd
 

@@ -95,6 +95,35 @@ def table5_columns(flights: pd.DataFrame, threshold: float) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def failure_profile(flights: pd.DataFrame, threshold: float) -> pd.DataFrame:
+    """What each (variant, seed)'s counted free falls (episodes ending with v_k below
+    ``threshold``, m/s) are: the 10 %, 50 % and 90 % points of their touchdown k-velocity
+    (m/s), and the medians of their length (control steps) and fuel (kg). A median of tens
+    of m/s down after a short flight on little fuel is chapter 9's free fall; a median
+    just below the threshold after a full-length descent is a hard landing. One row per
+    (variant, seed) with any (NaN statistics for none)."""
+    rows = []
+    for (variant, seed), df in flights.groupby(["variant", "seed"], sort=False):
+        fell = df[ga.free_fall(df["k_velocity"].to_numpy(), threshold)]
+        q10, q50, q90 = (
+            np.quantile(fell["k_velocity"], [0.1, 0.5, 0.9]) if len(fell) else (np.nan,) * 3
+        )
+        rows.append(
+            {
+                "variant": variant,
+                "seed": int(seed),
+                "n": len(df),
+                "free_falls": len(fell),
+                "k_velocity_q10": float(q10),
+                "k_velocity_median": float(q50),
+                "k_velocity_q90": float(q90),
+                "steps_median": float(np.median(fell["steps"])) if len(fell) else np.nan,
+                "fuel_median": float(np.median(fell["fuel_used"])) if len(fell) else np.nan,
+            }
+        )
+    return pd.DataFrame(rows)
+
+
 def best_of_n(
     counts: Any,
     episodes: int,

@@ -335,6 +335,26 @@ def protocol_table5(lengths: list[LengthRecords]) -> pd.DataFrame:
     return pd.concat(parts, names=["episodes", "variant"])
 
 
+def failure_profile_display(lengths: list[LengthRecords], threshold: float) -> pd.DataFrame:
+    """:func:`lander.analysis.sensitivity.failure_profile` of every agent of every length,
+    for the book."""
+    rows = []
+    for x in lengths:
+        for _, r in sa.failure_profile(x.flights, threshold).iterrows():
+            rows.append(
+                {
+                    "Length (episodes)": f"{x.episodes:,}",
+                    "Agent": f"{r['variant']} seed {int(r['seed'])}",
+                    "Free falls": f"{int(r['free_falls'])}/{int(r['n'])}",
+                    "v_k (m/s): median (10-90 %)": f"{_num(r['k_velocity_median'], 1)} "
+                    f"({_num(r['k_velocity_q10'], 1)} to {_num(r['k_velocity_q90'], 1)})",
+                    "Steps (median)": _num(r["steps_median"], 0),
+                    "Fuel (kg, median)": _num(r["fuel_median"], 1),
+                }
+            )
+    return pd.DataFrame(rows)
+
+
 def sd_share_sentence(lengths: list[LengthRecords]) -> str:
     """How much of the baseline seeds' ij-position SD the free falls make, per length
     (:func:`lander.book.report.sensitivity.sd_without_free_falls`)."""
