@@ -98,7 +98,8 @@ def run_variant_protocol(
     cfg: Config, variant: str, root: Path | None = None, progress: bool = False
 ) -> dict[str, Any]:
     """One variant's protocol: each stage of :data:`PROTOCOL_STAGES` not yet current, in
-    order, under :func:`protocol_config` in :func:`protocol_root`. Returns the selection."""
+    order, under :func:`protocol_config` in :func:`protocol_root`. Returns the stages it
+    ran, the selection and the evaluate stage's records (``records``)."""
     from lander.pipeline.stages import load_selection
 
     pcfg = protocol_config(cfg, variant)
@@ -109,7 +110,13 @@ def run_variant_protocol(
         if not stage_status(pcfg, name, vroot)["current"]:
             ALL_STAGES[name].run(pcfg, vroot, resume=True, progress=progress)
             ran.append(name)
-    return {"variant": variant, "ran": ran, "selection": load_selection(pcfg, vroot)}
+    records = artifacts.load_records(stage_path(pcfg, "evaluate", vroot) / "episodes.npz")
+    return {
+        "variant": variant,
+        "ran": ran,
+        "selection": load_selection(pcfg, vroot),
+        "records": records,
+    }
 
 
 @register_stage(
@@ -130,12 +137,8 @@ def run_protocol(
     results = [
         run_variant_protocol(cfg, v, root, progress) for v in cfg.sensitivity.protocol_variants
     ]
-    frames = []
-    for v in cfg.sensitivity.protocol_variants:
-        path = stage_path(protocol_config(cfg, v), "evaluate", protocol_root(cfg, v, root))
-        df = artifacts.load_records(path / "episodes.npz")
-        df.insert(0, "variant", v)
-        frames.append(df)
+    frames = [r.pop("records").assign(variant=r["variant"]) for r in results]
+    frames = [df[["variant", *df.columns[:-1]]] for df in frames]
     if frames:
         artifacts.save_records(job.out / "evaluate.npz", pd.concat(frames, ignore_index=True))
     summary = {r["variant"]: r["selection"] for r in results}
