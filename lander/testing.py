@@ -157,3 +157,20 @@ def random_transitions(n: int = 500, seed: int = 0):
         rng.normal(size=(n, 7)),
         (rng.random(n) < 0.05).astype(float),
     )
+
+
+def filled_learner(cfg, seed: int = 0):
+    """Test helper: :func:`lander.learn.dqn.make_learner` for the DQN config ``cfg`` with 300
+    random transitions (reward 0.1, none terminal) in its replay memory, from
+    ``default_rng(1)``, so that an update can sample a minibatch at once."""
+    import numpy as np
+
+    from lander.learn.dqn import make_learner
+
+    learner = make_learner(cfg, seed)
+    rng = np.random.default_rng(1)
+    for _ in range(300):
+        learner.memory.add(
+            rng.normal(size=7), int(rng.integers(147)), 0.1, rng.normal(size=7), False
+        )
+    return learner

@@ -23,23 +23,13 @@ from lander.learn.qnet import QNetwork
 from lander.learn.replay import ReplayBuffer
 from lander.learn.tf1_rmsprop import TF1RMSprop
 from lander.pipeline.sensitivity import planned_tasks
-from lander.testing import random_transitions
+from lander.testing import filled_learner, random_transitions
 
 SMALL = {"dqn.hidden": (16, 16, 16)}
 
 
 def _demos(n=500, seed=0):
     return random_transitions(n, seed)
-
-
-def _filled(cfg, seed=0):
-    learner = make_learner(cfg, seed)
-    rng = np.random.default_rng(1)
-    for _ in range(300):
-        learner.memory.add(
-            rng.normal(size=7), int(rng.integers(147)), 0.1, rng.normal(size=7), False
-        )
-    return learner
 
 
 # ----------------------------------------- TF1 RMSProp -----------------------------------
@@ -237,7 +227,7 @@ def test_the_per_sample_update_in_one_chunk_per_sample_is_sign_steps_of_each_sam
     """With as many chunks as samples each chunk's mean square is its own g^2: the update
     is the loop of steps lr sign(g_i) (Keras's eps aside), written out here by autograd."""
     cfg = load_config("smoke", {**SMALL, "dqn.per_sample": True, "dqn.per_sample_chunks": 4}).dqn
-    learner = _filled(cfg)
+    learner = filled_learner(cfg)
     gen = torch.Generator().manual_seed(9)
     obs, y = torch.randn(4, 7, generator=gen), torch.randn(4, generator=gen)
     action = torch.randint(0, 147, (4,), generator=gen)
@@ -286,7 +276,7 @@ def test_the_per_sample_stand_in_refuses_the_margin_loss_and_too_many_chunks():
     from dataclasses import replace
 
     with pytest.raises(ValueError, match="margin"):
-        dqn_update(_filled(cfg), _demos(), replace(cfg, margin_loss=1.0))
+        dqn_update(filled_learner(cfg), _demos(), replace(cfg, margin_loss=1.0))
 
 
 # ----------------------------------------- double DQN ------------------------------------
@@ -321,7 +311,7 @@ def test_each_variant_update_is_finite_and_deterministic(overrides):
     cfg = load_config("smoke", {**SMALL, **overrides}).dqn
     losses, weights = [], []
     for _ in range(2):
-        learner, demos = _filled(cfg), _demos()
+        learner, demos = filled_learner(cfg), _demos()
         losses.append([dqn_update(learner, demos, cfg) for _ in range(5)])
         weights.append(learner.online.head.weight.detach().clone())
     assert np.all(np.isfinite(losses[0])) and losses[0] == losses[1]

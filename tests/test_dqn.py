@@ -25,7 +25,7 @@ from lander.learn.dqn import (
     train_seed,
 )
 from lander.learn.replay import ReplayBuffer, Transitions
-from lander.testing import reference_dqn_update
+from lander.testing import filled_learner, random_transitions, reference_dqn_update
 
 TINY = {
     "dqn.hidden": (16, 16, 16),
@@ -36,14 +36,7 @@ TINY = {
 
 
 def _demos(n=500, seed=0):
-    rng = np.random.default_rng(seed)
-    return Transitions.from_lists(
-        rng.normal(size=(n, 7)),
-        rng.integers(0, 147, n),
-        rng.normal(size=n),
-        rng.normal(size=(n, 7)),
-        (rng.random(n) < 0.05).astype(float),
-    )
+    return random_transitions(n, seed)
 
 
 def test_td_targets_terminal_and_non_terminal():
@@ -63,19 +56,9 @@ def test_epsilon_schedule_linear_and_scaled():
     assert epsilon_at(1000, book) == 0.0
 
 
-def _learner_with_memory(cfg, seed=0):
-    learner = make_learner(cfg, seed)
-    rng = np.random.default_rng(1)
-    for _ in range(300):
-        learner.memory.add(
-            rng.normal(size=7), int(rng.integers(147)), 0.1, rng.normal(size=7), False
-        )
-    return learner
-
-
 def test_target_network_synced_every_65_updates():
     cfg = load_config("smoke", {"dqn.hidden": (16, 16, 16), "dqn.learning_rate": 1e-2}).dqn
-    learner = _learner_with_memory(cfg)
+    learner = filled_learner(cfg)
     demos = _demos()
     w0 = learner.target.head.weight.clone()
     for i in range(1, 131):
@@ -90,7 +73,7 @@ def test_target_network_synced_every_65_updates():
 
 def test_minibatch_is_k_agent_plus_k_demo(monkeypatch):
     cfg = load_config("smoke", {"dqn.hidden": (16, 16, 16)}).dqn
-    learner = _learner_with_memory(cfg)
+    learner = filled_learner(cfg)
     seen = {}
     orig_agent = ReplayBuffer.sample
     orig_demo = Transitions.sample
@@ -206,7 +189,7 @@ def test_hand_written_backward_equals_autograd():
 
 def test_margin_loss_option_runs_through_autograd():
     cfg = load_config("smoke", {"dqn.hidden": (16, 16, 16), "dqn.margin_loss": 1.0}).dqn
-    learner = _learner_with_memory(cfg)
+    learner = filled_learner(cfg)
     before = learner.online.head.weight.clone()
     loss = dqn_update(learner, _demos(), cfg)
     assert np.isfinite(loss) and not torch.equal(before, learner.online.head.weight)
@@ -247,14 +230,14 @@ def test_packed_replay_memory_is_about_half_the_raw_size():
 
 def test_a_corrupt_packed_memory_is_refused(tmp_path):
     cfg = load_config("smoke", TINY)
-    learner = _learner_with_memory(cfg.dqn)
+    learner = filled_learner(cfg.dqn)
     path = tmp_path / "checkpoint.pt"
     save_checkpoint(path, learner, {"reward": [1.0]}, 1, "h", 0)
     ck = artifacts.load_torch(path)
     ck["memory_packed"] = ck["memory_packed"][:50].clone()
     torch.save(ck, path)
     with pytest.raises(artifacts.ArtifactError, match="corrupt replay memory"):
-        load_checkpoint(path, _learner_with_memory(cfg.dqn), "h", 0)
+        load_checkpoint(path, filled_learner(cfg.dqn), "h", 0)
 
 
 # ---------------------------------------------------------------------------------------
@@ -273,7 +256,7 @@ def _state_bytes(learner) -> list[bytes]:
 @pytest.mark.parametrize("hidden", [(16, 16, 16), (300, 200, 300)])
 def test_fast_update_equals_the_plain_formulation_bit_for_bit(hidden):
     cfg = load_config("smoke", {"dqn.hidden": hidden, "dqn.target_sync": 7}).dqn
-    fast, plain = _learner_with_memory(cfg), _learner_with_memory(cfg)
+    fast, plain = filled_learner(cfg), filled_learner(cfg)
     demos = _demos()
     for _ in range(16):  # two target copies; the optimizer's lazy state on the first
         assert dqn_update(fast, demos, cfg) == reference_dqn_update(plain, demos, cfg)

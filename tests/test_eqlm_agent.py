@@ -10,18 +10,7 @@ from lander.config import NUMPY_PINV_RCOND, TF_FLOAT32_PINV_RCOND, EnvConfig, EQ
 from lander.learn.eqlm import algebra as alg
 from lander.learn.eqlm.agent import EQLMAgent, run_episode
 from lander.learn.qnet import QNetwork
-from lander.learn.replay import Transitions
-
-
-def _memory(n, seed):
-    rng = np.random.default_rng(seed)
-    return Transitions.from_lists(
-        rng.normal(size=(n, 7)),
-        rng.integers(0, 147, n),
-        rng.normal(size=n),
-        rng.normal(size=(n, 7)),
-        (rng.random(n) < 0.05).astype(float),
-    )
+from lander.testing import random_transitions
 
 
 def _agent(cache=True, seed=0, **kw):
@@ -29,8 +18,8 @@ def _agent(cache=True, seed=0, **kw):
     cfg = EQLMConfig(k0_demo=300, k0_random=300, **kw)
     return EQLMAgent(
         net,
-        _memory(400, 1),
-        _memory(500, 2),
+        random_transitions(400, 1),
+        random_transitions(500, 2),
         cfg,
         np.random.default_rng(seed),
         cache_features=cache,
