@@ -61,14 +61,15 @@ book: notebooks
 
 # Every stage of smoke and of its longer twin recomputed from empty folders (the unit tests
 # of the report read them); the twin's gap stage once more at the end, so that each gap
-# stage finds the other's finished seeds; then both sensitivity stages and the longer
-# twin's protocol stage (chapter 10; outside the pipeline, so `lander reproduce` does not
-# run them).
+# stage finds the other's finished seeds, and the twin's bellman stage, which reads it;
+# then both sensitivity stages and the longer twin's protocol stage (chapter 10; outside
+# the pipeline, so `lander reproduce` does not run them).
 smoke-data: $(STAMP)
 	rm -rf data/smoke data/smoke-long
 	$(PY) -m lander reproduce --preset smoke-long --quiet
 	$(PY) -m lander reproduce --preset smoke --quiet
 	$(PY) -m lander run gap --preset smoke-long --quiet
+	$(PY) -m lander run bellman --preset smoke-long --quiet
 	$(PY) -m lander run sensitivity --preset smoke-long --quiet
 	$(PY) -m lander run sensitivity --preset smoke --quiet
 	$(PY) -m lander run protocol --preset smoke-long --quiet
@@ -78,12 +79,12 @@ smoke-book: smoke-data
 
 # A shipped run (hours): resume pretraining from its checkpoints, then every later stage.
 # long-run also reruns the book run's gap stage, which reads the long seeds (read only,
-# outside its hash) so that chapter 9 of the comparison book holds every one of them; it
-# needs only the finished pretraining, so it runs beside the long run's later stages
-# instead of after them.
+# outside its hash) so that chapter 9 of the comparison book holds every one of them, and
+# the book run's bellman stage after it; they need only the finished pretraining, so they
+# run beside the long run's later stages instead of after them.
 book-run long-run: $(STAMP)
 	$(PY) -m lander run pretrain --preset $(@:-run=) --resume
-	@set -e; $(if $(filter long-run,$@),$(PY) -m lander run gap --preset book & gap=$$!;) \
+	@set -e; $(if $(filter long-run,$@),{ $(PY) -m lander run gap --preset book && $(PY) -m lander run bellman --preset book; } & gap=$$!;) \
 	$(PY) -m lander reproduce --preset $(@:-run=); $(if $(filter long-run,$@),wait $$gap)
 
 # Every shipped run: book always, the paper-length long run once every stage of it is current.

@@ -417,6 +417,20 @@ class GapConfig:
 
 
 @dataclass(frozen=True)
+class BellmanConfig:
+    """Where the learnt Q-function's over-estimate of a free fall sits (stage ``bellman``,
+    chapter 10; beyond the paper): every agent the gap stage flies, flown again on its free
+    falls and on some of its other episodes, with eq 1's one-step residual at every step."""
+
+    bulk_episodes: int = 50
+    """(choice) Episodes per agent that are not free falls flown beside its free falls, for
+    the comparison: the first ones of the gap stage's flights."""
+    profile_steps: int = 60
+    """(choice) Control steps of each flight in the step-by-step profile (12 s, about four
+    of eq 1's horizons 1 / (1 - gamma) at gamma = 0.926)."""
+
+
+@dataclass(frozen=True)
 class SensitivityConfig:
     """What the paper leaves open, measured (stage ``sensitivity``, chapter 10; beyond the
     paper): pretraining variants of its silent choices (:data:`lander.choices.VARIANTS`),
@@ -488,6 +502,7 @@ class Config:
     evaluate: EvalConfig = field(default_factory=EvalConfig)
     study: StudyConfig = field(default_factory=StudyConfig)
     gap: GapConfig = field(default_factory=GapConfig)
+    bellman: BellmanConfig = field(default_factory=BellmanConfig)
     sensitivity: SensitivityConfig = field(default_factory=SensitivityConfig)
     run: RunConfig = field(default_factory=RunConfig)
 
@@ -675,11 +690,13 @@ _POSITIVE = {
     "gap.follower_gains",
     "gap.branch_altitudes",
     "sensitivity.eval_episodes",
+    "bellman.profile_steps",
     "sensitivity.objective_brake_steps",
 }
 _NON_NEGATIVE = {
     "env.disturbance_std",
     "sensitivity.objective_steps",
+    "bellman.bulk_episodes",
     "demos.max_retries",
     "demos.brake_floor_altitude",
     "dqn.learning_starts",

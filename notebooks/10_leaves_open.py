@@ -39,7 +39,9 @@ from lander.book.kit import figure_base as fb
 from lander.book.kit.layout import show
 from lander.book.report import sensitivity
 
-cfg = notebook_setup(preset, recompute, namespace=globals(), stages=("demos", "pretrain", "gap"))
+cfg = notebook_setup(
+    preset, recompute, namespace=globals(), stages=("demos", "pretrain", "gap", "bellman")
+)
 display(Markdown(scale_banner(cfg)))
 lengths = sensitivity.load_chapter(cfg)
 display(
@@ -116,6 +118,46 @@ if len(obj):
     )
 else:
     display(Markdown("No free fall has been tested yet for this preset."))
+
+# %% [markdown]
+# ### Where the over-estimate sits
+#
+# The agent's max_a Q at the first state of a free fall exceeds what it then earns. Along a
+# greedy flight, with q_t = max_a Q(s_t, a) and eq 1's one-step residual
+# delta_t = q_t - (r_t + gamma q_(t+1)) (q_T = 0: nothing is earned after the end), the
+# over-estimate is exactly the discounted sum of the residuals, q_0 - G_0 =
+# sum_t gamma^t delta_t, so the residuals say where the Q-function misjudges the flight: at
+# the ground, or along the way. Every agent of the gap stage flies its free falls again,
+# and its first other flights for comparison, with the 147 Q-values at every state
+# (`lander.pipeline.bellman`; `lander.analysis.bellman`); each flight ends bit for bit as
+# the gap stage recorded it.
+
+# %%
+bellman_flights, bellman_profile = sensitivity.bellman_records(cfg)
+bellman_table = lo.bellman_table(bellman_flights)
+display(Markdown(sensitivity.bellman_rules()))
+display(Markdown(sensitivity.bellman_sentence(bellman_flights, cfg.dqn.gamma)))
+show(
+    lo.bellman_display(bellman_table),
+    "Eq 1's residual along each agent's free falls and other flights (the gap stage's "
+    f"evaluation episodes; the first {cfg.bellman.profile_steps} steps are the window): the "
+    "over-estimate at the first state and its part in the first steps, the mean residual "
+    "and its mean magnitude over the window, what a steady residual would give, the "
+    "k-velocity at the window's start and end, and the flight's length "
+    "(bellman stage, flights.npz).",
+    cfg,
+    name="bellman-residual",
+    data=bellman_table,
+)
+fb.show(
+    lo.bellman_figure(bellman_profile, cfg.env.dt, cfg.scale_note),
+    "**Our figure.** Eq 1's residual (left) and the k-velocity (right) step by step from "
+    "the first state, pooled over the agents of each length: on the free falls (solid) and "
+    "on the other flights (dashed). *Preset "
+    f"`{cfg.preset}`: {cfg.scale_note}.* Data: `data/{cfg.preset}/bellman/profile.npz`. "
+    "Drawn by `lander.book.chapters.ch10_leaves_open.bellman_figure`.",
+    name="bellman-profile",
+)
 
 # %% [markdown]
 # ## The variants

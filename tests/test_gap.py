@@ -295,10 +295,13 @@ def test_the_stage_depends_on_its_section_and_nothing_depends_on_it():
     assert "gap" in stages.STAGES
     order = list(stages.STAGES)
     assert order.index("gap") > order.index("evaluate")
-    # only chapter 10's sensitivity stage, outside the pipeline, reads it (its region)
-    assert [n for n, s in stages.ALL_STAGES.items() if "gap" in s.inputs] == ["sensitivity"]
+    # only chapter 10's stages read it: the bellman stage (its flights) and the sensitivity
+    # stage, outside the pipeline (its region)
+    readers = ("bellman", "sensitivity")
+    assert sorted(n for n, s in stages.ALL_STAGES.items() if "gap" in s.inputs) == list(readers)
     assert "sensitivity" not in stages.STAGES
-    readers = ("gap", "sensitivity")
+    assert list(stages.STAGES)[-1] == "bellman"
+    readers += ("gap",)
     assert all("gap" not in s.sections for n, s in stages.ALL_STAGES.items() if n not in readers)
     a = load_config("book")
     b = load_config("book", {"gap.freefall_k_velocity": -20.0})

@@ -20,8 +20,8 @@ LAYERS = (
 #: Longest module, in lines; the paper's data and the config tree are allowed a little more.
 MAX_LINES = 800
 #: (the config tree: every leaf a documented choice; chapter 10's sensitivity section and
-#: the pretraining choices it varies took it past 870)
-LONGER = {"lander.paper": 900, "lander.config": 1000}
+#: the pretraining choices it varies took it past 870, the bellman stage's section past 1000)
+LONGER = {"lander.paper": 900, "lander.config": 1050}
 
 
 def _modules() -> dict[str, Path]:

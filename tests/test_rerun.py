@@ -64,9 +64,10 @@ def test_a_full_rerun_of_the_smoke_evaluate_stage_is_identical_here(smoke_data, 
 
     rec = rerun.full_rerun(smoke_data, "evaluate", scratch=tmp_path, report=verdict_moves)
     assert rec["rows"] > 0 and rec["identical"] == rec["rows"]
-    # identical records move no claim; the gap stage (it reads evaluate) is read as shipped
+    # identical records move no claim; the gap stage (it reads evaluate) and the bellman
+    # stage (it reads gap) are read as shipped
     assert rec["verdicts"]["claims"] > 100 and rec["verdicts"]["moved"] == []
-    assert rec["verdicts"]["read_as_shipped"] == ["gap"]
+    assert rec["verdicts"]["read_as_shipped"] == ["gap", "bellman"]
     assert rec["hardware"]["cpu_flags"] == artifacts.hardware()["cpu_flags"]
     # identical records, identical digest; one changed value, another digest
     shipped = artifacts.load_records(artifacts.stage_dir("smoke", "evaluate") / "episodes.npz")

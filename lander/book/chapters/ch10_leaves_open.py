@@ -13,6 +13,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from lander import paper
+from lander.analysis import bellman as bl
 from lander.analysis import objective as ob
 from lander.analysis import sensitivity as sa
 from lander.book.kit.figure_base import _stamp
@@ -401,3 +402,63 @@ def _rate(r: Mapping[str, Any], prefix: str) -> str:
         f"{int(r[f'{prefix}_k'])}/{int(n)} ({_pct(r[f'{prefix}_rate'])}; "
         f"{_pct(r[f'{prefix}_low'])}-{_pct(r[f'{prefix}_high'])})"
     )
+
+
+# ---------------------------------------------------------------------------------------
+# Where the over-estimate sits: eq 1's residual along the flights (bellman stage)
+# ---------------------------------------------------------------------------------------
+
+
+def bellman_table(flights: pd.DataFrame) -> pd.DataFrame:
+    """Per agent (length in episodes, seed) and group: :func:`lander.analysis.bellman.
+    agent_table` of the stage's flights."""
+    return bl.agent_table(flights, by=("episodes", "length", "seed"))
+
+
+def bellman_display(t: pd.DataFrame) -> pd.DataFrame:
+    """:func:`bellman_table` as the page shows it."""
+    shown = pd.DataFrame(
+        {
+            "Length (episodes)": t["episodes"].map(lambda e: f"{e:,}"),
+            "Seed": t["seed"],
+            "Flights": t["group"],
+            "n": t["n"],
+            "q_0 - G_0": t["over"].map(lambda v: _num(v, 2)),
+            f"of it in steps 0-{bl.HORIZON_STEPS - 1}": t["over_horizon"].map(lambda v: _num(v, 2)),
+            "mean delta": t["delta_mean"].map(lambda v: _num(v, 3)),
+            "mean |delta|": t["delta_abs"].map(lambda v: _num(v, 3)),
+            "steady delta / (1 - gamma)": t["steady"].map(lambda v: _num(v, 2)),
+            "v_k at 0 s (m/s)": t["vk_start"].map(lambda v: _num(v, 1)),
+            "v_k at the window's end (m/s)": t["vk_window"].map(lambda v: _num(v, 1)),
+            "steps": t["steps"].map(lambda v: _num(v, 0)),
+        }
+    )
+    return shown.reset_index(drop=True)
+
+
+def bellman_figure(profile: pd.DataFrame, dt: float, scale_note: str) -> Figure:
+    """Per step from the first state, pooled over the agents of each length: the mean
+    residual delta_t of eq 1 (left) and the mean k-velocity (right), on the free falls and
+    on the other flights."""
+    fig, (ax_d, ax_v) = plt.subplots(1, 2, figsize=(9.6, 4.0))
+    pooled = bl.step_profile(profile.drop(columns=["episodes"]))
+    episodes = profile.groupby("length")["episodes"].first()
+    # coloured by training length, shorter first, whichever preset the page is built for
+    for i, length in enumerate(episodes.sort_values().index):
+        grp = pooled[pooled["length"] == length]
+        for failed, style in ((True, "-"), (False, "--")):
+            s = grp[grp["failed"] == failed]
+            if not len(s):
+                continue
+            label = f"{episodes[length]:,} episodes, {bl.FREE_FALL if failed else bl.BULK}"
+            t = s["step"].to_numpy() * dt
+            ax_d.plot(t, s["delta"], style, color=f"C{i}", label=label)
+            ax_v.plot(t, s["vk"], style, color=f"C{i}", label=label)
+    ax_d.axhline(0.0, color="0.4", lw=0.8)
+    ax_d.set_xlabel("time from the first state (s)")
+    ax_d.set_ylabel("mean residual delta_t of eq 1")
+    ax_v.set_xlabel("time from the first state (s)")
+    ax_v.set_ylabel("mean k-velocity (m/s)")
+    ax_v.legend(loc="lower left", fontsize=8)
+    fig.tight_layout()
+    return _stamp(fig, scale_note)

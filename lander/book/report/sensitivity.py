@@ -14,11 +14,14 @@ import numpy as np
 import pandas as pd
 
 from lander import artifacts, paper
+from lander.analysis import bellman as bl
 from lander.analysis import gap as ga
 from lander.analysis import objective as ob
 from lander.analysis import sensitivity as sa
 from lander.config import Config, load_config
+from lander.pipeline.gap import BOOK
 from lander.pipeline.protocol import load_protocol
+from lander.pipeline.stages import stage_path, stage_status
 
 BASELINE = "baseline"
 
@@ -433,6 +436,135 @@ def sd_without_free_falls(lengths: list[LengthRecords]) -> list[dict[str, Any]]:
     return out
 
 
+def bellman_records(cfg: Config, root: Path | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The ``bellman`` stage's flight rows and per-step profile, each with ``episodes``
+    (the agent's pretraining length) beside its ``length`` label."""
+    out = stage_path(cfg, "bellman", root)
+    other = load_config(cfg.gap.long_source.split("/", 1)[0]).dqn.episodes
+    frames = []
+    for name in ("flights.npz", "profile.npz"):
+        df = artifacts.load_records(out / name)
+        df.insert(0, "episodes", np.where(df["length"] == BOOK, cfg.dqn.episodes, other))
+        frames.append(df)
+    return frames[0], frames[1]
+
+
+#: The rules :func:`bellman_sentence` states its reading by: the residual is *of one sign*
+#: when mean |delta| exceeds the mean by at most this share on every agent's free falls...
+BELLMAN_ONE_SIGN = 0.1
+#: ... *steady* when delta (1 - gamma^T) / (1 - gamma) lies within this factor of the
+#: over-estimate on every agent...
+BELLMAN_STEADY = 1.5
+#: ... and the ground lies *beyond the horizon* when the last step of every free fall
+#: enters the first state's value with a weight gamma^(T-1) below this.
+BELLMAN_BEYOND = 0.01
+
+
+def _bellman_facts(flights: pd.DataFrame) -> dict[str, Any] | None:
+    """The ranges over agents that :func:`bellman_sentence` states, and its three rules
+    (None without both free falls and other flights)."""
+    t = bl.agent_table(flights)
+    ff, other = t[t["group"] == bl.FREE_FALL], t[t["group"] == bl.BULK]
+    if not len(ff) or not len(other):
+        return None
+
+    def span(s: pd.Series, digits: int) -> str:
+        return f"{s.min():.{digits}f} to {s.max():.{digits}f}"
+
+    share, ratio = ff["over_horizon"] / ff["over"], ff["steady"] / ff["over"]
+    sign = (ff["delta_abs"] - ff["delta_mean"].abs()) / ff["delta_abs"]
+    keys = ["length", "seed"]
+    paired = ff.merge(other, on=keys, suffixes=("", "_other"))
+    ends = flights.loc[flights["failed"], "end_weight"]
+    return {
+        "agents": len(ff),
+        "flights": int(ff["n"].sum()),
+        "delta": span(ff["delta_mean"], 2),
+        "delta_other": span(other["delta_mean"], 3),
+        "sign": float(sign.max()),
+        "one_sign": bool(sign.max() <= BELLMAN_ONE_SIGN),
+        "vk_start": span(ff["vk_start"], 0),
+        "vk_window": span(ff["vk_window"], 0),
+        "vk_other": span(other["vk_window"], 0),
+        "over": span(ff["over"], 2),
+        "over_other": span(other["over"], 2),
+        "ratio": span(ratio, 2),
+        "steady": bool(((ratio >= 1 / BELLMAN_STEADY) & (ratio <= BELLMAN_STEADY)).all()),
+        "share": f"{100 * share.min():.0f}-{100 * share.max():.0f} %",
+        "end_weight": float(ends.max()),
+        "beyond": bool(ends.max() < BELLMAN_BEYOND),
+        "above": bool(len(paired) == len(ff))
+        and bool((paired["delta_mean"] > paired["delta_mean_other"]).all()),
+    }
+
+
+def bellman_rules() -> str:
+    """The rules by which :func:`bellman_sentence` reads the residuals, in words."""
+    return (
+        "**The rules**: the residuals single out the descent itself when, on every agent's "
+        "free falls, the mean residual exceeds the same agent's on its other flights, is of "
+        f"one sign (mean |delta| within {100 * BELLMAN_ONE_SIGN:.0f} % of |mean delta|) and "
+        f"steady (delta (1 - gamma^T) / (1 - gamma) within a factor {BELLMAN_STEADY:g} of "
+        "the over-estimate), and the ground lies beyond the horizon (the last step's weight "
+        f"gamma^(T-1) below {BELLMAN_BEYOND:g})."
+    )
+
+
+def _singles_out(f: Mapping[str, Any]) -> bool:
+    return f["above"] and f["one_sign"] and f["steady"] and f["beyond"]
+
+
+def bellman_sentence(flights: pd.DataFrame, gamma: float) -> str:
+    """What eq 1's residuals along the flights say (chapter 10), from the per-agent table
+    (:func:`lander.analysis.bellman.agent_table`): the free falls' residual against the
+    other flights', whether it is of one sign and steady and the ground beyond the horizon
+    (the rules above), and its share of the over-estimate in the first steps."""
+    f = _bellman_facts(flights)
+    if f is None:
+        return "No agent has both free falls and other flights to compare."
+    sign = "of one sign" if f["one_sign"] else "of both signs"
+    text = (
+        f"On the free falls of every agent ({f['agents']} agents, {f['flights']} flights) "
+        f"eq 1's residual is {f['delta']} per step on average over the window, against "
+        f"{f['delta_other']} on their other flights, and {sign} (mean |delta| exceeds "
+        f"|mean| by at most {100 * f['sign']:.0f} %). The free falls' k-velocity is "
+        f"{f['vk_start']} m/s at the start and {f['vk_window']} m/s at the window's end, "
+        f"where the other flights have braked to {f['vk_other']} m/s. Summed with eq 1's "
+        f"discount, the residuals are the over-estimate at the first state, q_0 - G_0 = "
+        f"{f['over']} (other flights {f['over_other']}); a steady residual, delta (1 - "
+        f"gamma^T) / (1 - gamma), gives {f['ratio']} times it, and the first "
+        f"{bl.HORIZON_STEPS} steps (1 / (1 - gamma) = {1 / (1 - gamma):.1f}) carry "
+        f"{f['share']} of it; the last step of a free fall enters the first state's value "
+        f"with a weight of at most {f['end_weight']:.1e}."
+    )
+    if _singles_out(f):
+        text += (
+            " **By the rules, the learnt Q-function does not misjudge the ground, "
+            "which lies beyond its horizon, but the descent itself: a small error of one "
+            "sign, repeated at every step, values each step above the reward it earns.**"
+        )
+    else:
+        text += " By the rules, the residuals do not single out the descent itself."
+    return text
+
+
+def bellman_short(flights: pd.DataFrame) -> str:
+    """:func:`bellman_sentence` in one sentence (chapter 11)."""
+    f = _bellman_facts(flights)
+    if f is None:
+        return ""
+    reading = (
+        "the Q-function misjudges the descent itself, not the ground beyond its horizon"
+        if _singles_out(f)
+        else "they do not single out the descent itself"
+    )
+    return (
+        f"Along the free falls, eq 1's residual is {f['delta']} per step (other flights "
+        f"{f['delta_other']}), and its discounted sum is the over-estimate at the first "
+        f"state ({f['over']}): {reading}."
+    )
+
+
 def findings(cfg: Config, root: Path | None = None) -> dict[str, Any] | None:
     """The chapter's findings from the records: the objective test's verdict, each
     finished variant's verdict per length, and the best of 32 (None before any record)."""
@@ -448,6 +580,9 @@ def findings(cfg: Config, root: Path | None = None) -> dict[str, Any] | None:
         "over_estimation": over_estimation_table(obj),
         "best_of_32": best,
         "sd": sd_without_free_falls(lengths),
+        "bellman": bellman_records(cfg, root)[0]
+        if stage_status(cfg, "bellman", root)["current"]
+        else None,
     }
 
 
@@ -468,6 +603,8 @@ def findings_markdown(found: Mapping[str, Any] | None, gamma: float) -> str:
             )
             + "."
         )
+    if found.get("bellman") is not None:
+        parts.append(bellman_short(found["bellman"]))
     over = found.get("over_estimation", pd.DataFrame())
     if len(over):
         parts.append(
@@ -517,13 +654,24 @@ def closing_row(found: Mapping[str, Any] | None) -> dict[str, str] | None:
     if found is None or found["objective"] is None:
         return None
     o = found["objective"]
+    b = _bellman_facts(found["bellman"]) if found.get("bellman") is not None else None
+    residual = (
+        f"; eq 1's residual along them is {b['delta']} per step (other flights {b['delta_other']})"
+        if b is not None
+        else ""
+    )
+    where = (
+        ", which over-values every step of the descent (chapter 10's residuals)"
+        if b is not None and _singles_out(b)
+        else ""
+    )
     return {
         "difference": "why the agent free-falls",
         "ours": f"a landing controller earns more of the agent's own discounted return in "
         f"{o['k']} of {o['n']} free falls ({o['agents']} agents); max_a Q over-estimates "
-        f"the free fall by {o['q_bias']:.2f}",
+        f"the free fall by {o['q_bias']:.2f}{residual}",
         "paper": "-",
-        "cause": "the learnt Q-function, not the objective (chapter 10's objective test)"
+        "cause": f"the learnt Q-function, not the objective (chapter 10's objective test){where}"
         if o["verdict"] == "Q-function fails"
         else f"chapter 10's objective test: {o['verdict']}",
         "status": "measured (experiment)" if o["verdict"] != "undecided" else "unexplained",

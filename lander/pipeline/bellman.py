@@ -1,0 +1,177 @@
+"""The ``bellman`` stage (chapter 10): eq 1's one-step residual along every free fall of
+every agent the gap stage flies, and along some of its other flights, to say where the
+learnt Q-function's over-estimate of the free fall sits (:mod:`lander.analysis.bellman`).
+
+Each agent is the gap stage's: this preset's pretrained seeds (``pretrain`` stage) and the
+other length's (``gap.long_source``, the very files the gap stage flew, by their SHA-256).
+Its free falls (the gap stage's ``failed`` flights) and its first ``bellman.bulk_episodes``
+other flights are flown again, greedily with fixed weights, and must end as the gap stage
+recorded them (reward, steps and touchdown k-velocity, bit for bit), with every action the
+argmax of the 147 Q-values recomputed at its state. Writes ``flights.npz`` (one row per
+flight: :func:`lander.analysis.bellman.flight_summary`) and ``profile.npz`` (per agent,
+group and step: the mean residual, reward and k-velocity over the flights still flying).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from lander import artifacts
+from lander.analysis import bellman as bl
+from lander.config import Config
+from lander.pipeline.flights import GreedyAgent, fly, net_from_state
+from lander.pipeline.gap import BOOK, LONG, long_seed_weights  # registers after gap
+from lander.pipeline.stages import (
+    StageRun,
+    eval_episode_seed,
+    register_stage,
+    require_current,
+)
+
+#: What each re-flown flight must reproduce of the gap stage's record.
+_SAME = ("reward", "steps", "k_velocity")
+
+
+def residual_flight(env, cfg: Config, agent: GreedyAgent, episode: int) -> dict[str, Any]:
+    """One evaluate episode flown by ``agent`` with its greedy values: the flight's record
+    (:func:`lander.pipeline.flights.fly`), ``q`` (max_a Q at every state flown) and ``vk``
+    (the k-velocity at every state, m/s, the last included). Raises ``RuntimeError`` if an
+    action is not the argmax of the Q-values recomputed at its state."""
+    rec = fly(
+        env, eval_episode_seed(cfg, "evaluate", episode), [(None, lambda s: agent)], trace=True
+    )
+    values = np.array([agent.q(o) for o in rec.pop("observations")])
+    if not np.array_equal(np.argmax(values, axis=1), rec["actions"]):
+        raise RuntimeError(f"episode {episode}: an action is not the argmax of its Q-values")
+    rec["q"] = values.max(axis=1)
+    rec["vk"] = rec.pop("states")[:, 5]
+    return rec
+
+
+def bellman_task(
+    cfg: Config,
+    labels: dict[str, Any],
+    expected: list[dict[str, Any]],
+    path: str | None = None,
+    state: dict | None = None,
+) -> tuple[list[dict], list[dict]]:
+    """One agent's flights as a pool task (:func:`lander.pipeline.parallel.run_tasks`):
+    its network from ``path`` (a ``qnet.pt``) or its ``state`` dict; ``expected`` the gap
+    stage's rows of the episodes to fly (``episode``, ``failed`` and :data:`_SAME`).
+    Returns the flight rows and the per-step profile rows, each with ``labels``."""
+    from lander.learn.dqn import load_qnet
+    from lander.sim.env import MarsLanderEnv
+
+    if (path is None) == (state is None):
+        raise ValueError("bellman_task needs exactly one of path and state")
+    net = load_qnet(Path(path), cfg.dqn.hidden) if path is not None else net_from_state(cfg, state)
+    env, agent = MarsLanderEnv(config=cfg.env), GreedyAgent(net)
+    gamma, window = cfg.dqn.gamma, cfg.bellman.profile_steps
+    rows: list[dict] = []
+    profile: list[dict] = []
+    by_group: dict[bool, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {True: [], False: []}
+    for want in expected:
+        ep = int(want["episode"])
+        rec = residual_flight(env, cfg, agent, ep)
+        differ = [k for k in _SAME if rec[k] != want[k]]
+        if differ:
+            raise artifacts.ArtifactError(
+                f"{labels}: episode {ep} flew to another end than the gap stage recorded "
+                f"({', '.join(differ)}); rerun `lander run gap --preset {cfg.preset}`"
+            )
+        q, r, vk = rec["q"], rec["rewards"], rec["vk"]
+        failed = bool(want["failed"])
+        rows.append(
+            {
+                **labels,
+                "episode": ep,
+                "failed": failed,
+                "steps": int(rec["steps"]),
+                "end_reason": str(rec["end_reason"]),
+                "k_velocity": float(rec["k_velocity"]),
+                "vk_start": float(vk[0]),
+                "vk_window": float(vk[min(window, len(vk) - 1)]),
+                **bl.flight_summary(q, r, gamma, window),
+            }
+        )
+        by_group[failed].append((bl.residuals(q, r, gamma)[:window], r[:window], vk[:window]))
+    for failed, flights in by_group.items():
+        for t in range(window):
+            alive = [f for f in flights if len(f[0]) > t]
+            if not alive:
+                break
+            profile.append(
+                {
+                    **labels,
+                    "failed": failed,
+                    "step": t,
+                    "n": len(alive),
+                    **{
+                        name: float(np.mean([f[i][t] for f in alive]))
+                        for i, name in enumerate(("delta", "reward", "vk"))
+                    },
+                }
+            )
+    return rows, profile
+
+
+@register_stage(
+    "bellman",
+    ("env", "dqn", "evaluate", "gap", "bellman"),
+    ("pretrain", "gap"),
+    "eq 1's residual along every free fall: where the over-estimate sits",
+)
+def run_bellman(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
+    """Every agent of the gap stage on its free falls and first other flights, with eq 1's
+    residual at every step (module docstring)."""
+    from lander.learn.dqn import seed_dir
+    from lander.pipeline.framework import pool_options
+    from lander.pipeline.parallel import limit_threads, run_tasks
+
+    job = StageRun(cfg, "bellman", root)
+    pre_dir = require_current(cfg, "pretrain", root)
+    gap_dir = require_current(cfg, "gap", root)
+    limit_threads()
+    flown = artifacts.load_records(gap_dir / "agents.npz")
+    shipped = artifacts.load_json(gap_dir / "provenance.json")["long_seeds"]
+    long_seeds, _ = long_seed_weights(cfg, root)
+    tasks = []
+    for (length, seed), grp in flown.groupby(["length", "seed"], sort=True):
+        grp = grp.sort_values("episode")
+        picked = pd.concat(
+            [grp[grp["failed"]], grp[~grp["failed"]].head(cfg.bellman.bulk_episodes)]
+        )
+        expected = picked[["episode", "failed", *_SAME]].to_dict("records")
+        labels = {"length": str(length), "seed": int(seed)}
+        if length == BOOK:
+            src: dict[str, Any] = {"path": str(seed_dir(pre_dir, int(seed)) / "qnet.pt")}
+        elif length == LONG:
+            info = long_seeds.get(int(seed))
+            if info is None or info["sha256"] != shipped.get(str(seed), {}).get("sha256"):
+                raise artifacts.ArtifactError(
+                    f"the other length's seed {seed} is not the file the gap stage flew; "
+                    f"rerun `lander run gap --preset {cfg.preset}`"
+                )
+            src = {"state": info["net"].state_dict()}
+        else:
+            raise artifacts.ArtifactError(f"unknown length label {length!r} in {gap_dir}")
+        tasks.append({"cfg": cfg, "labels": labels, "expected": expected, **src})
+    results = run_tasks(bellman_task, tasks, **pool_options(cfg))
+    flights = pd.DataFrame([row for rows, _ in results for row in rows])
+    profile = pd.DataFrame([row for _, rows in results for row in rows])
+    out = job.out
+    artifacts.save_records(out / "flights.npz", flights)
+    artifacts.save_records(out / "profile.npz", profile)
+    return job.finish(
+        seeds=sorted({int(s) for s in flown["seed"]}),
+        episodes={
+            "agents": len(tasks),
+            "free_falls": int(flights["failed"].sum()),
+            "other_flights": int((~flights["failed"]).sum()),
+        },
+        extra={"long_source": cfg.gap.long_source},
+    )
