@@ -133,3 +133,21 @@ def test_the_reading_follows_its_rules():
         text = S.bellman_sentence(flights, 0.926)
         assert "do not single out the descent itself" in text
         assert "do not single out" in S.bellman_short(flights)
+
+
+def test_verify_re_flies_shipped_flights_and_catches_a_changed_value(smoke_data, monkeypatch):
+    from lander.pipeline import verify
+
+    ok, msg = verify.verify_bellman(smoke_data)
+    assert ok is True, msg
+    real = artifacts.load_records
+
+    def nudged(path):
+        df = real(path)
+        if path.parent.name == "bellman" and path.name == "flights.npz":
+            df["over"] = np.nextafter(df["over"].to_numpy(), np.inf)
+        return df
+
+    monkeypatch.setattr(verify.artifacts, "load_records", nudged)
+    ok, msg = verify.verify_bellman(smoke_data)
+    assert ok is False and "over" in msg

@@ -3,8 +3,9 @@ and re-derive the decisions the stages took from their records.
 
 Anyone can confirm that the shipped numbers came from this code: the first episodes of
 one pretraining seed and of one sensitivity variant's, and the first episodes of runs of
-every EQLM stage (select, pareto, offline, evaluate), are recomputed from the committed
-inputs and must equal the committed per-episode records exactly (same machine type;
+every EQLM stage (select, pareto, offline, evaluate), and two of the bellman stage's
+flights with their residuals, are recomputed from the committed inputs and must equal the
+committed records exactly (same machine type;
 floating-point results can differ across CPU instruction sets). The best agent and A
 seed are re-derived from the select stage's records and the Pareto front and pair from
 the pareto stage's, by the functions the stages decide with
@@ -303,14 +304,54 @@ def _guarded(label: str, check) -> list[tuple[bool | None, str]]:
     return out if isinstance(out, list) else [out]
 
 
+def verify_bellman(cfg: Config) -> tuple[bool | None, str]:
+    """Fly again the first free fall and the first other flight of the preset's first seed
+    in the shipped ``bellman`` stage and compare their rows (eq 1's residuals summed) with
+    the shipped ones exactly; skipped (None) when the stage is not shipped or that seed
+    has no such flights."""
+    from lander.learn.dqn import seed_dir
+    from lander.pipeline.bellman import bellman_task
+    from lander.pipeline.gap import BOOK
+
+    if not stages.stage_status(cfg, "bellman")["exists"]:
+        return None, "bellman: not shipped yet for this preset (skipped)"
+    stages.require_current(cfg, "bellman")
+    shipped = artifacts.load_records(stages.stage_path(cfg, "bellman") / "flights.npz")
+    gap = artifacts.load_records(stages.stage_path(cfg, "gap") / "agents.npz")
+    seed = cfg.dqn.seeds[0]
+    mine = shipped[(shipped["length"] == BOOK) & (shipped["seed"] == seed)]
+    picked = [grp.iloc[0] for _, grp in mine.groupby("failed")]
+    if not picked:
+        return None, f"bellman: seed {seed} has no flights to re-fly (skipped)"
+    flown = gap[(gap["length"] == BOOK) & (gap["seed"] == seed)].set_index("episode")
+    cols = ("reward", "steps", "k_velocity")
+    expected = [
+        {"episode": int(r["episode"]), "failed": bool(r["failed"])}
+        | {c: flown.loc[int(r["episode"]), c] for c in cols}
+        for r in picked
+    ]
+    path = str(seed_dir(stages.stage_path(cfg, "pretrain"), seed) / "qnet.pt")
+    rows, _ = bellman_task(cfg, {"length": BOOK, "seed": seed}, expected, path=path)
+    differ = [
+        f"episode {int(a['episode'])}: {k}"
+        for a, b in zip(picked, rows, strict=True)
+        for k in b
+        if a[k] != b[k]
+    ]
+    eps = ", ".join(str(e["episode"]) for e in expected)
+    if differ:
+        return False, f"bellman: seed {seed}'s re-flown flights differ ({'; '.join(differ)})"
+    return True, f"bellman: seed {seed}'s flights {eps} re-flown, every column equal"
+
+
 #: The EQLM stages whose prefixes ``verify`` re-derives, in pipeline order.
 EQLM_CHECKS = ("select", "pareto", "offline", "evaluate")
 
 
 def verify(cfg: Config, quiet: bool = False) -> bool:
     """Re-derive the pretraining prefix, for every EQLM stage with shipped artifacts its
-    prefixes and (select, pareto) its decisions, and a prefix of one sensitivity variant's
-    pretraining. Fails if a check fails or none ran; a
+    prefixes and (select, pareto) its decisions, two of the bellman stage's flights, and a
+    prefix of one sensitivity variant's pretraining. Fails if a check fails or none ran; a
     stage not shipped yet is reported as skipped (``lander status`` says which), and a
     stage shipped but stale or modified fails."""
     results = _guarded("pretrain prefix", lambda: verify_pretrain(cfg, cfg.dqn.seeds[0]))
@@ -335,6 +376,7 @@ def verify(cfg: Config, quiet: bool = False) -> bool:
                 results.extend(_guarded(label, check))
         else:
             results.append((None, f"{stage}: not shipped yet for this preset (skipped)"))
+    results.extend(_guarded("bellman flights", lambda: verify_bellman(cfg)))
     results.extend(_guarded("sensitivity prefix", lambda: verify_sensitivity(cfg)))
     for ok, msg in results:
         if not quiet or ok is False:
