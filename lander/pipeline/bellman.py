@@ -33,7 +33,7 @@ from lander.pipeline.stages import (
 )
 
 #: What each re-flown flight must reproduce of the gap stage's record.
-_SAME = ("reward", "steps", "k_velocity")
+REPRODUCED = ("reward", "steps", "k_velocity")
 
 
 def residual_flight(env, cfg: Config, agent: GreedyAgent, episode: int) -> dict[str, Any]:
@@ -61,7 +61,7 @@ def bellman_task(
 ) -> tuple[list[dict], list[dict]]:
     """One agent's flights as a pool task (:func:`lander.pipeline.parallel.run_tasks`):
     its network from ``path`` (a ``qnet.pt``) or its ``state`` dict; ``expected`` the gap
-    stage's rows of the episodes to fly (``episode``, ``failed`` and :data:`_SAME`).
+    stage's rows of the episodes to fly (``episode``, ``failed`` and :data:`REPRODUCED`).
     Returns the flight rows and the per-step profile rows, each with ``labels``."""
     from lander.learn.dqn import load_qnet
     from lander.sim.env import MarsLanderEnv
@@ -77,7 +77,7 @@ def bellman_task(
     for want in expected:
         ep = int(want["episode"])
         rec = residual_flight(env, cfg, agent, ep)
-        differ = [k for k in _SAME if rec[k] != want[k]]
+        differ = [k for k in REPRODUCED if rec[k] != want[k]]
         if differ:
             raise artifacts.ArtifactError(
                 f"{labels}: episode {ep} flew to another end than the gap stage recorded "
@@ -145,7 +145,7 @@ def run_bellman(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, An
         picked = pd.concat(
             [grp[grp["failed"]], grp[~grp["failed"]].head(cfg.bellman.bulk_episodes)]
         )
-        expected = picked[["episode", "failed", *_SAME]].to_dict("records")
+        expected = picked[["episode", "failed", *REPRODUCED]].to_dict("records")
         labels = {"length": str(length), "seed": int(seed)}
         if length == BOOK:
             src: dict[str, Any] = {"path": str(seed_dir(pre_dir, int(seed)) / "qnet.pt")}

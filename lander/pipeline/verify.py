@@ -310,7 +310,7 @@ def verify_bellman(cfg: Config) -> tuple[bool | None, str]:
     the shipped ones exactly; skipped (None) when the stage is not shipped or that seed
     has no such flights."""
     from lander.learn.dqn import seed_dir
-    from lander.pipeline.bellman import bellman_task
+    from lander.pipeline.bellman import REPRODUCED, bellman_task
     from lander.pipeline.gap import BOOK
 
     if not stages.stage_status(cfg, "bellman")["exists"]:
@@ -324,10 +324,9 @@ def verify_bellman(cfg: Config) -> tuple[bool | None, str]:
     if not picked:
         return None, f"bellman: seed {seed} has no flights to re-fly (skipped)"
     flown = gap[(gap["length"] == BOOK) & (gap["seed"] == seed)].set_index("episode")
-    cols = ("reward", "steps", "k_velocity")
     expected = [
         {"episode": int(r["episode"]), "failed": bool(r["failed"])}
-        | {c: flown.loc[int(r["episode"]), c] for c in cols}
+        | {c: flown.loc[int(r["episode"]), c] for c in REPRODUCED}
         for r in picked
     ]
     path = str(seed_dir(stages.stage_path(cfg, "pretrain"), seed) / "qnet.pt")
