@@ -295,7 +295,7 @@ show(
 # variants' rule (every seed outside the baseline seeds' range on one side).
 
 # %%
-over = sensitivity.over_estimation_table(obj)
+over = sensitivity.over_estimation_table(obj, sensitivity.pending_by_length(lengths))
 if len(over):
     show(
         over,

@@ -498,6 +498,39 @@ def test_a_variant_moves_a_measure_only_with_every_seed_outside_the_baselines_ra
     assert v.loc["mixed", "verdict"] == "nothing measurable" and not v.loc["mixed", "qualifies"]
 
 
+def test_a_variant_with_a_seed_still_to_finish_is_not_judged_on_the_seeds_it_has():
+    from lander.book.report.sensitivity import (
+        LengthRecords,
+        over_estimation_table,
+        pending_by_length,
+        variant_verdicts,
+    )
+
+    agents = pd.DataFrame(
+        [_agent_row("baseline", s, k) for s, k in enumerate((30, 45, 50, 140))]
+        + [_agent_row("partial", 0, 2, fuel=440.0)]
+    )
+    assert bool(variant_verdicts(agents).set_index("variant").loc["partial", "qualifies"])
+    empty = pd.DataFrame()
+    x = LengthRecords(
+        preset="book", episodes=100, agents=agents, flights=empty, objective=empty,
+        curves=empty, complete=False,
+        summary={"missing": ["partial seed 1", "partial seed 3", "other seed 0"]},
+    )  # fmt: skip
+    pending = pending_by_length([x])
+    assert pending == {100: {"partial": [1, 3], "other": [0]}}
+    row = variant_verdicts(agents, pending[100]).set_index("variant").loc["partial"]
+    assert row["verdict"] == "not yet judged (seed 1, 3 still to finish)"
+    assert not row["qualifies"] and row["seeds"] == "0"
+    obj = pd.DataFrame(
+        [{"episodes": 100, "variant": v, "seed": s, "part": "all", "n": 10, "q_bias": b}
+         for v, s, b in (("baseline", 0, 2.0), ("baseline", 1, 3.0), ("partial", 0, 0.5))]
+    )  # fmt: skip
+    assert over_estimation_table(obj).loc[0, "verdict"] == "moves it down"
+    t = over_estimation_table(obj, pending)
+    assert t.loc[0, "verdict"] == "not yet judged (seed 1, 3 still to finish)"
+
+
 def test_the_over_estimation_is_judged_by_the_variants_rule_per_length():
     from lander.book.report.sensitivity import over_estimation_table, remedy_sentences
 

@@ -130,7 +130,7 @@ def qualifying(lengths: list[LengthRecords]) -> tuple[int, list[str]] | None:
     rerun (:func:`variant_verdicts`), None when none of its variants has finished."""
     if not lengths:
         return None
-    v = variant_verdicts(lengths[0].agents)
+    v = variant_verdicts(lengths[0].agents, pending_variants(lengths[0]))
     if not len(v):
         return None
     return lengths[0].episodes, [str(n) for n in v.loc[v["qualifies"], "variant"]]
@@ -250,11 +250,31 @@ def objective_sentence(v: Mapping[str, Any], gamma: float) -> str:
     )
 
 
+def pending_variants(x: LengthRecords) -> dict[str, list[int]]:
+    """The variants of one length with a planned seed still to finish (in training or not
+    started), each with those seeds: the summary's ``missing`` tasks, 'variant seed N'."""
+    out: dict[str, list[int]] = {}
+    for task in x.summary["missing"]:
+        variant, seed = task.rsplit(" seed ", 1)
+        out.setdefault(variant, []).append(int(seed))
+    return out
+
+
+def pending_by_length(lengths: list[LengthRecords]) -> dict[int, dict[str, list[int]]]:
+    """:func:`pending_variants` of every length, keyed by its pretraining episodes."""
+    return {x.episodes: pending_variants(x) for x in lengths}
+
+
+def not_yet_judged(seeds: list[int]) -> str:
+    """The verdict of a variant with seeds still to finish."""
+    return "not yet judged (seed " + ", ".join(str(s) for s in seeds) + " still to finish)"
+
+
 def all_verdicts(lengths: list[LengthRecords]) -> pd.DataFrame:
     """:func:`variant_verdicts` of every length (each against its own baseline seeds)."""
     frames = []
     for x in lengths:
-        v = variant_verdicts(x.agents)
+        v = variant_verdicts(x.agents, pending_variants(x))
         if len(v):
             v.insert(0, "episodes", x.episodes)
             frames.append(v)
@@ -266,14 +286,29 @@ def baseline_range(agents: pd.DataFrame, col: str) -> tuple[float, float]:
     return float(base.min()), float(base.max())
 
 
-def variant_verdicts(agents: pd.DataFrame) -> pd.DataFrame:
+def variant_verdicts(
+    agents: pd.DataFrame, pending: Mapping[str, list[int]] | None = None
+) -> pd.DataFrame:
     """The chapter's rule, per variant with every planned seed finished: it *moves* a
     measure when every seed of it lies outside the baseline seeds' range on the same side
     (for the free-fall rate: its 95 % Wilson interval lies wholly outside). ``qualifies``:
-    its free-fall rate is below every baseline seed's (the 10,000-episode rerun's rule)."""
+    its free-fall rate is below every baseline seed's (the 10,000-episode rerun's rule).
+    A variant of ``pending`` (its seeds still to finish, :func:`pending_variants`) is not
+    judged on the seeds it has: its verdict says so and it does not qualify."""
     out = []
+    pending = pending or {}
     lo_ff, hi_ff = baseline_range(agents, "ff_all_rate")
     for variant, g in agents[agents["variant"] != BASELINE].groupby("variant", sort=False):
+        if variant in pending:
+            out.append(
+                {
+                    "variant": variant,
+                    "seeds": ", ".join(str(s) for s in g["seed"]),
+                    "verdict": not_yet_judged(pending[variant]),
+                    "qualifies": False,
+                }
+            )
+            continue
         # the free-fall rate by its interval: the whole interval outside the range
         moves = {"free fall": _side(g["ff_all_high"], g["ff_all_low"], lo_ff, hi_ff)}
         for col, name in (
@@ -303,12 +338,16 @@ def _side(upper: pd.Series, lower: pd.Series, lo: float, hi: float) -> str:
     return "up" if bool((lower > hi).all()) else ""
 
 
-def over_estimation_table(objective: pd.DataFrame) -> pd.DataFrame:
+def over_estimation_table(
+    objective: pd.DataFrame, pending: Mapping[int, Mapping[str, list[int]]] | None = None
+) -> pd.DataFrame:
     """Per variant of each length: how far its agents over-estimate their free falls at the
     first state (mean max_a Q minus the discounted return the agent then earns, the
     objective test's ``q_bias`` over all its free falls; :func:`objective_table`), each seed
     against the same length's baseline seeds, judged by the variants' rule
-    (:func:`variant_verdicts`). Double-DQN, the remedy, is aimed at exactly this."""
+    (:func:`variant_verdicts`); a variant with seeds still to finish (``pending``, per
+    length's episodes: :func:`pending_by_length`) is not yet judged. Double-DQN, the
+    remedy, is aimed at exactly this."""
     if not len(objective):
         return pd.DataFrame()
     rows = []
@@ -320,6 +359,8 @@ def over_estimation_table(objective: pd.DataFrame) -> pd.DataFrame:
         lo, hi = float(base.min()), float(base.max())
         for variant, v in g[g["variant"] != BASELINE].groupby("variant", sort=False):
             side = _side(v["q_bias"], v["q_bias"], lo, hi)
+            still = (pending or {}).get(int(episodes), {}).get(variant)
+            verdict = f"moves it {side}" if side else "nothing measurable"
             rows.append(
                 {
                     "episodes": int(episodes),
@@ -328,7 +369,7 @@ def over_estimation_table(objective: pd.DataFrame) -> pd.DataFrame:
                     "free falls": ", ".join(str(int(n)) for n in v["n"]),
                     "over-estimation per seed": ", ".join(_num(b) for b in v["q_bias"]),
                     "baseline seeds": f"{lo:.2f}-{hi:.2f}",
-                    "verdict": f"moves it {side}" if side else "nothing measurable",
+                    "verdict": not_yet_judged(still) if still else verdict,
                 }
             )
     return pd.DataFrame(rows)
@@ -347,11 +388,12 @@ def remedy_sentences(over: pd.DataFrame, verdicts: pd.DataFrame) -> str:
         v = VARIANTS.get(r["variant"])
         if v is None or v.kind != "remedy":
             continue
-        effect = (
-            "leaves the over-estimation within the baseline seeds' range"
-            if r["verdict"] == "nothing measurable"
-            else f"{r['verdict']}, beyond every baseline seed"
-        )
+        if r["verdict"] == "nothing measurable":
+            effect = "leaves the over-estimation within the baseline seeds' range"
+        elif r["verdict"].startswith("not yet judged"):
+            effect = f"is {r['verdict']}"
+        else:
+            effect = f"{r['verdict']}, beyond every baseline seed"
         judged = verdict_of.get((r["episodes"], r["variant"]), "not yet judged")
         said.append(
             f"At {r['episodes']:,} episodes the remedy {r['variant']} over-estimates its free "
@@ -577,7 +619,7 @@ def findings(cfg: Config, root: Path | None = None) -> dict[str, Any] | None:
         "status": status_text(lengths),
         "objective": objective_verdict(obj) if len(obj) else None,
         "variants": all_verdicts(lengths),
-        "over_estimation": over_estimation_table(obj),
+        "over_estimation": over_estimation_table(obj, pending_by_length(lengths)),
         "best_of_32": best,
         "sd": sd_without_free_falls(lengths),
         "bellman": bellman_records(cfg, root)[0]
