@@ -97,7 +97,7 @@ def _length(preset, episodes, rates, protocol_variants=(), protocol=None):
     return R.LengthRecords(
         preset=preset,
         episodes=episodes,
-        summary={},
+        summary={"missing": []},
         agents=agents,
         flights=pd.DataFrame(),
         objective=pd.DataFrame(),

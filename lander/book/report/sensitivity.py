@@ -253,6 +253,11 @@ def objective_sentence(v: Mapping[str, Any], gamma: float) -> str:
 def pending_variants(x: LengthRecords) -> dict[str, list[int]]:
     """The variants of one length with a planned seed still to finish (in training or not
     started), each with those seeds: the summary's ``missing`` tasks, 'variant seed N'."""
+    if "missing" not in x.summary:
+        raise ValueError(
+            f"the {x.preset} sensitivity summary has no 'missing' list of unfinished tasks; "
+            "rewrite it with `lander run sensitivity --stop-after 0`"
+        )
     out: dict[str, list[int]] = {}
     for task in x.summary["missing"]:
         variant, seed = task.rsplit(" seed ", 1)
