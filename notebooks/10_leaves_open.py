@@ -131,6 +131,17 @@ else:
 # and its first other flights for comparison, with the 147 Q-values at every state
 # (`lander.pipeline.bellman`; `lander.analysis.bellman`); each flight ends bit for bit as
 # the gap stage recorded it.
+#
+# The same Q-values say how close the choice is. The *action gap* at a state is max_a Q
+# minus the value of a braking action there: full braking (the k thrust at its top, the i
+# and j thrusts against the lateral velocity), or the agent's own action with only its k
+# thrust raised to the top. And the first decision can be flown each way: from the first
+# state (a copy of the episode, so the same disturbances follow) the agent's own action, or
+# another first action and then the agent. Q(s_0, a) estimates exactly what each of these
+# earns, so the flights say whether the Q-function ranks that decision rightly, and how
+# much it over-values each action. Changing the first action of a flight that failed may
+# improve it by chance alone, so two controls fly beside braking: the opposite change (the
+# agent's action with its k thrust at zero) and the second-best action by Q.
 
 # %%
 bellman_flights, bellman_profile = sensitivity.bellman_records(cfg)
@@ -143,17 +154,25 @@ show(
     f"evaluation episodes; the first {cfg.bellman.profile_steps} steps are the window): the "
     "over-estimate at the first state and its part in the first steps, the mean residual "
     "and its mean magnitude over the window, what a steady residual would give, the "
-    "k-velocity at the window's start and end, and the flight's length "
-    "(bellman stage, flights.npz).",
+    "k-velocity at the window's start and end, the flight's length, and the action gaps: "
+    "max_a Q minus full braking's value at the first state, minus the k-braking twin's "
+    "value on average over the first steps, and the share of those steps in which the "
+    "agent k-brakes itself; the first decision flown each way: the share of flights in "
+    "which braking for the first step earns more than the agent's action although valued "
+    "lower, the mean of what it earns more, braking's own over-estimate at the first "
+    "state, and the share in which coasting (the k thrust at zero) earns more, valued "
+    "lower (0 % where the agent coasts itself) (bellman stage, flights.npz).",
     cfg,
     name="bellman-residual",
     data=bellman_table,
 )
 fb.show(
     lo.bellman_figure(bellman_profile, cfg.env.dt, cfg.scale_note),
-    "**Our figure.** Eq 1's residual (left) and the k-velocity (right) step by step from "
-    "the first state, pooled over the agents of each length: on the free falls (solid) and "
-    "on the other flights (dashed). *Preset "
+    "**Our figure.** Eq 1's residual (left), the k-velocity (middle) and the action gap to "
+    "k-braking (right, max_a Q minus the value of the agent's action with its k thrust at "
+    "the top; 0 where it k-brakes) step by step from the first state, pooled over the "
+    "agents of each length: on the free falls (solid) and on the other flights (dashed). "
+    "*Preset "
     f"`{cfg.preset}`: {cfg.scale_note}.* Data: `data/{cfg.preset}/bellman/profile.npz`. "
     "Drawn by `lander.book.chapters.ch10_leaves_open.bellman_figure`.",
     name="bellman-profile",

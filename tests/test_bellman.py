@@ -65,6 +65,7 @@ def test_the_pooled_profile_is_the_mean_over_every_flight():
     rows = [
         {"length": "preset", "seed": s, "failed": True, "step": t, "n": len(f)}
         | {"delta": f[:, t].mean(), "reward": 2 * f[:, t].mean(), "vk": -f[:, t].mean()}
+        | {"k_gap": f[:, t].mean() ** 2}
         for s, f in flights.items()
         for t in range(4)
     ]
@@ -72,7 +73,67 @@ def test_the_pooled_profile_is_the_mean_over_every_flight():
     every = np.vstack(list(flights.values()))
     np.testing.assert_allclose(pooled["delta"], every.mean(axis=0))
     np.testing.assert_allclose(pooled["vk"], -every.mean(axis=0))
+    weights = np.array([[len(f)] for f in flights.values()], dtype=float)
+    per_agent = np.array([f.mean(axis=0) ** 2 for f in flights.values()])
+    np.testing.assert_allclose(pooled["k_gap"], (weights * per_agent).sum(0) / weights.sum())
     assert list(pooled["n"]) == [8] * 4
+
+
+def test_action_gaps_against_the_thrust_table():
+    """The braking actions are found through the environment's own thrust table
+    (``action_to_thrust``): full braking has F_k at 13 kN and F_i, F_j at 10 kN against the
+    lateral velocity; the k-braking twin keeps the greedy action's F_i, F_j."""
+    from lander.sim.env import action_to_thrust, thrust_to_action
+
+    rng = np.random.default_rng(11)
+    values = rng.normal(size=(5, 147))
+    states = np.zeros((6, 7))
+    states[:, 3] = [-3.0, 4.0, 0.0, -1.0, 2.0, 9.0]  # v_i (m/s), the last state unused
+    states[:, 4] = [5.0, -2.0, 0.0, 1.0, -7.0, 9.0]  # v_j (m/s)
+    # step 2: the agent k-brakes with F_i = -10 kN, F_j = 0; step 4: it brakes fully
+    values[2, thrust_to_action((-10e3, 0.0, 13e3))] = 10.0
+    values[4, thrust_to_action((-10e3, 10e3, 13e3))] = 10.0
+    brake, k_brake = bl.action_gaps(values, states)
+    for t in range(5):
+        v, greedy = values[t], int(np.argmax(values[t]))
+        fi = -10e3 * np.sign(states[t, 3]) if states[t, 3] else 0.0
+        fj = -10e3 * np.sign(states[t, 4]) if states[t, 4] else 0.0
+        full = thrust_to_action((fi, fj, 13e3))
+        twin = thrust_to_action((*action_to_thrust(greedy)[:2], 13e3))
+        assert brake[t] == pytest.approx(v.max() - v[full])
+        assert k_brake[t] == pytest.approx(v.max() - v[twin])
+    assert k_brake[2] == 0.0 and k_brake[4] == 0.0 and brake[4] == 0.0 and brake[2] > 0
+    assert (brake >= 0).all() and (k_brake >= 0).all()
+    s = bl.gap_summary(brake, k_brake)
+    assert s["k_gap_horizon"] == pytest.approx(k_brake.mean())
+    k_thrust = action_to_thrust(np.argmax(values, axis=1))[:, 2]
+    assert s["k_top_horizon"] == pytest.approx(np.mean(k_thrust == 13e3))
+    # the first decision's alternatives, through the same table
+    for t in range(5):
+        first = bl.first_actions(values[t], states[t])
+        greedy = int(np.argmax(values[t]))
+        fi, fj, _ = action_to_thrust(greedy)
+        assert first["brake1"] == thrust_to_action(
+            (-10e3 * np.sign(states[t, 3]), -10e3 * np.sign(states[t, 4]), 13e3)
+        )
+        assert first["k_brake1"] == thrust_to_action((fi, fj, 13e3))
+        assert first["coast1"] == thrust_to_action((fi, fj, 0.0))
+        order = sorted(range(147), key=lambda a: values[t, a])
+        assert first["second1"] == order[-2] != greedy
+
+
+@pytest.mark.parametrize(
+    "values, states",
+    [
+        (np.zeros((3, 146)), np.zeros((3, 7))),  # not the 147 actions
+        (np.zeros((3, 147)), np.zeros((2, 7))),  # fewer states than Q-value rows
+        (np.full((1, 147), np.nan), np.zeros((1, 7))),
+        (np.zeros((0, 147)), np.zeros((0, 7))),
+    ],
+)
+def test_bad_action_gap_input_is_refused(values, states):
+    with pytest.raises(ValueError):
+        bl.action_gaps(values, states)
 
 
 def test_the_smoke_stage_flies_every_free_fall_of_every_gap_agent(smoke_data):
@@ -90,6 +151,10 @@ def test_the_smoke_stage_flies_every_free_fall_of_every_gap_agent(smoke_data):
     joined = mine.merge(gap, on=key, suffixes=("", "_gap"))
     np.testing.assert_array_equal(joined["k_velocity"], joined["k_velocity_gap"])
     np.testing.assert_allclose(mine["over"], mine["q0"] - mine["earned"], atol=1e-9)
+    gaps = [f"{b}_gap" for b in bl.FIRST_ACTIONS] + ["k_gap_horizon"]
+    assert (mine[gaps] >= 0).all().all() and (mine["second1_gap"] > 0).all()
+    # the k-braking share is a fraction of the first steps
+    assert ((mine["k_top_horizon"] >= 0) & (mine["k_top_horizon"] <= 1)).all()
 
 
 def test_a_flight_that_ends_otherwise_than_the_gap_stage_recorded_is_refused(smoke_data):
@@ -106,20 +171,80 @@ def test_a_flight_that_ends_otherwise_than_the_gap_stage_recorded_is_refused(smo
         B.bellman_task(cfg, labels, [{**want, "reward": want["reward"] + 1.0}], path=path)
 
 
-def _flights(ff_delta: float, other_delta: float, end_weight: float = 1e-4) -> pd.DataFrame:
-    """Two agents' flight rows with a steady residual of ``ff_delta`` on their free falls
-    and ``other_delta`` on the other flights (150 and 330 steps)."""
+def test_the_first_decision_branches_meet_the_flight_s_own_disturbances(smoke_data):
+    """Continued from the copy taken at the first state, the agent's own policy earns what
+    the flight earned (the same disturbances), and a branch that brakes differs from it."""
+    import copy
+
+    from lander.learn.dqn import load_qnet
+    from lander.pipeline.flights import GreedyAgent, continue_flight
+    from lander.pipeline.objective import brake_then_agent
+    from lander.pipeline.stages import eval_episode_seed
+    from lander.sim.env import MarsLanderEnv
+
+    cfg = smoke_data
+    seed = cfg.dqn.seeds[0]
+    mine = artifacts.load_records(stages.stage_path(cfg, "bellman") / "flights.npz")
+    row = mine[(mine["length"] == "preset") & (mine["seed"] == seed)].iloc[0]
+    net = load_qnet(seed_dir(stages.stage_path(cfg, "pretrain"), seed) / "qnet.pt", cfg.dqn.hidden)
+    env, agent = MarsLanderEnv(config=cfg.env), GreedyAgent(net)
+    obs, info = env.reset(seed=eval_episode_seed(cfg, "evaluate", int(row["episode"])))
+    branches = B.first_step_branches(env, cfg, agent, int(row["episode"]), agent.q(obs))
+    assert branches == {k: row[k] for k in branches} and len(branches) == 8
+    obs, info = env.reset(seed=eval_episode_seed(cfg, "evaluate", int(row["episode"])))
+    point = (0, obs, info["state"], copy.deepcopy(env))
+    own = continue_flight(point, brake_then_agent(agent, 0, k_only=False))
+    assert discounted_return(own["rewards"], cfg.dqn.gamma) == pytest.approx(row["earned"])
+    # the second-best action is never the agent's own: its branch flies another flight
+    assert branches["second1_earned"] != row["earned"]
+
+
+def _flights(
+    ff_delta: float,
+    other_delta: float,
+    end_weight: float = 1e-4,
+    gap: float = 0.15,
+    brake_gain: float = 0.1,
+    coast_gain: float = -0.1,
+) -> pd.DataFrame:
+    """Two agents' flight rows, ten free falls and one other flight each, with a steady
+    residual of ``ff_delta`` on the free falls and ``other_delta`` on the other flights
+    (150 and 330 steps); on the free falls an action gap ``gap`` to braking at the first
+    state, braking there earning ``brake_gain`` more than the agent's own action and
+    coasting ``coast_gain`` more."""
     gamma, rows = 0.926, []
     for seed in (0, 1):
-        for failed, d, n in ((True, ff_delta, 150), (False, other_delta, 330)):
+        for failed, d, n, copies in ((True, ff_delta, 150, 10), (False, other_delta, 330, 1)):
             over = d * (1 - gamma**n) / (1 - gamma)
-            rows.append(
+            earned = -8.0 - over
+            row = (
                 {"length": "preset", "seed": seed, "failed": failed, "over": over}
                 | {"over_horizon": 0.6 * over, "delta_mean": d, "delta_abs": abs(d)}
                 | {"steady": over, "end_weight": end_weight if failed else 0.0, "q0": -8.0}
-                | {"earned": -8.0 - over, "vk_start": -88.0, "vk_window": -85.0, "steps": n}
+                | {"earned": earned, "vk_start": -88.0, "vk_window": -85.0, "steps": n}
+                | {"k_gap_horizon": gap if failed else 0.01, "k_top_horizon": 0.1}
+                | {"brake1_gap": gap if failed else 0.05, "k_brake1_gap": gap}
+                | {"brake1_earned": earned + (brake_gain if failed else -0.2)}
+                | {"k_brake1_earned": earned + (brake_gain if failed else 0.0)}
+                | {"coast1_gap": 0.3, "coast1_earned": earned + coast_gain}
+                | {"second1_gap": 0.01, "second1_earned": earned + 0.001}
             )
+            rows += [row] * copies
     return pd.DataFrame(rows)
+
+
+def test_the_first_decision_flown_each_way():
+    f = bl.first_decision(_flights(0.25, 0.02))
+    falls = f[f["failed"]]
+    np.testing.assert_allclose(falls["brake1_gain"], 0.1)
+    # Q(s_0, braking) = q0 - gap; its over-estimate is the agent's less gap and gain
+    np.testing.assert_allclose(falls["brake1_over"], falls["over"] - 0.15 - 0.1)
+    assert falls["brake1_wins"].all() and falls["k_brake1_wins"].all()
+    assert not falls["coast1_wins"].any() and falls["second1_wins"].all()
+    # valued equal (gap 0: the agent brakes itself) or earning less: not a wrong ranking
+    same = bl.first_decision(_flights(0.25, 0.02, gap=0.0))
+    assert not same["brake1_wins"].any() and not same.loc[same["failed"], "brake1_differs"].any()
+    assert not bl.first_decision(_flights(0.25, 0.02, brake_gain=-0.1))["brake1_wins"].any()
 
 
 def test_the_reading_follows_its_rules():
@@ -133,6 +258,16 @@ def test_the_reading_follows_its_rules():
         text = S.bellman_sentence(flights, 0.926)
         assert "do not single out the descent itself" in text
         assert "do not single out" in S.bellman_short(flights)
+    # braking at the first state earns more in 20 of 20 free falls: ranked wrongly
+    wrong = "**By the rules, the Q-function ranks the first decision of a free fall wrongly"
+    assert wrong in S.bellman_sentence(_flights(0.25, 0.02), 0.926)
+    assert "in 20 of 20, 100 % (95 %" in S.bellman_sentence(_flights(0.25, 0.02), 0.926)
+    assert "ranks the first decision wrongly" in S.bellman_short(_flights(0.25, 0.02))
+    # braking wins, but so does the opposite change: a perturbation, not a wrong ranking
+    perturbed = _flights(0.25, 0.02, coast_gain=0.1)
+    for right in (_flights(0.25, 0.02, brake_gain=-0.1), _flights(0.25, 0.02, gap=0.0), perturbed):
+        assert "not shown to be ranked wrongly" in S.bellman_sentence(right, 0.926)
+        assert "ranks the first decision wrongly" not in S.bellman_short(right)
 
 
 def test_verify_re_flies_shipped_flights_and_catches_a_changed_value(smoke_data, monkeypatch):

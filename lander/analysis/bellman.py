@@ -21,6 +21,12 @@ The last step is not bootstrapped, whether the flight ends on the ground or at t
 limit: G_0 is what *this* flight earns, as in the objective test
 (:func:`lander.analysis.touchdown.discounted_return`).
 
+The same flights say how close the greedy choice is: the *action gap* at a state, max_a Q
+minus the value of braking there (:func:`action_gaps`). Flying the first decision each way
+(the agent's action, or an alternative and then the agent: :data:`FIRST_ACTIONS`) says
+which one earns more, and so whether the Q-function ranks that decision rightly, and each
+action's own over-estimate (:func:`first_decision`).
+
 Pure functions of the ``bellman`` stage's records (:mod:`lander.pipeline.bellman`).
 """
 
@@ -28,6 +34,8 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
+
+from lander.analysis import gap as ga
 
 #: The steps from the first state over which the residual's share of the over-estimate is
 #: summed in :func:`flight_summary` (14 steps, 2.8 s: eq 1's horizon at gamma = 0.926).
@@ -75,13 +83,99 @@ def flight_summary(q: np.ndarray, rewards: np.ndarray, gamma: float, window: int
     }
 
 
+def action_gaps(values: np.ndarray, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """At every state flown, how far the greedy action's value lies above two braking
+    actions: ``brake``, max_a Q - Q(s, b(s)) with b full braking
+    (:func:`lander.analysis.gap.braking_action`), and ``k_brake``, max_a Q - Q(s, a*_k),
+    a*_k the greedy action with its k thrust at the top level (its i, j levels kept). Both
+    are >= 0 and 0 where the agent takes that action. ``values`` are the 147 Q-values at
+    each state (T, 147); ``states`` the states flown (at least T rows, physical units)."""
+    v = np.asarray(values, dtype=np.float64)
+    s = np.asarray(states, dtype=np.float64)
+    actions = ga.LEVELS_I.size * ga.LEVELS_J.size * ga.LEVELS_K.size
+    if v.ndim != 2 or v.shape[0] == 0 or v.shape[1] != actions:
+        raise ValueError(f"values must have shape (T >= 1, {actions}), got {v.shape}")
+    if s.ndim != 2 or s.shape[0] < v.shape[0]:
+        raise ValueError(f"{v.shape[0]} Q-value rows need as many states, got {s.shape}")
+    if not np.all(np.isfinite(v)):
+        raise ValueError("the Q-values must be finite")
+    rows = np.arange(v.shape[0])
+    greedy = np.argmax(v, axis=1)
+    full = np.array([ga.braking_action(x) for x in s[: v.shape[0]]])
+    k_twin = greedy - ga.k_levels(greedy) + (ga.LEVELS_K.size - 1)
+    best = v[rows, greedy]
+    return best - v[rows, full], best - v[rows, k_twin]
+
+
+def gap_summary(brake: np.ndarray, k_brake: np.ndarray) -> dict:
+    """One flight's action gaps (:func:`action_gaps`) over the first :data:`HORIZON_STEPS`
+    steps: the mean gap to k-braking (``k_gap_horizon``) and the share of those steps in
+    which the agent k-brakes itself (``k_top_horizon``). ``brake`` is checked for shape
+    only: the first state's gaps are :func:`first_actions`'."""
+    b, k = np.asarray(brake, dtype=np.float64), np.asarray(k_brake, dtype=np.float64)
+    if b.shape != k.shape or b.ndim != 1 or b.size == 0:
+        raise ValueError(f"the gaps must be equal, non-empty 1-d arrays: {b.shape}, {k.shape}")
+    head = k[:HORIZON_STEPS]
+    return {
+        "k_gap_horizon": float(np.mean(head)),
+        "k_top_horizon": float(np.mean(head == 0.0)),
+    }
+
+
+#: The first decision's alternatives, flown from the first state (:func:`first_actions`):
+#: name -> what replaces the agent's first action before it flies on.
+FIRST_ACTIONS = {
+    "brake1": "full braking",
+    "k_brake1": "the agent's action with its k thrust at the top",
+    "coast1": "the agent's action with its k thrust at zero (less braking)",
+    "second1": "the second-best action by Q",
+}
+
+
+def first_actions(values: np.ndarray, state: np.ndarray) -> dict[str, int]:
+    """The actions of :data:`FIRST_ACTIONS` at one state, from its 147 Q-values and the
+    state (physical units); an alternative may equal the greedy action itself (the agent
+    already brakes, or coasts)."""
+    v = np.asarray(values, dtype=np.float64)
+    greedy = int(np.argmax(v))
+    k = int(ga.k_levels([greedy])[0])
+    return {
+        "brake1": int(ga.braking_action(state)),
+        "k_brake1": greedy - k + (ga.LEVELS_K.size - 1),
+        "coast1": greedy - k,
+        "second1": int(np.argsort(v, kind="stable")[-2]),
+    }
+
+
+def first_decision(flights: pd.DataFrame) -> pd.DataFrame:
+    """Per flight, the first decision flown each way of :data:`FIRST_ACTIONS` (the stage's
+    columns ``q0``, ``earned`` and, per alternative b, ``b_earned``, the discounted return
+    from the first state when b replaces the agent's first action, and ``b_gap``, q0 -
+    Q(s_0, b)): ``b_gain``, what b earns more than the agent's own action; ``b_over``,
+    Q(s_0, b) minus what b earns, b's over-estimate beside the agent's ``over``;
+    ``b_differs``, b is another action than the agent's (gap > 0); and ``b_wins``: b earns
+    more although the Q-function values it lower, the first decision ranked wrongly
+    against b."""
+    out = flights.copy()
+    for b in FIRST_ACTIONS:
+        out[f"{b}_gain"] = out[f"{b}_earned"] - out["earned"]
+        out[f"{b}_over"] = out["q0"] - out[f"{b}_gap"] - out[f"{b}_earned"]
+        out[f"{b}_differs"] = out[f"{b}_gap"] > 0
+        out[f"{b}_wins"] = (out[f"{b}_gain"] > 0) & out[f"{b}_differs"]
+    return out
+
+
 def agent_table(flights: pd.DataFrame, by: tuple[str, ...] = ("length", "seed")) -> pd.DataFrame:
     """One row per agent (the columns ``by``) and group (free falls, other flights) of the
     stage's flight records: flights, and the means of each :func:`flight_summary` column,
-    of the first and last k-velocity of the window (m/s) and of the flight's length."""
+    of the first and last k-velocity of the window (m/s), of the flight's length, of its
+    action gaps (:func:`gap_summary`) and of its first decision flown each way
+    (:func:`first_decision`; the ``*_wins`` columns become shares of all the flights)."""
     cols = ["over", "over_horizon", "delta_mean", "delta_abs", "steady", "end_weight"]
     cols += ["q0", "earned", "vk_start", "vk_window", "steps"]
-    out = flights.assign(group=np.where(flights["failed"], FREE_FALL, BULK))
+    cols += ["k_gap_horizon", "k_top_horizon"]
+    cols += [f"{b}_{c}" for b in FIRST_ACTIONS for c in ("gap", "gain", "over", "wins")]
+    out = first_decision(flights).assign(group=np.where(flights["failed"], FREE_FALL, BULK))
     grouped = out.groupby([*by, "group"], sort=True)
     table = grouped[cols].mean()
     table.insert(0, "n", grouped.size())
@@ -90,10 +184,11 @@ def agent_table(flights: pd.DataFrame, by: tuple[str, ...] = ("length", "seed"))
 
 def step_profile(profile: pd.DataFrame) -> pd.DataFrame:
     """The stage's per-step records pooled over the agents of each length and group: per
-    step, the flights still flying and their mean residual, reward and k-velocity."""
+    step, the flights still flying and their mean residual, reward, k-velocity and action
+    gap to k-braking."""
     keys = ["length", "failed", "step"]
     w = profile["n"].to_numpy(dtype=float)
-    cols = ["delta", "reward", "vk"]
+    cols = ["delta", "reward", "vk", "k_gap"]
     weighted = profile[keys].copy()
     for c in cols:
         weighted[c] = profile[c].to_numpy() * w

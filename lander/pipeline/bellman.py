@@ -8,12 +8,16 @@ Its free falls (the gap stage's ``failed`` flights) and its first ``bellman.bulk
 other flights are flown again, greedily with fixed weights, and must end as the gap stage
 recorded them (reward, steps and touchdown k-velocity, bit for bit), with every action the
 argmax of the 147 Q-values recomputed at its state. Writes ``flights.npz`` (one row per
-flight: :func:`lander.analysis.bellman.flight_summary`) and ``profile.npz`` (per agent,
-group and step: the mean residual, reward and k-velocity over the flights still flying).
+flight: :func:`lander.analysis.bellman.flight_summary`, its action gaps,
+:func:`lander.analysis.bellman.gap_summary`, and its first decision flown each way,
+:func:`first_step_branches`) and ``profile.npz`` (per agent, group and
+step: the mean residual, reward, k-velocity and action gap to k-braking over the flights
+still flying).
 """
 
 from __future__ import annotations
 
+import copy
 from pathlib import Path
 from typing import Any
 
@@ -22,8 +26,9 @@ import pandas as pd
 
 from lander import artifacts
 from lander.analysis import bellman as bl
+from lander.analysis.touchdown import discounted_return
 from lander.config import Config
-from lander.pipeline.flights import GreedyAgent, fly, net_from_state
+from lander.pipeline.flights import GreedyAgent, continue_flight, fly, net_from_state
 from lander.pipeline.gap import BOOK, LONG, long_seed_weights  # registers after gap
 from lander.pipeline.stages import (
     StageRun,
@@ -39,8 +44,11 @@ REPRODUCED = ("reward", "steps", "k_velocity")
 def residual_flight(env, cfg: Config, agent: GreedyAgent, episode: int) -> dict[str, Any]:
     """One evaluate episode flown by ``agent`` with its greedy values: the flight's record
     (:func:`lander.pipeline.flights.fly`), ``q`` (max_a Q at every state flown) and ``vk``
-    (the k-velocity at every state, m/s, the last included). Raises ``RuntimeError`` if an
-    action is not the argmax of the Q-values recomputed at its state."""
+    (the k-velocity at every state, m/s, the last included), ``brake_gap`` and ``k_gap``
+    (:func:`lander.analysis.bellman.action_gaps` at every state flown) and ``q_first``
+    (the 147 Q-values at the first state). Raises
+    ``RuntimeError`` if an action is not the argmax of the Q-values recomputed at its
+    state."""
     rec = fly(
         env, eval_episode_seed(cfg, "evaluate", episode), [(None, lambda s: agent)], trace=True
     )
@@ -48,8 +56,35 @@ def residual_flight(env, cfg: Config, agent: GreedyAgent, episode: int) -> dict[
     if not np.array_equal(np.argmax(values, axis=1), rec["actions"]):
         raise RuntimeError(f"episode {episode}: an action is not the argmax of its Q-values")
     rec["q"] = values.max(axis=1)
-    rec["vk"] = rec.pop("states")[:, 5]
+    states = rec.pop("states")
+    rec["brake_gap"], rec["k_gap"] = bl.action_gaps(values, states)
+    rec["vk"] = states[:, 5]
+    rec["q_first"] = values[0]
     return rec
+
+
+def first_step_branches(
+    env, cfg: Config, agent: GreedyAgent, episode: int, values: np.ndarray
+) -> dict[str, float]:
+    """The first decision of an evaluate episode flown each way of
+    :data:`lander.analysis.bellman.FIRST_ACTIONS`: the alternative replaces the agent's
+    first action and the agent flies on from the second state, with the same disturbances
+    (a copy of the environment at the first state). Per alternative b: ``b_earned``, the
+    discounted return with ``dqn.gamma`` from the first state (what Q(s_0, b) estimates),
+    and ``b_gap``, max_a Q - Q(s_0, b) from ``values``, the 147 Q-values there."""
+    obs, info = env.reset(seed=eval_episode_seed(cfg, "evaluate", episode))
+    point = (0, np.array(obs), np.array(info["state"]), copy.deepcopy(env))
+    q = np.asarray(values, dtype=np.float64)
+    out: dict[str, float] = {}
+    for name, first in bl.first_actions(q, point[2]).items():
+
+        def policy(o, s, step, first=first) -> int:
+            return first if step == 0 else agent(o, s, step)
+
+        cont = continue_flight(point, policy)
+        out[f"{name}_earned"] = discounted_return(cont["rewards"], cfg.dqn.gamma)
+        out[f"{name}_gap"] = float(q.max() - q[first])
+    return out
 
 
 def bellman_task(
@@ -73,7 +108,7 @@ def bellman_task(
     gamma, window = cfg.dqn.gamma, cfg.bellman.profile_steps
     rows: list[dict] = []
     profile: list[dict] = []
-    by_group: dict[bool, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {True: [], False: []}
+    by_group: dict[bool, list[tuple[np.ndarray, ...]]] = {True: [], False: []}
     for want in expected:
         ep = int(want["episode"])
         rec = residual_flight(env, cfg, agent, ep)
@@ -96,9 +131,12 @@ def bellman_task(
                 "vk_start": float(vk[0]),
                 "vk_window": float(vk[min(window, len(vk) - 1)]),
                 **bl.flight_summary(q, r, gamma, window),
+                **bl.gap_summary(rec["brake_gap"], rec["k_gap"]),
+                **first_step_branches(env, cfg, agent, ep, rec["q_first"]),
             }
         )
-        by_group[failed].append((bl.residuals(q, r, gamma)[:window], r[:window], vk[:window]))
+        delta = bl.residuals(q, r, gamma)
+        by_group[failed].append((delta[:window], r[:window], vk[:window], rec["k_gap"][:window]))
     for failed, flights in by_group.items():
         for t in range(window):
             alive = [f for f in flights if len(f[0]) > t]
@@ -112,7 +150,7 @@ def bellman_task(
                     "n": len(alive),
                     **{
                         name: float(np.mean([f[i][t] for f in alive]))
-                        for i, name in enumerate(("delta", "reward", "vk"))
+                        for i, name in enumerate(("delta", "reward", "vk", "k_gap"))
                     },
                 }
             )

@@ -431,6 +431,21 @@ def bellman_display(t: pd.DataFrame) -> pd.DataFrame:
             "v_k at 0 s (m/s)": t["vk_start"].map(lambda v: _num(v, 1)),
             "v_k at the window's end (m/s)": t["vk_window"].map(lambda v: _num(v, 1)),
             "steps": t["steps"].map(lambda v: _num(v, 0)),
+            "gap to full braking at 0 s": t["brake1_gap"].map(lambda v: _num(v, 3)),
+            f"gap to k-braking, steps 0-{bl.HORIZON_STEPS - 1}": t["k_gap_horizon"].map(
+                lambda v: _num(v, 3)
+            ),
+            f"k-braking share, steps 0-{bl.HORIZON_STEPS - 1}": t["k_top_horizon"].map(
+                lambda v: f"{100 * v:.0f} %"
+            ),
+            "braking at 0 s earns more, valued lower": t["brake1_wins"].map(
+                lambda v: f"{100 * v:.0f} %"
+            ),
+            "braking's gain at 0 s": t["brake1_gain"].map(lambda v: _num(v, 3)),
+            "coasting at 0 s earns more, valued lower": t["coast1_wins"].map(
+                lambda v: f"{100 * v:.0f} %"
+            ),
+            "Q(s_0, braking) - what it earns": t["brake1_over"].map(lambda v: _num(v, 2)),
         }
     )
     return shown.reset_index(drop=True)
@@ -438,9 +453,10 @@ def bellman_display(t: pd.DataFrame) -> pd.DataFrame:
 
 def bellman_figure(profile: pd.DataFrame, dt: float, scale_note: str) -> Figure:
     """Per step from the first state, pooled over the agents of each length: the mean
-    residual delta_t of eq 1 (left) and the mean k-velocity (right), on the free falls and
-    on the other flights."""
-    fig, (ax_d, ax_v) = plt.subplots(1, 2, figsize=(9.6, 4.0))
+    residual delta_t of eq 1 (left), the mean k-velocity (middle) and the mean action gap
+    to k-braking (right, :func:`lander.analysis.bellman.action_gaps`), on the free falls
+    and on the other flights."""
+    fig, (ax_d, ax_v, ax_g) = plt.subplots(1, 3, figsize=(13.2, 4.0))
     pooled = bl.step_profile(profile.drop(columns=["episodes"]))
     episodes = profile.groupby("length")["episodes"].first()
     # coloured by training length, shorter first, whichever preset the page is built for
@@ -454,7 +470,11 @@ def bellman_figure(profile: pd.DataFrame, dt: float, scale_note: str) -> Figure:
             t = s["step"].to_numpy() * dt
             ax_d.plot(t, s["delta"], style, color=f"C{i}", label=label)
             ax_v.plot(t, s["vk"], style, color=f"C{i}", label=label)
+            ax_g.plot(t, s["k_gap"], style, color=f"C{i}", label=label)
     ax_d.axhline(0.0, color="0.4", lw=0.8)
+    ax_g.axhline(0.0, color="0.4", lw=0.8)
+    ax_g.set_xlabel("time from the first state (s)")
+    ax_g.set_ylabel("mean max_a Q - Q(k-braking twin)")
     ax_d.set_xlabel("time from the first state (s)")
     ax_d.set_ylabel("mean residual delta_t of eq 1")
     ax_v.set_xlabel("time from the first state (s)")

@@ -505,6 +505,11 @@ BELLMAN_STEADY = 1.5
 #: ... and the ground lies *beyond the horizon* when the last step of every free fall
 #: enters the first state's value with a weight gamma^(T-1) below this.
 BELLMAN_BEYOND = 0.01
+#: The first decision of a free fall is *ranked wrongly* when the lower 95 % bound of the
+#: share of free falls in which braking at the first state earns more than the agent's own
+#: action, though the Q-function values it lower, exceeds this, and the upper bound of the
+#: same share for the opposite change (coasting) lies below it.
+BELLMAN_WRONG = 0.5
 
 
 def _bellman_facts(flights: pd.DataFrame) -> dict[str, Any] | None:
@@ -542,6 +547,62 @@ def _bellman_facts(flights: pd.DataFrame) -> dict[str, Any] | None:
         "beyond": bool(ends.max() < BELLMAN_BEYOND),
         "above": bool(len(paired) == len(ff))
         and bool((paired["delta_mean"] > paired["delta_mean_other"]).all()),
+        "gap0": span(ff["brake1_gap"], 2),
+        "gap0_other": span(other["brake1_gap"], 2),
+        "k_gap": span(ff["k_gap_horizon"], 2),
+        "k_gap_other": span(other["k_gap_horizon"], 3),
+        "k_top": _pct_span(ff["k_top_horizon"]),
+        "k_top_other": _pct_span(other["k_top_horizon"]),
+        **_first_decision_facts(flights, ff, span),
+    }
+
+
+def _pct_span(s: pd.Series) -> str:
+    return f"{100 * s.min():.0f}-{100 * s.max():.0f} %"
+
+
+def _share(d: pd.DataFrame, b: str) -> tuple[int, int, float, float]:
+    """k of n flights in which alternative ``b`` wins, among those where it differs from
+    the agent's own first action, and the Wilson 95 % interval."""
+    mine = d[d[f"{b}_differs"]]
+    k, n = int(mine[f"{b}_wins"].sum()), len(mine)
+    lo, hi = ga.wilson_interval(k, n) if n else (np.nan, np.nan)
+    return k, n, float(np.asarray(lo)), float(np.asarray(hi))
+
+
+def _first_decision_facts(flights: pd.DataFrame, ff: pd.DataFrame, span) -> dict[str, Any]:
+    """The first decision flown each way (:func:`lander.analysis.bellman.first_decision`),
+    pooled over every free fall and per agent (``ff``, the free-fall rows of the agent
+    table), and the rule :data:`BELLMAN_WRONG`."""
+    d = bl.first_decision(flights)
+    falls, others = d[d["failed"]], d[~d["failed"]]
+
+    def share(frame: pd.DataFrame, b: str) -> str:
+        k, n, lo, hi = _share(frame, b)
+        if not n:
+            return "no flight"
+        return f"{k} of {n}, {100 * k / n:.0f} % (95 % {100 * lo:.0f}-{100 * hi:.0f} %)"
+
+    def median_gain(b: str) -> str:
+        g = falls.loc[falls[f"{b}_differs"], f"{b}_gain"]
+        return f"{g.median():+.3f}" if len(g) else "-"
+
+    k, n, lo, _ = _share(falls, "brake1")
+    _, cn, _, c_hi = _share(falls, "coast1")
+    return {
+        "wins_k": k,
+        "wins_n": n,
+        "wins": share(falls, "brake1"),
+        "wins_agents": _pct_span(ff["brake1_wins"]),
+        "wins_other": share(others, "brake1"),
+        "k_wins": share(falls, "k_brake1"),
+        "coast": share(falls, "coast1"),
+        "second": share(falls, "second1"),
+        "gain": median_gain("brake1"),
+        "coast_gain": median_gain("coast1"),
+        "second_gain": median_gain("second1"),
+        "brake_over": span(ff["brake1_over"], 2),
+        "wrong": bool(n and lo > BELLMAN_WRONG and cn and c_hi < BELLMAN_WRONG),
     }
 
 
@@ -553,7 +614,15 @@ def bellman_rules() -> str:
         f"one sign (mean |delta| within {100 * BELLMAN_ONE_SIGN:.0f} % of |mean delta|) and "
         f"steady (delta (1 - gamma^T) / (1 - gamma) within a factor {BELLMAN_STEADY:g} of "
         "the over-estimate), and the ground lies beyond the horizon (the last step's weight "
-        f"gamma^(T-1) below {BELLMAN_BEYOND:g})."
+        f"gamma^(T-1) below {BELLMAN_BEYOND:g}). The Q-function ranks the *first decision* "
+        "of a free fall wrongly, toward not braking, when, flown each way from the first "
+        "state (the agent's own action, or another first action and then the agent, with "
+        "the same disturbances), full braking earns more of the agent's discounted return "
+        "although the Q-function values it lower in a share of the free falls whose 95 % "
+        f"interval lies above {BELLMAN_WRONG:g}, and the opposite change (the agent's action "
+        "with its k thrust at zero) earns more in a share whose interval lies below "
+        f"{BELLMAN_WRONG:g}: a change that merely perturbs a failed flight would win either "
+        "way."
     )
 
 
@@ -592,6 +661,30 @@ def bellman_sentence(flights: pd.DataFrame, gamma: float) -> str:
         )
     else:
         text += " By the rules, the residuals do not single out the descent itself."
+    text += (
+        f" At the first state of a free fall, max_a Q exceeds the value of full braking by "
+        f"{f['gap0']} (other flights {f['gap0_other']}); over the first {bl.HORIZON_STEPS} "
+        f"steps the agent's action exceeds its k-braking twin by {f['k_gap']} on average, and "
+        f"it k-brakes in {f['k_top']} of those steps (other flights: {f['k_gap_other']}, "
+        f"k-braking in {f['k_top_other']}). Flown each way from the first state, full braking "
+        f"for one step and then the agent earns more than the agent's own action, though "
+        f"valued lower, in {f['wins']} free falls (per agent {f['wins_agents']}; other "
+        f"flights {f['wins_other']}), by a median {f['gain']}; its k-braking twin in "
+        f"{f['k_wins']}. The controls: the opposite change, the k thrust at zero, earns more "
+        f"in {f['coast']} (median {f['coast_gain']}), and the second-best action by Q in "
+        f"{f['second']} (median {f['second_gain']}). Q(s_0, braking) over-estimates what "
+        f"braking earns by {f['brake_over']}, less than the over-estimate of the agent's own "
+        f"action ({f['over']})."
+    )
+    if f["wrong"]:
+        text += (
+            " **By the rules, the Q-function ranks the first decision of a free fall "
+            "wrongly, toward not braking: braking earns more and coasting less, but it "
+            "over-values its own action by more than it over-values braking, and by more "
+            "than the gap between them.**"
+        )
+    else:
+        text += " By the rules, the first decision is not shown to be ranked wrongly."
     return text
 
 
@@ -605,10 +698,17 @@ def bellman_short(flights: pd.DataFrame) -> str:
         if _singles_out(f)
         else "they do not single out the descent itself"
     )
+    gap = (
+        f"; at their first state braking earns more than the agent's own action in "
+        f"{f['wins_k']} of {f['wins_n']} (coasting: {f['coast']}), though the Q-function "
+        f"values it {f['gap0']} lower: it ranks the first decision wrongly"
+        if f["wrong"]
+        else ""
+    )
     return (
         f"Along the free falls, eq 1's residual is {f['delta']} per step (other flights "
         f"{f['delta_other']}), and its discounted sum is the over-estimate at the first "
-        f"state ({f['over']}): {reading}."
+        f"state ({f['over']}): {reading}{gap}."
     )
 
 
@@ -712,6 +812,15 @@ def closing_row(found: Mapping[str, Any] | None) -> dict[str, str] | None:
         if b is not None and _singles_out(b)
         else ""
     )
+    if b is not None and b["wrong"]:
+        residual += (
+            f"; braking at the first state earns more in {b['wins_k']} of {b['wins_n']}, "
+            f"though valued {b['gap0']} lower"
+        )
+        where += (
+            ", and over-values its own first action by more than braking: it ranks the "
+            "first decision wrongly (chapter 10's first decision flown each way)"
+        )
     return {
         "difference": "why the agent free-falls",
         "ours": f"a landing controller earns more of the agent's own discounted return in "
