@@ -261,7 +261,7 @@ def test_the_reading_follows_its_rules():
     # braking at the first state earns more in 20 of 20 free falls: ranked wrongly
     wrong = "**By the rules, the Q-function ranks the first decision of a free fall wrongly"
     assert wrong in S.bellman_sentence(_flights(0.25, 0.02), 0.926)
-    assert "in 20 of 20, 100 % (95 %" in S.bellman_sentence(_flights(0.25, 0.02), 0.926)
+    assert "on 20 of 20 (100 %; 95 %" in S.bellman_sentence(_flights(0.25, 0.02), 0.926)
     assert "ranks the first decision wrongly" in S.bellman_short(_flights(0.25, 0.02))
     # braking wins, but so does the opposite change: a perturbation, not a wrong ranking
     perturbed = _flights(0.25, 0.02, coast_gain=0.1)

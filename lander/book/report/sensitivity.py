@@ -580,8 +580,12 @@ def _first_decision_facts(flights: pd.DataFrame, ff: pd.DataFrame, span) -> dict
     def share(frame: pd.DataFrame, b: str) -> str:
         k, n, lo, hi = _share(frame, b)
         if not n:
-            return "no flight"
-        return f"{k} of {n}, {100 * k / n:.0f} % (95 % {100 * lo:.0f}-{100 * hi:.0f} %)"
+            return "none of 0"
+        return f"{k} of {n} ({100 * k / n:.0f} %; 95 % {100 * lo:.0f}-{100 * hi:.0f} %)"
+
+    agents = falls.groupby(["length", "seed"])
+    per_agent = [_share(g, "brake1") for _, g in agents if g["brake1_differs"].any()]
+    agent_shares = pd.Series([k / n for k, n, _, _ in per_agent])
 
     def median_gain(b: str) -> str:
         g = falls.loc[falls[f"{b}_differs"], f"{b}_gain"]
@@ -593,7 +597,7 @@ def _first_decision_facts(flights: pd.DataFrame, ff: pd.DataFrame, span) -> dict
         "wins_k": k,
         "wins_n": n,
         "wins": share(falls, "brake1"),
-        "wins_agents": _pct_span(ff["brake1_wins"]),
+        "wins_agents": _pct_span(agent_shares) if len(agent_shares) else "-",
         "wins_other": share(others, "brake1"),
         "k_wins": share(falls, "k_brake1"),
         "coast": share(falls, "coast1"),
@@ -666,13 +670,16 @@ def bellman_sentence(flights: pd.DataFrame, gamma: float) -> str:
         f"{f['gap0']} (other flights {f['gap0_other']}); over the first {bl.HORIZON_STEPS} "
         f"steps the agent's action exceeds its k-braking twin by {f['k_gap']} on average, and "
         f"it k-brakes in {f['k_top']} of those steps (other flights: {f['k_gap_other']}, "
-        f"k-braking in {f['k_top_other']}). Flown each way from the first state, full braking "
-        f"for one step and then the agent earns more than the agent's own action, though "
-        f"valued lower, in {f['wins']} free falls (per agent {f['wins_agents']}; other "
-        f"flights {f['wins_other']}), by a median {f['gain']}; its k-braking twin in "
-        f"{f['k_wins']}. The controls: the opposite change, the k thrust at zero, earns more "
-        f"in {f['coast']} (median {f['coast_gain']}), and the second-best action by Q in "
-        f"{f['second']} (median {f['second_gain']}). Q(s_0, braking) over-estimates what "
+        f"k-braking in {f['k_top_other']}). Flown each way from the first state (each "
+        "alternative counted on the flights where it is not the agent's own first action), "
+        "full braking for one step and then the agent earns more than the agent's own "
+        f"action, though valued lower, on {f['wins']} free falls (per agent "
+        f"{f['wins_agents']}; other flights {f['wins_other']}), by a median {f['gain']}; "
+        f"its k-braking twin on {f['k_wins']}. The controls: the opposite change, the k "
+        f"thrust at zero, earns more on {f['coast']} (median {f['coast_gain']}), the "
+        f"second-best action by Q on {f['second']} (median {f['second_gain']}): changing "
+        "the first action of a free fall can help by itself, but coasting does not, and "
+        "braking helps most. Q(s_0, braking) over-estimates what "
         f"braking earns by {f['brake_over']}, less than the over-estimate of the agent's own "
         f"action ({f['over']})."
     )
