@@ -479,6 +479,8 @@ def bellman_figure(profile: pd.DataFrame, dt: float, scale_note: str) -> Figure:
     ax_d.set_ylabel("mean residual delta_t of eq 1")
     ax_v.set_xlabel("time from the first state (s)")
     ax_v.set_ylabel("mean k-velocity (m/s)")
-    ax_v.legend(loc="lower left", fontsize=8)
+    low, high = ax_v.get_ylim()
+    ax_v.set_ylim(low, high + 0.6 * (high - low))  # room above the curves for the legend
+    ax_v.legend(loc="upper left", fontsize=8)
     fig.tight_layout()
     return _stamp(fig, scale_note)
