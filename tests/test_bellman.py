@@ -286,3 +286,15 @@ def test_verify_re_flies_shipped_flights_and_catches_a_changed_value(smoke_data,
     monkeypatch.setattr(verify.artifacts, "load_records", nudged)
     ok, msg = verify.verify_bellman(smoke_data)
     assert ok is False and "over" in msg
+
+
+def test_chapter_9_s_closing_row_states_the_first_decision_only_when_ranked_wrongly():
+    from lander.book.report import sensitivity as S
+
+    objective = {"k": 9, "n": 10, "agents": 2, "q_bias": 2.5, "verdict": "Q-function fails"}
+    wrong = S.closing_row({"objective": objective, "bellman": _flights(0.25, 0.02)})
+    assert "earns more in 20 of 20" in wrong["ours"]
+    assert "ranks the first decision wrongly" in wrong["cause"]
+    right = S.closing_row({"objective": objective, "bellman": _flights(0.25, 0.02, coast_gain=0.1)})
+    assert "first decision" not in right["ours"] + right["cause"]
+    assert "learnt Q-function" in right["cause"]

@@ -821,8 +821,8 @@ def closing_row(found: Mapping[str, Any] | None) -> dict[str, str] | None:
     )
     if b is not None and b["wrong"]:
         residual += (
-            f"; braking at the first state earns more in {b['wins_k']} of {b['wins_n']}, "
-            f"though valued {b['gap0']} lower"
+            f"; braking for one step at their first state earns more in {b['wins_k']} of "
+            f"{b['wins_n']} (coasting: {b['coast']}), though valued {b['gap0']} lower"
         )
         where += (
             ", and over-values its own first action by more than braking: it ranks the "
