@@ -37,6 +37,7 @@ from lander.book.build import notebook_setup, scale_banner
 from lander.book.chapters import ch10_leaves_open as lo
 from lander.book.kit import figure_base as fb
 from lander.book.kit.layout import show
+from lander.book.report import bellman as bellman_reading
 from lander.book.report import sensitivity
 
 cfg = notebook_setup(
@@ -144,10 +145,10 @@ else:
 # agent's action with its k thrust at zero) and the second-best action by Q.
 
 # %%
-bellman_flights, bellman_profile = sensitivity.bellman_records(cfg)
+bellman_flights, bellman_profile = bellman_reading.bellman_records(cfg)
 bellman_table = lo.bellman_table(bellman_flights)
-display(Markdown(sensitivity.bellman_rules()))
-display(Markdown(sensitivity.bellman_sentence(bellman_flights, cfg.dqn.gamma)))
+display(Markdown(bellman_reading.bellman_rules()))
+display(Markdown(bellman_reading.bellman_sentence(bellman_flights, cfg.dqn.gamma)))
 show(
     lo.bellman_display(bellman_table),
     "Eq 1's residual along each agent's free falls and other flights (the gap stage's "

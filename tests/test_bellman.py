@@ -248,7 +248,7 @@ def test_the_first_decision_flown_each_way():
 
 
 def test_the_reading_follows_its_rules():
-    from lander.book.report import sensitivity as S
+    from lander.book.report import bellman as S
 
     assert "**By the rules, the learnt Q-function does not misjudge" in S.bellman_sentence(
         _flights(0.25, 0.02), 0.926

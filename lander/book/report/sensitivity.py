@@ -14,14 +14,13 @@ import numpy as np
 import pandas as pd
 
 from lander import artifacts, paper
-from lander.analysis import bellman as bl
 from lander.analysis import gap as ga
 from lander.analysis import objective as ob
 from lander.analysis import sensitivity as sa
+from lander.book.report import bellman as bm
 from lander.config import Config, load_config
-from lander.pipeline.gap import BOOK
 from lander.pipeline.protocol import load_protocol
-from lander.pipeline.stages import stage_path, stage_status
+from lander.pipeline.stages import stage_status
 
 BASELINE = "baseline"
 
@@ -483,242 +482,6 @@ def sd_without_free_falls(lengths: list[LengthRecords]) -> list[dict[str, Any]]:
     return out
 
 
-def bellman_records(cfg: Config, root: Path | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """The ``bellman`` stage's flight rows and per-step profile, each with ``episodes``
-    (the agent's pretraining length) beside its ``length`` label."""
-    out = stage_path(cfg, "bellman", root)
-    other = load_config(cfg.gap.long_source.split("/", 1)[0]).dqn.episodes
-    frames = []
-    for name in ("flights.npz", "profile.npz"):
-        df = artifacts.load_records(out / name)
-        df.insert(0, "episodes", np.where(df["length"] == BOOK, cfg.dqn.episodes, other))
-        frames.append(df)
-    return frames[0], frames[1]
-
-
-#: The rules :func:`bellman_sentence` states its reading by: the residual is *of one sign*
-#: when mean |delta| exceeds the mean by at most this share on every agent's free falls...
-BELLMAN_ONE_SIGN = 0.1
-#: ... *steady* when delta (1 - gamma^T) / (1 - gamma) lies within this factor of the
-#: over-estimate on every agent...
-BELLMAN_STEADY = 1.5
-#: ... and the ground lies *beyond the horizon* when the last step of every free fall
-#: enters the first state's value with a weight gamma^(T-1) below this.
-BELLMAN_BEYOND = 0.01
-#: The first decision of a free fall is *ranked wrongly* when the lower 95 % bound of the
-#: share of free falls in which braking at the first state earns more than the agent's own
-#: action, though the Q-function values it lower, exceeds this, and the upper bound of the
-#: same share for the opposite change (coasting) lies below it.
-BELLMAN_WRONG = 0.5
-
-
-def _bellman_facts(flights: pd.DataFrame) -> dict[str, Any] | None:
-    """The ranges over agents that :func:`bellman_sentence` states, and its three rules
-    (None without both free falls and other flights)."""
-    t = bl.agent_table(flights)
-    ff, other = t[t["group"] == bl.FREE_FALL], t[t["group"] == bl.BULK]
-    if not len(ff) or not len(other):
-        return None
-
-    def span(s: pd.Series, digits: int) -> str:
-        return f"{s.min():.{digits}f} to {s.max():.{digits}f}"
-
-    share, ratio = ff["over_horizon"] / ff["over"], ff["steady"] / ff["over"]
-    sign = (ff["delta_abs"] - ff["delta_mean"].abs()) / ff["delta_abs"]
-    keys = ["length", "seed"]
-    paired = ff.merge(other, on=keys, suffixes=("", "_other"))
-    ends = flights.loc[flights["failed"], "end_weight"]
-    return {
-        "agents": len(ff),
-        "flights": int(ff["n"].sum()),
-        "delta": span(ff["delta_mean"], 2),
-        "delta_other": span(other["delta_mean"], 3),
-        "sign": float(sign.max()),
-        "one_sign": bool(sign.max() <= BELLMAN_ONE_SIGN),
-        "vk_start": span(ff["vk_start"], 0),
-        "vk_window": span(ff["vk_window"], 0),
-        "vk_other": span(other["vk_window"], 0),
-        "over": span(ff["over"], 2),
-        "over_other": span(other["over"], 2),
-        "ratio": span(ratio, 2),
-        "steady": bool(((ratio >= 1 / BELLMAN_STEADY) & (ratio <= BELLMAN_STEADY)).all()),
-        "share": f"{100 * share.min():.0f}-{100 * share.max():.0f} %",
-        "end_weight": float(ends.max()),
-        "beyond": bool(ends.max() < BELLMAN_BEYOND),
-        "above": bool(len(paired) == len(ff))
-        and bool((paired["delta_mean"] > paired["delta_mean_other"]).all()),
-        "gap0": span(ff["brake1_gap"], 2),
-        "gap0_other": span(other["brake1_gap"], 2),
-        "k_gap": span(ff["k_gap_horizon"], 2),
-        "k_gap_other": span(other["k_gap_horizon"], 3),
-        "k_top": _pct_span(ff["k_top_horizon"]),
-        "k_top_other": _pct_span(other["k_top_horizon"]),
-        **_first_decision_facts(flights, ff, span),
-    }
-
-
-def _pct_span(s: pd.Series) -> str:
-    return f"{100 * s.min():.0f}-{100 * s.max():.0f} %"
-
-
-def _share(d: pd.DataFrame, b: str) -> tuple[int, int, float, float]:
-    """k of n flights in which alternative ``b`` wins, among those where it differs from
-    the agent's own first action, and the Wilson 95 % interval."""
-    mine = d[d[f"{b}_differs"]]
-    k, n = int(mine[f"{b}_wins"].sum()), len(mine)
-    lo, hi = ga.wilson_interval(k, n) if n else (np.nan, np.nan)
-    return k, n, float(np.asarray(lo)), float(np.asarray(hi))
-
-
-def _first_decision_facts(flights: pd.DataFrame, ff: pd.DataFrame, span) -> dict[str, Any]:
-    """The first decision flown each way (:func:`lander.analysis.bellman.first_decision`),
-    pooled over every free fall and per agent (``ff``, the free-fall rows of the agent
-    table), and the rule :data:`BELLMAN_WRONG`."""
-    d = bl.first_decision(flights)
-    falls, others = d[d["failed"]], d[~d["failed"]]
-
-    def share(frame: pd.DataFrame, b: str) -> str:
-        k, n, lo, hi = _share(frame, b)
-        if not n:
-            return "none of 0"
-        return f"{k} of {n} ({100 * k / n:.0f} %; 95 % {100 * lo:.0f}-{100 * hi:.0f} %)"
-
-    agents = falls.groupby(["length", "seed"])
-    per_agent = [_share(g, "brake1") for _, g in agents if g["brake1_differs"].any()]
-    agent_shares = pd.Series([k / n for k, n, _, _ in per_agent])
-
-    def median_gain(b: str) -> str:
-        g = falls.loc[falls[f"{b}_differs"], f"{b}_gain"]
-        return f"{g.median():+.3f}" if len(g) else "-"
-
-    k, n, lo, _ = _share(falls, "brake1")
-    _, cn, _, c_hi = _share(falls, "coast1")
-    return {
-        "wins_k": k,
-        "wins_n": n,
-        "wins": share(falls, "brake1"),
-        "wins_agents": _pct_span(agent_shares) if len(agent_shares) else "-",
-        "wins_other": share(others, "brake1"),
-        "k_wins": share(falls, "k_brake1"),
-        "coast": share(falls, "coast1"),
-        "second": share(falls, "second1"),
-        "gain": median_gain("brake1"),
-        "coast_gain": median_gain("coast1"),
-        "second_gain": median_gain("second1"),
-        "brake_over": span(ff["brake1_over"], 2),
-        "wrong": bool(n and lo > BELLMAN_WRONG and cn and c_hi < BELLMAN_WRONG),
-    }
-
-
-def bellman_rules() -> str:
-    """The rules by which :func:`bellman_sentence` reads the residuals, in words."""
-    return (
-        "**The rules**: the residuals single out the descent itself when, on every agent's "
-        "free falls, the mean residual exceeds the same agent's on its other flights, is of "
-        f"one sign (mean |delta| within {100 * BELLMAN_ONE_SIGN:.0f} % of |mean delta|) and "
-        f"steady (delta (1 - gamma^T) / (1 - gamma) within a factor {BELLMAN_STEADY:g} of "
-        "the over-estimate), and the ground lies beyond the horizon (the last step's weight "
-        f"gamma^(T-1) below {BELLMAN_BEYOND:g}). The Q-function ranks the *first decision* "
-        "of a free fall wrongly, toward not braking, when, flown each way from the first "
-        "state (the agent's own action, or another first action and then the agent, with "
-        "the same disturbances), full braking earns more of the agent's discounted return "
-        "although the Q-function values it lower in a share of the free falls whose 95 % "
-        f"interval lies above {BELLMAN_WRONG:g}, and the opposite change (the agent's action "
-        "with its k thrust at zero) earns more in a share whose interval lies below "
-        f"{BELLMAN_WRONG:g}: a change that merely perturbs a failed flight would win either "
-        "way."
-    )
-
-
-def _singles_out(f: Mapping[str, Any]) -> bool:
-    return f["above"] and f["one_sign"] and f["steady"] and f["beyond"]
-
-
-def bellman_sentence(flights: pd.DataFrame, gamma: float) -> str:
-    """What eq 1's residuals along the flights say (chapter 10), from the per-agent table
-    (:func:`lander.analysis.bellman.agent_table`): the free falls' residual against the
-    other flights', whether it is of one sign and steady and the ground beyond the horizon
-    (the rules above), and its share of the over-estimate in the first steps."""
-    f = _bellman_facts(flights)
-    if f is None:
-        return "No agent has both free falls and other flights to compare."
-    sign = "of one sign" if f["one_sign"] else "of both signs"
-    text = (
-        f"On the free falls of every agent ({f['agents']} agents, {f['flights']} flights) "
-        f"eq 1's residual is {f['delta']} per step on average over the window, against "
-        f"{f['delta_other']} on their other flights, and {sign} (mean |delta| exceeds "
-        f"|mean| by at most {100 * f['sign']:.0f} %). The free falls' k-velocity is "
-        f"{f['vk_start']} m/s at the start and {f['vk_window']} m/s at the window's end, "
-        f"where the other flights have braked to {f['vk_other']} m/s. Summed with eq 1's "
-        f"discount, the residuals are the over-estimate at the first state, q_0 - G_0 = "
-        f"{f['over']} (other flights {f['over_other']}); a steady residual, delta (1 - "
-        f"gamma^T) / (1 - gamma), gives {f['ratio']} times it, and the first "
-        f"{bl.HORIZON_STEPS} steps (1 / (1 - gamma) = {1 / (1 - gamma):.1f}) carry "
-        f"{f['share']} of it; the last step of a free fall enters the first state's value "
-        f"with a weight of at most {f['end_weight']:.1e}."
-    )
-    if _singles_out(f):
-        text += (
-            " **By the rules, the learnt Q-function does not misjudge the ground, "
-            "which lies beyond its horizon, but the descent itself: a small error of one "
-            "sign, repeated at every step, values each step above the reward it earns.**"
-        )
-    else:
-        text += " By the rules, the residuals do not single out the descent itself."
-    text += (
-        f" At the first state of a free fall, max_a Q exceeds the value of full braking by "
-        f"{f['gap0']} (other flights {f['gap0_other']}); over the first {bl.HORIZON_STEPS} "
-        f"steps the agent's action exceeds its k-braking twin by {f['k_gap']} on average, and "
-        f"it k-brakes in {f['k_top']} of those steps (other flights: {f['k_gap_other']}, "
-        f"k-braking in {f['k_top_other']}). Flown each way from the first state (each "
-        "alternative counted on the flights where it is not the agent's own first action), "
-        "full braking for one step and then the agent earns more than the agent's own "
-        f"action, though valued lower, on {f['wins']} free falls (per agent "
-        f"{f['wins_agents']}; other flights {f['wins_other']}), by a median {f['gain']}; "
-        f"its k-braking twin on {f['k_wins']}. The controls: the opposite change, the k "
-        f"thrust at zero, earns more on {f['coast']} (median {f['coast_gain']}), the "
-        f"second-best action by Q on {f['second']} (median {f['second_gain']}): changing "
-        "the first action of a free fall can help by itself, but coasting does not, and "
-        "braking helps most. Q(s_0, braking) over-estimates what "
-        f"braking earns by {f['brake_over']}, less than the over-estimate of the agent's own "
-        f"action ({f['over']})."
-    )
-    if f["wrong"]:
-        text += (
-            " **By the rules, the Q-function ranks the first decision of a free fall "
-            "wrongly, toward not braking: braking earns more and coasting less, but it "
-            "over-values its own action by more than it over-values braking, and by more "
-            "than the gap between them.**"
-        )
-    else:
-        text += " By the rules, the first decision is not shown to be ranked wrongly."
-    return text
-
-
-def bellman_short(flights: pd.DataFrame) -> str:
-    """:func:`bellman_sentence` in one sentence (chapter 11)."""
-    f = _bellman_facts(flights)
-    if f is None:
-        return ""
-    reading = (
-        "the Q-function misjudges the descent itself, not the ground beyond its horizon"
-        if _singles_out(f)
-        else "they do not single out the descent itself"
-    )
-    gap = (
-        f"; at their first state braking earns more than the agent's own action in "
-        f"{f['wins_k']} of {f['wins_n']} (coasting: {f['coast']}), though the Q-function "
-        f"values it {f['gap0']} lower: it ranks the first decision wrongly"
-        if f["wrong"]
-        else ""
-    )
-    return (
-        f"Along the free falls, eq 1's residual is {f['delta']} per step (other flights "
-        f"{f['delta_other']}), and its discounted sum is the over-estimate at the first "
-        f"state ({f['over']}): {reading}{gap}."
-    )
-
-
 def findings(cfg: Config, root: Path | None = None) -> dict[str, Any] | None:
     """The chapter's findings from the records: the objective test's verdict, each
     finished variant's verdict per length, and the best of 32 (None before any record)."""
@@ -734,7 +497,7 @@ def findings(cfg: Config, root: Path | None = None) -> dict[str, Any] | None:
         "over_estimation": over_estimation_table(obj, pending_by_length(lengths)),
         "best_of_32": best,
         "sd": sd_without_free_falls(lengths),
-        "bellman": bellman_records(cfg, root)[0]
+        "bellman": bm.bellman_records(cfg, root)[0]
         if stage_status(cfg, "bellman", root)["current"]
         else None,
     }
@@ -758,7 +521,7 @@ def findings_markdown(found: Mapping[str, Any] | None, gamma: float) -> str:
             + "."
         )
     if found.get("bellman") is not None:
-        parts.append(bellman_short(found["bellman"]))
+        parts.append(bm.bellman_short(found["bellman"]))
     over = found.get("over_estimation", pd.DataFrame())
     if len(over):
         parts.append(
@@ -808,7 +571,7 @@ def closing_row(found: Mapping[str, Any] | None) -> dict[str, str] | None:
     if found is None or found["objective"] is None:
         return None
     o = found["objective"]
-    b = _bellman_facts(found["bellman"]) if found.get("bellman") is not None else None
+    b = bm.bellman_facts(found["bellman"]) if found.get("bellman") is not None else None
     residual = (
         f"; eq 1's residual along them is {b['delta']} per step (other flights {b['delta_other']})"
         if b is not None
@@ -816,7 +579,7 @@ def closing_row(found: Mapping[str, Any] | None) -> dict[str, str] | None:
     )
     where = (
         ", which over-values every step of the descent (chapter 10's residuals)"
-        if b is not None and _singles_out(b)
+        if b is not None and bm.singles_out(b)
         else ""
     )
     if b is not None and b["wrong"]:
