@@ -104,7 +104,7 @@ def test_action_gaps_against_the_thrust_table():
         assert k_brake[t] == pytest.approx(v.max() - v[twin])
     assert k_brake[2] == 0.0 and k_brake[4] == 0.0 and brake[4] == 0.0 and brake[2] > 0
     assert (brake >= 0).all() and (k_brake >= 0).all()
-    s = bl.gap_summary(brake, k_brake)
+    s = bl.gap_summary(k_brake)
     assert s["k_gap_horizon"] == pytest.approx(k_brake.mean())
     k_thrust = action_to_thrust(np.argmax(values, axis=1))[:, 2]
     assert s["k_top_horizon"] == pytest.approx(np.mean(k_thrust == 13e3))

@@ -107,14 +107,14 @@ def action_gaps(values: np.ndarray, states: np.ndarray) -> tuple[np.ndarray, np.
     return best - v[rows, full], best - v[rows, k_twin]
 
 
-def gap_summary(brake: np.ndarray, k_brake: np.ndarray) -> dict:
-    """One flight's action gaps (:func:`action_gaps`) over the first :data:`HORIZON_STEPS`
-    steps: the mean gap to k-braking (``k_gap_horizon``) and the share of those steps in
-    which the agent k-brakes itself (``k_top_horizon``). ``brake`` is checked for shape
-    only: the first state's gaps are :func:`first_actions`'."""
-    b, k = np.asarray(brake, dtype=np.float64), np.asarray(k_brake, dtype=np.float64)
-    if b.shape != k.shape or b.ndim != 1 or b.size == 0:
-        raise ValueError(f"the gaps must be equal, non-empty 1-d arrays: {b.shape}, {k.shape}")
+def gap_summary(k_brake: np.ndarray) -> dict:
+    """One flight's action gap to k-braking (:func:`action_gaps`) over the first
+    :data:`HORIZON_STEPS` steps: its mean (``k_gap_horizon``) and the share of those steps in
+    which the agent k-brakes itself (``k_top_horizon``); the first state's gaps to every
+    alternative are :func:`first_actions`'."""
+    k = np.asarray(k_brake, dtype=np.float64)
+    if k.ndim != 1 or k.size == 0:
+        raise ValueError(f"the gaps must be a non-empty 1-d array, got shape {k.shape}")
     head = k[:HORIZON_STEPS]
     return {
         "k_gap_horizon": float(np.mean(head)),

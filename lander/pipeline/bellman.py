@@ -131,7 +131,7 @@ def bellman_task(
                 "vk_start": float(vk[0]),
                 "vk_window": float(vk[min(window, len(vk) - 1)]),
                 **bl.flight_summary(q, r, gamma, window),
-                **bl.gap_summary(rec["brake_gap"], rec["k_gap"]),
+                **bl.gap_summary(rec["k_gap"]),
                 **first_step_branches(env, cfg, agent, ep, rec["q_first"]),
             }
         )
