@@ -14,7 +14,7 @@ from lander import artifacts
 from lander.analysis import gap as ga
 from lander.config import EnvConfig, load_config, section_hash
 from lander.sim import dynamics as dyn
-from lander.sim.env import MarsLanderEnv, action_to_thrust
+from lander.sim.env import MarsLanderEnv, action_to_thrust, thrust_to_action
 
 # ---------------------------------------------------------------------------------------
 # The rule, rates and intervals
@@ -267,6 +267,17 @@ def test_braking_action_brakes_every_axis_at_full_thrust():
     f = action_to_thrust(ga.braking_action([0, 0, 100, 0.0, 0.0, -5.0, 1800.0]))
     assert f.tolist() == [0.0, 0.0, 13_000.0]
     assert ga.k_levels([0, 1, 2, 73, 146]).tolist() == [0, 1, 2, 1, 2]
+
+
+def test_with_k_level_changes_only_the_k_thrust():
+    a = np.arange(147)
+    for level, kn in [(0, 0.0), (1, 6_500.0), (ga.K_TOP, 13_000.0)]:
+        f, g = action_to_thrust(a), action_to_thrust(ga.with_k_level(a, level))
+        assert np.array_equal(g[:, :2], f[:, :2])  # i and j thrust kept
+        assert np.all(g[:, 2] == kn)
+    assert int(ga.with_k_level(73, ga.K_TOP)) == thrust_to_action((0.0, 0.0, 13_000.0))
+    with pytest.raises(ValueError, match="k level"):
+        ga.with_k_level(a, ga.K_TOP + 1)
 
 
 def test_takeover_summary_counts_per_experiment_and_step():

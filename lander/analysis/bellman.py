@@ -102,7 +102,7 @@ def action_gaps(values: np.ndarray, states: np.ndarray) -> tuple[np.ndarray, np.
     rows = np.arange(v.shape[0])
     greedy = np.argmax(v, axis=1)
     full = np.array([ga.braking_action(x) for x in s[: v.shape[0]]])
-    k_twin = greedy - ga.k_levels(greedy) + (ga.LEVELS_K.size - 1)
+    k_twin = ga.with_k_level(greedy, ga.K_TOP)
     best = v[rows, greedy]
     return best - v[rows, full], best - v[rows, k_twin]
 
@@ -138,11 +138,10 @@ def first_actions(values: np.ndarray, state: np.ndarray) -> dict[str, int]:
     already brakes, or coasts)."""
     v = np.asarray(values, dtype=np.float64)
     greedy = int(np.argmax(v))
-    k = int(ga.k_levels([greedy])[0])
     return {
         "brake1": int(ga.braking_action(state)),
-        "k_brake1": greedy - k + (ga.LEVELS_K.size - 1),
-        "coast1": greedy - k,
+        "k_brake1": int(ga.with_k_level(greedy, ga.K_TOP)),
+        "coast1": int(ga.with_k_level(greedy, 0)),
         "second1": int(np.argsort(v, kind="stable")[-2]),
     }
 

@@ -546,6 +546,20 @@ def k_levels(actions: Any) -> np.ndarray:
     return np.asarray(actions, dtype=int) % LEVELS_K.size
 
 
+#: The top k thrust level (13 kN), the level of k-braking.
+K_TOP: int = LEVELS_K.size - 1
+
+
+def with_k_level(actions: Any, level: int) -> np.ndarray:
+    """Each action index with its k thrust set to ``level`` (0 .. :data:`K_TOP`) and its
+    i, j levels kept: ``level=K_TOP`` gives an action's k-braking twin, ``0`` its
+    coasting twin."""
+    if not 0 <= int(level) <= K_TOP:
+        raise ValueError(f"the k level must lie in 0..{K_TOP}, got {level}")
+    a = np.asarray(actions, dtype=int)
+    return a - k_levels(a) + int(level)
+
+
 def takeover_summary(df: pd.DataFrame) -> pd.DataFrame:
     """Per experiment and number of steps (columns experiment, steps_before): episodes,
     free falls, landings by eq 18, and the median final k-velocity (m/s) of a records

@@ -220,7 +220,7 @@ def branch_controllers(cfg: Config, agent: GreedyAgent) -> dict[tuple[str, float
 
         def k_tracker(obs, state, step, control=control) -> int:
             a, b = agent(obs, state, step), control(0.0, state)
-            return a - ga.k_levels([a])[0] + ga.k_levels([b])[0]
+            return int(ga.with_k_level(a, ga.k_levels(b)))
 
         out[("tracker", float(gain))] = tracker
         out[("k_tracker", float(gain))] = k_tracker

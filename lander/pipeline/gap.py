@@ -179,11 +179,9 @@ def tracker_policy(cfg: Config, plan) -> Policy | None:
 
 def _k_brake(agent: GreedyAgent) -> Policy:
     """The agent's i and j levels with the k thrust at its top level."""
-    top = ga.k_levels([2])[0]
 
     def policy(obs, state, step):
-        a = agent(obs, state, step)
-        return a - ga.k_levels([a])[0] + top
+        return int(ga.with_k_level(agent(obs, state, step), ga.K_TOP))
 
     return policy
 
@@ -198,7 +196,7 @@ def _ij_brake(agent: GreedyAgent) -> Policy:
 
     def policy(obs, state, step):
         a, b = agent(obs, state, step), ga.braking_action(state)
-        return b - ga.k_levels([b])[0] + ga.k_levels([a])[0]
+        return int(ga.with_k_level(b, ga.k_levels(a)))
 
     return policy
 

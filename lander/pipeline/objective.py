@@ -59,14 +59,13 @@ def brake_then_agent(agent: GreedyAgent, steps: int, k_only: bool) -> Policy:
     """Full braking (:func:`lander.analysis.gap.braking_action`) for ``steps`` control
     steps, then the agent; with ``k_only`` only the k thrust is forced to its top level and
     the agent keeps its own i and j levels."""
-    top = int(ga.k_levels([2])[0])
 
     def policy(obs, state, step) -> int:
         a = agent(obs, state, step)
         if step >= steps:
             return a
         if k_only:
-            return int(a - ga.k_levels([a])[0] + top)
+            return int(ga.with_k_level(a, ga.K_TOP))
         return int(ga.braking_action(state))
 
     return policy

@@ -21,7 +21,7 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 from lander.analysis import gap as ga
-from lander.analysis.gap import STATE_UNITS, k_levels
+from lander.analysis.gap import K_TOP, STATE_UNITS, k_levels
 from lander.book.kit.figure_base import _AXIS_COLORS, _GREY, _stamp, caption
 
 #: How the stage labels the two training lengths (lander.pipeline.gap.BOOK / LONG): the
@@ -324,7 +324,7 @@ def episode_figure(rep: Mapping[str, np.ndarray], *, scale_note: str, title: str
     ax.legend(fontsize=8, ncols=3)
     ax = axes[3]
     tq = t[: len(a)]
-    full_k = k_levels(np.arange(q.shape[1])) == 2
+    full_k = k_levels(np.arange(q.shape[1])) == K_TOP
     ax.plot(tq, q[np.arange(len(a)), a], color="k", lw=1.2, label="chosen (max)")
     ax.plot(tq, q[np.arange(len(a)), brake], color="C3", lw=1.0, label="full braking")
     ax.plot(tq, q[:, full_k].max(axis=1), color="C1", lw=0.9, ls="--", label="best full-k")
