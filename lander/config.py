@@ -428,6 +428,11 @@ class BellmanConfig:
     profile_steps: int = 60
     """(choice) Control steps of each flight in the step-by-step profile (12 s, about four
     of eq 1's horizons 1 / (1 - gamma) at gamma = 0.926)."""
+    map_others: int = 10
+    """(choice) Other flights per agent (the first ones flown) whose first decision is
+    flown with each of the 147 first actions beside every free fall's, for the comparison
+    of the first-decision map (147 flights each: about 3 s for a free fall and 7 s for a
+    longer landing on AMD EPYC AVX2, so fewer than ``bulk_episodes``)."""
 
 
 @dataclass(frozen=True)
@@ -597,6 +602,7 @@ def _smoke() -> Config:
         study=StudyConfig(offline_episodes=2, online_episodes=2, a_seeds=2, seed_episodes=2),
         compare_with="smoke-long",
         gap=GapConfig(experiment_episodes=1, long_source="smoke-long/pretrain"),
+        bellman=BellmanConfig(map_others=1),
         sensitivity=SensitivityConfig(
             variants=("authors_target", "double_dqn"), seeds=(0,), eval_episodes=3
         ),
@@ -697,6 +703,7 @@ _NON_NEGATIVE = {
     "env.disturbance_std",
     "sensitivity.objective_steps",
     "bellman.bulk_episodes",
+    "bellman.map_others",
     "demos.max_retries",
     "demos.brake_floor_altitude",
     "dqn.learning_starts",

@@ -165,8 +165,10 @@ def test_a_flight_that_ends_otherwise_than_the_gap_stage_recorded_is_refused(smo
     want = {k: row[k] for k in ("episode", "failed", "reward", "steps", "k_velocity")}
     path = str(seed_dir(stages.stage_path(cfg, "pretrain"), seed) / "qnet.pt")
     labels = {"length": "preset", "seed": seed}
-    rows, profile = B.bellman_task(cfg, labels, [want], path=path)
+    rows, profile, first_map = B.bellman_task(cfg, labels, [want], path=path)
     assert len(rows) == 1 and len(profile) >= 1
+    # a free fall, or the first other flight at map_others >= 1: every first action mapped
+    assert cfg.bellman.map_others >= 1 and [r["action"] for r in first_map] == list(range(147))
     with pytest.raises(artifacts.ArtifactError, match="another end"):
         B.bellman_task(cfg, labels, [{**want, "reward": want["reward"] + 1.0}], path=path)
 
@@ -189,14 +191,76 @@ def test_the_first_decision_branches_meet_the_flight_s_own_disturbances(smoke_da
     net = load_qnet(seed_dir(stages.stage_path(cfg, "pretrain"), seed) / "qnet.pt", cfg.dqn.hidden)
     env, agent = MarsLanderEnv(config=cfg.env), GreedyAgent(net)
     obs, info = env.reset(seed=eval_episode_seed(cfg, "evaluate", int(row["episode"])))
-    branches = B.first_step_branches(env, cfg, agent, int(row["episode"]), agent.q(obs))
+    alternatives = bl.first_actions(agent.q(obs), info["state"]).values()
+    earned = B.first_step_earned(env, cfg, agent, int(row["episode"]), alternatives)
+    branches = B.first_step_branches(info["state"], agent.q(obs), earned)
     assert branches == {k: row[k] for k in branches} and len(branches) == 8
+    # the map of the same flight holds the same numbers (each branch flown from its copy)
+    maps = artifacts.load_records(stages.stage_path(cfg, "bellman") / "first_map.npz")
+    flight = maps[(maps["length"] == "preset") & (maps["seed"] == seed)]
+    flight = flight[flight["episode"] == row["episode"]].set_index("action")
+    assert len(flight) == 147
+    assert all(flight.loc[a, "earned"] == e for a, e in earned.items())
+    np.testing.assert_array_equal(flight["q"].to_numpy(), agent.q(obs))
     obs, info = env.reset(seed=eval_episode_seed(cfg, "evaluate", int(row["episode"])))
     point = (0, obs, info["state"], copy.deepcopy(env))
     own = continue_flight(point, brake_then_agent(agent, 0, k_only=False))
     assert discounted_return(own["rewards"], cfg.dqn.gamma) == pytest.approx(row["earned"])
     # the second-best action is never the agent's own: its branch flies another flight
     assert branches["second1_earned"] != row["earned"]
+
+
+def _map(q: np.ndarray, earned: np.ndarray, episode: int = 0) -> pd.DataFrame:
+    """One flight's first-decision map rows, actions in reverse order (the summary sorts)."""
+    a = np.arange(147)[::-1]
+    return pd.DataFrame(
+        {"length": "preset", "seed": 0, "episode": episode, "failed": True}
+        | {"action": a, "q": np.asarray(q, dtype=float)[a], "earned": np.asarray(earned)[a]}
+    )
+
+
+def test_the_first_decision_map_summary_against_its_definitions():
+    from scipy import stats
+
+    rng = np.random.default_rng(3)
+    q, earned = rng.normal(size=147), rng.normal(size=147)
+    own = int(np.argmax(q))
+    earned[own] = np.sort(earned)[-5]  # four actions earn more than the agent's own
+    earned[146] = earned.max() + 1.0  # and the best is full k thrust (level 2)
+    perfect = 2.0 * q + 1.0  # what earns more is valued higher: a perfect order
+    maps = pd.concat([_map(q, earned, 0), _map(q, perfect, 1)])
+    got = bl.first_map_summary(maps).set_index("episode")
+    assert got.loc[0, "map_rank"] == 6 and got.loc[0, "map_better"] == pytest.approx(5 / 146)
+    assert got.loc[0, "map_gain"] == pytest.approx(earned[146] - earned[own])
+    assert got.loc[0, "map_best_k"] == 2 and got.loc[1, "map_best_k"] == own % 3
+    assert got.loc[0, "map_rho"] == pytest.approx(stats.spearmanr(q, earned).statistic)
+    assert got.loc[1, "map_rank"] == 1 and got.loc[1, "map_gain"] == 0.0
+    assert got.loc[1, "map_rho"] == pytest.approx(1.0)
+
+
+def test_a_broken_first_decision_map_is_refused():
+    q = np.linspace(0.0, 1.0, 147)
+    with pytest.raises(ValueError, match="each of the 147 actions once"):
+        bl.first_map_summary(_map(q, q).iloc[1:])
+    with pytest.raises(ValueError, match="finite"):
+        bl.first_map_summary(_map(q, np.where(q > 0.5, np.nan, q)))
+
+
+def test_the_smoke_stage_maps_every_free_fall_and_the_first_other_flights(smoke_data):
+    cfg = smoke_data
+    out = stages.stage_path(cfg, "bellman")
+    flights = artifacts.load_records(out / "flights.npz")
+    maps = bl.first_map_summary(artifacts.load_records(out / "first_map.npz"))
+    key = ["length", "seed", "episode"]
+    for (length, seed), grp in flights.groupby(["length", "seed"]):
+        want = pd.concat([grp[grp["failed"]], grp[~grp["failed"]].head(cfg.bellman.map_others)])
+        mine = maps[(maps["length"] == length) & (maps["seed"] == seed)]
+        assert sorted(mine["episode"]) == sorted(want["episode"])
+    # the agent's own action earns its flight's return: a rank from 1 to 147
+    joined = maps.merge(flights, on=key)
+    assert joined["map_rank"].between(1, 147).all() and (joined["map_gain"] >= 0).all()
+    assert ((joined["map_rank"] == 1) == (joined["map_gain"] == 0)).all()
+    assert (joined["map_gain"] >= joined["brake1_earned"] - joined["earned"] - 1e-9).all()
 
 
 def _flights(

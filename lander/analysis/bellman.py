@@ -197,3 +197,43 @@ def step_profile(profile: pd.DataFrame) -> pd.DataFrame:
         sums[c] = sums[c] / sums["n"]
     sums["n"] = sums["n"].astype(int)
     return sums.reset_index()
+
+
+def first_map_summary(first_map: pd.DataFrame) -> pd.DataFrame:
+    """Per flight of the stage's first-decision map (``first_map.npz``: for every first
+    action a, Q(s_0, a) in ``q`` and what a earns in ``earned``, the discounted return from
+    s_0 with the agent flying on; the other columns name the flight): ``map_rank``, the
+    place of the agent's own action (the argmax of Q) among the 147 by what they earn (1:
+    none earns more); ``map_better``, the share of the other actions that earn more;
+    ``map_gain``, what the best first action earns more than the agent's (>= 0);
+    ``map_best_k``, the best one's k thrust level (:data:`lander.analysis.gap.K_TOP`:
+    k-braking); ``map_rho``, Spearman's rank correlation of Q(s_0, .) with what the
+    actions earn (average ranks for ties): how well the Q-function orders the whole first
+    decision, 1 for a perfect order."""
+    actions = ga.LEVELS_I.size * ga.LEVELS_J.size * ga.LEVELS_K.size
+    keys = [c for c in first_map.columns if c not in ("action", "q", "earned")]
+    rows = []
+    for key, grp in first_map.groupby(keys, sort=True):
+        grp = grp.sort_values("action")
+        if not np.array_equal(grp["action"].to_numpy(), np.arange(actions)):
+            raise ValueError(f"flight {key}: the map must hold each of the {actions} actions once")
+        q, earned = grp["q"].to_numpy(dtype=float), grp["earned"].to_numpy(dtype=float)
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(earned))):
+            raise ValueError(f"flight {key}: Q-values and returns must be finite")
+        own, best = int(np.argmax(q)), int(np.argmax(earned))
+        ranks_q, ranks_e = pd.Series(q).rank(), pd.Series(earned).rank()
+        rows.append(
+            dict(zip(keys, key, strict=True))
+            | {
+                "map_rank": int(np.sum(earned > earned[own])) + 1,
+                "map_better": float(np.sum(earned > earned[own]) / (actions - 1)),
+                "map_gain": float(earned[best] - earned[own]),
+                "map_best_k": int(ga.k_levels(best)),
+                "map_rho": float(np.corrcoef(ranks_q, ranks_e)[0, 1]),
+            }
+        )
+    return pd.DataFrame(rows, columns=[*keys, *MAP_SUMMARY])
+
+
+#: The columns :func:`first_map_summary` adds per flight.
+MAP_SUMMARY = ("map_rank", "map_better", "map_gain", "map_best_k", "map_rho")

@@ -10,9 +10,11 @@ recorded them (reward, steps and touchdown k-velocity, bit for bit), with every 
 argmax of the 147 Q-values recomputed at its state. Writes ``flights.npz`` (one row per
 flight: :func:`lander.analysis.bellman.flight_summary`, its action gaps,
 :func:`lander.analysis.bellman.gap_summary`, and its first decision flown each way,
-:func:`first_step_branches`) and ``profile.npz`` (per agent, group and
+:func:`first_step_branches`), ``profile.npz`` (per agent, group and
 step: the mean residual, reward, k-velocity and action gap to k-braking over the flights
-still flying).
+still flying) and ``first_map.npz`` (every free fall and the first ``bellman.map_others``
+other flights per agent, flown from the first state with each of the 147 first actions:
+Q(s_0, a) beside what a earns).
 """
 
 from __future__ import annotations
@@ -39,6 +41,9 @@ from lander.pipeline.stages import (
 
 #: What each re-flown flight must reproduce of the gap stage's record.
 REPRODUCED = ("reward", "steps", "k_velocity")
+#: The columns of ``first_map.npz``: per mapped flight and first action, Q(s_0, a) and
+#: what a earns (:func:`first_step_earned`).
+MAP_COLUMNS = ("length", "seed", "episode", "failed", "action", "q", "earned")
 
 
 def residual_flight(env, cfg: Config, agent: GreedyAgent, episode: int) -> dict[str, Any]:
@@ -59,30 +64,40 @@ def residual_flight(env, cfg: Config, agent: GreedyAgent, episode: int) -> dict[
     states = rec.pop("states")
     rec["brake_gap"], rec["k_gap"] = bl.action_gaps(values, states)
     rec["vk"] = states[:, 5]
-    rec["q_first"] = values[0]
+    rec["q_first"], rec["state0"] = values[0], states[0]
     return rec
 
 
-def first_step_branches(
-    env, cfg: Config, agent: GreedyAgent, episode: int, values: np.ndarray
-) -> dict[str, float]:
-    """The first decision of an evaluate episode flown each way of
-    :data:`lander.analysis.bellman.FIRST_ACTIONS`: the alternative replaces the agent's
-    first action and the agent flies on from the second state, with the same disturbances
-    (a copy of the environment at the first state). Per alternative b: ``b_earned``, the
-    discounted return with ``dqn.gamma`` from the first state (what Q(s_0, b) estimates),
-    and ``b_gap``, max_a Q - Q(s_0, b) from ``values``, the 147 Q-values there."""
+def first_step_earned(
+    env, cfg: Config, agent: GreedyAgent, episode: int, actions
+) -> dict[int, float]:
+    """What each first action in ``actions`` earns in an evaluate episode: the discounted
+    return with ``dqn.gamma`` from the first state (what Q(s_0, a) estimates) when a
+    replaces the agent's first action and the agent flies on, with the same disturbances
+    (each flight from a copy of the environment at the first state)."""
     obs, info = env.reset(seed=eval_episode_seed(cfg, "evaluate", episode))
     point = (0, np.array(obs), np.array(info["state"]), copy.deepcopy(env))
-    q = np.asarray(values, dtype=np.float64)
-    out: dict[str, float] = {}
-    for name, first in bl.first_actions(q, point[2]).items():
+    earned: dict[int, float] = {}
+    for first in sorted({int(a) for a in actions}):
 
         def policy(o, s, step, first=first) -> int:
             return first if step == 0 else agent(o, s, step)
 
-        cont = continue_flight(point, policy)
-        out[f"{name}_earned"] = discounted_return(cont["rewards"], cfg.dqn.gamma)
+        earned[first] = discounted_return(continue_flight(point, policy)["rewards"], cfg.dqn.gamma)
+    return earned
+
+
+def first_step_branches(
+    state: np.ndarray, values: np.ndarray, earned: dict[int, float]
+) -> dict[str, float]:
+    """The first decision flown each way of :data:`lander.analysis.bellman.FIRST_ACTIONS`
+    at the first ``state`` (physical units), from its 147 Q-values ``values`` and what
+    each first action earns (``earned``, :func:`first_step_earned`; it must hold every
+    alternative): per alternative b, ``b_earned`` and ``b_gap``, max_a Q - Q(s_0, b)."""
+    q = np.asarray(values, dtype=np.float64)
+    out: dict[str, float] = {}
+    for name, first in bl.first_actions(q, state).items():
+        out[f"{name}_earned"] = earned[first]
         out[f"{name}_gap"] = float(q.max() - q[first])
     return out
 
@@ -93,11 +108,14 @@ def bellman_task(
     expected: list[dict[str, Any]],
     path: str | None = None,
     state: dict | None = None,
-) -> tuple[list[dict], list[dict]]:
+) -> tuple[list[dict], list[dict], list[dict]]:
     """One agent's flights as a pool task (:func:`lander.pipeline.parallel.run_tasks`):
     its network from ``path`` (a ``qnet.pt``) or its ``state`` dict; ``expected`` the gap
     stage's rows of the episodes to fly (``episode``, ``failed`` and :data:`REPRODUCED`).
-    Returns the flight rows and the per-step profile rows, each with ``labels``."""
+    Returns the flight rows, the per-step profile rows and the first-decision map's rows
+    (per mapped flight, every first action: its Q-value at the first state and what it
+    earns, :func:`first_step_earned`), each with ``labels``. Mapped are the free falls and
+    the first ``bellman.map_others`` other flights."""
     from lander.learn.dqn import load_qnet
     from lander.sim.env import MarsLanderEnv
 
@@ -108,6 +126,8 @@ def bellman_task(
     gamma, window = cfg.dqn.gamma, cfg.bellman.profile_steps
     rows: list[dict] = []
     profile: list[dict] = []
+    first_map: list[dict] = []
+    others = 0  # other flights seen so far: the first bellman.map_others are mapped
     by_group: dict[bool, list[tuple[np.ndarray, ...]]] = {True: [], False: []}
     for want in expected:
         ep = int(want["episode"])
@@ -120,6 +140,17 @@ def bellman_task(
             )
         q, r, vk = rec["q"], rec["rewards"], rec["vk"]
         failed = bool(want["failed"])
+        mapped = failed or others < cfg.bellman.map_others
+        others += not failed
+        every = range(rec["q_first"].size)
+        alternatives = bl.first_actions(rec["q_first"], rec["state0"]).values()
+        earned = first_step_earned(env, cfg, agent, ep, every if mapped else alternatives)
+        if mapped:  # the whole first-decision map; the alternatives are among it
+            first_map += [
+                {**labels, "episode": ep, "failed": failed, "action": a}
+                | {"q": float(rec["q_first"][a]), "earned": earned[a]}
+                for a in every
+            ]
         rows.append(
             {
                 **labels,
@@ -132,7 +163,7 @@ def bellman_task(
                 "vk_window": float(vk[min(window, len(vk) - 1)]),
                 **bl.flight_summary(q, r, gamma, window),
                 **bl.gap_summary(rec["k_gap"]),
-                **first_step_branches(env, cfg, agent, ep, rec["q_first"]),
+                **first_step_branches(rec["state0"], rec["q_first"], earned),
             }
         )
         delta = bl.residuals(q, r, gamma)
@@ -154,7 +185,7 @@ def bellman_task(
                     },
                 }
             )
-    return rows, profile
+    return rows, profile, first_map
 
 
 @register_stage(
@@ -199,17 +230,19 @@ def run_bellman(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, An
             raise artifacts.ArtifactError(f"unknown length label {length!r} in {gap_dir}")
         tasks.append({"cfg": cfg, "labels": labels, "expected": expected, **src})
     results = run_tasks(bellman_task, tasks, **pool_options(cfg))
-    flights = pd.DataFrame([row for rows, _ in results for row in rows])
-    profile = pd.DataFrame([row for _, rows in results for row in rows])
+    flights, profile = (pd.DataFrame([r for res in results for r in res[i]]) for i in (0, 1))
+    first_map = pd.DataFrame([r for res in results for r in res[2]], columns=list(MAP_COLUMNS))
     out = job.out
     artifacts.save_records(out / "flights.npz", flights)
     artifacts.save_records(out / "profile.npz", profile)
+    artifacts.save_records(out / "first_map.npz", first_map)
     return job.finish(
         seeds=sorted({int(s) for s in flown["seed"]}),
         episodes={
             "agents": len(tasks),
             "free_falls": int(flights["failed"].sum()),
             "other_flights": int((~flights["failed"]).sum()),
+            "mapped": int(first_map.groupby(["length", "seed", "episode"]).ngroups),
         },
         extra={"long_source": cfg.gap.long_source},
     )

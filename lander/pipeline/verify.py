@@ -330,17 +330,30 @@ def verify_bellman(cfg: Config) -> tuple[bool | None, str]:
         for r in picked
     ]
     path = str(seed_dir(stages.stage_path(cfg, "pretrain"), seed) / "qnet.pt")
-    rows, _ = bellman_task(cfg, {"length": BOOK, "seed": seed}, expected, path=path)
+    rows, _, first_map = bellman_task(cfg, {"length": BOOK, "seed": seed}, expected, path=path)
     differ = [
         f"episode {int(a['episode'])}: {k}"
         for a, b in zip(picked, rows, strict=True)
         for k in b
         if a[k] != b[k]
     ]
+    # the first-decision map of the flights re-flown (the other flight's only if mapped)
+    maps = artifacts.load_records(stages.stage_path(cfg, "bellman") / "first_map.npz")
+    mine = maps[(maps["length"] == BOOK) & (maps["seed"] == seed)]
+    shipped_map = mine[mine["episode"].isin([e["episode"] for e in expected])]
+    same = len(shipped_map) == len(first_map) and all(
+        np.array_equal(shipped_map[c].to_numpy(), np.array([r[c] for r in first_map]))
+        for c in ("episode", "failed", "action", "q", "earned")
+    )
+    if not same:
+        differ.append(f"first-decision map ({len(first_map)} rows, {len(shipped_map)} shipped)")
     eps = ", ".join(str(e["episode"]) for e in expected)
     if differ:
         return False, f"bellman: seed {seed}'s re-flown flights differ ({'; '.join(differ)})"
-    return True, f"bellman: seed {seed}'s flights {eps} re-flown, every column equal"
+    return True, (
+        f"bellman: seed {seed}'s flights {eps} re-flown, every column equal "
+        f"(first-decision map: {len(first_map)} rows)"
+    )
 
 
 #: The EQLM stages whose prefixes ``verify`` re-derives, in pipeline order.
