@@ -180,6 +180,42 @@ fb.show(
 )
 
 # %% [markdown]
+# The four alternatives are single points of a larger map: from the first state of every
+# free fall, and of the first other flights of each agent, the first decision is flown with
+# each of the 147 actions and then the agent, so the whole first decision can be ranked by
+# what each action earns and set beside how the Q-function ranks it (Spearman's rho of
+# Q(s_0, .) against the returns; 1 is a perfect order).
+
+# %%
+first_map = bellman_reading.first_map_records(cfg)
+display(Markdown(bellman_reading.first_map_sentence(first_map, cfg.bellman.map_others)))
+first_map_table = lo.first_map_table(first_map)
+show(
+    lo.first_map_display(first_map_table),
+    "The first-decision map per agent and group (free falls; the first "
+    f"{cfg.bellman.map_others} other flights): flights mapped, the median rank of the "
+    "agent's own first action among the 147 by what they earn (1: none earns more), the "
+    "share of flights on which it is the best, what the best first action earns more "
+    "(median) and the share on which it k-brakes, the share of first actions at each k "
+    "thrust level that earn more than the agent's own, and the median Spearman rho of "
+    "Q(s_0, .) against what the 147 earn (bellman stage, first_map.npz).",
+    cfg,
+    name="first-decision-map",
+    data=first_map_table,
+)
+fb.show(
+    lo.first_map_figure(first_map, cfg.scale_note),
+    "**Our figure.** The first decision flown with each of the 147 actions: the cumulative "
+    "share of flights by the rank of the agent's own first action by what it earns (left; "
+    "1 is the best), and the mean share of the first actions at each k thrust level that "
+    "earn more than the agent's own (right), on the free falls (solid, full colour) and "
+    "the other flights (dashed, pale) of each length. *Preset "
+    f"`{cfg.preset}`: {cfg.scale_note}.* Data: `data/{cfg.preset}/bellman/first_map.npz`. "
+    "Drawn by `lander.book.chapters.ch10_leaves_open.first_map_figure`.",
+    name="first-decision-map-figure",
+)
+
+# %% [markdown]
 # ## The variants
 #
 # Each variant changes one silent choice (`lander.choices.VARIANTS`) and is pretrained with

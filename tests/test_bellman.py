@@ -235,6 +235,13 @@ def test_the_first_decision_map_summary_against_its_definitions():
     assert got.loc[0, "map_best_k"] == 2 and got.loc[1, "map_best_k"] == own % 3
     assert got.loc[0, "map_rho"] == pytest.approx(stats.spearmanr(q, earned).statistic)
     assert got.loc[1, "map_rank"] == 1 and got.loc[1, "map_gain"] == 0.0
+    # the five that earn more, by k level (49 actions at each level, the agent's excluded)
+    level, more = np.arange(147) % 3, earned > earned[own]
+    for k in range(3):
+        mine = level == k
+        mine[own] = False
+        assert got.loc[0, f"map_better_k{k}"] == pytest.approx(more[mine].sum() / mine.sum())
+    assert got.loc[1, ["map_better_k0", "map_better_k1", "map_better_k2"]].sum() == 0.0
     assert got.loc[1, "map_rho"] == pytest.approx(1.0)
 
 
@@ -362,3 +369,24 @@ def test_chapter_9_s_closing_row_states_the_first_decision_only_when_ranked_wron
     right = S.closing_row({"objective": objective, "bellman": _flights(0.25, 0.02, coast_gain=0.1)})
     assert "first decision" not in right["ours"] + right["cause"]
     assert "learnt Q-function" in right["cause"]
+
+
+def test_the_first_decision_map_reading():
+    from lander.book.report import bellman as S
+
+    rng = np.random.default_rng(5)
+    rows = []
+    for failed, episodes in ((True, range(4)), (False, range(4, 6))):
+        for ep in episodes:
+            q = rng.normal(size=147)
+            # on a free fall k-braking (level 2) earns most; elsewhere the agent's own action
+            earned = q.copy() if not failed else np.where(np.arange(147) % 3 == 2, 5.0, 0.0)
+            rows.append(_map(q, earned + 1e-3 * np.arange(147), ep).assign(failed=failed))
+    summary = bl.first_map_summary(pd.concat(rows))
+    f = S.first_map_facts(summary)
+    assert f["ff"]["n"] == 4 and f["other"]["n"] == 2 and f["other"]["own_best"] == "100 %"
+    assert f["ff"]["best_brakes"] == "100 %" and f["other"]["rho"] == "1.00"
+    text = S.first_map_sentence(summary, 10)
+    assert "is the best on 100 %" in text and "up to 10 other flights" in text
+    assert S.first_map_facts(summary[summary["failed"]]) is None
+    assert "needs both" in S.first_map_sentence(summary[~summary["failed"]], 10)

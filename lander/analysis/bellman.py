@@ -207,9 +207,10 @@ def first_map_summary(first_map: pd.DataFrame) -> pd.DataFrame:
     none earns more); ``map_better``, the share of the other actions that earn more;
     ``map_gain``, what the best first action earns more than the agent's (>= 0);
     ``map_best_k``, the best one's k thrust level (:data:`lander.analysis.gap.K_TOP`:
-    k-braking); ``map_rho``, Spearman's rank correlation of Q(s_0, .) with what the
-    actions earn (average ranks for ties): how well the Q-function orders the whole first
-    decision, 1 for a perfect order."""
+    k-braking); ``map_better_k0`` .. ``map_better_k2``, the share of the actions at each k
+    level (0, 6.5, 13 kN; the agent's own excluded) that earn more; ``map_rho``, Spearman's
+    rank correlation of Q(s_0, .) with what the actions earn (average ranks for ties): how
+    well the Q-function orders the whole first decision, 1 for a perfect order."""
     actions = ga.LEVELS_I.size * ga.LEVELS_J.size * ga.LEVELS_K.size
     keys = [c for c in first_map.columns if c not in ("action", "q", "earned")]
     rows = []
@@ -222,6 +223,8 @@ def first_map_summary(first_map: pd.DataFrame) -> pd.DataFrame:
             raise ValueError(f"flight {key}: Q-values and returns must be finite")
         own, best = int(np.argmax(q)), int(np.argmax(earned))
         ranks_q, ranks_e = pd.Series(q).rank(), pd.Series(earned).rank()
+        more, level = earned > earned[own], ga.k_levels(np.arange(actions))
+        others = np.arange(actions) != own
         rows.append(
             dict(zip(keys, key, strict=True))
             | {
@@ -231,9 +234,42 @@ def first_map_summary(first_map: pd.DataFrame) -> pd.DataFrame:
                 "map_best_k": int(ga.k_levels(best)),
                 "map_rho": float(np.corrcoef(ranks_q, ranks_e)[0, 1]),
             }
+            | {
+                f"map_better_k{k}": float(np.mean(more[others & (level == k)]))
+                for k in range(ga.K_TOP + 1)
+            }
         )
     return pd.DataFrame(rows, columns=[*keys, *MAP_SUMMARY])
 
 
 #: The columns :func:`first_map_summary` adds per flight.
-MAP_SUMMARY = ("map_rank", "map_better", "map_gain", "map_best_k", "map_rho")
+MAP_SUMMARY = (
+    *("map_rank", "map_better", "map_gain", "map_best_k", "map_rho"),
+    *(f"map_better_k{k}" for k in range(ga.K_TOP + 1)),
+)
+
+
+def map_agent_table(
+    summary: pd.DataFrame, by: tuple[str, ...] = ("length", "seed")
+) -> pd.DataFrame:
+    """One row per agent (the columns ``by``) and group of :func:`first_map_summary`'s
+    flights: flights mapped (``n``), the median rank of the agent's own first action
+    (``rank``), the share of flights on which it is the best (``own_best``), the median
+    best gain (``gain``) and Spearman's rho (``rho``), the share on which the best action
+    k-brakes (``best_brakes``) and the mean ``map_better_k*`` shares."""
+    out = summary.assign(
+        group=np.where(summary["failed"], FREE_FALL, BULK),
+        own_best=summary["map_rank"] == 1,
+        best_brakes=summary["map_best_k"] == ga.K_TOP,
+    )
+    grouped = out.groupby([*by, "group"], sort=True)
+    better = [f"map_better_k{k}" for k in range(ga.K_TOP + 1)]
+    table = pd.concat(
+        [
+            grouped.size().rename("n"),
+            grouped[["map_rank", "map_gain", "map_rho"]].median(),
+            grouped[["own_best", "best_brakes", *better]].mean(),
+        ],
+        axis=1,
+    ).rename(columns={"map_rank": "rank", "map_gain": "gain", "map_rho": "rho"})
+    return table.reset_index()

@@ -14,6 +14,7 @@ from matplotlib.figure import Figure
 
 from lander import paper
 from lander.analysis import bellman as bl
+from lander.analysis import gap as ga
 from lander.analysis import objective as ob
 from lander.analysis import sensitivity as sa
 from lander.book.kit.figure_base import _stamp
@@ -482,5 +483,84 @@ def bellman_figure(profile: pd.DataFrame, dt: float, scale_note: str) -> Figure:
     low, high = ax_v.get_ylim()
     ax_v.set_ylim(low, high + 0.6 * (high - low))  # room above the curves for the legend
     ax_v.legend(loc="upper left", fontsize=8)
+    fig.tight_layout()
+    return _stamp(fig, scale_note)
+
+
+def first_map_table(summary: pd.DataFrame) -> pd.DataFrame:
+    """Per agent (length in episodes, seed) and group: :func:`lander.analysis.bellman.
+    map_agent_table` of the first-decision map."""
+    return bl.map_agent_table(summary, by=("episodes", "length", "seed"))
+
+
+def first_map_display(t: pd.DataFrame) -> pd.DataFrame:
+    """:func:`first_map_table` as the page shows it."""
+
+    def pct(v: float) -> str:
+        return f"{100 * v:.0f} %"
+
+    shown = pd.DataFrame(
+        {
+            "Length (episodes)": t["episodes"].map(lambda e: f"{e:,}"),
+            "Seed": t["seed"],
+            "Flights": t["group"],
+            "n": t["n"],
+            "own first action's rank of 147 (median)": t["rank"].map(lambda v: _num(v, 0)),
+            "own is the best": t["own_best"].map(pct),
+            "best's gain (median)": t["gain"].map(lambda v: _num(v, 3)),
+            "best k-brakes": t["best_brakes"].map(pct),
+            "earn more: k at 13 kN": t["map_better_k2"].map(pct),
+            "at 6.5 kN": t["map_better_k1"].map(pct),
+            "at 0 kN": t["map_better_k0"].map(pct),
+            "Spearman rho, Q vs earned (median)": t["rho"].map(lambda v: _num(v, 2)),
+        }
+    )
+    return shown.reset_index(drop=True)
+
+
+def first_map_figure(summary: pd.DataFrame, scale_note: str) -> Figure:
+    """The first-decision map: the cumulative share of flights by the rank of the agent's
+    own first action among the 147 by what they earn (left), and the mean share of the
+    first actions at each k thrust level that earn more than the agent's (right), on the
+    free falls and the other flights of each length."""
+    fig, (ax_r, ax_k) = plt.subplots(1, 2, figsize=(11.0, 4.0))
+    levels = [f"map_better_k{k}" for k in range(ga.K_TOP + 1)]
+    series = [
+        (i, episodes, failed, style)
+        for i, episodes in enumerate(sorted(summary["episodes"].unique()))
+        for failed, style in ((True, "-"), (False, "--"))
+    ]
+    width = 0.8 / len(series)  # the bars of each k level side by side
+    for bar, (i, episodes, failed, style) in enumerate(series):
+        s = summary[(summary["episodes"] == episodes) & (summary["failed"] == failed)]
+        if len(s):
+            label = f"{episodes:,} episodes, {bl.FREE_FALL if failed else bl.BULK}"
+            rank = np.append(0.5, np.sort(s["map_rank"].to_numpy()))  # from a share of 0
+            ax_r.step(
+                rank,
+                np.arange(rank.size) / (rank.size - 1),
+                style,
+                where="post",
+                color=f"C{i}",
+                label=label,
+            )
+            x = np.arange(len(levels)) + (bar - 0.5 * (len(series) - 1)) * width
+            ax_k.bar(
+                x,
+                100 * s[levels].mean().to_numpy(),
+                width,
+                color=f"C{i}",
+                alpha=1.0 if failed else 0.45,
+                label=label,
+            )
+    ax_r.set(
+        xlabel="rank of the agent's own first action of 147, by what it earns",
+        ylabel="share of flights",
+        xlim=(0.5, 147.5),
+        ylim=(0.0, 1.02),
+    )
+    ax_r.legend(loc="lower right", fontsize=8)
+    ax_k.set_xticks(np.arange(len(levels)), ["k at 0 kN", "k at 6.5 kN", "k at 13 kN"])
+    ax_k.set_ylabel("first actions earning more than the agent's (%)")
     fig.tight_layout()
     return _stamp(fig, scale_note)

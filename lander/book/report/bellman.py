@@ -254,3 +254,67 @@ def bellman_short(flights: pd.DataFrame) -> str:
         f"{f['delta_other']}), and its discounted sum is the over-estimate at the first "
         f"state ({f['over']}): {reading}{gap}."
     )
+
+
+def first_map_records(cfg: Config, root: Path | None = None) -> pd.DataFrame:
+    """Per flight of the stage's first-decision map (``first_map.npz``),
+    :func:`lander.analysis.bellman.first_map_summary`, with ``episodes`` (the agent's
+    pretraining length) beside its ``length`` label."""
+    out = stage_path(cfg, "bellman", root)
+    other = load_config(cfg.gap.long_source.split("/", 1)[0]).dqn.episodes
+    df = bl.first_map_summary(artifacts.load_records(out / "first_map.npz"))
+    df.insert(0, "episodes", np.where(df["length"] == BOOK, cfg.dqn.episodes, other))
+    return df
+
+
+def first_map_facts(summary: pd.DataFrame) -> dict[str, Any] | None:
+    """Pooled over the agents, per group (``ff``: free falls, ``other``): what
+    :func:`first_map_sentence` states (None without both groups)."""
+    groups = {"ff": summary[summary["failed"]], "other": summary[~summary["failed"]]}
+    if not all(len(g) for g in groups.values()):
+        return None
+    per_agent = bl.map_agent_table(summary)
+    out: dict[str, Any] = {"agents": int(summary.groupby(["length", "seed"]).ngroups)}
+    for name, g in groups.items():
+        rank = g["map_rank"]
+        agents = per_agent[per_agent["group"] == (bl.FREE_FALL if name == "ff" else bl.BULK)]
+        out[name] = {
+            "n": len(g),
+            "rank": f"{rank.median():.0f}",
+            "quartiles": f"{rank.quantile(0.25):.0f}-{rank.quantile(0.75):.0f}",
+            "rank_agents": f"{agents['rank'].min():.0f}-{agents['rank'].max():.0f}",
+            "own_best": f"{100 * np.mean(rank == 1):.0f} %",
+            "gain": f"{g['map_gain'].median():.3f}",
+            "best_brakes": f"{100 * np.mean(g['map_best_k'] == ga.K_TOP):.0f} %",
+            "rho": f"{g['map_rho'].median():.2f}",
+            "rho_agents": f"{agents['rho'].min():.2f} to {agents['rho'].max():.2f}",
+            **{f"k{k}": f"{100 * g[f'map_better_k{k}'].mean():.0f} %" for k in range(ga.K_TOP + 1)},
+        }
+    return out
+
+
+def first_map_sentence(summary: pd.DataFrame, map_others: int) -> str:
+    """The first-decision map in a paragraph (chapter 10): where the agent's own first
+    action ranks among the 147 by what they earn, what the best one gains and whether it
+    k-brakes, which k levels beat the agent's, and how well Q(s_0, .) orders them."""
+    f = first_map_facts(summary)
+    if f is None:
+        return "The first-decision map needs both free falls and other flights."
+    ff, ot = f["ff"], f["other"]
+    return (
+        f"Flown with each of the 147 first actions ({ff['n']} free falls of the "
+        f"{f['agents']} agents, and up to {map_others} other flights of each, the first "
+        f"flown: {ot['n']} in all), "
+        f"the agent's own first action ranks {ff['rank']} of 147 by what it earns on a free "
+        f"fall (median; quartiles {ff['quartiles']}; per agent {ff['rank_agents']}) and is "
+        f"the best on {ff['own_best']} of them; on the other flights it ranks {ot['rank']} "
+        f"(quartiles {ot['quartiles']}) and is the best on {ot['own_best']}. On a free fall "
+        f"{ff['k2']} of the k-braking first actions (13 kN) earn more than the agent's own, "
+        f"{ff['k1']} of those at 6.5 kN and {ff['k0']} of the coasting ones (other flights: "
+        f"{ot['k2']}, {ot['k1']}, {ot['k0']}); the best first action k-brakes on "
+        f"{ff['best_brakes']} of the free falls (other flights {ot['best_brakes']}) and "
+        f"earns a median {ff['gain']} more than the agent's ({ot['gain']}). Q(s_0, .) orders "
+        f"the 147 first actions by what they earn with a median Spearman rho of {ff['rho']} "
+        f"on the free falls (per agent {ff['rho_agents']}) and {ot['rho']} on the other "
+        f"flights (per agent {ot['rho_agents']})."
+    )
