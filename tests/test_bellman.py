@@ -389,4 +389,7 @@ def test_the_first_decision_map_reading():
     text = S.first_map_sentence(summary, 10)
     assert "is the best on 100 %" in text and "up to 10 other flights" in text
     assert S.first_map_facts(summary[summary["failed"]]) is None
+    short = S.first_map_short(summary)
+    assert f"ranks {f['ff']['rank']} of 147" in short and "(the best on 100 %)" in short
+    assert S.first_map_short(summary[summary["failed"]]) == ""
     assert "needs both" in S.first_map_sentence(summary[~summary["failed"]], 10)

@@ -561,6 +561,6 @@ def first_map_figure(summary: pd.DataFrame, scale_note: str) -> Figure:
     )
     ax_r.legend(loc="lower right", fontsize=8)
     ax_k.set_xticks(np.arange(len(levels)), ["k at 0 kN", "k at 6.5 kN", "k at 13 kN"])
-    ax_k.set_ylabel("first actions earning more than the agent's (%)")
+    ax_k.set_ylabel("of the first actions, earning more (%)")
     fig.tight_layout()
     return _stamp(fig, scale_note)

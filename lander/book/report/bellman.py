@@ -318,3 +318,18 @@ def first_map_sentence(summary: pd.DataFrame, map_others: int) -> str:
         f"on the free falls (per agent {ff['rho_agents']}) and {ot['rho']} on the other "
         f"flights (per agent {ot['rho_agents']})."
     )
+
+
+def first_map_short(summary: pd.DataFrame) -> str:
+    """:func:`first_map_sentence` in one sentence (chapter 11)."""
+    f = first_map_facts(summary)
+    if f is None:
+        return ""
+    ff, ot = f["ff"], f["other"]
+    return (
+        f"Flown with each of the 147 first actions, the agent's own first action ranks "
+        f"{ff['rank']} of 147 by what it earns on a free fall (median; the best on "
+        f"{ff['own_best']}), {ot['rank']} on its other flights (the best on {ot['own_best']}); "
+        f"Q(s_0, .) orders the 147 with a median Spearman rho of {ff['rho']} on the free "
+        f"falls, {ot['rho']} on the other flights."
+    )

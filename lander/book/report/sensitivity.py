@@ -497,9 +497,14 @@ def findings(cfg: Config, root: Path | None = None) -> dict[str, Any] | None:
         "over_estimation": over_estimation_table(obj, pending_by_length(lengths)),
         "best_of_32": best,
         "sd": sd_without_free_falls(lengths),
-        "bellman": bm.bellman_records(cfg, root)[0]
-        if stage_status(cfg, "bellman", root)["current"]
-        else None,
+        **(
+            {
+                "bellman": bm.bellman_records(cfg, root)[0],
+                "first_map": bm.first_map_records(cfg, root),
+            }
+            if stage_status(cfg, "bellman", root)["current"]
+            else {"bellman": None, "first_map": None}
+        ),
     }
 
 
@@ -522,6 +527,8 @@ def findings_markdown(found: Mapping[str, Any] | None, gamma: float) -> str:
         )
     if found.get("bellman") is not None:
         parts.append(bm.bellman_short(found["bellman"]))
+    if found.get("first_map") is not None:
+        parts.append(bm.first_map_short(found["first_map"]))
     over = found.get("over_estimation", pd.DataFrame())
     if len(over):
         parts.append(
