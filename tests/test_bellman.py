@@ -358,6 +358,16 @@ def test_verify_re_flies_shipped_flights_and_catches_a_changed_value(smoke_data,
     ok, msg = verify.verify_bellman(smoke_data)
     assert ok is False and "over" in msg
 
+    def nudged_map(path):
+        df = real(path)
+        if path.parent.name == "bellman" and path.name == "first_map.npz":
+            df["earned"] = np.nextafter(df["earned"].to_numpy(), np.inf)
+        return df
+
+    monkeypatch.setattr(verify.artifacts, "load_records", nudged_map)
+    ok, msg = verify.verify_bellman(smoke_data)
+    assert ok is False and "first-decision map" in msg
+
 
 def test_chapter_9_s_closing_row_states_the_first_decision_only_when_ranked_wrongly():
     from lander.book.report import sensitivity as S

@@ -340,9 +340,11 @@ def verify_bellman(cfg: Config) -> tuple[bool | None, str]:
     # the first-decision map of the flights re-flown (the other flight's only if mapped)
     maps = artifacts.load_records(stages.stage_path(cfg, "bellman") / "first_map.npz")
     mine = maps[(maps["length"] == BOOK) & (maps["seed"] == seed)]
-    shipped_map = mine[mine["episode"].isin([e["episode"] for e in expected])]
-    same = len(shipped_map) == len(first_map) and all(
-        np.array_equal(shipped_map[c].to_numpy(), np.array([r[c] for r in first_map]))
+    key = ["episode", "action"]  # the stage flies free falls first, this check in any order
+    shipped_map = mine[mine["episode"].isin([e["episode"] for e in expected])].sort_values(key)
+    again = sorted(first_map, key=lambda r: (r["episode"], r["action"]))
+    same = len(shipped_map) == len(again) and all(
+        np.array_equal(shipped_map[c].to_numpy(), np.array([r[c] for r in again]))
         for c in ("episode", "failed", "action", "q", "earned")
     )
     if not same:
