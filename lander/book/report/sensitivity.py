@@ -518,7 +518,7 @@ def findings_markdown(found: Mapping[str, Any] | None, gamma: float) -> str:
     v = found["variants"]
     if len(v):
         parts.append(
-            "The variants measured so far: "
+            "The variants measured: "
             + "; ".join(
                 f"{r['variant']} ({r['episodes']:,} episodes, seeds {r['seeds']}): {r['verdict']}"
                 for _, r in v.iterrows()
