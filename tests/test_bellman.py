@@ -348,25 +348,21 @@ def test_verify_re_flies_shipped_flights_and_catches_a_changed_value(smoke_data,
     assert ok is True, msg
     real = artifacts.load_records
 
-    def nudged(path):
-        df = real(path)
-        if path.parent.name == "bellman" and path.name == "flights.npz":
-            df["over"] = np.nextafter(df["over"].to_numpy(), np.inf)
-        return df
+    # one value nudged by one ulp, in the flights or in the first-decision map: caught
+    for name, column, said in (
+        ("flights.npz", "over", "over"),
+        ("first_map.npz", "earned", "first-decision map"),
+    ):
 
-    monkeypatch.setattr(verify.artifacts, "load_records", nudged)
-    ok, msg = verify.verify_bellman(smoke_data)
-    assert ok is False and "over" in msg
+        def nudged(path, name=name, column=column):
+            df = real(path)
+            if path.parent.name == "bellman" and path.name == name:
+                df[column] = np.nextafter(df[column].to_numpy(), np.inf)
+            return df
 
-    def nudged_map(path):
-        df = real(path)
-        if path.parent.name == "bellman" and path.name == "first_map.npz":
-            df["earned"] = np.nextafter(df["earned"].to_numpy(), np.inf)
-        return df
-
-    monkeypatch.setattr(verify.artifacts, "load_records", nudged_map)
-    ok, msg = verify.verify_bellman(smoke_data)
-    assert ok is False and "first-decision map" in msg
+        monkeypatch.setattr(verify.artifacts, "load_records", nudged)
+        ok, msg = verify.verify_bellman(smoke_data)
+        assert ok is False and said in msg
 
 
 def test_chapter_9_s_closing_row_states_the_first_decision_only_when_ranked_wrongly():
