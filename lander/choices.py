@@ -146,6 +146,61 @@ VARIANTS: dict[str, Variant] = {
             "18). The demonstrations' fuel sets the bulk's fuel the agent imitates.",
             "open",
         ),
+        Variant(
+            "authors_clip",
+            {"dqn.loss_reduction": "sum", "dqn.clip_norm": 1.0},
+            "QLearn's gradient clip and summed loss",
+            "strath-ace/smart-ml QLearn/networks.py (the authors' lander-era DQN, 2020): "
+            "MLPQNet's loss is tf.reduce_sum over the minibatch and the actions, and "
+            "clip_norm=1.0 passes every variable's gradient through tf.clip_by_norm before "
+            "the RMSProp step. With 200 summed samples the clip is active at nearly every "
+            "step, so it bounds how far one update can move the over-estimated first-state "
+            "value that the objective test finds at the free fall's start.",
+            "evidenced",
+        ),
+        Variant(
+            "qlearn_defaults",
+            {
+                "dqn.loss_reduction": "sum",
+                "dqn.clip_norm": 1.0,
+                "dqn.optimizer": "tf1_rmsprop",
+                "dqn.rmsprop_eps": 1e-10,
+                "dqn.init": "uniform_0_0.1",
+                "dqn.sample_replacement": False,
+                "dqn.timeout_terminal": True,
+            },
+            "the authors' lander-era QLearn defaults together",
+            "strath-ace/smart-ml QLearn/ (q_agents.py, networks.py, 2020) together: summed "
+            "loss with per-variable clipping at 1.0, TF1's RMSProp (epsilon 1e-10), weights "
+            "U[0, 0.1] and zero biases with a bias-free output layer, the target network "
+            "copied at the start (as ours), minibatches drawn without replacement, every "
+            "gym done stored as terminal; the TD target is the taken action's (as ours: "
+            "their vector's other entries are the online network's own, with zero error).",
+            "evidenced",
+        ),
+        Variant(
+            "failure_region_demos",
+            {"demos.region_demos": 100},
+            "100 more demonstrations where free falls start (remedy)",
+            "The paper says only that its demonstrations start 'from various initial "
+            "conditions'. Ours are 100 draws over Table 1; the free falls start mostly at "
+            "i-velocities in [-75, -60) m/s (chapter 10's failure region). A silent choice "
+            "and a candidate remedy: 100 more demonstrations from Table 1 with the "
+            "i-velocity drawn in that range (200 in all), so that the demonstration half of "
+            "every minibatch holds about three times as many samples from there.",
+            "remedy",
+        ),
+        Variant(
+            "replay_500k",
+            {"dqn.buffer_size": 500_000},
+            "replay capacity 500,000",
+            "The paper gives no replay capacity; ours holds 100,000 transitions, about 10 % "
+            "of a 2,500-episode run's, so the early exploratory flights (the free falls "
+            "among them) leave the memory within a few hundred episodes. The authors' "
+            "lander-era QLearn runs (strath-ace/smart-ml Gaudet-Lander/run_qlearn_test.py, "
+            "2d1540f) pass memory_size=500000; QLearn's own default is unbounded.",
+            "evidenced",
+        ),
     )
 }
 
@@ -225,7 +280,7 @@ LEDGER: tuple[Choice, ...] = (
         "every end terminal (no bootstrap)",
         "The authors' public code (strath-ace/smart-ml ELM-RL/qnet_agent.py) stores every "
         "done as terminal; Gymnasium separates termination from truncation.",
-        ("timeout_terminal", "authors_code"),
+        ("timeout_terminal", "authors_code", "qlearn_defaults"),
     ),
     Choice(
         "episode end: dry mass and flying away",
@@ -266,7 +321,7 @@ LEDGER: tuple[Choice, ...] = (
         "TF1 RMSPropOptimizer: eps 1e-10 inside the root, mean square from 1",
         "The authors' public code uses TF1's tf.train.RMSPropOptimizer with its defaults; "
         "Table 2 gives the learning rate only.",
-        ("tf1_rmsprop", "authors_code"),
+        ("tf1_rmsprop", "authors_code", "qlearn_defaults"),
     ),
     Choice(
         "initial weights",
@@ -275,7 +330,7 @@ LEDGER: tuple[Choice, ...] = (
         "Glorot-uniform weights, zero biases (Keras's default)",
         "every weight uniform in [0, 0.1]",
         "The authors' public code draws tf.random_uniform(0, 0.1) weights and zero biases.",
-        ("authors_init", "authors_code"),
+        ("authors_init", "authors_code", "qlearn_defaults"),
     ),
     Choice(
         "target network: start and sync",
@@ -314,6 +369,46 @@ LEDGER: tuple[Choice, ...] = (
         "100,000 transitions, FIFO; updates from step 200",
         "a memory of every transition; a longer warm-up",
         "The paper gives the minibatch sizes only; 100,000 holds about 300 episodes.",
+        ("replay_500k",),
+    ),
+    Choice(
+        "gradient clipping",
+        ("dqn.clip_norm",),
+        "lander.learn.dqn.clip_gradients",
+        "none",
+        "each variable's gradient clipped to norm 1.0 before the optimiser step",
+        "The authors' lander-era QLearn clips every variable's gradient with "
+        "tf.clip_by_norm at clip_norm = 1.0; the paper does not mention clipping.",
+        ("authors_clip", "qlearn_defaults"),
+    ),
+    Choice(
+        "loss reduction over the minibatch",
+        ("dqn.loss_reduction",),
+        "lander.learn.qnet.squared_td_loss_backward",
+        "the mean over the 200 samples (eq 2's 1/N)",
+        "the sum (200 times the mean's gradient: it meets the clip, and RMSProp's epsilon "
+        "at a 200-times smaller relative size)",
+        "The authors' lander-era QLearn sums with tf.reduce_sum over samples and actions.",
+        ("authors_clip", "qlearn_defaults"),
+    ),
+    Choice(
+        "sampling with or without replacement",
+        ("dqn.sample_replacement",),
+        "lander.learn.replay.draw_indices",
+        "with replacement, from each memory",
+        "200 distinct samples (random.sample)",
+        "The authors' lander-era QLearn draws with Python's random.sample (without "
+        "replacement).",
+        ("qlearn_defaults",),
+    ),
+    Choice(
+        "how many demonstrations, from which initial states",
+        ("demos.n_demos", "demos.region_demos", "demos.region_v_i"),
+        "lander.demos.tracking.demo_initial_states",
+        "100 initial states uniform over Table 1",
+        "more demonstrations; demonstrations where the free falls start",
+        "The paper says only 'from various initial conditions'.",
+        ("failure_region_demos",),
     ),
     Choice(
         "how demonstrations enter the memory",

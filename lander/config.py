@@ -200,6 +200,13 @@ class DemoConfig:
     ipopt_retry_mu_init: tuple[float, ...] = (1e-3, 1e-2)
     """(choice) Initial barrier parameter of the retries, cycled, each with a perturbed
     initial guess: 1e-3 solved the one 20-interval case that 1e-2 missed."""
+    region_demos: int = 0
+    """(choice) Demonstrations added after the ``n_demos`` of Table 1, each from an initial
+    state drawn as Table 1's but with the i-velocity uniform in ``region_v_i`` (where the
+    agents' free falls start, chapter 10); 0 = none (ours and the paper's "various initial
+    conditions")."""
+    region_v_i: tuple[float, float] = (-75.0, -60.0)
+    """(choice) The i-velocity range (m/s, low inclusive) of the ``region_demos``."""
     max_retries: int = 1
     """Retries of a failed solve (with a perturbed initial guess) before skipping it."""
     random_memory_size: int = 20_000
@@ -271,6 +278,18 @@ class DQNConfig:
     """(choice) Whether the end of an episode at the 600-step time limit is stored as
     terminal (no bootstrap in eq 1, as the authors' public code does for every end). False:
     truncation bootstraps, as Gymnasium separates termination from truncation."""
+    loss_reduction: str = "mean"
+    """(choice) How the squared TD errors of one minibatch make the loss: 'mean' (eq 2's
+    1/N sum, ours) or 'sum' (the authors' lander-era QLearn: ``tf.reduce_sum``, so the
+    gradient is N = 200 times the mean's). RMSProp divides the scale out except against
+    its epsilon; a gradient clip (``clip_norm``) does not."""
+    clip_norm: float = 0.0
+    """(choice) Per-variable gradient clipping before the optimiser step: each weight and
+    bias tensor's gradient g becomes g min(1, c / ||g||_2) (TF's ``tf.clip_by_norm``, which
+    QLearn applies at c = 1.0); 0 = no clipping (ours)."""
+    sample_replacement: bool = True
+    """(choice) Whether each minibatch draws its agent and demonstration samples with
+    replacement (ours) or without, as QLearn's ``random.sample`` does."""
     margin_loss: float = 0.0
     """Weight of an optional DQfD large-margin loss on demonstrations; 0 = off (paper)."""
     margin: float = 0.8
@@ -560,6 +579,11 @@ def _book() -> Config:
                 "authors_init",
                 "authors_code",
                 "min_fuel_demos",
+                # the authors' lander-era QLearn (#44), clip and defaults first
+                "authors_clip",
+                "qlearn_defaults",
+                "failure_region_demos",
+                "replay_500k",
             ),
             seeds=(0, 1),
         ),
@@ -579,7 +603,8 @@ def _long() -> Config:
         run=RunConfig(snapshots_before_end=(1000, 750, 500, 250)),
         gap=GapConfig(long_source="book/pretrain"),  # chapter 9's other length
         # a variant that beats every book seed's free-fall rate reruns here at 10,000
-        sensitivity=SensitivityConfig(variants=(), seeds=(4, 5)),
+        # and QLearn's defaults run at the paper's length whatever their 2,500 result (#44)
+        sensitivity=SensitivityConfig(variants=("qlearn_defaults",), seeds=(4, 5)),
     )
 
 
@@ -708,6 +733,8 @@ _NON_NEGATIVE = {
     "demos.brake_floor_altitude",
     "dqn.learning_starts",
     "dqn.margin_loss",
+    "dqn.clip_norm",
+    "demos.region_demos",
     "eqlm.target_every",
     "pareto.max_pairs",
 }
@@ -727,6 +754,7 @@ _CHOICES = {
     "demos.tracking": ("closed_loop", "open_loop"),
     "dqn.optimizer": ("rmsprop", "tf1_rmsprop"),
     "dqn.init": ("glorot", "uniform_0_0.1"),
+    "dqn.loss_reduction": ("mean", "sum"),
     "run.backend": ("local", "ray"),
     "run.device": ("cpu", "cuda"),
 }
@@ -778,6 +806,19 @@ def validate(cfg: Config) -> Config:
         raise ConfigError("dqn.buffer_size must hold at least one minibatch")
     if cfg.dqn.per_sample and cfg.dqn.margin_loss > 0:
         raise ConfigError("dqn.per_sample (the per-sample stand-in) has no margin loss")
+    if cfg.dqn.per_sample and (cfg.dqn.clip_norm > 0 or cfg.dqn.loss_reduction != "mean"):
+        raise ConfigError(
+            "dqn.per_sample (the per-sample stand-in) takes its own steps: no clip_norm, "
+            "and loss_reduction 'mean'"
+        )
+    if cfg.dqn.loss_reduction != "mean" and cfg.dqn.margin_loss > 0:
+        raise ConfigError("dqn.loss_reduction 'sum' does not combine with the margin loss")
+    lo, hi = cfg.demos.region_v_i
+    if not cfg.env.init_low[3] <= lo < hi <= cfg.env.init_high[3]:
+        raise ConfigError(
+            f"demos.region_v_i {cfg.demos.region_v_i} must be an interval inside Table 1's "
+            f"i-velocity range [{cfg.env.init_low[3]}, {cfg.env.init_high[3]}]"
+        )
     if cfg.dqn.per_sample_chunks > cfg.dqn.batch_agent + cfg.dqn.batch_demo:
         raise ConfigError("dqn.per_sample_chunks must not exceed the minibatch's size")
     # the variants' names and seeds are checked where they are used
@@ -944,6 +985,11 @@ HASH_LEGACY_VALUES: dict[str, Any] = {
     "dqn.optimizer": "rmsprop",
     "dqn.init": "glorot",
     "dqn.timeout_terminal": False,
+    "dqn.loss_reduction": "mean",
+    "dqn.clip_norm": 0.0,
+    "dqn.sample_replacement": True,
+    "demos.region_demos": 0,
+    "demos.region_v_i": [-75.0, -60.0],
     "sensitivity.protocol_variants": [],
 }
 

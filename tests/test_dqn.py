@@ -5,6 +5,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace as replace_cfg
 
 import numpy as np
 import pytest
@@ -78,18 +79,20 @@ def test_minibatch_is_k_agent_plus_k_demo(monkeypatch):
     orig_agent = ReplayBuffer.sample
     orig_demo = Transitions.sample
 
-    def spy_agent(self, n):
-        seen["agent"] = n
-        return orig_agent(self, n)
+    def spy_agent(self, n, replace=True):
+        seen["agent"] = (n, replace)
+        return orig_agent(self, n, replace)
 
-    def spy_demo(self, n, rng):
-        seen["demo"] = n
-        return orig_demo(self, n, rng)
+    def spy_demo(self, n, rng, replace=True):
+        seen["demo"] = (n, replace)
+        return orig_demo(self, n, rng, replace)
 
     monkeypatch.setattr(ReplayBuffer, "sample", spy_agent)
     monkeypatch.setattr(Transitions, "sample", spy_demo)
     dqn_update(learner, _demos(), cfg)
-    assert seen == {"agent": 100, "demo": 100}
+    assert seen == {"agent": (100, True), "demo": (100, True)}
+    dqn_update(learner, _demos(), replace_cfg(cfg, sample_replacement=False))
+    assert seen == {"agent": (100, False), "demo": (100, False)}
 
 
 def test_same_seed_same_run_and_resume_equals_uninterrupted(tmp_path):
@@ -443,3 +446,92 @@ def test_the_provenance_chapter_lists_the_pieces_of_each_seed(tmp_path, monkeypa
     del meta["segments"]
     artifacts.save_json(seed_dir(out, 0) / "seed.json", meta)
     assert pretrain_segments_table(cfg)["CPU"].tolist() == ["not recorded"]
+
+
+def test_summed_loss_is_n_times_the_mean_through_autograd():
+    """QLearn's tf.reduce_sum (dqn.loss_reduction='sum') against autograd on the plain sum."""
+    from lander.learn.qnet import QNetwork, squared_td_loss_backward
+
+    gen = torch.Generator().manual_seed(3)
+    net = QNetwork((16, 16, 16), generator=gen)
+    obs = torch.randn(40, 7, generator=gen)
+    action = torch.randint(0, 147, (40,), generator=gen)
+    y = torch.randn(40, generator=gen)
+    loss = squared_td_loss_backward(net, obs, action, y, "sum")
+    fast = [p.grad.clone() for p in net.parameters()]
+    net.zero_grad(set_to_none=True)
+    ref = torch.sum((net(obs).gather(1, action[:, None]).squeeze(1) - y) ** 2)
+    ref.backward()
+    torch.testing.assert_close(loss, ref.detach(), rtol=1e-5, atol=0)
+    for f, p in zip(fast, net.parameters(), strict=True):
+        torch.testing.assert_close(f, p.grad, rtol=1e-4, atol=1e-6)
+    with pytest.raises(ValueError, match="reduction"):
+        squared_td_loss_backward(net, obs, action, y, "median")
+
+
+def test_clip_gradients_is_tf_clip_by_norm_per_variable():
+    """Each tensor's gradient scaled to norm c when above it (c / max(||g||, c)), each
+    on its own (not the global norm); below c untouched, bit for bit."""
+    from lander.learn.dqn import clip_gradients
+    from lander.learn.qnet import QNetwork
+
+    gen = torch.Generator().manual_seed(5)
+    net = QNetwork((16, 16, 16), generator=gen)
+    grads = []
+    for i, p in enumerate(net.parameters()):
+        p.grad = torch.randn(p.shape, generator=gen) * (10.0 if i % 2 == 0 else 1e-3)
+        grads.append(p.grad.clone())
+    clip_gradients(net, 1.0)
+    for g0, p in zip(grads, net.parameters(), strict=True):
+        norm = float(torch.linalg.vector_norm(g0.double()))
+        if norm > 1.0:
+            expect = g0.double() * (1.0 / max(norm, 1.0))
+            torch.testing.assert_close(p.grad.double(), expect, rtol=1e-6, atol=1e-9)
+            assert abs(float(torch.linalg.vector_norm(p.grad.double())) - 1.0) < 1e-5
+        else:
+            assert torch.equal(p.grad, g0)
+
+
+def test_clipped_summed_update_matches_autograd_and_clip_grad_norm():
+    """dqn_update with QLearn's summed loss and clip against an independent step: autograd on
+    the summed loss, torch's clip_grad_norm_ applied to each tensor alone, then RMSprop."""
+    cfg = replace_cfg(
+        load_config("smoke", {"dqn.hidden": (16, 16, 16)}).dqn,
+        loss_reduction="sum",
+        clip_norm=1.0,
+    )
+    fast, ref = filled_learner(cfg), filled_learner(cfg)
+    demos = _demos()
+    dqn_update(fast, demos, cfg)
+    agent = ref.memory.sample(cfg.batch_agent)
+    demo = demos.sample(cfg.batch_demo, ref.demo_rng)
+    cat = lambda a, b: torch.from_numpy(np.concatenate([a, b]))  # noqa: E731
+    obs, action = cat(agent.obs, demo.obs), cat(agent.action, demo.action)
+    with torch.no_grad():
+        nxt = ref.target(cat(agent.next_obs, demo.next_obs)).max(dim=1).values
+        y = td_targets(
+            cat(agent.reward, demo.reward), nxt, cat(agent.terminal, demo.terminal), cfg.gamma
+        )
+    ref.optimizer.zero_grad(set_to_none=True)
+    torch.sum((ref.online(obs).gather(1, action[:, None]).squeeze(1) - y) ** 2).backward()
+    norms = [float(torch.linalg.vector_norm(p.grad)) for p in ref.online.parameters()]
+    assert max(norms) > 1.0  # the clip acts on this minibatch
+    for p in ref.online.parameters():
+        torch.nn.utils.clip_grad_norm_([p], 1.0)
+    ref.optimizer.step()
+    for a, b in zip(fast.online.parameters(), ref.online.parameters(), strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-7)
+
+
+def test_sampling_without_replacement_draws_distinct_and_with_replacement_is_unchanged():
+    from lander.learn.replay import draw_indices
+
+    idx = draw_indices(300, 200, np.random.default_rng(0), replace=False)
+    assert len(set(idx.tolist())) == 200 and idx.min() >= 0 and idx.max() < 300
+    # with replacement: exactly the draw every shipped run made
+    np.testing.assert_array_equal(
+        draw_indices(300, 200, np.random.default_rng(1), replace=True),
+        np.random.default_rng(1).integers(0, 300, size=200),
+    )
+    with pytest.raises(ValueError, match="distinct"):
+        draw_indices(10, 11, np.random.default_rng(0), replace=False)

@@ -7,10 +7,12 @@ well under a minute on two cores.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
-from lander.config import DemoConfig, EnvConfig, load_config
+from lander.config import ConfigError, DemoConfig, EnvConfig, load_config
 from lander.demos import ocp
 from lander.demos import tracking as demos
 from lander.sim.env import N_ACTIONS
@@ -184,3 +186,26 @@ def test_demonstration_memory_is_independent_of_workers() -> None:
     assert s1["landed"] == s2["landed"]
     for name in ("obs", "action", "reward", "next_obs", "terminal"):
         np.testing.assert_array_equal(getattr(serial, name), getattr(pooled, name))
+
+
+def test_region_demos_follow_table_1_and_leave_its_draws_unchanged():
+    """demos.region_demos adds draws with v_i in region_v_i after Table 1's own, which stay
+    exactly those of a run without them."""
+    from lander.demos.tracking import demo_initial_states, draw_initial_states
+
+    cfg = load_config("book", {"demos.n_demos": 20, "demos.region_demos": 30})
+    x0 = demo_initial_states(cfg.env, cfg.demos)
+    assert x0.shape == (50, 7)
+    np.testing.assert_array_equal(
+        x0[:20], draw_initial_states(cfg.env, 20, np.random.default_rng(cfg.demos.seed))
+    )
+    np.testing.assert_array_equal(
+        demo_initial_states(cfg.env, replace(cfg.demos, region_demos=0)), x0[:20]
+    )
+    region = x0[20:]
+    assert np.all((region[:, 3] >= -75.0) & (region[:, 3] < -60.0))
+    others = [i for i in range(7) if i != 3]
+    lo, hi = np.array(cfg.env.init_low)[others], np.array(cfg.env.init_high)[others]
+    assert np.all((region[:, others] >= lo) & (region[:, others] <= hi))
+    with pytest.raises(ConfigError, match="region_v_i"):
+        load_config("book", {"demos.region_v_i": (-90.0, -60.0)})

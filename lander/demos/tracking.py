@@ -64,6 +64,7 @@ from lander.sim.env import (
 #: label, ...]). 0 is the initial conditions' stream (default_rng(seed) itself).
 _RANDOM_MEMORY_STREAM = 1
 _RETRY_STREAM = 2
+_REGION_STREAM = 3
 
 
 # ---------------------------------------------------------------------------------------
@@ -353,6 +354,21 @@ def draw_initial_states(env_cfg: EnvConfig, n: int, rng: np.random.Generator) ->
     return rng.uniform(env_cfg.init_low, env_cfg.init_high, size=(n, 7))
 
 
+def demo_initial_states(env_cfg: EnvConfig, demo_cfg: DemoConfig) -> np.ndarray:
+    """Every demonstration's initial state (m, m/s, kg): ``n_demos`` uniform over Table 1
+    from ``default_rng(seed)``, then ``region_demos`` drawn as Table 1's with the
+    i-velocity uniform in ``region_v_i`` from ``default_rng([seed, 3])`` (so the first
+    ``n_demos`` are the same with or without them)."""
+    table1 = draw_initial_states(env_cfg, demo_cfg.n_demos, np.random.default_rng(demo_cfg.seed))
+    if demo_cfg.region_demos == 0:
+        return table1
+    low, high = list(env_cfg.init_low), list(env_cfg.init_high)
+    low[3], high[3] = demo_cfg.region_v_i
+    rng = np.random.default_rng([demo_cfg.seed, _REGION_STREAM])
+    region = rng.uniform(low, high, size=(demo_cfg.region_demos, 7))
+    return np.concatenate([table1, region])
+
+
 def _demonstrate(
     task: tuple[int, np.ndarray, EnvConfig, DemoConfig, int],
 ) -> tuple[dict[str, Any], Transitions | None]:
@@ -379,11 +395,12 @@ def build_demonstration_memory(
     *,
     workers: int | None = None,
 ) -> tuple[Transitions, dict[str, Any]]:
-    """The demonstration memory: ``cfg.demos.n_demos`` tracked optimal landings.
+    """The demonstration memory: ``cfg.demos.n_demos`` (+ ``region_demos``) tracked
+    optimal landings.
 
     Initial conditions are drawn uniformly over Table 1 with
-    ``numpy.random.default_rng(cfg.demos.seed)``; each is solved (with up to
-    ``cfg.demos.max_retries`` perturbed retries, drawn from its own Generator
+    ``numpy.random.default_rng(cfg.demos.seed)`` (:func:`demo_initial_states`); each is
+    solved (with up to ``cfg.demos.max_retries`` perturbed retries, drawn from its own Generator
     ``default_rng([seed, 2, index])``), tracked with discrete actions in the nominal
     environment and kept only if it lands by the kappa criterion. Failed solves are counted,
     recorded with their reason and skipped. With ``workers > 1`` (default
@@ -399,7 +416,7 @@ def build_demonstration_memory(
     demo_cfg, env_cfg = cfg.demos, cfg.env
     workers = cfg.run.workers if workers is None else int(workers)
     start = time.perf_counter()
-    x0s = draw_initial_states(env_cfg, demo_cfg.n_demos, np.random.default_rng(demo_cfg.seed))
+    x0s = demo_initial_states(env_cfg, demo_cfg)
     tasks = [(i, x0s[i], env_cfg, demo_cfg, demo_cfg.seed) for i in range(len(x0s))]
     if workers > 1 and len(tasks) > 1:
         import multiprocessing as mp

@@ -177,8 +177,8 @@ def dqn_update(learner: Learner, demos: Transitions, cfg: DQNConfig) -> float:
     ``cfg.per_sample`` (their step per sample, :func:`_per_sample_update`) and
     ``cfg.optimizer == "tf1_rmsprop"``; the paper's path is the hand-written one.
     """
-    agent = learner.memory.sample(cfg.batch_agent)
-    demo = demos.sample(cfg.batch_demo, learner.demo_rng)
+    agent = learner.memory.sample(cfg.batch_agent, replace=cfg.sample_replacement)
+    demo = demos.sample(cfg.batch_demo, learner.demo_rng, replace=cfg.sample_replacement)
     dev = learner.online.head.weight.device  # .to() is a no-op on the CPU
 
     def batch(a: np.ndarray, b: np.ndarray) -> torch.Tensor:
@@ -201,9 +201,11 @@ def dqn_update(learner: Learner, demos: Transitions, cfg: DQNConfig) -> float:
         if cfg.margin_loss > 0:
             loss = _autograd_loss_backward(learner, obs, action, y, cfg)
         elif cfg.td_target == "vector":
-            loss = _vector_loss_backward(learner, obs, action, y)
+            loss = _vector_loss_backward(learner, obs, action, y, cfg.loss_reduction)
         else:
-            loss = squared_td_loss_backward(learner.online, obs, action, y)
+            loss = squared_td_loss_backward(learner.online, obs, action, y, cfg.loss_reduction)
+        if cfg.clip_norm > 0:
+            clip_gradients(learner.online, cfg.clip_norm)
         if isinstance(learner.optimizer, torch.optim.RMSprop):
             rmsprop_step(learner.optimizer)
         else:
@@ -222,16 +224,19 @@ def double_q_values(online: QNetwork, target: QNetwork, next_obs: torch.Tensor) 
     return target(next_obs).gather(1, best[:, None]).squeeze(1)
 
 
-def _vector_loss_backward(learner: Learner, obs, action, y) -> torch.Tensor:
-    """The authors' loss (strath-ace/smart-ml ``ELM-RL/qnet_agent.py``), through autograd:
-    the target is the target network's 147 Q(s) with the taken action's entry replaced by
-    eq 1's y; the squared errors are summed over the actions and averaged over the
-    minibatch (their code takes one step per sample; here one step per minibatch)."""
+def _vector_loss_backward(
+    learner: Learner, obs, action, y, reduction: str = "mean"
+) -> torch.Tensor:
+    """The cartpole-era agent's loss (strath-ace/smart-ml ``ELM-RL/qnet_agent.py``), through
+    autograd: the target is the target network's 147 Q(s) with the taken action's entry
+    replaced by eq 1's y; the squared errors are summed over the actions and averaged (or,
+    ``reduction='sum'``, summed) over the minibatch."""
     with torch.no_grad():
         t = learner.target(obs)
         t[torch.arange(len(action)), action] = y
     err = learner.online(obs) - t
-    loss = torch.mean(torch.sum(err * err, dim=1))
+    per_sample = torch.sum(err * err, dim=1)
+    loss = torch.mean(per_sample) if reduction == "mean" else torch.sum(per_sample)
     learner.optimizer.zero_grad(set_to_none=True)
     loss.backward()
     return loss.detach()
@@ -264,6 +269,19 @@ def _autograd_loss_backward(learner: Learner, obs, action, y, cfg: DQNConfig) ->
     learner.optimizer.zero_grad(set_to_none=True)
     loss.backward()
     return loss.detach()
+
+
+@torch.no_grad()
+def clip_gradients(net: QNetwork, clip_norm: float) -> None:
+    """Per-variable gradient clipping, as TF's ``tf.clip_by_norm`` that the authors' QLearn
+    applies to each variable's gradient: g <- g c / max(||g||_2, c), in place, for each
+    weight and bias tensor separately (not the global norm)."""
+    for p in net.parameters():
+        if p.grad is None:
+            continue
+        norm = float(torch.linalg.vector_norm(p.grad))
+        if norm > clip_norm:
+            p.grad.mul_(clip_norm / norm)
 
 
 def greedy_action(net: QNetwork, obs: np.ndarray) -> int:

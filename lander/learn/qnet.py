@@ -140,10 +140,15 @@ def _one_minus_square(a: torch.Tensor) -> torch.Tensor:
 
 @torch.no_grad()
 def squared_td_loss_backward(
-    net: QNetwork, obs: torch.Tensor, action: torch.Tensor, y: torch.Tensor
+    net: QNetwork,
+    obs: torch.Tensor,
+    action: torch.Tensor,
+    y: torch.Tensor,
+    reduction: str = "mean",
 ) -> torch.Tensor:
-    """Mean squared TD error (eq 2) of Q(s, a) against targets y, with its gradient written
-    into every parameter's ``.grad``; returns the loss.
+    """Mean squared TD error (eq 2) of Q(s, a) against targets y (``reduction='sum'``: the
+    sum, as the authors' QLearn), with its gradient written into every parameter's
+    ``.grad``; returns the loss.
 
     A hand-written backward pass for the tanh MLP: only Q(s, a) of the taken action enters
     the loss, so the head's forward and backward products shrink to gathers of the taken
@@ -161,8 +166,14 @@ def squared_td_loss_backward(
     w_rows = net.head.weight[action]  # (k, n_features): the taken actions' output weights
     q = (top * w_rows).sum(dim=1)
     err = q - y
-    loss = torch.mean(err * err)
-    g = (2.0 / err.numel()) * err  # dL/dQ(s, a)
+    if reduction == "mean":
+        loss = torch.mean(err * err)
+        g = (2.0 / err.numel()) * err  # dL/dQ(s, a)
+    elif reduction == "sum":
+        loss = torch.sum(err * err)
+        g = 2.0 * err
+    else:
+        raise ValueError(f"unknown loss reduction {reduction!r}: 'mean' or 'sum'")
 
     _grad_buffer(net.head.weight).zero_().index_add_(0, action, g[:, None] * top)
     delta = w_rows.mul_(g[:, None]).mul_(_one_minus_square(top))  # dL/dz, last hidden layer

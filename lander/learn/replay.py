@@ -16,6 +16,16 @@ OBS_DIM = 7
 _FIELDS = ("obs", "action", "reward", "next_obs", "terminal")
 
 
+def draw_indices(size: int, n: int, rng: np.random.Generator, replace: bool) -> np.ndarray:
+    """``n`` indices into a memory of ``size`` transitions, uniform with replacement
+    (``rng.integers``, the draw every shipped run made) or ``n`` distinct ones."""
+    if replace:
+        return rng.integers(0, size, size=n)
+    if n > size:
+        raise ValueError(f"cannot draw {n} distinct samples from a memory of {size}")
+    return rng.choice(size, size=n, replace=False)
+
+
 @dataclass(frozen=True)
 class Transitions:
     """A batch or a whole memory of transitions, as numpy arrays of equal length."""
@@ -62,11 +72,12 @@ class Transitions:
         """The transitions at integer indices ``idx``."""
         return Transitions(*(getattr(self, f)[idx] for f in _FIELDS))  # type: ignore[arg-type]
 
-    def sample(self, n: int, rng: np.random.Generator) -> Transitions:
-        """``n`` transitions drawn uniformly with replacement using ``rng``."""
+    def sample(self, n: int, rng: np.random.Generator, replace: bool = True) -> Transitions:
+        """``n`` transitions drawn uniformly using ``rng``, with replacement or (``replace``
+        False, as Python's ``random.sample``) ``n`` distinct ones."""
         if len(self) == 0:
             raise ValueError("cannot sample from an empty memory")
-        return self.take(rng.integers(0, len(self), size=n))
+        return self.take(draw_indices(len(self), n, rng, replace))
 
     def to_arrays(self) -> dict[str, np.ndarray]:
         """Field name to array (for npz artifacts)."""
@@ -133,11 +144,12 @@ class ReplayBuffer:
         self.pos = (i + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
 
-    def sample(self, n: int) -> Transitions:
-        """``n`` transitions uniformly with replacement, drawn with the buffer's Generator."""
+    def sample(self, n: int, replace: bool = True) -> Transitions:
+        """``n`` transitions uniformly, with replacement or (``replace`` False) ``n``
+        distinct ones, drawn with the buffer's Generator."""
         if self.size == 0:
             raise ValueError("cannot sample from an empty replay buffer")
-        idx = self.rng.integers(0, self.size, size=n)
+        idx = draw_indices(self.size, n, self.rng, replace)
         return Transitions(
             self.obs[idx],
             self.action[idx],

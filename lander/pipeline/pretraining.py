@@ -46,7 +46,7 @@ def run_demos(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]
     return job.finish(
         seeds=[cfg.demos.seed],
         episodes={
-            "initial_conditions": cfg.demos.n_demos,
+            "initial_conditions": cfg.demos.n_demos + cfg.demos.region_demos,
             "demo_transitions": len(memory),
             "random_transitions": len(random_memory),
         },
