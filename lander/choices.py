@@ -397,8 +397,7 @@ LEDGER: tuple[Choice, ...] = (
         "lander.learn.replay.draw_indices",
         "with replacement, from each memory",
         "200 distinct samples (random.sample)",
-        "The authors' lander-era QLearn draws with Python's random.sample (without "
-        "replacement).",
+        "The authors' lander-era QLearn draws with Python's random.sample (without replacement).",
         ("qlearn_defaults",),
     ),
     Choice(

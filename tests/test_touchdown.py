@@ -258,3 +258,39 @@ def test_agent_flights_are_agent_rows_with_the_branches_of_the_flights_kept():
     _, kept = fl.agent_flights(env, strict, agent, labels)
     falls = {r["episode"] for r in rows if r["k_velocity"] < -10.0}
     assert {b["episode"] for b in kept} == {b["episode"] for b in branches} - falls
+
+
+def test_reductions_are_exact_and_independent_of_order():
+    """exact_sum is the correctly rounded sum (math.fsum), so any order gives it; the
+    discount weights are repeated products; discounted_return uses both."""
+    import math
+
+    from lander.analysis.reductions import (
+        discount_weights,
+        discounted_sum,
+        exact_mean,
+        exact_sum,
+    )
+    from lander.analysis.touchdown import discounted_return
+
+    rng = np.random.default_rng(4)
+    x = rng.normal(size=1001) * 10.0 ** rng.integers(-8, 8, size=1001)
+    assert (
+        exact_sum(x) == math.fsum(x.tolist()) == exact_sum(x[::-1]) == exact_sum(rng.permutation(x))
+    )
+    assert exact_mean(x) == math.fsum(x.tolist()) / x.size
+    w = discount_weights(0.926, 600)
+    g = 1.0
+    for i in range(600):  # the recurrence written out, independently
+        assert w[i] == g
+        g = g * 0.926
+    np.testing.assert_allclose(w, 0.926 ** np.arange(600), rtol=1e-12)
+    r = rng.normal(size=600)
+    assert discounted_return(r, 0.926) == discounted_sum(r, 0.926) == math.fsum((r * w).tolist())
+    np.testing.assert_allclose(
+        discounted_return(r, 0.926), np.sum(r * 0.926 ** np.arange(600)), rtol=1e-12
+    )
+    with pytest.raises(ValueError, match="no values"):
+        exact_mean([])
+    with pytest.raises(ValueError, match="gamma"):
+        discount_weights(1.5, 3)

@@ -36,6 +36,7 @@ import numpy as np
 import pandas as pd
 
 from lander.analysis import gap as ga
+from lander.analysis.reductions import discount_weights, exact_mean, exact_sum
 
 #: The steps from the first state over which the residual's share of the over-estimate is
 #: summed in :func:`flight_summary` (14 steps, 2.8 s: eq 1's horizon at gamma = 0.926).
@@ -66,17 +67,17 @@ def flight_summary(q: np.ndarray, rewards: np.ndarray, gamma: float, window: int
     delta (1 - gamma^T) / (1 - gamma)), the last residual (``delta_end``) and the weight
     gamma^(T-1) with which the last step enters the first state's value (``end_weight``)."""
     delta = residuals(q, rewards, gamma)
-    weights = gamma ** np.arange(delta.size)
+    weights = discount_weights(gamma, delta.size)  # reductions: the same bits on every CPU
     head = delta[:window]
-    mean = float(np.mean(head))
+    mean = exact_mean(head)
     steady = mean * (1.0 - gamma**delta.size) / (1.0 - gamma) if gamma < 1 else mean * delta.size
     return {
         "q0": float(q[0]),
-        "earned": float(np.sum(weights * np.asarray(rewards, dtype=np.float64))),
-        "over": float(np.sum(weights * delta)),
-        "over_horizon": float(np.sum((weights * delta)[:HORIZON_STEPS])),
+        "earned": exact_sum(weights * np.asarray(rewards, dtype=np.float64)),
+        "over": exact_sum(weights * delta),
+        "over_horizon": exact_sum((weights * delta)[:HORIZON_STEPS]),
         "delta_mean": mean,
-        "delta_abs": float(np.mean(np.abs(head))),
+        "delta_abs": exact_mean(np.abs(head)),
         "steady": float(steady),
         "delta_end": float(delta[-1]),
         "end_weight": float(weights[-1]),
@@ -117,8 +118,8 @@ def gap_summary(k_brake: np.ndarray) -> dict:
         raise ValueError(f"the gaps must be a non-empty 1-d array, got shape {k.shape}")
     head = k[:HORIZON_STEPS]
     return {
-        "k_gap_horizon": float(np.mean(head)),
-        "k_top_horizon": float(np.mean(head == 0.0)),
+        "k_gap_horizon": exact_mean(head),
+        "k_top_horizon": exact_mean(head == 0.0),
     }
 
 

@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 
 from lander.analysis import gap as ga
+from lander.analysis.reductions import exact_mean
 
 #: The share of free falls beaten by a landing controller above which (lower 95 % bound)
 #: the free fall is a failure of the learnt Q-function, and below which (upper bound) the
@@ -86,10 +87,11 @@ def agent_verdicts(table: pd.DataFrame, confidence: float = 0.95) -> pd.DataFram
                     "beaten_low": float(np.asarray(lo)),
                     "beaten_high": float(np.asarray(hi)),
                     "landing_found": int(g["best_landing"].notna().sum()),
-                    "mean_gain": float(gain.mean()) if n else np.nan,
-                    "mean_q_max": float(g["q_max"].mean()) if n else np.nan,
-                    "mean_agent": float(g["agent"].mean()) if n else np.nan,
-                    "q_bias": float((g["q_max"] - g["agent"]).mean()) if n else np.nan,
+                    # pandas' mean skipped the flights with no landing found: so here
+                    "mean_gain": exact_mean(gain.dropna()) if gain.notna().any() else np.nan,
+                    "mean_q_max": exact_mean(g["q_max"]) if n else np.nan,
+                    "mean_agent": exact_mean(g["agent"]) if n else np.nan,
+                    "q_bias": exact_mean(g["q_max"] - g["agent"]) if n else np.nan,
                     "verdict": verdict(k, n, confidence),
                 }
             )

@@ -17,6 +17,7 @@ import pandas as pd
 from lander import artifacts
 from lander.analysis import gap as ga
 from lander.analysis import metrics
+from lander.analysis.reductions import exact_mean
 
 #: Initial-state columns of the flights, in :data:`lander.analysis.gap.STATE_NAMES` order.
 STATE_COLUMNS = tuple(f"x0_{i}" for i in range(6))
@@ -55,7 +56,7 @@ def agent_summary(
             "variant": variant,
             "seed": int(seed),
             "episodes_trained": len(log["reward"]),
-            "reward_last100": float(np.mean(log["reward"][-LAST_EPISODES:])),
+            "reward_last100": exact_mean(log["reward"][-LAST_EPISODES:]),
             "landed_last100": float(np.mean(log["landed"][-LAST_EPISODES:])),
         }
         for name, mask in (("all", None), ("region", inside), ("outside", ~inside)):
@@ -202,7 +203,7 @@ def training_curves(
                     "partial": (variant, seed) in partial,
                     "start": a,
                     "stop": b,
-                    "reward": float(reward[a:b].mean()),
+                    "reward": exact_mean(reward[a:b]),
                     "landed": float(np.mean(np.asarray(log["landed"][a:b], dtype=float))),
                     "free_fall": float(
                         np.mean(ga.free_fall(np.asarray(log["k_velocity"][a:b]), threshold))

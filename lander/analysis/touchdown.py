@@ -16,6 +16,7 @@ import numpy as np
 import pandas as pd
 
 from lander.analysis.gap import as_rows, wilson_interval
+from lander.analysis.reductions import discounted_sum
 
 #: The labels that name one agent in the gap stage's flights.
 AGENT_KEYS = ("length", "seed", "trained")
@@ -23,13 +24,14 @@ AGENT_KEYS = ("length", "seed", "trained")
 
 def discounted_return(rewards: Any, gamma: float) -> float:
     """sum_i gamma^i r_i over ``rewards`` (dimensionless, eq 18) from the first: the
-    quantity eq 1's Q-values estimate, with the first reward undiscounted."""
+    quantity eq 1's Q-values estimate, with the first reward undiscounted; the same bits on
+    every CPU (:func:`lander.analysis.reductions.discounted_sum`)."""
     r = np.asarray(rewards, dtype=np.float64)
     if r.ndim != 1:
         raise ValueError(f"rewards must be one-dimensional, got shape {r.shape}")
     if not 0.0 <= gamma <= 1.0:
         raise ValueError(f"gamma must lie in [0, 1], got {gamma!r}")
-    return float(np.sum(r * gamma ** np.arange(r.size)))
+    return discounted_sum(r, gamma)
 
 
 def branch_summary(branches: pd.DataFrame, dt: float, confidence: float = 0.95) -> list[dict]:

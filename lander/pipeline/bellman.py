@@ -28,6 +28,7 @@ import pandas as pd
 
 from lander import artifacts
 from lander.analysis import bellman as bl
+from lander.analysis.reductions import exact_mean
 from lander.analysis.touchdown import discounted_return
 from lander.config import Config
 from lander.pipeline.flights import GreedyAgent, continue_flight, fly, net_from_state
@@ -180,7 +181,7 @@ def bellman_task(
                     "step": t,
                     "n": len(alive),
                     **{
-                        name: float(np.mean([f[i][t] for f in alive]))
+                        name: exact_mean([f[i][t] for f in alive])
                         for i, name in enumerate(("delta", "reward", "vk", "k_gap"))
                     },
                 }

@@ -19,6 +19,7 @@ import numpy as np
 
 from lander.analysis import gap as ga
 from lander.analysis import touchdown as td
+from lander.analysis.reductions import exact_sum
 from lander.config import Config
 from lander.pipeline.stages import eval_episode_seed
 
@@ -229,7 +230,7 @@ def branch_controllers(cfg: Config, agent: GreedyAgent) -> dict[tuple[str, float
 
 def _to_go(rewards: np.ndarray, info: dict, gamma: float) -> dict[str, Any]:
     return {
-        "return_to_go": float(np.sum(rewards)),
+        "return_to_go": exact_sum(rewards),
         "discounted_to_go": td.discounted_return(rewards, gamma),
         "steps_to_go": int(rewards.size),
         "k_velocity": info["k_velocity"],
