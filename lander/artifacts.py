@@ -422,8 +422,24 @@ def cpu_flags() -> list[str]:
     return []
 
 
+def numpy_dispatch() -> list[str] | None:
+    """The SIMD targets numpy dispatches to in this process (its ``__cpu_dispatch__`` that
+    this CPU has and ``NPY_DISABLE_CPU_FEATURES`` leaves on, e.g. ['X86_V3', 'X86_V4',
+    'AVX512_ICL']); None where numpy does not say."""
+    try:
+        from numpy._core import _multiarray_umath as um
+    except ImportError:
+        return None
+    features = getattr(um, "__cpu_features__", None)
+    dispatch = getattr(um, "__cpu_dispatch__", None)
+    if features is None or dispatch is None:
+        return None
+    return [t for t in dispatch if features.get(t)]
+
+
 def numeric_libraries() -> dict[str, Any]:
-    """What runs the arithmetic: torch's CPU capability (its kernel dispatch level) and each
+    """What runs the arithmetic: torch's CPU capability (its kernel dispatch level), numpy's
+    dispatch targets (:func:`numpy_dispatch`) and each
     BLAS/OpenMP library threadpoolctl finds loaded, with its version and core (OpenBLAS's
     ``architecture``: the kernels it picked for this CPU)."""
     out: dict[str, Any] = {}
@@ -433,6 +449,7 @@ def numeric_libraries() -> dict[str, Any]:
         out["torch_cpu_capability"] = torch.backends.cpu.get_cpu_capability()
     except (ImportError, AttributeError):
         out["torch_cpu_capability"] = None
+    out["numpy_dispatch"] = numpy_dispatch()
     try:
         import numpy  # noqa: F401 - loads its BLAS, so that threadpoolctl sees it
         import threadpoolctl
