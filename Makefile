@@ -59,22 +59,15 @@ book: notebooks
 	$(PY) -m lander.book.checks offline book/_build/html
 	@echo "book built: book/_build/html/index.html (PRESET=$(PRESET); the intro names the preset)"
 
-# Every stage of smoke and of its longer twin recomputed from empty folders (the unit tests
-# of the report read them); the twin's gap stage once more at the end, so that each gap
-# stage finds the other's finished seeds, and the twin's bellman stage, which reads it;
-# then both sensitivity stages and the longer twin's protocol stage (chapter 10; outside
-# the pipeline, so `lander reproduce` does not run them).
+# Every stage the smoke books read, of smoke and of its longer twin, recomputed from empty
+# folders (lander.book.build.SMOKE_STEPS; the unit tests of the report read them too).
+# `make book PRESET=smoke` makes the same when any of it is missing or stale.
 smoke-data: $(STAMP)
-	rm -rf data/smoke data/smoke-long
-	$(PY) -m lander reproduce --preset smoke-long --quiet
-	$(PY) -m lander reproduce --preset smoke --quiet
-	$(PY) -m lander run gap --preset smoke-long --quiet
-	$(PY) -m lander run bellman --preset smoke-long --quiet
-	$(PY) -m lander run sensitivity --preset smoke-long --quiet
-	$(PY) -m lander run sensitivity --preset smoke --quiet
-	$(PY) -m lander run protocol --preset smoke-long --quiet
+	$(PY) -m lander smoke-data --quiet
 
-smoke-book: smoke-data
+# The README's quick book as a fresh clone builds it: no smoke data, `make book PRESET=smoke`.
+smoke-book: $(STAMP)
+	rm -rf data/smoke data/smoke-long
 	$(MAKE) book PRESET=smoke
 
 # A shipped run (hours): resume pretraining from its checkpoints, then every later stage.
@@ -87,15 +80,20 @@ book-run long-run: $(STAMP)
 	@set -e; $(if $(filter long-run,$@),{ $(PY) -m lander run gap --preset book && $(PY) -m lander run bellman --preset book; } & gap=$$!;) \
 	$(PY) -m lander reproduce --preset $(@:-run=); $(if $(filter long-run,$@),wait $$gap)
 
-# Every shipped run: book always, the paper-length long run once every stage of it is current.
+# Every shipped run (book always, long once every stage of it is current), twice: with this
+# machine's own kernels, and with numpy's and torch's AVX-512 paths switched off (an AVX2
+# machine's kernels, emulated; said and skipped where they are this machine's own).
 verify: $(STAMP)
 	$(PY) -m lander verify --preset book
+	$(PY) -m lander verify --preset book --kernels avx2
 	@if $(PY) -m lander status --preset long --check >/dev/null; then \
-	  $(PY) -m lander verify --preset long; \
+	  $(PY) -m lander verify --preset long && $(PY) -m lander verify --preset long --kernels avx2; \
 	else echo "verify: preset long is not complete yet (lander status --preset long)"; fi
 
-# Chromium first: the unit tests of the browser check's rules open pages in it too.
-test: lint browser-deps smoke-data unit smoke-book
+# Chromium first: the unit tests of the browser check's rules open pages in it too. The
+# smoke book first, from no smoke data (what a fresh clone's `make book PRESET=smoke` does):
+# the unit tests of the report read the data it made.
+test: lint browser-deps smoke-book unit
 	$(PY) -m lander.book.checks browser book/_build/html
 	$(MAKE) verify
 

@@ -165,8 +165,45 @@ def _cmd_verify(args: argparse.Namespace) -> int:
                 print(f"  {name}: {d}")
         print(f"record: {path}")
         return 0
+    if args.kernels:
+        return _verify_emulated(args)
     ok = verify.verify(cfg, quiet=args.quiet)
     return 0 if ok else 1
+
+
+def _verify_emulated(args: argparse.Namespace) -> int:
+    """``verify --kernels avx2``: the same checks in a child process whose numpy and torch
+    run their AVX2 kernels (:data:`lander.pipeline.kernels.EMULATE_AVX2`), another CPU kind
+    emulated on this machine; said and skipped where this machine's own kernels are that
+    kind already."""
+    import os
+    import subprocess
+    import sys
+
+    from lander.pipeline import kernels as kn
+
+    env = {**os.environ, **kn.EMULATE_AVX2, kn.EMULATED_MARK: args.kernels}
+    probe = "from lander.pipeline import kernels as k; print(repr(k.this_machine().kind()))"
+    child = subprocess.run(
+        [sys.executable, "-c", probe], env=env, capture_output=True, text=True, check=True
+    )
+    own = kn.this_machine()
+    if child.stdout.strip() == repr(own.kind()):
+        print(
+            f"verify --kernels {args.kernels}: this machine's own kernels are that kind "
+            f"already ({own.label()}); the emulated run would repeat the first, skipped"
+        )
+        return 0
+    argv = [a for a in sys.argv[1:] if not a.startswith("--kernels")]
+    if "--kernels" in sys.argv:  # the separate-value form: drop its value too
+        i = sys.argv.index("--kernels")
+        argv = sys.argv[1:i] + sys.argv[i + 2 :]
+    print(
+        f"verify --kernels {args.kernels}: the checks again with numpy's and torch's "
+        f"AVX-512 paths switched off, EMULATED on {own.label()} (not another machine)",
+        flush=True,
+    )
+    return subprocess.run([sys.executable, "-m", "lander", *argv], env=env).returncode
 
 
 def _cmd_checksum(args: argparse.Namespace) -> int:
@@ -194,6 +231,17 @@ def _cmd_book_notebooks(args: argparse.Namespace) -> int:
         )
     cfg = _config(args)
     return bookbuild.execute_notebooks(cfg, overrides=args.set or [])
+
+
+def _cmd_smoke_data(args: argparse.Namespace) -> int:
+    from lander.book import build as bookbuild
+
+    bookbuild.make_smoke_data(progress=not args.quiet)
+    missing = bookbuild.smoke_data_missing()
+    if missing:
+        print(f"still missing or stale: {', '.join(missing)}")
+        return 1
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -253,6 +301,12 @@ def build_parser() -> argparse.ArgumentParser:
         "write the record data/<preset>/reruns/<stage>-<cpu>.json",
     )
     v.add_argument("--scratch", help="keep the re-run in this folder (default: a temporary one)")
+    v.add_argument(
+        "--kernels",
+        choices=["avx2"],
+        help="run the checks with another CPU kind's kernels, emulated on this machine "
+        "(numpy's and torch's AVX-512 paths off); skipped where they are this machine's own",
+    )
     v.set_defaults(fn=_cmd_verify)
     c = sub.add_parser(
         "checksum",
@@ -274,6 +328,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     common(b)
     b.set_defaults(fn=_cmd_book_notebooks)
+    sd = sub.add_parser(
+        "smoke-data",
+        help="every stage the smoke books read (smoke and smoke-long), from empty folders",
+    )
+    sd.add_argument("--quiet", action="store_true", help="no progress output")
+    sd.set_defaults(fn=_cmd_smoke_data)
     return p
 
 

@@ -201,10 +201,8 @@ class DemoConfig:
     """(choice) Initial barrier parameter of the retries, cycled, each with a perturbed
     initial guess: 1e-3 solved the one 20-interval case that 1e-2 missed."""
     region_demos: int = 0
-    """(choice) Demonstrations added after the ``n_demos`` of Table 1, each from an initial
-    state drawn as Table 1's but with the i-velocity uniform in ``region_v_i`` (where the
-    agents' free falls start, chapter 10); 0 = none (ours and the paper's "various initial
-    conditions")."""
+    """(choice) Demonstrations added after Table 1's, from Table 1 with the i-velocity
+    uniform in ``region_v_i`` (where free falls start, chapter 10); 0 = none (ours)."""
     region_v_i: tuple[float, float] = (-75.0, -60.0)
     """(choice) The i-velocity range (m/s, low inclusive) of the ``region_demos``."""
     max_retries: int = 1
@@ -279,17 +277,13 @@ class DQNConfig:
     terminal (no bootstrap in eq 1, as the authors' public code does for every end). False:
     truncation bootstraps, as Gymnasium separates termination from truncation."""
     loss_reduction: str = "mean"
-    """(choice) How the squared TD errors of one minibatch make the loss: 'mean' (eq 2's
-    1/N sum, ours) or 'sum' (the authors' lander-era QLearn: ``tf.reduce_sum``, so the
-    gradient is N = 200 times the mean's). RMSProp divides the scale out except against
-    its epsilon; a gradient clip (``clip_norm``) does not."""
+    """(choice) The minibatch's squared TD errors averaged ('mean', eq 2, ours) or summed
+    ('sum', the authors' QLearn: 200 times the gradient, which meets ``clip_norm``)."""
     clip_norm: float = 0.0
-    """(choice) Per-variable gradient clipping before the optimiser step: each weight and
-    bias tensor's gradient g becomes g min(1, c / ||g||_2) (TF's ``tf.clip_by_norm``, which
-    QLearn applies at c = 1.0); 0 = no clipping (ours)."""
+    """(choice) Each parameter tensor's gradient clipped to this L2 norm before the step
+    (TF's ``tf.clip_by_norm``; QLearn: 1.0); 0 = none (ours)."""
     sample_replacement: bool = True
-    """(choice) Whether each minibatch draws its agent and demonstration samples with
-    replacement (ours) or without, as QLearn's ``random.sample`` does."""
+    """(choice) Minibatches drawn with replacement (ours) or without (QLearn)."""
     margin_loss: float = 0.0
     """Weight of an optional DQfD large-margin loss on demonstrations; 0 = off (paper)."""
     margin: float = 0.8
@@ -806,19 +800,12 @@ def validate(cfg: Config) -> Config:
         raise ConfigError("dqn.buffer_size must hold at least one minibatch")
     if cfg.dqn.per_sample and cfg.dqn.margin_loss > 0:
         raise ConfigError("dqn.per_sample (the per-sample stand-in) has no margin loss")
-    if cfg.dqn.per_sample and (cfg.dqn.clip_norm > 0 or cfg.dqn.loss_reduction != "mean"):
-        raise ConfigError(
-            "dqn.per_sample (the per-sample stand-in) takes its own steps: no clip_norm, "
-            "and loss_reduction 'mean'"
-        )
-    if cfg.dqn.loss_reduction != "mean" and cfg.dqn.margin_loss > 0:
-        raise ConfigError("dqn.loss_reduction 'sum' does not combine with the margin loss")
+    d = cfg.dqn
+    if (d.per_sample or d.margin_loss > 0) and (d.clip_norm > 0 or d.loss_reduction != "mean"):
+        raise ConfigError("dqn.clip_norm and loss_reduction 'sum' take plain minibatch steps")
     lo, hi = cfg.demos.region_v_i
     if not cfg.env.init_low[3] <= lo < hi <= cfg.env.init_high[3]:
-        raise ConfigError(
-            f"demos.region_v_i {cfg.demos.region_v_i} must be an interval inside Table 1's "
-            f"i-velocity range [{cfg.env.init_low[3]}, {cfg.env.init_high[3]}]"
-        )
+        raise ConfigError(f"demos.region_v_i {(lo, hi)} must lie in Table 1's v_i range")
     if cfg.dqn.per_sample_chunks > cfg.dqn.batch_agent + cfg.dqn.batch_demo:
         raise ConfigError("dqn.per_sample_chunks must not exceed the minibatch's size")
     # the variants' names and seeds are checked where they are used

@@ -342,27 +342,44 @@ def test_the_reading_follows_its_rules():
 
 
 def test_verify_re_flies_shipped_flights_and_catches_a_changed_value(smoke_data, monkeypatch):
+    from lander.pipeline import kernels as kn
     from lander.pipeline import verify
 
     ok, msg = verify.verify_bellman(smoke_data)
     assert ok is True, msg
     real = artifacts.load_records
+    made_on = verify.stage_kernels(smoke_data, "bellman")  # smoke data: made on this machine
+    assert made_on is not None and made_on.kind() == kn.this_machine().kind()
+    other = kn.Kernels("OTHER", "OTHER", ("OTHER",), "another CPU")
 
-    # one value nudged by one ulp, in the flights or in the first-decision map: caught
-    for name, column, said in (
-        ("flights.npz", "over", "over"),
-        ("first_map.npz", "earned", "first-decision map"),
-    ):
+    # one value nudged by one ulp, in the flights or in the first-decision map: caught on
+    # the record's own kernels, reported (and passed) on other kernels; nudged by a
+    # relative 1e-9: caught on any
+    for name, column in (("flights.npz", "over"), ("first_map.npz", "earned")):
+        said = column if name == "flights.npz" else f"map {column}"
 
-        def nudged(path, name=name, column=column):
+        def nudged(path, name=name, column=column, how=None):
             df = real(path)
             if path.parent.name == "bellman" and path.name == name:
-                df[column] = np.nextafter(df[column].to_numpy(), np.inf)
+                df[column] = how(df[column].to_numpy())
             return df
 
-        monkeypatch.setattr(verify.artifacts, "load_records", nudged)
+        def one_ulp(x):
+            return np.nextafter(x, np.inf)
+
+        def relative(x):
+            return x * (1 + 1e-9) + 1e-300
+
+        monkeypatch.setattr(verify.artifacts, "load_records", lambda p: nudged(p, how=one_ulp))
         ok, msg = verify.verify_bellman(smoke_data)
-        assert ok is False and said in msg
+        assert ok is False and said in msg, msg
+        ok, msg = verify.verify_bellman(smoke_data, here=other)
+        assert ok is True and "values differ" in msg and "here another CPU" in msg, msg
+        monkeypatch.setattr(verify.artifacts, "load_records", lambda p: nudged(p, how=relative))
+        for here in (None, other):
+            ok, msg = verify.verify_bellman(smoke_data, here=here)
+            assert ok is False and said in msg, msg
+        monkeypatch.setattr(verify.artifacts, "load_records", real)
 
 
 def test_chapter_9_s_closing_row_states_the_first_decision_only_when_ranked_wrongly():

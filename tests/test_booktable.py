@@ -281,3 +281,44 @@ def test_a_long_first_cell_of_a_table_without_row_labels_stays_in_view():
     assert '<td class="lander-first lander-text">a claim that reads' in out
     assert '<td class="lander-first">short</td>' in out
     assert not re.search(r'class="[^"]*"\s+class=', out)
+
+
+def test_a_table_with_no_rows_says_so_instead_of_stopping_the_book(tmp_path, monkeypatch):
+    """Chapter 10's failure-profile table of a run with no free falls (no rows, no columns)
+    and a table with columns but no rows: a box with the caption and a sentence, no table
+    element and no data file (the browser check asks every linked CSV for a row)."""
+    from lander.book.chapters.ch10_leaves_open import failure_profile_display
+
+    shown = []
+    monkeypatch.setattr(layout, "_display_html", shown.append)
+    monkeypatch.setattr(datafiles, "DATA_DIR", tmp_path)
+    monkeypatch.setenv(datafiles.PAGE_ENV, "10_leaves_open")
+    empty = failure_profile_display([], -10.0)
+    assert empty.empty
+    for df in (empty, pd.DataFrame(columns=["Agent", "Free falls"])):
+        shown.clear()
+        layout.show(df, "Where the free falls sit.", name="failure-profile")
+        (out,) = shown
+        assert "Where the free falls sit." in out and layout.EMPTY_TABLE in out
+        assert "<table" not in out and "lander-data-link" not in out
+    assert not (tmp_path / "10_leaves_open").exists()
+    assert layout.EMPTY_TABLE in table_html(empty, "Caption.")
+    # a table with rows is unchanged by the rule
+    assert "<table" in table_html(pd.DataFrame({"a": [1]}), "Caption.")
+
+
+def test_a_figure_with_nothing_plotted_says_so(tmp_path, monkeypatch):
+    from IPython import display as ipd
+
+    from lander.book.kit import figure_base
+
+    shown = []
+    monkeypatch.setattr(ipd, "display", lambda obj: shown.append(obj))
+    monkeypatch.setattr(datafiles, "DATA_DIR", tmp_path)
+    monkeypatch.setenv(datafiles.PAGE_ENV, "10_leaves_open")
+    fig, ax = plt.subplots()
+    ax.plot([], [])
+    figure_base.show(fig, "Nothing to plot.", name="empty-figure")
+    line = shown[-1].data
+    assert figure_base.EMPTY_FIGURE in line and "lander-no-data" in line
+    assert not (tmp_path / "10_leaves_open").exists()

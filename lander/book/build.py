@@ -196,18 +196,70 @@ def _duration(seconds: float) -> str:
     return f"{seconds / 3600:.1f} h" if seconds >= 3600 else f"{max(1, round(seconds / 60))} min"
 
 
-def check_or_compute(cfg: Config) -> list[str]:
-    """Stages that are missing or stale; computed here for the quick presets."""
+#: Every stage the smoke books read, in the order ``make smoke-data`` (and a smoke book from
+#: a fresh clone) makes them: each quick preset's pipeline (the longer twin first), the
+#: twin's gap stage once more, so that each gap stage finds the other's finished seeds,
+#: and its bellman stage, which reads it; then both sensitivity stages and the twin's
+#: protocol stage (chapter 10; outside the pipeline, so ``lander reproduce`` leaves them).
+SMOKE_STEPS: tuple[tuple[str, str], ...] = (
+    ("reproduce", "smoke-long"),
+    ("reproduce", "smoke"),
+    ("gap", "smoke-long"),
+    ("bellman", "smoke-long"),
+    ("sensitivity", "smoke-long"),
+    ("sensitivity", "smoke"),
+    ("protocol", "smoke-long"),
+)
+
+
+def smoke_data_missing(root: Path | None = None) -> list[str]:
+    """'preset/stage' of every stage of :data:`SMOKE_STEPS` that is missing or stale."""
     from lander.pipeline import stages
 
-    bad = [s for s in stages.STAGES if not stages.stage_status(cfg, s)["current"]]
-    if bad and cfg.preset in AUTO_COMPUTE_PRESETS:
-        for s in stages.STAGES:
-            if not stages.stage_status(cfg, s)["current"]:
-                print(f"[{cfg.preset}] computing stage {s}", flush=True)
-                stages.STAGES[s].run(cfg, resume=True)
+    out = []
+    for step, preset in SMOKE_STEPS:
+        cfg = load_config(preset)
+        names = stages.STAGES if step == "reproduce" else (step,)
+        out += [
+            f"{preset}/{s}"
+            for s in names
+            if not stages.stage_status(cfg, s, root)["current"] and f"{preset}/{s}" not in out
+        ]
+    return out
+
+
+def make_smoke_data(progress: bool = False, root: Path | None = None) -> None:
+    """Both quick presets' data from empty folders, step by step (:data:`SMOKE_STEPS`)."""
+    import shutil
+
+    from lander.pipeline import stages
+
+    for preset in AUTO_COMPUTE_PRESETS:
+        shutil.rmtree(artifacts.stage_dir(preset, "", root), ignore_errors=True)
+    for step, preset in SMOKE_STEPS:
+        cfg = load_config(preset)
+        if step == "reproduce":
+            for name, stage in stages.STAGES.items():
+                if not stages.stage_status(cfg, name, root)["current"]:
+                    print(f"[{preset}] {name}", flush=True)
+                    stage.run(cfg, root, resume=True, progress=progress)
+        else:
+            print(f"[{preset}] {step}", flush=True)
+            stages.ALL_STAGES[step].run(cfg, root, resume=True, progress=progress)
+
+
+def check_or_compute(cfg: Config) -> list[str]:
+    """Stages that are missing or stale; for the quick presets, everything their book reads
+    is made here instead when any of it is (:func:`make_smoke_data`, a few minutes)."""
+    from lander.pipeline import stages
+
+    if cfg.preset in AUTO_COMPUTE_PRESETS:
+        missing = smoke_data_missing()
+        if missing:
+            print(f"making the smoke data ({len(missing)} stages missing or stale)", flush=True)
+            make_smoke_data()
         return []
-    return bad
+    return [s for s in stages.STAGES if not stages.stage_status(cfg, s)["current"]]
 
 
 def execute_notebooks(cfg: Config, overrides: list[str] | None = None) -> int:

@@ -23,6 +23,7 @@ import numpy as np
 
 from lander import artifacts
 from lander.config import Config
+from lander.pipeline import kernels as kn
 from lander.pipeline import stages
 
 PRETRAIN_PREFIX = 20
@@ -30,19 +31,42 @@ OFFLINE_PREFIX = 10
 EQLM_PREFIX = 5
 
 
-def _shipped_pretrain_log(cfg: Config, seed: int) -> dict[str, np.ndarray] | None:
-    from lander.learn.dqn import seed_dir
-
-    d = seed_dir(stages.stage_path(cfg, "pretrain"), seed)
+def _shipped_seed_log(d: Path) -> tuple[dict[str, np.ndarray] | None, kn.Kernels | None]:
+    """A seed folder's log (finished, or checkpointed in a run still going) and the kernels
+    its first episodes ran on (its first run segment's hardware; None if not recorded)."""
     if (d / "log.npz").exists():
-        return artifacts.load_npz(d / "log.npz")
+        segments = artifacts.load_json(d / "seed.json").get("segments", [])
+        return artifacts.load_npz(d / "log.npz"), kn.kernels_of(kn.segment_hardware(segments))
     if (d / "checkpoint.pt").exists():  # a run still in progress: its checkpointed log
         ck = artifacts.load_torch(d / "checkpoint.pt")
-        return {k: v.numpy() for k, v in ck["log"].items()}
-    return None
+        hw = kn.segment_hardware(ck.get("segments", []))
+        return {k: v.numpy() for k, v in ck["log"].items()}, kn.kernels_of(hw)
+    return None, None
 
 
-def verify_pretrain(cfg: Config, seed: int, episodes: int = PRETRAIN_PREFIX) -> tuple[bool, str]:
+def _shipped_pretrain_log(cfg: Config, seed: int):
+    from lander.learn.dqn import seed_dir
+
+    return _shipped_seed_log(seed_dir(stages.stage_path(cfg, "pretrain"), seed))
+
+
+def _compare_logs(label: str, shipped, made_on, log, n: int, here: kn.Kernels):
+    cols = sorted(log)
+    cmp = kn.compare_columns(
+        {k: shipped[k][:n] for k in cols},
+        {k: log[k][:n] for k in cols},
+        exact=kn.is_exact(made_on, here),
+    )
+    return kn.judge(f"{label}: first {n} episodes ({len(cols)} fields)", cmp, made_on, here)
+
+
+def _here(here: kn.Kernels | None) -> kn.Kernels:
+    return kn.this_machine() if here is None else here
+
+
+def verify_pretrain(
+    cfg: Config, seed: int, episodes: int = PRETRAIN_PREFIX, here: kn.Kernels | None = None
+) -> tuple[bool, str]:
     """Recompute the first ``episodes`` pretraining episodes of ``seed`` and compare."""
     from lander.learn.dqn import train_seed
     from lander.learn.replay import Transitions
@@ -50,7 +74,7 @@ def verify_pretrain(cfg: Config, seed: int, episodes: int = PRETRAIN_PREFIX) -> 
     st = stages.stage_status(cfg, "pretrain")
     if st["exists"] and not st["current"]:  # a finished stage; a run in progress has none
         return False, f"pretrain stage not current ({st['reason']})"
-    shipped = _shipped_pretrain_log(cfg, seed)
+    shipped, made_on = _shipped_pretrain_log(cfg, seed)
     if shipped is None:
         return False, f"no shipped pretraining log for seed {seed}"
     episodes = min(episodes, cfg.dqn.episodes)
@@ -60,26 +84,19 @@ def verify_pretrain(cfg: Config, seed: int, episodes: int = PRETRAIN_PREFIX) -> 
     demos = Transitions.load(stages.require_current(cfg, "demos") / "demonstrations.npz")
     with tempfile.TemporaryDirectory() as tmp:
         log = train_seed(cfg, seed, demos, Path(tmp), stop_after=n, progress=False)
-    bad = [k for k in log if not np.array_equal(log[k][:n], shipped[k][:n])]
-    if bad:
-        return False, f"pretrain seed {seed}: first {n} episodes differ in {bad}"
-    return True, f"pretrain seed {seed}: first {n} episodes identical ({len(log)} fields)"
+    return _compare_logs(f"pretrain seed {seed}", shipped, made_on, log, n, _here(here))
 
 
-def _variant_log(cfg: Config, variant: str, seed: int) -> dict[str, np.ndarray] | None:
+def _variant_log(cfg: Config, variant: str, seed: int):
     from lander.learn.dqn import seed_dir
     from lander.pipeline.sensitivity import variant_dir
 
-    d = seed_dir(variant_dir(cfg, variant), seed)
-    if (d / "log.npz").exists():
-        return artifacts.load_npz(d / "log.npz")
-    if (d / "checkpoint.pt").exists():  # a variant still training: its checkpointed log
-        ck = artifacts.load_torch(d / "checkpoint.pt")
-        return {k: v.numpy() for k, v in ck["log"].items()}
-    return None
+    return _shipped_seed_log(seed_dir(variant_dir(cfg, variant), seed))
 
 
-def verify_sensitivity(cfg: Config, episodes: int = PRETRAIN_PREFIX) -> tuple[bool | None, str]:
+def verify_sensitivity(
+    cfg: Config, episodes: int = PRETRAIN_PREFIX, here: kn.Kernels | None = None
+) -> tuple[bool | None, str]:
     """Recompute the first ``episodes`` pretraining episodes of the first variant of
     ``sensitivity.variants`` with a shipped log (finished, or checkpointed in a run still
     going), under that variant's config, and compare; skipped (None) when no variant has
@@ -91,7 +108,7 @@ def verify_sensitivity(cfg: Config, episodes: int = PRETRAIN_PREFIX) -> tuple[bo
 
     for variant in cfg.sensitivity.variants:
         for seed in cfg.sensitivity.seeds:
-            shipped = _variant_log(cfg, variant, seed)
+            shipped, made_on = _variant_log(cfg, variant, seed)
             if shipped is None or len(shipped["reward"]) < min(episodes, cfg.dqn.episodes):
                 continue
             vcfg = variant_config(cfg, variant)
@@ -99,22 +116,25 @@ def verify_sensitivity(cfg: Config, episodes: int = PRETRAIN_PREFIX) -> tuple[bo
             demos = Transitions.load(variant_demos(cfg, variant) / "demonstrations.npz")
             with tempfile.TemporaryDirectory() as tmp:
                 log = train_seed(vcfg, seed, demos, Path(tmp), stop_after=n, progress=False)
-            bad = [k for k in log if not np.array_equal(log[k][:n], shipped[k][:n])]
-            label = f"sensitivity {variant} seed {seed}"
-            if bad:
-                return False, f"{label}: first {n} pretraining episodes differ in {bad}"
-            return True, f"{label}: first {n} pretraining episodes identical ({len(log)} fields)"
+            label = f"sensitivity {variant} seed {seed} pretraining"
+            return _compare_logs(label, shipped, made_on, log, n, _here(here))
     return None, "sensitivity: no variant has trained its first episodes yet (skipped)"
 
 
-def _same(a: np.ndarray, b: np.ndarray) -> bool:
-    if a.dtype.kind == "f" and b.dtype.kind == "f":
-        return bool(np.array_equal(a, b, equal_nan=True))
-    return bool(np.array_equal(a.astype(str), b.astype(str)))
+def stage_kernels(cfg: Config, stage: str) -> kn.Kernels | None:
+    """The kernels a shipped stage was made on (its provenance's hardware), or None."""
+    prov = stages.stage_path(cfg, stage) / "provenance.json"
+    return kn.kernels_of(artifacts.load_json(prov).get("hardware")) if prov.exists() else None
 
 
 def _verify_prefix(
-    cfg: Config, stage: str, label: str, where: dict, run: dict, episodes: int
+    cfg: Config,
+    stage: str,
+    label: str,
+    where: dict,
+    run: dict,
+    episodes: int,
+    here: kn.Kernels | None = None,
 ) -> tuple[bool, str]:
     """Re-run the first ``episodes`` of one task of ``stage`` (:func:`eqlm_run` arguments
     ``run``) and compare with the shipped records whose columns equal ``where``."""
@@ -130,10 +150,13 @@ def _verify_prefix(
     ours = stages._records_frame(stages.eqlm_run(cfg, stage, episodes=episodes, **run))
     cols = [c for c in ours.columns if c in shipped.columns]
     head = shipped.iloc[:episodes][cols].reset_index(drop=True)
-    bad = [c for c in cols if not _same(ours[c].to_numpy(), head[c].to_numpy())]
-    if bad:
-        return False, f"{label}: first {episodes} episodes differ in {bad}"
-    return True, f"{label}: first {episodes} episodes identical ({len(cols)} columns)"
+    here, made_on = _here(here), stage_kernels(cfg, stage)
+    cmp = kn.compare_columns(
+        {c: head[c].to_numpy() for c in cols},
+        {c: ours[c].to_numpy() for c in cols},
+        exact=kn.is_exact(made_on, here),
+    )
+    return kn.judge(f"{label}: first {episodes} episodes ({len(cols)} columns)", cmp, made_on, here)
 
 
 def _common(cfg: Config, agent_seed: int, init_seed: int) -> dict:
@@ -304,10 +327,11 @@ def _guarded(label: str, check) -> list[tuple[bool | None, str]]:
     return out if isinstance(out, list) else [out]
 
 
-def verify_bellman(cfg: Config) -> tuple[bool | None, str]:
+def verify_bellman(cfg: Config, here: kn.Kernels | None = None) -> tuple[bool | None, str]:
     """Fly again the first free fall and the first other flight of the preset's first seed
     in the shipped ``bellman`` stage and compare their rows (eq 1's residuals summed) with
-    the shipped ones exactly; skipped (None) when the stage is not shipped or that seed
+    the shipped ones (:func:`lander.pipeline.kernels.judge`); skipped (None) when the stage
+    is not shipped or that seed
     has no such flights."""
     from lander.learn.dqn import seed_dir
     from lander.pipeline.bellman import REPRODUCED, bellman_task
@@ -331,31 +355,29 @@ def verify_bellman(cfg: Config) -> tuple[bool | None, str]:
     ]
     path = str(seed_dir(stages.stage_path(cfg, "pretrain"), seed) / "qnet.pt")
     rows, _, first_map = bellman_task(cfg, {"length": BOOK, "seed": seed}, expected, path=path)
-    differ = [
-        f"episode {int(a['episode'])}: {k}"
-        for a, b in zip(picked, rows, strict=True)
-        for k in b
-        if a[k] != b[k]
-    ]
     # the first-decision map of the flights re-flown (the other flight's only if mapped)
     maps = artifacts.load_records(stages.stage_path(cfg, "bellman") / "first_map.npz")
     mine = maps[(maps["length"] == BOOK) & (maps["seed"] == seed)]
     key = ["episode", "action"]  # the stage flies free falls first, this check in any order
     shipped_map = mine[mine["episode"].isin([e["episode"] for e in expected])].sort_values(key)
     again = sorted(first_map, key=lambda r: (r["episode"], r["action"]))
-    same = len(shipped_map) == len(again) and all(
-        np.array_equal(shipped_map[c].to_numpy(), np.array([r[c] for r in again]))
-        for c in ("episode", "failed", "action", "q", "earned")
-    )
-    if not same:
-        differ.append(f"first-decision map ({len(first_map)} rows, {len(shipped_map)} shipped)")
     eps = ", ".join(str(e["episode"]) for e in expected)
-    if differ:
-        return False, f"bellman: seed {seed}'s re-flown flights differ ({'; '.join(differ)})"
-    return True, (
-        f"bellman: seed {seed}'s flights {eps} re-flown, every column equal "
-        f"(first-decision map: {len(first_map)} rows)"
-    )
+    label = f"bellman: seed {seed}'s flights {eps} re-flown"
+    if len(shipped_map) != len(again):
+        return False, (
+            f"{label}: the first-decision map has {len(again)} rows, {len(shipped_map)} shipped"
+        )
+    cols = sorted(rows[0])
+    map_cols = ("episode", "failed", "action", "q", "earned")
+    shipped_cols = {c: np.array([a[c] for a in picked]) for c in cols} | {
+        f"map {c}": shipped_map[c].to_numpy() for c in map_cols
+    }
+    again_cols = {c: np.array([b[c] for b in rows]) for c in cols} | {
+        f"map {c}": np.array([r[c] for r in again]) for c in map_cols
+    }
+    here, made_on = _here(here), stage_kernels(cfg, "bellman")
+    cmp = kn.compare_columns(shipped_cols, again_cols, exact=kn.is_exact(made_on, here))
+    return kn.judge(f"{label} with the first-decision map ({len(again)} rows)", cmp, made_on, here)
 
 
 #: The EQLM stages whose prefixes ``verify`` re-derives, in pipeline order.
@@ -367,7 +389,11 @@ def verify(cfg: Config, quiet: bool = False) -> bool:
     prefixes and (select, pareto) its decisions, two of the bellman stage's flights, and a
     prefix of one sensitivity variant's pretraining. Fails if a check fails or none ran; a
     stage not shipped yet is reported as skipped (``lander status`` says which), and a
-    stage shipped but stale or modified fails."""
+    stage shipped but stale or modified fails. Each line says whether it compared exactly
+    (the record was made on this machine's kernels) or within the bound, and how many
+    values differ (:mod:`lander.pipeline.kernels`)."""
+    if not quiet:
+        print(f"verify --preset {cfg.preset} on {kn.this_machine().label()}")
     results = _guarded("pretrain prefix", lambda: verify_pretrain(cfg, cfg.dqn.seeds[0]))
     # each check is guarded on its own: the decision checks read the files themselves, so
     # they run, and say what they find, even when a prefix check fails on a modified stage

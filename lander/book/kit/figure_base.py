@@ -188,11 +188,16 @@ def is_schematic(fig: Figure) -> bool:
     )
 
 
+#: The data line of a figure of data whose run has no rows for it.
+EMPTY_FIGURE = "this run has no rows for this figure; nothing is plotted."
+
+
 def show(fig: Figure, caption_markdown: str, *, name: str | None) -> None:
     """In a notebook: display ``fig``, close it, and display its caption under it and the
     data line under that: the figure's plotted data (:func:`lander.book.kit.datafiles.
     figure_frame`) written to the page's CSV file ``name`` and linked. ``name=None`` is for
-    a method schematic only (:func:`is_schematic`), whose line says it plots no data."""
+    a method schematic only (:func:`is_schematic`), whose line says it plots no data; a
+    figure of data with nothing plotted says that its run has no rows for it."""
     from IPython.display import HTML, Markdown, display
 
     from lander.book.kit import datafiles
@@ -203,10 +208,11 @@ def show(fig: Figure, caption_markdown: str, *, name: str | None) -> None:
         line = datafiles.no_data_html("a method schematic, drawn from the text; it plots no data.")
     else:
         frame = datafiles.figure_frame(fig)
-        if frame.empty:
-            raise ValueError(f"figure {name!r} plots no data to write")
-        href = datafiles.write_csv(frame, name, what=caption_markdown)
-        line = datafiles.link_html(href, figure=True)
+        if frame.empty:  # a run with nothing for this figure says so; no empty CSV
+            line = datafiles.no_data_html(EMPTY_FIGURE)
+        else:
+            href = datafiles.write_csv(frame, name, what=caption_markdown)
+            line = datafiles.link_html(href, figure=True)
     display(fig)
     plt.close(fig)
     display(Markdown(caption_markdown))

@@ -250,6 +250,8 @@ def table_html(
     """The HTML of ``df``: a box with the caption, the table (every cell through
     :func:`cell_html`) in its scrolling container, and the data link to ``data_href``.
     With ``note`` (a column of prose) that column is shown under each row, across it."""
+    if is_empty(df):
+        return empty_table_html(caption)
     notes = df[note] if note else None
     if note:
         df = df.drop(columns=note)
@@ -274,6 +276,26 @@ def table_html(
         + "\n</tbody>\n</table>\n</div>\n"
         + link
         + "\n</figure>"
+    )
+
+
+#: What a table with no rows says in its box instead.
+EMPTY_TABLE = "This run has no rows for this table: nothing to show here."
+
+
+def is_empty(df: pd.DataFrame) -> bool:
+    """Whether ``df`` has nothing to show (no rows, or no columns)."""
+    return len(df) == 0 or len(df.columns) == 0
+
+
+def empty_table_html(caption: str) -> str:
+    """The box of a table with no rows: its caption and a sentence saying so (no table and
+    no data file, so that no empty CSV is linked)."""
+    return (
+        f'<figure class="{BOX_CLASS} lander-empty">\n'
+        f"<figcaption>{prose_html(caption)}</figcaption>\n"
+        f'<p class="lander-empty-note">{html.escape(EMPTY_TABLE)}</p>\n'
+        "</figure>"
     )
 
 
@@ -311,6 +333,9 @@ def show(
     wide to read at the column width); with ``note`` that column (prose) is shown under
     each row, across the table."""
     caption = _with_scale(caption, cfg)
+    if is_empty(df):  # a run with nothing for this table says so; no empty CSV is written
+        _display_html(empty_table_html(caption))
+        return
     href = datafiles.write_csv(df if data is None else data, name, what=caption)
     if columns is None:
         _display_html(table_html(df, caption, href, note=note))
