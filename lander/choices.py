@@ -36,12 +36,15 @@ VARIANTS: dict[str, Variant] = {
         Variant(
             "authors_target",
             {"dqn.td_target": "vector"},
-            "authors' vector target and summed loss",
-            "strath-ace/smart-ml ELM-RL/qnet_agent.py forms the target as the target "
+            "vector target from the target network (the 2019 cartpole agent's)",
+            "A silent choice (the name is historical): the 2019 cartpole agent "
+            "(strath-ace/smart-ml ELM-RL/qnet_agent.py) forms the target as the target "
             "network's 147 Q(s) with the taken action's entry replaced by eq 1 (the paper "
-            "writes t_j in bold) and sums the squared errors over the actions. The other 146 "
-            "entries pull the online network toward the target network.",
-            "evidenced",
+            "writes t_j in bold) and sums the squared errors over the actions, so the other "
+            "146 entries pull the online network toward the target network. The authors' "
+            "lander-era QLearn does not: its vector's other entries are the online network's "
+            "own (ours).",
+            "open",
         ),
         Variant(
             "double_dqn",
@@ -70,7 +73,7 @@ VARIANTS: dict[str, Variant] = {
             "tf1_rmsprop",
             {"dqn.optimizer": "tf1_rmsprop", "dqn.rmsprop_eps": 1e-10},
             "TF1's RMSProp",
-            "The authors' public code uses TF1's tf.train.RMSPropOptimizer: decay 0.9, "
+            "The authors' lander-era QLearn uses TF1's tf.train.RMSPropOptimizer: decay 0.9, "
             "epsilon 1e-10 inside the square root, mean square initialised to 1 (ours is "
             "TF2/Keras's: 1e-7 outside it, initialised to 0).",
             "evidenced",
@@ -79,20 +82,20 @@ VARIANTS: dict[str, Variant] = {
             "authors_init",
             {"dqn.init": "uniform_0_0.1"},
             "authors' initial weights U[0, 0.1]",
-            "The authors' public code draws every weight uniform in [0, 0.1] and the biases "
-            "zero; ours is Keras's Glorot-uniform. All-positive weights start every Q-value "
-            "with the same sign and a common offset.",
-            "open",
+            "The authors' lander-era QLearn draws every weight uniform in [0, 0.1] and the "
+            "biases zero; ours is Keras's Glorot-uniform. All-positive weights start every "
+            "Q-value with the same sign and a common offset.",
+            "evidenced",
         ),
         Variant(
             "timeout_terminal",
             {"dqn.timeout_terminal": True},
             "time-limit end stored as terminal",
-            "The authors' public code stores every end of an episode as terminal (no "
-            "bootstrap), the 600-step time limit included; ours bootstraps through the "
-            "truncation, as Gymnasium separates the two. A hovering lander cut off at the "
+            "The authors' lander-era QLearn stores every end of an episode as terminal (no "
+            "bootstrap), their lander's 120 s time limit included; ours bootstraps through "
+            "the truncation, as Gymnasium separates the two. A hovering lander cut off at the "
             "limit then looks worse than a crash.",
-            "open",
+            "evidenced",
         ),
         Variant(
             "open_loop_demos",
@@ -108,16 +111,20 @@ VARIANTS: dict[str, Variant] = {
         Variant(
             "per_sample_standin",
             {"dqn.per_sample": True},
-            "per-sample steps, by the mean-field stand-in",
-            "The authors' public code takes one optimiser step per sampled experience, 200 "
-            "per environment step; in that loop RMSProp divides each sample's gradient by "
+            "per-sample steps (the 2019 cartpole agent's), by a stand-in",
+            "A silent choice (the name is historical): the 2019 cartpole agent took one "
+            "optimiser step per sampled experience until c449fca (2019-09-02); the "
+            "authors' lander-era QLearn takes one per minibatch, as ours, and the cartpole "
+            "agent's per-sample loop used plain gradient descent (RMSProp came in 4f6eb01, "
+            "2019-12-04), so no version of their code ran per-sample RMSProp. At 200 steps "
+            "per environment step, in that loop RMSProp divides each sample's gradient by "
             "the running mean of the per-sample squares, so the stand-in takes one step of "
             "lr x (the sum of the 200 per-sample gradients) / (their RMS), at the paper's "
             "lr = 1e-5 (lander.learn.per_sample; chapter 10 measures it against the loop). "
             "A first stand-in, one step of 200 x lr on the minibatch mean, moves the weights "
             "many times as far as the loop (the same table) and was replaced before it "
             "finished.",
-            "evidenced",
+            "open",
         ),
         Variant(
             "authors_code",
@@ -129,13 +136,14 @@ VARIANTS: dict[str, Variant] = {
                 "dqn.init": "uniform_0_0.1",
                 "dqn.timeout_terminal": True,
             },
-            "the authors' public code's choices together",
-            "Each of the authors' choices alone is one variant; together (their vector target "
-            "and summed loss, per-sample steps by the stand-in, TF1's RMSProp, U[0, 0.1] "
-            "weights, every end terminal) they may act differently from each alone: the "
-            "vector target's pull toward the target network is answered by 200 steps' "
-            "worth of learning per environment step.",
-            "evidenced",
+            "the 2019 cartpole agent's choices together",
+            "A silent combination (the name is historical): the 2019 cartpole agent's vector "
+            "target and per-sample steps, with TF1's RMSProp, U[0, 0.1] weights and every end "
+            "terminal. Two of its five choices are not the authors' lander-era QLearn's, "
+            "which clips and sums instead (measured by qlearn_defaults): together they may "
+            "act differently from each alone, the vector target's pull toward the target "
+            "network answered by 200 steps' worth of learning per environment step.",
+            "open",
         ),
         Variant(
             "min_fuel_demos",
@@ -242,6 +250,47 @@ def variant_config(cfg: Config, name: str) -> Config:
 # ---------------------------------------------------------------------------------------
 
 
+#: The authors' public code the ledger's evidence is read in (strath-ace/smart-ml): the
+#: lander-era DQN with a demonstration memory, ``QLearn/`` (2020, the paper's), the
+#: lander runs that call it, and, for the rows first read in it, the 2019 cartpole agent.
+SOURCES: dict[str, dict[str, str]] = {
+    "QLearn": {
+        "files": "QLearn/q_agents.py, QLearn/networks.py",
+        "commit": "aaab33893b685563261aacc00a940edc564ad46b",
+        "date": "2020-04-10",
+        "what": "the authors' lander-era DQN (agent, networks; the same lines as at 2d1540f, "
+        "2020-03-25, whose script launches the lander runs)",
+    },
+    "lander runs": {
+        "files": "Gaudet-Lander/run_qlearn_test.py, Gaudet-Lander/env_gaudet_lander.py, "
+        "Gaudet-Lander/env_lib/env_mdr.py",
+        "commit": "388437c22417dc71a3132ebbaacf1f23a528da90",
+        "date": "2020-04-15",
+        "what": "the QLearn runs on their lander environment (16 actions, a PPO policy's "
+        "demonstrations): the arguments the runs pass",
+    },
+    "lander notebook": {
+        "files": "Gaudet-Lander/run_qnet_nb.ipynb",
+        "commit": "7e0aab4e75a1e41746010a0456b13ce76a208193",
+        "date": "2020-03-21",
+        "what": "the notebook that records the lander runs' demonstrations",
+    },
+    "cartpole agent": {
+        "files": "ELM-RL/qnet_agent.py",
+        "commit": "731cbe9f245c858df8da62d2afb7141aca837a3c",
+        "date": "2019-08-30",
+        "what": "the 2019 cartpole-era agent (one hidden layer; one step per sample until "
+        "c449fca, 2019-09-02); not the paper's code",
+    },
+}
+
+
+def source(name: str, lines: str) -> str:
+    """'file@commit L..' of one of :data:`SOURCES`, for a ledger row's evidence."""
+    src = SOURCES[name]
+    return f"{name} ({src['commit'][:7]}, {src['date']}): {lines}"
+
+
 @dataclass(frozen=True)
 class Choice:
     """One place the paper is silent that can change what the agent learns."""
@@ -255,8 +304,11 @@ class Choice:
     """Our choice in words (the config values are read beside it by :func:`ledger_rows`)."""
     alternatives: str
     evidence: str
-    """What points to each alternative: the authors' public code, the paper's ref [11],
-    TensorFlow's defaults, Gaudet et al.'s environment."""
+    """What points to each alternative: the authors' code (:data:`SOURCES`), the paper,
+    its ref [11], TensorFlow's defaults, Gaudet et al.'s environment."""
+    sources: tuple[str, ...] = ()
+    """The files, commits and lines the evidence rests on (:func:`source`); empty where it
+    rests on the paper alone."""
     variants: tuple[str, ...] = ()
     """The sensitivity variants that measure it (keys of :data:`VARIANTS`)."""
 
@@ -270,7 +322,9 @@ LEDGER: tuple[Choice, ...] = (
         "lander.sim.env (gymnasium TimeLimit at registration)",
         "600 steps (120 s), a truncation",
         "no limit; another limit",
-        "Gaudet et al.'s 3-DOF environment limits episodes; the paper names no limit.",
+        "The paper names no limit; Gaudet et al.'s 3-DOF environment limits episodes, and "
+        "the authors' lander runs end every episode at tf_limit = 120 s.",
+        (source("lander runs", "env_gaudet_lander.py L36; env_mdr.py L58-78"),),
     ),
     Choice(
         "episode end: time limit stored as terminal",
@@ -278,9 +332,13 @@ LEDGER: tuple[Choice, ...] = (
         "lander.learn.dqn.train_seed",
         "truncation bootstraps (not terminal)",
         "every end terminal (no bootstrap)",
-        "The authors' public code (strath-ace/smart-ml ELM-RL/qnet_agent.py) stores every "
-        "done as terminal; Gymnasium separates termination from truncation.",
-        ("timeout_terminal", "authors_code", "qlearn_defaults"),
+        "QLearn stores the environment's done, the 120 s limit included, and bootstraps no "
+        "done transition; Gymnasium separates termination from truncation.",
+        (
+            source("QLearn", "q_agents.py L85-87, L98-99"),
+            source("lander runs", "env_mdr.py L58-78"),
+        ),
+        ("timeout_terminal", "qlearn_defaults", "authors_code"),
     ),
     Choice(
         "episode end: dry mass and flying away",
@@ -288,17 +346,25 @@ LEDGER: tuple[Choice, ...] = (
         "lander.sim.env.MarsLanderEnv.step",
         "terminate at 1000 kg, or 500 m beyond the closest range so far",
         "no such ends (the time limit alone)",
-        "The paper names touchdown only; both ends are ours and rarely reached.",
+        "The paper names touchdown only; the authors' lander runs also end an episode that "
+        "flies away (range minus its minimum beyond a limit). Both ends are rarely reached.",
+        (source("lander runs", "env_mdr.py L58-78"),),
     ),
     Choice(
-        "TD target and loss",
+        "TD target",
         ("dqn.td_target",),
         "lander.learn.dqn.dqn_update",
-        "taken action's TD error, squared, minibatch mean",
-        "147-vector target: the target network's Q(s) with the taken entry replaced by eq 1, "
-        "summed over actions",
-        "The authors' public code builds the vector target and sums over actions; the paper "
-        "writes the target t_j in bold (a vector).",
+        "the taken action's eq 1 target; no error on the other 146 actions",
+        "a 147-vector target from the target network's Q(s), the taken entry replaced by eq 1 "
+        "(the other 146 pull the online network toward the target network)",
+        "QLearn's target vector is the online network's own Q(s) with the taken entry "
+        "replaced by eq 1: the other entries have zero error, so it is ours. The vector "
+        "from the target network is the 2019 cartpole agent's (its measurement, "
+        "authors_target, is of a silent choice, not of the paper's code).",
+        (
+            source("QLearn", "q_agents.py L104-107"),
+            source("cartpole agent", "qnet_agent.py L114-119"),
+        ),
         ("authors_target", "authors_code"),
     ),
     Choice(
@@ -307,11 +373,41 @@ LEDGER: tuple[Choice, ...] = (
         "lander.learn.dqn.dqn_update, lander.learn.per_sample",
         "one step on the minibatch of k + k_demo = 200",
         "one step per sampled experience (200 steps per environment step)",
-        "The authors' public code loops over the minibatch, one step per sample; at 200 "
-        "steps per environment step a 2,500-episode seed would take days on our cores, so "
-        "a stand-in is measured: the loop's RMSProp steps summed at the minibatch's "
-        "weights, each sample's mean square replaced by their mean.",
+        "QLearn takes one step per environment step on the whole minibatch, as ours. The "
+        "2019 cartpole agent stepped once per sample until c449fca (2019-09-02); its "
+        "measurement (per_sample_standin, a stand-in of that loop) is of a silent choice.",
+        (
+            source("QLearn", "q_agents.py L89-108; networks.py L176-178"),
+            source("cartpole agent", "qnet_agent.py L110-122"),
+        ),
         ("per_sample_standin", "authors_code"),
+    ),
+    Choice(
+        "loss reduction over the minibatch",
+        ("dqn.loss_reduction",),
+        "lander.learn.qnet.squared_td_loss_backward",
+        "the mean over the 200 samples (eq 2's 1/N)",
+        "the sum: 200 times the mean's gradient; it meets the clip below at 200 times the "
+        "size, and RMSProp's epsilon at 1/200 of its relative weight",
+        "QLearn sums the squared errors over the minibatch and the actions (tf.reduce_sum); "
+        "the paper's eq 2 is a mean.",
+        (source("QLearn", "networks.py L142"),),
+        ("authors_clip", "qlearn_defaults"),
+    ),
+    Choice(
+        "gradient clipping",
+        ("dqn.clip_norm",),
+        "lander.learn.dqn.clip_gradients",
+        "none",
+        "each variable's gradient clipped to norm 1.0 before the optimiser step",
+        "QLearn's MLPQNet defaults clip_norm = 1.0 and passes each variable's gradient "
+        "through tf.clip_by_norm (not the global norm); the lander runs keep the default. "
+        "The paper does not mention clipping.",
+        (
+            source("QLearn", "networks.py L94, L144-147"),
+            source("lander runs", "run_qlearn_test.py L13-21"),
+        ),
+        ("authors_clip", "qlearn_defaults"),
     ),
     Choice(
         "RMSProp constants",
@@ -319,27 +415,41 @@ LEDGER: tuple[Choice, ...] = (
         "lander.learn.dqn.make_learner, lander.learn.tf1_rmsprop",
         "TF2/Keras RMSprop: decay 0.9, eps 1e-7 outside the root, mean square from 0",
         "TF1 RMSPropOptimizer: eps 1e-10 inside the root, mean square from 1",
-        "The authors' public code uses TF1's tf.train.RMSPropOptimizer with its defaults; "
+        "QLearn builds tf.train.RMSPropOptimizer(alpha), every other constant TF1's default; "
         "Table 2 gives the learning rate only.",
-        ("tf1_rmsprop", "authors_code", "qlearn_defaults"),
+        (source("QLearn", "networks.py L143"),),
+        ("tf1_rmsprop", "qlearn_defaults", "authors_code"),
     ),
     Choice(
         "initial weights",
         ("dqn.init",),
         "lander.learn.qnet.QNetwork.reset_parameters",
         "Glorot-uniform weights, zero biases (Keras's default)",
-        "every weight uniform in [0, 0.1]",
-        "The authors' public code draws tf.random_uniform(0, 0.1) weights and zero biases.",
-        ("authors_init", "authors_code", "qlearn_defaults"),
+        "every weight uniform in [0, 0.1], zero biases",
+        "QLearn draws every weight tf.random_uniform(0, 0.1) and the biases zero.",
+        (source("QLearn", "networks.py L107-110"),),
+        ("authors_init", "qlearn_defaults", "authors_code"),
+    ),
+    Choice(
+        "the head's bias",
+        (),
+        "lander.learn.qnet.QNetwork (head without bias)",
+        "no bias in the output layer (so Q = h beta, the EQLM form of eq 3)",
+        "a biased output layer",
+        "Eq 3 writes Q = H beta with no bias term; QLearn's output layer has none either "
+        "(the 2019 cartpole agent's hidden biases aside).",
+        (source("QLearn", "networks.py L119"),),
     ),
     Choice(
         "target network: start and sync",
         ("dqn.target_sync",),
         "lander.learn.dqn.make_learner, sync_target",
         "a copy of the online network at the start; copied every 65 updates",
-        "an independent initialisation; sync counted in environment steps",
-        "The authors' public code initialises the target network on its own and syncs every "
-        "update_steps environment steps; Table 2's n_T = 65 does not say which count.",
+        "an independent initialisation; another count",
+        "QLearn copies the online network at construction (since 0ba8382, 2020-03-11) and "
+        "every update_steps network updates, default 50 (the lander runs keep it); Table 2's "
+        "n_T = 65 is ours. The 2019 cartpole agent initialised its target network on its own.",
+        (source("QLearn", "q_agents.py L34, L44, L110-113"),),
     ),
     Choice(
         "max in eq 1",
@@ -347,8 +457,9 @@ LEDGER: tuple[Choice, ...] = (
         "lander.learn.dqn.dqn_update",
         "the target network's max (the paper's eq 1)",
         "double-DQN: the online network's argmax, the target network's value",
-        "Beyond the paper: a remedy for over-estimation (van Hasselt et al. 2016), aimed at "
-        "the free fall.",
+        "QLearn takes the target network's plain max, as eq 1. Double-DQN is beyond the "
+        "paper: a remedy for over-estimation (van Hasselt et al. 2016), aimed at the free fall.",
+        (source("QLearn", "q_agents.py L105-107"),),
         ("double_dqn",),
     ),
     Choice(
@@ -357,66 +468,62 @@ LEDGER: tuple[Choice, ...] = (
         "lander.learn.dqn.dqn_update",
         "eq 2 alone: a demonstration is a transition like any other of the minibatch",
         "DQfD's large-margin term: the demonstrated action's Q a margin above every other",
-        "Beyond the paper (its eq 2 has no such term): a remedy from Hester et al. 2018, whose "
-        "demonstrations enter the minibatch as here, aimed at the free fall in the "
-        "demonstrated region.",
+        "QLearn has no such term, nor the paper's eq 2: a remedy from Hester et al. 2018, "
+        "whose demonstrations enter the minibatch as here, aimed at the free fall.",
+        (source("QLearn", "networks.py L142"),),
         ("dqfd_margin",),
     ),
     Choice(
-        "replay memory and first update",
+        "replay capacity and first update",
         ("dqn.buffer_size", "dqn.learning_starts"),
         "lander.learn.replay.ReplayBuffer, lander.learn.dqn.train_seed",
         "100,000 transitions, FIFO; updates from step 200",
-        "a memory of every transition; a longer warm-up",
-        "The paper gives the minibatch sizes only; 100,000 holds about 300 episodes.",
+        "an unbounded memory (QLearn's default); 500,000 (the authors' lander runs); updates "
+        "once k = 100 transitions are held",
+        "The paper gives the minibatch sizes only. QLearn's memory is unbounded by default "
+        "and drops the oldest past a cap, which the lander runs set to 500,000; it updates "
+        "once the memory holds k transitions.",
+        (
+            source("QLearn", "q_agents.py L15-30, L89"),
+            source("lander runs", "run_qlearn_test.py L13-21"),
+        ),
         ("replay_500k",),
-    ),
-    Choice(
-        "gradient clipping",
-        ("dqn.clip_norm",),
-        "lander.learn.dqn.clip_gradients",
-        "none",
-        "each variable's gradient clipped to norm 1.0 before the optimiser step",
-        "The authors' lander-era QLearn clips every variable's gradient with "
-        "tf.clip_by_norm at clip_norm = 1.0; the paper does not mention clipping.",
-        ("authors_clip", "qlearn_defaults"),
-    ),
-    Choice(
-        "loss reduction over the minibatch",
-        ("dqn.loss_reduction",),
-        "lander.learn.qnet.squared_td_loss_backward",
-        "the mean over the 200 samples (eq 2's 1/N)",
-        "the sum (200 times the mean's gradient: it meets the clip, and RMSProp's epsilon "
-        "at a 200-times smaller relative size)",
-        "The authors' lander-era QLearn sums with tf.reduce_sum over samples and actions.",
-        ("authors_clip", "qlearn_defaults"),
     ),
     Choice(
         "sampling with or without replacement",
         ("dqn.sample_replacement",),
         "lander.learn.replay.draw_indices",
         "with replacement, from each memory",
-        "200 distinct samples (random.sample)",
-        "The authors' lander-era QLearn draws with Python's random.sample (without replacement).",
+        "k and k_demo distinct samples",
+        "QLearn draws both with Python's random.sample, without replacement.",
+        (source("QLearn", "q_agents.py L9, L27-30"),),
         ("qlearn_defaults",),
-    ),
-    Choice(
-        "how many demonstrations, from which initial states",
-        ("demos.n_demos", "demos.region_demos", "demos.region_v_i"),
-        "lander.demos.tracking.demo_initial_states",
-        "100 initial states uniform over Table 1",
-        "more demonstrations; demonstrations where the free falls start",
-        "The paper says only 'from various initial conditions'.",
-        ("failure_region_demos",),
     ),
     Choice(
         "how demonstrations enter the memory",
         ("dqn.batch_demo",),
         "lander.learn.dqn.dqn_update",
         "a separate memory, k_demo = 100 of every minibatch, never evicted",
-        "demonstrations in the agent's memory, evicted with it (DQfD keeps them)",
-        "Table 2's k and k_demo imply two memories; the paper does not say the demonstration "
-        "memory is permanent.",
+        "demonstrations in the agent's memory, evicted with it",
+        "Table 2's k and k_demo imply two memories; QLearn keeps a separate demonstration "
+        "memory, samples n_demo from it beside k from the agent's (100 + 100 in the lander "
+        "runs) and never writes to it, as ours.",
+        (
+            source("QLearn", "q_agents.py L21-28"),
+            source("lander runs", "run_qlearn_test.py L13-21"),
+        ),
+    ),
+    Choice(
+        "how many demonstrations, from which initial states",
+        ("demos.n_demos", "demos.region_demos", "demos.region_v_i"),
+        "lander.demos.tracking.demo_initial_states",
+        "100 initial states uniform over Table 1",
+        "more demonstrations; demonstrations added where the free falls start",
+        "The paper says only 'from various initial conditions'. The authors' lander runs "
+        "(another environment) recorded 20 episodes of a PPO policy from the environment's "
+        "own resets, no chosen initial states.",
+        (source("lander notebook", "cells 3, 5, 8 (heuristic_memory_demo, 20 episodes)"),),
+        ("failure_region_demos",),
     ),
     Choice(
         "the demonstrations' objective",
@@ -424,7 +531,9 @@ LEDGER: tuple[Choice, ...] = (
         "lander.demos.ocp",
         "a shaped cost, the continuous analogue of eq 18",
         "minimum fuel; minimum time",
-        "The paper names no objective; its ref [11] solves for optimal trajectories.",
+        "The paper names no objective; its ref [11] solves for optimal trajectories. "
+        "QLearn's lander runs imitate a PPO policy, not an optimal-control solver.",
+        (),
         ("min_fuel_demos",),
     ),
     Choice(
@@ -435,6 +544,7 @@ LEDGER: tuple[Choice, ...] = (
         "the plans' own thrust rounded to the actions, open loop",
         "The abstract of ref [11] says its demonstrations 'provide open-loop control for "
         "optimal trajectories'.",
+        (),
         ("open_loop_demos",),
     ),
     Choice(
@@ -443,16 +553,9 @@ LEDGER: tuple[Choice, ...] = (
         "lander.learn.dqn.epsilon_at",
         "linear from 0.6 to 0 over 40 % of the episodes (the paper's 4,000 of 10,000)",
         "decay per step; a floor above 0",
-        "Table 2 gives epsilon_0 and n_epsilon; the authors' public code decays linearly.",
-    ),
-    Choice(
-        "the head's bias",
-        (),
-        "lander.learn.qnet.QNetwork (head without bias)",
-        "no bias in the output layer (so Q = h beta, the EQLM form of eq 3)",
-        "a biased output layer",
-        "Eq 3 writes Q = H beta with no bias term; the authors' public code gives its layers "
-        "biases (initialised to zero).",
+        "Table 2 gives epsilon_0 and n_epsilon; QLearn decays epsilon linearly per episode "
+        "to its final value (0 by default).",
+        (source("QLearn", "q_agents.py L75-80"),),
     ),
     Choice(
         "seeds and selection",
@@ -461,7 +564,8 @@ LEDGER: tuple[Choice, ...] = (
         "4 seeds per length; the select stage ranks them",
         "32 seeds, the best by its learning curve",
         "The paper pretrains 32 agents and keeps the best (section 3); chapter 10 measures "
-        "what the best of 32 would give.",
+        "what the best of 32 would give. The authors' lander runs launch 8 in parallel.",
+        (source("lander runs", "run_qlearn_test.py L13-21"),),
     ),
 )
 
@@ -483,6 +587,7 @@ def ledger_rows(cfg: Config) -> list[dict[str, str]]:
                 "config": "; ".join(values) if values else f"(code) {c.where}",
                 "alternatives": c.alternatives,
                 "evidence": c.evidence,
+                "source (file, commit, lines)": "; ".join(c.sources) if c.sources else "the paper",
                 "measured by": ", ".join(c.variants) if c.variants else "-",
             }
         )

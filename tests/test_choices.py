@@ -495,7 +495,12 @@ def test_a_variant_moves_a_measure_only_with_every_seed_outside_the_baselines_ra
     v = variant_verdicts(agents).set_index("variant")
     assert v.loc["good", "verdict"] == "moves free fall down, fuel up"
     assert bool(v.loc["good", "qualifies"])
-    assert v.loc["mixed", "verdict"] == "nothing measurable" and not v.loc["mixed", "qualifies"]
+    # a free fall not moved says how large a change two seeds could have shown
+    shown = v.loc["mixed", "smallest shown change"]
+    assert (
+        v.loc["mixed", "verdict"] == f"nothing measurable; free fall: no change as large as {shown}"
+    )
+    assert shown.startswith("+") and "per 1,000" in shown and not v.loc["mixed", "qualifies"]
 
 
 def test_a_variant_with_a_seed_still_to_finish_is_not_judged_on_the_seeds_it_has():

@@ -2,6 +2,7 @@
 the baseline's episodes, and its summary-only run."""
 
 import numpy as np
+import pytest
 
 from lander import artifacts
 from lander.config import load_config
@@ -93,3 +94,27 @@ def test_a_variants_own_demonstrations_are_made_before_its_seeds_start(smoke_dat
     S.run_sensitivity(cfg)
     assert events[0] == ("demos", "open_loop_demos") and len(events) == 2
     assert ("open_loop_demos", 0) in events[1][1] and ("open_loop_demos", 1) in events[1][1]
+
+
+def test_smallest_shown_change_against_the_wilson_interval_directly():
+    """The smallest count whose whole Wilson interval clears the baseline range, found by
+    walking the counts one by one, independently of the function's vectorised search."""
+    from lander.analysis.gap import wilson_interval
+    from lander.analysis.sensitivity import smallest_shown_change
+
+    rates, n = [0.144, 0.049, 0.031, 0.043], 1000
+    up, down = smallest_shown_change(rates, n)
+    mean = sum(rates) / 4
+    k = 0
+    while float(wilson_interval(k, n)[0]) <= 0.144:
+        k += 1
+    assert up == pytest.approx(1000 * (k / n - mean))
+    j = n
+    while float(wilson_interval(j, n)[1]) >= 0.031:
+        j -= 1
+    assert down == pytest.approx(1000 * (mean - j / n))
+    assert 0 < down < 1000 * mean and up > 1000 * (0.144 - mean)
+    # a baseline seed at zero free falls: no fall can clear it
+    assert smallest_shown_change([0.0, 0.01], n)[1] is None
+    with pytest.raises(ValueError):
+        smallest_shown_change([], n)

@@ -211,3 +211,30 @@ def training_curves(
                 }
             )
     return pd.DataFrame(rows)
+
+
+def smallest_shown_change(
+    base_rates: Any, n: int, confidence: float = 0.95
+) -> tuple[float, float | None]:
+    """What two (or any number of) variant seeds could show against the baseline seeds'
+    spread, by chapter 10's rule (a seed counts only when its whole Wilson interval lies
+    outside the baseline seeds' range): the smallest rise and fall, in free falls per 1,000
+    evaluation flights from the baseline seeds' mean rate, at which a seed's interval on
+    ``n`` flights clears the range. ``base_rates``: the baseline seeds' free-fall rates
+    (fractions). The fall is None where no count clears the lowest baseline seed (the
+    range reaches down to where an interval on ``n`` flights cannot lie below it).
+
+    A lower bound on what the rule detects: a variant's seeds scatter too, and each must
+    clear the range."""
+    rates = np.asarray(base_rates, dtype=float)
+    if rates.size == 0 or n <= 0:
+        raise ValueError("need baseline rates and n > 0")
+    lo, hi = float(rates.min()), float(rates.max())
+    mean = float(rates.mean())
+    k = np.arange(n + 1)
+    low, high = ga.wilson_interval(k, np.full(k.shape, n), confidence)
+    above = k[low > hi]
+    below = k[high < lo]
+    up = 1000.0 * (above[0] / n - mean) if above.size else np.inf
+    down = 1000.0 * (mean - below[-1] / n) if below.size else None
+    return float(up), down

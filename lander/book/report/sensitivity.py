@@ -302,6 +302,7 @@ def variant_verdicts(
     out = []
     pending = pending or {}
     lo_ff, hi_ff = baseline_range(agents, "ff_all_rate")
+    shown = shown_change_text(agents)
     for variant, g in agents[agents["variant"] != BASELINE].groupby("variant", sort=False):
         if variant in pending:
             out.append(
@@ -309,6 +310,7 @@ def variant_verdicts(
                     "variant": variant,
                     "seeds": ", ".join(str(s) for s in g["seed"]),
                     "verdict": not_yet_judged(pending[variant]),
+                    "smallest shown change": shown,
                     "qualifies": False,
                 }
             )
@@ -322,15 +324,33 @@ def variant_verdicts(
         ):
             moves[name] = _side(g[col], g[col], *baseline_range(agents, col))
         moved = [f"{k} {v}" for k, v in moves.items() if v]
+        verdict = "moves " + ", ".join(moved) if moved else "nothing measurable"
+        if not moves["free fall"]:
+            verdict += f"; free fall: no change as large as {shown}"
         out.append(
             {
                 "variant": variant,
                 "seeds": ", ".join(str(s) for s in g["seed"]),
-                "verdict": "moves " + ", ".join(moved) if moved else "nothing measurable",
+                "verdict": verdict,
+                "smallest shown change": shown,
                 "qualifies": bool((g["ff_all_rate"] < lo_ff).all()),
             }
         )
     return pd.DataFrame(out)
+
+
+def shown_change_text(agents: pd.DataFrame) -> str:
+    """The smallest change in free falls per 1,000 that a variant's seeds could show against
+    ``agents``' baseline seeds (:func:`lander.analysis.sensitivity.smallest_shown_change`),
+    in words: '+X or -Y per 1,000' (or 'a rise of +X per 1,000' where no fall can show)."""
+    base = agents[agents["variant"] == BASELINE]
+    if not len(base):
+        return "-"
+    n = int(base["ff_all_n"].min())
+    up, down = sa.smallest_shown_change(base["ff_all_rate"], n)
+    if down is None:
+        return f"+{up:.0f} per 1,000 (no fall can show)"
+    return f"+{up:.0f} or -{down:.0f} per 1,000"
 
 
 def _side(upper: pd.Series, lower: pd.Series, lo: float, hi: float) -> str:
