@@ -56,9 +56,22 @@ display(
 #
 # Every place where the paper is silent and the choice can change what the agent learns,
 # with our choice (the config values this preset ran), the alternatives, the evidence for
-# each, and the sensitivity variant that measures it. The table is `lander.choices.LEDGER`;
-# the environment's and the solver's numerical choices that cannot change the policy
-# (integrator substeps, IPOPT's tolerances) are listed in {doc}`chapter 1 <01_environment>`.
+# each with the file, commit and lines it rests on, and the sensitivity variant that
+# measures it. The table is `lander.choices.LEDGER`; the environment's and the solver's
+# numerical choices that cannot change the policy (integrator substeps, IPOPT's
+# tolerances) are listed in {doc}`chapter 1 <01_environment>`.
+#
+# The evidence is the authors' lander-era DQN, the `QLearn/` module of strath-ace/smart-ml
+# (March-April 2020, with the separate demonstration memory the paper's pretraining uses),
+# and the lander runs that call it. An earlier reading took it from `ELM-RL/qnet_agent.py`,
+# the authors' 2019 cartpole agent; read against QLearn, three of the variants measured
+# then do not describe the paper's code: the vector target from the target network
+# (`authors_target`), per-sample steps (`per_sample_standin`) and the two together with
+# three QLearn choices (`authors_code`). Their names are kept (they name the data folders)
+# and their titles now say what they measure: silent choices of the cartpole agent, whose
+# numbers below still hold as such. What QLearn does that those did not, a per-variable
+# gradient clip at norm 1.0 on a loss summed over the minibatch, sampling without
+# replacement, is measured by `authors_clip` and `qlearn_defaults`.
 
 # %%
 show(
@@ -92,14 +105,20 @@ if len(obj):
     display(Markdown(sensitivity.objective_sentence(verdict, cfg.dqn.gamma)))
     display(Markdown(lo.crash_weight_sentence(lengths, cfg.dqn.gamma, cfg.env.dt)))
     show(
-        lo.objective_display(obj),
-        "The objective test from the first state of every free fall, per pretrained agent: "
-        "how many a landing controller's continuation beats on the agent's own discounted "
-        "return (95 % Wilson interval), the mean gain, the agent's mean max_a Q and what "
-        "it then earns (sensitivity stage, objective.npz).",
+        lo.objective_by_variant(obj),
+        "The objective test from the first state of every free fall, per variant with its "
+        "seeds side by side: free falls, how many a landing controller's continuation beats "
+        "on the agent's own discounted return, the agent's first-state over-estimate (mean "
+        "max_a Q minus what it then earns), and the verdict of the seeds' free falls pooled "
+        "(sensitivity stage, objective.npz).",
         cfg,
-        name="objective",
-        data=obj,
+        name="objective-by-variant",
+        details=(
+            lo.objective_display(obj),
+            "every seed, in the failure region and outside it, with the 95 % Wilson interval, "
+            "the mean gain, mean max_a Q and mean earned",
+            "objective",
+        ),
     )
     fb.show(
         lo.objective_figure(lengths, cfg.scale_note),
@@ -111,11 +130,18 @@ if len(obj):
         name="objective-scatter",
     )
     show(
-        lo.controller_display(lengths),
-        "Every continuing controller, pooled over the baseline agents of each length "
-        "(sensitivity stage, objective.npz).",
+        lo.controller_summary(lengths),
+        "Every continuing controller from the first state of the baseline agents' free "
+        "falls, the two lengths side by side: the share of free falls on which it earns more "
+        "of the agent's own discounted return, and the share on which it lands (sensitivity "
+        "stage, objective.npz).",
         cfg,
-        name="objective-controllers",
+        name="objective-controllers-summary",
+        details=(
+            lo.controller_display(lengths),
+            "every controller at both branch steps, with its mean returns",
+            "objective-controllers",
+        ),
     )
 else:
     display(Markdown("No free fall has been tested yet for this preset."))
@@ -226,7 +252,15 @@ fb.show(
 # outside the baseline seeds' range on the same side (for the free-fall rate, its whole
 # 95 % interval); otherwise it moves nothing measurable at this number of seeds. A variant
 # whose free-fall rate lies below every baseline seed of its length runs again at 10,000
-# episodes.
+# episodes; QLearn's defaults together (`qlearn_defaults`) run at 10,000 whatever their
+# 2,500-episode result, as the authors' code at the paper's length.
+#
+# Two seeds can only show a change larger than the baseline seeds' spread: for a seed to
+# count, its whole 95 % interval on 1,000 flights must clear the baseline range, so each
+# verdict that leaves the free fall unmoved says how large a change its seeds could have
+# shown (`lander.analysis.sensitivity.smallest_shown_change`; a lower bound, since the
+# variant's own seeds scatter too). "Nothing measurable" reads as "nothing larger than
+# that".
 
 # %%
 if lo.has_variant_curves(lengths):
@@ -243,14 +277,21 @@ agents = lo.all_agents(lengths)
 verdicts = sensitivity.all_verdicts(lengths)
 if len(verdicts):
     show(
-        lo.variants_display(agents),
-        "Every pretrained agent of both lengths on the same evaluation episodes: last-100 "
-        "pretraining reward, free falls (k/n, rate, 95 % Wilson interval) overall and in "
-        "chapter 9's failure region, and the bulk's medians, with the paper's last "
-        "(sensitivity stage, agents.npz).",
+        lo.variants_by_variant(agents, verdicts),
+        "Every variant of both lengths on the same evaluation episodes, its seeds side by "
+        "side: free falls of 1,000, the bulk's median fuel and touchdown k-velocity, its "
+        "verdict by the rule above against its own length's baseline seeds (with the "
+        "smallest change in free falls that its seeds could show), and whether it reruns "
+        "at 10,000 episodes (sensitivity stage, agents.npz).",
         cfg,
-        name="variants",
-        data=agents,
+        name="variant-verdicts",
+        details=(
+            lo.variants_display(agents),
+            "every agent with its last-100 pretraining reward, free falls with their 95 % "
+            "Wilson intervals overall and in chapter 9's failure region, and the bulk's "
+            "medians, the paper's last",
+            "variants",
+        ),
     )
     fb.show(
         lo.variants_figure(agents, cfg.scale_note),
@@ -259,13 +300,6 @@ if len(verdicts):
         f"`{cfg.preset}`: {cfg.scale_note}.* Data: `data/*/sensitivity/agents.npz`. Drawn by "
         "`lander.book.chapters.ch10_leaves_open.variants_figure`.",
         name="variants-freefall",
-    )
-    show(
-        verdicts,
-        "Each variant's verdict by the rule above against its own length's baseline seeds, "
-        "and whether it qualifies for the 10,000-episode rerun.",
-        cfg,
-        name="variant-verdicts",
     )
 else:
     display(Markdown("No variant has finished its pretraining yet."))
@@ -316,11 +350,13 @@ if len(protocol_rows):
     )
 
 # %% [markdown]
-# ### The per-sample stand-in against the authors' loop
+# ### The per-sample stand-in against a per-sample loop
 #
-# The authors' code takes one RMSProp step per sampled experience, 200 per environment
-# step; the `per_sample_standin` and `authors_code` variants replace that loop by the
-# stand-in of `lander.learn.per_sample`: the loop's steps summed at fixed weights, each
+# The 2019 cartpole agent took one optimiser step per sampled experience (plain gradient
+# descent, until c449fca); the authors' lander-era QLearn takes one per minibatch, as ours,
+# so no version of their code ran the loop measured here: one RMSProp step per sample, 200
+# per environment step. The `per_sample_standin` and `authors_code` variants, a silent
+# choice, replace that loop by the stand-in of `lander.learn.per_sample`: the loop's steps summed at fixed weights, each
 # sample's mean square replaced by the minibatch's mean, taken in chunks. How closely it
 # follows the loop is measured here, on this preset's own data (random-action transitions
 # standing in for the agent's replay, with demonstrations), at the first seed's initial
@@ -333,7 +369,7 @@ if len(protocol_rows):
 fidelity = lo.fidelity_rows(cfg)
 show(
     lo.fidelity_display(fidelity),
-    "Stand-ins of the authors' 200 per-sample RMSProp steps against the loop itself, per "
+    "Stand-ins of 200 per-sample RMSProp steps against the loop itself, per "
     "network and loop order: median (range) over minibatches "
     "(`lander.pipeline.sensitivity.stand_in_fidelity_rows`).",
     cfg,

@@ -38,10 +38,11 @@ cfg = report_setup(preset, recompute, namespace=globals())
 # %% [markdown]
 # ## Summary
 #
-# One row per item of the paper, counting its claims by verdict; the rule and every claim
-# follow below.
+# The findings first, generated from chapters 9 and 10's records; then one row per item of
+# the paper, counting its claims by verdict; the rule and every claim follow below.
 
 # %%
+display(Markdown(sensitivity.headline_markdown(sensitivity.findings(cfg))))
 rep = report.build_report(cfg, rng_seed=0)
 display(Markdown(report.summary_sentence(rep, cfg)))
 show(

@@ -708,3 +708,31 @@ def test_the_status_names_the_seeds_still_training_with_their_episodes():
     done = LengthRecords("long", 10000, {**summary, "missing": [], "training": {}}, empty,
                          empty, empty, empty, complete=True)  # fmt: skip
     assert "complete" in status_text([done]) and "in training" not in status_text([done])
+
+
+def test_the_headline_states_the_rates_the_test_the_variants_and_what_is_open():
+    from lander.book.report.sensitivity import headline_markdown, variant_verdicts
+
+    agents = pd.DataFrame(
+        [_agent_row("baseline", s, k) for s, k in enumerate((30, 45, 50, 140))]
+        + [_agent_row("good", 0, 2), _agent_row("good", 1, 4)]
+        + [_agent_row("mixed", 0, 2), _agent_row("mixed", 1, 60)]
+        + [_agent_row("late", 0, 60)]
+    )
+    v = variant_verdicts(agents, {"late": [1]})
+    v.insert(0, "episodes", 2500)
+    found = {
+        "baseline_free_falls": [{"episodes": 2500, "seeds": 4, "n": 1000, "low": 30, "high": 140}],
+        "objective": {"n": 200, "k": 198, "verdict": "Q-function fails", "q_bias": 2.9},
+        "variants": v,
+        "pending": {2500: {"late": [1]}},
+    }
+    text = headline_markdown(found)
+    assert "30-140 per 1,000 evaluation flights over 4 seeds at 2,500" in text
+    assert "at most 2 per 1,000" in text
+    assert "a failure of the learnt Q-function" in text and "198 of 200" in text
+    assert "Of 2 variants" in text and "good (2,500) lower the free-fall rate" in text
+    assert "the other 1 move it by no change as large as +" in text
+    assert "Still running: late at 2,500 episodes" in text
+    assert "remains unexplained" in text
+    assert "has not run" in headline_markdown(None)

@@ -346,11 +346,13 @@ SUMMARY_PATH = BOOK_DIR / "generated" / "summary.md"
 
 
 def write_summary(cfg: Config, path: Path = SUMMARY_PATH) -> Path:
-    """The one-screen summary the intro includes: claims reproduced per paper item and the
+    """The one-screen summary the intro includes: the findings in a few sentences
+    (``sensitivity.headline_markdown``), then claims reproduced per paper item and the
     grading rule, computed from this preset's artifacts (``report.summary_markdown``)."""
-    from lander.book.report import report
+    from lander.book.report import report, sensitivity
 
-    text = report.summary_markdown(report.build_report(cfg, rng_seed=0), cfg)
+    headline = sensitivity.headline_markdown(sensitivity.findings(cfg))
+    text = headline + "\n\n" + report.summary_markdown(report.build_report(cfg, rng_seed=0), cfg)
     path.parent.mkdir(parents=True, exist_ok=True)
     artifacts.write_bytes(path, (text + "\n").encode())
     return path

@@ -65,6 +65,109 @@ def objective_display(table: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def _label(variant: str) -> str:
+    return variant if variant == BASELINE else f"{variant}: {VARIANTS[variant].title}"
+
+
+def _per_seed(values: Any, fmt) -> str:
+    return "; ".join(fmt(v) for v in values)
+
+
+def objective_by_variant(table: pd.DataFrame) -> pd.DataFrame:
+    """The objective test's body table: one row per length and variant, its seeds side by
+    side (free falls, how many a landing controller beats, the first-state over-estimate)
+    and the verdict of the seeds' free falls pooled (:func:`lander.analysis.objective.
+    verdict`); the per-seed and per-region rows are :func:`objective_display`'s."""
+    rows = []
+    whole = table[table["part"] == "all"]
+    for (episodes, variant), g in whole.groupby(["episodes", "variant"], sort=False):
+        k, n = int(g["beaten_k"].sum()), int(g["n"].sum())
+        rows.append(
+            {
+                "Length (episodes)": f"{episodes:,}",
+                "Variant": _label(variant),
+                "Seeds": ", ".join(str(int(x)) for x in g["seed"]),
+                "Free falls per seed": _per_seed(g["n"], lambda x: f"{int(x)}"),
+                "Beaten by a landing controller": _per_seed(
+                    zip(g["beaten_k"], g["n"], strict=True), lambda t: f"{int(t[0])}/{int(t[1])}"
+                ),
+                "First-state over-estimate": _per_seed(g["q_bias"], lambda x: _num(x, 2)),
+                "Verdict (seeds pooled)": ob.verdict(k, n) if n else "no free fall",
+            }
+        )
+    return _baseline_first(pd.DataFrame(rows))
+
+
+def controller_summary(lengths: list[LengthRecords]) -> pd.DataFrame:
+    """The controllers' body table: one row per continuing controller from the first state
+    of every baseline free fall, the lengths side by side (share beating the agent, share
+    landed); every branch step is :func:`controller_display`'s."""
+    full = controller_display(lengths)
+    if not len(full):
+        return full
+    first = full[full["Branch step"] == 0]
+    keys = ["Controller", "Gain (1/s) or brake steps"]
+    out = None
+    for n, g in first.groupby("Length (episodes)", sort=True):
+        part = g.set_index(keys)[["Free falls", "Share beating the agent", "Share landed"]]
+        part = part.rename(columns=lambda c, n=n: f"{c} ({n:,} episodes)")
+        out = part if out is None else out.join(part, how="outer")
+    out = out.reset_index()
+    for c in out.columns:
+        if c.startswith("Share"):
+            out[c] = out[c].map(lambda x: "-" if pd.isna(x) else _pct(x))
+    return out
+
+
+def variants_by_variant(agents: pd.DataFrame, verdicts: pd.DataFrame) -> pd.DataFrame:
+    """The variants' body table: one row per length and variant, its seeds side by side
+    (free falls of 1,000, the bulk's median fuel and touchdown k-velocity), with its
+    verdict in words and the smallest change its seeds could show; every seed's row with
+    its intervals is :func:`variants_display`'s."""
+    said = {}
+    if len(verdicts):
+        said = {(int(r["episodes"]), r["variant"]): r for _, r in verdicts.iterrows()}
+    rows = []
+    for (episodes, variant), g in agents.groupby(["episodes", "variant"], sort=False):
+        v = said.get((int(episodes), variant))
+        base = variant == BASELINE
+        rows.append(
+            {
+                "Length (episodes)": f"{episodes:,}",
+                "Variant": _label(variant),
+                "Seeds": ", ".join(str(int(x)) for x in g["seed"]),
+                "Free falls of 1,000 per seed": _per_seed(
+                    g["ff_all_k"] * 1000 / g["ff_all_n"], lambda x: f"{x:.0f}"
+                ),
+                "Bulk fuel (kg)": _per_seed(g["bulk_fuel_used"], lambda x: _num(x, 0)),
+                "Bulk k-velocity (m/s)": _per_seed(g["bulk_k_velocity"], lambda x: _num(x, 2)),
+                "Verdict": "the range the variants are judged against"
+                if base
+                else (v["verdict"] if v is not None else "not yet judged"),
+                "Reruns at 10,000": "-"
+                if base or v is None
+                else ("yes" if v["qualifies"] else "no"),
+            }
+        )
+    return _baseline_first(pd.DataFrame(rows))
+
+
+def _baseline_first(df: pd.DataFrame) -> pd.DataFrame:
+    """Rows in reading order: per length, the baseline, then the variants as
+    :data:`lander.choices.VARIANTS` lists them."""
+    if not len(df):
+        return df
+    order = {name: i for i, name in enumerate(VARIANTS)}
+    names = df["Variant"].str.split(":").str[0]
+    key = pd.DataFrame(
+        {
+            "n": df["Length (episodes)"].str.replace(",", "").astype(int),
+            "v": names.map(lambda x: -1 if x == BASELINE else order.get(x, len(order))),
+        }
+    )
+    return df.loc[key.sort_values(["n", "v"], kind="stable").index].reset_index(drop=True)
+
+
 def crash_weight_sentence(lengths: list[LengthRecords], gamma: float, dt: float) -> str:
     """How far the crash lies beyond the objective's horizon: the median steps from the
     first state to the end of a free fall (``dt``: the control step, s), and the weight

@@ -325,18 +325,30 @@ def show(
     columns: list[str] | None = None,
     data: pd.DataFrame | None = None,
     note: str | None = None,
+    details: tuple[pd.DataFrame, str, str] | None = None,
 ) -> None:
     """Display ``df`` in a notebook as a captioned book table, its numbers (``data``,
     default ``df``) written to the page's CSV file ``name`` and linked below it; with
     ``cfg`` the caption ends with the preset and its scale note. With ``columns`` only
     those are shown and the whole table goes into a collapsed block below (for tables too
     wide to read at the column width); with ``note`` that column (prose) is shown under
-    each row, across the table."""
+    each row, across the table. With ``details`` = (frame, summary line, CSV name) the
+    frame (the rows ``df`` sums up: per seed, per region) follows in a collapsed block
+    with its own CSV."""
     caption = _with_scale(caption, cfg)
     if is_empty(df):  # a run with nothing for this table says so; no empty CSV is written
         _display_html(empty_table_html(caption))
         return
     href = datafiles.write_csv(df if data is None else data, name, what=caption)
+    if details is not None:
+        frame, line, detail_name = details
+        body = (
+            empty_table_html(line)
+            if is_empty(frame)
+            else table_html(frame, line, datafiles.write_csv(frame, detail_name, what=line))
+        )
+        _display_html(table_html(df, caption, href, note=note) + _details(f"Details: {line}", body))
+        return
     if columns is None:
         _display_html(table_html(df, caption, href, note=note))
         return

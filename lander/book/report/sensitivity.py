@@ -509,9 +509,21 @@ def findings(cfg: Config, root: Path | None = None) -> dict[str, Any] | None:
     if not lengths:
         return None
     obj = objective_table(lengths, step=0)
-    best = best_of_32_table(lengths, cfg, 1 / 500)
+    best = best_of_32_table(lengths, cfg, PAPER_FREE_FALL_BOUND)
     return {
         "status": status_text(lengths),
+        "baseline_free_falls": [
+            {
+                "episodes": x.episodes,
+                "seeds": len(b),
+                "n": int(b["ff_all_n"].min()),
+                "low": int(b["ff_all_k"].min()),
+                "high": int(b["ff_all_k"].max()),
+            }
+            for x in lengths
+            if len(b := x.agents[x.agents["variant"] == BASELINE])
+        ],
+        "pending": {x.episodes: pending_variants(x) for x in lengths},
         "objective": objective_verdict(obj) if len(obj) else None,
         "variants": all_verdicts(lengths),
         "over_estimation": over_estimation_table(obj, pending_by_length(lengths)),
@@ -526,6 +538,84 @@ def findings(cfg: Config, root: Path | None = None) -> dict[str, Any] | None:
             else {"bellman": None, "first_map": None}
         ),
     }
+
+
+#: The most free falls Table 5's SDs allow the paper's pretrained agent: 1 in 500 (chapter 9).
+PAPER_FREE_FALL_BOUND = 1 / 500
+
+
+def headline_markdown(found: Mapping[str, Any] | None) -> str:
+    """The findings of chapters 9 and 10 in a few generated sentences, for the intro and
+    chapter 11: how often ours free-fall and the paper's, what the objective test says,
+    which choices were measured and what each moved, and what remains unexplained."""
+    if found is None or not found.get("baseline_free_falls"):
+        return "The sensitivity stage has not run for this preset: no findings yet."
+    per = 1000
+    ff = found["baseline_free_falls"]
+    rates = "; ".join(
+        f"{round(d['low'] * per / d['n'])}-{round(d['high'] * per / d['n'])} per {per:,} "
+        f"evaluation flights over {d['seeds']} seeds at {d['episodes']:,} pretraining episodes"
+        for d in ff
+    )
+    parts = [
+        f"**The free fall.** Our pretrained agents free-fall on {rates}; Table 5's SDs allow "
+        f"the paper's at most {PAPER_FREE_FALL_BOUND * per:.0f} per {per:,}."
+    ]
+    o = found.get("objective")
+    if o is not None and o["n"]:
+        says = {
+            "Q-function fails": "a failure of the learnt Q-function, not what its objective "
+            "asks for",
+            "objective asks for it": "what the agent's own objective asks for",
+            "undecided": "neither shown to be what the objective asks for nor a failure",
+        }[o["verdict"]]
+        parts.append(
+            f"The objective test finds it {says}: on {o['k']} of {o['n']} free falls a "
+            "landing controller earns more of the agent's own discounted return, and the "
+            f"agents value the first state {o['q_bias']:.2f} above what they then earn."
+        )
+    v = found.get("variants", pd.DataFrame())
+    pending = {e: p for e, p in found.get("pending", {}).items() if p}
+    if len(v):
+        judged = v[~v["variant"].isin({n for p in pending.values() for n in p})]
+        moved = {
+            side: [
+                f"{r['variant']} ({r['episodes']:,})"
+                for _, r in judged.iterrows()
+                if f"free fall {side}" in r["verdict"]
+            ]
+            for side in ("down", "up")
+        }
+        rest = len(judged) - len(moved["down"]) - len(moved["up"])
+        shown = ", ".join(sorted(set(judged["smallest shown change"])))
+        text = f"Of {len(judged)} variants of the paper's silent choices judged so far, "
+        text += (
+            f"{', '.join(moved['down'])} lower the free-fall rate; "
+            if moved["down"]
+            else "none lowers the free-fall rate; "
+        )
+        if moved["up"]:
+            text += f"{', '.join(moved['up'])} raise it; "
+        text += f"the other {rest} move it by no change as large as {shown}."
+        parts.append(text)
+    if pending:
+        parts.append(
+            "Still running: "
+            + "; ".join(
+                f"{', '.join(names)} at {e:,} episodes" for e, names in sorted(pending.items())
+            )
+            + "."
+        )
+    lowest = min(d["low"] / d["n"] for d in ff)
+    parts.append(
+        "What the authors did that keeps their agent from free-falling remains unexplained: "
+        + (
+            "none of our baseline seeds comes within the paper's bound."
+            if lowest > PAPER_FREE_FALL_BOUND
+            else "at least one of our baseline seeds comes within the paper's bound."
+        )
+    )
+    return " ".join(parts)
 
 
 def findings_markdown(found: Mapping[str, Any] | None, gamma: float) -> str:
