@@ -5,24 +5,33 @@ docstring of its dataclass. Named *presets* (``smoke``, ``book``, ``paper``) are
 configurations; dotted overrides (``dqn.episodes=200``) change single leaves and are
 validated (unknown key, wrong type, out-of-range value all raise :class:`ConfigError`).
 
-Every resolved :class:`Config` has a stable hash (:func:`config_hash`) over its content,
-used by :mod:`lander.artifacts` to refuse stale artifacts. Each stage also has a hash of
-only the sections it depends on (:func:`section_hash`), so that changing, say, the Pareto
-grid does not make the pretraining stale.
+Each field's range sits beside it (:func:`positive`, :func:`non_negative`,
+:func:`unit_interval`, :func:`one_of`); the rules between fields are :func:`validate`'s.
+The hashes that tie an artifact to its configuration are :mod:`lander.hashing`'s.
 
 Choices where the paper is silent are made *here* and nowhere else; each is marked
-"(choice)" in its docstring and listed in the book's environment chapter.
+"(choice)" in its docstring and listed in the book's environment chapter
+(:mod:`lander.book.kit.config_docs` reads them).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import json
-import types
 import typing
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
+
+from lander.config_rules import check_rules
+from lander.fields import (
+    ConfigError,
+    check_ranges,
+    leaf_keys,
+    non_negative,
+    one_of,
+    positive,
+    set_leaves,
+    unit_interval,
+)
 
 #: tf.linalg.pinv's default relative cut-off for a 300 x 147 float32 matrix: 10 max(M, N) eps.
 TF_FLOAT32_PINV_RCOND = 10 * 300 * 2.0**-23
@@ -30,10 +39,6 @@ TF_FLOAT32_PINV_RCOND = 10 * 300 * 2.0**-23
 TF_FLOAT64_PINV_RCOND = 10 * 300 * 2.0**-52
 #: numpy's numerical-rank cut-off for the same matrix in float64: max(M, N) eps.
 NUMPY_PINV_RCOND = 300 * 2.0**-52
-
-
-class ConfigError(ValueError):
-    """An unknown preset or key, a value of the wrong type, or a value out of range."""
 
 
 @dataclass(frozen=True)
@@ -45,21 +50,21 @@ class EnvConfig:
 
     gravity: float = -3.72
     """k-component of Mars gravity g (N/kg); i and j components are zero (eq 16)."""
-    isp: float = 210.0
+    isp: float = positive(210.0)
     """Specific impulse of each thruster I_sp (s) (eq 17)."""
-    g0: float = 9.81
+    g0: float = positive(9.81)
     """Reference gravity g_0 (N/kg) (eq 17)."""
-    dt: float = 0.2
+    dt: float = positive(0.2)
     """Control period / sampling time (s)."""
     thrust_max: tuple[float, float, float] = (10_000.0, 10_000.0, 13_000.0)
     """F_max per axis (N): i and j in [-F, F], k in [0, F]."""
     thrust_levels: tuple[int, int, int] = (7, 7, 3)
     """Discrete levels per axis; 7 x 7 x 3 = 147 actions."""
-    disturbance_std: float = 100.0
+    disturbance_std: float = non_negative(100.0)
     """Standard deviation of each component of F_env (N); 0 gives nominal conditions."""
-    disturbance_period: int = 5
+    disturbance_period: int = positive(5)
     """F_env is drawn every this many control steps and linearly interpolated between draws."""
-    rk4_substeps: int = 1
+    rk4_substeps: int = positive(1)
     """(choice) RK4 substeps per control step. One RK4 step per 0.2 s is already accurate
     to within a centimetre over an episode because the dynamics are smooth within a step
     (thrust constant, disturbance linear); see tests/test_env.py
@@ -75,12 +80,12 @@ class EnvConfig:
     """Landing bonus."""
     landing_altitude: float = 0.01
     """Altitude below which the lander is on the ground for the kappa term, r_z (m)."""
-    x_lim: float = 5.0
+    x_lim: float = positive(5.0)
     """Landing position limit on ||x|| (m)."""
-    v_lim: float = 2.0
+    v_lim: float = positive(2.0)
     """Landing speed limit on ||v|| (m/s)."""
     # target velocity, eqs 19-24
-    v0: float = 70.0
+    v0: float = positive(70.0)
     """Target speed scale v_0 (m/s) (eq 20)."""
     switch_altitude: float = 15.0
     """Altitude where the target velocity switches to vertical (m) (eqs 22-24)."""
@@ -88,11 +93,11 @@ class EnvConfig:
     """k-offset of v-hat above the switch altitude (m/s) (eq 23)."""
     v_hat_offset_low: float = -1.0
     """k-offset of v-hat below the switch altitude (m/s) (eq 23)."""
-    tau_high: float = 20.0
+    tau_high: float = positive(20.0)
     """Time constant tau above the switch altitude (s) (eq 24)."""
-    tau_low: float = 100.0
+    tau_low: float = positive(100.0)
     """Time constant tau below the switch altitude (s) (eq 24)."""
-    tgo_eps: float = 1e-6
+    tgo_eps: float = positive(1e-6)
     """(choice) Guard on ||v-hat|| in t_go = ||r-hat|| / max(||v-hat||, eps) (m/s) (eq 21)."""
     # observation, eqs 25-26
     state_scale: tuple[float, float, float, float, float, float, float] = (
@@ -127,14 +132,14 @@ class EnvConfig:
     )
     """Upper bounds of the uniform initial state (m, m/s, kg) (Table 1)."""
     # episode end (all choices: the paper is silent)
-    max_steps: int = 600
+    max_steps: int = positive(600)
     """(choice) Time limit as truncation: 600 steps = 120 s, following Gaudet et al.'s
     3-DOF environment. Set at registration (gymnasium TimeLimit)."""
-    dry_mass: float = 1000.0
+    dry_mass: float = positive(1000.0)
     """(choice) Dry mass (kg): the episode terminates when the mass reaches it. The paper's
     landings use about 440 kg of the 2000 kg, so 1000 kg of propellant is ample and is only
     reached by an agent that burns at full thrust for a minute or more."""
-    climb_margin: float = 500.0
+    climb_margin: float = positive(500.0)
     """(choice) Terminate when the range ||x|| grows this far (m) beyond its minimum so far
     in the episode: the lander is flying away from the site."""
 
@@ -143,71 +148,71 @@ class EnvConfig:
 class DemoConfig:
     """Optimal-control demonstrations (paper section 2.2) and the random-action memory."""
 
-    n_demos: int = 100
+    n_demos: int = positive(100)
     """Number of Table 1 initial conditions solved (one demonstration each)."""
-    objective: str = "shaped"
+    objective: str = one_of("shaped", ("shaped", "min_fuel"))
     """'shaped' (continuous analogue of eq 18) or 'min_fuel'."""
-    n_intervals: int = 60
+    n_intervals: int = positive(60)
     """Multiple-shooting intervals of the transcription."""
     tf_bounds: tuple[float, float] = (20.0, 110.0)
     """Bounds on the free final time (s)."""
-    eps_track: float = 0.05
+    eps_track: float = positive(0.05)
     """Smoothing of ||v - v_targ|| in the shaped cost (m/s)."""
-    eps_effort: float = 0.01
+    eps_effort: float = positive(0.01)
     """Smoothing of ||F / F_max|| in the shaped cost (dimensionless)."""
     touchdown_speed: float = 1.0
     """Downward speed at touchdown required of the plan (m/s)."""
     thrust_margin: tuple[float, float, float] = (1.0, 1.0, 1.0)
     """Fraction of F_max the plan may use per axis (feedback keeps the rest)."""
-    track_kp: float = 0.05
+    track_kp: float = positive(0.05)
     """(choice) Position gain K_p of the plan tracker (1/s^2; times the mass gives N/m):
     natural frequency 0.22 rad/s, damping 0.67. Of the pairs tried, (0.05, 0.3), (0.09,
     0.6), (0.2, 1.0), (0.4, 1.5), this one had the lowest worst touchdown speed and the best
     mean reward over 120 shaped plans."""
-    track_kd: float = 0.3
+    track_kd: float = positive(0.3)
     """(choice) Velocity gain K_d of the plan tracker (1/s; times the mass gives N s/m)."""
-    tracking: str = "closed_loop"
+    tracking: str = one_of("closed_loop", ("closed_loop", "open_loop"))
     """(choice) How a plan is flown into a demonstration: 'closed_loop' (the plan tracker's
     PD feedback on the plan's state, ours) or 'open_loop' (the plan's own thrust, rounded to
     the actions with the sigma-delta carry and no feedback: ref [11]'s abstract describes
     its demonstrations as "open-loop control for optimal trajectories"). Either way only
     the landings are kept."""
-    brake_floor_altitude: float = 5.0
+    brake_floor_altitude: float = non_negative(5.0)
     """(choice) Altitude (m) below which the plan tracker's k thrust is at least the
     constant-deceleration braking to the touchdown speed. On 40 Table 1 states the worst
     touchdown speed was 2.03 m/s without the floor (one miss), 1.18 m/s with it from 5 m and
     1.43 m/s from 15 m; from 5 m, 120 of 120 shaped plans from three seeds landed."""
-    vt_gain: float = 2.0
+    vt_gain: float = positive(2.0)
     """(choice) Gain K (1/s) of the eq 19 velocity tracker, the baseline chapter 2 compares
     the demonstrations with (on 40 Table 1 states K = 0.5 landed 30, K = 1, 2, 3 all 40;
     K = 2 had the best mean reward)."""
-    ipopt_mu_init: float = 1e-2
+    ipopt_mu_init: float = positive(1e-2)
     """(choice) IPOPT's initial barrier parameter, with the monotone strategy: iterates stay
     near the straight-line guess (on 16 Table 1 states with 60 intervals the default 0.1
     solved 7/16, adaptive mu 6/16, 1e-2 all 16 in about 0.5 s each)."""
-    ipopt_mu_strategy: str = "monotone"
+    ipopt_mu_strategy: str = one_of("monotone", ("monotone", "adaptive"))
     """(choice) IPOPT's barrier update strategy."""
-    ipopt_tol: float = 1e-6
+    ipopt_tol: float = positive(1e-6)
     """(choice) IPOPT's convergence tolerance."""
-    ipopt_acceptable_tol: float = 1e-4
+    ipopt_acceptable_tol: float = positive(1e-4)
     """(choice) IPOPT's 'acceptable' tolerance, reached for ipopt_acceptable_iter iterations."""
-    ipopt_acceptable_iter: int = 15
+    ipopt_acceptable_iter: int = positive(15)
     """(choice) Iterations at the acceptable tolerance that end a solve."""
-    ipopt_max_iter: int = 2000
+    ipopt_max_iter: int = positive(2000)
     """(choice) IPOPT's iteration limit."""
     ipopt_linear_solver: str = "mumps"
     """IPOPT's linear solver (MUMPS ships with CasADi's wheels)."""
-    ipopt_retry_mu_init: tuple[float, ...] = (1e-3, 1e-2)
+    ipopt_retry_mu_init: tuple[float, ...] = positive((1e-3, 1e-2))
     """(choice) Initial barrier parameter of the retries, cycled, each with a perturbed
     initial guess: 1e-3 solved the one 20-interval case that 1e-2 missed."""
-    region_demos: int = 0
+    region_demos: int = non_negative(0)
     """(choice) Demonstrations added after Table 1's, from Table 1 with the i-velocity
     uniform in ``region_v_i`` (where free falls start, chapter 10); 0 = none (ours)."""
     region_v_i: tuple[float, float] = (-75.0, -60.0)
     """(choice) The i-velocity range (m/s, low inclusive) of the ``region_demos``."""
-    max_retries: int = 1
+    max_retries: int = non_negative(1)
     """Retries of a failed solve (with a perturbed initial guess) before skipping it."""
-    random_memory_size: int = 20_000
+    random_memory_size: int = positive(20_000)
     """Transitions in the uniformly-random-action memory used by EQLM."""
     seed: int = 0
     """Seed of the initial conditions and of the random-action memory."""
@@ -219,33 +224,33 @@ class DQNConfig:
 
     hidden: tuple[int, int, int] = (300, 200, 300)
     """Hidden units; tanh activations (Table 2)."""
-    learning_rate: float = 1e-5
+    learning_rate: float = positive(1e-5)
     """RMSProp learning rate (Table 2)."""
     rmsprop_alpha: float = 0.9
     """(choice) RMSProp smoothing constant, TensorFlow's default (the authors used TF)."""
     rmsprop_eps: float = 1e-7
     """(choice) RMSProp epsilon, TensorFlow's default."""
-    epsilon_start: float = 0.6
+    epsilon_start: float = unit_interval(0.6)
     """Initial exploration rate epsilon_0 (Table 2)."""
-    epsilon_end: float = 0.0
+    epsilon_end: float = unit_interval(0.0)
     """Final exploration rate after n_epsilon episodes."""
-    epsilon_ratio: float = 0.4
+    epsilon_ratio: float = unit_interval(0.4)
     """n_epsilon / episodes; the paper's 4000 / 10000. Scales with reduced presets."""
-    episodes: int = 10_000
+    episodes: int = positive(10_000)
     """Pretraining episodes per seed."""
-    gamma: float = 0.926
+    gamma: float = unit_interval(0.926)
     """Discount factor (Table 2)."""
-    batch_agent: int = 100
+    batch_agent: int = positive(100)
     """k: samples from the agent's own memory per update (Table 2)."""
-    batch_demo: int = 100
+    batch_demo: int = positive(100)
     """k_demo: samples from the demonstration memory per update (Table 2)."""
-    target_sync: int = 65
+    target_sync: int = positive(65)
     """n_T: updates between target-network copies (Table 2)."""
-    buffer_size: int = 100_000
+    buffer_size: int = positive(100_000)
     """(choice) Capacity of the agent's replay memory (transitions)."""
-    learning_starts: int = 200
+    learning_starts: int = non_negative(200)
     """(choice) Environment steps before the first update (one full minibatch available)."""
-    td_target: str = "taken_action"
+    td_target: str = one_of("taken_action", ("taken_action", "vector"))
     """(choice) What the loss of eq 2 compares: 'taken_action' (Q(s, a) of the taken action
     against eq 1's y, the minibatch mean of the squared errors) or 'vector' (the authors'
     public Q-network agent: the target network's 147 Q(s) with the taken action's entry
@@ -255,7 +260,7 @@ class DQNConfig:
     """(choice) False: one optimiser step per minibatch on its mean loss (ours). True: the
     authors' public code's one step per sampled experience (200 per environment step), by
     the mean-field stand-in of :mod:`lander.learn.per_sample` (same learning rate)."""
-    per_sample_chunks: int = 8
+    per_sample_chunks: int = positive(8)
     """(choice) Chunks of the minibatch the per-sample stand-in steps through in turn, each
     at the weights the previous left, so that it follows the weights' motion within the
     authors' 200-step loop (chapter 10 measures how closely, against 1 chunk)."""
@@ -263,12 +268,12 @@ class DQNConfig:
     """(beyond the paper) Double-DQN targets: eq 1's max_a' Q_target(s', a') replaced by
     Q_target(s', argmax_a' Q_online(s', a')). Off in the paper; a remedy the sensitivity
     stage tries on the free fall."""
-    optimizer: str = "rmsprop"
+    optimizer: str = one_of("rmsprop", ("rmsprop", "tf1_rmsprop"))
     """(choice) 'rmsprop': torch's RMSprop, which is TF2/Keras's (mean square v starts at 0,
     update lr g / (sqrt(v) + eps)); 'tf1_rmsprop': TF1's tf.train.RMSPropOptimizer, which
     the authors' public code uses (v starts at 1, update lr g / sqrt(v + eps); with
     rmsprop_eps = 1e-10, its default)."""
-    init: str = "glorot"
+    init: str = one_of("glorot", ("glorot", "uniform_0_0.1"))
     """(choice) Initial weights: 'glorot' (Keras's default: Glorot-uniform weights, zero
     biases) or 'uniform_0_0.1' (the authors' public code: every weight uniform in [0, 0.1],
     zero biases)."""
@@ -276,21 +281,21 @@ class DQNConfig:
     """(choice) Whether the end of an episode at the 600-step time limit is stored as
     terminal (no bootstrap in eq 1, as the authors' public code does for every end). False:
     truncation bootstraps, as Gymnasium separates termination from truncation."""
-    loss_reduction: str = "mean"
+    loss_reduction: str = one_of("mean", ("mean", "sum"))
     """(choice) The minibatch's squared TD errors averaged ('mean', eq 2, ours) or summed
     ('sum', the authors' QLearn: 200 times the gradient, which meets ``clip_norm``)."""
-    clip_norm: float = 0.0
+    clip_norm: float = non_negative(0.0)
     """(choice) Each parameter tensor's gradient clipped to this L2 norm before the step
     (TF's ``tf.clip_by_norm``; QLearn: 1.0); 0 = none (ours)."""
     sample_replacement: bool = True
     """(choice) Minibatches drawn with replacement (ours) or without (QLearn)."""
-    margin_loss: float = 0.0
+    margin_loss: float = non_negative(0.0)
     """Weight of an optional DQfD large-margin loss on demonstrations; 0 = off (paper)."""
     margin: float = 0.8
     """Margin of the optional large-margin loss."""
     seeds: tuple[int, ...] = (0, 1, 2, 3)
     """Pretraining seeds."""
-    checkpoint_every: int = 50
+    checkpoint_every: int = positive(50)
     """Episodes between checkpoints."""
 
     @property
@@ -303,33 +308,33 @@ class DQNConfig:
 class EQLMConfig:
     """Extreme Q-Learning Machine updates (paper sections 2.3, 2.4, 3.2)."""
 
-    gamma: float = 0.9
+    gamma: float = unit_interval(0.9)
     """Discount factor for initialisation and online updates."""
-    k0_demo: int = 1000
+    k0_demo: int = positive(1000)
     """Initialisation experiences from the demonstration memory."""
-    k0_random: int = 1000
+    k0_random: int = positive(1000)
     """Initialisation experiences from the random-action memory (k0 = 2000 in all)."""
-    minibatch: int = 80
+    minibatch: int = positive(80)
     """k: minibatch of an online update (selected pair)."""
-    steps_per_update: int = 4
+    steps_per_update: int = positive(4)
     """n_step: environment steps between updates (selected pair)."""
-    dtype: str = "float64"
+    dtype: str = one_of("float64", ("float32", "float64"))
     """Precision of A and beta: 'float64' or 'float32'."""
-    init: str = "eq9"
+    init: str = one_of("eq9", ("eq9", "ridge_prior"))
     """How A is initialised: 'eq9' (the paper: A = beta0 (H^T T)^+, equation 9) or
     'ridge_prior' (A = (I / gamma_reg + H^T H)^-1 of equation 7 with the pretrained beta0
     kept, i.e. recursive least squares continued from the pretrained weights; symmetric
     positive definite, offered because equation 9's A has rank at most 147 < 300)."""
-    gamma_reg: float = 0.001
+    gamma_reg: float = positive(0.001)
     """Regularisation gamma-tilde of equation 7 (used by 'ridge_prior'; the authors' EQLM
     code defaults to 0.001)."""
-    target_every: int = 50
+    target_every: int = non_negative(50)
     """(choice) EQLM updates between copies of beta into the target output weights that give
     max_a Q(s', a) in equation 1 (0 = use the current beta). The paper does not state it;
     the authors' EQLM agent (strath-ace/smart-ml, EQLM/q_agents.py) keeps a target network
     refreshed every target_steps = 50 updates, its default. Online episodes restart the
     target with beta."""
-    pinv_rcond: float = TF_FLOAT32_PINV_RCOND
+    pinv_rcond: float = positive(TF_FLOAT32_PINV_RCOND)
     """(choice) Relative singular-value cut-off of the pseudo-inverse [H^T T]^+ of equation 9
     (values below pinv_rcond x the largest are dropped). The paper does not state it; its
     implementation is TensorFlow in float32 (section 3.3), whose tf.linalg.pinv default is
@@ -343,11 +348,11 @@ class EQLMConfig:
 class SelectConfig:
     """Selection of the best pretrained agent and A-matrix seed (sections 3.2, 4.1; Table 3)."""
 
-    init_seeds: int = 5
+    init_seeds: int = positive(5)
     """A-initialisation seeds per pretrained agent."""
-    episodes: int = 500
+    episodes: int = positive(500)
     """EQLM-updated episodes per (agent, init seed) run."""
-    best_agent_seeds: int = 32
+    best_agent_seeds: int = positive(32)
     """A-initialisation seeds tried for the best agent."""
 
 
@@ -359,9 +364,9 @@ class ParetoConfig:
     """Grid of n_step."""
     minibatch: tuple[int, ...] = (40, 80, 120, 160, 200)
     """Grid of k; pairs with n_step > k are excluded (31 pairs)."""
-    episodes: int = 200
+    episodes: int = positive(200)
     """Episodes per pair."""
-    max_pairs: int = 0
+    max_pairs: int = non_negative(0)
     """Use only the first this many pairs (0 = all); the smoke preset reduces it."""
 
 
@@ -369,11 +374,11 @@ class ParetoConfig:
 class EvalConfig:
     """Offline updating, evaluation, trajectory and timing (sections 3.2, 4.3; Table 5)."""
 
-    offline_episodes: int = 500
+    offline_episodes: int = positive(500)
     """Episodes of offline EQLM updates (carried across episodes)."""
-    eval_episodes: int = 500
+    eval_episodes: int = positive(500)
     """Evaluation episodes per agent (pretrained, offline updated, online updated)."""
-    timing_updates: int = 500
+    timing_updates: int = positive(500)
     """Online updates timed for Figure 11."""
     trajectory_state: tuple[float, float, float, float, float, float, float] = (
         530.0,
@@ -394,14 +399,14 @@ class StudyConfig:
     """The EQLM initialisation study (beyond the paper; chapter 7): every A variant flown
     by the best agent with the selected pair on the same episodes."""
 
-    offline_episodes: int = 300
+    offline_episodes: int = positive(300)
     """Episodes of offline updates (carried) per variant, on the offline stage's episodes."""
-    online_episodes: int = 300
+    online_episodes: int = positive(300)
     """Online episodes (each from the variant's initial beta and A) per variant, on the
     evaluate stage's episodes."""
-    a_seeds: int = 8
+    a_seeds: int = positive(8)
     """A seeds of the best agent per variant for the A-seed sensitivity."""
-    seed_episodes: int = 50
+    seed_episodes: int = positive(50)
     """Online episodes per A seed (the select stage's first episodes, so the variant the
     select stage ran is read from its records, not re-run)."""
 
@@ -420,11 +425,11 @@ class GapConfig:
     """Free-fall episodes flown in the experiments, the first ones (0: all)."""
     long_source: str = "long/pretrain"
     """``preset/stage`` of the paper-length seeds compared (read only; never an input)."""
-    follower_gains: tuple[float, ...] = (2.0, 5.0)
+    follower_gains: tuple[float, ...] = positive((2.0, 5.0))
     """(choice) Gains K (1/s) of the eq 19-24 velocity tracker flown on the evaluation
     episodes, with and without the sigma-delta carry, for what following the target costs:
     2 is chapter 2's ``demos.vt_gain``, 5 = 1 / dt asks for the target within one step."""
-    branch_altitudes: tuple[float, ...] = (50.0, 15.0)
+    branch_altitudes: tuple[float, ...] = positive((50.0, 15.0))
     """(choice) Altitudes (m) from which each agent's flights are continued by the tracker
     at those gains, the last metres' experiment (15 m is eq 22's switch altitude)."""
 
@@ -435,13 +440,13 @@ class BellmanConfig:
     chapter 10; beyond the paper): every agent the gap stage flies, flown again on its free
     falls and on some of its other episodes, with eq 1's one-step residual at every step."""
 
-    bulk_episodes: int = 50
+    bulk_episodes: int = non_negative(50)
     """(choice) Episodes per agent that are not free falls flown beside its free falls, for
     the comparison: the first ones of the gap stage's flights."""
-    profile_steps: int = 60
+    profile_steps: int = positive(60)
     """(choice) Control steps of each flight in the step-by-step profile (12 s, about four
     of eq 1's horizons 1 / (1 - gamma) at gamma = 0.926)."""
-    map_others: int = 10
+    map_others: int = non_negative(10)
     """(choice) Other flights per agent (the first ones flown) whose first decision is
     flown with each of the 147 first actions beside every free fall's, for the comparison
     of the first-decision map (147 flights each: about 3 s for a free fall and 7 s for a
@@ -461,14 +466,14 @@ class SensitivityConfig:
     """Pretraining seeds of every variant: seeds of ``dqn.seeds``, so that each variant
     seed is paired with the preset's own seed of the same number (same episodes, same
     exploration draws until the policies part)."""
-    eval_episodes: int = 1000
+    eval_episodes: int = positive(1000)
     """Greedy evaluation episodes per agent, the evaluate stage's episodes 0, 1, ... (its
     first ``evaluate.eval_episodes`` are exactly the evaluate stage's)."""
-    objective_steps: tuple[int, ...] = (0, 10)
+    objective_steps: tuple[int, ...] = non_negative((0, 10))
     """(choice) Control steps after which each free-fall flight is continued by other
     controllers in the objective test (:mod:`lander.pipeline.objective`): the initial
     state, and 2 s later."""
-    objective_brake_steps: tuple[int, ...] = (10, 25)
+    objective_brake_steps: tuple[int, ...] = positive((10, 25))
     """(choice) Steps of full braking (2 s and 5 s) before the agent takes over again in the
     objective test's braking continuations."""
     protocol_variants: tuple[str, ...] = ()
@@ -484,15 +489,15 @@ class SensitivityConfig:
 class RunConfig:
     """How the stages run (not part of any result's hash)."""
 
-    workers: int = 2
+    workers: int = positive(2)
     """Parallel worker processes (one thread each)."""
-    backend: str = "local"
+    backend: str = one_of("local", ("local", "ray"))
     """Where independent pieces run: 'local' (a process pool) or 'ray' (pip install .[ray])."""
     address: str = ""
     """Address of an existing Ray cluster; empty starts a local Ray instance."""
-    device: str = "cpu"
+    device: str = one_of("cpu", ("cpu", "cuda"))
     """Torch device of the networks: 'cpu' (the tested default) or 'cuda'."""
-    snapshots_before_end: tuple[int, ...] = ()
+    snapshots_before_end: tuple[int, ...] = positive(())
     """Pretraining episodes before the end at which each seed keeps a copy of its online
     network (``seed_XXX/snapshots/qnet_EEEEEE.pt``), for chapter 9's check of how much the
     greedy policy still moves late in training; no number depends on it (empty: none)."""
@@ -532,11 +537,18 @@ class Config:
     @property
     def is_paper_scale(self) -> bool:
         """True only for the paper preset without overrides (the paper's full scale)."""
-        return self.preset == "paper" and config_hash(self) == config_hash(_paper())
+        return self.preset == "paper" and _content(self) == _content(_paper())
 
     def to_dict(self) -> dict[str, Any]:
         """Plain nested dict (JSON-serialisable)."""
         return dataclasses.asdict(self)
+
+
+def _content(cfg: Config) -> dict[str, Any]:
+    """What a config computes: everything but ``run`` (how it runs)."""
+    d = cfg.to_dict()
+    d.pop("run")
+    return d
 
 
 # ----------------------------------------- Presets -----------------------------------------
@@ -559,8 +571,7 @@ def _book() -> Config:
         ),
         compare_with="long",
         dqn=DQNConfig(episodes=2_500, seeds=(0, 1, 2, 3)),
-        # chapter 10's variants, in the order they run (2 x 100 core-minutes each on AMD
-        # EPYC AVX2; the per-sample stand-in and authors_code about 2.5 times that)
+        # chapter 10's variants, in the order they run (the ledger says why each)
         sensitivity=SensitivityConfig(
             variants=(
                 "authors_target",
@@ -573,7 +584,6 @@ def _book() -> Config:
                 "authors_init",
                 "authors_code",
                 "min_fuel_demos",
-                # the authors' lander-era QLearn (#44), clip and defaults first
                 "authors_clip",
                 "qlearn_defaults",
                 "failure_region_demos",
@@ -607,12 +617,7 @@ def _smoke() -> Config:
         preset="smoke",
         scale_note="SMOKE RUN: a handful of episodes per stage, for CI only; numbers mean nothing",
         demos=DemoConfig(n_demos=4, n_intervals=30, random_memory_size=3_000),
-        dqn=DQNConfig(
-            episodes=4,
-            seeds=(0, 1),
-            buffer_size=5_000,
-            checkpoint_every=2,
-        ),
+        dqn=DQNConfig(episodes=4, seeds=(0, 1), buffer_size=5_000, checkpoint_every=2),
         eqlm=EQLMConfig(k0_demo=200, k0_random=200),
         select=SelectConfig(init_seeds=2, episodes=2, best_agent_seeds=3),
         # the two pairs the paper compares in Table 4, and their cross terms
@@ -654,175 +659,11 @@ PRESETS: dict[str, typing.Callable[[], Config]] = {
 }
 
 
-# ---------------------------- Validation of ranges (beyond types) ----------------------------
-
-_POSITIVE = {
-    "env.isp",
-    "env.g0",
-    "env.dt",
-    "env.disturbance_period",
-    "env.rk4_substeps",
-    "env.v0",
-    "env.tau_high",
-    "env.tau_low",
-    "env.tgo_eps",
-    "env.max_steps",
-    "env.dry_mass",
-    "env.climb_margin",
-    "env.x_lim",
-    "env.v_lim",
-    "demos.n_demos",
-    "demos.n_intervals",
-    "demos.eps_track",
-    "demos.eps_effort",
-    "demos.random_memory_size",
-    "demos.track_kp",
-    "demos.track_kd",
-    "demos.vt_gain",
-    "demos.ipopt_mu_init",
-    "demos.ipopt_tol",
-    "demos.ipopt_acceptable_tol",
-    "demos.ipopt_acceptable_iter",
-    "demos.ipopt_max_iter",
-    "demos.ipopt_retry_mu_init",
-    "dqn.learning_rate",
-    "dqn.episodes",
-    "dqn.batch_agent",
-    "dqn.batch_demo",
-    "dqn.target_sync",
-    "dqn.per_sample_chunks",
-    "dqn.buffer_size",
-    "dqn.checkpoint_every",
-    "eqlm.k0_demo",
-    "eqlm.k0_random",
-    "eqlm.minibatch",
-    "eqlm.steps_per_update",
-    "eqlm.gamma_reg",
-    "eqlm.pinv_rcond",
-    "select.init_seeds",
-    "select.episodes",
-    "select.best_agent_seeds",
-    "pareto.episodes",
-    "evaluate.offline_episodes",
-    "evaluate.eval_episodes",
-    "evaluate.timing_updates",
-    "study.offline_episodes",
-    "study.online_episodes",
-    "study.a_seeds",
-    "study.seed_episodes",
-    "run.workers",
-    "run.snapshots_before_end",
-    "gap.follower_gains",
-    "gap.branch_altitudes",
-    "sensitivity.eval_episodes",
-    "bellman.profile_steps",
-    "sensitivity.objective_brake_steps",
-}
-_NON_NEGATIVE = {
-    "env.disturbance_std",
-    "sensitivity.objective_steps",
-    "bellman.bulk_episodes",
-    "bellman.map_others",
-    "demos.max_retries",
-    "demos.brake_floor_altitude",
-    "dqn.learning_starts",
-    "dqn.margin_loss",
-    "dqn.clip_norm",
-    "demos.region_demos",
-    "eqlm.target_every",
-    "pareto.max_pairs",
-}
-_UNIT_INTERVAL = {
-    "dqn.gamma",
-    "eqlm.gamma",
-    "dqn.epsilon_start",
-    "dqn.epsilon_end",
-    "dqn.epsilon_ratio",
-}
-_CHOICES = {
-    "demos.objective": ("shaped", "min_fuel"),
-    "demos.ipopt_mu_strategy": ("monotone", "adaptive"),
-    "eqlm.dtype": ("float32", "float64"),
-    "eqlm.init": ("eq9", "ridge_prior"),
-    "dqn.td_target": ("taken_action", "vector"),
-    "demos.tracking": ("closed_loop", "open_loop"),
-    "dqn.optimizer": ("rmsprop", "tf1_rmsprop"),
-    "dqn.init": ("glorot", "uniform_0_0.1"),
-    "dqn.loss_reduction": ("mean", "sum"),
-    "run.backend": ("local", "ray"),
-    "run.device": ("cpu", "cuda"),
-}
-
-
-def _check_leaf(key: str, value: Any) -> None:
-    if key in _CHOICES and value not in _CHOICES[key]:
-        raise ConfigError(f"{key}={value!r} is not one of {_CHOICES[key]}")
-    numbers = value if isinstance(value, tuple) else (value,)
-    for v in numbers:
-        if not isinstance(v, int | float) or isinstance(v, bool):
-            continue
-        if key in _POSITIVE and not v > 0:
-            raise ConfigError(f"{key}={value!r} must be > 0")
-        if key in _NON_NEGATIVE and not v >= 0:
-            raise ConfigError(f"{key}={value!r} must be >= 0")
-        if key in _UNIT_INTERVAL and not 0 <= v <= 1:
-            raise ConfigError(f"{key}={value!r} must lie in [0, 1]")
-
-
 def validate(cfg: Config) -> Config:
-    """Check every leaf's range and the cross-field rules; return ``cfg`` unchanged."""
-    for section in fields(cfg):
-        sub = getattr(cfg, section.name)
-        if not dataclasses.is_dataclass(sub):
-            continue
-        for f in fields(sub):
-            _check_leaf(f"{section.name}.{f.name}", getattr(sub, f.name))
-    if cfg.eqlm.steps_per_update > cfg.eqlm.minibatch:
-        raise ConfigError("eqlm.steps_per_update must not exceed eqlm.minibatch")
-    if (cfg.eqlm.minibatch - cfg.eqlm.steps_per_update) % 2:
-        raise ConfigError(
-            "eqlm.minibatch - eqlm.steps_per_update must be even (split equally between the "
-            "demonstration and random-action memories)"
-        )
-    if cfg.study.a_seeds > cfg.select.best_agent_seeds:
-        raise ConfigError("study.a_seeds must not exceed select.best_agent_seeds")
-    if cfg.study.seed_episodes > cfg.select.episodes:
-        raise ConfigError("study.seed_episodes must not exceed select.episodes")
-    if not cfg.eqlm.pinv_rcond < 1:
-        raise ConfigError("eqlm.pinv_rcond must lie in (0, 1): it is relative to the largest")
-    if cfg.env.init_low[6] <= cfg.env.dry_mass:
-        raise ConfigError("env.dry_mass must be below the initial mass")
-    if any(lo > hi for lo, hi in zip(cfg.env.init_low, cfg.env.init_high, strict=True)):
-        raise ConfigError("env.init_low must not exceed env.init_high")
-    if any(k >= cfg.dqn.episodes for k in cfg.run.snapshots_before_end):
-        raise ConfigError("run.snapshots_before_end must all lie below dqn.episodes")
-    if cfg.dqn.batch_agent + cfg.dqn.batch_demo > cfg.dqn.buffer_size:
-        raise ConfigError("dqn.buffer_size must hold at least one minibatch")
-    if cfg.dqn.per_sample and cfg.dqn.margin_loss > 0:
-        raise ConfigError("dqn.per_sample (the per-sample stand-in) has no margin loss")
-    d = cfg.dqn
-    if (d.per_sample or d.margin_loss > 0) and (d.clip_norm > 0 or d.loss_reduction != "mean"):
-        raise ConfigError("dqn.clip_norm and loss_reduction 'sum' take plain minibatch steps")
-    lo, hi = cfg.demos.region_v_i
-    if not cfg.env.init_low[3] <= lo < hi <= cfg.env.init_high[3]:
-        raise ConfigError(f"demos.region_v_i {(lo, hi)} must lie in Table 1's v_i range")
-    if cfg.dqn.per_sample_chunks > cfg.dqn.batch_agent + cfg.dqn.batch_demo:
-        raise ConfigError("dqn.per_sample_chunks must not exceed the minibatch's size")
-    # the variants' names and seeds are checked where they are used
-    # (lander.choices.check_variants), so that overriding dqn.seeds alone still loads
-    if len(set(cfg.sensitivity.variants)) != len(cfg.sensitivity.variants):
-        raise ConfigError("sensitivity.variants must not repeat a name")
-    protocol = cfg.sensitivity.protocol_variants
-    if len(set(protocol)) != len(protocol) or not set(protocol) <= set(cfg.sensitivity.variants):
-        raise ConfigError(
-            f"sensitivity.protocol_variants {list(protocol)} must be "
-            f"distinct names of sensitivity.variants {list(cfg.sensitivity.variants)}: the "
-            "protocol flies the seeds that stage trains"
-        )
-    if cfg.compare_with and (cfg.compare_with not in PRESETS or cfg.compare_with == cfg.preset):
-        raise ConfigError(
-            f"compare_with must name another preset ({preset_names()}), got {cfg.compare_with!r}"
-        )
+    """Check every leaf's range (:func:`lander.fields.check_ranges`) and the rules between
+    fields (:func:`lander.config_rules.check_rules`); return ``cfg`` unchanged."""
+    check_ranges(cfg)
+    check_rules(cfg, tuple(PRESETS))
     return cfg
 
 
@@ -836,96 +677,13 @@ def preset_names() -> list[str]:
 
 def valid_keys() -> list[str]:
     """Every dotted key that an override may name."""
-    cfg = PRESETS["paper"]()
-    keys = []
-    for section in fields(cfg):
-        sub = getattr(cfg, section.name)
-        if dataclasses.is_dataclass(sub):
-            keys += [f"{section.name}.{f.name}" for f in fields(sub)]
-    return keys
-
-
-def _coerce(key: str, annotation: Any, raw: Any) -> Any:
-    """Turn ``raw`` (a string from the command line, or a Python value) into the leaf's type."""
-    if isinstance(annotation, str):
-        annotation = eval(annotation, vars(typing), {})  # noqa: S307 - annotations are ours
-    origin = typing.get_origin(annotation)
-    if origin is tuple:
-        args = typing.get_args(annotation)
-        if isinstance(raw, str):
-            raw = [p for p in raw.strip("()[] ").split(",") if p.strip()]
-        if not isinstance(raw, list | tuple):
-            raise ConfigError(f"{key} expects a tuple, got {raw!r}")
-        elem = args[0]
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_coerce(key, elem, r) for r in raw)
-        if len(raw) != len(args):
-            raise ConfigError(f"{key} expects {len(args)} values, got {len(raw)}")
-        return tuple(_coerce(key, a, r) for a, r in zip(args, raw, strict=True))
-    if annotation is bool:
-        if isinstance(raw, bool):
-            return raw
-        if isinstance(raw, str) and raw.lower() in ("true", "false"):
-            return raw.lower() == "true"
-        raise ConfigError(f"{key} expects true/false, got {raw!r}")
-    if annotation is int:
-        if isinstance(raw, bool):
-            raise ConfigError(f"{key} expects an integer, got {raw!r}")
-        if isinstance(raw, int):
-            return raw
-        if isinstance(raw, str):
-            try:
-                return int(raw.strip())
-            except ValueError:
-                pass
-        raise ConfigError(f"{key} expects an integer, got {raw!r}")
-    if annotation is float:
-        if isinstance(raw, int | float) and not isinstance(raw, bool):
-            return float(raw)
-        if isinstance(raw, str):
-            try:
-                return float(raw.strip())
-            except ValueError:
-                pass
-        raise ConfigError(f"{key} expects a number, got {raw!r}")
-    if annotation is str:
-        if isinstance(raw, str):
-            return raw.strip()
-        raise ConfigError(f"{key} expects a string, got {raw!r}")
-    if isinstance(annotation, types.UnionType):
-        raise ConfigError(f"{key}: union types are not overridable")
-    raise ConfigError(f"{key}: unsupported type {annotation!r}")
+    return leaf_keys(PRESETS["paper"]())
 
 
 def apply_overrides(cfg: Config, overrides: dict[str, Any] | list[str] | None) -> Config:
-    """Return ``cfg`` with dotted overrides applied and validated.
-
-    ``overrides`` is a mapping ``{"dqn.episodes": 200}`` or a list of ``"key=value"``
-    strings as given on the command line.
-    """
-    if not overrides:
-        return validate(cfg)
-    if isinstance(overrides, list | tuple):
-        parsed: dict[str, Any] = {}
-        for item in overrides:
-            if "=" not in item:
-                raise ConfigError(f"override {item!r} is not of the form key=value")
-            k, v = item.split("=", 1)
-            parsed[k.strip()] = v
-        overrides = parsed
-    keys = valid_keys()
-    for key, raw in overrides.items():
-        if key not in keys:
-            near = [k for k in keys if k.split(".")[-1] == key.split(".")[-1]]
-            hint = f" Did you mean {near}?" if near else ""
-            raise ConfigError(f"unknown config key {key!r}.{hint} Valid keys: {', '.join(keys)}")
-        section_name, leaf = key.split(".")
-        section = getattr(cfg, section_name)
-        ftype = {f.name: f.type for f in fields(section)}[leaf]
-        value = _coerce(key, ftype, raw)
-        _check_leaf(key, value)
-        cfg = replace(cfg, **{section_name: replace(section, **{leaf: value})})
-    return validate(cfg)
+    """``cfg`` with dotted overrides (``{"dqn.episodes": 200}`` or ``["dqn.episodes=200"]``)
+    applied, each parsed and range-checked (:mod:`lander.fields`), then :func:`validate`d."""
+    return validate(set_leaves(cfg, overrides or {}, valid_keys()))
 
 
 def load_config(preset: str, overrides: dict[str, Any] | list[str] | None = None) -> Config:
@@ -933,118 +691,3 @@ def load_config(preset: str, overrides: dict[str, Any] | list[str] | None = None
     if preset not in PRESETS:
         raise ConfigError(f"unknown preset {preset!r}; valid presets: {preset_names()}")
     return apply_overrides(PRESETS[preset](), overrides)
-
-
-def _canonical(obj: Any) -> str:
-    return json.dumps(obj, sort_keys=True, separators=(",", ":"), default=str)
-
-
-def config_hash(cfg: Config) -> str:
-    """Stable 16-hex-digit hash of the whole configuration except ``run`` (how it runs)."""
-    d = cfg.to_dict()
-    d.pop("run")
-    return hashlib.sha256(_canonical(d).encode()).hexdigest()[:16]
-
-
-#: Fields added to a section after artifacts that depend on it were shipped, with the value
-#: the code already used before the field existed (JSON form). A field at that value is left
-#: out of its section's hash, so adding it does not make a shipped stage stale; any other
-#: value enters the hash, because the computation changed. Add a field here, at the value
-#: the code had, whenever a field is added to a section whose stages are shipped.
-HASH_LEGACY_VALUES: dict[str, Any] = {
-    "demos.track_kp": 0.05,
-    "demos.track_kd": 0.3,
-    "demos.brake_floor_altitude": 5.0,
-    "demos.vt_gain": 2.0,
-    "demos.ipopt_mu_init": 1e-2,
-    "demos.ipopt_mu_strategy": "monotone",
-    "demos.ipopt_tol": 1e-6,
-    "demos.ipopt_acceptable_tol": 1e-4,
-    "demos.ipopt_acceptable_iter": 15,
-    "demos.ipopt_max_iter": 2000,
-    "demos.ipopt_linear_solver": "mumps",
-    "demos.ipopt_retry_mu_init": [1e-3, 1e-2],
-    "dqn.td_target": "taken_action",
-    "demos.tracking": "closed_loop",
-    "dqn.double_q": False,
-    "dqn.per_sample": False,
-    "dqn.per_sample_chunks": 8,
-    "dqn.optimizer": "rmsprop",
-    "dqn.init": "glorot",
-    "dqn.timeout_terminal": False,
-    "dqn.loss_reduction": "mean",
-    "dqn.clip_norm": 0.0,
-    "dqn.sample_replacement": True,
-    "demos.region_demos": 0,
-    "demos.region_v_i": [-75.0, -60.0],
-    "sensitivity.protocol_variants": [],
-}
-
-
-def _hashed_section(name: str, values: dict[str, Any]) -> dict[str, Any]:
-    """A section's values as they enter the hash: legacy fields at their legacy value out."""
-    out = {}
-    for key, value in values.items():
-        dotted = f"{name}.{key}"
-        plain = json.loads(_canonical(value))
-        if dotted in HASH_LEGACY_VALUES and plain == HASH_LEGACY_VALUES[dotted]:
-            continue
-        out[key] = value
-    return out
-
-
-def section_hash(cfg: Config, sections: tuple[str, ...]) -> str:
-    """Stable hash of the named sections only (what one stage depends on); fields of
-    :data:`HASH_LEGACY_VALUES` at their legacy value are left out."""
-    d = cfg.to_dict()
-    sub = {s: _hashed_section(s, d[s]) for s in sorted(sections)}
-    return hashlib.sha256(_canonical(sub).encode()).hexdigest()[:16]
-
-
-def field_docs() -> dict[str, str]:
-    """Dotted key -> the docstring written under that field in this module."""
-    import ast
-    import inspect
-    import sys
-
-    tree = ast.parse(inspect.getsource(sys.modules[__name__]))
-    sections = {
-        f.type if isinstance(f.type, str) else f.type.__name__: f.name
-        for f in fields(Config)
-        if f.name not in ("preset", "scale_note")
-    }
-    out: dict[str, str] = {}
-    for node in tree.body:
-        if not (isinstance(node, ast.ClassDef) and node.name in sections):
-            continue
-        body = node.body
-        for a, b in zip(body, body[1:], strict=False):
-            if (
-                isinstance(a, ast.AnnAssign)
-                and isinstance(a.target, ast.Name)
-                and isinstance(b, ast.Expr)
-                and isinstance(b.value, ast.Constant)
-                and isinstance(b.value.value, str)
-            ):
-                out[f"{sections[node.name]}.{a.target.id}"] = " ".join(b.value.value.split())
-    return out
-
-
-def documented_choices(cfg: Config | None = None) -> list[dict[str, Any]]:
-    """Every leaf marked "(choice)": where the paper is silent and this project chose.
-
-    Returns dicts with ``key``, ``value`` (in ``cfg``, default the paper preset) and ``doc``.
-    """
-    cfg = cfg or load_config("paper")
-    rows = []
-    for key, doc in field_docs().items():
-        if "(choice)" in doc:
-            section, leaf = key.split(".")
-            rows.append(
-                {
-                    "key": key,
-                    "value": getattr(getattr(cfg, section), leaf),
-                    "doc": doc.replace("(choice) ", ""),
-                }
-            )
-    return rows

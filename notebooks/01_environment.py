@@ -175,7 +175,7 @@ show(
     ch.choices_table(cfg),
     "Documented choices: every setting where the paper is silent, with its value, its "
     "config key and the reason, read from the field docstrings of `lander/config.py` "
-    "(`lander.config.documented_choices`).",
+    "(`lander.book.kit.config_docs.documented_choices`).",
     cfg,
     name="documented-choices",
     note="why",

@@ -353,17 +353,17 @@ if len(protocol_rows):
 # ### The per-sample stand-in against a per-sample loop
 #
 # The 2019 cartpole agent took one optimiser step per sampled experience (plain gradient
-# descent, until c449fca); the authors' lander-era QLearn takes one per minibatch, as ours,
-# so no version of their code ran the loop measured here: one RMSProp step per sample, 200
-# per environment step. The `per_sample_standin` and `authors_code` variants, a silent
-# choice, replace that loop by the stand-in of `lander.learn.per_sample`: the loop's steps summed at fixed weights, each
-# sample's mean square replaced by the minibatch's mean, taken in chunks. How closely it
-# follows the loop is measured here, on this preset's own data (random-action transitions
-# standing in for the agent's replay, with demonstrations), at the first seed's initial
-# and pretrained weights: the cosine of each stand-in's weight change with the loop's, and
-# the ratio of their lengths (1 is the loop's). The first stand-in tried, one step of
-# 200 x lr on the minibatch mean, is measured beside it; it was replaced before it
-# finished.
+# descent, until c449fca); the authors' lander-era QLearn takes one per minibatch, as
+# ours, so no version of their code ran the loop measured here: one RMSProp step per
+# sample, 200 per environment step. The `per_sample_standin` and `authors_code` variants,
+# a silent choice, replace that loop by the stand-in of `lander.learn.per_sample`: the
+# loop's steps summed at fixed weights, each sample's mean square replaced by the
+# minibatch's mean, taken in chunks. How closely it follows the loop is measured here, on
+# this preset's own data (random-action transitions standing in for the agent's replay,
+# with demonstrations), at the first seed's initial and pretrained weights: the cosine of
+# each stand-in's weight change with the loop's, and the ratio of their lengths (1 is the
+# loop's). The first stand-in tried, one step of 200 x lr on the minibatch mean, is
+# measured beside it; it was replaced before it finished.
 
 # %%
 fidelity = lo.fidelity_rows(cfg)

@@ -30,7 +30,7 @@ from IPython.display import Markdown, display
 from lander.book.build import report_setup
 from lander.book.kit.layout import show
 from lander.book.report import provenance, report
-from lander.config import config_hash
+from lander.hashing import config_hash
 
 cfg = report_setup(preset, recompute, namespace=globals())
 

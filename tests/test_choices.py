@@ -9,7 +9,8 @@ import torch
 from lander import artifacts
 from lander.analysis import objective as ob
 from lander.choices import LEDGER, VARIANTS, ledger_rows, variant_config
-from lander.config import ConfigError, config_hash, load_config
+from lander.config import ConfigError, load_config
+from lander.hashing import config_hash
 from lander.learn.dqn import (
     double_q_values,
     dqn_update,

@@ -8,16 +8,15 @@ from pathlib import Path
 import pytest
 import yaml
 
+from lander.book.kit.config_docs import documented_choices
 from lander.config import (
     ConfigError,
-    config_hash,
-    documented_choices,
     load_config,
     preset_names,
-    section_hash,
     valid_keys,
     validate,
 )
+from lander.hashing import config_hash, section_hash
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -164,7 +163,7 @@ def test_fields_added_at_the_value_the_code_used_leave_the_hash_alone():
     import hashlib
     import json
 
-    from lander.config import HASH_LEGACY_VALUES
+    from lander.hashing import HASH_LEGACY_VALUES
     from lander.pipeline.stages import stage_hash
 
     book = load_config("book")

@@ -12,7 +12,8 @@ from scipy import stats
 
 from lander import artifacts
 from lander.analysis import gap as ga
-from lander.config import EnvConfig, load_config, section_hash
+from lander.config import EnvConfig, load_config
+from lander.hashing import section_hash
 from lander.sim import dynamics as dyn
 from lander.sim.env import MarsLanderEnv, action_to_thrust, thrust_to_action
 

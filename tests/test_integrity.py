@@ -71,7 +71,7 @@ def _make_chain(cfg, root: Path) -> None:
         artifacts.save_json(out / "demo_stats.json", {"kept": 4})
 
     def pretrain(out):
-        from lander.config import section_hash
+        from lander.hashing import section_hash
         from lander.learn.dqn import PRETRAIN_SECTIONS
 
         h = section_hash(cfg, PRETRAIN_SECTIONS)

@@ -8,7 +8,9 @@ LANDER = Path(__file__).resolve().parent.parent / "lander"
 
 #: Layers, lowest first: a module may import only from its own layer or a lower one.
 LAYERS = (
-    ("lander.config", "lander.artifacts", "lander.paper", "lander.choices"),
+    ("lander.fields", "lander.config_rules", "lander.config", "lander.hashing"),
+    ("lander.artifacts", "lander.paper"),
+    ("lander.choices",),
     ("lander.sim",),
     ("lander.learn",),
     ("lander.demos",),
@@ -19,9 +21,9 @@ LAYERS = (
 )
 #: Longest module, in lines; the paper's data and the config tree are allowed a little more.
 MAX_LINES = 800
-#: (the config tree: every leaf a documented choice; chapter 10's sensitivity section and
-#: the pretraining choices it varies took it past 870, the bellman stage's section past 1000)
-LONGER = {"lander.paper": 900, "lander.config": 1050}
+#: (the config: the field list, every leaf documented, and the presets; its ranges, parser,
+#: rules between fields, hashes and docstring reader live in their own modules)
+LONGER = {"lander.paper": 900, "lander.config": 700}
 
 
 def _modules() -> dict[str, Path]:

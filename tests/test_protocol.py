@@ -92,6 +92,8 @@ def _length(preset, episodes, rates, protocol_variants=(), protocol=None):
     agents = pd.DataFrame(rows)
     for col in ("ff_all_low", "ff_all_high"):
         agents[col] = agents["ff_all_rate"]
+    agents["ff_all_n"] = 1000  # the agent summary's counts, as the stage writes them
+    agents["ff_all_k"] = (agents["ff_all_rate"] * 1000).round().astype(int)
     for col in ("bulk_fuel_used", "bulk_k_velocity", "bulk_ij_position"):
         agents[col] = np.nan
     return R.LengthRecords(

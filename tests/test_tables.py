@@ -103,7 +103,7 @@ def test_environment_tables_set_ours_beside_the_paper():
 
 
 def test_every_documented_choice_names_its_config_key_and_value():
-    from lander.config import documented_choices
+    from lander.book.kit.config_docs import documented_choices
 
     choices = ch01.choices_table(CFG)
     docs = documented_choices(CFG)

@@ -28,7 +28,8 @@ import numpy as np
 import torch
 
 from lander import artifacts
-from lander.config import Config, DQNConfig, section_hash
+from lander.config import Config, DQNConfig
+from lander.hashing import section_hash
 from lander.learn.per_sample import per_sample_update
 from lander.learn.qnet import QNetwork, greedy_actions, max_q, squared_td_loss_backward
 from lander.learn.replay import ReplayBuffer, Transitions

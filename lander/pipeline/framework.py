@@ -22,7 +22,8 @@ from pathlib import Path
 from typing import Any
 
 from lander import artifacts
-from lander.config import Config, section_hash
+from lander.config import Config
+from lander.hashing import section_hash
 
 
 @dataclass(frozen=True)

@@ -228,11 +228,12 @@ def _split_doc(doc: str) -> tuple[str, str]:
 
 
 def choices_table(cfg: Config) -> pd.DataFrame:
-    """Every setting where the paper is silent (:func:`lander.config.documented_choices`):
+    """Every setting where the paper is silent
+    (:func:`lander.book.kit.config_docs.documented_choices`):
     what it sets with its config key below it (in code font: the name to override it
     with, ``--set KEY=VALUE``), its value in this preset and why, from the field's
     docstring."""
-    from lander.config import documented_choices
+    from lander.book.kit.config_docs import documented_choices
 
     rows = []
     for c in documented_choices(cfg):
