@@ -68,6 +68,11 @@ def _umask() -> int:
 _NEW_FILE_MODE = 0o666 & ~_umask()
 
 
+#: Called with each path :func:`atomic_path` has just written (the stage framework's status
+#: cache listens, so that a stage that writes is never read from it stale).
+AFTER_WRITE: list[Any] = []
+
+
 @contextlib.contextmanager
 def atomic_path(path: Path) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it over ``path`` on success. The
@@ -86,6 +91,8 @@ def atomic_path(path: Path) -> Iterator[Path]:
             mode = _NEW_FILE_MODE
         os.chmod(tmp, mode)
         os.replace(tmp, path)
+        for hook in AFTER_WRITE:
+            hook(path)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)

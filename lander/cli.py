@@ -66,6 +66,13 @@ def _episodes_done_text(cfg, seed: int) -> str:
 
 
 def _cmd_status(args: argparse.Namespace) -> int:
+    from lander.pipeline.framework import status_once
+
+    with status_once():  # a read-only command: each stage's status once
+        return _status(args)
+
+
+def _status(args: argparse.Namespace) -> int:
     from lander.pipeline import stages
 
     cfg = _config(args)

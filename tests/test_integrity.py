@@ -589,3 +589,36 @@ def test_the_cli_names_the_holder_and_exits_3(tmp_path, monkeypatch, capsys):
     finally:
         proc.kill()
         proc.wait()
+
+
+def test_a_build_asks_each_stage_once_and_a_write_inside_forgets(chain, monkeypatch):
+    """Inside status_once each stage's files are hashed once however often it is asked;
+    a write through lander.artifacts forgets what is known; outside, every call looks."""
+    from lander.pipeline import framework
+
+    cfg, root = chain
+    hashed = []
+    real = artifacts.sha256_file
+    monkeypatch.setattr(artifacts, "sha256_file", lambda p: hashed.append(p) or real(p))
+    with framework.status_once():
+        for _ in range(5):
+            assert all(_current(cfg, root).values())
+        first = len(hashed)
+        assert first == len({str(p) for p in hashed})  # no file hashed twice
+        # a stage writes (an output changed through lander.artifacts): known no more
+        path = stages.stage_path(cfg, "select", root) / "selection.json"
+        original = path.read_bytes()
+        artifacts.write_bytes(path, original + b" ")
+        assert not stages.stage_status(cfg, "select", root)["current"]
+        artifacts.write_bytes(path, original)
+        assert stages.stage_status(cfg, "select", root)["current"]
+        assert len(hashed) > first
+        with framework.status_once():  # nested: the same cache
+            n = len(hashed)
+            assert stages.stage_status(cfg, "select", root)["current"] and len(hashed) == n
+    # outside: a change by any means is seen at once
+    path.write_bytes(original + b" ")
+    assert not stages.stage_status(cfg, "select", root)["current"]
+    path.write_bytes(original)
+    assert stages.stage_status(cfg, "select", root)["current"]
+    assert framework._STATUS_CACHE is None

@@ -101,11 +101,16 @@ def notebook_setup(
     validate_parameters({"preset": preset, "recompute": recompute})
     cfg = load_config(preset)
     from lander.pipeline import stages as pipeline_stages
+    from lander.pipeline.framework import remember_statuses
     from lander.pipeline.parallel import limit_threads
 
     # what a notebook recomputes from the artifacts (eq 9 matrices, the closed-form check)
     # runs on one BLAS thread, as the stages do: the same numbers, and no oversubscription
     limit_threads()
+    # a notebook's kernel (its globals hold IPython's get_ipython) reads the same stages
+    # in cell after cell: each status once for the kernel's life
+    if namespace is not None and "get_ipython" in namespace:
+        remember_statuses()
 
     for stage in stages:
         st = pipeline_stages.stage_status(cfg, stage)
@@ -350,9 +355,12 @@ def write_summary(cfg: Config, path: Path = SUMMARY_PATH) -> Path:
     (``sensitivity.headline_markdown``), then claims reproduced per paper item and the
     grading rule, computed from this preset's artifacts (``report.summary_markdown``)."""
     from lander.book.report import report, sensitivity
+    from lander.pipeline.framework import status_once
 
-    headline = sensitivity.headline_markdown(sensitivity.findings(cfg))
-    text = headline + "\n\n" + report.summary_markdown(report.build_report(cfg, rng_seed=0), cfg)
+    with status_once():
+        headline = sensitivity.headline_markdown(sensitivity.findings(cfg))
+        rep = report.build_report(cfg, rng_seed=0)
+    text = headline + "\n\n" + report.summary_markdown(rep, cfg)
     path.parent.mkdir(parents=True, exist_ok=True)
     artifacts.write_bytes(path, (text + "\n").encode())
     return path

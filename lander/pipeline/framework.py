@@ -14,16 +14,18 @@ run of the same stage on the same data is refused at once, naming the holder's p
 
 from __future__ import annotations
 
+import contextlib
+import copy
 import functools
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from lander import artifacts
 from lander.config import Config
-from lander.hashing import section_hash
+from lander.hashing import config_hash, section_hash
 
 
 @dataclass(frozen=True)
@@ -113,8 +115,62 @@ def input_fingerprints(cfg: Config, stage: str, root: Path | None) -> dict[str, 
     return out
 
 
+#: Each stage's status, once per build (:func:`status_once`); None outside one.
+_STATUS_CACHE: dict[tuple, Any] | None = None
+
+
+def _forget_statuses(_path: Path) -> None:
+    if _STATUS_CACHE is not None:
+        _STATUS_CACHE.clear()
+
+
+artifacts.AFTER_WRITE.append(_forget_statuses)
+
+
+@contextlib.contextmanager
+def status_once() -> Iterator[None]:
+    """Within it, each stage's status (:func:`stage_status`) and each value of
+    :func:`once` is computed once, not again at every reader: a build asks about the same
+    stages dozens of times, each time hashing their files. Any write through
+    :mod:`lander.artifacts` forgets everything known, so a stage that runs inside is never
+    read stale. Nested uses share the outermost cache."""
+    global _STATUS_CACHE
+    outer = _STATUS_CACHE
+    if outer is None:
+        _STATUS_CACHE = {}
+    try:
+        yield
+    finally:
+        if outer is None:
+            _STATUS_CACHE = None
+
+
+def remember_statuses() -> None:
+    """:func:`status_once` for the rest of this process (a notebook's kernel, which reads
+    the stages for all its cells; writes still forget what is known)."""
+    global _STATUS_CACHE
+    if _STATUS_CACHE is None:
+        _STATUS_CACHE = {}
+
+
+def once(key: tuple, compute: Callable[[], Any]) -> Any:
+    """``compute()``, remembered under ``key`` inside :func:`status_once` (computed every
+    time outside it)."""
+    if _STATUS_CACHE is None:
+        return compute()
+    if key not in _STATUS_CACHE:
+        _STATUS_CACHE[key] = compute()
+    return _STATUS_CACHE[key]
+
+
 def stage_status(cfg: Config, stage: str, root: Path | None = None) -> dict[str, Any]:
-    """Whether a stage's artifacts exist and are current, and why not."""
+    """Whether a stage's artifacts exist and are current, and why not (once per
+    :func:`status_once`)."""
+    key = ("stage_status", cfg.preset, stage, str(root), config_hash(cfg))
+    return copy.deepcopy(once(key, lambda: _stage_status(cfg, stage, root)))
+
+
+def _stage_status(cfg: Config, stage: str, root: Path | None = None) -> dict[str, Any]:
     prov_path = stage_path(cfg, stage, root) / "provenance.json"
     if not prov_path.exists():
         return {"stage": stage, "exists": False, "current": False, "reason": "missing"}

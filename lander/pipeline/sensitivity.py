@@ -43,8 +43,10 @@ import pandas as pd
 
 from lander import artifacts
 from lander.config import Config
+from lander.hashing import config_hash
 from lander.pipeline.framework import (
     StageRun,
+    once,
     pool_options,
     register_stage,
     require_current,
@@ -287,7 +289,13 @@ def planned_tasks(cfg: Config) -> list[tuple[str, int]]:
 
 
 def finished_tasks(cfg: Config, root: Path | None = None) -> list[tuple[str, int]]:
-    """The (variant, seed) whose cached flights are current (read only)."""
+    """The (variant, seed) whose cached flights are current (read only; once per
+    :func:`lander.pipeline.framework.status_once`)."""
+    key = ("finished_tasks", cfg.preset, str(root), config_hash(cfg))
+    return list(once(key, lambda: _finished_tasks(cfg, root)))
+
+
+def _finished_tasks(cfg: Config, root: Path | None = None) -> list[tuple[str, int]]:
     from lander.learn.dqn import seed_dir
 
     done = []

@@ -686,8 +686,12 @@ def build_report(
     """
     # stale_ok: stages read as they are although an input changed (only `lander verify
     # --full`, whose re-run stage replaces an input of the stages after it in a scratch copy)
-    require_stages(cfg, [s for s in REPORT_STAGES if s not in stale_ok], root)
-    return grade_report(load_report_records(cfg, root), cfg, rng_seed, n_resamples=n_resamples)
+    from lander.pipeline.framework import status_once
+
+    with status_once():  # each stage's status once, not again at every loader
+        require_stages(cfg, [s for s in REPORT_STAGES if s not in stale_ok], root)
+        records = load_report_records(cfg, root)
+    return grade_report(records, cfg, rng_seed, n_resamples=n_resamples)
 
 
 def grade_report(
