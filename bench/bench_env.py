@@ -15,7 +15,7 @@ import numpy as np
 import lander  # noqa: F401
 from lander.config import EnvConfig
 from lander.sim import dynamics as dyn
-from lander.sim.env import _THRUST_ROWS, BatchedLanders, MarsLanderEnv
+from lander.sim.env import THRUST_ROWS, BatchedLanders, MarsLanderEnv
 
 
 def api_steps_per_s(n_steps: int = 60_000, *, unwrapped: bool = False) -> float:
@@ -39,7 +39,7 @@ def core_steps_per_s(n_steps: int = 60_000) -> float:
     isp_g0 = cfg.isp * cfg.g0
     t = time.perf_counter()
     for i in range(n_steps):
-        s = dyn.rk4_step(s, _THRUST_ROWS[i % 147], f, f, cfg.dt, cfg.gravity, isp_g0)
+        s = dyn.rk4_step(s, THRUST_ROWS[i % 147], f, f, cfg.dt, cfg.gravity, isp_g0)
         if i % 100 == 0:  # restart before the lander reaches the ground
             s = s0
     return n_steps / (time.perf_counter() - t)

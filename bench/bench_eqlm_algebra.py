@@ -17,7 +17,7 @@ numpy and scipy wheels each bundle an OpenBLAS with its own thread pool; with bo
 two threads, numpy's spinning gemm threads and scipy's LAPACK threads fought over the cores
 and ``update`` took 8 ms against 1.3 ms for its bare parts (ratio 6). ``update`` therefore
 runs scipy's LAPACK (the k x k LU and inverse) on one thread, restoring the setting after
-(``lander.learn.eqlm.algebra._lapack_single_thread``): same results, ratio back near 1.
+(``lander.learn.eqlm.algebra.lapack_single_thread``): same results, ratio back near 1.
 
 BLAS threads default to 1 because the replication targets a single-core onboard processor;
 multi-threaded BLAS would also make the small k x k pieces noisy on a shared machine. The
@@ -56,7 +56,7 @@ from collections.abc import Callable  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy.linalg import lapack  # noqa: E402
 
-from lander.learn.eqlm.algebra import _lapack_single_thread, ridge_init, update  # noqa: E402
+from lander.learn.eqlm.algebra import lapack_single_thread, ridge_init, update  # noqa: E402
 
 K, N_HIDDEN, M = 80, 300, 147
 GAMMA_REG = 1.0
@@ -88,7 +88,7 @@ def _batch(rng: np.random.Generator, k: int = K) -> tuple[np.ndarray, np.ndarray
 
 
 def _one_thread(fn: Callable[..., object], *args: object, **kw: object) -> object:
-    with _lapack_single_thread():
+    with lapack_single_thread():
         return fn(*args, **kw)
 
 

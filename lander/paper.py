@@ -10,26 +10,8 @@ Metric names match the per-episode record columns used by :mod:`lander.analysis.
 i/j velocity, m/s), ``k_velocity`` (terminal k velocity, m/s, signed: negative is downwards) and
 ``fuel_used`` (kg).
 
-Inconsistencies in the paper itself, kept here so a reproduction report does not blame them on
-the replication:
-
-* The sample landing of Section 4.3 / Figures 8-10 ends at x = (-0.089, -9.011, 0.024) m, i.e.
-  9.0 m from the landing site. The paper's own landing criterion (the kappa term of eq. 18)
-  needs ||x|| < x_lim = 5 m, so the trajectory shown as an example is not a successful landing
-  by that definition. (Its speed, 1.34 m/s, is within the 2 m/s limit. If the undefined ``r_z``
-  of eq. 18 is the altitude, the terminal 0.024 m also exceeds its 0.01 threshold.)
-* Every median terminal ij-position in Tables 3, 4 and 5 (7.2 to 14.9 m) exceeds x_lim = 5 m, so
-  fewer than half of the episodes in any reported configuration meet the eq. 18 position limit,
-  while Section 4.3 says that "in most cases each agent is able to successfully land close to
-  the desired location".
-* Table 4 reports k-velocity as positive (0.86 and 0.88 m/s), i.e. the absolute value used as
-  the Pareto objective, whereas Tables 3 and 5 report the signed (negative) k-velocity.
-* Section 4.3 states that the pretrained and online updated agents' fuel differs by "only 2kg";
-  the Table 5 medians (437.2 and 435.7 kg) differ by 1.5 kg (2 kg after rounding).
-* Section 4.1 quotes the mean reward over the last 100 episodes (-28.5) while Figure 4 plots
-  200-episode averages, so the number cannot be read off the figure.
-* The best A-dagger seed (Table 3, last row) is the best of 32 seeds judged on the same kind of
-  500-episode run it is reported on, so its row is optimistically biased by selection.
+Inconsistencies in the paper itself are :data:`KNOWN_ISSUES` (chapter 11 lists them), so that
+a reproduction report does not blame them on the replication.
 """
 
 from __future__ import annotations
@@ -243,18 +225,35 @@ TABLE5: dict[str, dict[str, MedianSD]] = {
 MINIBATCH_SIZES: tuple[int, ...] = (40, 80, 120, 160, 200)
 STEPS_PER_UPDATE: tuple[int, ...] = (2, 4, 8, 16, 32, 64, 128)
 
-#: Plain-language list of the paper's internal inconsistencies (see the module docstring).
+#: Our evaluated agents (the evaluate stage's ``agent`` column) and Table 5's row for each,
+#: as the paper prints them.
+TABLE5_AGENTS: dict[str, str] = {
+    "pretrained": "Pretrained",
+    "offline_updated": "Offline updated",
+    "online_updated": "Online updated",
+}
+
+#: Plain-language list of the paper's internal inconsistencies, each a sentence chapter 11
+#: prints; the detail behind each is in the comment above it.
 KNOWN_ISSUES: tuple[str, ...] = (
+    # ends at x = (-0.089, -9.011, 0.024) m; its speed, 1.34 m/s, is within the 2 m/s limit;
+    # if the undefined r_z of eq. 18 is the altitude, 0.024 m also exceeds its 0.01 threshold
     "The sample landing (Sec. 4.3, Figs. 8-10) ends 9.0 m from the site, which fails the "
     "paper's own landing criterion ||x|| < x_lim = 5 m (eq. 18).",
+    # Sec. 4.3: "in most cases each agent is able to successfully land close to the desired
+    # location"; fewer than half of the episodes of any configuration meet the limit
     "All median terminal ij-positions in Tables 3-5 (7.2-14.9 m) exceed x_lim = 5 m, so most "
     "episodes miss the eq. 18 position limit despite Sec. 4.3 describing most landings as "
     "successful.",
+    # the absolute value is the Pareto objective
     "Table 4 reports k-velocity as an absolute value (0.86, 0.88 m/s); Tables 3 and 5 report "
     "it signed.",
+    # Table 5's medians are 437.2 and 435.7 kg (2 kg after rounding)
     "Sec. 4.3 quotes a 2 kg fuel difference between pretrained and online updated agents; "
     "Table 5 medians differ by 1.5 kg.",
+    # -28.5 cannot be read off the figure
     "Sec. 4.1 quotes a last-100-episode mean reward while Fig. 4 shows 200-episode averages.",
+    # judged on the same kind of 500-episode run it is reported on
     "The best A-dagger seed row of Table 3 is the best of 32 seeds, so it is biased upwards by "
     "selection.",
 )
@@ -668,10 +667,10 @@ _SCALAR_LIST: list[PaperValue] = [
 SCALARS: dict[str, PaperValue] = {v.key: v for v in _SCALAR_LIST}
 
 
-def _slug(label: str) -> str:
-    """Turn a row label like 'Pretrained - seed 1' into a key fragment 'pretrained_seed1'."""
-    out = label.lower().replace(" - ", "_").replace("seed ", "seed").replace(" ", "_")
-    return out
+def row_key(label: str) -> str:
+    """Key fragment of a Table 3/5 row label, as the claims' keys use it ('Pretrained -
+    seed 1' -> 'pretrained_seed1', 'Best A seed' -> 'best_a_seed')."""
+    return label.lower().replace(" - ", "_").replace("seed ", "seed").replace(" ", "_")
 
 
 def _summary_frame(rows: dict, index: pd.Index) -> pd.DataFrame:
@@ -743,13 +742,13 @@ def _table_claims(
 ) -> list[PaperValue]:
     claims = []
     for label, cells in rows.items():
-        row_key = f"{label[0]}_{label[1]}" if isinstance(label, tuple) else _slug(label)
+        key = f"{label[0]}_{label[1]}" if isinstance(label, tuple) else row_key(label)
         for metric, cell in cells.items():
             for stat in STATS:
                 note = " (absolute value)" if abs_k and metric == "k_velocity" else ""
                 claims.append(
                     PaperValue(
-                        key=f"{table}.{row_key}.{metric}.{stat}",
+                        key=f"{table}.{key}.{metric}.{stat}",
                         value=float(getattr(cell, stat)),
                         unit=_METRIC_UNITS[metric],
                         ref=ref,

@@ -54,19 +54,19 @@ def crash_once(x: int, marker: str) -> int:
 
 
 def pretrain_crash_once(marker: str, **task: Any) -> dict[str, Any]:
-    """Test helper: :func:`lander.pipeline.pretraining._pretrain_one` whose first attempt (no
+    """Test helper: :func:`lander.pipeline.pretraining.pretrain_one` whose first attempt (no
     ``marker`` file yet) stops after one episode, leaving the checkpoint a worker killed
     mid-seed leaves, and dies by SIGKILL; the retry runs the task as given (which should
     pass ``resume=True`` to continue from the checkpoint). Never call it in the test
     process itself."""
-    from lander.pipeline.pretraining import _pretrain_one
+    from lander.pipeline.pretraining import pretrain_one
 
     path = Path(marker)
     if not path.exists():
-        _pretrain_one(**{**task, "stop_after": 1})
+        pretrain_one(**{**task, "stop_after": 1})
         path.touch()
         os.kill(os.getpid(), signal.SIGKILL)
-    return _pretrain_one(**task)
+    return pretrain_one(**task)
 
 
 def report_pid_and_sleep(folder: str, delay: float) -> int:
@@ -130,16 +130,16 @@ def pretrain_hang_on_node(marker: str, hang_node: str, **task: Any) -> dict[str,
     environment is ``hang_node``, the first attempt (no ``marker`` yet) pretrains one
     episode (its checkpoint), creates ``marker`` and then waits to be killed with its node;
     anywhere else, or once ``marker`` exists, it runs
-    :func:`lander.pipeline.pretraining._pretrain_one` as given (``resume=True`` continues
+    :func:`lander.pipeline.pretraining.pretrain_one` as given (``resume=True`` continues
     the checkpoint). Never call it in the test process itself."""
-    from lander.pipeline.pretraining import _pretrain_one
+    from lander.pipeline.pretraining import pretrain_one
 
     path = Path(marker)
     if os.environ.get("LANDER_TEST_NODE") == hang_node and not path.exists():
-        _pretrain_one(**{**task, "stop_after": 1})
+        pretrain_one(**{**task, "stop_after": 1})
         path.touch()
         time.sleep(600)  # the test kills this node long before
-    return _pretrain_one(**task)
+    return pretrain_one(**task)
 
 
 def random_transitions(n: int = 500, seed: int = 0):

@@ -195,11 +195,11 @@ def test_a_figure_writes_exactly_what_it_plots():
 
 def test_a_figure_of_data_needs_a_name():
     from lander.book.chapters.ch03_pretraining import schematic_pretraining
-    from lander.book.kit.figure_base import _stamp, is_schematic, show
+    from lander.book.kit.figure_base import is_schematic, show, stamp
 
     fig, ax = plt.subplots()
     ax.plot([0, 1], [0, 1])
-    _stamp(fig, "SMOKE RUN")
+    stamp(fig, "SMOKE RUN")
     assert not is_schematic(fig) and is_schematic(schematic_pretraining())
     with pytest.raises(ValueError, match="needs a name"):
         show(fig, "caption", name=None)

@@ -134,11 +134,9 @@ import sys, numpy as np
 from pathlib import Path
 from lander.config import load_config
 from lander.learn.dqn import train_seed
-from lander.learn.replay import Transitions
+from lander.testing import random_transitions
 cfg = load_config("smoke", {tiny!r})
-rng = np.random.default_rng(0); n = 500
-demos = Transitions.from_lists(rng.normal(size=(n, 7)), rng.integers(0, 147, n),
-    rng.normal(size=n), rng.normal(size=(n, 7)), (rng.random(n) < 0.05).astype(float))
+demos = random_transitions(500, 0)
 train_seed(cfg, 0, demos, Path(sys.argv[1]), resume=True, progress=False)
 """
 

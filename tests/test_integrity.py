@@ -533,20 +533,12 @@ def test_two_concurrent_pretrain_runs_and_a_kill_9(tmp_path):
     """The three cases of the issue on a real ``lander run pretrain``: a second run of the
     same stage is refused at once naming the first's pid; ``kill -9`` of the first leaves
     no worker behind, no lock held and whole checkpoints to resume from."""
-    from lander.learn.replay import Transitions
+    from lander.testing import random_transitions
 
     cfg = load_config("smoke")
-    rng = np.random.default_rng(0)
-    n = 400
 
     def demos(out):
-        Transitions.from_lists(
-            rng.normal(size=(n, 7)),
-            rng.integers(0, 147, n),
-            rng.normal(size=n),
-            rng.normal(size=(n, 7)),
-            (rng.random(n) < 0.05).astype(float),
-        ).save(out / "demonstrations.npz")
+        random_transitions(400, 0).save(out / "demonstrations.npz")
 
     _finish(cfg, "demos", tmp_path, demos)
     env = {**os.environ, "LANDER_DATA": str(tmp_path), "OMP_NUM_THREADS": "1"}

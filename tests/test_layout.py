@@ -152,3 +152,22 @@ def test_each_chapter_module_is_named_after_a_notebook():
     for p in rooms:
         stem = p.stem if p.suffix == ".py" else p.name
         assert stem.startswith("ch") and stem[2:] in notebooks, f"{p.name}: no notebook {stem[2:]}"
+
+
+def test_no_module_imports_another_modules_private_name():
+    """What another module needs is public: no `from lander.x import _name` across modules
+    (the package, its notebooks and benchmarks)."""
+    roots = [LANDER, LANDER.parent / "notebooks", LANDER.parent / "bench"]
+    bad = []
+    for path in (p for r in roots for p in r.rglob("*.py")):
+        me = ".".join(path.relative_to(LANDER.parent).with_suffix("").parts)
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("lander"):
+                if node.module == me:
+                    continue
+                bad += [
+                    f"{me}: {node.module}.{a.name}"
+                    for a in node.names
+                    if a.name.startswith("_") and not a.name.startswith("__")
+                ]
+    assert not bad, bad

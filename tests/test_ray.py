@@ -16,17 +16,17 @@ ray = pytest.importorskip("ray", reason="the Ray backend needs the extra: pip in
 from lander import artifacts  # noqa: E402
 from lander.config import load_config  # noqa: E402
 from lander.learn.dqn import seed_dir  # noqa: E402
-from lander.learn.replay import Transitions  # noqa: E402
 from lander.pipeline.parallel import (  # noqa: E402
     RAY_INSTALL,
     ray_session,
     run_tasks,
 )
-from lander.pipeline.pretraining import _pretrain_one  # noqa: E402
+from lander.pipeline.pretraining import pretrain_one  # noqa: E402
 from lander.testing import (  # noqa: E402
     crash_once,
     fail_on,
     pretrain_crash_once,
+    random_transitions,
     square_after,
     worker_threads,
 )
@@ -42,14 +42,7 @@ def ray_instance():
 
 
 def _demos_file(path, n=500, seed=0):
-    rng = np.random.default_rng(seed)
-    Transitions.from_lists(
-        rng.normal(size=(n, 7)),
-        rng.integers(0, 147, n),
-        rng.normal(size=n),
-        rng.normal(size=(n, 7)),
-        (rng.random(n) < 0.05).astype(float),
-    ).save(path)
+    random_transitions(n, seed).save(path)
     return str(path)
 
 
@@ -127,8 +120,8 @@ def test_pretraining_sweep_ray_equals_local(ray_instance, tmp_path):
     cfg = load_config("smoke", TINY)
     demos = _demos_file(tmp_path / "demos.npz")
     local, viaray = tmp_path / "local", tmp_path / "ray"
-    run_tasks(_pretrain_one, _pretrain_tasks(cfg, local, demos), 1)
-    ran = run_tasks(_pretrain_one, _pretrain_tasks(cfg, viaray, demos), 2, backend="ray")
+    run_tasks(pretrain_one, _pretrain_tasks(cfg, local, demos), 1)
+    ran = run_tasks(pretrain_one, _pretrain_tasks(cfg, viaray, demos), 2, backend="ray")
     assert [r["seed"] for r in ran] == [0, 1] and all(r["episodes_done"] == 2 for r in ran)
     _assert_same_seeds(local, viaray)
 
@@ -137,7 +130,7 @@ def test_pretraining_worker_killed_mid_seed_resumes_to_the_same_result(ray_insta
     cfg = load_config("smoke", TINY)
     demos = _demos_file(tmp_path / "demos.npz")
     local, viaray = tmp_path / "local", tmp_path / "ray"
-    run_tasks(_pretrain_one, _pretrain_tasks(cfg, local, demos), 1)
+    run_tasks(pretrain_one, _pretrain_tasks(cfg, local, demos), 1)
     tasks = [
         dict(t, marker=str(tmp_path / f"killed_{t['seed']}"))
         for t in _pretrain_tasks(cfg, viaray, demos, resume=True)

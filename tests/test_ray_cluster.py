@@ -28,7 +28,7 @@ from lander import artifacts  # noqa: E402
 from lander.config import load_config  # noqa: E402
 from lander.learn.dqn import seed_dir  # noqa: E402
 from lander.pipeline.parallel import SharedFilesystemError, run_tasks  # noqa: E402
-from lander.pipeline.pretraining import _pretrain_one  # noqa: E402
+from lander.pipeline.pretraining import pretrain_one  # noqa: E402
 from lander.testing import pretrain_hang_on_node, random_transitions  # noqa: E402
 
 TINY = {"dqn.hidden": (16, 16, 16), "dqn.episodes": 3, "dqn.checkpoint_every": 1}
@@ -157,9 +157,9 @@ def test_a_sweep_through_the_address_equals_the_local_backend(cluster, tmp_path)
     cfg = load_config("smoke", TINY)
     demos = _demos_file(tmp_path / "demos.npz")
     local, viaray = tmp_path / "local", tmp_path / "ray"
-    run_tasks(_pretrain_one, _tasks(cfg, local, demos), 1)
+    run_tasks(pretrain_one, _tasks(cfg, local, demos), 1)
     ran = run_tasks(
-        _pretrain_one, _tasks(cfg, viaray, demos), 2, "ray", cluster.address, shared_dir=tmp_path
+        pretrain_one, _tasks(cfg, viaray, demos), 2, "ray", cluster.address, shared_dir=tmp_path
     )
     assert [r["seed"] for r in ran] == [0, 1]
     _assert_same(local, viaray)
@@ -182,7 +182,7 @@ def test_a_node_that_cannot_see_the_artifact_folder_is_a_clear_error(cluster, tm
     try:
         cluster.wait_for(3)
         with pytest.raises(SharedFilesystemError, match="cannot see the artifact folder") as e:
-            run_tasks(_pretrain_one, [], 1, "ray", cluster.address, shared_dir=tmp_path)
+            run_tasks(pretrain_one, [], 1, "ray", cluster.address, shared_dir=tmp_path)
             run_tasks(len, [dict(obj=[1])], 1, "ray", cluster.address, shared_dir=tmp_path)
         assert str(tmp_path) in str(e.value) and "shared filesystem" in str(e.value)
         assert not list(tmp_path.glob(".lander-shared-*"))  # the marker is removed
@@ -195,7 +195,7 @@ def test_a_node_killed_mid_sweep_has_its_task_rerun_on_the_other(cluster, tmp_pa
     cfg = load_config("smoke", TINY)
     demos = _demos_file(tmp_path / "demos.npz")
     local, viaray = tmp_path / "local", tmp_path / "ray"
-    run_tasks(_pretrain_one, _tasks(cfg, local, demos), 1)
+    run_tasks(pretrain_one, _tasks(cfg, local, demos), 1)
     marker = tmp_path / "hung_on_b"
     tasks = [dict(t, marker=str(marker), hang_node="b") for t in _tasks(cfg, viaray, demos, True)]
     out: dict = {}

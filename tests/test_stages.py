@@ -70,11 +70,11 @@ def _smoke_ready():
 @pytest.mark.usefixtures("smoke_data")
 def test_eqlm_runs_are_deterministic_and_record_divergence(monkeypatch):
     cfg = _smoke_ready()
-    s = stages._selected(cfg, None)
+    s = stages.selected_run(cfg, None)
     args = (
         cfg,
         "evaluate",
-        stages._qnet_path(cfg, s["agent_seed"], None),
+        stages.pretrained_qnet_path(cfg, s["agent_seed"], None),
         str(stages.stage_path(cfg, "demos")),
     )
     kw = dict(

@@ -83,7 +83,7 @@ def test_branch_rows_sum_the_agents_own_rewards_and_each_continuation():
     agent = _agent(cfg)
     env = MarsLanderEnv(config=cfg.env)
     points = fl.BranchPoints(cfg.gap.branch_altitudes)
-    row, rewards = fl._flight(env, cfg, 0, lambda s: agent, watch=points)
+    row, rewards = fl.fly_episode(env, cfg, 0, lambda s: agent, watch=points)
     rows = pd.DataFrame(fl.branch_rows(cfg, agent, row, rewards, points))
     n_ctrl = 1 + 2 * len(cfg.gap.follower_gains)
     assert len(rows) == n_ctrl * len(points.at) and set(rows["altitude"]) == set(points.at)

@@ -33,7 +33,7 @@ import math
 
 import torch
 
-from lander.learn.qnet import QNetwork, _linears, body_activations
+from lander.learn.qnet import QNetwork, body_activations, linear_layers
 from lander.learn.tf1_rmsprop import TF1RMSprop
 
 
@@ -45,7 +45,7 @@ def per_sample_moments(
     a minibatch of the per-sample gradient of a loss whose derivative with respect to row
     i's 147 Q-values is ``dq[i]`` (shape (n, 147)), and of its elementwise square; ``acts``
     are the minibatch's :func:`~lander.learn.qnet.body_activations`."""
-    linears = _linears(net)
+    linears = linear_layers(net)
     top = acts[-1]
     out = {net.head.weight: (dq.T @ top, (dq * dq).T @ (top * top))}
     delta = (dq @ net.head.weight) * (1.0 - top * top)

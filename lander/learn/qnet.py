@@ -100,7 +100,7 @@ def feature_function(net: QNetwork):
     return f
 
 
-def _linears(net: QNetwork) -> list[nn.Linear]:
+def linear_layers(net: QNetwork) -> list[nn.Linear]:
     return [m for m in net.body if isinstance(m, nn.Linear)]
 
 
@@ -113,7 +113,7 @@ def body_activations(net: QNetwork, obs: torch.Tensor) -> list[torch.Tensor]:
     values are bitwise those of ``net.body`` (``tests/test_dqn.py`` checks it).
     """
     acts = [obs]
-    for lin in _linears(net):
+    for lin in linear_layers(net):
         acts.append(torch.addmm(lin.bias, acts[-1], lin.weight.T).tanh_())
     return acts
 
@@ -160,7 +160,7 @@ def squared_td_loss_backward(
     function owns; every value is the same IEEE operation on the same operands as the plain
     formulas (``a * b`` is ``b * a``; ``-(x) + 1`` rounds as ``1 - x``).
     """
-    linears = _linears(net)
+    linears = linear_layers(net)
     acts = body_activations(net, obs)
     top = acts[-1]
     w_rows = net.head.weight[action]  # (k, n_features): the taken actions' output weights

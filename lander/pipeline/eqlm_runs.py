@@ -197,13 +197,13 @@ def diverged_record(reason: str) -> dict[str, Any]:
     }
 
 
-def _records_frame(rows: list[dict]):
+def records_frame(rows: list[dict]):
     import pandas as pd
 
     return pd.DataFrame(rows)
 
 
-def _qnet_path(cfg: Config, agent_seed: int, root: Path | None) -> str:
+def pretrained_qnet_path(cfg: Config, agent_seed: int, root: Path | None) -> str:
     from lander.learn.dqn import seed_dir
 
     return str(seed_dir(stage_path(cfg, "pretrain", root), agent_seed) / "qnet.pt")
@@ -231,7 +231,7 @@ def eqlm_task(records_path: str, **run: Any) -> str:
     t0 = time.perf_counter()
     rows = eqlm_run(**run)
     path = Path(records_path)
-    artifacts.save_records(path, _records_frame(rows))
+    artifacts.save_records(path, records_frame(rows))
     artifacts.write_bytes(task_checksum_path(path), f"{artifacts.sha256_file(path)}\n".encode())
     print(
         f"[{run['stage']}] {Path(records_path).stem}: {len(rows)} episodes in "

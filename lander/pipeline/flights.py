@@ -137,7 +137,7 @@ def fly(
     return rec
 
 
-def _flight(
+def fly_episode(
     env, cfg: Config, ep: int, make: Callable[[np.ndarray], Policy | None], watch=None
 ) -> tuple[dict, np.ndarray]:
     """One evaluate episode under ``make``'s controller: its row (the end-of-episode
@@ -156,15 +156,15 @@ def _flight(
     return row, rewards
 
 
-def _flight_row(env, cfg: Config, ep: int, make: Callable[[np.ndarray], Policy | None]) -> dict:
-    """The row of :func:`_flight`."""
-    return _flight(env, cfg, ep, make)[0]
+def flight_row(env, cfg: Config, ep: int, make: Callable[[np.ndarray], Policy | None]) -> dict:
+    """The row of :func:`fly_episode`."""
+    return fly_episode(env, cfg, ep, make)[0]
 
 
 def agent_rows(env, cfg: Config, agent: GreedyAgent, labels: dict[str, Any]) -> list[dict]:
-    """The agent on every evaluate episode (:func:`_flight_row`), each row with ``labels``."""
+    """The agent on every evaluate episode (:func:`flight_row`), each row with ``labels``."""
     return [
-        {**labels, **_flight_row(env, cfg, ep, lambda s: agent)}
+        {**labels, **flight_row(env, cfg, ep, lambda s: agent)}
         for ep in range(cfg.evaluate.eval_episodes)
     ]
 
@@ -228,7 +228,7 @@ def branch_controllers(cfg: Config, agent: GreedyAgent) -> dict[tuple[str, float
     return out
 
 
-def _to_go(rewards: np.ndarray, info: dict, gamma: float) -> dict[str, Any]:
+def to_go(rewards: np.ndarray, info: dict, gamma: float) -> dict[str, Any]:
     return {
         "return_to_go": exact_sum(rewards),
         "discounted_to_go": td.discounted_return(rewards, gamma),
@@ -243,7 +243,7 @@ def _to_go(rewards: np.ndarray, info: dict, gamma: float) -> dict[str, Any]:
 def branch_rows(
     cfg: Config, agent: GreedyAgent, row: dict, rewards: np.ndarray, points: BranchPoints
 ) -> list[dict]:
-    """One flight of ``agent`` (its row and rewards from :func:`_flight`) continued from each
+    """One flight of ``agent`` (its row and rewards from :func:`fly_episode`) continued from each
     of ``points`` by itself (what it did) and by each :func:`branch_controllers`: per
     continuation the eq 18 return from there, its discounted sum with the agent's own
     ``dqn.gamma`` (eq 1, what DQN maximises), the steps left and the touchdown; each row
@@ -256,10 +256,10 @@ def branch_rows(
         base = {"episode": row["episode"], "altitude": h, "branch_step": t}
         base["q_max"] = float(np.max(agent.q(obs)))
         own = {"rewards": rewards[t:], "info": row}
-        out.append({**base, "controller": "agent", "gain": np.nan, **_to_go(**own, gamma=gamma)})
+        out.append({**base, "controller": "agent", "gain": np.nan, **to_go(**own, gamma=gamma)})
         for (name, gain), policy in controllers.items():
             cont = continue_flight(point, policy)
-            out.append({**base, "controller": name, "gain": gain, **_to_go(**cont, gamma=gamma)})
+            out.append({**base, "controller": name, "gain": gain, **to_go(**cont, gamma=gamma)})
     return out
 
 
@@ -273,7 +273,7 @@ def agent_flights(
     thr = cfg.gap.freefall_k_velocity
     for ep in range(cfg.evaluate.eval_episodes):
         points = BranchPoints(cfg.gap.branch_altitudes)
-        row, rewards = _flight(env, cfg, ep, lambda s: agent, watch=points)
+        row, rewards = fly_episode(env, cfg, ep, lambda s: agent, watch=points)
         rows.append({**labels, **row})
         if not ga.free_fall(row["k_velocity"], thr):
             branches += [{**labels, **b} for b in branch_rows(cfg, agent, row, rewards, points)]
@@ -323,7 +323,7 @@ def follower_rows(env, cfg: Config) -> list[dict]:
         for carry in (True, False):
             label = {"gain": float(gain), "quantiser": "carry" if carry else "nearest"}
             rows += [
-                {**label, **_flight_row(env, cfg, ep, make_for(gain, carry))}
+                {**label, **flight_row(env, cfg, ep, make_for(gain, carry))}
                 for ep in range(cfg.evaluate.eval_episodes)
             ]
     return rows

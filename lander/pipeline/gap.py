@@ -383,11 +383,11 @@ def _pipeline_agent_agrees(cfg, root, agent_seed, init_seed, ref, episodes) -> i
     import gymnasium as gym
 
     from lander.learn.eqlm.agent import run_episode
-    from lander.pipeline.stages import _qnet_path, make_agent
+    from lander.pipeline.stages import make_agent, pretrained_qnet_path
 
     agent = make_agent(
         cfg,
-        _qnet_path(cfg, agent_seed, root),
+        pretrained_qnet_path(cfg, agent_seed, root),
         str(require_current(cfg, "demos", root)),
         agent_seed=agent_seed,
         init_seed=init_seed,

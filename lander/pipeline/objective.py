@@ -32,10 +32,10 @@ from lander.config import Config
 from lander.pipeline.flights import (
     GreedyAgent,
     Policy,
-    _flight,
-    _to_go,
     branch_controllers,
     continue_flight,
+    fly_episode,
+    to_go,
 )
 from lander.pipeline.stages import eval_episode_seed
 
@@ -96,7 +96,7 @@ def objective_rows(env, cfg: Config, agent: GreedyAgent, flights: pd.DataFrame) 
     falls = flights[ga.free_fall(flights["k_velocity"].to_numpy(), cfg.gap.freefall_k_velocity)]
     for ep in falls["episode"].astype(int):
         points = StepPoints(s for s in steps if s > 0)
-        row, rewards = _flight(env, cfg, ep, lambda s: agent, watch=points)
+        row, rewards = fly_episode(env, cfg, ep, lambda s: agent, watch=points)
         if 0 in steps:
             obs, info = env.reset(seed=eval_episode_seed(cfg, "evaluate", ep))
             points.at[0] = (0, np.array(obs), np.array(info["state"]), copy.deepcopy(env))
@@ -104,11 +104,11 @@ def objective_rows(env, cfg: Config, agent: GreedyAgent, flights: pd.DataFrame) 
             point = points.at[t]
             base = {"episode": ep, "branch_step": t, "q_max": float(np.max(agent.q(point[1])))}
             base.update({f"s{i}": float(v) for i, v in enumerate(point[2])})
-            own = _to_go(rewards[t:], row, gamma)
+            own = to_go(rewards[t:], row, gamma)
             rows.append({**base, "controller": "agent", "param": np.nan, **own})
             for (name, param), policy in controllers.items():
                 cont = continue_flight(point, policy)
                 rows.append(
-                    {**base, "controller": name, "param": param, **_to_go(**cont, gamma=gamma)}
+                    {**base, "controller": name, "param": param, **to_go(**cont, gamma=gamma)}
                 )
     return pd.DataFrame(rows)

@@ -66,7 +66,7 @@ def load_memories(cfg: Config, root: Path | None = None):
 # ---------------------------------------------------------------------------------------
 
 
-def _pretrain_one(
+def pretrain_one(
     cfg: Config,
     seed: int,
     out_dir: str,
@@ -177,7 +177,7 @@ def _run_pretraining(
             # checked again under the lock: the run that held it may have finished it
             if not finished(s)
         ]
-        results = run_tasks(_pretrain_one, tasks, **pool_options(cfg))
+        results = run_tasks(pretrain_one, tasks, **pool_options(cfg))
     done = [s for s in d.seeds if finished(s)]
     summary = {"ran": results, "finished_seeds": done}
     if len(done) == len(d.seeds):

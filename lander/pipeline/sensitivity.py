@@ -92,10 +92,10 @@ def _flights_key(cfg: Config, vcfg: Config, seed: int) -> dict[str, Any]:
 
 def fly_agent(cfg: Config, qnet_path: Path, episodes: int) -> pd.DataFrame:
     """A pretrained network, greedy with fixed weights, on the evaluate stage's episodes
-    0 .. ``episodes`` - 1 (:func:`lander.pipeline.flights._flight_row`: the rows chapter 9
+    0 .. ``episodes`` - 1 (:func:`lander.pipeline.flights.flight_row`: the rows chapter 9
     flies), each row with the episode's initial state (m, m/s, kg)."""
     from lander.learn.dqn import load_qnet
-    from lander.pipeline.flights import GreedyAgent, _flight_row
+    from lander.pipeline.flights import GreedyAgent, flight_row
     from lander.pipeline.stages import eval_episode_seed
     from lander.sim.env import MarsLanderEnv
 
@@ -105,7 +105,7 @@ def fly_agent(cfg: Config, qnet_path: Path, episodes: int) -> pd.DataFrame:
     for ep in range(episodes):
         _, info = env.reset(seed=eval_episode_seed(cfg, "evaluate", ep))
         x0 = {f"x0_{i}": float(v) for i, v in enumerate(info["state"])}
-        rows.append({**_flight_row(env, cfg, ep, lambda s: agent), **x0})
+        rows.append({**flight_row(env, cfg, ep, lambda s: agent), **x0})
     return pd.DataFrame(rows)
 
 

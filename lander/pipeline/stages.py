@@ -22,8 +22,6 @@ from lander import artifacts
 from lander.config import Config
 from lander.pipeline.eqlm_runs import (  # noqa: F401 - re-exported
     SELECTION_RULE,
-    _qnet_path,
-    _records_frame,
     clear_tasks,
     diverged_note,
     diverged_record,
@@ -32,6 +30,8 @@ from lander.pipeline.eqlm_runs import (  # noqa: F401 - re-exported
     eval_episode_seed,
     load_records,
     make_agent,
+    pretrained_qnet_path,
+    records_frame,
     run_resumable_tasks,
     run_score,
     scaled_median_sum,
@@ -90,7 +90,7 @@ def run_select(
         return dict(
             cfg=cfg,
             stage="select",
-            qnet_path=_qnet_path(cfg, agent_seed, root),
+            qnet_path=pretrained_qnet_path(cfg, agent_seed, root),
             demos_dir=demos_dir,
             agent_seed=agent_seed,
             init_seed=init_seed,
@@ -228,7 +228,7 @@ def run_pareto(
         f"k{k:03d}_n{n:03d}": dict(
             cfg=cfg,
             stage="pareto",
-            qnet_path=_qnet_path(cfg, sel["best_agent"], root),
+            qnet_path=pretrained_qnet_path(cfg, sel["best_agent"], root),
             demos_dir=demos_dir,
             agent_seed=sel["best_agent"],
             init_seed=sel["best_init_seed"],
@@ -291,26 +291,26 @@ def load_pareto(cfg: Config, root: Path | None = None) -> dict[str, Any]:
 # offline, evaluate (Table 5, Figures 5-7), trajectory (Figures 8-10), timing (Figure 11)
 # ---------------------------------------------------------------------------------------
 
-_EQLM_SECTIONS = ("env", "demos", "dqn", "eqlm", "select", "pareto", "evaluate")
+EQLM_SECTIONS = ("env", "demos", "dqn", "eqlm", "select", "pareto", "evaluate")
 
 
-def _selected(cfg: Config, root: Path | None) -> dict[str, int]:
+def selected_run(cfg: Config, root: Path | None) -> dict[str, int]:
     sel = load_selection(cfg, root)
     par = load_pareto(cfg, root)["selected"]
     return {"agent_seed": sel["best_agent"], "init_seed": sel["best_init_seed"], **par}
 
 
-@register_stage("offline", _EQLM_SECTIONS, ("pareto",), "EQLM updates carried across episodes")
+@register_stage("offline", EQLM_SECTIONS, ("pareto",), "EQLM updates carried across episodes")
 def run_offline(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
     """``evaluate.offline_episodes`` episodes of EQLM updates carried from episode to
     episode, from the best agent and A seed with the selected pair; saves beta and A."""
     job = StageRun(cfg, "offline", root)
-    s = _selected(cfg, root)
+    s = selected_run(cfg, root)
     out = stage_path(cfg, "offline", root)
     rows = eqlm_run(
         cfg,
         "offline",
-        _qnet_path(cfg, s["agent_seed"], root),
+        pretrained_qnet_path(cfg, s["agent_seed"], root),
         str(require_current(cfg, "demos", root)),
         agent_seed=s["agent_seed"],
         init_seed=s["init_seed"],
@@ -320,7 +320,7 @@ def run_offline(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, An
         steps_per_update=s["steps_per_update"],
         save_state=str(out / "offline_state.npz"),
     )
-    artifacts.save_records(out / "episodes.npz", _records_frame(rows))
+    artifacts.save_records(out / "episodes.npz", records_frame(rows))
     return job.finish(
         seeds=[s["agent_seed"], s["init_seed"]],
         episodes={"offline": cfg.evaluate.offline_episodes},
@@ -329,7 +329,7 @@ def run_offline(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, An
 
 
 @register_stage(
-    "evaluate", _EQLM_SECTIONS, ("offline",), "pretrained, offline- and online-updated agents"
+    "evaluate", EQLM_SECTIONS, ("offline",), "pretrained, offline- and online-updated agents"
 )
 def run_evaluate(
     cfg: Config, root: Path | None = None, *, resume: bool = False, **_: Any
@@ -338,13 +338,13 @@ def run_evaluate(
     task): pretrained (no updates), offline updated (no online updates), online updated
     (each episode restarts from the offline-updated beta and A)."""
     job = StageRun(cfg, "evaluate", root)
-    s = _selected(cfg, root)
+    s = selected_run(cfg, root)
     demos_dir = str(require_current(cfg, "demos", root))
     state = str(require_current(cfg, "offline", root) / "offline_state.npz")
     common = dict(
         cfg=cfg,
         stage="evaluate",
-        qnet_path=_qnet_path(cfg, s["agent_seed"], root),
+        qnet_path=pretrained_qnet_path(cfg, s["agent_seed"], root),
         demos_dir=demos_dir,
         agent_seed=s["agent_seed"],
         init_seed=s["init_seed"],
@@ -385,10 +385,10 @@ def _offline_updated_agent(cfg: Config, root: Path | None):
 
     from lander.pipeline.parallel import limit_threads
 
-    s = _selected(cfg, root)
+    s = selected_run(cfg, root)
     agent = make_agent(
         cfg,
-        _qnet_path(cfg, s["agent_seed"], root),
+        pretrained_qnet_path(cfg, s["agent_seed"], root),
         str(require_current(cfg, "demos", root)),
         agent_seed=s["agent_seed"],
         init_seed=s["init_seed"],
@@ -401,7 +401,7 @@ def _offline_updated_agent(cfg: Config, root: Path | None):
 
 
 @register_stage(
-    "trajectory", _EQLM_SECTIONS, ("offline",), "the online agent from the paper's state"
+    "trajectory", EQLM_SECTIONS, ("offline",), "the online agent from the paper's state"
 )
 def run_trajectory(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
     """One online-updating episode from the paper's initial condition (Figures 8-10)."""
@@ -430,7 +430,7 @@ def run_trajectory(cfg: Config, root: Path | None = None, **_: Any) -> dict[str,
     )
 
 
-@register_stage("timing", _EQLM_SECTIONS, ("offline",), "online update times as measured onboard")
+@register_stage("timing", EQLM_SECTIONS, ("offline",), "online update times as measured onboard")
 def run_timing(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
     """``evaluate.timing_updates`` online updates, each timed from adding the latest
     experience to assigning the new weights (the paper's definition, Figure 11)."""
@@ -492,7 +492,7 @@ def run_eqlm_init(
     agent_seed = int((seeds or [cfg.dqn.seeds[0]])[0])
     agent = make_agent(
         cfg,
-        _qnet_path(cfg, agent_seed, root),
+        pretrained_qnet_path(cfg, agent_seed, root),
         str(require_current(cfg, "demos", root)),
         agent_seed=agent_seed,
         init_seed=0,
@@ -522,7 +522,7 @@ def run_online(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any
     common = dict(
         cfg=cfg,
         stage="eqlm-smoke",
-        qnet_path=_qnet_path(cfg, agent_seed, root),
+        qnet_path=pretrained_qnet_path(cfg, agent_seed, root),
         demos_dir=str(require_current(cfg, "demos", root)),
         agent_seed=agent_seed,
         init_seed=0,
@@ -532,7 +532,7 @@ def run_online(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any
     rows = eqlm_run(**common, mode="online", labels={"mode": "online"}) + eqlm_run(
         **common, mode="offline", labels={"mode": "offline"}
     )
-    artifacts.save_records(stage_path(cfg, "online", root) / "episodes.npz", _records_frame(rows))
+    artifacts.save_records(stage_path(cfg, "online", root) / "episodes.npz", records_frame(rows))
     return job.finish(
         seeds=[agent_seed, 0],
         episodes={"online": cfg.evaluate.eval_episodes, "offline": cfg.evaluate.eval_episodes},

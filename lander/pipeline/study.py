@@ -17,18 +17,18 @@ from lander.config import (
     Config,
 )
 from lander.pipeline.stages import (
-    _EQLM_SECTIONS,
+    EQLM_SECTIONS,
     SELECTION_RULE,
     StageRun,
-    _qnet_path,
-    _selected,
     clear_tasks,
     load_records,
     make_agent,
+    pretrained_qnet_path,
     register_stage,
     require_current,
     run_resumable_tasks,
     run_score,
+    selected_run,
     stage_path,
 )
 
@@ -71,7 +71,7 @@ def _is_config_variant(cfg: Config, variant: str) -> bool:
 
 @register_stage(
     "init-study",
-    (*_EQLM_SECTIONS, "study"),
+    (*EQLM_SECTIONS, "study"),
     ("pareto",),
     "every A initialisation variant, offline and online, on the same episodes (beyond the paper)",
 )
@@ -87,10 +87,10 @@ def run_init_study(
     of the select stage's protocol (read from the select stage's records for the variant it
     ran). Every run is a resumable task."""
     job = StageRun(cfg, "init-study", root)
-    s = _selected(cfg, root)
+    s = selected_run(cfg, root)
     st = cfg.study
     demos_dir = str(require_current(cfg, "demos", root))
-    qnet = _qnet_path(cfg, s["agent_seed"], root)
+    qnet = pretrained_qnet_path(cfg, s["agent_seed"], root)
     pair = {"minibatch": s["minibatch"], "steps_per_update": s["steps_per_update"]}
     tasks: dict[str, dict[str, Any]] = {}
     for v in STUDY_VARIANTS:
@@ -190,7 +190,7 @@ def study_seed_scores(cfg: Config, df, root: Path | None) -> dict[str, list[floa
     """Selection scores (:func:`run_score`) of the best agent's A seeds 0..a_seeds-1 over
     their first ``study.seed_episodes`` episodes, per updating variant; the variant the
     select stage ran is scored from the select stage's records (the same episodes)."""
-    s = _selected(cfg, root)
+    s = selected_run(cfg, root)
     st = cfg.study
     out = {}
     for v, spec in STUDY_VARIANTS.items():

@@ -147,7 +147,7 @@ def _verify_prefix(
     if shipped.empty:
         return False, f"{label}: no shipped episodes"
     episodes = min(episodes, len(shipped))  # a smoke run's tasks are shorter than the prefix
-    ours = stages._records_frame(stages.eqlm_run(cfg, stage, episodes=episodes, **run))
+    ours = stages.records_frame(stages.eqlm_run(cfg, stage, episodes=episodes, **run))
     cols = [c for c in ours.columns if c in shipped.columns]
     head = shipped.iloc[:episodes][cols].reset_index(drop=True)
     here, made_on = _here(here), stage_kernels(cfg, stage)
@@ -161,7 +161,7 @@ def _verify_prefix(
 
 def _common(cfg: Config, agent_seed: int, init_seed: int) -> dict:
     return dict(
-        qnet_path=stages._qnet_path(cfg, agent_seed, None),
+        qnet_path=stages.pretrained_qnet_path(cfg, agent_seed, None),
         demos_dir=str(stages.require_current(cfg, "demos")),
         agent_seed=agent_seed,
         init_seed=init_seed,
@@ -190,7 +190,7 @@ def verify_select(cfg: Config, episodes: int = EQLM_PREFIX) -> list[tuple[bool, 
 
 def verify_pareto(cfg: Config, episodes: int = EQLM_PREFIX) -> tuple[bool, str]:
     """The first episodes of the selected (minibatch, steps per update) pair."""
-    s = stages._selected(cfg, None)
+    s = stages.selected_run(cfg, None)
     k, n = s["minibatch"], s["steps_per_update"]
     return _verify_prefix(
         cfg,
@@ -209,7 +209,7 @@ def verify_pareto(cfg: Config, episodes: int = EQLM_PREFIX) -> tuple[bool, str]:
 
 def verify_offline(cfg: Config, episodes: int = OFFLINE_PREFIX) -> tuple[bool, str]:
     """Recompute the first ``episodes`` offline EQLM episodes (carried) and compare."""
-    s = stages._selected(cfg, None)
+    s = stages.selected_run(cfg, None)
     return _verify_prefix(
         cfg,
         "offline",
@@ -227,7 +227,7 @@ def verify_offline(cfg: Config, episodes: int = OFFLINE_PREFIX) -> tuple[bool, s
 
 def verify_evaluate(cfg: Config, episodes: int = EQLM_PREFIX) -> list[tuple[bool, str]]:
     """The first episodes of each of the three evaluated agents (Table 5)."""
-    s = stages._selected(cfg, None)
+    s = stages.selected_run(cfg, None)
     state = str(stages.require_current(cfg, "offline") / "offline_state.npz")
     base = {
         **_common(cfg, s["agent_seed"], s["init_seed"]),

@@ -40,7 +40,7 @@ THRUST_TABLE = np.array(
     [(fi, fj, fk) for fi in LEVELS_I for fj in LEVELS_J for fk in LEVELS_K], dtype=np.float64
 )
 THRUST_TABLE.setflags(write=False)
-_THRUST_ROWS = [tuple(float(c) for c in row) for row in THRUST_TABLE]
+THRUST_ROWS = [tuple(float(c) for c in row) for row in THRUST_TABLE]
 
 
 def action_to_thrust(a: int | np.ndarray) -> np.ndarray:
@@ -379,7 +379,7 @@ class MarsLanderEnv(gym.Env):
         if a is None or not 0 <= a < N_ACTIONS:
             raise ValueError(f"invalid action {action!r}: expected an integer in [0, {N_ACTIONS})")
         cfg = self.cfg
-        thrust = _THRUST_ROWS[a]
+        thrust = THRUST_ROWS[a]
         advance, u0, u1 = knot_schedule(self._t, cfg.disturbance_period)
         if advance:
             self._knot0, self._knot1 = self._knot1, self._draw_knot()

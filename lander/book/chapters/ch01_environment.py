@@ -15,7 +15,7 @@ from matplotlib.figure import Figure
 from lander import paper
 from lander.book.kit import figure_base
 from lander.book.kit.figure_base import (
-    _stamp,
+    stamp,
 )
 from lander.book.kit.layout import Named
 from lander.config import Config, EnvConfig
@@ -105,7 +105,7 @@ def target_velocity_field(
     cax = fig.add_axes((0.915, 0.2, 0.012, 0.72))
     cbar = fig.colorbar(ScalarMappable(norm=norm, cmap="viridis"), cax=cax)
     cbar.set_label("target speed (m/s)")
-    return _stamp(fig, scale_note, layout=False)
+    return stamp(fig, scale_note, layout=False)
 
 
 def thrust_levels_table(cfg: Config) -> pd.DataFrame:

@@ -16,9 +16,9 @@ from matplotlib.patches import Patch
 from lander import artifacts
 from lander.book.kit import figure_base
 from lander.book.kit.figure_base import (
-    _get,
-    _stamp,
-    _target_along,
+    field_of,
+    stamp,
+    target_along,
 )
 from lander.config import Config, EnvConfig
 from lander.pipeline.stages import require_current
@@ -57,12 +57,12 @@ def demo_comparison(
     fig, axes = plt.subplots(2, 3, figsize=(12.5, 7.0))
     for m_i, method in enumerate(methods):
         run = runs[method][0]
-        states = np.asarray(_get(run, "states"), dtype=float)
-        thrusts = np.asarray(_get(run, "thrusts"), dtype=float)
+        states = np.asarray(field_of(run, "states"), dtype=float)
+        thrusts = np.asarray(field_of(run, "thrusts"), dtype=float)
         t = np.arange(len(states)) * env_cfg.dt
         color = f"C{m_i}"
         axes[0, 0].plot(t, states[:, 2], color=color, label=method)
-        err = np.linalg.norm(states[:, 3:6] - _target_along(states, env_cfg), axis=1)
+        err = np.linalg.norm(states[:, 3:6] - target_along(states, env_cfg), axis=1)
         axes[0, 1].plot(t, err, color=color, label=method)
         effort = np.linalg.norm(thrusts / fmax, axis=1)
         axes[0, 2].step(t[1:], effort, where="pre", color=color, lw=0.7, alpha=0.8, label=method)
@@ -83,16 +83,16 @@ def demo_comparison(
     x = np.arange(n_ic)
     for m_i, method in enumerate(methods):
         rolls = list(runs[method])[:n_ic]
-        rewards = [float(_get(r, "total_reward", np.nan)) for r in rolls]
-        fuels = [float(_get(r, "fuel_used", np.nan)) for r in rolls]
-        landed = [bool(_get(r, "landed", False)) for r in rolls]
+        rewards = [float(field_of(r, "total_reward", np.nan)) for r in rolls]
+        fuels = [float(field_of(r, "fuel_used", np.nan)) for r in rolls]
+        landed = [bool(field_of(r, "landed", False)) for r in rolls]
         hatches = ["" if ok else "//" for ok in landed]
         pos = x + (m_i - (len(methods) - 1) / 2) * width
         for ax, vals in ((axes[1, 0], rewards), (axes[1, 2], fuels)):
             bars = ax.bar(pos, vals, width, color=f"C{m_i}", label=method, edgecolor="0.2")
             for bar, hatch in zip(bars, hatches, strict=True):
                 bar.set_hatch(hatch)
-        terms = _get(rolls[0], "reward_terms") or {}
+        terms = field_of(rolls[0], "reward_terms") or {}
         names = ("tracking", "effort", "constant", "landing_bonus")
         tpos = np.arange(len(names)) + (m_i - (len(methods) - 1) / 2) * width
         axes[1, 1].bar(tpos, [float(terms.get(nm, 0.0)) for nm in names], width, color=f"C{m_i}")
@@ -108,7 +108,7 @@ def demo_comparison(
     handles.append(Patch(fc="white", ec="0.2", hatch="//"))
     names.append("no landing (eq 18)")
     axes[1, 2].legend(handles, names, fontsize=7.5, loc="lower right")
-    return _stamp(fig, scale_note)
+    return stamp(fig, scale_note)
 
 
 def _counts_text(counts: dict | None) -> str:

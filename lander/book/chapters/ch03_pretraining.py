@@ -18,10 +18,10 @@ from lander.analysis.metrics import moving_average
 from lander.book.kit import figure_base
 from lander.book.kit.figure_base import (
     SCHEMATIC_NOTE,
-    _stamp,
+    stamp,
 )
 from lander.book.kit.layout import Code
-from lander.book.kit.schematic_base import _arrow, _Box, _canvas
+from lander.book.kit.schematic_base import FlowBox, arrow, schematic_canvas
 from lander.config import Config
 
 #: :func:`lander.book.kit.figure_base.caption` naming this module as the drawing code.
@@ -90,7 +90,7 @@ def learning_curve(
     ax2.set_ylabel(f"seed {best_seed}")
     if ax2.get_legend_handles_labels()[0]:
         ax2.legend(fontsize=7.5, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
-    return _stamp(fig, scale_note)
+    return stamp(fig, scale_note)
 
 
 def learning_curve_lengths(
@@ -128,7 +128,7 @@ def learning_curve_lengths(
     ax.set_title("Pretraining at two lengths", fontsize=10)
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-    return _stamp(fig, scale_note)
+    return stamp(fig, scale_note)
 
 
 #: Table 2's parameters: the reader's name (the paper's symbol, what it is) and the
@@ -280,8 +280,8 @@ def schematic_pretraining(scale_note: str = SCHEMATIC_NOTE) -> Figure:
     memory update the Q-network by gradient descent on the TD error of eqs 1-2, with a
     target network; the output is a pretrained Q-network.
     """
-    fig, ax = _canvas(11.5, 6.0, "Offline pretraining with optimal-control demonstrations")
-    ocp = _Box(
+    fig, ax = schematic_canvas(11.5, 6.0, "Offline pretraining with optimal-control demonstrations")
+    ocp = FlowBox(
         ax,
         0.3,
         5.0,
@@ -290,15 +290,15 @@ def schematic_pretraining(scale_note: str = SCHEMATIC_NOTE) -> Figure:
         "Optimal control problems\n(nominal dynamics,\nTable 1 initial states)",
         "compute",
     )
-    demo = _Box(ax, 4.0, 5.0, 2.7, 1.5, "Demonstration\nreplay memory", "memory")
-    env = _Box(
+    demo = FlowBox(ax, 4.0, 5.0, 2.7, 1.5, "Demonstration\nreplay memory", "memory")
+    env = FlowBox(
         ax, 0.3, 0.9, 2.9, 1.6, "Environment\nMars descent, eqs 15-26\n(random $F_{env}$)", "env"
     )
-    mem = _Box(ax, 4.0, 0.9, 2.7, 1.6, "Agent's replay\nmemory", "memory")
-    batch = _Box(
+    mem = FlowBox(ax, 4.0, 0.9, 2.7, 1.6, "Agent's replay\nmemory", "memory")
+    batch = FlowBox(
         ax, 7.5, 5.0, 3.0, 1.5, "Minibatch\n$k$ = 100 agent\n+ $k_{demo}$ = 100 demos", "compute"
     )
-    grad = _Box(
+    grad = FlowBox(
         ax,
         7.5,
         2.95,
@@ -307,23 +307,23 @@ def schematic_pretraining(scale_note: str = SCHEMATIC_NOTE) -> Figure:
         "TD targets (eq 1), error (eq 2)\nRMSProp step on $\\theta$",
         "compute",
     )
-    qnet = _Box(
+    qnet = FlowBox(
         ax, 7.5, 0.9, 3.0, 1.6, "Agent: Q-network $Q_\\theta$\n(300, 200, 300) tanh", "agent"
     )
-    target = _Box(
+    target = FlowBox(
         ax, 11.2, 3.6, 2.5, 1.4, "Target network $\\theta^T$\ncopied every\n$n_T$ = 65", "agent"
     )
-    out = _Box(ax, 11.2, 0.9, 2.5, 1.6, "Pretrained\nQ-network\n(output)", "output")
+    out = FlowBox(ax, 11.2, 0.9, 2.5, 1.6, "Pretrained\nQ-network\n(output)", "output")
 
-    _arrow(ax, ocp.right(), demo.left(), "tracked with\ndiscrete actions", offset=(0, 0.45))
-    _arrow(ax, demo.right(), batch.left(), "$k_{demo}$", offset=(0, 0.22))
-    _arrow(ax, mem.top(0.8), batch.left(0.25), "$k$", offset=(-0.25, 0.0))
-    _arrow(ax, batch.bottom(), grad.top())
-    _arrow(ax, grad.bottom(), qnet.top(), "update $\\theta$", offset=(0.55, 0.0))
-    _arrow(ax, qnet.top(0.9), target.bottom(0.2), "copy", offset=(0.3, -0.1))
-    _arrow(ax, target.left(0.3), grad.right(0.7), "$\\max_a Q_{\\theta^T}$", offset=(0, 0.3))
-    _arrow(ax, env.right(0.5), mem.left(0.5), "$(s, a, r, s')$", offset=(0, 0.22))
-    _arrow(
+    arrow(ax, ocp.right(), demo.left(), "tracked with\ndiscrete actions", offset=(0, 0.45))
+    arrow(ax, demo.right(), batch.left(), "$k_{demo}$", offset=(0, 0.22))
+    arrow(ax, mem.top(0.8), batch.left(0.25), "$k$", offset=(-0.25, 0.0))
+    arrow(ax, batch.bottom(), grad.top())
+    arrow(ax, grad.bottom(), qnet.top(), "update $\\theta$", offset=(0.55, 0.0))
+    arrow(ax, qnet.top(0.9), target.bottom(0.2), "copy", offset=(0.3, -0.1))
+    arrow(ax, target.left(0.3), grad.right(0.7), "$\\max_a Q_{\\theta^T}$", offset=(0, 0.3))
+    arrow(ax, env.right(0.5), mem.left(0.5), "$(s, a, r, s')$", offset=(0, 0.22))
+    arrow(
         ax,
         qnet.bottom(0.3),
         env.bottom(0.7),
@@ -331,6 +331,6 @@ def schematic_pretraining(scale_note: str = SCHEMATIC_NOTE) -> Figure:
         rad=-0.28,
         offset=(0, -0.85),
     )
-    _arrow(ax, env.top(0.75), qnet.left(0.8), "state $s$, reward $r$", rad=-0.35, offset=(0, 0.6))
-    _arrow(ax, qnet.right(), out.left(), "after all\nepisodes", offset=(0.0, 0.35))
-    return _stamp(fig, scale_note)
+    arrow(ax, env.top(0.75), qnet.left(0.8), "state $s$, reward $r$", rad=-0.35, offset=(0, 0.6))
+    arrow(ax, qnet.right(), out.left(), "after all\nepisodes", offset=(0.0, 0.35))
+    return stamp(fig, scale_note)

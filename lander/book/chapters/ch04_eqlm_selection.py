@@ -12,9 +12,9 @@ from matplotlib.figure import Figure
 from lander.book.kit import figure_base
 from lander.book.kit.figure_base import (
     SCHEMATIC_NOTE,
-    _stamp,
+    stamp,
 )
-from lander.book.kit.schematic_base import _arrow, _Box, _canvas
+from lander.book.kit.schematic_base import FlowBox, arrow, schematic_canvas
 from lander.config import Config
 from lander.pipeline.stages import require_current
 
@@ -27,12 +27,12 @@ def eq9_matrix_table(cfg: Config) -> pd.DataFrame:
     seed: its rank (at most m = 147 of N~ = 300), how far from symmetric it is, and the
     extreme real parts of its eigenvalues (an RLS inverse covariance would be symmetric
     positive definite and of full rank)."""
-    from lander.pipeline.stages import _qnet_path, load_selection, make_agent
+    from lander.pipeline.stages import load_selection, make_agent, pretrained_qnet_path
 
     sel = load_selection(cfg)
     agent = make_agent(
         cfg,
-        _qnet_path(cfg, sel["best_agent"], None),
+        pretrained_qnet_path(cfg, sel["best_agent"], None),
         str(require_current(cfg, "demos")),
         agent_seed=sel["best_agent"],
         init_seed=sel["best_init_seed"],
@@ -57,10 +57,10 @@ def schematic_initialisation(scale_note: str = SCHEMATIC_NOTE) -> Figure:
     through the frozen hidden layers (eq 3) into H (eq 4); their eq 1 targets form T (eq 5);
     with the pretrained output weights beta_0, A-dagger = beta_0 [H^T T]^dagger (eq 9).
     """
-    fig, ax = _canvas(11.5, 5.6, "Offline EQLM initialisation of $A^\\dagger$")
-    demo = _Box(ax, 0.2, 4.6, 2.6, 1.5, "Demonstration\nreplay memory", "memory")
-    rand = _Box(ax, 0.2, 1.0, 2.6, 1.5, "Random-action\nreplay memory", "memory")
-    batch = _Box(
+    fig, ax = schematic_canvas(11.5, 5.6, "Offline EQLM initialisation of $A^\\dagger$")
+    demo = FlowBox(ax, 0.2, 4.6, 2.6, 1.5, "Demonstration\nreplay memory", "memory")
+    rand = FlowBox(ax, 0.2, 1.0, 2.6, 1.5, "Random-action\nreplay memory", "memory")
+    batch = FlowBox(
         ax,
         3.5,
         2.7,
@@ -69,7 +69,7 @@ def schematic_initialisation(scale_note: str = SCHEMATIC_NOTE) -> Figure:
         "Initial minibatch\n$k_0$ = 2000:\n1000 demos + 1000 random\n$(s, a, r, s')$",
         "compute",
     )
-    hidden = _Box(
+    hidden = FlowBox(
         ax,
         6.8,
         4.6,
@@ -78,7 +78,7 @@ def schematic_initialisation(scale_note: str = SCHEMATIC_NOTE) -> Figure:
         "Pretrained hidden layers\n(frozen), eq 3\n$y = (f_3 \\circ f_2 \\circ f_1)(s)$",
         "agent",
     )
-    targets = _Box(
+    targets = FlowBox(
         ax,
         6.8,
         1.0,
@@ -87,10 +87,10 @@ def schematic_initialisation(scale_note: str = SCHEMATIC_NOTE) -> Figure:
         "Targets $t_j$, eq 1\n($\\gamma$ = 0.9, current $\\beta_0$)",
         "compute",
     )
-    beta = _Box(ax, 6.8, 2.95, 2.9, 1.3, "Pretrained output\nweights $\\beta_0$", "agent")
-    hmat = _Box(ax, 10.4, 4.6, 1.5, 1.5, "$H$\n$k_0 \\times \\tilde N$\neq 4", "matrix")
-    tmat = _Box(ax, 10.4, 1.0, 1.5, 1.5, "$T$\n$k_0 \\times m$\neq 5", "matrix")
-    amat = _Box(
+    beta = FlowBox(ax, 6.8, 2.95, 2.9, 1.3, "Pretrained output\nweights $\\beta_0$", "agent")
+    hmat = FlowBox(ax, 10.4, 4.6, 1.5, 1.5, "$H$\n$k_0 \\times \\tilde N$\neq 4", "matrix")
+    tmat = FlowBox(ax, 10.4, 1.0, 1.5, 1.5, "$T$\n$k_0 \\times m$\neq 5", "matrix")
+    amat = FlowBox(
         ax,
         12.3,
         2.7,
@@ -99,16 +99,16 @@ def schematic_initialisation(scale_note: str = SCHEMATIC_NOTE) -> Figure:
         "$A^\\dagger_{t=0}$\n$= \\beta_0 [H^T T]^\\dagger$\neq 9",
         "matrix",
     )
-    _arrow(ax, demo.right(0.3), batch.left(0.75), "1000", offset=(0, 0.25))
-    _arrow(ax, rand.right(0.7), batch.left(0.25), "1000", offset=(0, -0.25))
-    _arrow(ax, batch.right(0.8), hidden.left(0.4), "states $s$", offset=(0, 0.2))
-    _arrow(ax, batch.right(0.2), targets.left(0.6), "$a, r, s'$", offset=(0, -0.2))
-    _arrow(ax, hidden.right(), hmat.left())
-    _arrow(ax, targets.right(), tmat.left())
-    _arrow(ax, beta.bottom(), targets.top(), "Q-values")
-    _arrow(ax, beta.right(), amat.left(0.5), offset=(0, 0.2))
-    _arrow(ax, hmat.right(0.3), amat.top(0.5), rad=-0.2)
-    _arrow(ax, tmat.right(0.7), amat.bottom(0.5), rad=0.2)
+    arrow(ax, demo.right(0.3), batch.left(0.75), "1000", offset=(0, 0.25))
+    arrow(ax, rand.right(0.7), batch.left(0.25), "1000", offset=(0, -0.25))
+    arrow(ax, batch.right(0.8), hidden.left(0.4), "states $s$", offset=(0, 0.2))
+    arrow(ax, batch.right(0.2), targets.left(0.6), "$a, r, s'$", offset=(0, -0.2))
+    arrow(ax, hidden.right(), hmat.left())
+    arrow(ax, targets.right(), tmat.left())
+    arrow(ax, beta.bottom(), targets.top(), "Q-values")
+    arrow(ax, beta.right(), amat.left(0.5), offset=(0, 0.2))
+    arrow(ax, hmat.right(0.3), amat.top(0.5), rad=-0.2)
+    arrow(ax, tmat.right(0.7), amat.bottom(0.5), rad=0.2)
     ax.text(
         7.0,
         0.35,
@@ -117,4 +117,4 @@ def schematic_initialisation(scale_note: str = SCHEMATIC_NOTE) -> Figure:
         color="0.3",
         ha="center",
     )
-    return _stamp(fig, scale_note)
+    return stamp(fig, scale_note)

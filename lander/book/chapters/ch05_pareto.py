@@ -14,7 +14,7 @@ from matplotlib.ticker import MaxNLocator
 
 from lander.book.kit import figure_base
 from lander.book.kit.figure_base import (
-    _stamp,
+    stamp,
 )
 
 #: :func:`lander.book.kit.figure_base.caption` naming this module as the drawing code.
@@ -105,4 +105,4 @@ def pareto_scatter(
     if selected is not None:
         title += f" (red: selected {selected[0]}, {selected[1]})"
     axb.set_title(title, fontsize=9.5)
-    return _stamp(fig, scale_note)
+    return stamp(fig, scale_note)

@@ -19,17 +19,17 @@ from matplotlib.ticker import MaxNLocator
 from lander import artifacts, paper
 from lander.book.kit import figure_base
 from lander.book.kit.figure_base import (
-    _AGENT_COLORS,
-    _AXIS_COLORS,
+    AGENT_COLORS,
     AGENT_LABELS,
+    AXIS_COLORS,
     SCHEMATIC_NOTE,
-    _agent_rows,
-    _agents_in,
-    _stamp,
-    _symmetric_limit,
-    _target_along,
+    agents_in,
+    rows_of_agent,
+    stamp,
+    symmetric_limit,
+    target_along,
 )
-from lander.book.kit.schematic_base import _arrow, _Box, _canvas
+from lander.book.kit.schematic_base import FlowBox, arrow, schematic_canvas
 from lander.config import Config, EnvConfig
 from lander.pipeline.stages import load_pareto, require_current
 
@@ -47,19 +47,19 @@ def _terminal_planar(
     scale_note: str,
     agents: Sequence[str] | None,
 ) -> Figure:
-    names = _agents_in(df, agents)
+    names = agents_in(df, agents)
     fig, axes = plt.subplots(1, len(names), figsize=(3.9 * len(names), 4.3), squeeze=False)
     have = all(c in df.columns for c in cols)
     if have:
-        lim = _symmetric_limit(
-            [_agent_rows(df, a)[c].to_numpy(dtype=float) for a in names for c in cols],
+        lim = symmetric_limit(
+            [rows_of_agent(df, a)[c].to_numpy(dtype=float) for a in names for c in cols],
             2.0 * limit,
         )
     norm_values = df[norm_col].to_numpy(dtype=float) if norm_col in df else np.zeros(0)
     norm_bins = np.histogram_bin_edges(np.append(norm_values, [0.0, 2.0 * limit]), bins=30)
     for ax, agent in zip(axes[0], names, strict=True):
-        rows = _agent_rows(df, agent)
-        color = _AGENT_COLORS.get(agent, "C3")
+        rows = rows_of_agent(df, agent)
+        color = AGENT_COLORS.get(agent, "C3")
         title = f"{AGENT_LABELS.get(agent, agent)} ({len(rows)} episodes)"
         if have:
             ax.scatter(rows[cols[0]], rows[cols[1]], s=9, color=color, alpha=0.6, lw=0)
@@ -82,7 +82,7 @@ def _terminal_planar(
         ax.set_title(title, fontsize=9.5)
     axes[0, 0].plot([], [], color="crimson", ls="--", label=f"eq 18 limit {limit:g} {unit}")
     axes[0, 0].legend(fontsize=7.5, loc="upper left")
-    return _stamp(fig, scale_note)
+    return stamp(fig, scale_note)
 
 
 def terminal_positions(
@@ -132,7 +132,7 @@ def terminal_k_velocity(
     Dashed lines at -``v_lim`` (the paper: "the majority ... less than 2 m/s") and at
     -3 m/s (its "more than 3 m/s" outliers); shared bins across agents.
     """
-    names = _agents_in(df, agents)
+    names = agents_in(df, agents)
     fig, axes = plt.subplots(
         1, len(names), figsize=(3.9 * len(names), 3.8), squeeze=False, sharey=True
     )
@@ -141,9 +141,9 @@ def terminal_k_velocity(
     hi = max(float(np.nanmax(all_v)) if all_v.size else 0.5, 0.5)
     bins = np.linspace(lo, hi, 41)
     for ax, agent in zip(axes[0], names, strict=True):
-        rows = _agent_rows(df, agent)
+        rows = rows_of_agent(df, agent)
         vk = rows["k_velocity"].to_numpy(dtype=float)
-        ax.hist(vk, bins=bins, color=_AGENT_COLORS.get(agent, "C3"), alpha=0.85)
+        ax.hist(vk, bins=bins, color=AGENT_COLORS.get(agent, "C3"), alpha=0.85)
         ax.axvline(-v_lim, color="crimson", ls="--", lw=1.0)
         ax.axvline(-3.0, color="0.35", ls=":", lw=1.0)
         share = float(np.mean(np.abs(vk) < v_lim)) if vk.size else float("nan")
@@ -156,7 +156,7 @@ def terminal_k_velocity(
     axes[0, 0].plot([], [], color="crimson", ls="--", label=f"-{v_lim:g} m/s")
     axes[0, 0].plot([], [], color="0.35", ls=":", label="-3 m/s")
     axes[0, 0].legend(fontsize=7.5, loc="upper left")
-    return _stamp(fig, scale_note)
+    return stamp(fig, scale_note)
 
 
 def trajectory_positions(t: np.ndarray, states: np.ndarray, *, scale_note: str) -> Figure:
@@ -168,7 +168,7 @@ def trajectory_positions(t: np.ndarray, states: np.ndarray, *, scale_note: str) 
     s = np.asarray(states, dtype=float)
     fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11.0, 4.2), width_ratios=(1.6, 1.0))
     for c, name in enumerate("ijk"):
-        ax.plot(t, s[:, c], color=_AXIS_COLORS[c], label=f"$x_{name}$")
+        ax.plot(t, s[:, c], color=AXIS_COLORS[c], label=f"$x_{name}$")
     ax.axhline(0, color="0.6", lw=0.7)
     ax.set(xlabel="time (s)", ylabel="position (m)", title="positions over the trajectory")
     ax.legend(fontsize=8)
@@ -189,7 +189,7 @@ def trajectory_positions(t: np.ndarray, states: np.ndarray, *, scale_note: str) 
     ax2.set(xlabel="$x_i$ (m)", ylabel="$x_j$ (m)", title="ground track")
     ax2.set_aspect("equal", adjustable="datalim")
     ax2.legend(fontsize=7.5)
-    return _stamp(fig, scale_note)
+    return stamp(fig, scale_note)
 
 
 def trajectory_velocities(
@@ -207,11 +207,11 @@ def trajectory_velocities(
     t = np.asarray(t, dtype=float)
     s = np.asarray(states, dtype=float)
     fig, ax = plt.subplots(figsize=(9.0, 4.2))
-    target = _target_along(s, env_cfg) if env_cfg is not None else None
+    target = target_along(s, env_cfg) if env_cfg is not None else None
     for c, name in enumerate("ijk"):
-        ax.plot(t, s[:, 3 + c], color=_AXIS_COLORS[c], label=f"$v_{name}$")
+        ax.plot(t, s[:, 3 + c], color=AXIS_COLORS[c], label=f"$v_{name}$")
         if target is not None:
-            ax.plot(t, target[:, c], color=_AXIS_COLORS[c], ls="--", lw=0.9)
+            ax.plot(t, target[:, c], color=AXIS_COLORS[c], ls="--", lw=0.9)
     if target is not None:
         ax.plot([], [], color="0.3", ls="--", lw=0.9, label="target (eq 19)")
     ax.axhline(0, color="0.6", lw=0.7)
@@ -227,7 +227,7 @@ def trajectory_velocities(
     )
     ax.set(xlabel="time (s)", ylabel="velocity (m/s)", title="velocities over the trajectory")
     ax.legend(fontsize=8, ncols=2)
-    return _stamp(fig, scale_note)
+    return stamp(fig, scale_note)
 
 
 def trajectory_thrusts(
@@ -252,11 +252,11 @@ def trajectory_thrusts(
             lo = 0.0 if c == 2 else -fm
             for level in np.linspace(lo, fm, env_cfg.thrust_levels[c]):
                 ax.axhline(level, color="0.85", lw=0.7, zorder=0)
-        ax.stairs(f[:, c], edges, color=_AXIS_COLORS[c], lw=1.0, baseline=None)
+        ax.stairs(f[:, c], edges, color=AXIS_COLORS[c], lw=1.0, baseline=None)
         ax.set_ylabel(f"$F_{name}$ (kN)")
     axes[0].set_title("thrusts over the trajectory (one discrete action per 0.2 s)")
     axes[-1].set_xlabel("time (s)")
-    return _stamp(fig, scale_note)
+    return stamp(fig, scale_note)
 
 
 def trajectory_table(cfg: Config) -> pd.DataFrame:
@@ -359,13 +359,13 @@ def schematic_onboard(
     """
     k, n = int(minibatch), int(steps_per_update)
     each = (k - n) // 2
-    fig, ax = _canvas(11.5, 6.0, "Onboard agent with online EQLM updates")
+    fig, ax = schematic_canvas(11.5, 6.0, "Onboard agent with online EQLM updates")
     ax.add_patch(
         Rectangle((3.0, -0.35), 10.9, 7.1, fc="none", ec="0.35", lw=1.2, ls="--", zorder=0)
     )
     ax.text(3.15, 6.45, "Onboard computer (the paper: Jetson Nano 2 GB)", fontsize=8, color="0.3")
-    env = _Box(ax, 0.2, 2.3, 2.4, 1.8, "Spacecraft in\nthe environment\n(disturbed)", "env")
-    qnet = _Box(
+    env = FlowBox(ax, 0.2, 2.3, 2.4, 1.8, "Spacecraft in\nthe environment\n(disturbed)", "env")
+    qnet = FlowBox(
         ax,
         3.4,
         4.5,
@@ -374,7 +374,7 @@ def schematic_onboard(
         "Q-network: frozen hidden\nlayers + output weights $\\beta$\ngreedy action",
         "agent",
     )
-    update = _Box(
+    update = FlowBox(
         ax,
         10.2,
         4.5,
@@ -384,7 +384,7 @@ def schematic_onboard(
         "$A^\\dagger_{t+1} = K_t A^\\dagger_t$ (carried)",
         "compute",
     )
-    batch = _Box(
+    batch = FlowBox(
         ax,
         6.6,
         2.3,
@@ -393,22 +393,22 @@ def schematic_onboard(
         f"Minibatch $k$ = {k}:\n$n_{{step}}$ observed\n+ $(k - n_{{step}})/2$ from each memory",
         "compute",
     )
-    hmats = _Box(ax, 10.2, 2.3, 3.5, 1.4, "$H_{IC}$, $T_{IC}$\n(eqs 10-11)", "matrix")
-    recent = _Box(
+    hmats = FlowBox(ax, 10.2, 2.3, 3.5, 1.4, "$H_{IC}$, $T_{IC}$\n(eqs 10-11)", "matrix")
+    recent = FlowBox(
         ax, 3.4, 0.0, 2.8, 1.4, f"Observed experiences\n(last $n_{{step}}$ = {n})", "memory"
     )
-    demo = _Box(ax, 6.6, 0.0, 1.45, 1.4, "Demonstration\nmemory", "memory")
-    rand = _Box(ax, 8.15, 0.0, 1.45, 1.4, "Random-action\nmemory", "memory")
-    _arrow(ax, qnet.left(0.6), env.top(0.6), "thrust action $a$\nevery 0.2 s", rad=0.3)
-    _arrow(ax, env.right(0.7), qnet.bottom(0.15), "state $s$", offset=(-0.1, 0.0))
-    _arrow(ax, env.bottom(0.6), recent.left(0.5), "$(s, a, r, s')$", rad=0.3, offset=(-0.3, -0.25))
-    _arrow(ax, recent.top(0.8), batch.left(0.3), "$n_{step}$", offset=(-0.1, 0.2))
-    _arrow(ax, demo.top(), batch.bottom(0.25), str(each), offset=(0.2, 0.0))
-    _arrow(ax, rand.top(), batch.bottom(0.75), str(each), offset=(0.2, 0.0))
-    _arrow(ax, batch.right(0.6), hmats.left())
-    _arrow(ax, hmats.top(), update.bottom())
-    _arrow(ax, update.left(), qnet.right(), "new $\\beta$ every $n_{step}$ steps", offset=(0, 0.25))
-    return _stamp(fig, scale_note)
+    demo = FlowBox(ax, 6.6, 0.0, 1.45, 1.4, "Demonstration\nmemory", "memory")
+    rand = FlowBox(ax, 8.15, 0.0, 1.45, 1.4, "Random-action\nmemory", "memory")
+    arrow(ax, qnet.left(0.6), env.top(0.6), "thrust action $a$\nevery 0.2 s", rad=0.3)
+    arrow(ax, env.right(0.7), qnet.bottom(0.15), "state $s$", offset=(-0.1, 0.0))
+    arrow(ax, env.bottom(0.6), recent.left(0.5), "$(s, a, r, s')$", rad=0.3, offset=(-0.3, -0.25))
+    arrow(ax, recent.top(0.8), batch.left(0.3), "$n_{step}$", offset=(-0.1, 0.2))
+    arrow(ax, demo.top(), batch.bottom(0.25), str(each), offset=(0.2, 0.0))
+    arrow(ax, rand.top(), batch.bottom(0.75), str(each), offset=(0.2, 0.0))
+    arrow(ax, batch.right(0.6), hmats.left())
+    arrow(ax, hmats.top(), update.bottom())
+    arrow(ax, update.left(), qnet.right(), "new $\\beta$ every $n_{step}$ steps", offset=(0, 0.25))
+    return stamp(fig, scale_note)
 
 
 def online_effect_text(effect: dict[str, Any]) -> str:

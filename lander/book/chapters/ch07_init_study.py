@@ -15,7 +15,7 @@ from matplotlib.figure import Figure
 from lander import artifacts
 from lander.book.kit import figure_base
 from lander.book.kit.figure_base import (
-    _stamp,
+    stamp,
 )
 from lander.book.kit.layout import Code
 from lander.config import Config
@@ -42,7 +42,7 @@ def singular_values_cutoffs(
     ax.set_ylabel("singular value of $H^T T$")
     ax.set_title(f"$H^T T$ ({s.size} singular values, condition number {s[0] / s[-1]:.2g})")
     ax.legend(fontsize=8, loc="lower left")
-    return _stamp(fig, scale_note)
+    return stamp(fig, scale_note)
 
 
 def norm_growth(df: pd.DataFrame, *, scale_note: str, labels: Mapping[str, str]) -> Figure:
@@ -61,7 +61,7 @@ def norm_growth(df: pd.DataFrame, *, scale_note: str, labels: Mapping[str, str])
     ax2.set_xlabel("EQLM updates (offline, carried across episodes)")
     ax.set_title("Output weights and matrix over the offline updates", fontsize=10)
     ax.legend(fontsize=7.5, loc="upper left")
-    return _stamp(fig, scale_note)
+    return stamp(fig, scale_note)
 
 
 def _median_sd(x: pd.Series) -> str:
@@ -204,14 +204,14 @@ def closed_form_check(cfg: Config, variant: str, n_updates: int = 100) -> pd.Dat
     difference, the rank of A, and how much of the change of beta lies outside the column
     space of L (zero in exact arithmetic)."""
     from lander.learn.eqlm import algebra as alg
-    from lander.pipeline.stages import _qnet_path, _selected, make_agent
+    from lander.pipeline.stages import make_agent, pretrained_qnet_path, selected_run
     from lander.pipeline.study import study_config
 
     vcfg = study_config(cfg, variant)
-    s = _selected(cfg, None)
+    s = selected_run(cfg, None)
     agent = make_agent(
         vcfg,
-        _qnet_path(cfg, s["agent_seed"], None),
+        pretrained_qnet_path(cfg, s["agent_seed"], None),
         str(require_current(cfg, "demos")),
         agent_seed=s["agent_seed"],
         init_seed=s["init_seed"],

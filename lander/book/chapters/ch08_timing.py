@@ -14,7 +14,7 @@ from matplotlib.figure import Figure
 from lander import artifacts, paper
 from lander.book.kit import figure_base
 from lander.book.kit.figure_base import (
-    _stamp,
+    stamp,
 )
 from lander.config import Config
 from lander.pipeline.stages import load_pareto, require_current
@@ -70,7 +70,7 @@ def update_time_histogram(
         fontsize=7.3,
         bbox=dict(boxstyle="round,pad=0.3", fc="white", ec="0.7"),
     )
-    return _stamp(fig, scale_note)
+    return stamp(fig, scale_note)
 
 
 def timing_table(cfg: Config) -> pd.DataFrame:

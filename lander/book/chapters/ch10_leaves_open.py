@@ -17,13 +17,13 @@ from lander.analysis import bellman as bl
 from lander.analysis import gap as ga
 from lander.analysis import objective as ob
 from lander.analysis import sensitivity as sa
-from lander.book.kit.figure_base import _stamp
+from lander.book.kit.figure_base import stamp
 from lander.book.report.sensitivity import (
     BASELINE,
     PAPER_IJ_SD,
     LengthRecords,
-    _pct,
     baseline_range,
+    pct_text,
     sd_without_free_falls,
 )
 from lander.choices import VARIANTS, ledger_rows
@@ -53,7 +53,8 @@ def objective_display(table: pd.DataFrame) -> pd.DataFrame:
                 "Part": r["part"],
                 "Free falls": int(r["n"]),
                 "Beaten by a landing controller": f"{r['beaten_k']} "
-                f"({_pct(r['beaten_rate'])}; {_pct(r['beaten_low'])}-{_pct(r['beaten_high'])})"
+                f"({pct_text(r['beaten_rate'])}; "
+                f"{pct_text(r['beaten_low'])}-{pct_text(r['beaten_high'])})"
                 if r["n"]
                 else "-",
                 "Mean gain": _num(r["mean_gain"], 2),
@@ -115,7 +116,7 @@ def controller_summary(lengths: list[LengthRecords]) -> pd.DataFrame:
     out = out.reset_index()
     for c in out.columns:
         if c.startswith("Share"):
-            out[c] = out[c].map(lambda x: "-" if pd.isna(x) else _pct(x))
+            out[c] = out[c].map(lambda x: "-" if pd.isna(x) else pct_text(x))
     return out
 
 
@@ -251,7 +252,7 @@ def objective_figure(lengths: list[LengthRecords], scale_note: str) -> Figure:
     ax.set_xlabel("agent's own continuation: discounted return")
     ax.set_ylabel("best landing continuation: discounted return")
     ax.legend(loc="upper left", fontsize=8)
-    return _stamp(fig, scale_note)
+    return stamp(fig, scale_note)
 
 
 def all_agents(lengths: list[LengthRecords]) -> pd.DataFrame:
@@ -278,7 +279,7 @@ def curves_figure(lengths: list[LengthRecords], scale_note: str) -> Figure:
     )
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(9.0, 3.8), sharex=True)
     if x is None:
-        return _stamp(fig, scale_note)
+        return stamp(fig, scale_note)
     variants = [v for v in dict.fromkeys(x.curves["variant"]) if v != BASELINE]
     first_base = x.curves[x.curves["variant"] == BASELINE]["seed"].min()
     for (variant, seed), g in x.curves.groupby(["variant", "seed"], sort=False):
@@ -299,7 +300,7 @@ def curves_figure(lengths: list[LengthRecords], scale_note: str) -> Figure:
     for ax in (a1, a2):
         ax.set_xlabel(f"pretraining episode ({x.episodes:,} per seed)")
     a1.legend(loc="lower right", fontsize=7)
-    return _stamp(fig, scale_note)
+    return stamp(fig, scale_note)
 
 
 def variants_display(agents: pd.DataFrame) -> pd.DataFrame:
@@ -386,7 +387,7 @@ def variants_figure(agents: pd.DataFrame, scale_note: str) -> Figure:
     ax.set_yticks([y for y, _ in labels], [t for _, t in labels])
     ax.set_xlabel("free-fall rate on the evaluation episodes (%), 95 % Wilson interval")
     ax.legend(loc="lower right", fontsize=8)
-    return _stamp(fig, scale_note)
+    return stamp(fig, scale_note)
 
 
 def table5_display(lengths: list[LengthRecords], threshold: float) -> pd.DataFrame:
@@ -503,8 +504,8 @@ def _rate(r: Mapping[str, Any], prefix: str) -> str:
     if not n:
         return "-"
     return (
-        f"{int(r[f'{prefix}_k'])}/{int(n)} ({_pct(r[f'{prefix}_rate'])}; "
-        f"{_pct(r[f'{prefix}_low'])}-{_pct(r[f'{prefix}_high'])})"
+        f"{int(r[f'{prefix}_k'])}/{int(n)} ({pct_text(r[f'{prefix}_rate'])}; "
+        f"{pct_text(r[f'{prefix}_low'])}-{pct_text(r[f'{prefix}_high'])})"
     )
 
 
@@ -587,7 +588,7 @@ def bellman_figure(profile: pd.DataFrame, dt: float, scale_note: str) -> Figure:
     ax_v.set_ylim(low, high + 0.6 * (high - low))  # room above the curves for the legend
     ax_v.legend(loc="upper left", fontsize=8)
     fig.tight_layout()
-    return _stamp(fig, scale_note)
+    return stamp(fig, scale_note)
 
 
 def first_map_table(summary: pd.DataFrame) -> pd.DataFrame:
@@ -666,4 +667,4 @@ def first_map_figure(summary: pd.DataFrame, scale_note: str) -> Figure:
     ax_k.set_xticks(np.arange(len(levels)), ["k at 0 kN", "k at 6.5 kN", "k at 13 kN"])
     ax_k.set_ylabel("of the first actions, earning more (%)")
     fig.tight_layout()
-    return _stamp(fig, scale_note)
+    return stamp(fig, scale_note)

@@ -14,24 +14,21 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
+from lander import paper
 from lander.config import EnvConfig
 from lander.sim import dynamics as dyn
 
 AGENTS: tuple[str, ...] = ("pretrained", "offline_updated", "online_updated")
-#: Their names as the paper prints them.
-AGENT_LABELS: dict[str, str] = {
-    "pretrained": "Pretrained",
-    "offline_updated": "Offline updated",
-    "online_updated": "Online updated",
-}
+#: Their names as the paper prints them (Table 5's rows).
+AGENT_LABELS: dict[str, str] = paper.TABLE5_AGENTS
 #: ``gid`` of the text artist that carries the scale note (tests look for it).
 SCALE_NOTE_GID = "scale_note"
 #: Scale note of the method schematics, which show no data.
 SCHEMATIC_NOTE = "METHOD SCHEMATIC: redrawn from the paper's section 2; no data"
 
-_AGENT_COLORS = {"pretrained": "C0", "offline_updated": "C1", "online_updated": "C2"}
-_AXIS_COLORS = ("C0", "C1", "C2")
-_GREY = "0.45"
+AGENT_COLORS = {"pretrained": "C0", "offline_updated": "C1", "online_updated": "C2"}
+AXIS_COLORS = ("C0", "C1", "C2")
+GREY = "0.45"
 
 
 # ---------------------------------------------------------------------------------------
@@ -73,7 +70,7 @@ def _legible(fig: Figure) -> float:
     return need
 
 
-def _stamp(fig: Figure, scale_note: str, *, layout: bool = True) -> Figure:
+def stamp(fig: Figure, scale_note: str, *, layout: bool = True) -> Figure:
     """Make every text legible at the column width (:func:`_legible`), write ``scale_note``
     in the bottom-left corner, below the axes, and lay out the rest.
 
@@ -94,20 +91,20 @@ def _stamp(fig: Figure, scale_note: str, *, layout: bool = True) -> Figure:
         ha="left",
         va="bottom",
         fontsize=note_pt,
-        color=_GREY,
+        color=GREY,
         gid=SCALE_NOTE_GID,
     )
     return fig
 
 
-def _get(obj: Any, name: str, default: Any = None) -> Any:
+def field_of(obj: Any, name: str, default: Any = None) -> Any:
     """Attribute ``name`` of a rollout-like object, or key ``name`` of a mapping."""
     if isinstance(obj, Mapping):
         return obj.get(name, default)
     return getattr(obj, name, default)
 
 
-def _target_along(states: np.ndarray, env_cfg: EnvConfig) -> np.ndarray:
+def target_along(states: np.ndarray, env_cfg: EnvConfig) -> np.ndarray:
     """Eq 19-24 target velocity (n, 3) in m/s at each state (n, 7) of a trajectory."""
     s = np.asarray(states, dtype=float)
     vt = dyn.target_velocity(
@@ -116,7 +113,7 @@ def _target_along(states: np.ndarray, env_cfg: EnvConfig) -> np.ndarray:
     return np.stack(vt, axis=1)
 
 
-def _agents_in(df: pd.DataFrame, agents: Sequence[str] | None) -> list[str]:
+def agents_in(df: pd.DataFrame, agents: Sequence[str] | None) -> list[str]:
     if agents is not None:
         return list(agents)
     present = list(dict.fromkeys(df["agent"].astype(str))) if "agent" in df else []
@@ -124,11 +121,11 @@ def _agents_in(df: pd.DataFrame, agents: Sequence[str] | None) -> list[str]:
     return ordered + [a for a in present if a not in ordered]
 
 
-def _agent_rows(df: pd.DataFrame, agent: str) -> pd.DataFrame:
+def rows_of_agent(df: pd.DataFrame, agent: str) -> pd.DataFrame:
     return df[df["agent"].astype(str) == agent]
 
 
-def _symmetric_limit(values: Sequence[np.ndarray], floor: float) -> float:
+def symmetric_limit(values: Sequence[np.ndarray], floor: float) -> float:
     finite = [np.abs(v[np.isfinite(v)]) for v in values if np.size(v)]
     top = max((float(v.max()) for v in finite if v.size), default=0.0)
     return max(floor, 1.08 * top)

@@ -18,7 +18,7 @@ _BOX_COLORS = {
 }
 
 
-class _Box:
+class FlowBox:
     """A rounded box of a schematic, with anchor points on its sides."""
 
     def __init__(self, ax: Axes, x: float, y: float, w: float, h: float, text: str, kind: str):
@@ -49,7 +49,7 @@ class _Box:
         return (self.x + f * self.w, self.y)
 
 
-def _arrow(
+def arrow(
     ax: Axes,
     start: tuple[float, float],
     end: tuple[float, float],
@@ -90,7 +90,7 @@ def _arrow(
         )
 
 
-def _canvas(width: float, height: float, title: str) -> tuple[Figure, Axes]:
+def schematic_canvas(width: float, height: float, title: str) -> tuple[Figure, Axes]:
     fig, ax = plt.subplots(figsize=(width, height))
     ax.set_xlim(0, 14)
     ax.set_ylim(-0.6, 7.0)

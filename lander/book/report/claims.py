@@ -16,18 +16,16 @@ from lander import artifacts, paper
 from lander.analysis import metrics
 from lander.book.report.online_effect import identical_note, online_effect
 from lander.book.report.verdicts import (
-    _HARDWARE,
-    _TABLE5_AGENTS,
+    HARDWARE_NOTE,
     QUALITATIVE_RULES,
     REPORT_COLUMNS,
     REPORT_STAGES,
     TRAJECTORY_TOLERANCE,
-    _missing_row,
-    _row,
-    _row_key,
+    claim_row,
     compare_claim,
     exact_outcome,
     interval_outcome,
+    missing_claim_row,
     timing_outcome,
     tolerance_outcome,
 )
@@ -136,7 +134,7 @@ def _table_rows(
                 continue  # Table 4 has no fuel column
             claim = claims[key]
             if records is None or len(records) == 0:
-                rows.append(_missing_row(claim, f"paper {stat} in our 95 % CI", cfg, note))
+                rows.append(missing_claim_row(claim, f"paper {stat} in our 95 % CI", cfg, note))
                 continue
             values = records[metric].to_numpy(dtype=float)
             if absolute_k and metric == "k_velocity":
@@ -162,7 +160,9 @@ def _table3(claims, rec: ReportRecords, cfg, rng, n_resamples) -> list[dict[str,
             init = int(label.rsplit(" ", 1)[1]) - 1
             note = f"our best agent {sel['best_agent']}, A seed {init} (seed index)"
         run = best[best["init_seed"] == init]
-        rows += _table_rows(claims, "table3", _row_key(label), run, rng, cfg, note, n_resamples)
+        rows += _table_rows(
+            claims, "table3", paper.row_key(label), run, rng, cfg, note, n_resamples
+        )
     return rows
 
 
@@ -192,10 +192,12 @@ def _table4(claims, rec: ReportRecords, cfg, rng, n_resamples) -> list[dict[str,
 def _table5(claims, rec: ReportRecords, cfg, rng, n_resamples) -> list[dict[str, Any]]:
     df = rec.evaluate
     rows = []
-    for label, agent in _TABLE5_AGENTS.items():
+    for agent, label in paper.TABLE5_AGENTS.items():
         run = df[df["agent"] == agent]
         note = f"our '{agent}' agent, {len(run)} evaluation episodes"
-        rows += _table_rows(claims, "table5", _row_key(label), run, rng, cfg, note, n_resamples)
+        rows += _table_rows(
+            claims, "table5", paper.row_key(label), run, rng, cfg, note, n_resamples
+        )
     return rows
 
 
@@ -207,14 +209,14 @@ def _fuel_difference(claims, rec: ReportRecords, cfg, rng, n_resamples) -> list[
     b = df[df["agent"] == "online_updated"].set_index("episode")["fuel_used"]
     both = pd.concat([a.rename("a"), b.rename("b")], axis=1, join="inner")
     if both.empty:
-        return [_missing_row(claim, rule, cfg, "no evaluation episodes")]
+        return [missing_claim_row(claim, rule, cfg, "no evaluation episodes")]
     xa, xb = both["a"].to_numpy(float), both["b"].to_numpy(float)
     idx = rng.integers(0, len(both), size=(n_resamples, len(both)))
     reps = np.median(xa[idx], axis=1) - np.median(xb[idx], axis=1)
     low, high = (float(q) for q in np.quantile(reps, [0.025, 0.975]))
     ours = float(np.median(xa) - np.median(xb))
     return [
-        _row(
+        claim_row(
             claim,
             paper_value=claim.value,
             ours=ours,
@@ -233,30 +235,30 @@ def _fuel_difference(claims, rec: ReportRecords, cfg, rng, n_resamples) -> list[
 def _figure7(claims, rec: ReportRecords, cfg) -> list[dict[str, Any]]:
     df = rec.evaluate
     speed = df["k_velocity"].abs()
-    frac = speed.lt(2.0).groupby(df["agent"]).mean()
     c1 = claims["fig7.k_velocity_majority_below"]
+    frac = speed.lt(c1.value).groupby(df["agent"]).mean()
     worst = float(frac.min())
     rows = [
-        _row(
+        claim_row(
             c1,
-            paper_value="> 50 % below 2 m/s for every agent",
+            paper_value=f"> 50 % below {c1.value:g} m/s for every agent",
             ours=f"{100 * worst:.1f} % (lowest agent)",
             outcome="supports" if worst > 0.5 else "does not support",
-            rule="supports if every agent has > 50 % of |v_k| < 2 m/s",
+            rule=f"supports if every agent has > 50 % of |v_k| < {c1.value:g} m/s",
             cfg=cfg,
             n=len(df),
             note=", ".join(f"{a}: {100 * f:.1f} %" for a, f in frac.items()),
         )
     ]
     c2 = claims["fig7.k_velocity_outliers_above"]
-    fast = int(speed.gt(3.0).sum())
+    fast = int(speed.gt(c2.value).sum())
     rows.append(
-        _row(
+        claim_row(
             c2,
-            paper_value="some episodes with |v_k| > 3 m/s",
+            paper_value=f"some episodes with |v_k| > {c2.value:g} m/s",
             ours=f"{fast} of {len(df)} episodes",
             outcome="supports" if fast > 0 else "does not support",
-            rule="supports if at least one episode has |v_k| > 3 m/s",
+            rule=f"supports if at least one episode has |v_k| > {c2.value:g} m/s",
             cfg=cfg,
             n=len(df),
         )
@@ -274,8 +276,7 @@ def _qualitative(rec: ReportRecords, cfg) -> list[dict[str, Any]]:
     them."""
     rows: list[dict[str, Any]] = []
     ev = rec.evaluate
-    agents = {"pretrained": "Pretrained", "offline_updated": "Offline updated"}
-    agents["online_updated"] = "Online updated"
+    agents = paper.TABLE5_AGENTS
     by = {label: ev[ev["agent"] == a] for a, label in agents.items()}
     t5 = paper.table5()
 
@@ -291,7 +292,7 @@ def _qualitative(rec: ReportRecords, cfg) -> list[dict[str, Any]]:
 
     fmt = "median ||x_ij||: pretrained {Pretrained:.2f}, offline {Offline updated:.2f}, online {Online updated:.2f} m"  # noqa: E501
     rows.append(
-        _row(
+        claim_row(
             _custom(
                 "qual.figs5_6.online_back_offline_off_centre",
                 math.nan,
@@ -320,7 +321,7 @@ def _qualitative(rec: ReportRecords, cfg) -> list[dict[str, Any]]:
     p_fuel = {k: float(t5.loc[k, ("fuel_used", "median")]) for k in agents.values()}
     off = "Offline updated"
     rows.append(
-        _row(
+        claim_row(
             _custom(
                 "qual.table5.offline_largest_velocity_spread_and_fuel",
                 math.nan,
@@ -352,7 +353,7 @@ def _qualitative(rec: ReportRecords, cfg) -> list[dict[str, Any]]:
     ours_ratio = max(sds) / max(min(sds), 1e-12) if sds else math.nan
     p_ratio = float(p_sds.max() / p_sds.min())
     rows.append(
-        _row(
+        claim_row(
             _custom(
                 "qual.table3.a_seed_matters",
                 ratio,
@@ -375,7 +376,7 @@ def _qualitative(rec: ReportRecords, cfg) -> list[dict[str, Any]]:
     ours_spread = (max(fuels) - min(fuels)) / np.mean(fuels) if fuels else math.nan
     p_spread = float((p_f.max() - p_f.min()) / p_f.mean())
     rows.append(
-        _row(
+        claim_row(
             _custom(
                 "qual.table3.fuel_similar_across_seeds",
                 spread,
@@ -406,7 +407,7 @@ def _qualitative(rec: ReportRecords, cfg) -> list[dict[str, Any]]:
     else:
         rise_ok, rise = False, f"only {r.size} episodes"
     rows.append(
-        _row(
+        claim_row(
             _custom(
                 "qual.sec4_1.steepest_rise_first_1000",
                 math.nan,
@@ -427,7 +428,7 @@ def _qualitative(rec: ReportRecords, cfg) -> list[dict[str, Any]]:
     rate = QUALITATIVE_RULES["landing_rate_end"]
     end_rate = float(landed[-100:].mean()) if landed.size else math.nan
     rows.append(
-        _row(
+        claim_row(
             _custom(
                 "qual.sec4_1.frequent_landings_at_the_end",
                 rate,
@@ -483,7 +484,7 @@ def _pareto_claims(claims, rec: ReportRecords, cfg) -> list[dict[str, Any]]:
     ):
         c = claims[key]
         rows.append(
-            _row(
+            claim_row(
                 c,
                 paper_value=int(c.value),
                 ours=int(ours),
@@ -498,7 +499,7 @@ def _pareto_claims(claims, rec: ReportRecords, cfg) -> list[dict[str, Any]]:
     counts = [f["count"] for f in par["frequencies"]]
     tie = len(counts) > 2 and counts[2] == counts[1]
     rows.append(
-        _row(
+        claim_row(
             _custom(
                 "sec4_2.top_two_pairs",
                 math.nan,
@@ -519,7 +520,7 @@ def _pareto_claims(claims, rec: ReportRecords, cfg) -> list[dict[str, Any]]:
     top_counts = counts[:2]
     paper_counts = [int(c.value)] * 2  # the paper: each of its two most frequent pairs
     rows.append(
-        _row(
+        claim_row(
             c,
             paper_value=", ".join(str(x) for x in paper_counts),
             ours=", ".join(str(x) for x in top_counts),
@@ -531,7 +532,7 @@ def _pareto_claims(claims, rec: ReportRecords, cfg) -> list[dict[str, Any]]:
     sel = par["selected"]
     ours_pair = (sel["minibatch"], sel["steps_per_update"])
     rows.append(
-        _row(
+        claim_row(
             _custom(
                 "sec4_2.selected_pair",
                 math.nan,
@@ -558,7 +559,7 @@ def _timing(claims, rec: ReportRecords, cfg) -> list[dict[str, Any]]:
     med, mx, over = float(np.median(total)), float(total.max()), int((total > dt).sum())
     lo, hi = claims["fig11.typical_update_time_low"], claims["fig11.typical_update_time_high"]
     rows = [
-        _row(
+        claim_row(
             _custom(
                 "fig11.typical_update_time",
                 math.nan,
@@ -568,7 +569,7 @@ def _timing(claims, rec: ReportRecords, cfg) -> list[dict[str, Any]]:
             ),
             paper_value=f"{lo.value:g}-{hi.value:g}",
             ours=med,
-            outcome=_HARDWARE,
+            outcome=HARDWARE_NOTE,
             rule="shown, not graded (Jetson Nano 2GB vs our computer)",
             cfg=cfg,
             n=total.size,
@@ -578,11 +579,11 @@ def _timing(claims, rec: ReportRecords, cfg) -> list[dict[str, Any]]:
     for key, ours in (("fig11.max_update_time", mx), ("fig11.n_updates_over_sampling_time", over)):
         c = claims[key]
         rows.append(
-            _row(
+            claim_row(
                 c,
                 paper_value=c.value,
                 ours=ours,
-                outcome=_HARDWARE,
+                outcome=HARDWARE_NOTE,
                 rule="shown, not graded (Jetson Nano 2GB vs our computer)",
                 cfg=cfg,
                 difference=ours - c.value,
@@ -591,7 +592,7 @@ def _timing(claims, rec: ReportRecords, cfg) -> list[dict[str, Any]]:
             )
         )
     rows.append(
-        _row(
+        claim_row(
             _custom(
                 "sec4_3.updates_within_sampling_time",
                 dt,
@@ -626,7 +627,7 @@ def _trajectory(claims, rec: ReportRecords, cfg) -> list[dict[str, Any]]:
             c = claims[f"sec4_3.sample.{kind}_final_{axis}"]
             ours = float(final[offset + i])
             rows.append(
-                _row(
+                claim_row(
                     c,
                     paper_value=c.value,
                     ours=ours,
@@ -641,7 +642,7 @@ def _trajectory(claims, rec: ReportRecords, cfg) -> list[dict[str, Any]]:
     c = claims["sec4_3.sample.fuel_used"]
     fuel = float(summary["fuel_used"])
     rows.append(
-        _row(
+        claim_row(
             c,
             paper_value=c.value,
             ours=fuel,

@@ -13,14 +13,14 @@ from pathlib import Path
 import pandas as pd
 
 from lander.book.report.claims import build_report
-from lander.book.report.report import _base, verdict_counts
+from lander.book.report.report import base_verdict, verdict_counts
 from lander.book.report.verdicts import AGREE, DIFFER, REPORT_STAGES
 from lander.config import Config, load_config
 from lander.pipeline import stages
 
 
 def _outcome(verdict: str) -> str:
-    base = _base(verdict)
+    base = base_verdict(verdict)
     return "agrees" if base in AGREE else "differs" if base in DIFFER else "not graded"
 
 

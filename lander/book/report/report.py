@@ -109,14 +109,14 @@ __all__ = [
 # ---------------------------------------------------------------------------------------
 
 
-def _base(verdict: str) -> str:
+def base_verdict(verdict: str) -> str:
     return verdict.removesuffix(REDUCED_SUFFIX)
 
 
 def verdict_counts(report: pd.DataFrame) -> dict[str, int]:
     """Claims that agree ('consistent', 'matches', 'supports'), differ ('differs', 'does not
     support') and are not graded (everything else), whatever the scale suffix."""
-    base = report["verdict"].map(_base)
+    base = report["verdict"].map(base_verdict)
     agree = int(base.isin(AGREE).sum())
     differ = int(base.isin(DIFFER).sum())
     return {"consistent": agree, "differ": differ, "not graded": len(report) - agree - differ}
@@ -131,7 +131,7 @@ def summary_grid(report: pd.DataFrame) -> pd.DataFrame:
         row = rows.setdefault(
             claim_group(key), {"reproduced": 0, "not reproduced": 0, "not graded": 0}
         )
-        base = _base(verdict)
+        base = base_verdict(verdict)
         col = "reproduced" if base in AGREE else "not reproduced" if base in DIFFER else None
         row[col or "not graded"] += 1
     out = pd.DataFrame.from_dict(rows, orient="index")
@@ -230,7 +230,7 @@ def verdict_grid(report: pd.DataFrame) -> pd.DataFrame:
     verdicts that agree first, then those that differ, then the rest; the scale suffix
     (the same on every graded verdict of a run) is left to the caption."""
     grid = report.assign(
-        group=report["key"].map(claim_group), verdict=report["verdict"].map(_base)
+        group=report["key"].map(claim_group), verdict=report["verdict"].map(base_verdict)
     ).pivot_table(
         index="group", columns="verdict", values="key", aggfunc="count", fill_value=0, sort=False
     )
@@ -309,7 +309,7 @@ def supports_markdown(report: pd.DataFrame, cfg: Config, max_listed: int = 8) ->
             "this replication found, not whether the paper holds at its own scale.*\n"
         )
     report = report.assign(
-        _group=report["key"].map(claim_group), _base=report["verdict"].map(_base)
+        _group=report["key"].map(claim_group), _base=report["verdict"].map(base_verdict)
     )
     for group, g in report.groupby("_group", sort=False):
         agree = g[g["_base"].isin(AGREE)]

@@ -462,17 +462,19 @@ def best_of_32_table(lengths: list[LengthRecords], cfg: Config, bound: float) ->
             rows.append(
                 {
                     "Seeds": f"{name} ({r['seeds']} seeds)",
-                    "Our best / median seed": f"{_pct(r['our_best'])} / {_pct(r['our_median'])}",
+                    "Our best / median seed": (
+                        f"{pct_text(r['our_best'])} / {pct_text(r['our_median'])}"
+                    ),
                     "Method": method.replace("_", "-"),
-                    "Best of 32: median (5-95 %)": f"{_pct(d['median'])} "
-                    f"({_pct(d['q05'])}-{_pct(d['q95'])})",
+                    "Best of 32: median (5-95 %)": f"{pct_text(d['median'])} "
+                    f"({pct_text(d['q05'])}-{pct_text(d['q95'])})",
                     P_COLUMN: f"{d['p_at_or_below_bound']:.3f}",
                 }
             )
     return pd.DataFrame(rows)
 
 
-def _pct(x: Any) -> str:
+def pct_text(x: Any) -> str:
     return "-" if x is None or not np.isfinite(x) else f"{100 * float(x):.1f} %"
 
 

@@ -93,7 +93,7 @@ REPORT_STAGES: tuple[str, ...] = tuple(stages.STAGES)
 #: The verdict of every claim under the smoke preset.
 SMOKE_VERDICT = "not graded (smoke)"
 _NOT_AVAILABLE = "not available"
-_HARDWARE = "not graded (hardware-specific)"
+HARDWARE_NOTE = "not graded (hardware-specific)"
 
 #: Columns of :func:`build_report`, in order.
 REPORT_COLUMNS: tuple[str, ...] = (
@@ -112,12 +112,6 @@ REPORT_COLUMNS: tuple[str, ...] = (
     "graded_at",
     "note",
 )
-
-_TABLE5_AGENTS = {
-    "Pretrained": "pretrained",
-    "Offline updated": "offline_updated",
-    "Online updated": "online_updated",
-}
 
 
 # ---------------------------------------------------------------------------------------
@@ -190,7 +184,7 @@ def tolerance_outcome(paper_value: float, ours: float, tolerance: float) -> str:
     return "consistent" if abs(ours - paper_value) <= tolerance else "differs"
 
 
-def _row(
+def claim_row(
     claim: PaperValue,
     *,
     paper_value: Any,
@@ -221,10 +215,10 @@ def _row(
     }
 
 
-def _missing_row(
+def missing_claim_row(
     claim: PaperValue, rule: str, cfg: Config, note: str, *, paper_value: Any = None
 ) -> dict[str, Any]:
-    return _row(
+    return claim_row(
         claim,
         paper_value=claim.value if paper_value is None else paper_value,
         ours=math.nan,
@@ -244,12 +238,6 @@ def _strata(values: np.ndarray | Sequence[np.ndarray]) -> list[np.ndarray]:
     if items and all(np.ndim(v) == 0 for v in items):
         return [np.asarray(items, dtype=float)]
     return [np.asarray(v, dtype=float).ravel() for v in items]
-
-
-def _row_key(label: str) -> str:
-    """Key fragment of a Table 3/5 row label, as in :func:`lander.paper.all_claims`
-    ('Pretrained - seed 1' -> 'pretrained_seed1', 'Best A seed' -> 'best_a_seed')."""
-    return label.lower().replace(" - ", "_").replace("seed ", "seed").replace(" ", "_")
 
 
 def compare_claim(
@@ -277,9 +265,9 @@ def compare_claim(
     rule = f"paper {statistic} in our 95 % bootstrap CI of the {statistic}"
     arr = [a for a in _strata(values) if a.size]
     if not arr:
-        return _missing_row(claim, rule, cfg, note or "no episodes")
+        return missing_claim_row(claim, rule, cfg, note or "no episodes")
     v = metrics.compare_to_paper(arr, claim, rng, statistic=statistic, n_resamples=n_resamples)
-    return _row(
+    return claim_row(
         claim,
         paper_value=v.paper,
         ours=v.ours,

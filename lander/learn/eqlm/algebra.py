@@ -123,7 +123,7 @@ def _scipy_blas_controllers() -> list[object]:
     return _SCIPY_BLAS
 
 
-class _lapack_single_thread:
+class lapack_single_thread:
     """Run scipy's LAPACK on one thread inside the block, then restore its setting.
 
     Why: numpy and scipy wheels each bundle an OpenBLAS with its own thread pool. With
@@ -625,7 +625,7 @@ def update(
         EQLMNumericalError: on non-finite inputs or outputs, an exactly singular ``S``, or (with
             ``assume_symmetric``) an ``S`` that is not positive definite.
     """
-    with _lapack_single_thread():
+    with lapack_single_thread():
         return _update_impl(A, beta, H, T, assume_symmetric, cond_warn)
 
 

@@ -13,8 +13,8 @@ from lander.analysis import gap as ga
 from lander.book.chapters.ch09_gap.figures import (
     OTHER_LENGTH,
     PRESET_LENGTH,
-    _num,
     count_text,
+    number_text,
     pct,
     region_desc,
 )
@@ -165,9 +165,8 @@ def _lateral_row(
         cause += "; no experiment here tests why"
         status = "open" if running else "unexplained"
     if ours.get("n"):
-        shown = (
-            f"{_num(ours['median'])} {unit} (95 % CI {_num(ours['low'])} to {_num(ours['high'])})"
-        )
+        low, high = number_text(ours["low"]), number_text(ours["high"])
+        shown = f"{number_text(ours['median'])} {unit} (95 % CI {low} to {high})"
     difference = f"{key.replace('_', '-')} of the bulk (median)"
     return difference, shown, f"{paper:g} {unit}", cause, status
 
@@ -305,11 +304,11 @@ def closing_rows(
     else:
         side = "harder" if ak["median"] < dk["median"] else "softer"
         cause = (
-            f"the agent lands {side} than its demonstrations ({_num(dk.get('median'))} m/s) "
+            f"the agent lands {side} than its demonstrations ({number_text(dk.get('median'))} m/s) "
             f"and than a lander following eqs 19-24 ({b['target_touchdown']:g} m/s); it "
-            f"already crosses {b['gates_m']['switch']:g} m at {_num(ag.get('median'))} m/s "
-            f"(demonstrations {_num(dg.get('median'))}, eqs 19-24 "
-            f"{_num(b['target_gates']['switch'])} m/s)"
+            f"already crosses {b['gates_m']['switch']:g} m at {number_text(ag.get('median'))} m/s "
+            f"(demonstrations {number_text(dg.get('median'))}, eqs 19-24 "
+            f"{number_text(b['target_gates']['switch'])} m/s)"
         )
         if other and other[0].get("median_k_velocity_bulk") is not None:
             cause += (
@@ -326,7 +325,7 @@ def closing_rows(
         )
     add(
         "touchdown k-velocity of the bulk (median)",
-        f"{_num(ak.get('median'))} m/s",
+        f"{number_text(ak.get('median'))} m/s",
         f"{pk:g} m/s",
         cause,
         status,
@@ -334,7 +333,7 @@ def closing_rows(
     af, df_ = b["agent"]["fuel_used"], b["demos"]["fuel_used"]
     pf = b["paper"]["fuel_used"]["median"]
     same = ga.intervals_overlap(af, df_)
-    cause = f"our demonstrations burn {_num(df_.get('median'), '.1f')} kg" + (
+    cause = f"our demonstrations burn {number_text(df_.get('median'), '.1f')} kg" + (
         ": the evaluated agent burns what its demonstrations burn" if same else ""
     )
     if other and other[0].get("median_fuel_bulk") is not None:
@@ -356,16 +355,16 @@ def closing_rows(
     cause += f"; {span}" if span else ""
     add(
         "fuel of the bulk (median)",
-        f"{_num(af.get('median'), '.1f')} kg",
+        f"{number_text(af.get('median'), '.1f')} kg",
         f"{pf:g} kg",
         cause,
         "open" if running else ("measured (comparison)" if same else "unexplained"),
     )
     add(
         "flight duration of the bulk (median)",
-        f"{_num(b['agent']['duration_s'].get('median'), '.1f')} s",
+        f"{number_text(b['agent']['duration_s'].get('median'), '.1f')} s",
         "not given",
-        f"demonstrations {_num(b['demos']['duration_s'].get('median'), '.1f')} s",
+        f"demonstrations {number_text(b['demos']['duration_s'].get('median'), '.1f')} s",
         "no paper value",
     )
     if trajectory and paper_trajectory:

@@ -22,7 +22,7 @@ from matplotlib.figure import Figure
 
 from lander.analysis import gap as ga
 from lander.analysis.gap import K_TOP, STATE_UNITS, k_levels
-from lander.book.kit.figure_base import _AXIS_COLORS, _GREY, _stamp, caption
+from lander.book.kit.figure_base import AXIS_COLORS, GREY, caption, stamp
 
 #: How the stage labels the two training lengths (lander.pipeline.gap.BOOK / LONG): the
 #: preset's own seeds and those of ``gap.long_source``, the run at the other length.
@@ -55,7 +55,7 @@ def count_text(r: Mapping[str, Any]) -> str:
     return f"{r['k']} of {r['n']} ({pct(r['rate'])}, 95 % CI {pct(r['low'])}-{pct(r['high'])})"
 
 
-def _num(x: float | None, fmt: str = ".2f") -> str:
+def number_text(x: float | None, fmt: str = ".2f") -> str:
     return "-" if x is None or not math.isfinite(x) else format(x, fmt)
 
 
@@ -78,13 +78,13 @@ def rate_by_variable(
         err = np.vstack([rate - 100 * t["low"], 100 * t["high"] - rate])
         ax.errorbar(mid, rate, yerr=err, fmt="o", color="C3", ms=4, capsize=2, label="rate")
         for edge in (marks or {}).get(name, ()):
-            ax.axvline(edge, color=_GREY, ls="--", lw=0.9)
+            ax.axvline(edge, color=GREY, ls="--", lw=0.9)
         ax.set(title=name, xlabel=f"initial {name} ({STATE_UNITS[name]})")
     for ax in axes[:, 0]:
         ax.set_ylabel("free falls (% of episodes)")
     for ax in axes.ravel()[len(names) :]:
         ax.set_visible(False)
-    return _stamp(fig, scale_note)
+    return stamp(fig, scale_note)
 
 
 def rate_map(rows: Sequence[Mapping[str, float]], x: str, y: str, *, scale_note: str) -> Figure:
@@ -108,7 +108,7 @@ def rate_map(rows: Sequence[Mapping[str, float]], x: str, y: str, *, scale_note:
         ylabel=f"initial {y} ({STATE_UNITS[y]})",
         title=f"free-fall rate over initial {x} and {y}",
     )
-    return _stamp(fig, scale_note)
+    return stamp(fig, scale_note)
 
 
 def rate_over_training(
@@ -134,7 +134,7 @@ def rate_over_training(
     axes[1].set(ylabel="free falls (%)", title="episodes starting in the failure region")
     axes[2].set(ylabel="epsilon", xlabel="pretraining episode")
     axes[0].legend(fontsize=7, loc="upper right")
-    return _stamp(fig, scale_note)
+    return stamp(fig, scale_note)
 
 
 def bulk_over_training(
@@ -172,7 +172,7 @@ def bulk_over_training(
     axes[1].set(ylabel="fuel used (kg)")
     axes[2].set(ylabel="flight duration (s)", xlabel="pretraining episode")
     axes[0].legend(fontsize=7, loc="lower right", ncol=2)
-    return _stamp(fig, scale_note)
+    return stamp(fig, scale_note)
 
 
 def bulk_over_training_text(windows: pd.DataFrame) -> str:
@@ -214,9 +214,9 @@ def snapshots_table(summary: Mapping[str, Any]) -> pd.DataFrame:
             "seed": r["seed"],
             "after episode": f"{r['trained_episodes']:,}" + (" (final)" if r["final"] else ""),
             "free falls": count_text(r),
-            "bulk median k-velocity (m/s)": _num(r["median_k_velocity_bulk"]),
-            "bulk median fuel (kg)": _num(r["median_fuel_bulk"], ".1f"),
-            "bulk median duration (s)": _num(r["median_duration_bulk"], ".1f"),
+            "bulk median k-velocity (m/s)": number_text(r["median_k_velocity_bulk"]),
+            "bulk median fuel (kg)": number_text(r["median_fuel_bulk"], ".1f"),
+            "bulk median duration (s)": number_text(r["median_duration_bulk"], ".1f"),
         }
         for r in summary.get("snapshots", [])
     ]
@@ -285,8 +285,8 @@ def lengths_table(summary: Mapping[str, Any]) -> pd.DataFrame:
                 "pretraining episodes": done,
                 "free falls": count_text(r),
                 "in the failure region": count_text(r["in_region"]),
-                "bulk median k-velocity (m/s)": _num(r["median_k_velocity_bulk"]),
-                "bulk median fuel (kg)": _num(r["median_fuel_bulk"], ".1f"),
+                "bulk median k-velocity (m/s)": number_text(r["median_k_velocity_bulk"]),
+                "bulk median fuel (kg)": number_text(r["median_fuel_bulk"], ".1f"),
             }
         )
     return pd.DataFrame(rows).set_index("agent")
@@ -310,8 +310,8 @@ def episode_figure(rep: Mapping[str, np.ndarray], *, scale_note: str, title: str
     ax.legend(fontsize=8, ncols=3)
     ax = axes[1]
     for c, name in enumerate("ijk"):
-        ax.plot(t, s[:, 3 + c], color=_AXIS_COLORS[c], label=f"$v_{name}$")
-        ax.plot(t, rep["target"][:, c], color=_AXIS_COLORS[c], ls="--", lw=0.9)
+        ax.plot(t, s[:, 3 + c], color=AXIS_COLORS[c], label=f"$v_{name}$")
+        ax.plot(t, rep["target"][:, c], color=AXIS_COLORS[c], ls="--", lw=0.9)
     ax.plot([], [], color="0.3", ls="--", lw=0.9, label="target (eqs 19-24)")
     ax.set(ylabel="velocity (m/s)")
     ax.legend(fontsize=8, ncols=4)
@@ -319,7 +319,7 @@ def episode_figure(rep: Mapping[str, np.ndarray], *, scale_note: str, title: str
     f = rep["thrusts"] / 1000.0
     edges = t[: len(f) + 1]
     for c, name in enumerate("ijk"):
-        ax.stairs(f[:, c], edges, color=_AXIS_COLORS[c], lw=1.0, baseline=None, label=f"$F_{name}$")
+        ax.stairs(f[:, c], edges, color=AXIS_COLORS[c], lw=1.0, baseline=None, label=f"$F_{name}$")
     ax.set(ylabel="thrust (kN)")
     ax.legend(fontsize=8, ncols=3)
     ax = axes[3]
@@ -331,7 +331,7 @@ def episode_figure(rep: Mapping[str, np.ndarray], *, scale_note: str, title: str
     ax.plot(tq, q.min(axis=1), color="0.6", lw=0.9, label="lowest")
     ax.set(ylabel="Q-value", xlabel="time (s)")
     ax.legend(fontsize=8, ncols=4)
-    return _stamp(fig, scale_note)
+    return stamp(fig, scale_note)
 
 
 def experiments_figure(
@@ -398,7 +398,7 @@ def experiments_figure(
         a2.set_yticks(y, [f"ep {int(e)}" for e in r["episode"]], fontsize=7)
     a2.set(xlabel="time of the handover to a new plan (s)", title="until when can it be saved")
     a2.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncols=2)
-    return _stamp(fig, scale_note)
+    return stamp(fig, scale_note)
 
 
 def experiments_table(summary: Mapping[str, Any], dt: float) -> pd.DataFrame:
@@ -413,7 +413,7 @@ def experiments_table(summary: Mapping[str, Any], dt: float) -> pd.DataFrame:
             else f"{r['steps_before'] * dt:g}",
             "free falls": f"{r['free_falls']} of {r['n']}",
             "landed (eq 18)": f"{r['landed']} of {r['n']}",
-            "median final k-velocity (m/s)": _num(r["median_k"]),
+            "median final k-velocity (m/s)": number_text(r["median_k"]),
         }
         for r in summary["experiments"]
         if r["experiment"] in names
@@ -485,7 +485,7 @@ def bulk_figure(
     a3.axvline(paper_k, color="crimson", ls=":", label="paper touchdown median")
     a3.set(xlabel="k-velocity (m/s)", ylabel="altitude (m)", title="the last metres")
     a3.legend(fontsize=7, loc="lower left")
-    return _stamp(fig, scale_note)
+    return stamp(fig, scale_note)
 
 
 def bulk_table(summary: Mapping[str, Any]) -> pd.DataFrame:
@@ -560,9 +560,9 @@ def importance_table(importance: Sequence[Mapping[str, Any]]) -> pd.DataFrame:
     rows = [
         {
             "initial variable": r["variable"],
-            "AUC": _num(r["auc"]),
-            "95 % interval": f"{_num(r['low'])} to {_num(r['high'])}",
-            "separation |2 AUC - 1|": _num(r["separation"]),
+            "AUC": number_text(r["auc"]),
+            "95 % interval": f"{number_text(r['low'])} to {number_text(r['high'])}",
+            "separation |2 AUC - 1|": number_text(r["separation"]),
             "free falls start with": f"{r['direction']} values" if r["direction"] != "-" else "-",
         }
         for r in importance
@@ -655,10 +655,10 @@ def demos_table(demos: pd.DataFrame, episodes: pd.DataFrame) -> pd.DataFrame:
                     "n": len(f),
                     "landed (eq 18)": int(f["landed"].sum()),
                     "free falls": falls,
-                    "median k-velocity (m/s)": _num(float(f["k_velocity"].median()))
+                    "median k-velocity (m/s)": number_text(float(f["k_velocity"].median()))
                     if len(f)
                     else "-",
-                    "median fuel (kg)": _num(float(f["fuel_used"].median()), ".1f")
+                    "median fuel (kg)": number_text(float(f["fuel_used"].median()), ".1f")
                     if len(f)
                     else "-",
                 }
@@ -724,8 +724,8 @@ def bulk_text(summary: Mapping[str, Any], v_lim: float) -> str:
         f"altitude near the ground, and is {-b['target_gates']['switch']:.2f} m/s just "
         f"below the {b['gates_m']['switch']:g} m switch). The paper's median, {pk:g} m/s, "
         f"is {'slower' if abs(pk) < abs(b['target_touchdown']) else 'faster'} than that; our "
-        f"demonstrations' median is {_num(dk.get('median'))} m/s and the agent's "
-        f"{_num(ak.get('median'))} m/s."
+        f"demonstrations' median is {number_text(dk.get('median'))} m/s and the agent's "
+        f"{number_text(ak.get('median'))} m/s."
     )
     if b.get("agent_within_v_lim") is not None:
         text += (

@@ -9,7 +9,7 @@ from typing import Any
 
 import pandas as pd
 
-from lander.book.chapters.ch09_gap.figures import _num, count_text
+from lander.book.chapters.ch09_gap.figures import count_text, number_text
 
 
 def _follower_name(r: Mapping[str, Any]) -> str:
@@ -36,10 +36,10 @@ def followers_table(summary: Mapping[str, Any], paper_fuel: float, paper_k: floa
             {
                 "controller": _follower_name(r),
                 "free falls": count_text(r),
-                "fuel (kg)": _num(r["median_fuel_used"], ".1f"),
-                "of it on i and j (kg)": _num(r["median_fuel_ij"], ".1f"),
-                "touchdown k-velocity (m/s)": _num(r["median_k_velocity"]),
-                "flight (s)": _num(r["median_duration"], ".1f"),
+                "fuel (kg)": number_text(r["median_fuel_used"], ".1f"),
+                "of it on i and j (kg)": number_text(r["median_fuel_ij"], ".1f"),
+                "touchdown k-velocity (m/s)": number_text(r["median_k_velocity"]),
+                "flight (s)": number_text(r["median_duration"], ".1f"),
             }
         )
     for r in summary["lengths"]:
@@ -47,16 +47,16 @@ def followers_table(summary: Mapping[str, Any], paper_fuel: float, paper_k: floa
             {
                 "controller": _agent_name(r),
                 "free falls": count_text(r),
-                "fuel (kg)": _num(r["median_fuel_bulk"], ".1f"),
-                "of it on i and j (kg)": _num(r.get("median_fuel_ij_bulk"), ".1f"),
-                "touchdown k-velocity (m/s)": _num(r["median_k_velocity_bulk"]),
-                "flight (s)": _num(r["median_duration_bulk"], ".1f"),
+                "fuel (kg)": number_text(r["median_fuel_bulk"], ".1f"),
+                "of it on i and j (kg)": number_text(r.get("median_fuel_ij_bulk"), ".1f"),
+                "touchdown k-velocity (m/s)": number_text(r["median_k_velocity_bulk"]),
+                "flight (s)": number_text(r["median_duration_bulk"], ".1f"),
             }
         )
     demos = summary["bulk"]["demos"]
 
     def med(key: str, fmt: str) -> str:
-        return _num((demos.get(key) or {}).get("median"), fmt)
+        return number_text((demos.get(key) or {}).get("median"), fmt)
 
     rows.append(
         {

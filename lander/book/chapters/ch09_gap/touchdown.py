@@ -9,7 +9,7 @@ from typing import Any
 
 import pandas as pd
 
-from lander.book.chapters.ch09_gap.figures import _num, pct
+from lander.book.chapters.ch09_gap.figures import number_text, pct
 
 #: The controllers that continue a branch, as the book names them.
 CONTROLLER_NAMES = {
@@ -47,13 +47,13 @@ def branches_table(summary: Mapping[str, Any]) -> pd.DataFrame:
                 "agent, from": f"seed {r['seed']} ({eps:,} episodes{at}), {r['altitude']:g} m",
                 "flights": f"{r['n']}",
                 "agent lands": pct(r["landed_agent"], 0),
-                "agent touchdown (m/s)": _num(r["k_velocity_agent"]),
-                "agent to ground (s)": _num(r["time_to_go_agent"], ".1f"),
-                "max Q - earned": _num(r["q_max_mean"] - r["discounted_agent_mean"]),
+                "agent touchdown (m/s)": number_text(r["k_velocity_agent"]),
+                "agent to ground (s)": number_text(r["time_to_go_agent"], ".1f"),
+                "max Q - earned": number_text(r["q_max_mean"] - r["discounted_agent_mean"]),
             }
         rows[key][_controller(r)] = (
             f"{pct(r['better']['rate'], 0)} / {pct(r['better_return']['rate'], 0)}, "
-            f"{_num(r['k_velocity'])} m/s"
+            f"{number_text(r['k_velocity'])} m/s"
         )
     if not rows:
         return pd.DataFrame()
