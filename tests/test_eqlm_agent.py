@@ -47,13 +47,13 @@ def test_update_every_n_step_with_k_minus_n_step_split_equally(monkeypatch):
     agent = _agent(minibatch=80, steps_per_update=4)
     agent.initialise()
     seen = []
-    orig = agent._sample
+    orig = agent.sample_memories
 
     def spy(n_demo, n_random):
         seen.append((n_demo, n_random))
         return orig(n_demo, n_random)
 
-    monkeypatch.setattr(agent, "_sample", spy)
+    monkeypatch.setattr(agent, "sample_memories", spy)
     captured = {}
     orig_update = alg.update
 
@@ -172,7 +172,7 @@ def _replay_updates(agent, n_updates, target_every):
         since += 1
         if target_every and since == target_every:
             target, since = beta.copy(), 0
-        T_agent = agent._targets(h, hn, a, r.astype(float), term)
+        T_agent = agent.targets(h, hn, a, r.astype(float), term)
         np.testing.assert_allclose(T_agent, T, rtol=1e-9, atol=1e-9)
         agent.A, agent.beta = alg.update(agent.A, agent.beta, h, T_agent)
         agent._since_target += 1

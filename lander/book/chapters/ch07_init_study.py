@@ -218,9 +218,9 @@ def closed_form_check(cfg: Config, variant: str, n_updates: int = 100) -> pd.Dat
     )
     # the initialisation batch, redrawn with the agent's own Generator seed
     agent.rng = np.random.default_rng([s["agent_seed"], s["init_seed"]])
-    d, r = agent._sample(vcfg.eqlm.k0_demo, vcfg.eqlm.k0_random)
+    d, r = agent.sample_memories(vcfg.eqlm.k0_demo, vcfg.eqlm.k0_random)
     h = np.concatenate([d[0], r[0]])
-    T = agent._targets(
+    T = agent.targets(
         h,
         np.concatenate([d[1], r[1]]),
         np.concatenate([d[2], r[2]]),
@@ -232,10 +232,10 @@ def closed_form_check(cfg: Config, variant: str, n_updates: int = 100) -> pd.Dat
     beta, C = beta0.copy(), np.zeros_like(A)
     k = vcfg.eqlm.minibatch
     for _ in range(n_updates):
-        d, r = agent._sample(k // 2, k - k // 2)
+        d, r = agent.sample_memories(k // 2, k - k // 2)
         hb = np.concatenate([d[0], r[0]])
         agent.beta = beta
-        Tb = agent._targets(
+        Tb = agent.targets(
             hb,
             np.concatenate([d[1], r[1]]),
             np.concatenate([d[2], r[2]]),

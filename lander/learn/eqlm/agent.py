@@ -111,12 +111,15 @@ class EQLMAgent:
             hn = self.features(mem.next_obs[idx])
         return h, hn, mem.action[idx], mem.reward[idx], mem.terminal[idx]
 
-    def _sample(self, n_demo: int, n_random: int):
+    def sample_memories(self, n_demo: int, n_random: int):
+        """``n_demo`` demonstration and ``n_random`` random-action experiences, uniform with
+        replacement from the agent's Generator: each a tuple (h, h', action, reward,
+        terminal) of features, as :meth:`targets` takes them."""
         di = self.rng.integers(0, len(self.demo), size=n_demo)
         ri = self.rng.integers(0, len(self.random), size=n_random)
         return self._memory_rows(self.demo, "demo", di), self._memory_rows(self.random, "rand", ri)
 
-    def _targets(self, h, hn, a, r, term) -> np.ndarray:
+    def targets(self, h, hn, a, r, term) -> np.ndarray:
         """T of eqs 5 / 11: current Q-values, the taken action's entry from equation 1 with
         max_a' Q(s', a') of the target weights (the current beta when target_every = 0)."""
         q = h @ self.beta
@@ -128,13 +131,13 @@ class EQLMAgent:
     def initialise(self) -> None:
         """A from equation 9 on k0 = k0_demo + k0_random experiences drawn with ``rng``
         (or, with ``init='ridge_prior'``, A of equation 7 with beta0 kept)."""
-        d, r = self._sample(self.cfg.k0_demo, self.cfg.k0_random)
+        d, r = self.sample_memories(self.cfg.k0_demo, self.cfg.k0_random)
         h = np.concatenate([d[0], r[0]])
         hn = np.concatenate([d[1], r[1]])
         a = np.concatenate([d[2], r[2]])
         rew = np.concatenate([d[3], r[3]]).astype(self.dtype)
         term = np.concatenate([d[4], r[4]])
-        T = self._targets(h, hn, a, rew, term)
+        T = self.targets(h, hn, a, rew, term)
         s = np.linalg.svd(h.T @ T, compute_uv=False)
         if self.cfg.init == "ridge_prior":
             self.A = alg.ridge_init(h, T, self.cfg.gamma_reg)[0]
@@ -169,14 +172,14 @@ class EQLMAgent:
             raise RuntimeError("initialise() the agent (equation 9) before updating it")
         n_step = len(self._recent)
         n_each = (self.cfg.minibatch - n_step) // 2
-        d, r = self._sample(n_each, n_each)
+        d, r = self.sample_memories(n_each, n_each)
         h = np.concatenate([np.stack([e[0] for e in self._recent]), d[0], r[0]])
         hn = np.concatenate([np.stack([e[3] for e in self._recent]), d[1], r[1]])
         a = np.concatenate([np.array([e[1] for e in self._recent], dtype=np.int64), d[2], r[2]])
         rew = np.concatenate([np.array([e[2] for e in self._recent]), d[3], r[3]])
         term = np.concatenate([np.array([e[4] for e in self._recent]), d[4], r[4]])
         self._recent.clear()
-        T = self._targets(h, hn, a, rew.astype(self.dtype), term)
+        T = self.targets(h, hn, a, rew.astype(self.dtype), term)
         t1 = time.perf_counter()
         self.A, self.beta = alg.update(self.A, self.beta, h, T)
         t2 = time.perf_counter()
