@@ -118,3 +118,44 @@ def test_the_emulated_kind_runs_no_avx512_kernels():
     assert out.returncode == 0, out.stderr
     torch_level, numpy_level = out.stdout.split()
     assert "512" not in torch_level and numpy_level != "AVX512"
+
+
+def test_verify_kernels_avx2_says_so_and_skips_where_it_is_the_machines_own_kind(
+    monkeypatch, capsys
+):
+    """On a machine whose own kernels are the emulated kind the second run is not repeated;
+    elsewhere the checks run again in a child with the emulating environment."""
+    import argparse
+
+    from lander import cli
+
+    own = kn.this_machine()
+    seen = []
+
+    def fake_run(cmd, env=None, **kw):
+        seen.append((cmd, env))
+        out = repr(own.kind()) if "-c" in cmd else ""
+        return subprocess.CompletedProcess(cmd, 0, stdout=out, stderr="")
+
+    monkeypatch.setattr(subprocess, "run", fake_run)
+    args = argparse.Namespace(kernels="avx2")
+    assert cli._verify_emulated(args) == 0
+    assert "that kind already" in capsys.readouterr().out and len(seen) == 1
+    other = kn.Kernels("AVX2", "AVX2", own.blas)
+    own_kind = own.kind()
+    monkeypatch.setattr(kn, "this_machine", lambda: kn.Kernels("AVX512", "AVX512", own.blas))
+    seen.clear()
+
+    def fake_run_other(cmd, env=None, **kw):
+        seen.append((cmd, env))
+        out = repr(other.kind()) if "-c" in cmd else ""
+        return subprocess.CompletedProcess(cmd, 0, stdout=out, stderr="")
+
+    monkeypatch.setattr(subprocess, "run", fake_run_other)
+    monkeypatch.setattr(sys, "argv", ["lander", "verify", "--preset", "smoke", "--kernels", "avx2"])
+    assert cli._verify_emulated(args) == 0
+    assert "EMULATED" in capsys.readouterr().out and len(seen) == 2
+    cmd, env = seen[1]
+    assert cmd[-3:] == ["verify", "--preset", "smoke"] and "--kernels" not in cmd
+    assert env["ATEN_CPU_CAPABILITY"] == "avx2" and env[kn.EMULATED_MARK] == "avx2"
+    assert own_kind == own.kind()
