@@ -383,15 +383,9 @@ def _pipeline_agent_agrees(cfg, root, agent_seed, init_seed, ref, episodes) -> i
     import gymnasium as gym
 
     from lander.learn.eqlm.agent import run_episode
-    from lander.pipeline.stages import make_agent, pretrained_qnet_path
+    from lander.pipeline.stages import pretrained_agent
 
-    agent = make_agent(
-        cfg,
-        pretrained_qnet_path(cfg, agent_seed, root),
-        str(require_current(cfg, "demos", root)),
-        agent_seed=agent_seed,
-        init_seed=init_seed,
-    )
+    agent = pretrained_agent(cfg, agent_seed, init_seed, root)
     env = gym.make("lander/MarsLander-v0", config=cfg.env)
     ours = ref.set_index("episode")
     agree = 0

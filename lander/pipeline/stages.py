@@ -63,6 +63,21 @@ from lander.pipeline.pretraining import (  # noqa: F401 - re-exported
     run_pretrain,
 )
 
+
+def pretrained_agent(cfg: Config, agent_seed: int, init_seed: int, root: Path | None = None, **kw):
+    """The EQLM agent on pretrained agent ``agent_seed``'s network and the preset's
+    demonstrations, its A from A seed ``init_seed`` (:func:`make_agent`; ``kw``: the pair,
+    a saved state)."""
+    return make_agent(
+        cfg,
+        pretrained_qnet_path(cfg, agent_seed, root),
+        str(require_current(cfg, "demos", root)),
+        agent_seed=agent_seed,
+        init_seed=init_seed,
+        **kw,
+    )
+
+
 # ---------------------------------------------------------------------------------------
 # select (Table 3)
 # ---------------------------------------------------------------------------------------
@@ -386,12 +401,11 @@ def _offline_updated_agent(cfg: Config, root: Path | None):
     from lander.pipeline.parallel import limit_threads
 
     s = selected_run(cfg, root)
-    agent = make_agent(
+    agent = pretrained_agent(
         cfg,
-        pretrained_qnet_path(cfg, s["agent_seed"], root),
-        str(require_current(cfg, "demos", root)),
-        agent_seed=s["agent_seed"],
-        init_seed=s["init_seed"],
+        s["agent_seed"],
+        s["init_seed"],
+        root,
         minibatch=s["minibatch"],
         steps_per_update=s["steps_per_update"],
         state_path=str(require_current(cfg, "offline", root) / "offline_state.npz"),
@@ -490,13 +504,7 @@ def run_eqlm_init(
     pretraining seed) with A seed 0; saves beta0 and A to ``eqlm-init/state.npz``."""
     job = StageRun(cfg, "eqlm-init", root)
     agent_seed = int((seeds or [cfg.dqn.seeds[0]])[0])
-    agent = make_agent(
-        cfg,
-        pretrained_qnet_path(cfg, agent_seed, root),
-        str(require_current(cfg, "demos", root)),
-        agent_seed=agent_seed,
-        init_seed=0,
-    )
+    agent = pretrained_agent(cfg, agent_seed, 0, root)
     out = stage_path(cfg, "eqlm-init", root)
     artifacts.save_npz(out / "state.npz", {"beta": agent.beta, "A": agent.A})
     return job.finish(

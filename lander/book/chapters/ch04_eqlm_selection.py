@@ -16,7 +16,6 @@ from lander.book.kit.figure_base import (
 )
 from lander.book.kit.schematic_base import FlowBox, arrow, schematic_canvas
 from lander.config import Config
-from lander.pipeline.stages import require_current
 
 #: :func:`lander.book.kit.figure_base.caption` naming this module as the drawing code.
 caption = partial(figure_base.caption, module=__name__)
@@ -27,16 +26,10 @@ def eq9_matrix_table(cfg: Config) -> pd.DataFrame:
     seed: its rank (at most m = 147 of N~ = 300), how far from symmetric it is, and the
     extreme real parts of its eigenvalues (an RLS inverse covariance would be symmetric
     positive definite and of full rank)."""
-    from lander.pipeline.stages import load_selection, make_agent, pretrained_qnet_path
+    from lander.pipeline.stages import load_selection, pretrained_agent
 
     sel = load_selection(cfg)
-    agent = make_agent(
-        cfg,
-        pretrained_qnet_path(cfg, sel["best_agent"], None),
-        str(require_current(cfg, "demos")),
-        agent_seed=sel["best_agent"],
-        init_seed=sel["best_init_seed"],
-    )
+    agent = pretrained_agent(cfg, sel["best_agent"], sel["best_init_seed"])
     A = np.asarray(agent.A, dtype=np.float64)
     eig = np.linalg.eigvals(A).real
     rows = {
