@@ -345,12 +345,12 @@ def test_verify_re_flies_shipped_flights_and_catches_a_changed_value(smoke_data,
     from lander.pipeline import kernels as kn
     from lander.pipeline import verify
 
-    ok, msg = verify.verify_bellman(smoke_data)
-    assert ok is True, msg
     real = artifacts.load_records
-    made_on = verify.stage_kernels(smoke_data, "bellman")  # smoke data: made on this machine
-    assert made_on is not None and made_on.kind() == kn.this_machine().kind()
+    made_on = verify.stage_kernels(smoke_data, "bellman")  # the kind the smoke data ran on
+    assert made_on is not None
     other = kn.Kernels("OTHER", "OTHER", ("OTHER",), "another CPU")
+    ok, msg = verify.verify_bellman(smoke_data, here=made_on)  # compared exactly
+    assert ok is True and "values identical" in msg, msg
 
     # one value nudged by one ulp, in the flights or in the first-decision map: caught on
     # the record's own kernels, reported (and passed) on other kernels; nudged by a
@@ -371,12 +371,12 @@ def test_verify_re_flies_shipped_flights_and_catches_a_changed_value(smoke_data,
             return x * (1 + 1e-9) + 1e-300
 
         monkeypatch.setattr(verify.artifacts, "load_records", lambda p: nudged(p, how=one_ulp))
-        ok, msg = verify.verify_bellman(smoke_data)
+        ok, msg = verify.verify_bellman(smoke_data, here=made_on)
         assert ok is False and said in msg, msg
         ok, msg = verify.verify_bellman(smoke_data, here=other)
         assert ok is True and "values differ" in msg and "here another CPU" in msg, msg
         monkeypatch.setattr(verify.artifacts, "load_records", lambda p: nudged(p, how=relative))
-        for here in (None, other):
+        for here in (made_on, other):
             ok, msg = verify.verify_bellman(smoke_data, here=here)
             assert ok is False and said in msg, msg
         monkeypatch.setattr(verify.artifacts, "load_records", real)
