@@ -476,13 +476,16 @@ class SensitivityConfig:
     objective_brake_steps: tuple[int, ...] = positive((10, 25))
     """(choice) Steps of full braking (2 s and 5 s) before the agent takes over again in the
     objective test's braking continuations."""
+    map_free_falls: int = non_negative(20)
+    """(choice) Free falls per agent (the first ones flown) whose first decision is flown
+    with each of the 147 first actions: chapter 10's first-decision map, per variant."""
+    map_others: int = non_negative(10)
+    """(choice) Other flights per agent (the first ones flown) mapped beside them."""
     protocol_variants: tuple[str, ...] = ()
     """(rule) Variants of ``variants`` that also fly the paper's whole protocol (select,
     pareto, offline, evaluate) with ``seeds`` as the pretrained agents, for a Table 5 row
-    beside the paper's (stage ``protocol``, :mod:`lander.pipeline.protocol`). The
-    paper-length preset lists every variant whose free-fall rate at 2,500 episodes lies
-    below every baseline seed's (chapter 10's rule); a test holds the list to the shipped
-    results."""
+    beside the paper's (stage ``protocol``): those whose free-fall rate at 2,500 episodes
+    lies below every baseline seed's (chapter 10's rule)."""
 
 
 @dataclass(frozen=True)
@@ -628,7 +631,11 @@ def _smoke() -> Config:
         gap=GapConfig(experiment_episodes=1, long_source="smoke-long/pretrain"),
         bellman=BellmanConfig(map_others=1),
         sensitivity=SensitivityConfig(
-            variants=("authors_target", "double_dqn"), seeds=(0,), eval_episodes=3
+            variants=("authors_target", "double_dqn"),
+            seeds=(0,),
+            eval_episodes=3,
+            map_free_falls=1,
+            map_others=1,
         ),
         run=RunConfig(snapshots_before_end=(1,)),
     )

@@ -38,13 +38,13 @@ from lander.book.chapters import ch10_leaves_open as lo
 from lander.book.kit import figure_base as fb
 from lander.book.kit.layout import show
 from lander.book.report import bellman as bellman_reading
-from lander.book.report import sensitivity
+from lander.book.report import first_decision, sensitivity, variant_records
 
 cfg = notebook_setup(
     preset, recompute, namespace=globals(), stages=("demos", "pretrain", "gap", "bellman")
 )
 display(Markdown(scale_banner(cfg)))
-lengths = sensitivity.load_chapter(cfg)
+lengths = variant_records.load_chapter(cfg)
 display(
     Markdown(
         sensitivity.status_text(lengths) or "The sensitivity stage has not run for this preset."
@@ -387,7 +387,7 @@ show(
 # variants' rule (every seed outside the baseline seeds' range on one side).
 
 # %%
-over = sensitivity.over_estimation_table(obj, sensitivity.pending_by_length(lengths))
+over = sensitivity.over_estimation_table(obj, variant_records.pending_by_length(lengths))
 if len(over):
     show(
         over,
@@ -401,6 +401,33 @@ if len(over):
     display(Markdown(sensitivity.remedy_sentences(over, verdicts)))
 else:
     display(Markdown("No variant's free falls have been tested yet."))
+
+# %% [markdown]
+# ### How each variant ranks its first decision
+#
+# The first-decision map above, drawn for every agent of the sensitivity stage on its first
+# free falls and first other flights (`sensitivity.map_free_falls`, `sensitivity.map_others`):
+# where the agent's own first action ranks among the 147 by what they earn, how many of the
+# k-braking first actions earn more, and how well Q(s_0, .) orders the 147. Each measure is
+# judged by the variants' rule against the baseline seeds mapped the same way.
+
+# %%
+first_decision = first_decision.first_decision_table(lengths)
+if len(first_decision):
+    display(Markdown(first_decision.first_decision_sentence(first_decision)))
+    show(
+        first_decision,
+        "The first decision of each variant's free falls, its seeds side by side: free falls "
+        "mapped, the median rank of the agent's own first action among the 147 by what they "
+        "earn (1: none earns more), the mean share of the 13 kN (k-braking) first actions "
+        "that earn more than it, the median Spearman rho of Q(s_0, .) against what the 147 "
+        "earn, each beside the baseline seeds' range, and the verdict by the variants' rule "
+        "(sensitivity stage, first_map.npz).",
+        cfg,
+        name="variant-first-decision",
+    )
+else:
+    display(Markdown("No variant's first decision has been mapped yet."))
 
 # %% [markdown]
 # ### Table 5's columns, agent by agent

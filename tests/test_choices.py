@@ -583,7 +583,8 @@ def test_best_of_32_from_resampled_seeds_never_beats_our_best():
 
 
 def test_best_of_32_draws_from_every_agent_after_the_baseline_rows_unchanged():
-    from lander.book.report.sensitivity import LengthRecords, best_of_32_table
+    from lander.book.report.sensitivity import best_of_32_table
+    from lander.book.report.variant_records import LengthRecords
     from lander.config import load_config
 
     def length(agents):
@@ -692,7 +693,8 @@ def test_a_diverged_variant_seed_is_recorded_not_rerun(tmp_path, monkeypatch):
 def test_the_status_names_the_seeds_still_training_with_their_episodes():
     import pandas as pd
 
-    from lander.book.report.sensitivity import LengthRecords, status_text
+    from lander.book.report.sensitivity import status_text
+    from lander.book.report.variant_records import LengthRecords
 
     summary = {
         "finished": ["baseline seed 0"],

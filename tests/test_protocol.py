@@ -10,6 +10,7 @@ import pytest
 
 from lander import artifacts
 from lander.book.report import sensitivity as R
+from lander.book.report import variant_records as V
 from lander.config import ConfigError, load_config
 from lander.learn.dqn import seed_dir
 from lander.pipeline import protocol as P
@@ -96,7 +97,7 @@ def _length(preset, episodes, rates, protocol_variants=(), protocol=None):
     agents["ff_all_k"] = (agents["ff_all_rate"] * 1000).round().astype(int)
     for col in ("bulk_fuel_used", "bulk_k_velocity", "bulk_ij_position"):
         agents[col] = np.nan
-    return R.LengthRecords(
+    return V.LengthRecords(
         preset=preset,
         episodes=episodes,
         summary={"missing": []},
@@ -133,7 +134,7 @@ def test_the_long_preset_lists_exactly_the_book_runs_qualifiers():
     below every baseline seed's is rerun at the paper's length and flies the protocol; none
     is listed that did not qualify."""
     book, long = load_config("book"), load_config("long")
-    found = R.qualifying([R.load_length(book)])
+    found = R.qualifying([V.load_length(book)])
     qualified = found[1] if found else []
     assert sorted(long.sensitivity.protocol_variants) == sorted(qualified)
     assert set(qualified) <= set(long.sensitivity.variants)

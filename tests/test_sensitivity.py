@@ -62,7 +62,8 @@ def test_stop_after_zero_only_writes_the_summary(smoke_data, monkeypatch):
 
 
 def test_the_findings_give_the_sd_with_and_without_the_free_falls(smoke_data):
-    from lander.book.report.sensitivity import findings, findings_markdown, load_chapter
+    from lander.book.report.sensitivity import findings, findings_markdown
+    from lander.book.report.variant_records import load_chapter
 
     found = findings(smoke_data)
     lengths = load_chapter(smoke_data)
@@ -118,3 +119,86 @@ def test_smallest_shown_change_against_the_wilson_interval_directly():
     assert smallest_shown_change([0.0, 0.01], n)[1] is None
     with pytest.raises(ValueError):
         smallest_shown_change([], n)
+
+
+def test_the_first_decision_map_holds_the_agents_own_flight(smoke_data):
+    """Every finished agent maps its first free falls and other flights (as
+    ``mapped_episodes`` picks them) with all 147 first actions; the agent's own first action
+    (the argmax of the map's Q-values) earns exactly the discounted return of the agent's own
+    flight, flown again here without the map's code."""
+    from lander.analysis.touchdown import discounted_return
+    from lander.learn.dqn import load_qnet, seed_dir
+    from lander.pipeline.flights import GreedyAgent, fly_episode
+    from lander.sim.env import MarsLanderEnv
+
+    cfg = smoke_data
+    first_map, flights = S.load_first_map(cfg), S.load_flights(cfg)
+    assert len(first_map)
+    for (variant, seed), m in first_map.groupby(["variant", "seed"]):
+        own = flights[(flights["variant"] == variant) & (flights["seed"] == seed)]
+        picked = S.mapped_episodes(cfg, own)
+        flown = zip(m["episode"], m["failed"], strict=True)
+        assert sorted({(int(e), bool(f)) for e, f in flown}) == picked
+        assert (m.groupby("episode")["action"].nunique() == 147).all()
+    variant, seed = S.finished_tasks(cfg)[0]
+    qnet = seed_dir(stages.stage_path(cfg, "pretrain"), seed) / "qnet.pt"
+    assert variant == S.BASELINE
+    agent, env = GreedyAgent(load_qnet(qnet, cfg.dqn.hidden)), MarsLanderEnv(config=cfg.env)
+    m = first_map[(first_map["variant"] == variant) & (first_map["seed"] == seed)]
+    ep = int(m["episode"].iloc[0])
+    one = m[m["episode"] == ep].sort_values("action")
+    _, rewards = fly_episode(env, cfg, ep, lambda s: agent)
+    own = int(np.argmax(one["q"].to_numpy()))
+    assert one["earned"].iloc[own] == discounted_return(rewards, cfg.dqn.gamma)
+
+
+def _mapped(variant, seed, better):
+    """A synthetic first-decision map of one free fall: the agent's own first action is
+    action 0 (the largest Q), and ``better`` actions (1 .. better) earn more than it."""
+    import pandas as pd
+
+    a = np.arange(147)
+    earned = np.where(a == 0, 0.0, np.where(a <= better, 1.0, -1.0))
+    return pd.DataFrame(
+        {"variant": variant, "seed": seed, "episode": 0, "failed": True, "action": a}
+        | {"q": -a.astype(float), "earned": earned}
+    )
+
+
+def _length(first_map, missing=()):
+    import pandas as pd
+
+    from lander.book.report.variant_records import LengthRecords
+
+    empty = pd.DataFrame()
+    return LengthRecords(
+        preset="book",
+        episodes=2500,
+        summary={"missing": list(missing)},
+        agents=empty,
+        flights=empty,
+        objective=empty,
+        curves=empty,
+        complete=not missing,
+        first_map=pd.concat(first_map, ignore_index=True),
+    )
+
+
+def test_each_variants_first_decision_is_judged_against_the_baseline_seeds():
+    from lander.book.report.first_decision import first_decision_sentence, first_decision_table
+
+    maps = [_mapped("baseline", 0, 10), _mapped("baseline", 1, 20)]
+    maps += [_mapped("worse", 0, 50), _mapped("worse", 1, 60)]  # both seeds beyond the range
+    maps += [_mapped("same", 0, 10), _mapped("same", 1, 20)]  # the baseline's own numbers
+    maps += [_mapped("split", 0, 5), _mapped("split", 1, 60)]  # one seed on each side
+    maps += [_mapped("running", 0, 90)]
+    t = first_decision_table([_length(maps, missing=["running seed 1"])]).set_index("variant")
+    assert t.loc["worse", "own first action's rank of 147 (median)"] == "51, 61"
+    assert t.loc["worse", "baseline seeds' rank"] == "11-21"
+    assert "its own first action ranks worse" in t.loc["worse", "verdict"]
+    assert t.loc["same", "verdict"] == "nothing measurable"
+    assert "rank" not in t.loc["split", "verdict"]
+    assert t.loc["running", "verdict"].startswith("not yet judged (seed 1")
+    said = first_decision_sentence(t.reset_index())
+    assert "Of 3 variants judged" in said and "worse (2,500): its own first action" in said
+    assert first_decision_table([]).empty

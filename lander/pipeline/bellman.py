@@ -88,6 +88,25 @@ def first_step_earned(
     return earned
 
 
+def first_decision_map(env, cfg: Config, agent: GreedyAgent, episode: int) -> tuple:
+    """The first decision of an evaluate episode flown with each of the 147 first actions
+    (the first-decision map of one flight): Q(s_0, .), the agent's 147 values at the first
+    state, and what each first action earns (:func:`first_step_earned`, action -> return)."""
+    obs, _ = env.reset(seed=eval_episode_seed(cfg, "evaluate", episode))
+    q = np.asarray(agent.q(obs), dtype=np.float64)
+    return q, first_step_earned(env, cfg, agent, episode, range(q.size))
+
+
+def map_rows(labels: dict[str, Any], episode: int, failed: bool, q: np.ndarray, earned) -> list:
+    """One mapped flight's rows of a ``first_map.npz`` (:data:`MAP_COLUMNS`): per first
+    action, Q(s_0, a) and what it earns, each row with ``labels``."""
+    return [
+        {**labels, "episode": int(episode), "failed": bool(failed), "action": a}
+        | {"q": float(q[a]), "earned": earned[a]}
+        for a in range(len(q))
+    ]
+
+
 def first_step_branches(
     state: np.ndarray, values: np.ndarray, earned: dict[int, float]
 ) -> dict[str, float]:
@@ -147,11 +166,7 @@ def bellman_task(
         alternatives = bl.first_actions(rec["q_first"], rec["state0"]).values()
         earned = first_step_earned(env, cfg, agent, ep, every if mapped else alternatives)
         if mapped:  # the whole first-decision map; the alternatives are among it
-            first_map += [
-                {**labels, "episode": ep, "failed": failed, "action": a}
-                | {"q": float(rec["q_first"][a]), "earned": earned[a]}
-                for a in every
-            ]
+            first_map += map_rows(labels, ep, failed, rec["q_first"], earned)
         rows.append(
             {
                 **labels,

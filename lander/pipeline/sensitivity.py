@@ -18,13 +18,16 @@ writes:
 * ``<variant>/demos-run/<preset>/demos/``: a variant's own demonstrations, when it changes
   a ``demos`` setting (:func:`variant_demos`);
 * ``<variant>/seed_XXX/``: ``qnet.pt``, ``log.npz``, ``seed.json`` (as the pretrain stage),
-  ``flights.npz`` and ``flights.json``, ``objective.npz`` and ``objective.json``;
+  ``flights.npz`` and ``flights.json``, ``objective.npz`` and ``objective.json``,
+  ``first_map.npz`` and ``first_map.json``;
 * ``agents.npz``: one row per (variant, seed) (:func:`lander.analysis.sensitivity.agent_summary`);
 * ``flights.npz``: every flight, with the episode's initial state;
 * ``curves.npz``: every seed's pretraining curve per 100 episodes (the seeds still training
   from their checkpoints);
 * ``objective.npz``: the objective test on every agent's free falls
   (:mod:`lander.pipeline.objective`);
+* ``first_map.npz``: the first-decision map of every agent's first free falls and other
+  flights (:func:`mapped_episodes`; :func:`lander.pipeline.bellman.first_decision_map`);
 * ``summary.json``: the region, the counts and what is still missing.
 
 Every run ends by summarising what has finished; the provenance is written only once
@@ -120,7 +123,8 @@ def variant_task(
     """One (variant, seed), holding its folder's lock (a task another run holds is left
     to it: ``busy``): pretrain it (resuming its checkpoint) unless it is the baseline, fly
     it unless its cached flights are current, then the objective test on its free falls
-    unless that is current (:mod:`lander.pipeline.objective`). Returns what it did."""
+    (:mod:`lander.pipeline.objective`) and its first-decision map (:func:`mapped_episodes`),
+    each unless current. Returns what it did."""
     from lander.learn.dqn import seed_dir
 
     base = None if root is None else Path(root)
@@ -175,6 +179,11 @@ def _variant_task(cfg, variant, seed, base, sdir, stop_after, log_lines) -> dict
     if not (ometa.exists() and artifacts.load_json(ometa) == okey):
         _fly_objective(cfg, qnet, sdir)
         artifacts.save_json(ometa, okey)
+    mkey = _map_key(cfg, key)
+    mmeta = sdir / "first_map.json"
+    if not (mmeta.exists() and artifacts.load_json(mmeta) == mkey):
+        _fly_first_map(cfg, qnet, sdir)
+        artifacts.save_json(mmeta, mkey)
     return {
         "variant": variant,
         "seed": seed,
@@ -226,6 +235,55 @@ def _fly_objective(cfg: Config, qnet: Path, sdir: Path) -> None:
     agent = GreedyAgent(load_qnet(qnet, cfg.dqn.hidden))
     rows = objective_rows(MarsLanderEnv(config=cfg.env), cfg, agent, flights)
     artifacts.save_records(sdir / "objective.npz", rows)
+
+
+#: Version of the cached first-decision map's format.
+MAP_FORMAT = 1
+
+
+def _map_key(cfg: Config, flights_key: dict[str, Any]) -> dict[str, Any]:
+    """What a seed's first-decision map depends on: its flights, which of them are mapped
+    and gamma."""
+    import json
+
+    key = {
+        "format": MAP_FORMAT,
+        "flights": flights_key,
+        "map_free_falls": cfg.sensitivity.map_free_falls,
+        "map_others": cfg.sensitivity.map_others,
+        "freefall_k_velocity": cfg.gap.freefall_k_velocity,
+        "gamma": cfg.dqn.gamma,
+    }
+    return json.loads(json.dumps(key))
+
+
+def mapped_episodes(cfg: Config, flights: pd.DataFrame) -> list[tuple[int, bool]]:
+    """The flights of an agent whose first decision is mapped, (episode, free fall) in
+    episode order: its first ``sensitivity.map_free_falls`` free falls and first
+    ``sensitivity.map_others`` other flights."""
+    from lander.analysis.gap import free_fall
+
+    f = flights.sort_values("episode")
+    failed = free_fall(f["k_velocity"].to_numpy(), cfg.gap.freefall_k_velocity)
+    falls = f.loc[failed, "episode"].head(cfg.sensitivity.map_free_falls)
+    others = f.loc[~failed, "episode"].head(cfg.sensitivity.map_others)
+    picked = [(int(e), True) for e in falls] + [(int(e), False) for e in others]
+    return sorted(picked)
+
+
+def _fly_first_map(cfg: Config, qnet: Path, sdir: Path) -> None:
+    from lander.learn.dqn import load_qnet
+    from lander.pipeline.bellman import MAP_COLUMNS, first_decision_map, map_rows
+    from lander.pipeline.flights import GreedyAgent
+    from lander.sim.env import MarsLanderEnv
+
+    env = MarsLanderEnv(config=cfg.env)
+    agent = GreedyAgent(load_qnet(qnet, cfg.dqn.hidden))
+    rows: list[dict[str, Any]] = []
+    for ep, failed in mapped_episodes(cfg, artifacts.load_records(sdir / "flights.npz")):
+        rows += map_rows({}, ep, failed, *first_decision_map(env, cfg, agent, ep))
+    columns = [c for c in MAP_COLUMNS if c not in ("length", "seed")]
+    artifacts.save_records(sdir / "first_map.npz", pd.DataFrame(rows, columns=columns))
 
 
 #: The record a variant seed whose pretraining diverged leaves (it is not re-run).
@@ -303,14 +361,13 @@ def _finished_tasks(cfg: Config, root: Path | None = None) -> list[tuple[str, in
         sdir = seed_dir(variant_dir(cfg, variant, root), seed)
         meta = sdir / "flights.json"
         vcfg = _variant_cfg(cfg, variant)
-        ometa = sdir / "objective.json"
+        ometa, mmeta = sdir / "objective.json", sdir / "first_map.json"
         if (
-            meta.exists()
-            and ometa.exists()
-            and (sdir / "flights.npz").exists()
-            and (sdir / "objective.npz").exists()
+            all(f.exists() for f in (meta, ometa, mmeta))
+            and all((sdir / n).exists() for n in ("flights.npz", "objective.npz", "first_map.npz"))
             and artifacts.load_json(meta) == (key := _flights_key(cfg, vcfg, seed))
             and artifacts.load_json(ometa) == _objective_key(cfg, key)
+            and artifacts.load_json(mmeta) == _map_key(cfg, key)
         ):
             done.append((variant, seed))
     return done
@@ -418,6 +475,12 @@ def load_objective(cfg: Config, root: Path | None = None) -> pd.DataFrame:
     return _load_finished(cfg, root, "objective.npz")
 
 
+def load_first_map(cfg: Config, root: Path | None = None) -> pd.DataFrame:
+    """Every finished (variant, seed)'s first-decision map rows, with ``variant`` and
+    ``seed``."""
+    return _load_finished(cfg, root, "first_map.npz")
+
+
 def load_logs(cfg: Config, root: Path | None = None) -> dict[tuple[str, int], dict]:
     """The pretraining log of every finished (variant, seed) (the baseline's from the
     pretrain stage)."""
@@ -486,6 +549,9 @@ def write_summary(cfg: Config, root: Path | None = None) -> dict[str, Any]:
         artifacts.save_records(out / "agents.npz", agents)
     if len(objective):
         artifacts.save_records(out / "objective.npz", objective)
+    first_map = load_first_map(cfg, root)
+    if len(first_map):
+        artifacts.save_records(out / "first_map.npz", first_map)
     summary = {
         "region": region,
         "eval_episodes": cfg.sensitivity.eval_episodes,

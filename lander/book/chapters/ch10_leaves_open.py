@@ -18,14 +18,8 @@ from lander.analysis import gap as ga
 from lander.analysis import objective as ob
 from lander.analysis import sensitivity as sa
 from lander.book.kit.figure_base import stamp
-from lander.book.report.sensitivity import (
-    BASELINE,
-    PAPER_IJ_SD,
-    LengthRecords,
-    baseline_range,
-    pct_text,
-    sd_without_free_falls,
-)
+from lander.book.report.sensitivity import PAPER_IJ_SD, pct_text, sd_without_free_falls
+from lander.book.report.variant_records import BASELINE, LengthRecords, baseline_range
 from lander.choices import VARIANTS, ledger_rows
 from lander.config import Config
 

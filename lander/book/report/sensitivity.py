@@ -1,28 +1,35 @@
-"""Chapter 10's records read once and graded with pure functions: the sensitivity stage of
-each training length (:class:`LengthRecords`), the objective test's verdict, each variant's
-verdict, the best of 32 seeds, and the findings that chapters 9 and 11 quote
-(:func:`findings`, :func:`findings_markdown`, :func:`closing_row`)."""
+"""Chapter 10's records graded with pure functions: the objective test's verdict, each
+variant's verdict, the best of 32 seeds, and the findings that chapters 9 and 11 quote
+(:func:`findings`, :func:`findings_markdown`, :func:`closing_row`). The records themselves,
+one training length at a time, are :mod:`lander.book.report.variant_records`."""
 
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from lander import artifacts, paper
+from lander import paper
 from lander.analysis import gap as ga
 from lander.analysis import objective as ob
 from lander.analysis import sensitivity as sa
 from lander.book.report import bellman as bm
-from lander.config import Config, load_config
-from lander.pipeline.protocol import load_protocol
+from lander.book.report.first_decision import first_decision_sentence, first_decision_table
+from lander.book.report.variant_records import (
+    BASELINE,
+    LengthRecords,
+    baseline_range,
+    load_chapter,
+    moved_side,
+    not_yet_judged,
+    pending_by_length,
+    pending_variants,
+)
+from lander.config import Config
 from lander.pipeline.stages import stage_status
-
-BASELINE = "baseline"
 
 #: Table 5's SD of the pretrained agent's ij-position (m).
 PAPER_IJ_SD = paper.TABLE5["Pretrained"]["ij_position"].sd
@@ -34,61 +41,6 @@ P_COLUMN = "P(best of 32 <= paper's bound)"
 
 #: Generator label of the best-of-32 draws (beside the evaluate stage's seed).
 _BEST_OF_STREAM = 30
-
-
-@dataclass(frozen=True)
-class LengthRecords:
-    """One preset's sensitivity stage as the chapter reads it."""
-
-    preset: str
-    episodes: int
-    """Pretraining episodes per seed."""
-    summary: dict[str, Any]
-    agents: pd.DataFrame
-    flights: pd.DataFrame
-    objective: pd.DataFrame
-    curves: pd.DataFrame
-    """Pretraining curves per 100 episodes (the seeds still training from checkpoints)."""
-    complete: bool
-    """Whether every planned (variant, seed) has finished (the stage's provenance exists)."""
-    protocol_variants: tuple[str, ...] = ()
-    """The variants this preset flies the paper's protocol under
-    (``sensitivity.protocol_variants``)."""
-    protocol: pd.DataFrame | None = None
-    """Their evaluation episodes (the protocol stage's ``evaluate.npz``), None until the
-    stage is current (:func:`lander.pipeline.protocol.load_protocol`)."""
-
-
-def load_length(cfg: Config, root: Path | None = None) -> LengthRecords | None:
-    """The sensitivity stage of ``cfg``'s preset (None when nothing of it has finished)."""
-    out = artifacts.stage_dir(cfg.preset, "sensitivity", root)
-    path = out / "summary.json"
-    if not path.exists() or not (out / "agents.npz").exists():
-        return None
-    summary = artifacts.load_json(path)
-    obj, curves = out / "objective.npz", out / "curves.npz"
-    return LengthRecords(
-        preset=cfg.preset,
-        episodes=cfg.dqn.episodes,
-        summary=summary,
-        agents=artifacts.load_records(out / "agents.npz"),
-        flights=artifacts.load_records(out / "flights.npz"),
-        objective=artifacts.load_records(obj) if obj.exists() else pd.DataFrame(),
-        curves=artifacts.load_records(curves) if curves.exists() else pd.DataFrame(),
-        complete=(out / artifacts.PROVENANCE_NAME).exists() and not summary["missing"],
-        protocol_variants=tuple(cfg.sensitivity.protocol_variants),
-        protocol=load_protocol(cfg, root) if cfg.sensitivity.protocol_variants else None,
-    )
-
-
-def load_chapter(cfg: Config, root: Path | None = None) -> list[LengthRecords]:
-    """This preset's records, then the compared preset's (each only when present), the
-    shorter training length first."""
-    lengths = [load_length(cfg, root)]
-    if cfg.compare_with:
-        lengths.append(load_length(load_config(cfg.compare_with), root))
-    found = [x for x in lengths if x is not None]
-    return sorted(found, key=lambda x: x.episodes)
 
 
 def status_text(lengths: list[LengthRecords]) -> str:
@@ -249,31 +201,6 @@ def objective_sentence(v: Mapping[str, Any], gamma: float) -> str:
     )
 
 
-def pending_variants(x: LengthRecords) -> dict[str, list[int]]:
-    """The variants of one length with a planned seed still to finish (in training or not
-    started), each with those seeds: the summary's ``missing`` tasks, 'variant seed N'."""
-    if "missing" not in x.summary:
-        raise ValueError(
-            f"the {x.preset} sensitivity summary has no 'missing' list of unfinished tasks; "
-            "rewrite it with `lander run sensitivity --stop-after 0`"
-        )
-    out: dict[str, list[int]] = {}
-    for task in x.summary["missing"]:
-        variant, seed = task.rsplit(" seed ", 1)
-        out.setdefault(variant, []).append(int(seed))
-    return out
-
-
-def pending_by_length(lengths: list[LengthRecords]) -> dict[int, dict[str, list[int]]]:
-    """:func:`pending_variants` of every length, keyed by its pretraining episodes."""
-    return {x.episodes: pending_variants(x) for x in lengths}
-
-
-def not_yet_judged(seeds: list[int]) -> str:
-    """The verdict of a variant with seeds still to finish."""
-    return "not yet judged (seed " + ", ".join(str(s) for s in seeds) + " still to finish)"
-
-
 def all_verdicts(lengths: list[LengthRecords]) -> pd.DataFrame:
     """:func:`variant_verdicts` of every length (each against its own baseline seeds)."""
     frames = []
@@ -283,11 +210,6 @@ def all_verdicts(lengths: list[LengthRecords]) -> pd.DataFrame:
             v.insert(0, "episodes", x.episodes)
             frames.append(v)
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
-
-
-def baseline_range(agents: pd.DataFrame, col: str) -> tuple[float, float]:
-    base = agents[agents["variant"] == BASELINE][col]
-    return float(base.min()), float(base.max())
 
 
 def variant_verdicts(
@@ -316,13 +238,13 @@ def variant_verdicts(
             )
             continue
         # the free-fall rate by its interval: the whole interval outside the range
-        moves = {"free fall": _side(g["ff_all_high"], g["ff_all_low"], lo_ff, hi_ff)}
+        moves = {"free fall": moved_side(g["ff_all_high"], g["ff_all_low"], lo_ff, hi_ff)}
         for col, name in (
             ("bulk_fuel_used", "fuel"),
             ("bulk_k_velocity", "touchdown k-velocity"),
             ("bulk_ij_position", "ij-position"),
         ):
-            moves[name] = _side(g[col], g[col], *baseline_range(agents, col))
+            moves[name] = moved_side(g[col], g[col], *baseline_range(agents, col))
         moved = [f"{k} {v}" for k, v in moves.items() if v]
         verdict = "moves " + ", ".join(moved) if moved else "nothing measurable"
         if not moves["free fall"]:
@@ -353,15 +275,6 @@ def shown_change_text(agents: pd.DataFrame) -> str:
     return f"+{up:.0f} or -{down:.0f} per 1,000"
 
 
-def _side(upper: pd.Series, lower: pd.Series, lo: float, hi: float) -> str:
-    """The variants' rule for one measure: 'down' when every seed's ``upper`` end lies below
-    the baseline seeds' range [lo, hi], 'up' when every ``lower`` end lies above it, else ''
-    (a missing value never moves anything)."""
-    if bool((upper < lo).all()):
-        return "down"
-    return "up" if bool((lower > hi).all()) else ""
-
-
 def over_estimation_table(
     objective: pd.DataFrame, pending: Mapping[int, Mapping[str, list[int]]] | None = None
 ) -> pd.DataFrame:
@@ -382,7 +295,7 @@ def over_estimation_table(
             continue
         lo, hi = float(base.min()), float(base.max())
         for variant, v in g[g["variant"] != BASELINE].groupby("variant", sort=False):
-            side = _side(v["q_bias"], v["q_bias"], lo, hi)
+            side = moved_side(v["q_bias"], v["q_bias"], lo, hi)
             still = (pending or {}).get(int(episodes), {}).get(variant)
             verdict = f"moves it {side}" if side else "nothing measurable"
             rows.append(
@@ -529,6 +442,7 @@ def findings(cfg: Config, root: Path | None = None) -> dict[str, Any] | None:
         "objective": objective_verdict(obj) if len(obj) else None,
         "variants": all_verdicts(lengths),
         "over_estimation": over_estimation_table(obj, pending_by_length(lengths)),
+        "first_decision": first_decision_table(lengths),
         "best_of_32": best,
         "sd": sd_without_free_falls(lengths),
         **(
@@ -653,6 +567,9 @@ def findings_markdown(found: Mapping[str, Any] | None, gamma: float) -> str:
             )
             + "."
         )
+    first = found.get("first_decision", pd.DataFrame())
+    if len(first):
+        parts.append(first_decision_sentence(first))
     sds = [d for d in found.get("sd", []) if d["without"] is not None]
     if sds:
         parts.append(

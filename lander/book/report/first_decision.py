@@ -1,0 +1,103 @@
+"""Chapter 10's first-decision map per variant: where each variant's agents rank their own
+first action of a free fall among the 147 by what they earn, judged against the baseline
+seeds by the variants' rule (:func:`lander.book.report.variant_records.moved_side`)."""
+
+from __future__ import annotations
+
+import pandas as pd
+
+from lander.analysis import bellman as bl
+from lander.book.report.variant_records import (
+    BASELINE,
+    LengthRecords,
+    moved_side,
+    not_yet_judged,
+    pending_variants,
+)
+
+#: The measures of the first-decision map a variant is judged on (per seed, its mapped free
+#: falls; :func:`lander.analysis.bellman.map_agent_table`), each with what a move up and a
+#: move down mean.
+FIRST_DECISION_MEASURES = {
+    "rank": ("its own first action ranks worse", "its own first action ranks better"),
+    "map_better_k2": ("more 13 kN first actions earn more", "fewer 13 kN first actions earn more"),
+    "rho": ("orders the 147 better", "orders the 147 worse"),
+}
+
+
+def first_decision_table(lengths: list[LengthRecords]) -> pd.DataFrame:
+    """Per variant of each length, its first-decision map on its first free falls
+    (:func:`lander.pipeline.sensitivity.mapped_episodes`), seeds side by side: the median
+    rank of the agent's own first action among the 147 by what they earn (1: none earns
+    more), the mean share of the k-braking (13 kN) first actions that earn more than it,
+    and the median Spearman rho of Q(s_0, .) against what the 147 earn, each judged by the
+    variants' rule against the same length's baseline seeds (:data:`FIRST_DECISION_MEASURES`;
+    a seed without a mapped free fall moves nothing); a variant with seeds still to finish
+    is not yet judged."""
+    rows = []
+    for x in lengths:
+        if x.first_map is None or not len(x.first_map):
+            continue
+        summary = bl.first_map_summary(x.first_map)
+        t = bl.map_agent_table(summary, by=("variant", "seed"))
+        ff = t[t["group"] == bl.FREE_FALL]
+        base = ff[ff["variant"] == BASELINE]
+        if not len(base):
+            continue
+        pending = pending_variants(x)
+        mapped = x.first_map.groupby(["variant", "seed"])["episode"].nunique()
+        for variant, v in ff[ff["variant"] != BASELINE].groupby("variant", sort=False):
+            moves = []
+            for col, (up, down) in FIRST_DECISION_MEASURES.items():
+                lo, hi = float(base[col].min()), float(base[col].max())
+                side = moved_side(v[col], v[col], lo, hi) if len(v) == mapped[variant].size else ""
+                moves += [up] if side == "up" else [down] if side == "down" else []
+            still = pending.get(variant)
+            verdict = "; ".join(moves) if moves else "nothing measurable"
+            rows.append(
+                {
+                    "episodes": x.episodes,
+                    "variant": variant,
+                    "seeds": ", ".join(str(s) for s in v["seed"]),
+                    "free falls mapped": ", ".join(str(int(n)) for n in v["n"]),
+                    "own first action's rank of 147 (median)": ", ".join(
+                        f"{r:.0f}" for r in v["rank"]
+                    ),
+                    "baseline seeds' rank": _range(base["rank"], 0),
+                    "13 kN first actions that earn more": ", ".join(
+                        f"{100 * b:.0f} %" for b in v["map_better_k2"]
+                    ),
+                    "baseline seeds' share": _range(100 * base["map_better_k2"], 0, " %"),
+                    "Spearman rho (median)": ", ".join(f"{r:.2f}" for r in v["rho"]),
+                    "baseline seeds' rho": _range(base["rho"], 2),
+                    "verdict": not_yet_judged(still) if still else verdict,
+                }
+            )
+    return pd.DataFrame(rows)
+
+
+def _range(s: pd.Series, digits: int, unit: str = "") -> str:
+    return f"{s.min():.{digits}f}-{s.max():.{digits}f}{unit}"
+
+
+def first_decision_sentence(table: pd.DataFrame) -> str:
+    """:func:`first_decision_table` in a sentence: which judged variants change how their
+    agents rank the first decision of a free fall."""
+    if not len(table):
+        return "No variant's first decision has been mapped yet."
+    judged = table[~table["verdict"].str.startswith("not yet judged")]
+    if not len(judged):
+        return "No variant with its first decision mapped has finished all its seeds yet."
+    moved = judged[judged["verdict"] != "nothing measurable"]
+    if not len(moved):
+        return (
+            f"Of {len(judged)} variants judged on their first decisions, none moves any of "
+            "the three measures beyond the baseline seeds' range."
+        )
+    said = "; ".join(
+        f"{r['variant']} ({r['episodes']:,}): {r['verdict']}" for _, r in moved.iterrows()
+    )
+    return (
+        f"Of {len(judged)} variants judged on their first decisions: {said}; the other "
+        f"{len(judged) - len(moved)} move none of the three measures."
+    )
