@@ -95,12 +95,12 @@ def _status(args: argparse.Namespace) -> int:
 
 def _print_sensitivity_status(cfg) -> None:
     """The sensitivity stage (outside the pipeline: run by `lander run sensitivity`)."""
-    from lander.pipeline import sensitivity, stages
+    from lander.pipeline import sensitivity_stage, stages
 
     r = stages.stage_status(cfg, "sensitivity")
     try:
-        done = sensitivity.finished_tasks(cfg)
-        planned = sensitivity.planned_tasks(cfg)
+        done = sensitivity_stage.finished_tasks(cfg)
+        planned = sensitivity_stage.planned_tasks(cfg)
     except ConfigError as exc:  # e.g. dqn.seeds overridden without sensitivity.seeds
         print(f"beyond the pipeline:\n  {'sensitivity':<11} not planned: {exc}")
         return
@@ -110,7 +110,7 @@ def _print_sensitivity_status(cfg) -> None:
         f"(variant, seed); variants {', '.join(cfg.sensitivity.variants) or 'none'}"
     )
     _print_protocol_status(cfg)
-    running = sensitivity.partial_logs(cfg)
+    running = sensitivity_stage.partial_logs(cfg)
     if running:
         print(
             f"  {'':<11} in progress: "

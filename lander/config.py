@@ -471,7 +471,7 @@ class SensitivityConfig:
     first ``evaluate.eval_episodes`` are exactly the evaluate stage's)."""
     objective_steps: tuple[int, ...] = non_negative((0, 10))
     """(choice) Control steps after which each free-fall flight is continued by other
-    controllers in the objective test (:mod:`lander.pipeline.objective`): the initial
+    controllers in the objective test (:mod:`lander.pipeline.objective_flights`): the initial
     state, and 2 s later."""
     objective_brake_steps: tuple[int, ...] = positive((10, 25))
     """(choice) Steps of full braking (2 s and 5 s) before the agent takes over again in the

@@ -31,7 +31,6 @@ recompute = False
 # ruff: noqa: E402 (imports follow papermill's parameters cell)
 from functools import partial
 
-import pandas as pd
 from IPython.display import Markdown, display
 
 from lander import artifacts
@@ -42,7 +41,7 @@ from lander.book.kit.layout import show
 from lander.pipeline.stages import load_records, stage_path
 from lander.pipeline.study import STUDY_LABELS, STUDY_VARIANTS
 
-cfg = notebook_setup(preset, recompute, namespace=globals(), stages=("init-study",))
+cfg = notebook_setup(preset, recompute, namespace=globals(), stages=("init-study", "closed-form"))
 cap = partial(ch.caption, preset=cfg.preset, scale_note=cfg.scale_note)
 display(Markdown(scale_banner(cfg)))
 study_dir = stage_path(cfg, "init-study")
@@ -83,16 +82,16 @@ data_file = fb.artifact_label(study_dir / "episodes.npz")
 # kept, the smaller $L$ and the less room for that growth.
 #
 # The recursion and the closed form agree on the shipped agent (100 updates on its own
-# memory minibatches; `lander.book.chapters.ch07_init_study.closed_form_check`, and
+# memory minibatches; `lander.pipeline.study.closed_form_check`, and
 # `tests/test_eqlm_algebra.py` checks the same on random matrices):
 
 # %%
-check = pd.concat([ch.closed_form_check(cfg, v) for v in ("eq9_tf32", "eq9_numpy")], axis=1)
+check = ch.closed_form_table(cfg)
 show(
     check,
     "Equations 12-14 beside the closed form on the selected agent, from equation 9's "
-    "matrix with the TensorFlow float32 and the numpy cut-offs (lander.book.chapters."
-    "ch07_init_study.closed_form_check).",
+    "matrix with the TensorFlow float32 and the numpy cut-offs (lander.pipeline."
+    "study.closed_form_check).",
     cfg,
     name="closed-form-check",
 )

@@ -26,7 +26,7 @@
 # the target velocity of eqs 19-24 implies at touchdown, and test whether its touchdown is
 # what its own discounted objective asks for by continuing its flights from the last
 # metres under a tracker of that target. Everything here is the `gap`
-# stage's artifacts (`lander.pipeline.gap`), beyond the paper.
+# stage's artifacts (`lander.pipeline.gap_stage`), beyond the paper.
 
 # %% tags=["parameters"]
 preset = "book"
@@ -39,16 +39,13 @@ from functools import partial
 from IPython.display import Markdown, display
 
 from lander import artifacts, paper
-from lander.analysis import gap as ga
+from lander.analysis import gap_stats
 from lander.book.build import notebook_setup, scale_banner
-from lander.book.chapters.ch09_gap import closing as gap_closing
-from lander.book.chapters.ch09_gap import figures as gf
-from lander.book.chapters.ch09_gap import followers as gfol
-from lander.book.chapters.ch09_gap import touchdown as gtd
+from lander.book.chapters.ch09_gap import closing, figures, followers, touchdown
 from lander.book.kit import figure_base as fb
 from lander.book.kit.figure_base import artifact_label
 from lander.book.kit.layout import show
-from lander.book.report import sensitivity
+from lander.book.report import sensitivity_findings
 from lander.pipeline.stages import stage_path
 
 cfg = notebook_setup(
@@ -57,7 +54,7 @@ cfg = notebook_setup(
     namespace=globals(),
     stages=("demos", "pretrain", "evaluate", "trajectory", "gap"),
 )
-cap = partial(gf.gap_caption, preset=cfg.preset, scale_note=cfg.scale_note)
+cap = partial(figures.gap_caption, preset=cfg.preset, scale_note=cfg.scale_note)
 display(Markdown(scale_banner(cfg)))
 gap_dir = stage_path(cfg, "gap")
 S = artifacts.load_json(gap_dir / "summary.json")
@@ -71,7 +68,7 @@ target = artifacts.load_npz(gap_dir / "target.npz")
 dt = cfg.env.dt
 rule, ev = S["rule"], S["evaluate"]
 ff = S["free_falls"]
-display(Markdown(gf.overview_text(S)))
+display(Markdown(figures.overview_text(S)))
 
 # %% [markdown]
 # ## The free fall
@@ -86,7 +83,7 @@ bound = S["paper_free_fall_bound"].get("Table 5: Pretrained")
 lines = [
     f"Threshold: {rule['freefall_k_velocity']:g} m/s. Of the {S['episodes']} evaluation "
     f"episodes of the pretrained agent (seed {S['agent_seed']}, fixed weights; the "
-    f"evaluate stage), **{gf.count_text(ev['pretrained'])}** are free falls"
+    f"evaluate stage), **{figures.count_text(ev['pretrained'])}** are free falls"
 ]
 if n_ff:
     reasons = ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in ff["end_reasons"].items())
@@ -105,7 +102,7 @@ else:
     lines[0] += "."
 lines.append(
     "The offline- and online-updated agents fly the same episodes: "
-    f"{gf.count_text(ev['offline_updated'])} and {gf.count_text(ev['online_updated'])} "
+    f"{figures.count_text(ev['offline_updated'])} and {figures.count_text(ev['online_updated'])} "
     "free falls."
 )
 if bound is not None:
@@ -113,10 +110,10 @@ if bound is not None:
         f"The paper's Table 5 gives the pretrained agent's k-velocity SD over its "
         f"{paper.SCALARS['sec4_3.evaluation_episodes'].value:.0f} episodes: if that SD is "
         f"over every episode, it holds at most **{bound}** below the threshold "
-        "(`lander.analysis.gap.max_count_below`: the smallest SD a sample with that median "
+        "(`lander.analysis.gap_stats.max_count_below`: the smallest SD a sample with that median "
         "and so many low values can have)."
     )
-lines.append(gf.reproduction_text(S))
+lines.append(figures.reproduction_text(S))
 display(Markdown(" ".join(lines)))
 
 # %% [markdown]
@@ -129,7 +126,7 @@ display(Markdown(" ".join(lines)))
 # %%
 imp = S["importance"]
 show(
-    gf.importance_table(imp),
+    figures.importance_table(imp),
     f"How well each initial variable alone predicts the free fall over the {S['episodes']} "
     "evaluation episodes: AUC with its 95 % bootstrap interval (gap stage, summary.json).",
     cfg,
@@ -138,14 +135,14 @@ show(
 region = rule["region"]
 marks = {region["variable"]: (region["low"], region["high"])}
 fb.show(
-    gf.rate_by_variable(
+    figures.rate_by_variable(
         S["bins"], scale_note=cfg.scale_note, order=[r["variable"] for r in imp], marks=marks
     ),
     cap(
         "Our figure",
         f"The free-fall rate in {cfg.gap.bins} equal bins of each Table 1 variable, with 95 % "
         "Wilson intervals, most separating variable first; dashed, the edges of the failure "
-        f"region, {gf.region_desc(region)}.",
+        f"region, {figures.region_desc(region)}.",
         artifact=artifact_label(gap_dir / "summary.json"),
         function="rate_by_variable",
     ),
@@ -153,7 +150,7 @@ fb.show(
 )
 g = S["grid"]
 fb.show(
-    gf.rate_map(g["rows"], g["x"], g["y"], scale_note=cfg.scale_note),
+    figures.rate_map(g["rows"], g["x"], g["y"], scale_note=cfg.scale_note),
     cap(
         "Our figure",
         f"The free-fall rate over the two most separating initial variables, {g['x']} and "
@@ -163,7 +160,7 @@ fb.show(
     ),
     name="rate-map",
 )
-display(Markdown(gf.region_text(S)))
+display(Markdown(figures.region_text(S)))
 
 # %% [markdown]
 # ### Over pretraining, at both lengths
@@ -180,7 +177,7 @@ display(Markdown(gf.region_text(S)))
 # %%
 running = [(r["length"], r["seed"]) for r in S["lengths"] if r["partial"]]
 fb.show(
-    gf.rate_over_training(windows, scale_note=cfg.scale_note, running=running),
+    figures.rate_over_training(windows, scale_note=cfg.scale_note, running=running),
     cap(
         "Our figure",
         f"The free-fall rate per {rule['log_window']} pretraining episodes (Figure 4's "
@@ -194,14 +191,14 @@ fb.show(
     name="rate-over-training",
 )
 show(
-    gf.lengths_table(S),
+    figures.lengths_table(S),
     f"Every pretrained agent, fixed weights, greedy, on the same {S['episodes']} evaluation "
     "episodes: free falls overall and in the failure region (95 % Wilson intervals), and "
     "the median touchdown k-velocity and fuel of its other episodes (gap stage, agents.npz).",
     cfg,
     name="lengths",
 )
-display(Markdown(gf.lengths_text(S, prov)))
+display(Markdown(figures.lengths_text(S, prov)))
 
 # %% [markdown]
 # ### What the agent does in a free fall
@@ -212,7 +209,7 @@ display(Markdown(gf.lengths_text(S, prov)))
 # every axis (full k thrust and full i, j thrust against the velocity), the best of the
 # actions with full k thrust, and the lowest. The stopping margin is the altitude left if
 # full k thrust were applied from then on, the mass falling as eq 17 burns it
-# (`lander.analysis.gap.stopping_margin`); below zero nothing can stop the descent.
+# (`lander.analysis.gap_stats.stopping_margin`); below zero nothing can stop the descent.
 
 # %%
 rep_f = {k[len("failure_") :]: v for k, v in replay.items() if k.startswith("failure_")}
@@ -220,7 +217,7 @@ rep_c = {k[len("contrast_") :]: v for k, v in replay.items() if k.startswith("co
 e_f, e_c = S["replay"]["failure_episode"], S["replay"]["contrast_episode"]
 kind = "a free fall" if S["replay"]["is_free_fall"] else "no free fall: the lowest k-velocity"
 fb.show(
-    gf.episode_figure(rep_f, scale_note=cfg.scale_note, title=f"episode {e_f} ({kind})"),
+    figures.episode_figure(rep_f, scale_note=cfg.scale_note, title=f"episode {e_f} ({kind})"),
     cap(
         "Our figure",
         f"Evaluation episode {e_f} of the pretrained agent ({kind}): positions, velocities "
@@ -231,11 +228,15 @@ fb.show(
     name="free-fall-episode",
 )
 display(
-    Markdown(gf.episode_text(ga.episode_facts(rep_f, dt), dt, e_f, S["replay"]["is_free_fall"]))
+    Markdown(
+        figures.episode_text(
+            gap_stats.episode_facts(rep_f, dt), dt, e_f, S["replay"]["is_free_fall"]
+        )
+    )
 )
 if rep_c:
     fb.show(
-        gf.episode_figure(rep_c, scale_note=cfg.scale_note, title=f"episode {e_c} (lands)"),
+        figures.episode_figure(rep_c, scale_note=cfg.scale_note, title=f"episode {e_c} (lands)"),
         cap(
             "Our figure",
             f"For contrast, evaluation episode {e_c}: the episode that does not free-fall "
@@ -245,14 +246,14 @@ if rep_c:
         ),
         name="contrast-episode",
     )
-    display(Markdown(gf.episode_text(ga.episode_facts(rep_c, dt), dt, e_c, False)))
+    display(Markdown(figures.episode_text(gap_stats.episode_facts(rep_c, dt), dt, e_c, False)))
 
 # %% [markdown]
 # ### The demonstrations in that region
 
 # %%
 show(
-    gf.demos_table(demos, episodes),
+    figures.demos_table(demos, episodes),
     "The demonstrations (optimal plans flown by the tracker in the nominal environment, "
     "chapter 2) and the agent's evaluation episodes, inside and outside the failure region "
     "(gap stage, demos.npz and episodes.npz).",
@@ -277,7 +278,7 @@ show(
 
 # %%
 fb.show(
-    gf.experiments_figure(S["experiments"], S["rescue"], dt=dt, scale_note=cfg.scale_note),
+    figures.experiments_figure(S["experiments"], S["rescue"], dt=dt, scale_note=cfg.scale_note),
     cap(
         "Our figure",
         f"The experiments on the {len(S['experiment_episodes'])} free-fall episodes: the "
@@ -289,13 +290,13 @@ fb.show(
     name="experiments",
 )
 show(
-    gf.experiments_table(S, dt),
+    figures.experiments_table(S, dt),
     "Each experiment on the free-fall episodes: free falls, landings by eq 18 and the "
     "median final k-velocity (gap stage, experiments.npz).",
     cfg,
     name="experiments-table",
 )
-display(Markdown(gf.experiments_text(S, dt)))
+display(Markdown(figures.experiments_text(S, dt)))
 
 # %% [markdown]
 # ## The bulk
@@ -314,12 +315,12 @@ display(Markdown(gf.experiments_text(S, dt)))
 # root above $-\hat v_{low}$, the branch a lander coming from above stays on. As
 # $x_k \to 0$ the exponential must stay at $1 - (-\hat v_{low})/v_0$, so
 # $u + \hat v_{low} \to 0$ in proportion to $x_k$: the lander touches down at exactly the
-# offset, $v_k = \hat v_{low}$ (`lander.analysis.gap.target_following_speed`, the root by
+# offset, $v_k = \hat v_{low}$ (`lander.analysis.gap_stats.target_following_speed`, the root by
 # bisection on the environment's own eqs 19-24, tested against this limit).
 
 # %%
 show(
-    gf.bulk_table(S),
+    figures.bulk_table(S),
     "The bulk (episodes that do not free-fall) of the evaluated pretrained agent, and the "
     "demonstrations, beside the paper's Table 5 pretrained medians: medians with 95 % "
     "bootstrap intervals (gap stage, summary.json).",
@@ -327,13 +328,15 @@ show(
     name="bulk",
 )
 bulk_agent = agents[
-    (agents["length"] == gf.PRESET_LENGTH) & (agents["seed"] == S["agent_seed"]) & ~agents["failed"]
+    (agents["length"] == figures.PRESET_LENGTH)
+    & (agents["seed"] == S["agent_seed"])
+    & ~agents["failed"]
 ]
 landed_demos = demos[demos["landed"]]
 t5 = paper.TABLE5["Pretrained"]
 b = S["bulk"]
 fb.show(
-    gf.bulk_figure(
+    figures.bulk_figure(
         bulk_agent,
         landed_demos,
         target,
@@ -356,7 +359,7 @@ fb.show(
     ),
     name="bulk-figure",
 )
-display(Markdown(gf.bulk_text(S, cfg.env.v_lim)))
+display(Markdown(figures.bulk_text(S, cfg.env.v_lim)))
 
 # %% [markdown]
 # ### What following the target costs
@@ -369,11 +372,11 @@ display(Markdown(gf.bulk_text(S, cfg.env.v_lim)))
 # is the demanded one on average) and once with the nearest level. Beside it, every
 # pretrained agent of both lengths, with the fuel of the lateral (i, j) thrusters split
 # off: eq 17's mass flow is the sum of the three axes', so each step's mass drop divides
-# exactly by thrust (`lander.analysis.gap.lateral_fuel`).
+# exactly by thrust (`lander.analysis.gap_stats.lateral_fuel`).
 
 # %%
 show(
-    gfol.followers_table(S, t5["fuel_used"].median, t5["k_velocity"].median),
+    followers.followers_table(S, t5["fuel_used"].median, t5["k_velocity"].median),
     "The eq 19-24 velocity tracker at each gain and quantiser and every pretrained agent on "
     f"the same {S['episodes']} evaluation episodes: free falls, then medians of the other "
     "flights (gap stage, followers.npz and agents.npz), and the paper's Table 5 pretrained "
@@ -381,7 +384,7 @@ show(
     cfg,
     name="followers",
 )
-display(Markdown(gfol.followers_text(S, t5["fuel_used"].median, t5["k_velocity"].median)))
+display(Markdown(followers.followers_text(S, t5["fuel_used"].median, t5["k_velocity"].median)))
 
 # %% [markdown]
 # ### The last metres: is the touchdown what the agent's objective asks for?
@@ -398,7 +401,7 @@ display(Markdown(gfol.followers_text(S, t5["fuel_used"].median, t5["k_velocity"]
 # both ways (`lander.analysis.touchdown`).
 
 # %%
-branches = gtd.branches_table(S)
+branches = touchdown.branches_table(S)
 if len(branches):
     show(
         branches,
@@ -411,7 +414,7 @@ if len(branches):
         cfg,
         name="branches",
     )
-display(Markdown(gtd.branches_text(S)))
+display(Markdown(touchdown.branches_text(S)))
 
 # %% [markdown]
 # ### The bulk over pretraining, at both lengths
@@ -424,7 +427,7 @@ display(Markdown(gtd.branches_text(S)))
 
 # %%
 fb.show(
-    gf.bulk_over_training(
+    figures.bulk_over_training(
         windows,
         paper_k=t5["k_velocity"].median,
         paper_fuel=t5["fuel_used"].median,
@@ -445,7 +448,7 @@ fb.show(
     ),
     name="bulk-over-training",
 )
-display(Markdown(gf.bulk_over_training_text(windows)))
+display(Markdown(figures.bulk_over_training_text(windows)))
 
 # %% [markdown]
 # ### How much the policy still moves at the end of training
@@ -456,7 +459,7 @@ display(Markdown(gf.bulk_over_training_text(windows)))
 # hundred episodes apart, is measured against the differences from the paper.
 
 # %%
-snapshots = gf.snapshots_table(S)
+snapshots = figures.snapshots_table(S)
 if len(snapshots):
     show(
         snapshots,
@@ -465,7 +468,7 @@ if len(snapshots):
         cfg,
         name="snapshots",
     )
-display(Markdown(gf.snapshots_text(S, t5["k_velocity"].median, t5["fuel_used"].median)))
+display(Markdown(figures.snapshots_text(S, t5["k_velocity"].median, t5["fuel_used"].median)))
 
 # %% [markdown]
 # ## Every difference, and its cause
@@ -479,14 +482,14 @@ sample = {
     "k_velocity": paper.SCALARS["sec4_3.sample.v_final_k"].value,
 }
 show(
-    gap_closing.closing_rows(
+    closing.closing_rows(
         S,
         dt,
         int(paper.SCALARS["sec3_2.pretraining_episodes"].value),
-        shared=ga.shared_free_falls(episodes),
+        shared=gap_stats.shared_free_falls(episodes),
         trajectory=artifacts.load_json(stage_path(cfg, "trajectory") / "summary.json"),
         paper_trajectory=sample,
-        why=sensitivity.closing_row(sensitivity.findings(cfg)),
+        why=sensitivity_findings.closing_row(sensitivity_findings.findings(cfg)),
     ),
     "The differences from the paper measured in this chapter, each with its measured cause "
     "or marked unexplained (gap stage).",

@@ -22,7 +22,7 @@
 # first on every free fall of every pretrained agent of both lengths (the *objective test*),
 # list every silent choice that can change what the agent learns (the *ledger*), and
 # pretrain variants of those choices on the same seeds and fly them on the same episodes
-# (the *sensitivity* stage, `lander.pipeline.sensitivity`). Everything here is beyond the
+# (the *sensitivity* stage, `lander.pipeline.sensitivity_stage`). Everything here is beyond the
 # paper.
 
 # %% tags=["parameters"]
@@ -34,20 +34,29 @@ recompute = False
 from IPython.display import Markdown, display
 
 from lander.book.build import notebook_setup, scale_banner
-from lander.book.chapters import ch10_leaves_open as lo
+from lander.book.chapters import ch10_leaves_open as ch
 from lander.book.kit import figure_base as fb
 from lander.book.kit.layout import show
-from lander.book.report import bellman as bellman_reading
-from lander.book.report import first_decision, sensitivity, variant_records
+from lander.book.report import (
+    bellman_reading,
+    first_decision,
+    sensitivity_findings,
+    variant_records,
+)
+from lander.pipeline import stand_in_stage
 
 cfg = notebook_setup(
-    preset, recompute, namespace=globals(), stages=("demos", "pretrain", "gap", "bellman")
+    preset,
+    recompute,
+    namespace=globals(),
+    stages=("demos", "pretrain", "gap", "bellman", "stand-in"),
 )
 display(Markdown(scale_banner(cfg)))
 lengths = variant_records.load_chapter(cfg)
 display(
     Markdown(
-        sensitivity.status_text(lengths) or "The sensitivity stage has not run for this preset."
+        sensitivity_findings.status_text(lengths)
+        or "The sensitivity stage has not run for this preset."
     )
 )
 
@@ -75,7 +84,7 @@ display(
 
 # %%
 show(
-    lo.ledger_table(cfg),
+    ch.ledger_table(cfg),
     "The paper's silent choices in pretraining, ours and the alternatives, with the "
     "evidence for each (`lander.choices.LEDGER`).",
     cfg,
@@ -91,7 +100,7 @@ show(
 # fall (and 10 steps later), the same episode, with its disturbances, is continued by the
 # agent itself and by controllers that do not free-fall: the eq 19-24 velocity tracker (whole,
 # or for the k thrust only), and full braking for 2 s or 5 s before the agent takes over
-# (`lander.pipeline.objective`). Each continuation is scored by the agent's own discounted
+# (`lander.pipeline.objective_flights`). Each continuation is scored by the agent's own discounted
 # return from there. **The rule**: the free fall is a *failure of the learnt Q-function*
 # when the 95 % Wilson interval of the share of free falls in which a landing continuation
 # earns more discounted return than the agent's own lies wholly above one half; the
@@ -99,13 +108,13 @@ show(
 # is undecided.
 
 # %%
-obj = sensitivity.objective_table(lengths, step=0)
+obj = sensitivity_findings.objective_table(lengths, step=0)
 if len(obj):
-    verdict = sensitivity.objective_verdict(obj)
-    display(Markdown(sensitivity.objective_sentence(verdict, cfg.dqn.gamma)))
-    display(Markdown(lo.crash_weight_sentence(lengths, cfg.dqn.gamma, cfg.env.dt)))
+    verdict = sensitivity_findings.objective_verdict(obj)
+    display(Markdown(sensitivity_findings.objective_sentence(verdict, cfg.dqn.gamma)))
+    display(Markdown(ch.crash_weight_sentence(lengths, cfg.dqn.gamma, cfg.env.dt)))
     show(
-        lo.objective_by_variant(obj),
+        ch.objective_by_variant(obj),
         "The objective test from the first state of every free fall, per variant with its "
         "seeds side by side: free falls, how many a landing controller's continuation beats "
         "on the agent's own discounted return, the agent's first-state over-estimate (mean "
@@ -114,14 +123,14 @@ if len(obj):
         cfg,
         name="objective-by-variant",
         details=(
-            lo.objective_display(obj),
+            ch.objective_display(obj),
             "every seed, in the failure region and outside it, with the 95 % Wilson interval, "
             "the mean gain, mean max_a Q and mean earned",
             "objective",
         ),
     )
     fb.show(
-        lo.objective_figure(lengths, cfg.scale_note),
+        ch.objective_figure(lengths, cfg.scale_note),
         "**Our figure.** Each free fall of a baseline agent from its first state: the "
         "agent's own discounted return against the best landing continuation's. Above the "
         f"diagonal, landing earns more of the objective the agent maximises. *Preset "
@@ -130,7 +139,7 @@ if len(obj):
         name="objective-scatter",
     )
     show(
-        lo.controller_summary(lengths),
+        ch.controller_summary(lengths),
         "Every continuing controller from the first state of the baseline agents' free "
         "falls, the two lengths side by side: the share of free falls on which it earns more "
         "of the agent's own discounted return, and the share on which it lands (sensitivity "
@@ -138,7 +147,7 @@ if len(obj):
         cfg,
         name="objective-controllers-summary",
         details=(
-            lo.controller_display(lengths),
+            ch.controller_display(lengths),
             "every controller at both branch steps, with its mean returns",
             "objective-controllers",
         ),
@@ -156,8 +165,8 @@ else:
 # sum_t gamma^t delta_t, so the residuals say where the Q-function misjudges the flight: at
 # the ground, or along the way. Every agent of the gap stage flies its free falls again,
 # and its first other flights for comparison, with the 147 Q-values at every state
-# (`lander.pipeline.bellman`; `lander.analysis.bellman`); each flight ends bit for bit as
-# the gap stage recorded it.
+# (`lander.pipeline.bellman_stage`; `lander.analysis.bellman_stats`); each flight ends bit
+# for bit as the gap stage recorded it.
 #
 # The same Q-values say how close the choice is. The *action gap* at a state is max_a Q
 # minus the value of a braking action there: full braking (the k thrust at its top, the i
@@ -172,11 +181,11 @@ else:
 
 # %%
 bellman_flights, bellman_profile = bellman_reading.bellman_records(cfg)
-bellman_table = lo.bellman_table(bellman_flights)
+bellman_table = ch.bellman_table(bellman_flights)
 display(Markdown(bellman_reading.bellman_rules()))
 display(Markdown(bellman_reading.bellman_sentence(bellman_flights, cfg.dqn.gamma)))
 show(
-    lo.bellman_display(bellman_table),
+    ch.bellman_display(bellman_table),
     "Eq 1's residual along each agent's free falls and other flights (the gap stage's "
     f"evaluation episodes; the first {cfg.bellman.profile_steps} steps are the window): the "
     "over-estimate at the first state and its part in the first steps, the mean residual "
@@ -194,7 +203,7 @@ show(
     data=bellman_table,
 )
 fb.show(
-    lo.bellman_figure(bellman_profile, cfg.env.dt, cfg.scale_note),
+    ch.bellman_figure(bellman_profile, cfg.env.dt, cfg.scale_note),
     "**Our figure.** Eq 1's residual (left), the k-velocity (middle) and the action gap to "
     "k-braking (right, max_a Q minus the value of the agent's action with its k thrust at "
     "the top; 0 where it k-brakes) step by step from the first state, pooled over the "
@@ -215,9 +224,9 @@ fb.show(
 # %%
 first_map = bellman_reading.first_map_records(cfg)
 display(Markdown(bellman_reading.first_map_sentence(first_map, cfg.bellman.map_others)))
-first_map_table = lo.first_map_table(first_map)
+first_map_table = ch.first_map_table(first_map)
 show(
-    lo.first_map_display(first_map_table),
+    ch.first_map_display(first_map_table),
     "The first-decision map per agent and group (free falls; the first "
     f"{cfg.bellman.map_others} other flights): flights mapped, the median rank of the "
     "agent's own first action among the 147 by what they earn (1: none earns more), the "
@@ -230,7 +239,7 @@ show(
     data=first_map_table,
 )
 fb.show(
-    lo.first_map_figure(first_map, cfg.scale_note),
+    ch.first_map_figure(first_map, cfg.scale_note),
     "**Our figure.** The first decision flown with each of the 147 actions: the cumulative "
     "share of flights by the rank of the agent's own first action by what it earns (left; "
     "1 is the best), and the mean share of the first actions at each k thrust level that "
@@ -258,14 +267,14 @@ fb.show(
 # Two seeds can only show a change larger than the baseline seeds' spread: for a seed to
 # count, its whole 95 % interval on 1,000 flights must clear the baseline range, so each
 # verdict that leaves the free fall unmoved says how large a change its seeds could have
-# shown (`lander.analysis.sensitivity.smallest_shown_change`; a lower bound, since the
+# shown (`lander.analysis.sensitivity_stats.smallest_shown_change`; a lower bound, since the
 # variant's own seeds scatter too). "Nothing measurable" reads as "nothing larger than
 # that".
 
 # %%
-if lo.has_variant_curves(lengths):
+if ch.has_variant_curves(lengths):
     fb.show(
-        lo.curves_figure(lengths, cfg.scale_note),
+        ch.curves_figure(lengths, cfg.scale_note),
         "**Our figure.** Pretraining of every variant seed beside the baseline seeds of the same "
         "length: mean reward and the share of free falls per 100 training episodes (exploration "
         "included); dashed, a seed still training, from its last checkpoint. *Preset "
@@ -273,11 +282,11 @@ if lo.has_variant_curves(lengths):
         "`lander.book.chapters.ch10_leaves_open.curves_figure`.",
         name="variant-curves",
     )
-agents = lo.all_agents(lengths)
-verdicts = sensitivity.all_verdicts(lengths)
+agents = ch.all_agents(lengths)
+verdicts = sensitivity_findings.all_verdicts(lengths)
 if len(verdicts):
     show(
-        lo.variants_by_variant(agents, verdicts),
+        ch.variants_by_variant(agents, verdicts),
         "Every variant of both lengths on the same evaluation episodes, its seeds side by "
         "side: free falls of 1,000, the bulk's median fuel and touchdown k-velocity, its "
         "verdict by the rule above against its own length's baseline seeds (with the "
@@ -286,7 +295,7 @@ if len(verdicts):
         cfg,
         name="variant-verdicts",
         details=(
-            lo.variants_display(agents),
+            ch.variants_display(agents),
             "every agent with its last-100 pretraining reward, free falls with their 95 % "
             "Wilson intervals overall and in chapter 9's failure region, and the bulk's "
             "medians, the paper's last",
@@ -294,7 +303,7 @@ if len(verdicts):
         ),
     )
     fb.show(
-        lo.variants_figure(agents, cfg.scale_note),
+        ch.variants_figure(agents, cfg.scale_note),
         "**Our figure.** Free-fall rate of each agent with its 95 % interval; the bands are "
         "each length's baseline seeds' range, the dashed line the paper's bound. *Preset "
         f"`{cfg.preset}`: {cfg.scale_note}.* Data: `data/*/sensitivity/agents.npz`. Drawn by "
@@ -315,10 +324,11 @@ else:
 
 # %%
 show(
-    lo.failure_profile_display(lengths, cfg.gap.freefall_k_velocity),
+    ch.failure_profile_display(lengths, cfg.gap.freefall_k_velocity),
     "The free falls of every agent: the 10 %, 50 % and 90 % points of their touchdown "
     f"k-velocity (below {cfg.gap.freefall_k_velocity:g} m/s), and their median length "
-    f"({cfg.env.dt:g} s control steps) and fuel (`lander.analysis.sensitivity.failure_profile`; "
+    f"({cfg.env.dt:g} s control steps) and fuel "
+    "(`lander.analysis.sensitivity_stats.failure_profile`; "
     "sensitivity stage, flights.npz).",
     cfg,
     name="failure-profile",
@@ -336,8 +346,8 @@ show(
 # and trained seeds, so that its Table 5 can be set beside the paper's.
 
 # %%
-display(Markdown(sensitivity.protocol_text(lengths)))
-protocol_rows = lo.protocol_table5(lengths)
+display(Markdown(sensitivity_findings.protocol_text(lengths)))
+protocol_rows = ch.protocol_table5(lengths)
 if len(protocol_rows):
     show(
         protocol_rows,
@@ -366,12 +376,12 @@ if len(protocol_rows):
 # measured beside it; it was replaced before it finished.
 
 # %%
-fidelity = lo.fidelity_rows(cfg)
+fidelity = stand_in_stage.load_fidelity(cfg)
 show(
-    lo.fidelity_display(fidelity),
+    ch.fidelity_display(fidelity),
     "Stand-ins of 200 per-sample RMSProp steps against the loop itself, per "
     "network and loop order: median (range) over minibatches "
-    "(`lander.pipeline.sensitivity.stand_in_fidelity_rows`).",
+    "(`lander.pipeline.stand_in_stage.stand_in_fidelity_rows`).",
     cfg,
     name="stand-in-fidelity",
     data=fidelity,
@@ -387,18 +397,18 @@ show(
 # variants' rule (every seed outside the baseline seeds' range on one side).
 
 # %%
-over = sensitivity.over_estimation_table(obj, variant_records.pending_by_length(lengths))
+over = sensitivity_findings.over_estimation_table(obj, variant_records.pending_by_length(lengths))
 if len(over):
     show(
         over,
         "Over-estimation of each variant seed's free falls at their first state: the mean of "
         "max_a Q minus the discounted return the agent then earns (the objective test, all "
         "its free falls), against the baseline seeds of the same length "
-        "(`lander.book.report.sensitivity.over_estimation_table`).",
+        "(`lander.book.report.sensitivity_findings.over_estimation_table`).",
         cfg,
         name="over-estimation",
     )
-    display(Markdown(sensitivity.remedy_sentences(over, verdicts)))
+    display(Markdown(sensitivity_findings.remedy_sentences(over, verdicts)))
 else:
     display(Markdown("No variant's free falls have been tested yet."))
 
@@ -440,14 +450,14 @@ else:
 # %%
 threshold = cfg.gap.freefall_k_velocity
 show(
-    lo.table5_display(lengths, threshold),
+    ch.table5_display(lengths, threshold),
     "Table 5's pretrained columns for every agent on the sensitivity stage's evaluation "
     "episodes: median / SD, and in brackets the SD without the agent's free falls "
-    f"(k-velocity below {threshold:g} m/s; `lander.analysis.sensitivity.table5_columns`).",
+    f"(k-velocity below {threshold:g} m/s; `lander.analysis.sensitivity_stats.table5_columns`).",
     cfg,
     name="table5-per-agent",
 )
-display(Markdown(lo.sd_share_sentence(lengths)))
+display(Markdown(ch.sd_share_sentence(lengths)))
 
 # %% [markdown]
 # ## The best of 32
@@ -463,12 +473,12 @@ display(Markdown(lo.sd_share_sentence(lengths)))
 
 # %%
 bound = 1 / 500
-best = sensitivity.best_of_32_table(lengths, cfg, bound)
+best = sensitivity_findings.best_of_32_table(lengths, cfg, bound)
 if len(best):
     show(
         best,
         "What keeping the best of 32 seeds by free-fall rate would give, from our seeds "
-        "(`lander.analysis.sensitivity.best_of_n`, 20,000 draws).",
+        "(`lander.analysis.sensitivity_stats.best_of_n`, 20,000 draws).",
         cfg,
         name="best-of-32",
     )

@@ -31,7 +31,7 @@ from IPython.display import Markdown, display
 from lander import paper
 from lander.book.build import report_setup
 from lander.book.kit.layout import show, show_report
-from lander.book.report import lengths, report, sensitivity
+from lander.book.report import claims, lengths, report, sensitivity_findings, verdicts
 
 cfg = report_setup(preset, recompute, namespace=globals())
 
@@ -42,8 +42,8 @@ cfg = report_setup(preset, recompute, namespace=globals())
 # the paper, counting its claims by verdict; the rule and every claim follow below.
 
 # %%
-display(Markdown(sensitivity.headline_markdown(sensitivity.findings(cfg))))
-rep = report.build_report(cfg, rng_seed=0)
+display(Markdown(sensitivity_findings.headline_markdown(sensitivity_findings.findings(cfg))))
+rep = claims.build_report(cfg, rng_seed=0)
 display(Markdown(report.summary_sentence(rep, cfg)))
 show(
     report.verdict_grid(rep),
@@ -80,11 +80,11 @@ if both is not None:
 # at, and is printed here from the code:
 
 # %%
-display(Markdown(report.VERDICT_RULE))
+display(Markdown(verdicts.VERDICT_RULE))
 display(
     Markdown(
-        f"**Table 3 rows** are mapped {report.TABLE3_MAPPING}.\n\n"
-        f"**Table 4 rows** are mapped {report.TABLE4_MAPPING}."
+        f"**Table 3 rows** are mapped {verdicts.TABLE3_MAPPING}.\n\n"
+        f"**Table 4 rows** are mapped {verdicts.TABLE4_MAPPING}."
     )
 )
 
@@ -156,7 +156,11 @@ display(Markdown(report.supports_markdown(rep, cfg)))
 # pretraining variants (beyond the paper; not graded here).
 
 # %%
-display(Markdown(sensitivity.findings_markdown(sensitivity.findings(cfg), cfg.dqn.gamma)))
+display(
+    Markdown(
+        sensitivity_findings.findings_markdown(sensitivity_findings.findings(cfg), cfg.dqn.gamma)
+    )
+)
 
 # %% [markdown]
 # ## The paper's own inconsistencies

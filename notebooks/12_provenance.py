@@ -43,7 +43,7 @@ cfg = report_setup(preset, recompute, namespace=globals())
 # package versions, the hardware and the wall time in seconds.
 
 # %%
-prov = report.provenance_table(cfg)
+prov = provenance.provenance_table(cfg)
 show(
     report.for_reading(prov, "stage"),
     "Every stage's artifacts: status, config hash, seeds, episode counts, commit and wall "
@@ -71,7 +71,7 @@ display(
 # describe an earlier build.
 
 # %%
-nbs = report.notebook_table()
+nbs = provenance.notebook_table()
 if nbs.empty:
     display(Markdown("*No book build recorded yet (`make book` writes the record).*"))
 else:
@@ -94,7 +94,7 @@ else:
 # versions; timings in {doc}`chapter 8 <08_timing>` then describe that other machine).
 
 # %%
-env = report.environment_table(cfg)
+env = provenance.environment_table(cfg)
 show(
     report.for_reading(env, "item"),
     "Package versions and hardware of this machine beside those the stages recorded.",
@@ -137,7 +137,7 @@ else:
 
 # %%
 show(
-    report.for_reading(report.rerun_table(cfg), "stage"),
+    report.for_reading(provenance.rerun_table(cfg), "stage"),
     "The command that recomputes each stage, what it needs and its last wall time (s); "
     "under each, what the stage does.",
     cfg,

@@ -40,7 +40,7 @@ from IPython.display import Markdown, display
 
 from lander.artifacts import hardware
 from lander.book.build import report_setup
-from lander.book.chapters import ch13_reproducing as rp
+from lander.book.chapters import ch13_reproducing as ch
 from lander.book.kit.layout import show
 
 cfg = report_setup(preset, recompute, namespace=globals())
@@ -61,7 +61,7 @@ display(
 
 # %%
 show(
-    rp.kernels_table(cfg),
+    ch.kernels_table(cfg),
     "The CPU, kernel-selecting instruction sets, torch CPU capability and BLAS core each "
     "stage recorded (`provenance.json`; `lander.book.chapters.ch13_reproducing.kernels_table`).",
     cfg,
@@ -76,7 +76,7 @@ show(
 # and how many of the report's claims move when the re-run replaces the shipped stage.
 
 # %%
-reruns = rp.reruns_table(rp.presets_shown(cfg))
+reruns = ch.reruns_table(ch.presets_shown(cfg))
 if len(reruns):
     show(
         reruns,
@@ -85,7 +85,7 @@ if len(reruns):
         cfg,
         name="reruns",
     )
-    moves = rp.median_moves(rp.presets_shown(cfg))
+    moves = ch.median_moves(ch.presets_shown(cfg))
     moved = moves[moves["moved by"] != 0]
     display(
         Markdown(
@@ -97,7 +97,7 @@ if len(reruns):
             )
         )
     )
-    for sentence in rp.kernel_agreement(rp.presets_shown(cfg)):
+    for sentence in ch.kernel_agreement(ch.presets_shown(cfg)):
         display(Markdown(sentence))
 else:
     display(Markdown("No whole-stage re-run is recorded for this preset yet."))

@@ -7,10 +7,10 @@ import pandas as pd
 import pytest
 
 from lander import artifacts
-from lander.analysis import bellman as bl
+from lander.analysis import bellman_stats as bl
 from lander.analysis.touchdown import discounted_return
 from lander.learn.dqn import seed_dir
-from lander.pipeline import bellman as B
+from lander.pipeline import bellman_stage as B
 from lander.pipeline import stages
 
 
@@ -180,7 +180,7 @@ def test_the_first_decision_branches_meet_the_flight_s_own_disturbances(smoke_da
 
     from lander.learn.dqn import load_qnet
     from lander.pipeline.flights import GreedyAgent, continue_flight
-    from lander.pipeline.objective import brake_then_agent
+    from lander.pipeline.objective_flights import brake_then_agent
     from lander.pipeline.stages import eval_episode_seed
     from lander.sim.env import MarsLanderEnv
 
@@ -319,7 +319,7 @@ def test_the_first_decision_flown_each_way():
 
 
 def test_the_reading_follows_its_rules():
-    from lander.book.report import bellman as S
+    from lander.book.report import bellman_reading as S
 
     assert "**By the rules, the learnt Q-function does not misjudge" in S.bellman_sentence(
         _flights(0.25, 0.02), 0.926
@@ -383,7 +383,7 @@ def test_verify_re_flies_shipped_flights_and_catches_a_changed_value(smoke_data,
 
 
 def test_chapter_9_s_closing_row_states_the_first_decision_only_when_ranked_wrongly():
-    from lander.book.report import sensitivity as S
+    from lander.book.report import sensitivity_findings as S
 
     objective = {"k": 9, "n": 10, "agents": 2, "q_bias": 2.5, "verdict": "Q-function fails"}
     wrong = S.closing_row({"objective": objective, "bellman": _flights(0.25, 0.02)})
@@ -395,7 +395,7 @@ def test_chapter_9_s_closing_row_states_the_first_decision_only_when_ranked_wron
 
 
 def test_the_first_decision_map_reading():
-    from lander.book.report import bellman as S
+    from lander.book.report import bellman_reading as S
 
     rng = np.random.default_rng(5)
     rows = []

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from lander import artifacts
-from lander.analysis import objective as ob
+from lander.analysis import objective_stats as ob
 from lander.choices import LEDGER, VARIANTS, ledger_rows, variant_config
 from lander.config import ConfigError, load_config
 from lander.hashing import config_hash
@@ -23,7 +23,7 @@ from lander.learn.dqn import (
 from lander.learn.qnet import QNetwork
 from lander.learn.replay import ReplayBuffer
 from lander.learn.tf1_rmsprop import TF1RMSprop
-from lander.pipeline.sensitivity import planned_tasks
+from lander.pipeline.sensitivity_stage import planned_tasks
 from lander.testing import filled_learner, random_transitions
 
 SMALL = {"dqn.hidden": (16, 16, 16)}
@@ -475,7 +475,7 @@ def test_the_episode_table_takes_the_best_landing_continuation():
 
 
 def _agent_row(variant, seed, k, n=1000, fuel=370.0):
-    from lander.analysis.gap import wilson_interval
+    from lander.analysis.gap_stats import wilson_interval
 
     lo, hi = wilson_interval(k, n)
     return {
@@ -486,7 +486,7 @@ def _agent_row(variant, seed, k, n=1000, fuel=370.0):
 
 
 def test_a_variant_moves_a_measure_only_with_every_seed_outside_the_baselines_range():
-    from lander.book.report.sensitivity import variant_verdicts
+    from lander.book.report.sensitivity_findings import variant_verdicts
 
     agents = pd.DataFrame(
         [_agent_row("baseline", s, k) for s, k in enumerate((30, 45, 50, 140))]
@@ -505,7 +505,7 @@ def test_a_variant_moves_a_measure_only_with_every_seed_outside_the_baselines_ra
 
 
 def test_a_variant_with_a_seed_still_to_finish_is_not_judged_on_the_seeds_it_has():
-    from lander.book.report.sensitivity import (
+    from lander.book.report.sensitivity_findings import (
         LengthRecords,
         over_estimation_table,
         pending_by_length,
@@ -538,7 +538,7 @@ def test_a_variant_with_a_seed_still_to_finish_is_not_judged_on_the_seeds_it_has
 
 
 def test_the_over_estimation_is_judged_by_the_variants_rule_per_length():
-    from lander.book.report.sensitivity import over_estimation_table, remedy_sentences
+    from lander.book.report.sensitivity_findings import over_estimation_table, remedy_sentences
 
     def row(episodes, variant, seed, bias, part="all"):
         return {"episodes": episodes, "variant": variant, "seed": seed, "part": part,
@@ -570,7 +570,7 @@ def test_the_over_estimation_is_judged_by_the_variants_rule_per_length():
 
 
 def test_best_of_32_from_resampled_seeds_never_beats_our_best():
-    from lander.analysis.sensitivity import best_of_n
+    from lander.analysis.sensitivity_stats import best_of_n
 
     a = best_of_n([30, 45, 50, 140], 1000, 32, 0.002, np.random.default_rng(0), draws=2000)
     b = best_of_n([30, 45, 50, 140], 1000, 32, 0.002, np.random.default_rng(0), draws=2000)
@@ -583,7 +583,7 @@ def test_best_of_32_from_resampled_seeds_never_beats_our_best():
 
 
 def test_best_of_32_draws_from_every_agent_after_the_baseline_rows_unchanged():
-    from lander.book.report.sensitivity import best_of_32_table
+    from lander.book.report.sensitivity_findings import best_of_32_table
     from lander.book.report.variant_records import LengthRecords
     from lander.config import load_config
 
@@ -604,7 +604,7 @@ def test_best_of_32_draws_from_every_agent_after_the_baseline_rows_unchanged():
 
 
 def test_the_failure_profile_describes_only_the_counted_free_falls():
-    from lander.analysis.sensitivity import failure_profile
+    from lander.analysis.sensitivity_stats import failure_profile
 
     k = [-1.0, -2.0, -11.0, -12.0, -13.0, -90.0] + [-0.5, -3.0]
     flights = pd.DataFrame(
@@ -628,7 +628,7 @@ def test_the_failure_profile_describes_only_the_counted_free_falls():
 def test_table5_columns_take_every_episode_and_again_without_the_free_falls():
     import pandas as pd
 
-    from lander.analysis.sensitivity import table5_columns
+    from lander.analysis.sensitivity_stats import table5_columns
 
     rng = np.random.default_rng(3)
     n = 9
@@ -667,7 +667,7 @@ def test_a_non_finite_loss_stops_pretraining_with_a_clear_error(tmp_path, monkey
 
 def test_a_diverged_variant_seed_is_recorded_not_rerun(tmp_path, monkeypatch):
     import lander.learn.dqn as dqn
-    from lander.pipeline import sensitivity as S
+    from lander.pipeline import sensitivity_stage as S
 
     cfg = load_config("smoke", {"sensitivity.variants": ["tf1_rmsprop"]})
     calls = []
@@ -693,7 +693,7 @@ def test_a_diverged_variant_seed_is_recorded_not_rerun(tmp_path, monkeypatch):
 def test_the_status_names_the_seeds_still_training_with_their_episodes():
     import pandas as pd
 
-    from lander.book.report.sensitivity import status_text
+    from lander.book.report.sensitivity_findings import status_text
     from lander.book.report.variant_records import LengthRecords
 
     summary = {
@@ -714,7 +714,7 @@ def test_the_status_names_the_seeds_still_training_with_their_episodes():
 
 
 def test_the_headline_states_the_rates_the_test_the_variants_and_what_is_open():
-    from lander.book.report.sensitivity import headline_markdown, variant_verdicts
+    from lander.book.report.sensitivity_findings import headline_markdown, variant_verdicts
 
     agents = pd.DataFrame(
         [_agent_row("baseline", s, k) for s, k in enumerate((30, 45, 50, 140))]

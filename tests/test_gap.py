@@ -11,7 +11,7 @@ import pytest
 from scipy import stats
 
 from lander import artifacts
-from lander.analysis import gap as ga
+from lander.analysis import gap_stats as ga
 from lander.config import EnvConfig, load_config
 from lander.hashing import section_hash
 from lander.sim import dynamics as dyn
@@ -312,7 +312,7 @@ def test_the_stage_depends_on_its_section_and_nothing_depends_on_it():
     readers = ("bellman", "sensitivity")
     assert sorted(n for n, s in stages.ALL_STAGES.items() if "gap" in s.inputs) == list(readers)
     assert "sensitivity" not in stages.STAGES
-    assert list(stages.STAGES)[-1] == "bellman"
+    assert order.index("bellman") > order.index("gap")
     readers += ("gap",)
     assert all("gap" not in s.sections for n, s in stages.ALL_STAGES.items() if n not in readers)
     a = load_config("book")
@@ -356,7 +356,7 @@ def test_long_seeds_are_read_from_checkpoints_and_finished_seeds_unchanged(tmp_p
     from lander.learn.dqn import seed_config_hash
     from lander.learn.qnet import QNetwork
     from lander.pipeline.flights import GreedyAgent
-    from lander.pipeline.gap import long_seed_weights
+    from lander.pipeline.gap_stage import long_seed_weights
 
     cfg = load_config("book")
     root = tmp_path

@@ -9,12 +9,12 @@ import pandas as pd
 import pytest
 
 from lander import artifacts
-from lander.book.report import sensitivity as R
+from lander.book.report import sensitivity_findings as R
 from lander.book.report import variant_records as V
 from lander.config import ConfigError, load_config
 from lander.learn.dqn import seed_dir
 from lander.pipeline import protocol as P
-from lander.pipeline import sensitivity as S
+from lander.pipeline import sensitivity_stage as S
 from lander.pipeline import stages
 
 

@@ -14,7 +14,7 @@ import pandas as pd
 import pytest
 
 from lander import artifacts, paper
-from lander.book.report import report
+from lander.book.report import claims, provenance, report, verdicts
 from lander.config import load_config
 from lander.paper import PaperValue
 from lander.pipeline import stages
@@ -25,7 +25,7 @@ PAPER = load_config("paper")
 
 
 def _smoke_current() -> bool:
-    return all(stages.stage_status(SMOKE, s)["current"] for s in report.REPORT_STAGES)
+    return all(stages.stage_status(SMOKE, s)["current"] for s in verdicts.REPORT_STAGES)
 
 
 needs_smoke = pytest.mark.usefixtures("smoke_data")
@@ -41,34 +41,34 @@ def _claim(value: float) -> PaperValue:
 
 
 def test_scale_of_presets() -> None:
-    assert report.scale_of(PAPER) == "paper"
-    assert report.scale_of(BOOK) == "reduced"
-    assert report.scale_of(SMOKE) == "smoke"
+    assert verdicts.scale_of(PAPER) == "paper"
+    assert verdicts.scale_of(BOOK) == "reduced"
+    assert verdicts.scale_of(SMOKE) == "smoke"
 
 
 def test_paper_preset_with_overrides_is_not_paper_scale() -> None:
     cfg = load_config("paper", {"dqn.episodes": 100})
     assert cfg.preset == "paper" and not cfg.is_paper_scale  # overrides change the scale
-    assert report.scale_of(cfg) == "reduced"
-    assert "NOT paper scale" in report.graded_at(cfg)
+    assert verdicts.scale_of(cfg) == "reduced"
+    assert "NOT paper scale" in verdicts.graded_at(cfg)
     # how it runs (workers) is not part of the scale
-    assert report.scale_of(load_config("paper", {"run.workers": 1})) == "paper"
+    assert verdicts.scale_of(load_config("paper", {"run.workers": 1})) == "paper"
 
 
-@pytest.mark.parametrize("outcome", [*report.AGREE, *report.DIFFER])
+@pytest.mark.parametrize("outcome", [*verdicts.AGREE, *verdicts.DIFFER])
 def test_grade_marks_reduced_scale_and_smoke(outcome: str) -> None:
-    assert report.grade(outcome, "paper") == outcome
-    assert report.grade(outcome, "reduced") == outcome + " (reduced scale)"
-    assert report.grade(outcome, "smoke") == "not graded (smoke)"
+    assert verdicts.grade(outcome, "paper") == outcome
+    assert verdicts.grade(outcome, "reduced") == outcome + " (reduced scale)"
+    assert verdicts.grade(outcome, "smoke") == "not graded (smoke)"
 
 
 def test_grade_leaves_non_grades_alone() -> None:
     for outcome in ("not available", "not graded (hardware-specific)"):
-        assert report.grade(outcome, "paper") == outcome
-        assert report.grade(outcome, "reduced") == outcome
-        assert report.grade(outcome, "smoke") == "not graded (smoke)"
+        assert verdicts.grade(outcome, "paper") == outcome
+        assert verdicts.grade(outcome, "reduced") == outcome
+        assert verdicts.grade(outcome, "smoke") == "not graded (smoke)"
     with pytest.raises(ValueError):
-        report.grade("consistent", "huge")
+        verdicts.grade("consistent", "huge")
 
 
 # ------------------------------------------------------------------------------------------
@@ -77,31 +77,31 @@ def test_grade_leaves_non_grades_alone() -> None:
 
 
 def test_interval_outcome() -> None:
-    assert report.interval_outcome(1.0, 0.5, 1.5) == "consistent"
-    assert report.interval_outcome(0.5, 0.5, 1.5) == "consistent"  # closed interval
-    assert report.interval_outcome(2.0, 0.5, 1.5) == "differs"
-    assert report.interval_outcome(1.0, math.nan, math.nan) == "not available"
+    assert verdicts.interval_outcome(1.0, 0.5, 1.5) == "consistent"
+    assert verdicts.interval_outcome(0.5, 0.5, 1.5) == "consistent"  # closed interval
+    assert verdicts.interval_outcome(2.0, 0.5, 1.5) == "differs"
+    assert verdicts.interval_outcome(1.0, math.nan, math.nan) == "not available"
 
 
 def test_exact_outcome() -> None:
-    assert report.exact_outcome(23, 23) == "matches"
-    assert report.exact_outcome(23, 22) == "differs"
-    assert report.exact_outcome({(80, 4), (160, 16)}, {(160, 16), (80, 4)}) == "matches"
-    assert report.exact_outcome({(80, 4), (160, 16)}, {(80, 4), (40, 4)}) == "differs"
-    assert report.exact_outcome((80, 4), None) == "not available"
+    assert verdicts.exact_outcome(23, 23) == "matches"
+    assert verdicts.exact_outcome(23, 22) == "differs"
+    assert verdicts.exact_outcome({(80, 4), (160, 16)}, {(160, 16), (80, 4)}) == "matches"
+    assert verdicts.exact_outcome({(80, 4), (160, 16)}, {(80, 4), (40, 4)}) == "differs"
+    assert verdicts.exact_outcome((80, 4), None) == "not available"
 
 
 def test_timing_outcome() -> None:
-    assert report.timing_outcome(0.15) == "supports"
-    assert report.timing_outcome(0.276) == "does not support"
-    assert report.timing_outcome(0.2) == "does not support"  # strictly below
-    assert report.timing_outcome(0.3, sampling_time_s=0.8) == "supports"
+    assert verdicts.timing_outcome(0.15) == "supports"
+    assert verdicts.timing_outcome(0.276) == "does not support"
+    assert verdicts.timing_outcome(0.2) == "does not support"  # strictly below
+    assert verdicts.timing_outcome(0.3, sampling_time_s=0.8) == "supports"
 
 
 def test_tolerance_outcome() -> None:
-    assert report.tolerance_outcome(-9.011, -5.0, 5.0) == "consistent"
-    assert report.tolerance_outcome(-9.011, 0.0, 5.0) == "differs"
-    assert report.tolerance_outcome(455.5, math.nan, 45.55) == "not available"
+    assert verdicts.tolerance_outcome(-9.011, -5.0, 5.0) == "consistent"
+    assert verdicts.tolerance_outcome(-9.011, 0.0, 5.0) == "differs"
+    assert verdicts.tolerance_outcome(455.5, math.nan, 45.55) == "not available"
 
 
 # ------------------------------------------------------------------------------------------
@@ -116,44 +116,46 @@ def episodes() -> np.ndarray:
 
 def test_compare_claim_consistent_and_differs(episodes: np.ndarray) -> None:
     rng = np.random.default_rng(0)
-    row = report.compare_claim(_claim(10.0), episodes, "median", rng, PAPER, n_resamples=500)
+    row = verdicts.compare_claim(_claim(10.0), episodes, "median", rng, PAPER, n_resamples=500)
     assert row["verdict"] == "consistent"
     assert row["ci_low"] <= 10.0 <= row["ci_high"]
     assert row["n"] == 500
     assert row["difference"] == pytest.approx(row["ours"] - 10.0)
-    far = report.compare_claim(_claim(12.0), episodes, "median", rng, PAPER, n_resamples=500)
+    far = verdicts.compare_claim(_claim(12.0), episodes, "median", rng, PAPER, n_resamples=500)
     assert far["verdict"] == "differs"
 
 
 def test_compare_claim_sd_uses_the_sd_interval(episodes: np.ndarray) -> None:
     rng = np.random.default_rng(0)
     sd = float(np.std(episodes, ddof=1))
-    row = report.compare_claim(_claim(sd), episodes, "sd", rng, PAPER, n_resamples=500)
+    row = verdicts.compare_claim(_claim(sd), episodes, "sd", rng, PAPER, n_resamples=500)
     assert row["verdict"] == "consistent"
     assert row["ours"] == pytest.approx(sd)
-    assert report.compare_claim(_claim(2 * sd), episodes, "sd", rng, PAPER)["verdict"] == "differs"
+    assert (
+        verdicts.compare_claim(_claim(2 * sd), episodes, "sd", rng, PAPER)["verdict"] == "differs"
+    )
     # the median (10) is far outside the SD's interval
-    assert report.compare_claim(_claim(10.0), episodes, "sd", rng, PAPER)["verdict"] == "differs"
+    assert verdicts.compare_claim(_claim(10.0), episodes, "sd", rng, PAPER)["verdict"] == "differs"
 
 
 def test_compare_claim_scale_marking(episodes: np.ndarray) -> None:
     rng = np.random.default_rng(0)
-    book = report.compare_claim(_claim(10.0), episodes, "median", rng, BOOK, n_resamples=200)
+    book = verdicts.compare_claim(_claim(10.0), episodes, "median", rng, BOOK, n_resamples=200)
     assert book["verdict"] == "consistent (reduced scale)"
     assert book["graded_at"] == BOOK.scale_note
-    smoke = report.compare_claim(_claim(10.0), episodes, "median", rng, SMOKE, n_resamples=200)
+    smoke = verdicts.compare_claim(_claim(10.0), episodes, "median", rng, SMOKE, n_resamples=200)
     assert smoke["verdict"] == "not graded (smoke)"
 
 
 def test_compare_claim_without_episodes_is_not_available() -> None:
-    row = report.compare_claim(_claim(1.0), [], "median", np.random.default_rng(0), PAPER)
+    row = verdicts.compare_claim(_claim(1.0), [], "median", np.random.default_rng(0), PAPER)
     assert row["verdict"] == "not available"
     assert math.isnan(row["ours"])
 
 
 def test_compare_claim_is_deterministic(episodes: np.ndarray) -> None:
-    a = report.compare_claim(_claim(10.0), episodes, "median", np.random.default_rng(3), PAPER)
-    b = report.compare_claim(_claim(10.0), episodes, "median", np.random.default_rng(3), PAPER)
+    a = verdicts.compare_claim(_claim(10.0), episodes, "median", np.random.default_rng(3), PAPER)
+    b = verdicts.compare_claim(_claim(10.0), episodes, "median", np.random.default_rng(3), PAPER)
     assert a == b
 
 
@@ -207,7 +209,7 @@ def test_claim_groups_cover_report_prefixes() -> None:
 
 
 def test_verdict_rule_states_every_rule() -> None:
-    rule = report.VERDICT_RULE
+    rule = verdicts.VERDICT_RULE
     for phrase in ("median", "SD", "95 %", "matches", "supports", "0.2 s", "reduced scale",
                    "not graded (smoke)", "5 m", "1 m/s", "10 %"):  # fmt: skip
         assert phrase in rule
@@ -231,11 +233,11 @@ def test_notebook_table_from_record() -> None:
             },
         ],  # fmt: skip
     }
-    nbs = report.notebook_table(record)
+    nbs = provenance.notebook_table(record)
     assert list(nbs.columns) == ["notebook", "preset", "parameters", "duration_s"]
     assert nbs.loc[0, "duration_s"] == 1.5
     assert '"preset": "smoke"' in nbs.loc[0, "parameters"]
-    assert report.notebook_table({"notebooks": []}).empty
+    assert provenance.notebook_table({"notebooks": []}).empty
 
 
 # ------------------------------------------------------------------------------------------
@@ -245,12 +247,12 @@ def test_notebook_table_from_record() -> None:
 
 def test_missing_stages_raise_artifact_error(tmp_path) -> None:
     with pytest.raises(artifacts.ArtifactError, match="lander run demos --preset smoke"):
-        report.build_report(SMOKE, root=tmp_path)
+        claims.build_report(SMOKE, root=tmp_path)
     with pytest.raises(artifacts.ArtifactError, match="select"):
         report.across_seeds(SMOKE, root=tmp_path)
     with pytest.raises(artifacts.ArtifactError, match="no artifacts"):
-        report.provenance_table(SMOKE, root=tmp_path)
-    table = report.provenance_table(SMOKE, root=tmp_path, allow_missing=True)
+        provenance.provenance_table(SMOKE, root=tmp_path)
+    table = provenance.provenance_table(SMOKE, root=tmp_path, allow_missing=True)
     assert (table["status"] == "missing").all()
 
 
@@ -261,7 +263,7 @@ def test_missing_stages_raise_artifact_error(tmp_path) -> None:
 
 @pytest.fixture(scope="module")
 def smoke_report() -> pd.DataFrame:
-    return report.build_report(SMOKE, rng_seed=0, n_resamples=200)
+    return claims.build_report(SMOKE, rng_seed=0, n_resamples=200)
 
 
 @needs_smoke
@@ -285,7 +287,7 @@ def test_the_report_grades_records_loaded_once_without_the_data(
 @needs_smoke
 def test_build_report_on_smoke(smoke_report: pd.DataFrame) -> None:
     rep = smoke_report
-    assert tuple(rep.columns) == report.REPORT_COLUMNS
+    assert tuple(rep.columns) == verdicts.REPORT_COLUMNS
     assert rep["key"].is_unique
     assert (rep["verdict"] == "not graded (smoke)").all()
     assert (rep["graded_at"] == SMOKE.scale_note).all()
@@ -331,7 +333,7 @@ def test_build_report_values_match_artifacts(smoke_report: pd.DataFrame) -> None
 
 @needs_smoke
 def test_build_report_is_deterministic(smoke_report: pd.DataFrame) -> None:
-    again = report.build_report(SMOKE, rng_seed=0, n_resamples=200)
+    again = claims.build_report(SMOKE, rng_seed=0, n_resamples=200)
     pd.testing.assert_frame_equal(smoke_report, again)
 
 
@@ -340,13 +342,13 @@ def test_build_report_reduced_scale_marks_every_grade(monkeypatch) -> None:
     from lander.book.report import verdicts
 
     monkeypatch.setattr(verdicts, "scale_of", lambda cfg: "reduced")
-    rep = report.build_report(SMOKE, n_resamples=100)
-    graded = rep["verdict"].str.startswith(report.AGREE + report.DIFFER)
+    rep = claims.build_report(SMOKE, n_resamples=100)
+    graded = rep["verdict"].str.startswith(verdicts.AGREE + verdicts.DIFFER)
     assert graded.any()
     assert rep.loc[graded, "verdict"].str.endswith("(reduced scale)").all()
     assert set(rep.loc[~graded, "verdict"]) <= {"not available", "not graded (hardware-specific)"}
     monkeypatch.setattr(verdicts, "scale_of", lambda cfg: "paper")
-    paper_rep = report.build_report(SMOKE, n_resamples=100)
+    paper_rep = claims.build_report(SMOKE, n_resamples=100)
     assert not paper_rep["verdict"].str.contains("reduced scale").any()
 
 
@@ -371,13 +373,13 @@ def test_across_seeds_on_smoke() -> None:
 
 @needs_smoke
 def test_provenance_tables_on_smoke() -> None:
-    prov = report.provenance_table(SMOKE)
+    prov = provenance.provenance_table(SMOKE)
     assert list(prov["stage"]) == list(stages.STAGES)
     assert (prov["status"] == "current").all()
     assert (prov["preset"] == "smoke").all()
-    env = report.environment_table(SMOKE)
+    env = provenance.environment_table(SMOKE)
     assert {"numpy", "torch", "hardware.cpu"} <= set(env["item"])
-    rerun = report.rerun_table(SMOKE)
+    rerun = provenance.rerun_table(SMOKE)
     assert rerun.loc[0, "command"] == "lander run demos --preset smoke"
 
 
@@ -401,8 +403,8 @@ def test_the_papers_qualitative_readings_are_graded_by_stated_rules(smoke_report
 
 
 def test_qualitative_rules_are_stated_in_the_verdict_rule() -> None:
-    for text in report.QUALITATIVE_RULES_TEXT.values():
-        assert text in report.VERDICT_RULE
+    for text in verdicts.QUALITATIVE_RULES_TEXT.values():
+        assert text in verdicts.VERDICT_RULE
 
 
 @needs_smoke
@@ -436,7 +438,7 @@ def test_the_report_chapters_tables_under_reader_names(smoke_report: pd.DataFram
     assert shown.loc[("ij-position (m)", "median"), "all runs"] == seeds.iloc[0]["all"]
     lines = report.selection_gap_markdown(seeds).splitlines()
     assert len(lines) == seeds["selection_gap"].notna().sum()
-    prov = report.for_reading(report.provenance_table(SMOKE), "stage")
+    prov = report.for_reading(provenance.provenance_table(SMOKE), "stage")
     assert prov.index.name == "stage" and "config hash" in prov.columns
     assert all(isinstance(s, report.Code) for s in prov.index)
 
@@ -449,7 +451,7 @@ def test_verdicts_at_both_lengths_line_up_every_claim():
     from lander.book.report import lengths
 
     cfg = load_config("smoke")
-    rep = report.build_report(cfg, n_resamples=50)
+    rep = claims.build_report(cfg, n_resamples=50)
     other = replace(cfg, preset="smoke-copy", dqn=replace(cfg.dqn, episodes=8))
     both = lengths.verdicts_at_both_lengths(cfg, rep, rep.iloc[:-1], other)
     assert len(both) == len(rep) and list(both["key"]) == list(rep["key"])
@@ -478,7 +480,7 @@ def test_the_smoke_book_sets_every_claim_beside_its_longer_twins():
     from lander.book.report import lengths
 
     cfg = load_config("smoke")
-    rep = report.build_report(cfg, n_resamples=50)
+    rep = claims.build_report(cfg, n_resamples=50)
     table, text = lengths.both_lengths(cfg, rep)
     assert table is not None and list(table["key"])[: len(rep)] == list(rep["key"])
     assert "verdict, 6 episodes (smoke-long)" in table.columns

@@ -6,7 +6,7 @@ import pytest
 
 from lander import artifacts
 from lander.config import load_config
-from lander.pipeline import sensitivity as S
+from lander.pipeline import sensitivity_stage as S
 from lander.pipeline import stages
 
 
@@ -62,7 +62,7 @@ def test_stop_after_zero_only_writes_the_summary(smoke_data, monkeypatch):
 
 
 def test_the_findings_give_the_sd_with_and_without_the_free_falls(smoke_data):
-    from lander.book.report.sensitivity import findings, findings_markdown
+    from lander.book.report.sensitivity_findings import findings, findings_markdown
     from lander.book.report.variant_records import load_chapter
 
     found = findings(smoke_data)
@@ -100,8 +100,8 @@ def test_a_variants_own_demonstrations_are_made_before_its_seeds_start(smoke_dat
 def test_smallest_shown_change_against_the_wilson_interval_directly():
     """The smallest count whose whole Wilson interval clears the baseline range, found by
     walking the counts one by one, independently of the function's vectorised search."""
-    from lander.analysis.gap import wilson_interval
-    from lander.analysis.sensitivity import smallest_shown_change
+    from lander.analysis.gap_stats import wilson_interval
+    from lander.analysis.sensitivity_stats import smallest_shown_change
 
     rates, n = [0.144, 0.049, 0.031, 0.043], 1000
     up, down = smallest_shown_change(rates, n)
@@ -202,3 +202,22 @@ def test_each_variants_first_decision_is_judged_against_the_baseline_seeds():
     said = first_decision_sentence(t.reset_index())
     assert "Of 3 variants judged" in said and "worse (2,500): its own first action" in said
     assert first_decision_table([]).empty
+
+
+def test_the_stand_in_stage_ships_what_the_stand_in_measures(smoke_data):
+    """The stand-in stage's rows: every network, loop order and stand-in on each minibatch,
+    and its first minibatch equal to a fresh measurement (the stage computes nothing the
+    chapter does not read)."""
+    from lander.pipeline.stand_in_stage import (
+        FIDELITY_BATCHES,
+        load_fidelity,
+        stand_in_fidelity_rows,
+    )
+
+    rows = load_fidelity(smoke_data)
+    assert sorted(rows["minibatch"].unique()) == list(range(FIDELITY_BATCHES))
+    assert rows.groupby(["network", "loop order", "stand-in"]).size().eq(FIDELITY_BATCHES).all()
+    again = stand_in_fidelity_rows(smoke_data, batches=1)
+    first = rows[rows["minibatch"] == 0].reset_index(drop=True)
+    np.testing.assert_allclose(first["cosine"], again["cosine"], rtol=1e-12)
+    assert (rows["cosine"].abs() <= 1 + 1e-12).all() and (rows["length_ratio"] > 0).all()

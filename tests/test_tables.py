@@ -75,9 +75,16 @@ def test_the_study_reads_the_select_stage_for_the_variant_it_ran():
 
 @pytest.mark.usefixtures("smoke_data")
 def test_closed_form_matches_the_recursion_on_the_smoke_agent():
-    t = ch07.closed_form_check(CFG, "eq9_numpy", n_updates=20)["eq9_numpy"]
-    assert t["max |A_recursion - A_closed| / max |A|"] < 1e-5
-    assert t["numerical rank of A after the updates"] == t["rank of L (singular values kept)"]
+    from lander.pipeline.study import CLOSED_FORM_VARIANTS, closed_form_check
+
+    t = closed_form_check(CFG, "eq9_numpy", n_updates=20)
+    assert t["max_rel_diff"] < 1e-5 and t["updates"] == 20
+    assert t["rank_A"] == t["rank_L"]
+    # the stage's table, as chapter 7 shows it: one column per variant, the labels as rows
+    shown = ch07.closed_form_table(CFG)
+    assert [str(c) for c in shown.columns] == list(CLOSED_FORM_VARIANTS)
+    assert shown.loc["updates"].tolist() == [100, 100]
+    assert all(v < 1e-5 for v in shown.loc["max |A_recursion - A_closed| / max |A|"])
 
 
 # ---------------------------------------------------------------------------------------

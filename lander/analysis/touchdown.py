@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from lander.analysis.gap import as_rows, wilson_interval
+from lander.analysis.gap_stats import as_rows, wilson_interval
 from lander.analysis.reductions import discounted_sum
 
 #: The labels that name one agent in the gap stage's flights.

@@ -18,11 +18,7 @@ from typing import Any
 
 from lander import artifacts
 from lander.book.kit.datafiles import BOOK_DIR
-from lander.book.report.provenance import (  # noqa: F401 - execution_record re-exported
-    EXECUTED_DIR,
-    NOTEBOOK_DIR,
-    execution_record,
-)
+from lander.book.report.provenance import EXECUTED_DIR, NOTEBOOK_DIR
 from lander.config import Config, ConfigError, load_config
 
 #: The parameters every notebook accepts, with their types.
@@ -354,12 +350,12 @@ def write_summary(cfg: Config, path: Path = SUMMARY_PATH) -> Path:
     """The one-screen summary the intro includes: the findings in a few sentences
     (``sensitivity.headline_markdown``), then claims reproduced per paper item and the
     grading rule, computed from this preset's artifacts (``report.summary_markdown``)."""
-    from lander.book.report import report, sensitivity
+    from lander.book.report import claims, report, sensitivity_findings
     from lander.pipeline.framework import status_once
 
     with status_once():
-        headline = sensitivity.headline_markdown(sensitivity.findings(cfg))
-        rep = report.build_report(cfg, rng_seed=0)
+        headline = sensitivity_findings.headline_markdown(sensitivity_findings.findings(cfg))
+        rep = claims.build_report(cfg, rng_seed=0)
     text = headline + "\n\n" + report.summary_markdown(rep, cfg)
     path.parent.mkdir(parents=True, exist_ok=True)
     artifacts.write_bytes(path, (text + "\n").encode())

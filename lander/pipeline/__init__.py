@@ -3,10 +3,11 @@ study beyond the paper, the gap analysis (chapter 9), eq 1's residual along the 
 falls (chapter 10), verification. Importing it registers every stage, in order."""
 
 from lander.pipeline import (  # noqa: F401 - registers the stages
-    bellman,
-    gap,
+    bellman_stage,
+    gap_stage,
     protocol,
-    sensitivity,
+    sensitivity_stage,
     stages,
+    stand_in_stage,
     study,
 )

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from lander.analysis import gap as ga
+from lander.analysis import gap_stats
 from lander.analysis import touchdown as td
 from lander.analysis.reductions import exact_sum
 from lander.config import Config
@@ -141,7 +141,7 @@ def fly_episode(
     env, cfg: Config, ep: int, make: Callable[[np.ndarray], Policy | None], watch=None
 ) -> tuple[dict, np.ndarray]:
     """One evaluate episode under ``make``'s controller: its row (the end-of-episode
-    metrics, the fuel of the i and j thrusters, kg, :func:`lander.analysis.gap.lateral_fuel`,
+    metrics, the fuel of the i and j thrusters, kg, :func:`lander.analysis.gap_stats.lateral_fuel`,
     and the k-velocity, m/s, where it crosses the switch altitude of eq 22 and the
     braking-floor altitude of the demonstrations) and its rewards, step by step."""
     from lander.sim.env import THRUST_TABLE
@@ -150,8 +150,8 @@ def fly_episode(
     rec = fly(env, eval_episode_seed(cfg, "evaluate", ep), [(None, make)], trace=True, watch=watch)
     s, a, rewards = rec.pop("states"), rec.pop("actions"), rec.pop("rewards")
     rec.pop("observations"), rec.pop("flown")
-    vk = ga.crossing_values(s[:, 2], s[:, 5], gates)
-    fuel_ij = ga.lateral_fuel(s[:, 6], THRUST_TABLE[a])
+    vk = gap_stats.crossing_values(s[:, 2], s[:, 5], gates)
+    fuel_ij = gap_stats.lateral_fuel(s[:, 6], THRUST_TABLE[a])
     row = {"episode": ep, **rec, "fuel_ij": fuel_ij, "vk_switch": vk[0], "vk_floor": vk[1]}
     return row, rewards
 
@@ -221,7 +221,7 @@ def branch_controllers(cfg: Config, agent: GreedyAgent) -> dict[tuple[str, float
 
         def k_tracker(obs, state, step, control=control) -> int:
             a, b = agent(obs, state, step), control(0.0, state)
-            return int(ga.with_k_level(a, ga.k_levels(b)))
+            return int(gap_stats.with_k_level(a, gap_stats.k_levels(b)))
 
         out[("tracker", float(gain))] = tracker
         out[("k_tracker", float(gain))] = k_tracker
@@ -275,7 +275,7 @@ def agent_flights(
         points = BranchPoints(cfg.gap.branch_altitudes)
         row, rewards = fly_episode(env, cfg, ep, lambda s: agent, watch=points)
         rows.append({**labels, **row})
-        if not ga.free_fall(row["k_velocity"], thr):
+        if not gap_stats.free_fall(row["k_velocity"], thr):
             branches += [{**labels, **b} for b in branch_rows(cfg, agent, row, rewards, points)]
     return rows, branches
 

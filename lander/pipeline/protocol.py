@@ -81,7 +81,7 @@ def _copy_tree(src: Path, dst: Path) -> None:
 def _seed_in(cfg: Config, variant: str, pcfg: Config, root: Path | None) -> None:
     """The variant's demonstrations and finished sensitivity seeds into its protocol root."""
     from lander.learn.dqn import seed_dir
-    from lander.pipeline.sensitivity import variant_demos, variant_dir
+    from lander.pipeline.sensitivity_stage import variant_demos, variant_dir
 
     vroot = protocol_root(cfg, variant, root)
     if not stage_status(pcfg, "demos", vroot)["current"]:

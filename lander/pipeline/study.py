@@ -205,3 +205,112 @@ def study_seed_scores(cfg: Config, df, root: Path | None) -> dict[str, list[floa
             runs = [g[g["init_seed"] == i] for i in range(st.a_seeds)]
         out[v] = [run_score(r) for r in runs]
     return out
+
+
+#: The study variants whose equation 9 matrix the closed-form stage checks: TensorFlow's
+#: float32 cut-off (the paper's) and numpy's.
+CLOSED_FORM_VARIANTS = ("eq9_tf32", "eq9_numpy")
+#: Updates of equations 12-14 in each check.
+CLOSED_FORM_UPDATES = 100
+#: The columns of ``closed_form.npz`` (besides ``variant``) and what each holds.
+CLOSED_FORM_CHECKS = {
+    "updates": "updates",
+    "rank_L": "rank of L (singular values kept)",
+    "rank_A": "numerical rank of A after the updates",
+    "max_rel_diff": "max |A_recursion - A_closed| / max |A|",
+    "outside_span": "||change of beta outside span(L)|| / ||change||",
+    "norm_start": "||A||_2 at the start",
+    "norm_after": "||A||_2 after the updates",
+}
+
+
+def closed_form_check(
+    cfg: Config, variant: str, n_updates: int = CLOSED_FORM_UPDATES, root: Path | None = None
+) -> dict[str, Any]:
+    """Equations 12-14 run ``n_updates`` times on the selected agent's own minibatches
+    (memory samples, targets from its current weights) from the study variant's equation 9
+    matrix, beside the closed form ``L (I + R^T C_t L)^-1 R^T``: their largest relative
+    difference, the rank of A, and how much of the change of beta lies outside the column
+    space of L (zero in exact arithmetic), keyed as :data:`CLOSED_FORM_CHECKS`."""
+    from lander.learn.eqlm import algebra as alg
+
+    vcfg = study_config(cfg, variant)
+    s = selected_run(cfg, root)
+    agent = make_agent(
+        vcfg,
+        pretrained_qnet_path(cfg, s["agent_seed"], root),
+        str(require_current(cfg, "demos", root)),
+        agent_seed=s["agent_seed"],
+        init_seed=s["init_seed"],
+    )
+    # the initialisation batch, redrawn with the agent's own Generator seed
+    agent.rng = np.random.default_rng([s["agent_seed"], s["init_seed"]])
+    d, r = agent.sample_memories(vcfg.eqlm.k0_demo, vcfg.eqlm.k0_random)
+    h = np.concatenate([d[0], r[0]])
+    T = agent.targets(
+        h,
+        np.concatenate([d[1], r[1]]),
+        np.concatenate([d[2], r[2]]),
+        np.concatenate([d[3], r[3]]).astype(agent.dtype),
+        np.concatenate([d[4], r[4]]),
+    )
+    L, R = alg.eq9_factors(agent.beta, h, T, vcfg.eqlm.pinv_rcond)
+    A, beta0 = agent.A.copy(), agent.beta.copy()
+    beta, C = beta0.copy(), np.zeros_like(A)
+    k = vcfg.eqlm.minibatch
+    for _ in range(n_updates):
+        d, r = agent.sample_memories(k // 2, k - k // 2)
+        hb = np.concatenate([d[0], r[0]])
+        agent.beta = beta
+        Tb = agent.targets(
+            hb,
+            np.concatenate([d[1], r[1]]),
+            np.concatenate([d[2], r[2]]),
+            np.concatenate([d[3], r[3]]).astype(agent.dtype),
+            np.concatenate([d[4], r[4]]),
+        )
+        A, beta = alg.update(A, beta, hb, Tb, cond_warn=None)
+        C += hb.T @ hb
+    closed = alg.lowrank_closed_form(L, R, C)
+    Q, _ = np.linalg.qr(L)
+    change = beta - beta0
+    outside = np.linalg.norm(change - Q @ (Q.T @ change)) / max(np.linalg.norm(change), 1e-300)
+    return {
+        "updates": n_updates,
+        "rank_L": L.shape[1],
+        "rank_A": int(np.linalg.matrix_rank(A, tol=1e-9 * np.abs(A).max())),
+        "max_rel_diff": float(np.abs(A - closed).max() / np.abs(A).max()),
+        "outside_span": float(outside),
+        "norm_start": float(np.linalg.norm(L @ R.T, 2)),
+        "norm_after": float(np.linalg.norm(A, 2)),
+    }
+
+
+@register_stage(
+    "closed-form",
+    (*EQLM_SECTIONS, "study"),
+    ("select",),
+    "equations 12-14 beside their closed form on the selected agent (beyond the paper)",
+)
+def run_closed_form(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
+    """:func:`closed_form_check` for each of :data:`CLOSED_FORM_VARIANTS`, one row each in
+    ``closed_form.npz`` (seconds, on one BLAS thread)."""
+    import pandas as pd
+
+    from lander.pipeline.parallel import limit_threads
+
+    job = StageRun(cfg, "closed-form", root)
+    limit_threads()
+    rows = [{"variant": v, **closed_form_check(cfg, v, root=root)} for v in CLOSED_FORM_VARIANTS]
+    artifacts.save_records(job.out / "closed_form.npz", pd.DataFrame(rows))
+    s = selected_run(cfg, root)
+    return job.finish(
+        seeds=[s["agent_seed"], s["init_seed"]],
+        episodes={"updates_per_variant": CLOSED_FORM_UPDATES},
+        extra={"variants": list(CLOSED_FORM_VARIANTS)},
+    )
+
+
+def load_closed_form(cfg: Config, root: Path | None = None):
+    """The stage's ``closed_form.npz`` (refused unless the stage is current)."""
+    return artifacts.load_records(require_current(cfg, "closed-form", root) / "closed_form.npz")

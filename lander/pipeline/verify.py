@@ -89,7 +89,7 @@ def verify_pretrain(
 
 def _variant_log(cfg: Config, variant: str, seed: int):
     from lander.learn.dqn import seed_dir
-    from lander.pipeline.sensitivity import variant_dir
+    from lander.pipeline.sensitivity_stage import variant_dir
 
     return _shipped_seed_log(seed_dir(variant_dir(cfg, variant), seed))
 
@@ -104,7 +104,7 @@ def verify_sensitivity(
     from lander.choices import variant_config
     from lander.learn.dqn import train_seed
     from lander.learn.replay import Transitions
-    from lander.pipeline.sensitivity import variant_demos
+    from lander.pipeline.sensitivity_stage import variant_demos
 
     for variant in cfg.sensitivity.variants:
         for seed in cfg.sensitivity.seeds:
@@ -334,8 +334,8 @@ def verify_bellman(cfg: Config, here: kn.Kernels | None = None) -> tuple[bool | 
     is not shipped or that seed
     has no such flights."""
     from lander.learn.dqn import seed_dir
-    from lander.pipeline.bellman import REPRODUCED, bellman_task
-    from lander.pipeline.gap import BOOK
+    from lander.pipeline.bellman_stage import REPRODUCED, bellman_task
+    from lander.pipeline.gap_stage import BOOK
 
     if not stages.stage_status(cfg, "bellman")["exists"]:
         return None, "bellman: not shipped yet for this preset (skipped)"

@@ -197,68 +197,17 @@ def variants_table() -> pd.DataFrame:
     )
 
 
-def closed_form_check(cfg: Config, variant: str, n_updates: int = 100) -> pd.DataFrame:
-    """Equations 12-14 run ``n_updates`` times on the selected agent's own minibatches
-    (memory samples, targets from its current weights) from the study variant's equation 9
-    matrix, beside the closed form ``L (I + R^T C_t L)^-1 R^T``: their largest relative
-    difference, the rank of A, and how much of the change of beta lies outside the column
-    space of L (zero in exact arithmetic)."""
-    from lander.learn.eqlm import algebra as alg
-    from lander.pipeline.stages import make_agent, pretrained_qnet_path, selected_run
-    from lander.pipeline.study import study_config
+def closed_form_table(cfg: Config) -> pd.DataFrame:
+    """The ``closed-form`` stage's checks (:func:`lander.pipeline.study.load_closed_form`),
+    one column per study variant, as the page shows them."""
+    from lander.pipeline.study import CLOSED_FORM_CHECKS, load_closed_form
 
-    vcfg = study_config(cfg, variant)
-    s = selected_run(cfg, None)
-    agent = make_agent(
-        vcfg,
-        pretrained_qnet_path(cfg, s["agent_seed"], None),
-        str(require_current(cfg, "demos")),
-        agent_seed=s["agent_seed"],
-        init_seed=s["init_seed"],
-    )
-    # the initialisation batch, redrawn with the agent's own Generator seed
-    agent.rng = np.random.default_rng([s["agent_seed"], s["init_seed"]])
-    d, r = agent.sample_memories(vcfg.eqlm.k0_demo, vcfg.eqlm.k0_random)
-    h = np.concatenate([d[0], r[0]])
-    T = agent.targets(
-        h,
-        np.concatenate([d[1], r[1]]),
-        np.concatenate([d[2], r[2]]),
-        np.concatenate([d[3], r[3]]).astype(agent.dtype),
-        np.concatenate([d[4], r[4]]),
-    )
-    L, R = alg.eq9_factors(agent.beta, h, T, vcfg.eqlm.pinv_rcond)
-    A, beta0 = agent.A.copy(), agent.beta.copy()
-    beta, C = beta0.copy(), np.zeros_like(A)
-    k = vcfg.eqlm.minibatch
-    for _ in range(n_updates):
-        d, r = agent.sample_memories(k // 2, k - k // 2)
-        hb = np.concatenate([d[0], r[0]])
-        agent.beta = beta
-        Tb = agent.targets(
-            hb,
-            np.concatenate([d[1], r[1]]),
-            np.concatenate([d[2], r[2]]),
-            np.concatenate([d[3], r[3]]).astype(agent.dtype),
-            np.concatenate([d[4], r[4]]),
-        )
-        A, beta = alg.update(A, beta, hb, Tb, cond_warn=None)
-        C += hb.T @ hb
-    closed = alg.lowrank_closed_form(L, R, C)
-    Q, _ = np.linalg.qr(L)
-    change = beta - beta0
-    outside = np.linalg.norm(change - Q @ (Q.T @ change)) / max(np.linalg.norm(change), 1e-300)
-    rows = {
-        "updates": n_updates,
-        "rank of L (singular values kept)": L.shape[1],
-        "numerical rank of A after the updates": int(
-            np.linalg.matrix_rank(A, tol=1e-9 * np.abs(A).max())
-        ),
-        "max |A_recursion - A_closed| / max |A|": float(np.abs(A - closed).max() / np.abs(A).max()),
-        "||change of beta outside span(L)|| / ||change||": float(outside),
-        "||A||_2 at the start": float(np.linalg.norm(L @ R.T, 2)),
-        "||A||_2 after the updates": float(np.linalg.norm(A, 2)),
-    }
-    out = pd.DataFrame({Code(variant): pd.Series(rows, dtype=object)})
+    rows = load_closed_form(cfg)
+    columns = {}
+    for i, variant in enumerate(rows["variant"].tolist()):
+        # Python ints and floats, as the check returns them
+        values = {label: rows[col].tolist()[i] for col, label in CLOSED_FORM_CHECKS.items()}
+        columns[Code(variant)] = pd.Series(values, dtype=object)
+    out = pd.DataFrame(columns)
     out.index.name = "check"
     return out

@@ -1,6 +1,6 @@
 """Chapter 10 (what the paper leaves open): the ledger of the authors' choices, the objective
 test's and the variants' tables and figures, and the pretraining curves of every variant
-seed. The records and their grading are :mod:`lander.book.report.sensitivity`."""
+seed. The records and their grading are :mod:`lander.book.report.sensitivity_findings`."""
 
 from __future__ import annotations
 
@@ -13,15 +13,18 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from lander import paper
-from lander.analysis import bellman as bl
-from lander.analysis import gap as ga
-from lander.analysis import objective as ob
-from lander.analysis import sensitivity as sa
+from lander.analysis import bellman_stats, gap_stats, objective_stats, sensitivity_stats
 from lander.book.kit.figure_base import stamp
-from lander.book.report.sensitivity import PAPER_IJ_SD, pct_text, sd_without_free_falls
+from lander.book.report.sensitivity_findings import PAPER_IJ_SD, pct_text, sd_without_free_falls
 from lander.book.report.variant_records import BASELINE, LengthRecords, baseline_range
 from lander.choices import VARIANTS, ledger_rows
 from lander.config import Config
+
+
+def group_label(failed: bool) -> str:
+    """The name of a group of flights: the free falls or the other flights."""
+    return bellman_stats.FREE_FALL if failed else bellman_stats.BULK
+
 
 #: The paper's pretrained agent (Table 5 medians), beside each variant's bulk.
 PAPER_BULK = {k: v.median for k, v in paper.TABLE5["Pretrained"].items()}
@@ -71,7 +74,7 @@ def _per_seed(values: Any, fmt) -> str:
 def objective_by_variant(table: pd.DataFrame) -> pd.DataFrame:
     """The objective test's body table: one row per length and variant, its seeds side by
     side (free falls, how many a landing controller beats, the first-state over-estimate)
-    and the verdict of the seeds' free falls pooled (:func:`lander.analysis.objective.
+    and the verdict of the seeds' free falls pooled (:func:`lander.analysis.objective_stats.
     verdict`); the per-seed and per-region rows are :func:`objective_display`'s."""
     rows = []
     whole = table[table["part"] == "all"]
@@ -87,7 +90,7 @@ def objective_by_variant(table: pd.DataFrame) -> pd.DataFrame:
                     zip(g["beaten_k"], g["n"], strict=True), lambda t: f"{int(t[0])}/{int(t[1])}"
                 ),
                 "First-state over-estimate": _per_seed(g["q_bias"], lambda x: _num(x, 2)),
-                "Verdict (seeds pooled)": ob.verdict(k, n) if n else "no free fall",
+                "Verdict (seeds pooled)": objective_stats.verdict(k, n) if n else "no free fall",
             }
         )
     return _baseline_first(pd.DataFrame(rows))
@@ -192,7 +195,7 @@ def controller_display(lengths: list[LengthRecords]) -> pd.DataFrame:
         if not len(x.objective):
             continue
         o = x.objective[x.objective["variant"] == BASELINE]
-        c = ob.controller_table(o)
+        c = objective_stats.controller_table(o)
         c.insert(0, "episodes", x.episodes)
         frames.append(c)
     if not frames:
@@ -223,7 +226,7 @@ def objective_figure(lengths: list[LengthRecords], scale_note: str) -> Figure:
     for i, x in enumerate(lengths):
         if not len(x.objective):
             continue
-        t = ob.episode_table(x.objective, x.flights, x.summary["region"])
+        t = objective_stats.episode_table(x.objective, x.flights, x.summary["region"])
         t = t[(t["variant"] == BASELINE) & (t["branch_step"] == 0)]
         for inside, marker in ((False, "o"), (True, "^")):
             s = t[t["in_region"] == inside]
@@ -331,18 +334,10 @@ def variants_display(agents: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def fidelity_rows(cfg: Config) -> pd.DataFrame:
-    """The stand-in's fidelity on ``cfg``'s shipped data
-    (:func:`lander.pipeline.sensitivity.stand_in_fidelity_rows`, seconds)."""
-    from lander.pipeline.sensitivity import stand_in_fidelity_rows
-
-    return stand_in_fidelity_rows(cfg)
-
-
 def fidelity_display(rows: pd.DataFrame) -> pd.DataFrame:
-    """:func:`lander.pipeline.sensitivity.stand_in_fidelity_rows` as the page shows it: per
-    network, loop order and stand-in, the median cosine and length ratio over the
-    minibatches with their range."""
+    """The ``stand-in`` stage's rows (:func:`lander.pipeline.stand_in_stage.load_fidelity`)
+    as the page shows it: per network, loop order and stand-in, the median cosine and
+    length ratio over the minibatches with their range."""
     out = []
     keys = ["network", "loop order", "stand-in"]
     for key, g in rows.groupby(keys, sort=False):
@@ -387,10 +382,10 @@ def variants_figure(agents: pd.DataFrame, scale_note: str) -> Figure:
 def table5_display(lengths: list[LengthRecords], threshold: float) -> pd.DataFrame:
     """Table 5's pretrained columns for every agent of every length: median / SD over its
     evaluation flights and, in brackets, the SD without its free falls
-    (:func:`lander.analysis.sensitivity.table5_columns`); the paper's row last."""
+    (:func:`lander.analysis.sensitivity_stats.table5_columns`); the paper's row last."""
     rows = []
     for x in lengths:
-        for _, r in sa.table5_columns(x.flights, threshold).iterrows():
+        for _, r in sensitivity_stats.table5_columns(x.flights, threshold).iterrows():
             row = {
                 "Length (episodes)": f"{x.episodes:,}",
                 "Agent": f"{r['variant']} seed {int(r['seed'])}",
@@ -436,11 +431,11 @@ def protocol_table5(lengths: list[LengthRecords]) -> pd.DataFrame:
 
 
 def failure_profile_display(lengths: list[LengthRecords], threshold: float) -> pd.DataFrame:
-    """:func:`lander.analysis.sensitivity.failure_profile` of every agent of every length,
+    """:func:`lander.analysis.sensitivity_stats.failure_profile` of every agent of every length,
     for the book."""
     rows = []
     for x in lengths:
-        for _, r in sa.failure_profile(x.flights, threshold).iterrows():
+        for _, r in sensitivity_stats.failure_profile(x.flights, threshold).iterrows():
             rows.append(
                 {
                     "Length (episodes)": f"{x.episodes:,}",
@@ -457,7 +452,7 @@ def failure_profile_display(lengths: list[LengthRecords], threshold: float) -> p
 
 def sd_share_sentence(lengths: list[LengthRecords]) -> str:
     """How much of the baseline seeds' ij-position SD the free falls make, per length
-    (:func:`lander.book.report.sensitivity.sd_without_free_falls`)."""
+    (:func:`lander.book.report.sensitivity_findings.sd_without_free_falls`)."""
     parts = []
     for d in sd_without_free_falls(lengths):
         rest = (
@@ -509,9 +504,9 @@ def _rate(r: Mapping[str, Any], prefix: str) -> str:
 
 
 def bellman_table(flights: pd.DataFrame) -> pd.DataFrame:
-    """Per agent (length in episodes, seed) and group: :func:`lander.analysis.bellman.
+    """Per agent (length in episodes, seed) and group: :func:`lander.analysis.bellman_stats.
     agent_table` of the stage's flights."""
-    return bl.agent_table(flights, by=("episodes", "length", "seed"))
+    return bellman_stats.agent_table(flights, by=("episodes", "length", "seed"))
 
 
 def bellman_display(t: pd.DataFrame) -> pd.DataFrame:
@@ -523,7 +518,9 @@ def bellman_display(t: pd.DataFrame) -> pd.DataFrame:
             "Flights": t["group"],
             "n": t["n"],
             "q_0 - G_0": t["over"].map(lambda v: _num(v, 2)),
-            f"of it in steps 0-{bl.HORIZON_STEPS - 1}": t["over_horizon"].map(lambda v: _num(v, 2)),
+            f"of it in steps 0-{bellman_stats.HORIZON_STEPS - 1}": t["over_horizon"].map(
+                lambda v: _num(v, 2)
+            ),
             "mean delta": t["delta_mean"].map(lambda v: _num(v, 3)),
             "mean |delta|": t["delta_abs"].map(lambda v: _num(v, 3)),
             "steady delta / (1 - gamma)": t["steady"].map(lambda v: _num(v, 2)),
@@ -531,10 +528,10 @@ def bellman_display(t: pd.DataFrame) -> pd.DataFrame:
             "v_k at the window's end (m/s)": t["vk_window"].map(lambda v: _num(v, 1)),
             "steps": t["steps"].map(lambda v: _num(v, 0)),
             "gap to full braking at 0 s": t["brake1_gap"].map(lambda v: _num(v, 3)),
-            f"gap to k-braking, steps 0-{bl.HORIZON_STEPS - 1}": t["k_gap_horizon"].map(
+            f"gap to k-braking, steps 0-{bellman_stats.HORIZON_STEPS - 1}": t["k_gap_horizon"].map(
                 lambda v: _num(v, 3)
             ),
-            f"k-braking share, steps 0-{bl.HORIZON_STEPS - 1}": t["k_top_horizon"].map(
+            f"k-braking share, steps 0-{bellman_stats.HORIZON_STEPS - 1}": t["k_top_horizon"].map(
                 lambda v: f"{100 * v:.0f} %"
             ),
             "braking at 0 s earns more, valued lower": t["brake1_wins"].map(
@@ -553,10 +550,10 @@ def bellman_display(t: pd.DataFrame) -> pd.DataFrame:
 def bellman_figure(profile: pd.DataFrame, dt: float, scale_note: str) -> Figure:
     """Per step from the first state, pooled over the agents of each length: the mean
     residual delta_t of eq 1 (left), the mean k-velocity (middle) and the mean action gap
-    to k-braking (right, :func:`lander.analysis.bellman.action_gaps`), on the free falls
+    to k-braking (right, :func:`lander.analysis.bellman_stats.action_gaps`), on the free falls
     and on the other flights."""
     fig, (ax_d, ax_v, ax_g) = plt.subplots(1, 3, figsize=(13.2, 4.0))
-    pooled = bl.step_profile(profile.drop(columns=["episodes"]))
+    pooled = bellman_stats.step_profile(profile.drop(columns=["episodes"]))
     episodes = profile.groupby("length")["episodes"].first()
     # coloured by training length, shorter first, whichever preset the page is built for
     for i, length in enumerate(episodes.sort_values().index):
@@ -565,7 +562,7 @@ def bellman_figure(profile: pd.DataFrame, dt: float, scale_note: str) -> Figure:
             s = grp[grp["failed"] == failed]
             if not len(s):
                 continue
-            label = f"{episodes[length]:,} episodes, {bl.FREE_FALL if failed else bl.BULK}"
+            label = f"{episodes[length]:,} episodes, {group_label(failed)}"
             t = s["step"].to_numpy() * dt
             ax_d.plot(t, s["delta"], style, color=f"C{i}", label=label)
             ax_v.plot(t, s["vk"], style, color=f"C{i}", label=label)
@@ -586,9 +583,9 @@ def bellman_figure(profile: pd.DataFrame, dt: float, scale_note: str) -> Figure:
 
 
 def first_map_table(summary: pd.DataFrame) -> pd.DataFrame:
-    """Per agent (length in episodes, seed) and group: :func:`lander.analysis.bellman.
+    """Per agent (length in episodes, seed) and group: :func:`lander.analysis.bellman_stats.
     map_agent_table` of the first-decision map."""
-    return bl.map_agent_table(summary, by=("episodes", "length", "seed"))
+    return bellman_stats.map_agent_table(summary, by=("episodes", "length", "seed"))
 
 
 def first_map_display(t: pd.DataFrame) -> pd.DataFrame:
@@ -622,7 +619,7 @@ def first_map_figure(summary: pd.DataFrame, scale_note: str) -> Figure:
     first actions at each k thrust level that earn more than the agent's (right), on the
     free falls and the other flights of each length."""
     fig, (ax_r, ax_k) = plt.subplots(1, 2, figsize=(11.0, 4.0))
-    levels = [f"map_better_k{k}" for k in range(ga.K_TOP + 1)]
+    levels = [f"map_better_k{k}" for k in range(gap_stats.K_TOP + 1)]
     series = [
         (i, episodes, failed, style)
         for i, episodes in enumerate(sorted(summary["episodes"].unique()))
@@ -632,7 +629,7 @@ def first_map_figure(summary: pd.DataFrame, scale_note: str) -> Figure:
     for bar, (i, episodes, failed, style) in enumerate(series):
         s = summary[(summary["episodes"] == episodes) & (summary["failed"] == failed)]
         if len(s):
-            label = f"{episodes:,} episodes, {bl.FREE_FALL if failed else bl.BULK}"
+            label = f"{episodes:,} episodes, {group_label(failed)}"
             rank = np.append(0.5, np.sort(s["map_rank"].to_numpy()))  # from a share of 0
             ax_r.step(
                 rank,

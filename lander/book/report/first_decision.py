@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import pandas as pd
 
-from lander.analysis import bellman as bl
+from lander.analysis import bellman_stats
 from lander.book.report.variant_records import (
     BASELINE,
     LengthRecords,
@@ -16,7 +16,7 @@ from lander.book.report.variant_records import (
 )
 
 #: The measures of the first-decision map a variant is judged on (per seed, its mapped free
-#: falls; :func:`lander.analysis.bellman.map_agent_table`), each with what a move up and a
+#: falls; :func:`lander.analysis.bellman_stats.map_agent_table`), each with what a move up and a
 #: move down mean.
 FIRST_DECISION_MEASURES = {
     "rank": ("its own first action ranks worse", "its own first action ranks better"),
@@ -27,7 +27,7 @@ FIRST_DECISION_MEASURES = {
 
 def first_decision_table(lengths: list[LengthRecords]) -> pd.DataFrame:
     """Per variant of each length, its first-decision map on its first free falls
-    (:func:`lander.pipeline.sensitivity.mapped_episodes`), seeds side by side: the median
+    (:func:`lander.pipeline.sensitivity_stage.mapped_episodes`), seeds side by side: the median
     rank of the agent's own first action among the 147 by what they earn (1: none earns
     more), the mean share of the k-braking (13 kN) first actions that earn more than it,
     and the median Spearman rho of Q(s_0, .) against what the 147 earn, each judged by the
@@ -38,9 +38,9 @@ def first_decision_table(lengths: list[LengthRecords]) -> pd.DataFrame:
     for x in lengths:
         if x.first_map is None or not len(x.first_map):
             continue
-        summary = bl.first_map_summary(x.first_map)
-        t = bl.map_agent_table(summary, by=("variant", "seed"))
-        ff = t[t["group"] == bl.FREE_FALL]
+        summary = bellman_stats.first_map_summary(x.first_map)
+        t = bellman_stats.map_agent_table(summary, by=("variant", "seed"))
+        ff = t[t["group"] == bellman_stats.FREE_FALL]
         base = ff[ff["variant"] == BASELINE]
         if not len(base):
             continue

@@ -1,18 +1,14 @@
-"""The reproduction report: every quantitative result claim of the paper beside ours.
-
-:func:`build_report` gives one row per claim (Tables 3-5, the pretraining reward of Section
-4.1, the Pareto search of Section 4.2, the update times of Figure 11 and the sample trajectory
-of Section 4.3) with the paper's value, ours, the difference, our 95 % bootstrap interval where
-one applies and a verdict by the rule :data:`VERDICT_RULE`. Every verdict is qualified by the
-scale it was reached at: only the ``paper`` preset grades the paper; reduced presets mark every
+"""The reproduction report as chapter 11 shows it: the graded claims
+(:func:`lander.book.report.claims.build_report`, one row per claim of Tables 3-5, the
+pretraining reward of Section 4.1, the Pareto search of Section 4.2, the update times of
+Figure 11 and the sample trajectory of Section 4.3, each with a verdict by the rule
+:data:`lander.book.report.verdicts.VERDICT_RULE`) summarised in grids and sentences
+(:func:`summary_markdown`, :func:`verdict_grid`, :func:`supports_markdown`), and beyond the
+paper's best-seed protocol (its conclusion asks for a seed-agnostic assessment):
+:func:`across_seeds`, medians and interquartile means over *all* pretraining seeds and
+A-dagger seeds, next to the selected seed's values. Every verdict is qualified by the scale
+it was reached at: only the ``paper`` preset grades the paper; reduced presets mark every
 verdict "(reduced scale)" and the smoke preset grades nothing.
-
-:func:`across_seeds` goes beyond the paper's best-seed protocol (its conclusion asks for a
-seed-agnostic assessment): medians and interquartile means over *all* pretraining seeds and
-A-dagger seeds, next to the selected seed's values.
-
-:func:`provenance_table`, :func:`notebook_table`, :func:`environment_table` and
-:func:`rerun_table` feed the provenance chapter.
 
 All randomness comes from ``np.random.default_rng(rng_seed)``, consumed in a fixed order, so a
 report is a deterministic function of the artifacts and the seed.
@@ -31,78 +27,19 @@ import pandas as pd
 from lander import paper
 from lander.analysis import metrics
 from lander.book.kit.layout import Code
-from lander.book.report.claims import (  # noqa: F401
-    build_report,
-    require_stages,
-)
-from lander.book.report.provenance import (  # noqa: F401
-    environment_table,
-    notebook_table,
-    provenance_table,
-    rerun_table,
-)
-from lander.book.report.verdicts import (  # noqa: F401
+from lander.book.report.claims import require_stages
+from lander.book.report.verdicts import (
     AGREE,
     DIFFER,
-    QUALITATIVE_RULES,
-    QUALITATIVE_RULES_TEXT,
     REDUCED_SUFFIX,
-    REPORT_COLUMNS,
-    REPORT_STAGES,
-    SMOKE_VERDICT,
-    TABLE3_MAPPING,
-    TABLE4_MAPPING,
-    TRAJECTORY_TOLERANCE,
-    VERDICT_RULE,
     compare_claim,
-    exact_outcome,
     grade,
     graded_at,
-    interval_outcome,
     scale_of,
-    timing_outcome,
-    tolerance_outcome,
 )
 from lander.config import Config
 from lander.paper import METRICS
 from lander.pipeline import stages
-
-__all__ = [
-    "AGREE",
-    "DIFFER",
-    "REDUCED_SUFFIX",
-    "REPORT_COLUMNS",
-    "REPORT_STAGES",
-    "SMOKE_VERDICT",
-    "TABLE3_MAPPING",
-    "TABLE4_MAPPING",
-    "TRAJECTORY_TOLERANCE",
-    "VERDICT_RULE",
-    "across_seeds",
-    "across_seeds_for_reading",
-    "build_report",
-    "claim_group",
-    "compare_claim",
-    "display_frame",
-    "environment_table",
-    "exact_outcome",
-    "for_reading",
-    "grade",
-    "interval_outcome",
-    "notebook_table",
-    "provenance_table",
-    "require_stages",
-    "rerun_table",
-    "scale_of",
-    "selection_gap_markdown",
-    "summary_sentence",
-    "supports_markdown",
-    "timing_outcome",
-    "tolerance_outcome",
-    "verdict_counts",
-    "verdict_grid",
-]
-
 
 # ---------------------------------------------------------------------------------------
 # Summaries generated from the report

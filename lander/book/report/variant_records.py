@@ -1,6 +1,6 @@
 """Chapter 10's records of the sensitivity stage, one training length at a time
 (:class:`LengthRecords`), and the variants' rule they are judged by (:func:`moved_side`): what
-:mod:`lander.book.report.sensitivity` and :mod:`lander.book.report.first_decision` read."""
+:mod:`lander.book.report.sensitivity_findings` and :mod:`lander.book.report.first_decision` read."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ import pandas as pd
 from lander import artifacts
 from lander.config import Config, load_config
 from lander.pipeline.protocol import load_protocol
-from lander.pipeline.sensitivity import BASELINE
+from lander.pipeline.sensitivity_stage import BASELINE
 
 
 @dataclass(frozen=True)

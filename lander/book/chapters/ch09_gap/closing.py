@@ -9,7 +9,7 @@ from typing import Any
 
 import pandas as pd
 
-from lander.analysis import gap as ga
+from lander.analysis import gap_stats
 from lander.book.chapters.ch09_gap.figures import (
     OTHER_LENGTH,
     PRESET_LENGTH,
@@ -185,7 +185,7 @@ def free_fall_cause(summary: Mapping[str, Any], dt: float) -> tuple[str, str]:
         ("ij_brake", "full i, j braking (the agent's k)"),
         ("k_brake", "full k thrust (the agent's i, j)"),
     ):
-        best = ga.takeover_threshold(summary, name)
+        best = gap_stats.takeover_threshold(summary, name)
         if best is None:
             continue
         moved |= best[1] > 0
@@ -209,7 +209,7 @@ def closing_rows(
     trajectory stage's summary (fuel_used kg, k_velocity m/s); ``paper_trajectory``: the
     paper's values of the same keys (section 4.3); ``shared``: :func:`shared_free_falls`;
     ``why``: chapter 10's row on why the agent free-falls
-    (:func:`lander.book.report.sensitivity.closing_row`), set after the free fall's."""
+    (:func:`lander.book.report.sensitivity_findings.closing_row`), set after the free fall's."""
     ev = summary["evaluate"]
     n_ev = summary["episodes"]
     bound = summary["paper_free_fall_bound"].get("Table 5: Pretrained")
@@ -275,7 +275,7 @@ def closing_rows(
                 f"{_range_text(other, 'rate', pct)}"
             )
             short, long = (own, other) if _planned(own) < _planned(other) else (other, own)
-            inside = ga.count_within_range(long, short, "rate")
+            inside = gap_stats.count_within_range(long, short, "rate")
             cause = (
                 f"per seed, {inside} of the {len(long)} rates of {_seeds_name(long)} "
                 f"{'lies' if inside == 1 else 'lie'} within the range of {_seeds_name(short)}"
@@ -299,7 +299,7 @@ def closing_rows(
     pk = b["paper"]["k_velocity"]["median"]
     if not ak.get("n"):
         cause, status = "no episode without a free fall", "not measured"
-    elif ga.intervals_overlap(ak, dk):
+    elif gap_stats.intervals_overlap(ak, dk):
         cause, status = "the agent lands as its demonstrations do", "measured (comparison)"
     else:
         side = "harder" if ak["median"] < dk["median"] else "softer"
@@ -321,7 +321,7 @@ def closing_rows(
         clause, measured = touchdown_cause(summary, _planned(own)) if own else ("", None)
         cause += clause or "; why the agent learns to fly faster than both is not tested"
         status = measured or (
-            "located, not caused" if ga.intervals_overlap(ag, dg) is False else "unexplained"
+            "located, not caused" if gap_stats.intervals_overlap(ag, dg) is False else "unexplained"
         )
     add(
         "touchdown k-velocity of the bulk (median)",
@@ -332,13 +332,13 @@ def closing_rows(
     )
     af, df_ = b["agent"]["fuel_used"], b["demos"]["fuel_used"]
     pf = b["paper"]["fuel_used"]["median"]
-    same = ga.intervals_overlap(af, df_)
+    same = gap_stats.intervals_overlap(af, df_)
     cause = f"our demonstrations burn {number_text(df_.get('median'), '.1f')} kg" + (
         ": the evaluated agent burns what its demonstrations burn" if same else ""
     )
     if other and other[0].get("median_fuel_bulk") is not None:
         known = all(r.get("median_fuel_bulk") is not None for r in [*other, *own])
-        apart = known and not ga.ranges_overlap(other, own, "median_fuel_bulk")
+        apart = known and not gap_stats.ranges_overlap(other, own, "median_fuel_bulk")
         cause += (
             f"; {_seeds_name(other)} burn "
             f"{_range_text(other, 'median_fuel_bulk', '{:.0f} kg'.format)} in flights of "

@@ -1,5 +1,5 @@
 """The figures and tables of chapter 9 (why our numbers differ from the paper's), drawn from
-the ``gap`` stage's artifacts (:mod:`lander.pipeline.gap`).
+the ``gap`` stage's artifacts (:mod:`lander.pipeline.gap_stage`).
 
 Like the other chapter modules: every figure function takes data plus the configuration's
 ``scale_note`` and stamps it on the figure; every table function returns a DataFrame for
@@ -20,11 +20,11 @@ import pandas as pd
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from lander.analysis import gap as ga
-from lander.analysis.gap import K_TOP, STATE_UNITS, k_levels
+from lander.analysis import gap_stats
+from lander.analysis.gap_stats import K_TOP, STATE_UNITS, k_levels
 from lander.book.kit.figure_base import AXIS_COLORS, GREY, caption, stamp
 
-#: How the stage labels the two training lengths (lander.pipeline.gap.BOOK / LONG): the
+#: How the stage labels the two training lengths (lander.pipeline.gap_stage.BOOK / LONG): the
 #: preset's own seeds and those of ``gap.long_source``, the run at the other length.
 PRESET_LENGTH, OTHER_LENGTH = "preset", "other length"
 #: Reader names of the experiments.
@@ -556,7 +556,7 @@ def reproduction_text(summary: Mapping[str, Any]) -> str:
 
 
 def importance_table(importance: Sequence[Mapping[str, Any]]) -> pd.DataFrame:
-    """:func:`lander.analysis.gap.variable_importance` rows for the book."""
+    """:func:`lander.analysis.gap_stats.variable_importance` rows for the book."""
     rows = [
         {
             "initial variable": r["variable"],
@@ -571,7 +571,7 @@ def importance_table(importance: Sequence[Mapping[str, Any]]) -> pd.DataFrame:
 
 
 def region_desc(region: Mapping[str, Any]) -> str:
-    """The failure region (:func:`lander.analysis.gap.failure_region`) in words."""
+    """The failure region (:func:`lander.analysis.gap_stats.failure_region`) in words."""
     v = region["variable"]
     close = "]" if region["closed"] else ")"
     return f"initial {v} in [{region['low']:g}, {region['high']:g}{close} {STATE_UNITS[v]}"
@@ -619,7 +619,7 @@ def lengths_text(summary: Mapping[str, Any], provenance: Mapping[str, Any]) -> s
 
 def episode_text(facts: Mapping[str, Any], dt: float, episode: int, falls: bool) -> str:
     """What the agent does in one replayed episode, from
-    :func:`lander.analysis.gap.episode_facts`; ``falls``: it is a free fall (then the time
+    :func:`lander.analysis.gap_stats.episode_facts`; ``falls``: it is a free fall (then the time
     its stopping margin turns negative is stated)."""
     share = facts["k_share"]
     nr = facts["no_return_s"]
@@ -678,7 +678,7 @@ def experiments_text(summary: Mapping[str, Any], dt: float) -> str:
             "physically possible."
         )
     for name, label in EXPERIMENTS.items():
-        best = ga.takeover_threshold(summary, name)
+        best = gap_stats.takeover_threshold(summary, name)
         if best is None:
             continue
         parts.append(
@@ -695,7 +695,7 @@ def experiments_text(summary: Mapping[str, Any], dt: float) -> str:
             f"{ok['failure_steps'].median() * dt:.0f} s ({pct(float(share.median()), 0)} of "
             "the way)."
         )
-        best = ga.takeover_threshold(summary, "takeover")
+        best = gap_stats.takeover_threshold(summary, "takeover")
         if best is not None and best[1] > 0 and best[0] < ok["last_rescued_step"].median():
             parts.append(
                 f"So the free fall is decided in the first {best[0] * dt:g} s, when the agent "

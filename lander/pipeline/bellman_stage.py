@@ -1,6 +1,6 @@
 """The ``bellman`` stage (chapter 10): eq 1's one-step residual along every free fall of
 every agent the gap stage flies, and along some of its other flights, to say where the
-learnt Q-function's over-estimate of the free fall sits (:mod:`lander.analysis.bellman`).
+learnt Q-function's over-estimate of the free fall sits (:mod:`lander.analysis.bellman_stats`).
 
 Each agent is the gap stage's: this preset's pretrained seeds (``pretrain`` stage) and the
 other length's (``gap.long_source``, the very files the gap stage flew, by their SHA-256).
@@ -8,8 +8,8 @@ Its free falls (the gap stage's ``failed`` flights) and its first ``bellman.bulk
 other flights are flown again, greedily with fixed weights, and must end as the gap stage
 recorded them (reward, steps and touchdown k-velocity, bit for bit), with every action the
 argmax of the 147 Q-values recomputed at its state. Writes ``flights.npz`` (one row per
-flight: :func:`lander.analysis.bellman.flight_summary`, its action gaps,
-:func:`lander.analysis.bellman.gap_summary`, and its first decision flown each way,
+flight: :func:`lander.analysis.bellman_stats.flight_summary`, its action gaps,
+:func:`lander.analysis.bellman_stats.gap_summary`, and its first decision flown each way,
 :func:`first_step_branches`), ``profile.npz`` (per agent, group and
 step: the mean residual, reward, k-velocity and action gap to k-braking over the flights
 still flying) and ``first_map.npz`` (every free fall and the first ``bellman.map_others``
@@ -27,12 +27,12 @@ import numpy as np
 import pandas as pd
 
 from lander import artifacts
-from lander.analysis import bellman as bl
+from lander.analysis import bellman_stats
 from lander.analysis.reductions import exact_mean
 from lander.analysis.touchdown import discounted_return
 from lander.config import Config
 from lander.pipeline.flights import GreedyAgent, continue_flight, fly, net_from_state
-from lander.pipeline.gap import BOOK, LONG, long_seed_weights  # registers after gap
+from lander.pipeline.gap_stage import BOOK, LONG, long_seed_weights  # registers after gap
 from lander.pipeline.stages import (
     StageRun,
     eval_episode_seed,
@@ -51,7 +51,7 @@ def residual_flight(env, cfg: Config, agent: GreedyAgent, episode: int) -> dict[
     """One evaluate episode flown by ``agent`` with its greedy values: the flight's record
     (:func:`lander.pipeline.flights.fly`), ``q`` (max_a Q at every state flown) and ``vk``
     (the k-velocity at every state, m/s, the last included), ``brake_gap`` and ``k_gap``
-    (:func:`lander.analysis.bellman.action_gaps` at every state flown) and ``q_first``
+    (:func:`lander.analysis.bellman_stats.action_gaps` at every state flown) and ``q_first``
     (the 147 Q-values at the first state). Raises
     ``RuntimeError`` if an action is not the argmax of the Q-values recomputed at its
     state."""
@@ -63,7 +63,7 @@ def residual_flight(env, cfg: Config, agent: GreedyAgent, episode: int) -> dict[
         raise RuntimeError(f"episode {episode}: an action is not the argmax of its Q-values")
     rec["q"] = values.max(axis=1)
     states = rec.pop("states")
-    rec["brake_gap"], rec["k_gap"] = bl.action_gaps(values, states)
+    rec["brake_gap"], rec["k_gap"] = bellman_stats.action_gaps(values, states)
     rec["vk"] = states[:, 5]
     rec["q_first"], rec["state0"] = values[0], states[0]
     return rec
@@ -110,13 +110,13 @@ def map_rows(labels: dict[str, Any], episode: int, failed: bool, q: np.ndarray, 
 def first_step_branches(
     state: np.ndarray, values: np.ndarray, earned: dict[int, float]
 ) -> dict[str, float]:
-    """The first decision flown each way of :data:`lander.analysis.bellman.FIRST_ACTIONS`
+    """The first decision flown each way of :data:`lander.analysis.bellman_stats.FIRST_ACTIONS`
     at the first ``state`` (physical units), from its 147 Q-values ``values`` and what
     each first action earns (``earned``, :func:`first_step_earned`; it must hold every
     alternative): per alternative b, ``b_earned`` and ``b_gap``, max_a Q - Q(s_0, b)."""
     q = np.asarray(values, dtype=np.float64)
     out: dict[str, float] = {}
-    for name, first in bl.first_actions(q, state).items():
+    for name, first in bellman_stats.first_actions(q, state).items():
         out[f"{name}_earned"] = earned[first]
         out[f"{name}_gap"] = float(q.max() - q[first])
     return out
@@ -163,7 +163,7 @@ def bellman_task(
         mapped = failed or others < cfg.bellman.map_others
         others += not failed
         every = range(rec["q_first"].size)
-        alternatives = bl.first_actions(rec["q_first"], rec["state0"]).values()
+        alternatives = bellman_stats.first_actions(rec["q_first"], rec["state0"]).values()
         earned = first_step_earned(env, cfg, agent, ep, every if mapped else alternatives)
         if mapped:  # the whole first-decision map; the alternatives are among it
             first_map += map_rows(labels, ep, failed, rec["q_first"], earned)
@@ -177,12 +177,12 @@ def bellman_task(
                 "k_velocity": float(rec["k_velocity"]),
                 "vk_start": float(vk[0]),
                 "vk_window": float(vk[min(window, len(vk) - 1)]),
-                **bl.flight_summary(q, r, gamma, window),
-                **bl.gap_summary(rec["k_gap"]),
+                **bellman_stats.flight_summary(q, r, gamma, window),
+                **bellman_stats.gap_summary(rec["k_gap"]),
                 **first_step_branches(rec["state0"], rec["q_first"], earned),
             }
         )
-        delta = bl.residuals(q, r, gamma)
+        delta = bellman_stats.residuals(q, r, gamma)
         by_group[failed].append((delta[:window], r[:window], vk[:window], rec["k_gap"][:window]))
     for failed, flights in by_group.items():
         for t in range(window):

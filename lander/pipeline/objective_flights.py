@@ -15,8 +15,8 @@ greedy action does not maximise what it is trained to maximise); if the agent's 
 continuation earns the most, the objective itself asks for the free fall.
 
 :func:`objective_rows` flies one agent's free-fall episodes; the sensitivity stage runs it
-for every agent it flies (:mod:`lander.pipeline.sensitivity`), and
-:mod:`lander.analysis.objective` sums the rows.
+for every agent it flies (:mod:`lander.pipeline.sensitivity_stage`), and
+:mod:`lander.analysis.objective_stats` sums the rows.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from lander.analysis import gap as ga
+from lander.analysis import gap_stats
 from lander.config import Config
 from lander.pipeline.flights import (
     GreedyAgent,
@@ -56,7 +56,7 @@ class StepPoints:
 
 
 def brake_then_agent(agent: GreedyAgent, steps: int, k_only: bool) -> Policy:
-    """Full braking (:func:`lander.analysis.gap.braking_action`) for ``steps`` control
+    """Full braking (:func:`lander.analysis.gap_stats.braking_action`) for ``steps`` control
     steps, then the agent; with ``k_only`` only the k thrust is forced to its top level and
     the agent keeps its own i and j levels."""
 
@@ -65,8 +65,8 @@ def brake_then_agent(agent: GreedyAgent, steps: int, k_only: bool) -> Policy:
         if step >= steps:
             return a
         if k_only:
-            return int(ga.with_k_level(a, ga.K_TOP))
-        return int(ga.braking_action(state))
+            return int(gap_stats.with_k_level(a, gap_stats.K_TOP))
+        return int(gap_stats.braking_action(state))
 
     return policy
 
@@ -84,7 +84,7 @@ def objective_controllers(cfg: Config, agent: GreedyAgent) -> dict[tuple[str, fl
 
 def objective_rows(env, cfg: Config, agent: GreedyAgent, flights: pd.DataFrame) -> pd.DataFrame:
     """Every free-fall flight of ``agent`` among ``flights`` (its rows on the evaluate
-    stage's episodes, :func:`lander.pipeline.sensitivity.fly_agent`), flown again and
+    stage's episodes, :func:`lander.pipeline.sensitivity_stage.fly_agent`), flown again and
     continued from each of ``sensitivity.objective_steps`` by itself and by each
     :func:`objective_controllers`: per continuation the eq 18 return and the discounted
     return with ``dqn.gamma`` from the branch state, the touchdown, and the agent's max_a Q
@@ -93,7 +93,9 @@ def objective_rows(env, cfg: Config, agent: GreedyAgent, flights: pd.DataFrame) 
     steps = cfg.sensitivity.objective_steps
     controllers = objective_controllers(cfg, agent)
     rows: list[dict[str, Any]] = []
-    falls = flights[ga.free_fall(flights["k_velocity"].to_numpy(), cfg.gap.freefall_k_velocity)]
+    falls = flights[
+        gap_stats.free_fall(flights["k_velocity"].to_numpy(), cfg.gap.freefall_k_velocity)
+    ]
     for ep in falls["episode"].astype(int):
         points = StepPoints(s for s in steps if s > 0)
         row, rewards = fly_episode(env, cfg, ep, lambda s: agent, watch=points)

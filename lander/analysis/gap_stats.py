@@ -1,7 +1,7 @@
 """Why our numbers differ from the paper's: the measures of the ``gap`` stage (chapter 9).
 
 Pure functions of per-episode records, logs and states; nothing here runs an episode. The
-stage (:mod:`lander.pipeline.gap`) flies the episodes and experiments, the chapter draws
+stage (:mod:`lander.pipeline.gap_stage`) flies the episodes and experiments, the chapter draws
 what this module computes. Every threshold is a field of
 :class:`lander.config.GapConfig` and is passed in.
 

@@ -27,7 +27,7 @@ minus the value of braking there (:func:`action_gaps`). Flying the first decisio
 which one earns more, and so whether the Q-function ranks that decision rightly, and each
 action's own over-estimate (:func:`first_decision`).
 
-Pure functions of the ``bellman`` stage's records (:mod:`lander.pipeline.bellman`).
+Pure functions of the ``bellman`` stage's records (:mod:`lander.pipeline.bellman_stage`).
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from lander.analysis import gap as ga
+from lander.analysis import gap_stats
 from lander.analysis.reductions import discount_weights, exact_mean, exact_sum
 
 #: The steps from the first state over which the residual's share of the over-estimate is
@@ -87,13 +87,13 @@ def flight_summary(q: np.ndarray, rewards: np.ndarray, gamma: float, window: int
 def action_gaps(values: np.ndarray, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """At every state flown, how far the greedy action's value lies above two braking
     actions: ``brake``, max_a Q - Q(s, b(s)) with b full braking
-    (:func:`lander.analysis.gap.braking_action`), and ``k_brake``, max_a Q - Q(s, a*_k),
+    (:func:`lander.analysis.gap_stats.braking_action`), and ``k_brake``, max_a Q - Q(s, a*_k),
     a*_k the greedy action with its k thrust at the top level (its i, j levels kept). Both
     are >= 0 and 0 where the agent takes that action. ``values`` are the 147 Q-values at
     each state (T, 147); ``states`` the states flown (at least T rows, physical units)."""
     v = np.asarray(values, dtype=np.float64)
     s = np.asarray(states, dtype=np.float64)
-    actions = ga.LEVELS_I.size * ga.LEVELS_J.size * ga.LEVELS_K.size
+    actions = gap_stats.LEVELS_I.size * gap_stats.LEVELS_J.size * gap_stats.LEVELS_K.size
     if v.ndim != 2 or v.shape[0] == 0 or v.shape[1] != actions:
         raise ValueError(f"values must have shape (T >= 1, {actions}), got {v.shape}")
     if s.ndim != 2 or s.shape[0] < v.shape[0]:
@@ -102,8 +102,8 @@ def action_gaps(values: np.ndarray, states: np.ndarray) -> tuple[np.ndarray, np.
         raise ValueError("the Q-values must be finite")
     rows = np.arange(v.shape[0])
     greedy = np.argmax(v, axis=1)
-    full = np.array([ga.braking_action(x) for x in s[: v.shape[0]]])
-    k_twin = ga.with_k_level(greedy, ga.K_TOP)
+    full = np.array([gap_stats.braking_action(x) for x in s[: v.shape[0]]])
+    k_twin = gap_stats.with_k_level(greedy, gap_stats.K_TOP)
     best = v[rows, greedy]
     return best - v[rows, full], best - v[rows, k_twin]
 
@@ -140,9 +140,9 @@ def first_actions(values: np.ndarray, state: np.ndarray) -> dict[str, int]:
     v = np.asarray(values, dtype=np.float64)
     greedy = int(np.argmax(v))
     return {
-        "brake1": int(ga.braking_action(state)),
-        "k_brake1": int(ga.with_k_level(greedy, ga.K_TOP)),
-        "coast1": int(ga.with_k_level(greedy, 0)),
+        "brake1": int(gap_stats.braking_action(state)),
+        "k_brake1": int(gap_stats.with_k_level(greedy, gap_stats.K_TOP)),
+        "coast1": int(gap_stats.with_k_level(greedy, 0)),
         "second1": int(np.argsort(v, kind="stable")[-2]),
     }
 
@@ -207,12 +207,12 @@ def first_map_summary(first_map: pd.DataFrame) -> pd.DataFrame:
     place of the agent's own action (the argmax of Q) among the 147 by what they earn (1:
     none earns more); ``map_better``, the share of the other actions that earn more;
     ``map_gain``, what the best first action earns more than the agent's (>= 0);
-    ``map_best_k``, the best one's k thrust level (:data:`lander.analysis.gap.K_TOP`:
+    ``map_best_k``, the best one's k thrust level (:data:`lander.analysis.gap_stats.K_TOP`:
     k-braking); ``map_better_k0`` .. ``map_better_k2``, the share of the actions at each k
     level (0, 6.5, 13 kN; the agent's own excluded) that earn more; ``map_rho``, Spearman's
     rank correlation of Q(s_0, .) with what the actions earn (average ranks for ties): how
     well the Q-function orders the whole first decision, 1 for a perfect order."""
-    actions = ga.LEVELS_I.size * ga.LEVELS_J.size * ga.LEVELS_K.size
+    actions = gap_stats.LEVELS_I.size * gap_stats.LEVELS_J.size * gap_stats.LEVELS_K.size
     keys = [c for c in first_map.columns if c not in ("action", "q", "earned")]
     rows = []
     for key, grp in first_map.groupby(keys, sort=True):
@@ -224,7 +224,7 @@ def first_map_summary(first_map: pd.DataFrame) -> pd.DataFrame:
             raise ValueError(f"flight {key}: Q-values and returns must be finite")
         own, best = int(np.argmax(q)), int(np.argmax(earned))
         ranks_q, ranks_e = pd.Series(q).rank(), pd.Series(earned).rank()
-        more, level = earned > earned[own], ga.k_levels(np.arange(actions))
+        more, level = earned > earned[own], gap_stats.k_levels(np.arange(actions))
         others = np.arange(actions) != own
         rows.append(
             dict(zip(keys, key, strict=True))
@@ -232,12 +232,12 @@ def first_map_summary(first_map: pd.DataFrame) -> pd.DataFrame:
                 "map_rank": int(np.sum(earned > earned[own])) + 1,
                 "map_better": float(np.sum(earned > earned[own]) / (actions - 1)),
                 "map_gain": float(earned[best] - earned[own]),
-                "map_best_k": int(ga.k_levels(best)),
+                "map_best_k": int(gap_stats.k_levels(best)),
                 "map_rho": float(np.corrcoef(ranks_q, ranks_e)[0, 1]),
             }
             | {
                 f"map_better_k{k}": float(np.mean(more[others & (level == k)]))
-                for k in range(ga.K_TOP + 1)
+                for k in range(gap_stats.K_TOP + 1)
             }
         )
     return pd.DataFrame(rows, columns=[*keys, *MAP_SUMMARY])
@@ -246,7 +246,7 @@ def first_map_summary(first_map: pd.DataFrame) -> pd.DataFrame:
 #: The columns :func:`first_map_summary` adds per flight.
 MAP_SUMMARY = (
     *("map_rank", "map_better", "map_gain", "map_best_k", "map_rho"),
-    *(f"map_better_k{k}" for k in range(ga.K_TOP + 1)),
+    *(f"map_better_k{k}" for k in range(gap_stats.K_TOP + 1)),
 )
 
 
@@ -261,10 +261,10 @@ def map_agent_table(
     out = summary.assign(
         group=np.where(summary["failed"], FREE_FALL, BULK),
         own_best=summary["map_rank"] == 1,
-        best_brakes=summary["map_best_k"] == ga.K_TOP,
+        best_brakes=summary["map_best_k"] == gap_stats.K_TOP,
     )
     grouped = out.groupby([*by, "group"], sort=True)
-    better = [f"map_better_k{k}" for k in range(ga.K_TOP + 1)]
+    better = [f"map_better_k{k}" for k in range(gap_stats.K_TOP + 1)]
     table = pd.concat(
         [
             grouped.size().rename("n"),

@@ -13,10 +13,8 @@ import numpy as np
 import pandas as pd
 
 from lander import paper
-from lander.analysis import gap as ga
-from lander.analysis import objective as ob
-from lander.analysis import sensitivity as sa
-from lander.book.report import bellman as bm
+from lander.analysis import gap_stats, objective_stats, sensitivity_stats
+from lander.book.report import bellman_reading
 from lander.book.report.first_decision import first_decision_sentence, first_decision_table
 from lander.book.report.variant_records import (
     BASELINE,
@@ -140,8 +138,8 @@ def objective_table(lengths: list[LengthRecords], step: int = 0) -> pd.DataFrame
         if not len(x.objective):
             continue
         region = x.summary["region"]
-        t = ob.episode_table(x.objective, x.flights, region)
-        v = ob.agent_verdicts(t)
+        t = objective_stats.episode_table(x.objective, x.flights, region)
+        v = objective_stats.agent_verdicts(t)
         v.insert(0, "episodes", x.episodes)
         frames.append(v[v["branch_step"] == step])
     if not frames:
@@ -153,7 +151,7 @@ def objective_table(lengths: list[LengthRecords], step: int = 0) -> pd.DataFrame
 
 def objective_verdict(table: pd.DataFrame) -> dict[str, Any]:
     """The chapter's verdict over every baseline agent (all free falls pooled, step 0): the
-    pooled counts, their verdict by :func:`lander.analysis.objective.verdict`, the agents'
+    pooled counts, their verdict by :func:`lander.analysis.objective_stats.verdict`, the agents'
     verdicts and the mean bias of max_a Q over what the agent then earns."""
     base = table[(table["variant"] == BASELINE) & (table["part"] == "all")]
     k, n = int(base["beaten_k"].sum()), int(base["n"].sum())
@@ -162,7 +160,7 @@ def objective_verdict(table: pd.DataFrame) -> dict[str, Any]:
         "agents": int(len(base)),
         "k": k,
         "n": n,
-        "verdict": ob.verdict(k, n),
+        "verdict": objective_stats.verdict(k, n),
         "agent_verdicts": base["verdict"].value_counts().to_dict(),
         "q_bias": float((base["q_bias"] * w).sum()) if n else float("nan"),
         "mean_q_max": float((base["mean_q_max"] * w).sum()) if n else float("nan"),
@@ -263,13 +261,13 @@ def variant_verdicts(
 
 def shown_change_text(agents: pd.DataFrame) -> str:
     """The smallest change in free falls per 1,000 that a variant's seeds could show against
-    ``agents``' baseline seeds (:func:`lander.analysis.sensitivity.smallest_shown_change`),
+    ``agents``' baseline seeds (:func:`lander.analysis.sensitivity_stats.smallest_shown_change`),
     in words: '+X or -Y per 1,000' (or 'a rise of +X per 1,000' where no fall can show)."""
     base = agents[agents["variant"] == BASELINE]
     if not len(base):
         return "-"
     n = int(base["ff_all_n"].min())
-    up, down = sa.smallest_shown_change(base["ff_all_rate"], n)
+    up, down = sensitivity_stats.smallest_shown_change(base["ff_all_rate"], n)
     if down is None:
         return f"+{up:.0f} per 1,000 (no fall can show)"
     return f"+{up:.0f} or -{down:.0f} per 1,000"
@@ -351,7 +349,7 @@ _EVERY_AGENT = "every variant's seeds too"
 
 
 def best_of_32_table(lengths: list[LengthRecords], cfg: Config, bound: float) -> pd.DataFrame:
-    """:func:`lander.analysis.sensitivity.best_of_n` of each length's baseline seeds (and of
+    """:func:`lander.analysis.sensitivity_stats.best_of_n` of each length's baseline seeds (and of
     both pooled), for the paper's 32 seeds; then of each length's every agent, the variants'
     seeds with the baseline's, as if the authors' silent choices were drawn from ours too
     (appended, so that the baseline rows keep their generators)."""
@@ -369,7 +367,7 @@ def best_of_32_table(lengths: list[LengthRecords], cfg: Config, bound: float) ->
             continue
         n = int(g["ff_all_n"].iloc[0])
         rng = np.random.default_rng([cfg.evaluate.seed, _BEST_OF_STREAM, i])
-        r = sa.best_of_n(g["ff_all_k"].to_numpy(), n, 32, bound, rng)
+        r = sensitivity_stats.best_of_n(g["ff_all_k"].to_numpy(), n, 32, bound, rng)
         for method in ("resampled", "logit_normal"):
             d = r[method]
             rows.append(
@@ -394,7 +392,7 @@ def pct_text(x: Any) -> str:
 def sd_without_free_falls(lengths: list[LengthRecords]) -> list[dict[str, Any]]:
     """Per length, the baseline seeds' ij-position SD (m) over every evaluation flight and
     without the free falls (lowest and highest seed;
-    :func:`lander.analysis.sensitivity.table5_columns`), and how many of the other flights
+    :func:`lander.analysis.sensitivity_stats.table5_columns`), and how many of the other flights
     end by the time limit or by climbing away."""
     out = []
     for x in lengths:
@@ -402,8 +400,8 @@ def sd_without_free_falls(lengths: list[LengthRecords]) -> list[dict[str, Any]]:
         if not len(base):
             continue
         threshold = float(x.summary["freefall_k_velocity"])
-        t = sa.table5_columns(base, threshold)
-        kept = ~ga.free_fall(base["k_velocity"].to_numpy(), threshold)
+        t = sensitivity_stats.table5_columns(base, threshold)
+        kept = ~gap_stats.free_fall(base["k_velocity"].to_numpy(), threshold)
         without = t["ij_position_sd_without"].dropna()
         out.append(
             {
@@ -447,8 +445,8 @@ def findings(cfg: Config, root: Path | None = None) -> dict[str, Any] | None:
         "sd": sd_without_free_falls(lengths),
         **(
             {
-                "bellman": bm.bellman_records(cfg, root)[0],
-                "first_map": bm.first_map_records(cfg, root),
+                "bellman": bellman_reading.bellman_records(cfg, root)[0],
+                "first_map": bellman_reading.first_map_records(cfg, root),
             }
             if stage_status(cfg, "bellman", root)["current"]
             else {"bellman": None, "first_map": None}
@@ -552,9 +550,9 @@ def findings_markdown(found: Mapping[str, Any] | None, gamma: float) -> str:
             + "."
         )
     if found.get("bellman") is not None:
-        parts.append(bm.bellman_short(found["bellman"]))
+        parts.append(bellman_reading.bellman_short(found["bellman"]))
     if found.get("first_map") is not None:
-        parts.append(bm.first_map_short(found["first_map"]))
+        parts.append(bellman_reading.first_map_short(found["first_map"]))
     over = found.get("over_estimation", pd.DataFrame())
     if len(over):
         parts.append(
@@ -607,7 +605,11 @@ def closing_row(found: Mapping[str, Any] | None) -> dict[str, str] | None:
     if found is None or found["objective"] is None:
         return None
     o = found["objective"]
-    b = bm.bellman_facts(found["bellman"]) if found.get("bellman") is not None else None
+    b = (
+        bellman_reading.bellman_facts(found["bellman"])
+        if found.get("bellman") is not None
+        else None
+    )
     residual = (
         f"; eq 1's residual along them is {b['delta']} per step (other flights {b['delta_other']})"
         if b is not None
@@ -615,7 +617,7 @@ def closing_row(found: Mapping[str, Any] | None) -> dict[str, str] | None:
     )
     where = (
         ", which over-values every step of the descent (chapter 10's residuals)"
-        if b is not None and bm.singles_out(b)
+        if b is not None and bellman_reading.singles_out(b)
         else ""
     )
     if b is not None and b["wrong"]:

@@ -20,14 +20,15 @@ writes:
 * ``<variant>/seed_XXX/``: ``qnet.pt``, ``log.npz``, ``seed.json`` (as the pretrain stage),
   ``flights.npz`` and ``flights.json``, ``objective.npz`` and ``objective.json``,
   ``first_map.npz`` and ``first_map.json``;
-* ``agents.npz``: one row per (variant, seed) (:func:`lander.analysis.sensitivity.agent_summary`);
+* ``agents.npz``: one row per (variant, seed)
+  (:func:`lander.analysis.sensitivity_stats.agent_summary`);
 * ``flights.npz``: every flight, with the episode's initial state;
 * ``curves.npz``: every seed's pretraining curve per 100 episodes (the seeds still training
   from their checkpoints);
 * ``objective.npz``: the objective test on every agent's free falls
-  (:mod:`lander.pipeline.objective`);
+  (:mod:`lander.pipeline.objective_flights`);
 * ``first_map.npz``: the first-decision map of every agent's first free falls and other
-  flights (:func:`mapped_episodes`; :func:`lander.pipeline.bellman.first_decision_map`);
+  flights (:func:`mapped_episodes`; :func:`lander.pipeline.bellman_stage.first_decision_map`);
 * ``summary.json``: the region, the counts and what is still missing.
 
 Every run ends by summarising what has finished; the provenance is written only once
@@ -123,7 +124,7 @@ def variant_task(
     """One (variant, seed), holding its folder's lock (a task another run holds is left
     to it: ``busy``): pretrain it (resuming its checkpoint) unless it is the baseline, fly
     it unless its cached flights are current, then the objective test on its free falls
-    (:mod:`lander.pipeline.objective`) and its first-decision map (:func:`mapped_episodes`),
+    (:mod:`lander.pipeline.objective_flights`) and its first-decision map (:func:`mapped_episodes`),
     each unless current. Returns what it did."""
     from lander.learn.dqn import seed_dir
 
@@ -228,7 +229,7 @@ def _objective_key(cfg: Config, flights_key: dict[str, Any]) -> dict[str, Any]:
 def _fly_objective(cfg: Config, qnet: Path, sdir: Path) -> None:
     from lander.learn.dqn import load_qnet
     from lander.pipeline.flights import GreedyAgent
-    from lander.pipeline.objective import objective_rows
+    from lander.pipeline.objective_flights import objective_rows
     from lander.sim.env import MarsLanderEnv
 
     flights = artifacts.load_records(sdir / "flights.npz")
@@ -261,7 +262,7 @@ def mapped_episodes(cfg: Config, flights: pd.DataFrame) -> list[tuple[int, bool]
     """The flights of an agent whose first decision is mapped, (episode, free fall) in
     episode order: its first ``sensitivity.map_free_falls`` free falls and first
     ``sensitivity.map_others`` other flights."""
-    from lander.analysis.gap import free_fall
+    from lander.analysis.gap_stats import free_fall
 
     f = flights.sort_values("episode")
     failed = free_fall(f["k_velocity"].to_numpy(), cfg.gap.freefall_k_velocity)
@@ -273,7 +274,7 @@ def mapped_episodes(cfg: Config, flights: pd.DataFrame) -> list[tuple[int, bool]
 
 def _fly_first_map(cfg: Config, qnet: Path, sdir: Path) -> None:
     from lander.learn.dqn import load_qnet
-    from lander.pipeline.bellman import MAP_COLUMNS, first_decision_map, map_rows
+    from lander.pipeline.bellman_stage import MAP_COLUMNS, first_decision_map, map_rows
     from lander.pipeline.flights import GreedyAgent
     from lander.sim.env import MarsLanderEnv
 
@@ -524,13 +525,13 @@ def partial_logs(cfg: Config, root: Path | None = None) -> dict[tuple[str, int],
 
 def write_summary(cfg: Config, root: Path | None = None) -> dict[str, Any]:
     """``agents.npz``, ``flights.npz`` and ``summary.json`` of what has finished."""
-    from lander.analysis import sensitivity as sa
+    from lander.analysis import sensitivity_stats
 
     out = stage_path(cfg, "sensitivity", root)
-    region = sa.failure_region_of(stage_path(cfg, "gap", root))
+    region = sensitivity_stats.failure_region_of(stage_path(cfg, "gap", root))
     flights = load_flights(cfg, root)
     logs = load_logs(cfg, root)
-    agents = sa.agent_summary(flights, logs, region, cfg.gap.freefall_k_velocity)
+    agents = sensitivity_stats.agent_summary(flights, logs, region, cfg.gap.freefall_k_velocity)
     diverged = diverged_tasks(cfg, root)
     missing = [
         f"{v} seed {s}"
@@ -539,7 +540,7 @@ def write_summary(cfg: Config, root: Path | None = None) -> dict[str, Any]:
     ]
     objective = load_objective(cfg, root)
     running = partial_logs(cfg, root)
-    curves = sa.training_curves(
+    curves = sensitivity_stats.training_curves(
         {**logs, **running}, CURVE_WINDOW, cfg.gap.freefall_k_velocity, frozenset(running)
     )
     if len(curves):
@@ -570,80 +571,3 @@ def summary_rows(cfg: Config, root: Path | None = None) -> pd.DataFrame:
     """``agents.npz`` (empty when nothing has finished)."""
     path = stage_path(cfg, "sensitivity", root) / "agents.npz"
     return artifacts.load_records(path) if path.exists() else pd.DataFrame()
-
-
-def stand_in_fidelity_rows(cfg: Config, root: Path | None = None, batches: int = 2) -> pd.DataFrame:
-    """How the per-sample stand-in of :mod:`lander.learn.per_sample` follows the authors'
-    loop of one RMSProp step per sample (:func:`lander.learn.per_sample.stand_in_fidelity`),
-    on the preset's own data: ``batches`` minibatches of k random-action transitions and
-    k_demo demonstrations (the agent's replay is not shipped; the random-action memory
-    stands in), each after one earlier minibatch that warms the loop's mean square, with
-    eq 1's targets from the same weights, for two networks: the initial weights of the
-    first pretraining seed and its pretrained weights, and two orders of the loop (the
-    authors' order is not known): shuffled, and the agent's rows before the
-    demonstrations'. One row per (network, loop order, stand-in, minibatch): the cosine of
-    the weight change with the loop's and the ratio of their lengths. Draws come from
-    ``np.random.default_rng([seed, 7, minibatch])``."""
-    import torch
-
-    from lander.learn.dqn import load_qnet, make_learner, seed_dir, td_targets
-    from lander.learn.per_sample import stand_in_fidelity
-    from lander.learn.qnet import max_q
-    from lander.learn.replay import Transitions
-
-    d = cfg.dqn
-    seed = d.seeds[0]
-    demos_dir = stage_path(cfg, "demos", root)
-    demos = Transitions.load(demos_dir / "demonstrations.npz")
-    agent = Transitions.load(demos_dir / "random_memory.npz")
-    nets = {
-        "initial weights": make_learner(d, seed).online,
-        "pretrained": load_qnet(
-            seed_dir(stage_path(cfg, "pretrain", root), seed) / "qnet.pt", d.hidden
-        ),
-    }
-    names = {
-        "chunks": f"{d.per_sample_chunks} chunks (the variants)",
-        "one_chunk": "1 chunk",
-        "lr_x_n": f"one step of {d.batch_agent + d.batch_demo} x lr (first stand-in)",
-    }
-    rows = []
-    torch.set_num_threads(1)
-    for b in range(batches):
-        rng = np.random.default_rng([seed, 7, b])
-        for label, net in nets.items():
-            pair = []
-            for _ in range(2):
-                a, x = agent.sample(d.batch_agent, rng), demos.sample(d.batch_demo, rng)
-
-                def cat(f, a=a, x=x):
-                    return torch.from_numpy(np.concatenate([getattr(a, f), getattr(x, f)]))
-
-                y = td_targets(cat("reward"), max_q(net, cat("next_obs")), cat("terminal"), d.gamma)
-                pair.append((cat("obs"), cat("action"), y))
-            (wo, wa, wy), (o, a_, y) = pair
-            shuffle = torch.from_numpy(rng.permutation(len(y)))
-            for order, idx in (("shuffled", shuffle), ("agent rows, then demonstrations", None)):
-                o2, a2, y2 = (o, a_, y) if idx is None else (o[idx], a_[idx], y[idx])
-                got = stand_in_fidelity(
-                    net,
-                    o2,
-                    a2,
-                    y2,
-                    d.learning_rate,
-                    d.per_sample_chunks,
-                    d.rmsprop_alpha,
-                    d.rmsprop_eps,
-                    warm=(wo, wa, wy),
-                )
-                for key, r in got.items():
-                    rows.append(
-                        {
-                            "network": label,
-                            "loop order": order,
-                            "stand-in": names[key],
-                            "minibatch": b,
-                            **r,
-                        }
-                    )
-    return pd.DataFrame(rows)

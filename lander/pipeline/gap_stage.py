@@ -7,7 +7,7 @@ the staleness rule, the seeds of the run at the other training length, ``gap.lon
 rewritten by a running pretraining never makes this stage stale). It writes:
 
 * ``episodes.npz``: the evaluate stage's episodes, their initial states joined with the
-  outcomes of its three agents (the free-fall rule of :mod:`lander.analysis.gap`);
+  outcomes of its three agents (the free-fall rule of :mod:`lander.analysis.gap_stats`);
 * ``agents.npz``: every pretrained agent of this preset (``dqn.seeds``) and every
   other-length seed found, fixed weights, greedy, on the same episodes;
 * ``replay.npz``: one free-fall episode of the evaluated agent step by step (state, action,
@@ -37,7 +37,7 @@ The experiments, on the free-fall episodes of the evaluated agent, each the same
 * ``takeover``: that tracker for the first N steps, then the agent;
 * ``k_brake``: the agent's actions with full k thrust forced for the first N steps;
 * ``ij_brake``: the agent's k thrust with full i and j braking forced for the first N steps;
-* ``full_brake``: full braking on every axis (:func:`lander.analysis.gap.braking_action`)
+* ``full_brake``: full braking on every axis (:func:`lander.analysis.gap_stats.braking_action`)
   for the first N steps, then the agent;
 * ``rescue``: the agent for the first N steps, then a new plan from the state reached,
   flown by the tracker; the last N (to a disturbance period, ``env.disturbance_period``
@@ -54,7 +54,7 @@ import numpy as np
 import pandas as pd
 
 from lander import artifacts
-from lander.analysis import gap as ga
+from lander.analysis import gap_stats
 from lander.analysis import touchdown as td
 from lander.config import Config
 from lander.pipeline import study  # noqa: F401 - every other stage registers before this one
@@ -181,22 +181,22 @@ def _k_brake(agent: GreedyAgent) -> Policy:
     """The agent's i and j levels with the k thrust at its top level."""
 
     def policy(obs, state, step):
-        return int(ga.with_k_level(agent(obs, state, step), ga.K_TOP))
+        return int(gap_stats.with_k_level(agent(obs, state, step), gap_stats.K_TOP))
 
     return policy
 
 
 def _full_brake(obs, state, step) -> int:
-    return ga.braking_action(state)
+    return gap_stats.braking_action(state)
 
 
 def _ij_brake(agent: GreedyAgent) -> Policy:
-    """Full braking in i and j (:func:`lander.analysis.gap.braking_action`) with the
+    """Full braking in i and j (:func:`lander.analysis.gap_stats.braking_action`) with the
     agent's own k thrust level."""
 
     def policy(obs, state, step):
-        a, b = agent(obs, state, step), ga.braking_action(state)
-        return int(ga.with_k_level(b, ga.k_levels(a)))
+        a, b = agent(obs, state, step), gap_stats.braking_action(state)
+        return int(gap_stats.with_k_level(b, gap_stats.k_levels(a)))
 
     return policy
 
@@ -221,9 +221,9 @@ def _replay(env, cfg: Config, agent: GreedyAgent, episode: int) -> dict[str, np.
         "actions": rec["actions"],
         "thrusts": THRUST_TABLE[rec["actions"]],
         "q": q,
-        "brake_action": np.array([ga.braking_action(x) for x in s[:-1]], dtype=np.int64),
+        "brake_action": np.array([gap_stats.braking_action(x) for x in s[:-1]], dtype=np.int64),
         "target": np.stack(vt, axis=1),
-        "margin": ga.stopping_margin(s, cfg.env),
+        "margin": gap_stats.stopping_margin(s, cfg.env),
     }
 
 
@@ -246,7 +246,7 @@ def _record(name: str, ep: int, n: int | None, rec: dict, threshold: float, stat
         "ij_position": rec.get("ij_position", math.nan),
         "steps": rec["steps"],
         "landed": bool(rec.get("landed", False)),
-        "failed": bool(ga.free_fall(kv, threshold)),
+        "failed": bool(gap_stats.free_fall(kv, threshold)),
         "end_reason": rec.get("end_reason", "no plan"),
         "status": status,
     }
@@ -269,7 +269,7 @@ def experiment_episode(env, cfg: Config, agent: GreedyAgent, ep: int, threshold:
     """Every experiment of the module docstring on evaluate episode ``ep``; returns (rows,
     the rescue's summary: the last handover step after which the tracker lands, the first
     after which it does not, and the first step of the agent's own flight from which full
-    k thrust cannot stop the descent, :func:`lander.analysis.gap.stopping_margin`)."""
+    k thrust cannot stop the descent, :func:`lander.analysis.gap_stats.stopping_margin`)."""
     seed = eval_episode_seed(cfg, "evaluate", ep)
     alone = fly(env, seed, [(None, lambda s: agent)], trace=True)
     plan = solve_plan(cfg, alone["states"][0], rescue=False)
@@ -310,7 +310,9 @@ def experiment_episode(env, cfg: Config, agent: GreedyAgent, ep: int, threshold:
         "failure_steps": int(alone["steps"]),
         "last_rescued_step": lo * res if ok else -1,
         "first_lost_step": hi * res if ok else 0,
-        "kinematic_no_return_step": ga.first_negative(ga.stopping_margin(alone["states"], cfg.env)),
+        "kinematic_no_return_step": gap_stats.first_negative(
+            gap_stats.stopping_margin(alone["states"], cfg.env)
+        ),
         "plans_tried": len(tried),
     }
     return rows, summary
@@ -340,8 +342,8 @@ def demo_records(cfg: Config, root: Path | None, region: dict) -> pd.DataFrame:
     crossings, lateral = [], []
     for a, b in zip(starts, ends, strict=True):
         s = np.vstack([mem.obs[a : b + 1], mem.next_obs[b : b + 1]]).astype(float) / scale
-        crossings.append(ga.crossing_values(s[:, 2], s[:, 5], gates))
-        lateral.append(ga.lateral_fuel(s[:, 6], THRUST_TABLE[mem.action[a : b + 1]]))
+        crossings.append(gap_stats.crossing_values(s[:, 2], s[:, 5], gates))
+        lateral.append(gap_stats.lateral_fuel(s[:, 6], THRUST_TABLE[mem.action[a : b + 1]]))
     rows, landed_i = [], 0
     for r in per:
         x0 = np.asarray(r["x0"], dtype=float)
@@ -353,13 +355,13 @@ def demo_records(cfg: Config, root: Path | None, region: dict) -> pd.DataFrame:
         rows.append(
             {
                 "index": int(r["index"]),
-                **{n: x0[i] for i, n in enumerate(ga.STATE_NAMES)},
+                **{n: x0[i] for i, n in enumerate(gap_stats.STATE_NAMES)},
                 "solved": bool(r.get("solved", False)),
                 "landed": landed,
                 "k_velocity": float(r.get("k_velocity", math.nan)),
                 "fuel_used": float(r.get("fuel_used", math.nan)),
                 "steps": int(r.get("steps", 0)),
-                "in_region": bool(ga.in_region(x0, region)[0]),
+                "in_region": bool(gap_stats.in_region(x0, region)[0]),
                 "vk_switch": vk[0],
                 "vk_floor": vk[1],
                 "fuel_ij": fuel_ij,
@@ -435,13 +437,13 @@ def run_gap(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
         a: grp.sort_values("episode").reset_index(drop=True) for a, grp in ev.groupby("agent")
     }
     pre = by_agent["pretrained"]
-    failed = ga.free_fall(pre["k_velocity"], thr)
+    failed = gap_stats.free_fall(pre["k_velocity"], thr)
     lo, hi = cfg.env.init_low, cfg.env.init_high
-    rates = ga.initial_state_rates(x0[:, :6], failed, lo, hi, g.bins, rng)
-    region_def = ga.failure_region(rates)
-    region = ga.in_region(x0, region_def)
+    rates = gap_stats.initial_state_rates(x0[:, :6], failed, lo, hi, g.bins, rng)
+    region_def = gap_stats.failure_region(rates)
+    region = gap_stats.in_region(x0, region_def)
     episodes = pd.DataFrame({"episode": np.arange(n_ep)})
-    for i, name in enumerate(ga.STATE_NAMES):
+    for i, name in enumerate(gap_stats.STATE_NAMES):
         episodes[name] = x0[:, i]
     for col in ("k_velocity", "fuel_used", "ij_position", "ij_velocity", "steps", "reward"):
         episodes[col] = pre[col].to_numpy()
@@ -451,7 +453,7 @@ def run_gap(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
     episodes["in_region"] = region
     for a, grp in by_agent.items():
         if a != "pretrained":
-            episodes[f"failed_{a}"] = ga.free_fall(grp["k_velocity"], thr)
+            episodes[f"failed_{a}"] = gap_stats.free_fall(grp["k_velocity"], thr)
     artifacts.save_records(out / "episodes.npz", episodes)
 
     # every agent of the preset and every other-length seed on the same episodes
@@ -495,7 +497,7 @@ def run_gap(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
     branch = [row for _, agent_branches in flown[:n] for row in agent_branches]
     shots = [row for shot_rows, _ in flown[n:] for row in shot_rows]
     flights = pd.DataFrame(rows)
-    flights["failed"] = ga.free_fall(flights["k_velocity"], thr)
+    flights["failed"] = gap_stats.free_fall(flights["k_velocity"], thr)
     artifacts.save_records(out / "agents.npz", flights)
     branches = pd.DataFrame(branch)
     if len(branches):
@@ -523,9 +525,9 @@ def run_gap(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
         else int(np.argmin(pre["k_velocity"]))
     )
     span = np.asarray(cfg.env.init_high[:6]) - np.asarray(cfg.env.init_low[:6])
-    contrast = ga.nearest_index(x0[:, :6], ~failed & region, shown, span)
+    contrast = gap_stats.nearest_index(x0[:, :6], ~failed & region, shown, span)
     if contrast < 0:
-        contrast = ga.nearest_index(x0[:, :6], ~failed, shown, span)
+        contrast = gap_stats.nearest_index(x0[:, :6], ~failed, shown, span)
     rep = {f"failure_{k}": v for k, v in _replay(env, cfg, ref_agent, shown).items()}
     if contrast >= 0:
         rep.update({f"contrast_{k}": v for k, v in _replay(env, cfg, ref_agent, contrast).items()})
@@ -549,18 +551,18 @@ def run_gap(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any]:
 
     # pretraining logs, both lengths
     window = int(paper.SCALARS["fig4.moving_average_window"].value)  # Figure 4's window
-    windows = ga.pretrain_windows(env, logs, thr, region_def, window)
+    windows = gap_stats.pretrain_windows(env, logs, thr, region_def, window)
     artifacts.save_records(out / "pretrain_windows.npz", windows)
 
     # the snapshots flown above, beside the final weights
     snapshots = pd.DataFrame(shots)
     if len(snapshots):
-        snapshots["failed"] = ga.free_fall(snapshots["k_velocity"], thr)
+        snapshots["failed"] = gap_stats.free_fall(snapshots["k_velocity"], thr)
         artifacts.save_records(out / "snapshots.npz", snapshots)
 
     # eqs 19-24: the descent speed of a lander following the target exactly
     heights = np.concatenate([np.geomspace(1e-3, cfg.env.switch_altitude, 60)])
-    speeds = np.array([ga.target_following_speed(h, cfg.env) for h in heights])
+    speeds = np.array([gap_stats.target_following_speed(h, cfg.env) for h in heights])
     artifacts.save_npz(out / "target.npz", {"altitude": heights, "speed": speeds})
 
     summary = _summary(
@@ -635,12 +637,12 @@ def _summary(
     region = episodes["in_region"].to_numpy()
     evaluate = {
         a: {
-            **ga.rate_record(f),
-            "in_region": ga.rate_record(f, region),
-            "outside_region": ga.rate_record(f, ~region),
+            **gap_stats.rate_record(f),
+            "in_region": gap_stats.rate_record(f, region),
+            "outside_region": gap_stats.rate_record(f, ~region),
         }
         for a, grp in by_agent.items()
-        for f in [ga.free_fall(grp["k_velocity"], thr)]
+        for f in [gap_stats.free_fall(grp["k_velocity"], thr)]
     }
 
     def flown(grp: pd.DataFrame) -> dict[str, Any]:
@@ -649,8 +651,8 @@ def _summary(
         ok = grp[~f]
         return {
             "trained_episodes": int(grp["trained"].iloc[0]),
-            **ga.rate_record(f),
-            "in_region": ga.rate_record(f, region[grp["episode"].to_numpy()]),
+            **gap_stats.rate_record(f),
+            "in_region": gap_stats.rate_record(f, region[grp["episode"].to_numpy()]),
             "median_k_velocity_bulk": float(ok["k_velocity"].median()) if len(ok) else None,
             "median_fuel_bulk": float(ok["fuel_used"].median()) if len(ok) else None,
             "median_fuel_ij_bulk": float(ok["fuel_ij"].median()) if len(ok) else None,
@@ -691,16 +693,16 @@ def _summary(
     gates = {"switch": env.switch_altitude, "floor": cfg.demos.brake_floor_altitude}
     t5 = paper.TABLE5["Pretrained"]
     bulk = {
-        "agent": ga.bulk_summary(bulk_ref, env.dt, rng),
-        "demos": ga.bulk_summary(landed, env.dt, rng),
+        "agent": gap_stats.bulk_summary(bulk_ref, env.dt, rng),
+        "demos": gap_stats.bulk_summary(landed, env.dt, rng),
         "paper": {m: {"median": t5[m].median, "sd": t5[m].sd} for m in t5},
         "paper_duration": None,
         "gates_m": gates,
-        "agent_gates": {k: ga.median_interval(bulk_ref[f"vk_{k}"], rng) for k in gates},
-        "demo_gates": {k: ga.median_interval(landed[f"vk_{k}"], rng) for k in gates},
-        "target_gates": {k: -ga.target_following_speed(h, env) for k, h in gates.items()},
-        "target_touchdown": ga.target_following_touchdown(env),
-        "target_slope": ga.target_following_slope(env),
+        "agent_gates": {k: gap_stats.median_interval(bulk_ref[f"vk_{k}"], rng) for k in gates},
+        "demo_gates": {k: gap_stats.median_interval(landed[f"vk_{k}"], rng) for k in gates},
+        "target_gates": {k: -gap_stats.target_following_speed(h, env) for k, h in gates.items()},
+        "target_touchdown": gap_stats.target_following_touchdown(env),
+        "target_slope": gap_stats.target_following_slope(env),
         "agent_within_v_lim": float((bulk_ref["k_velocity"].abs() < env.v_lim).mean())
         if len(bulk_ref)
         else None,
@@ -708,13 +710,13 @@ def _summary(
     in_demos = demos[demos["in_region"]]
     followers = []  # each follower: free falls, landings, the medians of its other flights
     for (gain, q), grp in facts["followers"].groupby(["gain", "quantiser"], sort=False):
-        f = ga.free_fall(grp["k_velocity"], thr)
+        f = gap_stats.free_fall(grp["k_velocity"], thr)
         ok = grp[~f]
         followers.append(
             {
                 "gain": float(gain),
                 "quantiser": str(q),
-                **ga.rate_record(f),
+                **gap_stats.rate_record(f),
                 "landed": int(grp["landed"].sum()),
                 **{
                     f"median_{c}": float(ok[c].median()) if len(ok) else None
@@ -736,7 +738,7 @@ def _summary(
         "not_reproduced": facts["not_reproduced"],
         "pipeline_agent_agrees": facts["pipeline_agrees"],
         "evaluate": evaluate,
-        "free_falls": ga.free_fall_facts(episodes),
+        "free_falls": gap_stats.free_fall_facts(episodes),
         **facts["rates"],
         "demos": {
             "n": len(demos),
@@ -752,13 +754,13 @@ def _summary(
         "lengths": lengths,
         "snapshots": late,
         "experiment_episodes": facts["experiment_episodes"],
-        "experiments": ga.as_rows(ga.takeover_summary(exp_df)),
+        "experiments": gap_stats.as_rows(gap_stats.takeover_summary(exp_df)),
         "rescue": rescue,
         "bulk": bulk,
         "followers": followers,
         "branches": td.branch_summary(facts["branches"], env.dt),
         "gamma": cfg.dqn.gamma,
-        "paper_free_fall_bound": ga.paper_free_fall_bounds(
+        "paper_free_fall_bound": gap_stats.paper_free_fall_bounds(
             thr, {"Table 5": paper.TABLE5, "Table 3": paper.TABLE3}, len(episodes)
         ),
     }

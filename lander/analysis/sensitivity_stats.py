@@ -15,11 +15,10 @@ import numpy as np
 import pandas as pd
 
 from lander import artifacts
-from lander.analysis import gap as ga
-from lander.analysis import metrics
+from lander.analysis import gap_stats, metrics
 from lander.analysis.reductions import exact_mean
 
-#: Initial-state columns of the flights, in :data:`lander.analysis.gap.STATE_NAMES` order.
+#: Initial-state columns of the flights, in :data:`lander.analysis.gap_stats.STATE_NAMES` order.
 STATE_COLUMNS = tuple(f"x0_{i}" for i in range(6))
 #: Episodes at the end of pretraining whose mean reward the table gives (as the paper).
 LAST_EPISODES = 100
@@ -48,8 +47,8 @@ def agent_summary(
     if not len(flights):
         return pd.DataFrame(rows)
     for (variant, seed), df in flights.groupby(["variant", "seed"], sort=False):
-        fell = ga.free_fall(df["k_velocity"].to_numpy(), threshold)
-        inside = ga.in_region(df[list(STATE_COLUMNS)].to_numpy(), region)
+        fell = gap_stats.free_fall(df["k_velocity"].to_numpy(), threshold)
+        inside = gap_stats.in_region(df[list(STATE_COLUMNS)].to_numpy(), region)
         bulk = df[~fell]
         log = logs[(variant, int(seed))]
         row: dict[str, Any] = {
@@ -60,7 +59,7 @@ def agent_summary(
             "landed_last100": float(np.mean(log["landed"][-LAST_EPISODES:])),
         }
         for name, mask in (("all", None), ("region", inside), ("outside", ~inside)):
-            rec = ga.rate_record(fell, mask)
+            rec = gap_stats.rate_record(fell, mask)
             row.update({f"ff_{name}_{k}": v for k, v in rec.items()})
         for col in ("k_velocity", "fuel_used", "ij_position", "ij_velocity"):
             row[f"bulk_{col}"] = float(np.median(bulk[col])) if len(bulk) else np.nan
@@ -79,7 +78,7 @@ def table5_columns(flights: pd.DataFrame, threshold: float) -> pd.DataFrame:
     ``<metric>_sd_without``, and the counts ``n`` and ``free_falls``."""
     rows = []
     for (variant, seed), df in flights.groupby(["variant", "seed"], sort=False):
-        fell = ga.free_fall(df["k_velocity"].to_numpy(), threshold)
+        fell = gap_stats.free_fall(df["k_velocity"].to_numpy(), threshold)
         every = metrics.terminal_summary(df).iloc[0]
         rest = metrics.terminal_summary(df[~fell]).iloc[0] if (~fell).sum() > 1 else None
         row: dict[str, Any] = {
@@ -105,7 +104,7 @@ def failure_profile(flights: pd.DataFrame, threshold: float) -> pd.DataFrame:
     (variant, seed) with any (NaN statistics for none)."""
     rows = []
     for (variant, seed), df in flights.groupby(["variant", "seed"], sort=False):
-        fell = df[ga.free_fall(df["k_velocity"].to_numpy(), threshold)]
+        fell = df[gap_stats.free_fall(df["k_velocity"].to_numpy(), threshold)]
         q10, q50, q90 = (
             np.quantile(fell["k_velocity"], [0.1, 0.5, 0.9]) if len(fell) else (np.nan,) * 3
         )
@@ -206,7 +205,7 @@ def training_curves(
                     "reward": exact_mean(reward[a:b]),
                     "landed": float(np.mean(np.asarray(log["landed"][a:b], dtype=float))),
                     "free_fall": float(
-                        np.mean(ga.free_fall(np.asarray(log["k_velocity"][a:b]), threshold))
+                        np.mean(gap_stats.free_fall(np.asarray(log["k_velocity"][a:b]), threshold))
                     ),
                 }
             )
@@ -232,7 +231,7 @@ def smallest_shown_change(
     lo, hi = float(rates.min()), float(rates.max())
     mean = float(rates.mean())
     k = np.arange(n + 1)
-    low, high = ga.wilson_interval(k, np.full(k.shape, n), confidence)
+    low, high = gap_stats.wilson_interval(k, np.full(k.shape, n), confidence)
     above = k[low > hi]
     below = k[high < lo]
     up = 1000.0 * (above[0] / n - mean) if above.size else np.inf

@@ -13,10 +13,9 @@ import numpy as np
 import pandas as pd
 
 from lander import artifacts
-from lander.analysis import bellman as bl
-from lander.analysis import gap as ga
+from lander.analysis import bellman_stats, gap_stats
 from lander.config import Config, load_config
-from lander.pipeline.gap import BOOK
+from lander.pipeline.gap_stage import BOOK
 from lander.pipeline.stages import stage_path
 
 
@@ -52,8 +51,8 @@ BELLMAN_WRONG = 0.5
 def bellman_facts(flights: pd.DataFrame) -> dict[str, Any] | None:
     """The ranges over agents that :func:`bellman_sentence` states, and its three rules
     (None without both free falls and other flights)."""
-    t = bl.agent_table(flights)
-    ff, other = t[t["group"] == bl.FREE_FALL], t[t["group"] == bl.BULK]
+    t = bellman_stats.agent_table(flights)
+    ff, other = t[t["group"] == bellman_stats.FREE_FALL], t[t["group"] == bellman_stats.BULK]
     if not len(ff) or not len(other):
         return None
 
@@ -103,15 +102,15 @@ def _share(d: pd.DataFrame, b: str) -> tuple[int, int, float, float]:
     the agent's own first action, and the Wilson 95 % interval."""
     mine = d[d[f"{b}_differs"]]
     k, n = int(mine[f"{b}_wins"].sum()), len(mine)
-    lo, hi = ga.wilson_interval(k, n) if n else (np.nan, np.nan)
+    lo, hi = gap_stats.wilson_interval(k, n) if n else (np.nan, np.nan)
     return k, n, float(np.asarray(lo)), float(np.asarray(hi))
 
 
 def _first_decision_facts(flights: pd.DataFrame, ff: pd.DataFrame, span) -> dict[str, Any]:
-    """The first decision flown each way (:func:`lander.analysis.bellman.first_decision`),
+    """The first decision flown each way (:func:`lander.analysis.bellman_stats.first_decision`),
     pooled over every free fall and per agent (``ff``, the free-fall rows of the agent
     table), and the rule :data:`BELLMAN_WRONG`."""
-    d = bl.first_decision(flights)
+    d = bellman_stats.first_decision(flights)
     falls, others = d[d["failed"]], d[~d["failed"]]
 
     def share(frame: pd.DataFrame, b: str) -> str:
@@ -173,7 +172,7 @@ def singles_out(f: Mapping[str, Any]) -> bool:
 
 def bellman_sentence(flights: pd.DataFrame, gamma: float) -> str:
     """What eq 1's residuals along the flights say (chapter 10), from the per-agent table
-    (:func:`lander.analysis.bellman.agent_table`): the free falls' residual against the
+    (:func:`lander.analysis.bellman_stats.agent_table`): the free falls' residual against the
     other flights', whether it is of one sign and steady and the ground beyond the horizon
     (the rules above), and its share of the over-estimate in the first steps."""
     f = bellman_facts(flights)
@@ -190,7 +189,7 @@ def bellman_sentence(flights: pd.DataFrame, gamma: float) -> str:
         f"discount, the residuals are the over-estimate at the first state, q_0 - G_0 = "
         f"{f['over']} (other flights {f['over_other']}); a steady residual, delta (1 - "
         f"gamma^T) / (1 - gamma), gives {f['ratio']} times it, and the first "
-        f"{bl.HORIZON_STEPS} steps (1 / (1 - gamma) = {1 / (1 - gamma):.1f}) carry "
+        f"{bellman_stats.HORIZON_STEPS} steps (1 / (1 - gamma) = {1 / (1 - gamma):.1f}) carry "
         f"{f['share']} of it; the last step of a free fall enters the first state's value "
         f"with a weight of at most {f['end_weight']:.1e}."
     )
@@ -204,7 +203,8 @@ def bellman_sentence(flights: pd.DataFrame, gamma: float) -> str:
         text += " By the rules, the residuals do not single out the descent itself."
     text += (
         f" At the first state of a free fall, max_a Q exceeds the value of full braking by "
-        f"{f['gap0']} (other flights {f['gap0_other']}); over the first {bl.HORIZON_STEPS} "
+        f"{f['gap0']} (other flights {f['gap0_other']}); over the first "
+        f"{bellman_stats.HORIZON_STEPS} "
         f"steps the agent's action exceeds its k-braking twin by {f['k_gap']} on average, and "
         f"it k-brakes in {f['k_top']} of those steps (other flights: {f['k_gap_other']}, "
         f"k-braking in {f['k_top_other']}). Flown each way from the first state (each "
@@ -258,11 +258,11 @@ def bellman_short(flights: pd.DataFrame) -> str:
 
 def first_map_records(cfg: Config, root: Path | None = None) -> pd.DataFrame:
     """Per flight of the stage's first-decision map (``first_map.npz``),
-    :func:`lander.analysis.bellman.first_map_summary`, with ``episodes`` (the agent's
+    :func:`lander.analysis.bellman_stats.first_map_summary`, with ``episodes`` (the agent's
     pretraining length) beside its ``length`` label."""
     out = stage_path(cfg, "bellman", root)
     other = load_config(cfg.gap.long_source.split("/", 1)[0]).dqn.episodes
-    df = bl.first_map_summary(artifacts.load_records(out / "first_map.npz"))
+    df = bellman_stats.first_map_summary(artifacts.load_records(out / "first_map.npz"))
     df.insert(0, "episodes", np.where(df["length"] == BOOK, cfg.dqn.episodes, other))
     return df
 
@@ -273,11 +273,13 @@ def first_map_facts(summary: pd.DataFrame) -> dict[str, Any] | None:
     groups = {"ff": summary[summary["failed"]], "other": summary[~summary["failed"]]}
     if not all(len(g) for g in groups.values()):
         return None
-    per_agent = bl.map_agent_table(summary)
+    per_agent = bellman_stats.map_agent_table(summary)
     out: dict[str, Any] = {"agents": int(summary.groupby(["length", "seed"]).ngroups)}
     for name, g in groups.items():
         rank = g["map_rank"]
-        agents = per_agent[per_agent["group"] == (bl.FREE_FALL if name == "ff" else bl.BULK)]
+        agents = per_agent[
+            per_agent["group"] == (bellman_stats.FREE_FALL if name == "ff" else bellman_stats.BULK)
+        ]
         out[name] = {
             "n": len(g),
             "rank": f"{rank.median():.0f}",
@@ -285,10 +287,13 @@ def first_map_facts(summary: pd.DataFrame) -> dict[str, Any] | None:
             "rank_agents": f"{agents['rank'].min():.0f}-{agents['rank'].max():.0f}",
             "own_best": f"{100 * np.mean(rank == 1):.0f} %",
             "gain": f"{g['map_gain'].median():.3f}",
-            "best_brakes": f"{100 * np.mean(g['map_best_k'] == ga.K_TOP):.0f} %",
+            "best_brakes": f"{100 * np.mean(g['map_best_k'] == gap_stats.K_TOP):.0f} %",
             "rho": f"{g['map_rho'].median():.2f}",
             "rho_agents": f"{agents['rho'].min():.2f} to {agents['rho'].max():.2f}",
-            **{f"k{k}": f"{100 * g[f'map_better_k{k}'].mean():.0f} %" for k in range(ga.K_TOP + 1)},
+            **{
+                f"k{k}": f"{100 * g[f'map_better_k{k}'].mean():.0f} %"
+                for k in range(gap_stats.K_TOP + 1)
+            },
         }
     return out
 

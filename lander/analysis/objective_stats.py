@@ -3,7 +3,7 @@ controller earn more of the agent's own discounted return (eq 1, ``dqn.gamma``) 
 agent's continuation, and how far is the agent's max_a Q from what it then earns?
 
 Pure functions of the sensitivity stage's ``objective.npz`` rows
-(:func:`lander.pipeline.objective.objective_rows`) and its flights.
+(:func:`lander.pipeline.objective_flights.objective_rows`) and its flights.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from lander.analysis import gap as ga
+from lander.analysis import gap_stats
 from lander.analysis.reductions import exact_mean
 
 #: The share of free falls beaten by a landing controller above which (lower 95 % bound)
@@ -28,7 +28,7 @@ def _region_of_episodes(flights: pd.DataFrame, region: Mapping[str, Any]) -> pd.
     """(variant, seed, episode) -> whether the episode starts in ``region``."""
     cols = [f"x0_{i}" for i in range(6)]
     out = flights[["variant", "seed", "episode"]].copy()
-    out["in_region"] = ga.in_region(flights[cols].to_numpy(), region)
+    out["in_region"] = gap_stats.in_region(flights[cols].to_numpy(), region)
     return out
 
 
@@ -73,7 +73,7 @@ def agent_verdicts(table: pd.DataFrame, confidence: float = 0.95) -> pd.DataFram
             g = grp if flag is None else grp[grp["in_region"] == flag]
             beaten = (g["best_landing"] > g["agent"]).to_numpy()
             k, n = int(beaten.sum()), int(len(g))
-            lo, hi = ga.wilson_interval(k, n, confidence) if n else (np.nan, np.nan)
+            lo, hi = gap_stats.wilson_interval(k, n, confidence) if n else (np.nan, np.nan)
             gain = g["best_landing"] - g["agent"]
             out.append(
                 {
@@ -104,7 +104,7 @@ def verdict(k: int, n: int, confidence: float = 0.95) -> str:
     asks for it' when it lies below, 'undecided' otherwise (and with no free fall)."""
     if n == 0:
         return "undecided"
-    lo, hi = (float(np.asarray(x)) for x in ga.wilson_interval(k, n, confidence))
+    lo, hi = (float(np.asarray(x)) for x in gap_stats.wilson_interval(k, n, confidence))
     if lo > VERDICT_SHARE:
         return "Q-function fails"
     if hi < VERDICT_SHARE:
