@@ -24,22 +24,21 @@ recompute = False
 
 # %%
 # ruff: noqa: E402 (imports follow papermill's parameters cell)
-from functools import partial
 
 import numpy as np
 from IPython.display import Markdown, display
 
 from lander import paper
-from lander.book.build import notebook_setup, scale_banner
+from lander.book.build import chapter_setup
 from lander.book.chapters import ch01_environment as ch
 from lander.book.kit import figure_base as fb
 from lander.book.kit.layout import show
 from lander.pipeline.stages import load_memories, stage_path
 from lander.sim.env import N_ACTIONS
 
-cfg = notebook_setup(preset, recompute, namespace=globals(), stages=("demos",))
-cap = partial(ch.caption, preset=cfg.preset, scale_note=cfg.scale_note)
-display(Markdown(scale_banner(cfg)))
+cfg, cap = chapter_setup(
+    preset, recompute, namespace=globals(), stages=("demos",), caption=ch.caption
+)
 
 # %% [markdown]
 # ## The model

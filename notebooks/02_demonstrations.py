@@ -26,22 +26,21 @@ recompute = False
 # %%
 # ruff: noqa: E402 (imports follow papermill's parameters cell)
 import time
-from functools import partial
 
 import numpy as np
 import pandas as pd
 from IPython.display import Markdown, display
 
-from lander.book.build import notebook_setup, scale_banner
+from lander.book.build import chapter_setup
 from lander.book.chapters import ch02_demonstrations as ch
 from lander.book.kit import figure_base as fb
 from lander.book.kit.layout import show
 from lander.demos import ocp
 from lander.demos import tracking as demos
 
-cfg = notebook_setup(preset, recompute, namespace=globals(), stages=("demos",))
-cap = partial(ch.caption, preset=cfg.preset, scale_note=cfg.scale_note)
-display(Markdown(scale_banner(cfg)))
+cfg, cap = chapter_setup(
+    preset, recompute, namespace=globals(), stages=("demos",), caption=ch.caption
+)
 
 # %% [markdown]
 # ## Why the objective matters

@@ -26,12 +26,11 @@ recompute = False
 
 # %%
 # ruff: noqa: E402 (imports follow papermill's parameters cell)
-from functools import partial
 
 from IPython.display import Markdown, display
 
 from lander import paper
-from lander.book.build import notebook_setup, scale_banner
+from lander.book.build import chapter_setup
 from lander.book.chapters import ch03_pretraining as ch
 from lander.book.kit import figure_base as fb
 from lander.book.kit.layout import show
@@ -42,9 +41,9 @@ from lander.pipeline.stages import (
     stage_path,
 )
 
-cfg = notebook_setup(preset, recompute, namespace=globals(), stages=("demos", "pretrain"))
-cap = partial(ch.caption, preset=cfg.preset, scale_note=cfg.scale_note)
-display(Markdown(scale_banner(cfg)))
+cfg, cap = chapter_setup(
+    preset, recompute, namespace=globals(), stages=("demos", "pretrain"), caption=ch.caption
+)
 
 # %% [markdown]
 # ## The algorithm

@@ -26,14 +26,13 @@ recompute = False
 
 # %%
 # ruff: noqa: E402 (imports follow papermill's parameters cell)
-from functools import partial
 
 import numpy as np
 import pandas as pd
 from IPython.display import Markdown, display
 
 from lander import paper
-from lander.book.build import notebook_setup, scale_banner
+from lander.book.build import chapter_setup
 from lander.book.chapters import ch04_eqlm_selection as ch
 from lander.book.kit import figure_base as fb
 from lander.book.kit.layout import show, show_beside
@@ -46,10 +45,10 @@ from lander.pipeline.stages import (
     stage_path,
 )
 
-cfg = notebook_setup(preset, recompute, namespace=globals(), stages=("select",))
-cap = partial(ch.caption, preset=cfg.preset, scale_note=cfg.scale_note)
+cfg, cap = chapter_setup(
+    preset, recompute, namespace=globals(), stages=("select",), caption=ch.caption
+)
 rng = np.random.default_rng(0)
-display(Markdown(scale_banner(cfg)))
 
 # %% [markdown]
 # ## From a pretrained network to $A^\dagger$

@@ -28,7 +28,6 @@ recompute = False
 
 # %%
 # ruff: noqa: E402 (imports follow papermill's parameters cell)
-from functools import partial
 
 import numpy as np
 import pandas as pd
@@ -36,7 +35,7 @@ from IPython.display import Markdown, display
 
 from lander import paper
 from lander.analysis.metrics import terminal_summary
-from lander.book.build import notebook_setup, scale_banner
+from lander.book.build import chapter_setup
 from lander.book.chapters import ch05_pareto as ch
 from lander.book.kit import figure_base as fb
 from lander.book.kit.layout import metric_labels, show, show_beside
@@ -49,10 +48,10 @@ from lander.pipeline.stages import (
     stage_path,
 )
 
-cfg = notebook_setup(preset, recompute, namespace=globals(), stages=("pareto",))
-cap = partial(ch.caption, preset=cfg.preset, scale_note=cfg.scale_note)
+cfg, cap = chapter_setup(
+    preset, recompute, namespace=globals(), stages=("pareto",), caption=ch.caption
+)
 rng = np.random.default_rng(0)
-display(Markdown(scale_banner(cfg)))
 
 # %% [markdown]
 # ## The grid

@@ -26,13 +26,12 @@ recompute = False
 
 # %%
 # ruff: noqa: E402 (imports follow papermill's parameters cell)
-from functools import partial
 
 import numpy as np
 from IPython.display import Markdown, display
 
 from lander import artifacts, paper
-from lander.book.build import notebook_setup, scale_banner
+from lander.book.build import chapter_setup
 from lander.book.chapters import ch06_offline_online as ch
 from lander.book.kit import figure_base as fb
 from lander.book.kit.layout import show, show_beside
@@ -40,12 +39,14 @@ from lander.book.report import report
 from lander.book.report.online_effect import online_effect
 from lander.pipeline.stages import diverged_note, load_pareto, load_records, stage_path
 
-cfg = notebook_setup(
-    preset, recompute, namespace=globals(), stages=("offline", "evaluate", "trajectory")
+cfg, cap = chapter_setup(
+    preset,
+    recompute,
+    namespace=globals(),
+    stages=("offline", "evaluate", "trajectory"),
+    caption=ch.caption,
 )
-cap = partial(ch.caption, preset=cfg.preset, scale_note=cfg.scale_note)
 rng = np.random.default_rng(0)
-display(Markdown(scale_banner(cfg)))
 
 # %% [markdown]
 # ## The online update

@@ -29,21 +29,20 @@ recompute = False
 
 # %%
 # ruff: noqa: E402 (imports follow papermill's parameters cell)
-from functools import partial
 
 from IPython.display import Markdown, display
 
 from lander import artifacts
-from lander.book.build import notebook_setup, scale_banner
+from lander.book.build import chapter_setup
 from lander.book.chapters import ch07_init_study as ch
 from lander.book.kit import figure_base as fb
 from lander.book.kit.layout import show
 from lander.pipeline.stages import load_records, stage_path
 from lander.pipeline.study import STUDY_LABELS, STUDY_VARIANTS
 
-cfg = notebook_setup(preset, recompute, namespace=globals(), stages=("init-study", "closed-form"))
-cap = partial(ch.caption, preset=cfg.preset, scale_note=cfg.scale_note)
-display(Markdown(scale_banner(cfg)))
+cfg, cap = chapter_setup(
+    preset, recompute, namespace=globals(), stages=("init-study", "closed-form"), caption=ch.caption
+)
 study_dir = stage_path(cfg, "init-study")
 study = artifacts.load_json(study_dir / "study.json")
 data_file = fb.artifact_label(study_dir / "episodes.npz")

@@ -24,20 +24,19 @@ recompute = False
 
 # %%
 # ruff: noqa: E402 (imports follow papermill's parameters cell)
-from functools import partial
 
 from IPython.display import Markdown, display
 
 from lander import artifacts, paper
-from lander.book.build import notebook_setup, scale_banner
+from lander.book.build import chapter_setup
 from lander.book.chapters import ch08_timing as ch
 from lander.book.kit import figure_base as fb
 from lander.book.kit.layout import show
 from lander.pipeline.stages import stage_path
 
-cfg = notebook_setup(preset, recompute, namespace=globals(), stages=("timing",))
-cap = partial(ch.caption, preset=cfg.preset, scale_note=cfg.scale_note)
-display(Markdown(scale_banner(cfg)))
+cfg, cap = chapter_setup(
+    preset, recompute, namespace=globals(), stages=("timing",), caption=ch.caption
+)
 
 # %% [markdown]
 # ## What is timed

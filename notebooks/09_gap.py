@@ -34,13 +34,12 @@ recompute = False
 
 # %%
 # ruff: noqa: E402 (imports follow papermill's parameters cell)
-from functools import partial
 
 from IPython.display import Markdown, display
 
 from lander import artifacts, paper
 from lander.analysis import gap_stats
-from lander.book.build import notebook_setup, scale_banner
+from lander.book.build import chapter_setup
 from lander.book.chapters.ch09_gap import closing, figures, followers, touchdown
 from lander.book.kit import figure_base as fb
 from lander.book.kit.figure_base import artifact_label
@@ -48,14 +47,13 @@ from lander.book.kit.layout import show
 from lander.book.report import sensitivity_findings
 from lander.pipeline.stages import stage_path
 
-cfg = notebook_setup(
+cfg, cap = chapter_setup(
     preset,
     recompute,
     namespace=globals(),
     stages=("demos", "pretrain", "evaluate", "trajectory", "gap"),
+    caption=figures.gap_caption,
 )
-cap = partial(figures.gap_caption, preset=cfg.preset, scale_note=cfg.scale_note)
-display(Markdown(scale_banner(cfg)))
 gap_dir = stage_path(cfg, "gap")
 S = artifacts.load_json(gap_dir / "summary.json")
 prov = artifacts.load_json(gap_dir / "provenance.json")

@@ -33,7 +33,7 @@ recompute = False
 # ruff: noqa: E402 (imports follow papermill's parameters cell)
 from IPython.display import Markdown, display
 
-from lander.book.build import notebook_setup, scale_banner
+from lander.book.build import chapter_setup
 from lander.book.chapters import ch10_leaves_open as ch
 from lander.book.kit import figure_base as fb
 from lander.book.kit.layout import show
@@ -45,13 +45,12 @@ from lander.book.report import (
 )
 from lander.pipeline import stand_in_stage
 
-cfg = notebook_setup(
+cfg, _ = chapter_setup(
     preset,
     recompute,
     namespace=globals(),
     stages=("demos", "pretrain", "gap", "bellman", "stand-in"),
 )
-display(Markdown(scale_banner(cfg)))
 lengths = variant_records.load_chapter(cfg)
 display(
     Markdown(

@@ -169,6 +169,34 @@ def test_the_report_and_provenance_chapters_share_one_setup(monkeypatch):
     assert "Preset `smoke`" in shown[0].data
 
 
+def test_every_chapter_opens_with_one_setup_call(monkeypatch):
+    """Chapters 1-10 open with build.chapter_setup: the stages they read, the banner shown,
+    and their caption function with the preset and scale note filled in."""
+    import IPython.display
+
+    from lander.book.kit import figure_base
+    from lander.config import load_config
+
+    for path in sorted(bookbuild.NOTEBOOK_DIR.glob("[01][0-9]_*.py")):
+        if path.stem[:2] in ("11", "12", "13"):
+            continue
+        text = path.read_text()
+        assert text.count("chapter_setup(") == 1 and "notebook_setup" not in text, path.stem
+        assert "scale_banner" not in text and "partial(" not in text, path.stem
+    seen, shown = [], []
+    monkeypatch.setattr(
+        bookbuild, "notebook_setup", lambda p, r, st, ns: seen.append(st) or load_config(p)
+    )
+    monkeypatch.setattr(IPython.display, "display", shown.append)
+    cfg, cap = bookbuild.chapter_setup(
+        "smoke", namespace={}, stages=("demos",), caption=figure_base.caption
+    )
+    assert seen == [("demos",)] and "Preset `smoke`" in shown[0].data
+    text = cap("Figure 1", "Thrust.", artifact="a.npz", function="f", module="m")
+    assert f"*Preset `smoke`: {cfg.scale_note}.*" in text and "Drawn by `m.f`" in text
+    assert bookbuild.chapter_setup("smoke", namespace={}, stages=())[1] is None
+
+
 def test_make_book_builds_the_paper_length_run_once_it_is_complete(monkeypatch):
     """`--preset auto` (make book's default): `long` when every stage of it is current, the
     shipped `book` until then."""

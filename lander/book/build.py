@@ -13,6 +13,8 @@ notebook's first cell checks the preset and the staleness of what it reads
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -126,17 +128,33 @@ def scale_banner(cfg: Config) -> str:
     return f"**Preset `{cfg.preset}`.** {cfg.scale_note}."
 
 
-def report_setup(preset: str, recompute: bool = False, *, namespace: dict[str, Any]) -> Config:
-    """The setup of the chapters that read every stage (the report, chapter 11, and the
-    provenance, chapter 12): :func:`notebook_setup` over every stage of the pipeline, then
-    the scale banner shown; returns the config."""
+def chapter_setup(
+    preset: str,
+    recompute: bool = False,
+    *,
+    namespace: dict[str, Any],
+    stages: tuple[str, ...],
+    caption: Callable[..., str] | None = None,
+) -> tuple[Config, Callable[..., str] | None]:
+    """The first cell of a chapter: :func:`notebook_setup` over the ``stages`` it reads, the
+    scale banner shown, and the chapter's figure ``caption`` function with the preset and
+    its scale note filled in (None without one); returns (config, caption)."""
     from IPython.display import Markdown, display
 
+    cfg = notebook_setup(preset, recompute, stages, namespace)
+    cap = (
+        None if caption is None else partial(caption, preset=cfg.preset, scale_note=cfg.scale_note)
+    )
+    display(Markdown(scale_banner(cfg)))
+    return cfg, cap
+
+
+def report_setup(preset: str, recompute: bool = False, *, namespace: dict[str, Any]) -> Config:
+    """The setup of the chapters that read every stage (the report, chapter 11, and the
+    provenance, chapter 12): :func:`chapter_setup` over every stage of the pipeline."""
     from lander.pipeline import stages
 
-    cfg = notebook_setup(preset, recompute, tuple(stages.STAGES), namespace)
-    display(Markdown(scale_banner(cfg)))
-    return cfg
+    return chapter_setup(preset, recompute, namespace=namespace, stages=tuple(stages.STAGES))[0]
 
 
 def _estimate_seconds(cfg: Config, stage: str) -> float:

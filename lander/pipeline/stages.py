@@ -64,6 +64,30 @@ from lander.pipeline.pretraining import (  # noqa: F401 - re-exported
 )
 
 
+def run_args(
+    cfg: Config,
+    stage: str,
+    root: Path | None,
+    agent_seed: int,
+    init_seed: int,
+    *,
+    run_cfg: Config | None = None,
+    **kw: Any,
+) -> dict[str, Any]:
+    """The arguments of one :func:`eqlm_run` of ``stage``: pretrained agent ``agent_seed``'s
+    network and the preset's demonstrations, A seed ``init_seed``, and ``kw`` (episodes,
+    mode, the pair, labels, ...); ``run_cfg`` runs other EQLM settings on the same files."""
+    return {
+        "cfg": cfg if run_cfg is None else run_cfg,
+        "stage": stage,
+        "qnet_path": pretrained_qnet_path(cfg, agent_seed, root),
+        "demos_dir": str(require_current(cfg, "demos", root)),
+        "agent_seed": agent_seed,
+        "init_seed": init_seed,
+        **kw,
+    }
+
+
 def pretrained_agent(cfg: Config, agent_seed: int, init_seed: int, root: Path | None = None, **kw):
     """The EQLM agent on pretrained agent ``agent_seed``'s network and the preset's
     demonstrations, its A from A seed ``init_seed`` (:func:`make_agent`; ``kw``: the pair,
@@ -97,18 +121,15 @@ def run_select(
     (agent, A seed) run is a resumable task."""
     job = StageRun(cfg, "select", root)
     require_current(cfg, "pretrain", root)
-    demos_dir = str(require_current(cfg, "demos", root))
-
     sc = cfg.select
 
     def task(agent_seed, init_seed):
-        return dict(
-            cfg=cfg,
-            stage="select",
-            qnet_path=pretrained_qnet_path(cfg, agent_seed, root),
-            demos_dir=demos_dir,
-            agent_seed=agent_seed,
-            init_seed=init_seed,
+        return run_args(
+            cfg,
+            "select",
+            root,
+            agent_seed,
+            init_seed,
             episodes=sc.episodes,
             mode="online",
             labels={"agent_seed": agent_seed, "init_seed": init_seed},
@@ -238,15 +259,13 @@ def run_pareto(
     ||v_ij||, |v_k|) and the pair chosen by :data:`PARETO_RULE`."""
     job = StageRun(cfg, "pareto", root)
     sel = load_selection(cfg, root)
-    demos_dir = str(require_current(cfg, "demos", root))
     tasks = {
-        f"k{k:03d}_n{n:03d}": dict(
-            cfg=cfg,
-            stage="pareto",
-            qnet_path=pretrained_qnet_path(cfg, sel["best_agent"], root),
-            demos_dir=demos_dir,
-            agent_seed=sel["best_agent"],
-            init_seed=sel["best_init_seed"],
+        f"k{k:03d}_n{n:03d}": run_args(
+            cfg,
+            "pareto",
+            root,
+            sel["best_agent"],
+            sel["best_init_seed"],
             episodes=cfg.pareto.episodes,
             mode="online",
             minibatch=k,
@@ -323,17 +342,18 @@ def run_offline(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, An
     s = selected_run(cfg, root)
     out = stage_path(cfg, "offline", root)
     rows = eqlm_run(
-        cfg,
-        "offline",
-        pretrained_qnet_path(cfg, s["agent_seed"], root),
-        str(require_current(cfg, "demos", root)),
-        agent_seed=s["agent_seed"],
-        init_seed=s["init_seed"],
-        episodes=cfg.evaluate.offline_episodes,
-        mode="offline",
-        minibatch=s["minibatch"],
-        steps_per_update=s["steps_per_update"],
-        save_state=str(out / "offline_state.npz"),
+        **run_args(
+            cfg,
+            "offline",
+            root,
+            s["agent_seed"],
+            s["init_seed"],
+            episodes=cfg.evaluate.offline_episodes,
+            mode="offline",
+            minibatch=s["minibatch"],
+            steps_per_update=s["steps_per_update"],
+            save_state=str(out / "offline_state.npz"),
+        )
     )
     artifacts.save_records(out / "episodes.npz", records_frame(rows))
     return job.finish(
@@ -354,15 +374,13 @@ def run_evaluate(
     (each episode restarts from the offline-updated beta and A)."""
     job = StageRun(cfg, "evaluate", root)
     s = selected_run(cfg, root)
-    demos_dir = str(require_current(cfg, "demos", root))
     state = str(require_current(cfg, "offline", root) / "offline_state.npz")
-    common = dict(
-        cfg=cfg,
-        stage="evaluate",
-        qnet_path=pretrained_qnet_path(cfg, s["agent_seed"], root),
-        demos_dir=demos_dir,
-        agent_seed=s["agent_seed"],
-        init_seed=s["init_seed"],
+    common = run_args(
+        cfg,
+        "evaluate",
+        root,
+        s["agent_seed"],
+        s["init_seed"],
         episodes=cfg.evaluate.eval_episodes,
         minibatch=s["minibatch"],
         steps_per_update=s["steps_per_update"],
@@ -527,13 +545,12 @@ def run_online(cfg: Config, root: Path | None = None, **_: Any) -> dict[str, Any
     job = StageRun(cfg, "online", root)
     prov = artifacts.load_json(require_current(cfg, "eqlm-init", root) / "provenance.json")
     agent_seed = prov["agent_seed"]
-    common = dict(
-        cfg=cfg,
-        stage="eqlm-smoke",
-        qnet_path=pretrained_qnet_path(cfg, agent_seed, root),
-        demos_dir=str(require_current(cfg, "demos", root)),
-        agent_seed=agent_seed,
-        init_seed=0,
+    common = run_args(
+        cfg,
+        "eqlm-smoke",
+        root,
+        agent_seed,
+        0,
         episodes=cfg.evaluate.eval_episodes,
         state_path=str(stage_path(cfg, "eqlm-init", root) / "state.npz"),
     )

@@ -22,10 +22,10 @@ from lander.pipeline.stages import (
     StageRun,
     clear_tasks,
     load_records,
-    make_agent,
-    pretrained_qnet_path,
+    pretrained_agent,
     register_stage,
     require_current,
+    run_args,
     run_resumable_tasks,
     run_score,
     selected_run,
@@ -89,42 +89,38 @@ def run_init_study(
     job = StageRun(cfg, "init-study", root)
     s = selected_run(cfg, root)
     st = cfg.study
-    demos_dir = str(require_current(cfg, "demos", root))
-    qnet = pretrained_qnet_path(cfg, s["agent_seed"], root)
     pair = {"minibatch": s["minibatch"], "steps_per_update": s["steps_per_update"]}
     tasks: dict[str, dict[str, Any]] = {}
     for v in STUDY_VARIANTS:
         updating = STUDY_VARIANTS[v] is not None
-        common = dict(
-            cfg=study_config(cfg, v),
-            qnet_path=qnet,
-            demos_dir=demos_dir,
-            agent_seed=s["agent_seed"],
-            init_seed=s["init_seed"],
-            track_norms=updating,
-            **pair,
-        )
+        vcfg = study_config(cfg, v)
         for protocol, stage, n in (
             ("offline", "offline", st.offline_episodes),
             ("online", "evaluate", st.online_episodes),
         ):
-            mode = protocol if updating else "fixed"
-            tasks[f"{v}_{protocol}"] = {
-                **common,
-                "stage": stage,
-                "episodes": n,
-                "mode": mode,
-                "labels": {"variant": v, "protocol": protocol, "init_seed": s["init_seed"]},
-            }
+            # each protocol flies the episodes of the stage it stands for
+            tasks[f"{v}_{protocol}"] = run_args(
+                cfg,
+                stage,
+                root,
+                s["agent_seed"],
+                s["init_seed"],
+                run_cfg=vcfg,
+                track_norms=updating,
+                **pair,
+                episodes=n,
+                mode=protocol if updating else "fixed",
+                labels={"variant": v, "protocol": protocol, "init_seed": s["init_seed"]},
+            )
         if updating and not _is_config_variant(cfg, v):
             for i in range(st.a_seeds):
-                tasks[f"{v}_seed{i:03d}"] = dict(
-                    cfg=study_config(cfg, v),
-                    stage="select",
-                    qnet_path=qnet,
-                    demos_dir=demos_dir,
-                    agent_seed=s["agent_seed"],
-                    init_seed=i,
+                tasks[f"{v}_seed{i:03d}"] = run_args(
+                    cfg,
+                    "select",
+                    root,
+                    s["agent_seed"],
+                    i,
+                    run_cfg=vcfg,
                     episodes=st.seed_episodes,
                     mode="online",
                     labels={"variant": v, "protocol": "a_seeds", "init_seed": i},
@@ -139,13 +135,8 @@ def run_init_study(
         if spec is None:
             variants[v] = {"label": STUDY_LABELS[v], "init": "none", "pinv_rcond": None}
             continue
-        agent = make_agent(
-            study_config(cfg, v),
-            qnet,
-            demos_dir,
-            agent_seed=s["agent_seed"],
-            init_seed=s["init_seed"],
-            **pair,
+        agent = pretrained_agent(
+            study_config(cfg, v), s["agent_seed"], s["init_seed"], root, **pair
         )
         A = np.asarray(agent.A, dtype=np.float64)
         sv = agent.init_info["singular_values"]
@@ -236,13 +227,7 @@ def closed_form_check(
 
     vcfg = study_config(cfg, variant)
     s = selected_run(cfg, root)
-    agent = make_agent(
-        vcfg,
-        pretrained_qnet_path(cfg, s["agent_seed"], root),
-        str(require_current(cfg, "demos", root)),
-        agent_seed=s["agent_seed"],
-        init_seed=s["init_seed"],
-    )
+    agent = pretrained_agent(vcfg, s["agent_seed"], s["init_seed"], root)
     # the initialisation batch, redrawn with the agent's own Generator seed
     agent.rng = np.random.default_rng([s["agent_seed"], s["init_seed"]])
     d, r = agent.sample_memories(vcfg.eqlm.k0_demo, vcfg.eqlm.k0_random)
