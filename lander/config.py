@@ -278,9 +278,9 @@ class DQNConfig:
     biases) or 'uniform_0_0.1' (the authors' public code: every weight uniform in [0, 0.1],
     zero biases)."""
     timeout_terminal: bool = False
-    """(choice) Whether the end of an episode at the time limit (``env.max_steps``) is
-    stored as terminal (no bootstrap in eq 1); False: the truncation bootstraps. The
-    evidence for each value is the ledger's (:data:`lander.choices.LEDGER`)."""
+    """(choice) Whether the end of an episode at the time limit (env.max_steps) is stored
+    as terminal, with no bootstrap in eq 1. False: the truncation bootstraps. The ledger
+    of chapter 10 gives the evidence for each value."""
     loss_reduction: str = one_of("mean", ("mean", "sum"))
     """(choice) The minibatch's squared TD errors averaged ('mean', eq 2, ours) or summed
     ('sum', the authors' QLearn: 200 times the gradient, which meets ``clip_norm``)."""

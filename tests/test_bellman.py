@@ -8,7 +8,7 @@ import pytest
 
 from lander import artifacts
 from lander.analysis import bellman_stats as bl
-from lander.analysis.touchdown import discounted_return
+from lander.analysis.touchdown_stats import discounted_return
 from lander.learn.dqn import seed_dir
 from lander.pipeline import bellman_stage as B
 from lander.pipeline import stages

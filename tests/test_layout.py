@@ -171,3 +171,18 @@ def test_no_module_imports_another_modules_private_name():
                     if a.name.startswith("_") and not a.name.startswith("__")
                 ]
     assert not bad, bad
+
+
+def test_no_two_modules_share_a_name():
+    """A module's name says its room (#45): no basename stands in two places of the tree,
+    so an import never needs an alias to tell two modules apart. The package's own
+    ``__init__``/``__main__`` and the two command lines (``lander`` and ``lander.book.checks``)
+    are the exceptions."""
+    import collections
+
+    allowed = {"__init__", "__main__", "cli"}
+    names = collections.defaultdict(list)
+    for path in sorted(LANDER.rglob("*.py")):
+        names[path.stem].append(str(path))
+    shared = {n: p for n, p in names.items() if len(p) > 1 and n not in allowed}
+    assert not shared, shared

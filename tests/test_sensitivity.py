@@ -126,7 +126,7 @@ def test_the_first_decision_map_holds_the_agents_own_flight(smoke_data):
     ``mapped_episodes`` picks them) with all 147 first actions; the agent's own first action
     (the argmax of the map's Q-values) earns exactly the discounted return of the agent's own
     flight, flown again here without the map's code."""
-    from lander.analysis.touchdown import discounted_return
+    from lander.analysis.touchdown_stats import discounted_return
     from lander.learn.dqn import load_qnet, seed_dir
     from lander.pipeline.flights import GreedyAgent, fly_episode
     from lander.sim.env import MarsLanderEnv

@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 import torch
 
-from lander.analysis import touchdown as td
+from lander.analysis import touchdown_stats as td
 from lander.config import load_config
 from lander.demos.tracking import velocity_tracker
 from lander.learn.qnet import QNetwork
@@ -271,7 +271,7 @@ def test_reductions_are_exact_and_independent_of_order():
         exact_mean,
         exact_sum,
     )
-    from lander.analysis.touchdown import discounted_return
+    from lander.analysis.touchdown_stats import discounted_return
 
     rng = np.random.default_rng(4)
     x = rng.normal(size=1001) * 10.0 ** rng.integers(-8, 8, size=1001)

@@ -19,7 +19,7 @@ step, is multiplied by the horizon 1 / (1 - gamma) (13.5 steps at gamma = 0.926)
 
 The last step is not bootstrapped, whether the flight ends on the ground or at the time
 limit: G_0 is what *this* flight earns, as in the objective test
-(:func:`lander.analysis.touchdown.discounted_return`).
+(:func:`lander.analysis.touchdown_stats.discounted_return`).
 
 The same flights say how close the greedy choice is: the *action gap* at a state, max_a Q
 minus the value of braking there (:func:`action_gaps`). Flying the first decision each way

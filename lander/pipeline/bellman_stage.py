@@ -29,7 +29,7 @@ import pandas as pd
 from lander import artifacts
 from lander.analysis import bellman_stats
 from lander.analysis.reductions import exact_mean
-from lander.analysis.touchdown import discounted_return
+from lander.analysis.touchdown_stats import discounted_return
 from lander.config import Config
 from lander.pipeline.flights import GreedyAgent, continue_flight, fly, net_from_state
 from lander.pipeline.gap_stage import BOOK, LONG, long_seed_weights  # registers after gap

@@ -17,8 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from lander.analysis import gap_stats
-from lander.analysis import touchdown as td
+from lander.analysis import gap_stats, touchdown_stats
 from lander.analysis.reductions import exact_sum
 from lander.config import Config
 from lander.pipeline.stages import eval_episode_seed
@@ -231,7 +230,7 @@ def branch_controllers(cfg: Config, agent: GreedyAgent) -> dict[tuple[str, float
 def to_go(rewards: np.ndarray, info: dict, gamma: float) -> dict[str, Any]:
     return {
         "return_to_go": exact_sum(rewards),
-        "discounted_to_go": td.discounted_return(rewards, gamma),
+        "discounted_to_go": touchdown_stats.discounted_return(rewards, gamma),
         "steps_to_go": int(rewards.size),
         "k_velocity": info["k_velocity"],
         "ij_position": info["ij_position"],

@@ -24,7 +24,7 @@ rewritten by a running pretraining never makes this stage stale). It writes:
 * ``branches.npz``: each agent's flights that are not free falls, continued from the first
   state below each ``gap.branch_altitudes`` by itself and by the tracker (whole, or for
   the k thrust only), with the return and discounted return from there
-  (:mod:`lander.analysis.touchdown`): is the touchdown what the agent's objective asks?
+  (:mod:`lander.analysis.touchdown_stats`): is the touchdown what the agent's objective asks?
 * ``target.npz``: the descent speed of a lander that follows eqs 19-24 exactly;
 * ``summary.json``: the numbers the chapter states.
 
@@ -54,8 +54,7 @@ import numpy as np
 import pandas as pd
 
 from lander import artifacts
-from lander.analysis import gap_stats
-from lander.analysis import touchdown as td
+from lander.analysis import gap_stats, touchdown_stats
 from lander.config import Config
 from lander.pipeline import study  # noqa: F401 - every other stage registers before this one
 from lander.pipeline.flights import (
@@ -758,7 +757,7 @@ def _summary(
         "rescue": rescue,
         "bulk": bulk,
         "followers": followers,
-        "branches": td.branch_summary(facts["branches"], env.dt),
+        "branches": touchdown_stats.branch_summary(facts["branches"], env.dt),
         "gamma": cfg.dqn.gamma,
         "paper_free_fall_bound": gap_stats.paper_free_fall_bounds(
             thr, {"Table 5": paper.TABLE5, "Table 3": paper.TABLE3}, len(episodes)

@@ -1,6 +1,6 @@
 """Chapter 9's "the last metres": each agent's flights continued from fixed altitudes by
 the eq 19-24 tracker (``branches`` in the gap stage's summary, from
-:func:`lander.analysis.touchdown.branch_summary`), written from the summary alone."""
+:func:`lander.analysis.touchdown_stats.branch_summary`), written from the summary alone."""
 
 from __future__ import annotations
 
