@@ -396,7 +396,7 @@ display(Markdown(followers.followers_text(S, t5["fuel_used"].median, t5["k_veloc
 # there, its generator with it), by the tracker above with the nearest action, whole
 # ("tracker") or for the k thrust only, keeping the agent's own i and j thrust ("k thrust
 # of the tracker", which changes the vertical profile alone). Each continuation is scored
-# both ways (`lander.analysis.touchdown`).
+# both ways (`lander.analysis.touchdown_stats`).
 
 # %%
 branches = touchdown.branches_table(S)
