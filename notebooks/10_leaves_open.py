@@ -430,8 +430,8 @@ if len(first_decision):
         "mapped, the median rank of the agent's own first action among the 147 by what they "
         "earn (1: none earns more), the mean share of the 13 kN (k-braking) first actions "
         "that earn more than it, the median Spearman rho of Q(s_0, .) against what the 147 "
-        "earn, each beside the baseline seeds' range, and the verdict by the variants' rule "
-        "(sensitivity stage, first_map.npz).",
+        "earn, and the verdict by the variants' rule against the range of the baseline seeds "
+        "(each length's first row; sensitivity stage, first_map.npz).",
         cfg,
         name="variant-first-decision",
     )

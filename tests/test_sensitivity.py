@@ -194,7 +194,8 @@ def test_each_variants_first_decision_is_judged_against_the_baseline_seeds():
     maps += [_mapped("running", 0, 90)]
     t = first_decision_table([_length(maps, missing=["running seed 1"])]).set_index("variant")
     assert t.loc["worse", "own first action's rank of 147 (median)"] == "51, 61"
-    assert t.loc["worse", "baseline seeds' rank"] == "11-21"
+    assert t.loc["baseline", "own first action's rank of 147 (median)"] == "11, 21"
+    assert t.index[0] == "baseline" and t.loc["baseline", "seeds"] == "0, 1"
     assert "its own first action ranks worse" in t.loc["worse", "verdict"]
     assert t.loc["same", "verdict"] == "nothing measurable"
     assert "rank" not in t.loc["split", "verdict"]

@@ -31,9 +31,9 @@ def first_decision_table(lengths: list[LengthRecords]) -> pd.DataFrame:
     rank of the agent's own first action among the 147 by what they earn (1: none earns
     more), the mean share of the k-braking (13 kN) first actions that earn more than it,
     and the median Spearman rho of Q(s_0, .) against what the 147 earn, each judged by the
-    variants' rule against the same length's baseline seeds (:data:`FIRST_DECISION_MEASURES`;
-    a seed without a mapped free fall moves nothing); a variant with seeds still to finish
-    is not yet judged."""
+    variants' rule against the same length's baseline seeds, the first row of each length
+    (:data:`FIRST_DECISION_MEASURES`; a seed without a mapped free fall moves nothing); a
+    variant with seeds still to finish is not yet judged."""
     rows = []
     for x in lengths:
         if x.first_map is None or not len(x.first_map):
@@ -46,6 +46,7 @@ def first_decision_table(lengths: list[LengthRecords]) -> pd.DataFrame:
             continue
         pending = pending_variants(x)
         mapped = x.first_map.groupby(["variant", "seed"])["episode"].nunique()
+        rows.append({"episodes": x.episodes, **_seed_cells(BASELINE, base)} | {"verdict": BASE_ROW})
         for variant, v in ff[ff["variant"] != BASELINE].groupby("variant", sort=False):
             moves = []
             for col, (up, down) in FIRST_DECISION_MEASURES.items():
@@ -55,37 +56,37 @@ def first_decision_table(lengths: list[LengthRecords]) -> pd.DataFrame:
             still = pending.get(variant)
             verdict = "; ".join(moves) if moves else "nothing measurable"
             rows.append(
-                {
-                    "episodes": x.episodes,
-                    "variant": variant,
-                    "seeds": ", ".join(str(s) for s in v["seed"]),
-                    "free falls mapped": ", ".join(str(int(n)) for n in v["n"]),
-                    "own first action's rank of 147 (median)": ", ".join(
-                        f"{r:.0f}" for r in v["rank"]
-                    ),
-                    "baseline seeds' rank": _range(base["rank"], 0),
-                    "13 kN first actions that earn more": ", ".join(
-                        f"{100 * b:.0f} %" for b in v["map_better_k2"]
-                    ),
-                    "baseline seeds' share": _range(100 * base["map_better_k2"], 0, " %"),
-                    "Spearman rho (median)": ", ".join(f"{r:.2f}" for r in v["rho"]),
-                    "baseline seeds' rho": _range(base["rho"], 2),
-                    "verdict": not_yet_judged(still) if still else verdict,
-                }
+                {"episodes": x.episodes, **_seed_cells(variant, v)}
+                | {"verdict": not_yet_judged(still) if still else verdict}
             )
     return pd.DataFrame(rows)
 
 
-def _range(s: pd.Series, digits: int, unit: str = "") -> str:
-    return f"{s.min():.{digits}f}-{s.max():.{digits}f}{unit}"
+#: The verdict cell of each length's baseline row.
+BASE_ROW = "the range every variant is judged against"
+
+
+def _seed_cells(variant: str, v: pd.DataFrame) -> dict[str, str]:
+    """One agent group's cells of :func:`first_decision_table`, its seeds side by side."""
+    return {
+        "variant": variant,
+        "seeds": ", ".join(str(s) for s in v["seed"]),
+        "free falls mapped": ", ".join(str(int(n)) for n in v["n"]),
+        "own first action's rank of 147 (median)": ", ".join(f"{r:.0f}" for r in v["rank"]),
+        "13 kN first actions that earn more": ", ".join(
+            f"{100 * b:.0f} %" for b in v["map_better_k2"]
+        ),
+        "Spearman rho (median)": ", ".join(f"{r:.2f}" for r in v["rho"]),
+    }
 
 
 def first_decision_sentence(table: pd.DataFrame) -> str:
     """:func:`first_decision_table` in a sentence: which judged variants change how their
     agents rank the first decision of a free fall."""
-    if not len(table):
+    if not len(table) or not (table["variant"] != BASELINE).any():
         return "No variant's first decision has been mapped yet."
-    judged = table[~table["verdict"].str.startswith("not yet judged")]
+    variants = table[table["variant"] != BASELINE]
+    judged = variants[~variants["verdict"].str.startswith("not yet judged")]
     if not len(judged):
         return "No variant with its first decision mapped has finished all its seeds yet."
     moved = judged[judged["verdict"] != "nothing measurable"]
