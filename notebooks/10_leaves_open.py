@@ -431,7 +431,7 @@ if len(first_decision):
         "earn (1: none earns more), the mean share of the 13 kN (k-braking) first actions "
         "that earn more than it, the median Spearman rho of Q(s_0, .) against what the 147 "
         "earn, and the verdict by the variants' rule against the range of the baseline seeds "
-        "(each length's first row; sensitivity stage, first_map.npz).",
+        "(each length's first row; sensitivity stage, first_map_summary.npz).",
         cfg,
         name="variant-first-decision",
     )

@@ -168,6 +168,7 @@ def _mapped(variant, seed, better):
 def _length(first_map, missing=()):
     import pandas as pd
 
+    from lander.analysis.bellman_stats import first_map_summary
     from lander.book.report.variant_records import LengthRecords
 
     empty = pd.DataFrame()
@@ -180,7 +181,7 @@ def _length(first_map, missing=()):
         objective=empty,
         curves=empty,
         complete=not missing,
-        first_map=pd.concat(first_map, ignore_index=True),
+        first_map=first_map_summary(pd.concat(first_map, ignore_index=True)),
     )
 
 

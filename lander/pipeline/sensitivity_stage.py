@@ -27,8 +27,10 @@ writes:
   from their checkpoints);
 * ``objective.npz``: the objective test on every agent's free falls
   (:mod:`lander.pipeline.objective_flights`);
-* ``first_map.npz``: the first-decision map of every agent's first free falls and other
-  flights (:func:`mapped_episodes`; :func:`lander.pipeline.bellman_stage.first_decision_map`);
+* ``first_map_summary.npz``: the first-decision map of every agent's first free falls and
+  other flights (:func:`mapped_episodes`), one row per flight
+  (:func:`lander.analysis.bellman_stats.first_map_summary`; every action's Q-value and
+  return are each seed's ``first_map.npz``);
 * ``summary.json``: the region, the counts and what is still missing.
 
 Every run ends by summarising what has finished; the provenance is written only once
@@ -524,7 +526,8 @@ def partial_logs(cfg: Config, root: Path | None = None) -> dict[tuple[str, int],
 
 
 def write_summary(cfg: Config, root: Path | None = None) -> dict[str, Any]:
-    """``agents.npz``, ``flights.npz`` and ``summary.json`` of what has finished."""
+    """``agents.npz``, ``flights.npz``, ``curves.npz``, ``objective.npz``,
+    ``first_map_summary.npz`` and ``summary.json`` of what has finished."""
     from lander.analysis import sensitivity_stats
 
     out = stage_path(cfg, "sensitivity", root)
@@ -552,7 +555,9 @@ def write_summary(cfg: Config, root: Path | None = None) -> dict[str, Any]:
         artifacts.save_records(out / "objective.npz", objective)
     first_map = load_first_map(cfg, root)
     if len(first_map):
-        artifacts.save_records(out / "first_map.npz", first_map)
+        from lander.analysis.bellman_stats import first_map_summary
+
+        artifacts.save_records(out / "first_map_summary.npz", first_map_summary(first_map))
     summary = {
         "region": region,
         "eval_episodes": cfg.sensitivity.eval_episodes,

@@ -38,8 +38,7 @@ def first_decision_table(lengths: list[LengthRecords]) -> pd.DataFrame:
     for x in lengths:
         if x.first_map is None or not len(x.first_map):
             continue
-        summary = bellman_stats.first_map_summary(x.first_map)
-        t = bellman_stats.map_agent_table(summary, by=("variant", "seed"))
+        t = bellman_stats.map_agent_table(x.first_map, by=("variant", "seed"))
         ff = t[t["group"] == bellman_stats.FREE_FALL]
         base = ff[ff["variant"] == BASELINE]
         if not len(base):

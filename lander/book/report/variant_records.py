@@ -38,7 +38,8 @@ class LengthRecords:
     """Their evaluation episodes (the protocol stage's ``evaluate.npz``), None until the
     stage is current (:func:`lander.pipeline.protocol.load_protocol`)."""
     first_map: pd.DataFrame | None = None
-    """Every finished agent's first-decision map (``first_map.npz``), None before any."""
+    """Every finished agent's first-decision map, one row per mapped flight
+    (``first_map_summary.npz``), None before any."""
 
 
 def load_length(cfg: Config, root: Path | None = None) -> LengthRecords | None:
@@ -48,7 +49,8 @@ def load_length(cfg: Config, root: Path | None = None) -> LengthRecords | None:
     if not path.exists() or not (out / "agents.npz").exists():
         return None
     summary = artifacts.load_json(path)
-    obj, curves, first_map = (out / n for n in ("objective.npz", "curves.npz", "first_map.npz"))
+    obj, curves = out / "objective.npz", out / "curves.npz"
+    first_map = out / "first_map_summary.npz"
     return LengthRecords(
         preset=cfg.preset,
         episodes=cfg.dqn.episodes,
