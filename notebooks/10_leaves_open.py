@@ -421,11 +421,11 @@ else:
 # judged by the variants' rule against the baseline seeds mapped the same way.
 
 # %%
-first_decision = first_decision.first_decision_table(lengths)
-if len(first_decision):
-    display(Markdown(first_decision.first_decision_sentence(first_decision)))
+decisions = first_decision.first_decision_table(lengths)
+if len(decisions):
+    display(Markdown(first_decision.first_decision_sentence(decisions, verdicts)))
     show(
-        first_decision,
+        decisions,
         "The first decision of each variant's free falls, its seeds side by side: free falls "
         "mapped, the median rank of the agent's own first action among the 147 by what they "
         "earn (1: none earns more), the mean share of the 13 kN (k-braking) first actions "

@@ -186,6 +186,8 @@ def _length(first_map, missing=()):
 
 
 def test_each_variants_first_decision_is_judged_against_the_baseline_seeds():
+    import pandas as pd
+
     from lander.book.report.first_decision import first_decision_sentence, first_decision_table
 
     maps = [_mapped("baseline", 0, 10), _mapped("baseline", 1, 20)]
@@ -203,6 +205,16 @@ def test_each_variants_first_decision_is_judged_against_the_baseline_seeds():
     assert t.loc["running", "verdict"].startswith("not yet judged (seed 1")
     said = first_decision_sentence(t.reset_index())
     assert "Of 3 variants judged" in said and "worse (2,500): its own first action" in said
+    assert "the other 2 move none" in said and "ranks better than every" not in said
+    # a variant ranking better, with and without a lower free-fall rate of its own
+    maps += [_mapped("better", 0, 1), _mapped("better", 1, 2)]
+    t = first_decision_table([_length(maps, missing=["running seed 1"])])
+    verdicts = pd.DataFrame(
+        {"episodes": [2500], "variant": ["better"], "verdict": ["moves free fall down"]}
+    )
+    assert "better (2,500) also lower the free-fall rate" in first_decision_sentence(t, verdicts)
+    verdicts["verdict"] = "nothing measurable"
+    assert "none lowers the free-fall rate" in first_decision_sentence(t, verdicts)
     assert first_decision_table([]).empty
 
 

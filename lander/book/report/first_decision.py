@@ -79,9 +79,11 @@ def _seed_cells(variant: str, v: pd.DataFrame) -> dict[str, str]:
     }
 
 
-def first_decision_sentence(table: pd.DataFrame) -> str:
+def first_decision_sentence(table: pd.DataFrame, verdicts: pd.DataFrame | None = None) -> str:
     """:func:`first_decision_table` in a sentence: which judged variants change how their
-    agents rank the first decision of a free fall."""
+    agents rank the first decision of a free fall; with the variants' own ``verdicts``
+    (:func:`lander.book.report.sensitivity_findings.all_verdicts`), whether those that rank
+    their own first action better also free-fall less."""
     if not len(table) or not (table["variant"] != BASELINE).any():
         return "No variant's first decision has been mapped yet."
     variants = table[table["variant"] != BASELINE]
@@ -97,7 +99,28 @@ def first_decision_sentence(table: pd.DataFrame) -> str:
     said = "; ".join(
         f"{r['variant']} ({r['episodes']:,}): {r['verdict']}" for _, r in moved.iterrows()
     )
-    return (
-        f"Of {len(judged)} variants judged on their first decisions: {said}; the other "
-        f"{len(judged) - len(moved)} move none of the three measures."
+    rest = len(judged) - len(moved)
+    text = f"Of {len(judged)} variants judged on their first decisions: {said}" + (
+        f"; the other {rest} move none of the three measures." if rest else "."
     )
+    better = moved[moved["verdict"].str.contains(FIRST_DECISION_MEASURES["rank"][1])]
+    if verdicts is not None and len(verdicts) and len(better):
+        said_ff = verdicts.set_index(["episodes", "variant"])["verdict"]
+        label = [f"{r['variant']} ({r['episodes']:,})" for _, r in better.iterrows()]
+        lower = [
+            name
+            for name, (_, r) in zip(label, better.iterrows(), strict=True)
+            if "free fall down" in str(said_ff.get((r["episodes"], r["variant"]), ""))
+        ]
+        names = ", ".join(label)
+        text += (
+            f" Of those whose own first action ranks better than every baseline seed's "
+            f"({names}), "
+            + (
+                f"{', '.join(lower)} also lower the free-fall rate."
+                if lower
+                else "none lowers the free-fall rate: ranking the first decision better "
+                "does not by itself remove the free fall."
+            )
+        )
+    return text

@@ -567,7 +567,7 @@ def findings_markdown(found: Mapping[str, Any] | None, gamma: float) -> str:
         )
     first = found.get("first_decision", pd.DataFrame())
     if len(first):
-        parts.append(first_decision_sentence(first))
+        parts.append(first_decision_sentence(first, v))
     sds = [d for d in found.get("sd", []) if d["without"] is not None]
     if sds:
         parts.append(
