@@ -235,3 +235,21 @@ def test_the_stand_in_stage_ships_what_the_stand_in_measures(smoke_data):
     first = rows[rows["minibatch"] == 0].reset_index(drop=True)
     np.testing.assert_allclose(first["cosine"], again["cosine"], rtol=1e-12)
     assert (rows["cosine"].abs() <= 1 + 1e-12).all() and (rows["length_ratio"] > 0).all()
+
+
+def test_the_baselines_first_decision_map_is_the_bellman_stages(smoke_data):
+    """The sensitivity stage maps the preset's own seeds on the same episodes as the bellman
+    stage maps them (one code path, two stages): every flight both map holds the same 147
+    Q-values and returns, bit for bit."""
+    import pandas as pd
+
+    cfg = smoke_data
+    bell = artifacts.load_records(stages.stage_path(cfg, "bellman") / "first_map.npz")
+    bell = bell[bell["length"] == "preset"].drop(columns="length")
+    mine = S.load_first_map(cfg)
+    mine = mine[mine["variant"] == S.BASELINE].drop(columns="variant")
+    keys = ["seed", "episode", "action"]
+    both = pd.merge(mine, bell, on=keys, suffixes=("", "_bellman"))
+    assert both["episode"].nunique() >= 1 and len(both) % 147 == 0
+    for col in ("failed", "q", "earned"):
+        np.testing.assert_array_equal(both[col].to_numpy(), both[f"{col}_bellman"].to_numpy())
