@@ -268,7 +268,10 @@ fb.show(
 # verdict that leaves the free fall unmoved says how large a change its seeds could have
 # shown (`lander.analysis.sensitivity_stats.smallest_shown_change`; a lower bound, since the
 # variant's own seeds scatter too). "Nothing measurable" reads as "nothing larger than
-# that".
+# that". Where one seed's interval lies outside the baseline range and the other's does
+# not (or lies on its other side), the verdict says the seeds disagree: two seeds then
+# cannot tell whether the choice moves the free fall, only that its seeds scatter more
+# widely than the baseline's.
 
 # %%
 if ch.has_variant_curves(lengths):

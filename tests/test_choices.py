@@ -492,16 +492,24 @@ def test_a_variant_moves_a_measure_only_with_every_seed_outside_the_baselines_ra
         [_agent_row("baseline", s, k) for s, k in enumerate((30, 45, 50, 140))]
         + [_agent_row("good", 0, 2, fuel=440.0), _agent_row("good", 1, 4, fuel=438.0)]
         + [_agent_row("mixed", 0, 2), _agent_row("mixed", 1, 60)]
+        + [_agent_row("inside", 0, 40), _agent_row("inside", 1, 60)]
     )
     v = variant_verdicts(agents).set_index("variant")
     assert v.loc["good", "verdict"] == "moves free fall down, fuel up"
     assert bool(v.loc["good", "qualifies"])
     # a free fall not moved says how large a change two seeds could have shown
-    shown = v.loc["mixed", "smallest shown change"]
+    shown = v.loc["inside", "smallest shown change"]
     assert (
-        v.loc["mixed", "verdict"] == f"nothing measurable; free fall: no change as large as {shown}"
+        v.loc["inside", "verdict"]
+        == f"nothing measurable; free fall: no change as large as {shown}"
     )
-    assert shown.startswith("+") and "per 1,000" in shown and not v.loc["mixed", "qualifies"]
+    assert shown.startswith("+") and "per 1,000" in shown and not v.loc["inside", "qualifies"]
+    # ... unless its seeds disagree: then it says which seed lies where
+    assert v.loc["mixed", "verdict"] == (
+        "nothing measurable; free fall: the seeds disagree (seed 0 below; seed 1 within the "
+        "baseline seeds' range), so no change shows"
+    )
+    assert not v.loc["mixed", "qualifies"]
 
 
 def test_a_variant_with_a_seed_still_to_finish_is_not_judged_on_the_seeds_it_has():
@@ -720,6 +728,7 @@ def test_the_headline_states_the_rates_the_test_the_variants_and_what_is_open():
         [_agent_row("baseline", s, k) for s, k in enumerate((30, 45, 50, 140))]
         + [_agent_row("good", 0, 2), _agent_row("good", 1, 4)]
         + [_agent_row("mixed", 0, 2), _agent_row("mixed", 1, 60)]
+        + [_agent_row("inside", 0, 40), _agent_row("inside", 1, 60)]
         + [_agent_row("late", 0, 60)]
     )
     v = variant_verdicts(agents, {"late": [1]})
@@ -734,7 +743,8 @@ def test_the_headline_states_the_rates_the_test_the_variants_and_what_is_open():
     assert "30-140 per 1,000 evaluation flights over 4 seeds at 2,500" in text
     assert "at most 2 per 1,000" in text
     assert "a failure of the learnt Q-function" in text and "198 of 200" in text
-    assert "Of 2 variants" in text and "good (2,500) lower the free-fall rate" in text
+    assert "Of 3 variants" in text and "good (2,500) lower the free-fall rate" in text
+    assert "the seeds of mixed (2,500) disagree" in text
     assert "the other 1 move it by no change as large as +" in text
     assert "Still running: late at 2,500 episodes" in text
     assert "remains unexplained" in text

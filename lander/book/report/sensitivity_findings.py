@@ -246,7 +246,12 @@ def variant_verdicts(
         moved = [f"{k} {v}" for k, v in moves.items() if v]
         verdict = "moves " + ", ".join(moved) if moved else "nothing measurable"
         if not moves["free fall"]:
-            verdict += f"; free fall: no change as large as {shown}"
+            outside = _seeds_outside(g, lo_ff, hi_ff)
+            verdict += (
+                f"; free fall: the seeds disagree ({outside}), so no change shows"
+                if outside
+                else f"; free fall: no change as large as {shown}"
+            )
         out.append(
             {
                 "variant": variant,
@@ -257,6 +262,23 @@ def variant_verdicts(
             }
         )
     return pd.DataFrame(out)
+
+
+def _seeds_outside(g: pd.DataFrame, lo: float, hi: float) -> str:
+    """The seeds of one variant whose free-fall interval lies wholly outside the baseline
+    seeds' range [lo, hi], and the others, in words ('' when none lies outside)."""
+    above = [int(s) for s, low in zip(g["seed"], g["ff_all_low"], strict=True) if low > hi]
+    below = [int(s) for s, high in zip(g["seed"], g["ff_all_high"], strict=True) if high < lo]
+    if not above and not below:
+        return ""
+    rest = [int(s) for s in g["seed"] if int(s) not in above + below]
+
+    def seeds(xs: list[int]) -> str:
+        return ("seed " if len(xs) == 1 else "seeds ") + ", ".join(str(x) for x in xs)
+
+    sides = [(above, "above"), (below, "below"), (rest, "within")]
+    parts = [f"{seeds(xs)} {where}" for xs, where in sides if xs]
+    return "; ".join(parts) + " the baseline seeds' range"
 
 
 def shown_change_text(agents: pd.DataFrame) -> str:
@@ -491,7 +513,8 @@ def headline_markdown(found: Mapping[str, Any] | None) -> str:
     v = found.get("variants", pd.DataFrame())
     pending = {e: p for e, p in found.get("pending", {}).items() if p}
     if len(v):
-        judged = v[~v["variant"].isin({n for p in pending.values() for n in p})]
+        still = [r["variant"] in pending.get(r["episodes"], {}) for _, r in v.iterrows()]
+        judged = v[~pd.Series(still, index=v.index, dtype=bool)]
         moved = {
             side: [
                 f"{r['variant']} ({r['episodes']:,})"
@@ -500,7 +523,12 @@ def headline_markdown(found: Mapping[str, Any] | None) -> str:
             ]
             for side in ("down", "up")
         }
-        rest = len(judged) - len(moved["down"]) - len(moved["up"])
+        split = [
+            f"{r['variant']} ({r['episodes']:,})"
+            for _, r in judged.iterrows()
+            if "seeds disagree" in r["verdict"]
+        ]
+        rest = len(judged) - len(moved["down"]) - len(moved["up"]) - len(split)
         shown = ", ".join(sorted(set(judged["smallest shown change"])))
         text = f"Of {len(judged)} variants of the paper's silent choices judged so far, "
         text += (
@@ -510,6 +538,11 @@ def headline_markdown(found: Mapping[str, Any] | None) -> str:
         )
         if moved["up"]:
             text += f"{', '.join(moved['up'])} raise it; "
+        if split:
+            text += (
+                f"the seeds of {', '.join(split)} disagree (one outside the baseline "
+                "seeds' range, the other within it or on its other side); "
+            )
         text += f"the other {rest} move it by no change as large as {shown}."
         parts.append(text)
     if pending:
