@@ -270,8 +270,7 @@ fb.show(
 # variant's own seeds scatter too). "Nothing measurable" reads as "nothing larger than
 # that". Where one seed's interval lies outside the baseline range and the other's does
 # not (or lies on its other side), the verdict says the seeds disagree: two seeds then
-# cannot tell whether the choice moves the free fall, only that its seeds scatter more
-# widely than the baseline's.
+# cannot tell whether the choice moves the free fall.
 
 # %%
 if ch.has_variant_curves(lengths):
