@@ -14,6 +14,7 @@ import pandas as pd
 import pytest
 
 from lander import artifacts, paper
+from lander.book.kit import verdict_words
 from lander.book.report import claims, provenance, report, verdicts
 from lander.config import load_config
 from lander.paper import PaperValue
@@ -55,7 +56,7 @@ def test_paper_preset_with_overrides_is_not_paper_scale() -> None:
     assert verdicts.scale_of(load_config("paper", {"run.workers": 1})) == "paper"
 
 
-@pytest.mark.parametrize("outcome", [*verdicts.AGREE, *verdicts.DIFFER])
+@pytest.mark.parametrize("outcome", [*verdict_words.AGREE, *verdict_words.DIFFER])
 def test_grade_marks_reduced_scale_and_smoke(outcome: str) -> None:
     assert verdicts.grade(outcome, "paper") == outcome
     assert verdicts.grade(outcome, "reduced") == outcome + " (reduced scale)"
@@ -343,7 +344,7 @@ def test_build_report_reduced_scale_marks_every_grade(monkeypatch) -> None:
 
     monkeypatch.setattr(verdicts, "scale_of", lambda cfg: "reduced")
     rep = claims.build_report(SMOKE, n_resamples=100)
-    graded = rep["verdict"].str.startswith(verdicts.AGREE + verdicts.DIFFER)
+    graded = rep["verdict"].str.startswith(verdict_words.AGREE + verdict_words.DIFFER)
     assert graded.any()
     assert rep.loc[graded, "verdict"].str.endswith("(reduced scale)").all()
     assert set(rep.loc[~graded, "verdict"]) <= {"not available", "not graded (hardware-specific)"}

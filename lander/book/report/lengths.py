@@ -12,9 +12,10 @@ from pathlib import Path
 
 import pandas as pd
 
+from lander.book.kit.verdict_words import AGREE, DIFFER
 from lander.book.report.claims import build_report
 from lander.book.report.report import base_verdict, verdict_counts
-from lander.book.report.verdicts import AGREE, DIFFER, REPORT_STAGES
+from lander.book.report.verdicts import REPORT_STAGES
 from lander.config import Config, load_config
 from lander.pipeline import stages
 

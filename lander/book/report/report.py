@@ -27,11 +27,9 @@ import pandas as pd
 from lander import paper
 from lander.analysis import metrics
 from lander.book.kit.layout import Code
+from lander.book.kit.verdict_words import AGREE, DIFFER, REDUCED_SUFFIX
 from lander.book.report.claims import require_stages
 from lander.book.report.verdicts import (
-    AGREE,
-    DIFFER,
-    REDUCED_SUFFIX,
     compare_claim,
     grade,
     graded_at,

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from lander.analysis import metrics
-from lander.book.kit.verdict_words import AGREE, DIFFER, REDUCED_SUFFIX  # noqa: F401
+from lander.book.kit.verdict_words import AGREE, DIFFER, REDUCED_SUFFIX
 from lander.config import Config
 from lander.paper import PaperValue
 from lander.pipeline import stages
