@@ -125,10 +125,14 @@ def test_the_first_decision_map_holds_the_agents_own_flight(smoke_data):
     """Every finished agent maps its first free falls and other flights (as
     ``mapped_episodes`` picks them) with all 147 first actions; the agent's own first action
     (the argmax of the map's Q-values) earns exactly the discounted return of the agent's own
-    flight, flown again here without the map's code."""
+    flight, flown again here without the map's code; and on the kernels the smoke data was
+    made on, the shipped map is the one flown here, bit for bit."""
     from lander.analysis.touchdown_stats import discounted_return
     from lander.learn.dqn import load_qnet, seed_dir
+    from lander.pipeline import kernels
+    from lander.pipeline.bellman_stage import first_decision_map
     from lander.pipeline.flights import GreedyAgent, fly_episode
+    from lander.pipeline.verify import stage_kernels
     from lander.sim.env import MarsLanderEnv
 
     cfg = smoke_data
@@ -146,10 +150,13 @@ def test_the_first_decision_map_holds_the_agents_own_flight(smoke_data):
     agent, env = GreedyAgent(load_qnet(qnet, cfg.dqn.hidden)), MarsLanderEnv(config=cfg.env)
     m = first_map[(first_map["variant"] == variant) & (first_map["seed"] == seed)]
     ep = int(m["episode"].iloc[0])
-    one = m[m["episode"] == ep].sort_values("action")
+    q, earned = first_decision_map(env, cfg, agent, ep)
     _, rewards = fly_episode(env, cfg, ep, lambda s: agent)
-    own = int(np.argmax(one["q"].to_numpy()))
-    assert one["earned"].iloc[own] == discounted_return(rewards, cfg.dqn.gamma)
+    assert earned[int(np.argmax(q))] == discounted_return(rewards, cfg.dqn.gamma)
+    if kernels.is_exact(stage_kernels(cfg, "sensitivity"), kernels.this_machine()):
+        one = m[m["episode"] == ep].sort_values("action")
+        np.testing.assert_array_equal(one["q"].to_numpy(), q)
+        np.testing.assert_array_equal(one["earned"].to_numpy(), [earned[a] for a in range(147)])
 
 
 def _mapped(variant, seed, better):
