@@ -222,6 +222,17 @@ def test_each_variants_first_decision_is_judged_against_the_baseline_seeds():
     assert "better (2,500) also lower the free-fall rate" in first_decision_sentence(t, verdicts)
     verdicts["verdict"] = "nothing measurable"
     assert "none lowers the free-fall rate" in first_decision_sentence(t, verdicts)
+    # the headline of the intro and chapter 11 says the same in one sentence
+    from lander.book.report.sensitivity_findings import headline_markdown
+
+    base = [{"episodes": 2500, "seeds": 2, "n": 1000, "low": 30, "high": 60}]
+    verdicts["smallest shown change"] = "+99 or -47 per 1,000"
+    found = {"baseline_free_falls": base, "variants": verdicts, "first_decision": t}
+    assert (
+        "the agents of better (2,500) rank their own first action better than every "
+        "baseline seed's; none of them lowers the free-fall rate." in headline_markdown(found)
+    )
+    assert "147 first actions" not in headline_markdown({**found, "first_decision": t[:0]})
     assert first_decision_table([]).empty
 
 

@@ -103,24 +103,41 @@ def first_decision_sentence(table: pd.DataFrame, verdicts: pd.DataFrame | None =
     text = f"Of {len(judged)} variants judged on their first decisions: {said}" + (
         f"; the other {rest} move none of the three measures." if rest else "."
     )
-    better = moved[moved["verdict"].str.contains(FIRST_DECISION_MEASURES["rank"][1])]
-    if verdicts is not None and len(verdicts) and len(better):
-        said_ff = verdicts.set_index(["episodes", "variant"])["verdict"]
-        label = [f"{r['variant']} ({r['episodes']:,})" for _, r in better.iterrows()]
-        lower = [
-            name
-            for name, (_, r) in zip(label, better.iterrows(), strict=True)
-            if "free fall down" in str(said_ff.get((r["episodes"], r["variant"]), ""))
-        ]
-        names = ", ".join(label)
-        text += (
-            f" Of those whose own first action ranks better than every baseline seed's "
-            f"({names}), "
-            + (
-                f"{', '.join(lower)} also lower the free-fall rate."
-                if lower
-                else "none lowers the free-fall rate: ranking the first decision better "
-                "does not by itself remove the free fall."
-            )
-        )
+    found = ranked_better(table, verdicts)
+    if found is not None:
+        text += " " + ranked_better_sentence(*found)
     return text
+
+
+def ranked_better(
+    table: pd.DataFrame, verdicts: pd.DataFrame | None
+) -> tuple[list[str], list[str]] | None:
+    """The judged variants of :func:`first_decision_table` whose own first action ranks
+    better than every baseline seed's, 'variant (episodes)', and those of them whose own
+    ``verdicts`` lower the free-fall rate; None without such a variant or without verdicts."""
+    if verdicts is None or not len(verdicts) or not len(table):
+        return None
+    better = table[table["verdict"].str.contains(FIRST_DECISION_MEASURES["rank"][1])]
+    if not len(better):
+        return None
+    said = verdicts.set_index(["episodes", "variant"])["verdict"]
+    names, lower = [], []
+    for _, r in better.iterrows():
+        names.append(f"{r['variant']} ({r['episodes']:,})")
+        if "free fall down" in str(said.get((r["episodes"], r["variant"]), "")):
+            lower.append(names[-1])
+    return names, lower
+
+
+def ranked_better_sentence(names: list[str], lower: list[str]) -> str:
+    """:func:`ranked_better` in a sentence."""
+    head = (
+        "Of those whose own first action ranks better than every baseline seed's "
+        f"({', '.join(names)}), "
+    )
+    if lower:
+        return head + f"{', '.join(lower)} also lower the free-fall rate."
+    return head + (
+        "none lowers the free-fall rate: ranking the first decision better does not by "
+        "itself remove the free fall."
+    )

@@ -15,7 +15,11 @@ import pandas as pd
 from lander import paper
 from lander.analysis import gap_stats, objective_stats, sensitivity_stats
 from lander.book.report import bellman_reading
-from lander.book.report.first_decision import first_decision_sentence, first_decision_table
+from lander.book.report.first_decision import (
+    first_decision_sentence,
+    first_decision_table,
+    ranked_better,
+)
 from lander.book.report.variant_records import (
     BASELINE,
     LengthRecords,
@@ -545,6 +549,19 @@ def headline_markdown(found: Mapping[str, Any] | None) -> str:
             )
         text += f"the other {rest} move it by no change as large as {shown}."
         parts.append(text)
+    better = ranked_better(found.get("first_decision", pd.DataFrame()), v)
+    if better is not None:
+        names, lower = better
+        parts.append(
+            f"Flown from the first state of their free falls with all 147 first actions, "
+            f"the agents of {', '.join(names)} rank their own first action better than every "
+            "baseline seed's; "
+            + (
+                f"{', '.join(lower)} also lower the free-fall rate."
+                if lower
+                else "none of them lowers the free-fall rate."
+            )
+        )
     if pending:
         parts.append(
             "Still running: "
