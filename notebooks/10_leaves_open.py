@@ -118,7 +118,7 @@ if len(obj):
         "seeds side by side: free falls, how many a landing controller's continuation beats "
         "on the agent's own discounted return, the agent's first-state over-estimate (mean "
         "max_a Q minus what it then earns), and the verdict of the seeds' free falls pooled "
-        "(sensitivity stage, objective.npz).",
+        "(sensitivity stage, each seed's objective.npz).",
         cfg,
         name="objective-by-variant",
         details=(
@@ -133,7 +133,7 @@ if len(obj):
         "**Our figure.** Each free fall of a baseline agent from its first state: the "
         "agent's own discounted return against the best landing continuation's. Above the "
         f"diagonal, landing earns more of the objective the agent maximises. *Preset "
-        f"`{cfg.preset}`: {cfg.scale_note}.* Data: `data/*/sensitivity/objective.npz`. "
+        f"`{cfg.preset}`: {cfg.scale_note}.* Data: `data/*/sensitivity/*/seed_*/objective.npz`. "
         "Drawn by `lander.book.chapters.ch10_leaves_open.objective_figure`.",
         name="objective-scatter",
     )
@@ -142,7 +142,7 @@ if len(obj):
         "Every continuing controller from the first state of the baseline agents' free "
         "falls, the two lengths side by side: the share of free falls on which it earns more "
         "of the agent's own discounted return, and the share on which it lands (sensitivity "
-        "stage, objective.npz).",
+        "stage, each seed's objective.npz).",
         cfg,
         name="objective-controllers-summary",
         details=(
@@ -330,7 +330,7 @@ show(
     f"k-velocity (below {cfg.gap.freefall_k_velocity:g} m/s), and their median length "
     f"({cfg.env.dt:g} s control steps) and fuel "
     "(`lander.analysis.sensitivity_stats.failure_profile`; "
-    "sensitivity stage, flights.npz).",
+    "sensitivity stage, each seed's flights.npz).",
     cfg,
     name="failure-profile",
 )

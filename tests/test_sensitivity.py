@@ -25,6 +25,31 @@ def test_the_smoke_stage_is_complete_and_pairs_every_agent_with_the_same_episode
     assert np.all(x0.to_numpy() == x0.to_numpy()[:, :1])
 
 
+def test_the_chapter_reads_the_seeds_the_summary_lists_from_their_own_files(smoke_data):
+    """No stage-wide copy of the flights or the objective test: the chapter reads the seeds
+    ``summary.json`` lists, from each seed's files, and ``agents.npz`` has one row for each;
+    a copy an older version left is removed by the next summary."""
+    from lander.book.report.variant_records import load_length
+
+    cfg = smoke_data
+    out = stages.stage_path(cfg, "sensitivity")
+    tasks = S.summary_tasks(artifacts.load_json(out / "summary.json"))
+    assert sorted(tasks) == sorted(S.finished_tasks(cfg))
+    x = load_length(cfg)
+    agents = S.summary_rows(cfg)
+    assert list(zip(agents["variant"], agents["seed"], strict=True)) == tasks
+    seen = x.flights.drop_duplicates(["variant", "seed"])
+    assert list(zip(seen["variant"], seen["seed"], strict=True)) == tasks
+    assert len(x.flights) == len(tasks) * cfg.sensitivity.eval_episodes
+    assert set(x.objective["variant"]) <= {v for v, _ in tasks}
+    stale = out / "objective.npz"
+    artifacts.save_records(stale, x.objective.head(1))
+    S.write_summary(cfg)
+    assert not stale.exists() and not (out / "flights.npz").exists()
+    with pytest.raises(ValueError, match="not '<variant> seed <n>'"):
+        S.summary_tasks({"finished": ["baseline 0"]})
+
+
 def test_the_baseline_flights_are_the_gap_stages_flights(smoke_data):
     """Flown from the shipped weights on the same episodes, the baseline's flights equal the
     gap stage's own flights of the same seed (as chapter 9 flies them), episode by episode."""

@@ -22,16 +22,18 @@ writes:
   ``first_map.npz`` and ``first_map.json``;
 * ``agents.npz``: one row per (variant, seed)
   (:func:`lander.analysis.sensitivity_stats.agent_summary`);
-* ``flights.npz``: every flight, with the episode's initial state;
 * ``curves.npz``: every seed's pretraining curve per 100 episodes (the seeds still training
   from their checkpoints);
-* ``objective.npz``: the objective test on every agent's free falls
-  (:mod:`lander.pipeline.objective_flights`);
 * ``first_map_summary.npz``: the first-decision map of every agent's first free falls and
   other flights (:func:`mapped_episodes`), one row per flight
   (:func:`lander.analysis.bellman_stats.first_map_summary`; every action's Q-value and
   return are each seed's ``first_map.npz``);
 * ``summary.json``: the region, the counts and what is still missing.
+
+Every flight (with the episode's initial state) and the objective test on every agent's
+free falls (:mod:`lander.pipeline.objective_flights`) stay in the seeds' own files, read
+together by :func:`load_flights` and :func:`load_objective`: no stage-wide copy of them is
+kept (it doubled ``data/`` at every commit of a finished seed).
 
 Every run ends by summarising what has finished; the provenance is written only once
 every task has.
@@ -454,13 +456,15 @@ def _drop_finished_checkpoints(cfg: Config, root: Path | None = None) -> None:
             )
 
 
-def _load_finished(cfg: Config, root: Path | None, name: str) -> pd.DataFrame:
-    """Record file ``name`` of every finished (variant, seed), one table with ``variant``
-    and ``seed`` in front."""
+def _load_finished(
+    cfg: Config, root: Path | None, name: str, tasks: list[tuple[str, int]] | None = None
+) -> pd.DataFrame:
+    """Record file ``name`` of every finished (variant, seed) (or of ``tasks``), one table
+    with ``variant`` and ``seed`` in front."""
     from lander.learn.dqn import seed_dir
 
     frames = []
-    for variant, seed in finished_tasks(cfg, root):
+    for variant, seed in finished_tasks(cfg, root) if tasks is None else tasks:
         df = artifacts.load_records(seed_dir(variant_dir(cfg, variant, root), seed) / name)
         df.insert(0, "seed", seed)
         df.insert(0, "variant", variant)
@@ -468,14 +472,32 @@ def _load_finished(cfg: Config, root: Path | None, name: str) -> pd.DataFrame:
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
 
 
-def load_flights(cfg: Config, root: Path | None = None) -> pd.DataFrame:
-    """Every finished (variant, seed)'s flights, one table with ``variant`` and ``seed``."""
-    return _load_finished(cfg, root, "flights.npz")
+def load_flights(
+    cfg: Config, root: Path | None = None, tasks: list[tuple[str, int]] | None = None
+) -> pd.DataFrame:
+    """Every finished (variant, seed)'s flights (or ``tasks``'s, e.g. :func:`summary_tasks`),
+    one table with ``variant`` and ``seed``."""
+    return _load_finished(cfg, root, "flights.npz", tasks)
 
 
-def load_objective(cfg: Config, root: Path | None = None) -> pd.DataFrame:
-    """Every finished (variant, seed)'s objective test rows, with ``variant`` and ``seed``."""
-    return _load_finished(cfg, root, "objective.npz")
+def load_objective(
+    cfg: Config, root: Path | None = None, tasks: list[tuple[str, int]] | None = None
+) -> pd.DataFrame:
+    """Every finished (variant, seed)'s objective test rows (or ``tasks``'s), with
+    ``variant`` and ``seed``."""
+    return _load_finished(cfg, root, "objective.npz", tasks)
+
+
+def summary_tasks(summary: dict[str, Any]) -> list[tuple[str, int]]:
+    """The (variant, seed) that ``summary.json`` lists as finished, in its order: the
+    seeds its ``agents.npz`` rows were made from."""
+    out = []
+    for label in summary["finished"]:
+        parts = label.rsplit(" ", 2)
+        if len(parts) != 3 or parts[1] != "seed" or not parts[2].isdigit():
+            raise ValueError(f"summary.json: finished task {label!r} is not '<variant> seed <n>'")
+        out.append((parts[0], int(parts[2])))
+    return out
 
 
 def load_first_map(cfg: Config, root: Path | None = None) -> pd.DataFrame:
@@ -526,8 +548,9 @@ def partial_logs(cfg: Config, root: Path | None = None) -> dict[tuple[str, int],
 
 
 def write_summary(cfg: Config, root: Path | None = None) -> dict[str, Any]:
-    """``agents.npz``, ``flights.npz``, ``curves.npz``, ``objective.npz``,
-    ``first_map_summary.npz`` and ``summary.json`` of what has finished."""
+    """``agents.npz``, ``curves.npz``, ``first_map_summary.npz`` and ``summary.json`` of
+    what has finished (a stage-wide ``flights.npz`` or ``objective.npz`` that an older
+    version wrote is removed: the seeds' own files hold them)."""
     from lander.analysis import sensitivity_stats
 
     out = stage_path(cfg, "sensitivity", root)
@@ -541,7 +564,6 @@ def write_summary(cfg: Config, root: Path | None = None) -> dict[str, Any]:
         for v, s in planned_tasks(cfg)
         if (v, s) not in logs and f"{v} seed {s}" not in diverged
     ]
-    objective = load_objective(cfg, root)
     running = partial_logs(cfg, root)
     curves = sensitivity_stats.training_curves(
         {**logs, **running}, CURVE_WINDOW, cfg.gap.freefall_k_velocity, frozenset(running)
@@ -549,10 +571,9 @@ def write_summary(cfg: Config, root: Path | None = None) -> dict[str, Any]:
     if len(curves):
         artifacts.save_records(out / "curves.npz", curves)
     if len(flights):
-        artifacts.save_records(out / "flights.npz", flights)
         artifacts.save_records(out / "agents.npz", agents)
-    if len(objective):
-        artifacts.save_records(out / "objective.npz", objective)
+    for name in ("flights.npz", "objective.npz"):
+        (out / name).unlink(missing_ok=True)
     first_map = load_first_map(cfg, root)
     if len(first_map):
         from lander.analysis.bellman_stats import first_map_summary

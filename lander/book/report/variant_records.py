@@ -13,7 +13,7 @@ import pandas as pd
 from lander import artifacts
 from lander.config import Config, load_config
 from lander.pipeline.protocol import load_protocol
-from lander.pipeline.sensitivity_stage import BASELINE
+from lander.pipeline.sensitivity_stage import BASELINE, load_flights, load_objective, summary_tasks
 
 
 @dataclass(frozen=True)
@@ -49,15 +49,15 @@ def load_length(cfg: Config, root: Path | None = None) -> LengthRecords | None:
     if not path.exists() or not (out / "agents.npz").exists():
         return None
     summary = artifacts.load_json(path)
-    obj, curves = out / "objective.npz", out / "curves.npz"
-    first_map = out / "first_map_summary.npz"
+    curves, first_map = out / "curves.npz", out / "first_map_summary.npz"
+    tasks = summary_tasks(summary)  # the seeds agents.npz was made from, read from their files
     return LengthRecords(
         preset=cfg.preset,
         episodes=cfg.dqn.episodes,
         summary=summary,
         agents=artifacts.load_records(out / "agents.npz"),
-        flights=artifacts.load_records(out / "flights.npz"),
-        objective=artifacts.load_records(obj) if obj.exists() else pd.DataFrame(),
+        flights=load_flights(cfg, root, tasks),
+        objective=load_objective(cfg, root, tasks),
         curves=artifacts.load_records(curves) if curves.exists() else pd.DataFrame(),
         complete=(out / artifacts.PROVENANCE_NAME).exists() and not summary["missing"],
         protocol_variants=tuple(cfg.sensitivity.protocol_variants),
