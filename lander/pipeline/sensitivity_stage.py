@@ -66,8 +66,10 @@ from lander.pipeline.framework import (
 BASELINE = "baseline"
 #: Version of the cached flights' format (a change invalidates every cache).
 FLIGHTS_FORMAT = 1
-#: Version of the cached objective test's format.
-OBJECTIVE_FORMAT = 1
+#: Version of the cached objective test's format. 2: the returns summed exactly
+#: (:mod:`lander.analysis.reductions`), the same bits on every CPU; the tests cached before
+#: (format 1) summed with numpy, whose last bits follow the SIMD width.
+OBJECTIVE_FORMAT = 2
 
 
 def variant_dir(cfg: Config, variant: str, root: Path | None = None) -> Path:
