@@ -86,7 +86,7 @@ def test_an_interrupted_protocol_resumes_at_its_stage_with_the_same_numbers(long
     )
 
 
-def _length(preset, episodes, rates, protocol_variants=(), protocol=None):
+def _length(preset, episodes, rates, protocol_variants=(), protocol=None, variants=(), missing=()):
     rows = [{"variant": "baseline", "seed": i, "ff_all_rate": r} for i, r in enumerate(rates[0])]
     for name, rs in rates[1].items():
         rows += [{"variant": name, "seed": i, "ff_all_rate": r} for i, r in enumerate(rs)]
@@ -100,12 +100,13 @@ def _length(preset, episodes, rates, protocol_variants=(), protocol=None):
     return V.LengthRecords(
         preset=preset,
         episodes=episodes,
-        summary={"missing": []},
+        summary={"missing": list(missing)},
         agents=agents,
         flights=pd.DataFrame(),
         objective=pd.DataFrame(),
         curves=pd.DataFrame(),
-        complete=True,
+        complete=not missing,
+        variants=variants,
         protocol_variants=protocol_variants,
         protocol=protocol,
     )
@@ -127,6 +128,21 @@ def test_the_text_says_when_nothing_qualified_and_when_a_listed_variant_did_not(
     listed = _length("long", 10000, ([0.03], {"b": [0.02]}), ("b",), flown)
     text = R.protocol_text([short, listed])
     assert "did not qualify" in text and "Table 5 row is below" in text
+
+
+def test_the_text_names_a_variant_the_longer_length_pretrains_without_qualifying():
+    """A variant run at the paper's length whatever its shorter result (the long preset's
+    qlearn_defaults) is named with where it stands; a qualified one is not named so."""
+    short = _length("book", 2500, ([0.05, 0.03], {"a": [0.01, 0.02], "q": [0.04, 0.3]}))
+    running = _length(
+        "long", 10000, ([0.03], {}), variants=("a", "q"), missing=("q seed 4", "q seed 5")
+    )
+    text = R.protocol_text([short, running])
+    assert "pretrains q at 10,000 episodes although it did not qualify" in text
+    assert "**still to finish** (seeds 4, 5)" in text and "pretrains a at" not in text
+    done = _length("long", 10000, ([0.03], {"q": [0.02, 0.02]}), variants=("q",))
+    assert "finished, judged in this chapter's tables" in R.protocol_text([short, done])
+    assert "although" not in R.protocol_text([short])
 
 
 def test_the_long_preset_lists_exactly_the_book_runs_qualifiers():

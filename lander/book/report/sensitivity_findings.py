@@ -91,7 +91,8 @@ def qualifying(lengths: list[LengthRecords]) -> tuple[int, list[str]] | None:
 
 def protocol_text(lengths: list[LengthRecords]) -> str:
     """Which variants qualify for the rerun at the paper's length, which the longest length
-    lists for the paper's protocol, and where each of them stands."""
+    pretrains without having qualified, which it lists for the paper's protocol, and where
+    each of them stands."""
     found = qualifying(lengths)
     if found is None:
         return "No variant has finished at the shorter length yet, so none can qualify."
@@ -110,6 +111,20 @@ def protocol_text(lengths: list[LengthRecords]) -> str:
             + ("length." if listed else "length, and none has flown the paper's protocol.")
         )
     ]
+    if longest is not lengths[0]:
+        training = pending_variants(longest)
+        for v in (v for v in longest.variants if v not in qualified):
+            state = (
+                f"**still to finish** (seeds {', '.join(map(str, training[v]))})"
+                if v in training
+                else "finished, judged in this chapter's tables at that length"
+            )
+            parts.append(
+                f"Preset `{longest.preset}` pretrains {v} at {longest.episodes:,} episodes "
+                f"although it did not qualify (it is in that preset's "
+                f"`sensitivity.variants`, to be measured at that length whatever its "
+                f"{episodes:,}-episode result): {state}."
+            )
     unlisted = [v for v in qualified if v not in listed]
     if unlisted:
         parts.append(

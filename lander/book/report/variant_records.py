@@ -31,6 +31,8 @@ class LengthRecords:
     """Pretraining curves per 100 episodes (the seeds still training from checkpoints)."""
     complete: bool
     """Whether every planned (variant, seed) has finished (the stage's provenance exists)."""
+    variants: tuple[str, ...] = ()
+    """The variants this preset pretrains (``sensitivity.variants``)."""
     protocol_variants: tuple[str, ...] = ()
     """The variants this preset flies the paper's protocol under
     (``sensitivity.protocol_variants``)."""
@@ -60,6 +62,7 @@ def load_length(cfg: Config, root: Path | None = None) -> LengthRecords | None:
         objective=load_objective(cfg, root, tasks),
         curves=artifacts.load_records(curves) if curves.exists() else pd.DataFrame(),
         complete=(out / artifacts.PROVENANCE_NAME).exists() and not summary["missing"],
+        variants=tuple(cfg.sensitivity.variants),
         protocol_variants=tuple(cfg.sensitivity.protocol_variants),
         protocol=load_protocol(cfg, root) if cfg.sensitivity.protocol_variants else None,
         first_map=artifacts.load_records(first_map) if first_map.exists() else None,
