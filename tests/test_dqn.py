@@ -114,6 +114,23 @@ def test_same_seed_same_run_and_resume_equals_uninterrupted(tmp_path):
     assert not np.array_equal(full["reward"], other["reward"])
 
 
+def test_verify_reads_the_log_and_kernels_of_a_run_still_in_progress(tmp_path):
+    """A checkpoint (a long run shipped mid-way) stores its run segments as JSON text:
+    verify reads its log and the kernels of its first episodes from it, as from a finished
+    seed's seed.json."""
+    from lander.pipeline import kernels as kn
+    from lander.pipeline.verify import _shipped_seed_log
+
+    cfg = load_config("smoke", TINY)
+    log = train_seed(cfg, 0, _demos(), tmp_path, stop_after=1, progress=False)
+    d = seed_dir(tmp_path, 0)
+    assert (d / "checkpoint.pt").exists() and not (d / "log.npz").exists()
+    shipped, made_on = _shipped_seed_log(d)
+    assert made_on == kn.this_machine()
+    for k in log:
+        np.testing.assert_array_equal(shipped[k], log[k])
+
+
 def test_checkpoint_refuses_changed_config_and_corruption(tmp_path):
     cfg = load_config("smoke", TINY)
     demos = _demos()

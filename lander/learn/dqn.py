@@ -377,6 +377,15 @@ def save_checkpoint(
     )
 
 
+def checkpoint_segments(ck: dict[str, Any]) -> list[dict[str, Any]]:
+    """The run segments a loaded checkpoint records (stored as JSON text, as its RNG
+    states): one unrecorded segment for a checkpoint written before the pieces of a run
+    were recorded."""
+    if "segments" not in ck:
+        return [{"from_episode": 0, "to_episode": int(ck["episode"]), "recorded": False}]
+    return json.loads(ck["segments"])
+
+
 def load_checkpoint(
     path: Path, learner: Learner, h: str | tuple[str, ...], seed: int
 ) -> tuple[int, dict[str, list]]:
@@ -414,12 +423,7 @@ def load_checkpoint(
     _set_rng_state(learner.memory.rng, rngs["memory"])
     learner.updates = int(ck["updates"])
     learner.wall_s = float(ck.get("wall_s", 0.0))  # absent in checkpoints before 0.1.0
-    # absent in checkpoints written before the pieces of a run were recorded
-    learner.segments = (
-        json.loads(ck["segments"])
-        if "segments" in ck
-        else [{"from_episode": 0, "to_episode": int(ck["episode"]), "recorded": False}]
-    )
+    learner.segments = checkpoint_segments(ck)
     log = {k: v.numpy().tolist() for k, v in ck["log"].items()}
     return int(ck["episode"]), log
 

@@ -38,8 +38,10 @@ def _shipped_seed_log(d: Path) -> tuple[dict[str, np.ndarray] | None, kn.Kernels
         segments = artifacts.load_json(d / "seed.json").get("segments", [])
         return artifacts.load_npz(d / "log.npz"), kn.kernels_of(kn.segment_hardware(segments))
     if (d / "checkpoint.pt").exists():  # a run still in progress: its checkpointed log
+        from lander.learn.dqn import checkpoint_segments
+
         ck = artifacts.load_torch(d / "checkpoint.pt")
-        hw = kn.segment_hardware(ck.get("segments", []))
+        hw = kn.segment_hardware(checkpoint_segments(ck))
         return {k: v.numpy() for k, v in ck["log"].items()}, kn.kernels_of(hw)
     return None, None
 
