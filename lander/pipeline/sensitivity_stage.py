@@ -490,16 +490,18 @@ def load_objective(
     return _load_finished(cfg, root, "objective.npz", tasks)
 
 
+def task_of(label: str) -> tuple[str, int]:
+    """The (variant, seed) of a task label of ``summary.json``, '<variant> seed <n>'."""
+    parts = label.rsplit(" ", 2)
+    if len(parts) != 3 or parts[1] != "seed" or not parts[2].isdigit():
+        raise ValueError(f"summary.json: task {label!r} is not '<variant> seed <n>'")
+    return parts[0], int(parts[2])
+
+
 def summary_tasks(summary: dict[str, Any]) -> list[tuple[str, int]]:
     """The (variant, seed) that ``summary.json`` lists as finished, in its order: the
     seeds its ``agents.npz`` rows were made from."""
-    out = []
-    for label in summary["finished"]:
-        parts = label.rsplit(" ", 2)
-        if len(parts) != 3 or parts[1] != "seed" or not parts[2].isdigit():
-            raise ValueError(f"summary.json: finished task {label!r} is not '<variant> seed <n>'")
-        out.append((parts[0], int(parts[2])))
-    return out
+    return [task_of(label) for label in summary["finished"]]
 
 
 def load_first_map(cfg: Config, root: Path | None = None) -> pd.DataFrame:

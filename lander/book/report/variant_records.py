@@ -13,7 +13,13 @@ import pandas as pd
 from lander import artifacts
 from lander.config import Config, load_config
 from lander.pipeline.protocol import load_protocol
-from lander.pipeline.sensitivity_stage import BASELINE, load_flights, load_objective, summary_tasks
+from lander.pipeline.sensitivity_stage import (
+    BASELINE,
+    load_flights,
+    load_objective,
+    summary_tasks,
+    task_of,
+)
 
 
 @dataclass(frozen=True)
@@ -89,8 +95,8 @@ def pending_variants(x: LengthRecords) -> dict[str, list[int]]:
         )
     out: dict[str, list[int]] = {}
     for task in x.summary["missing"]:
-        variant, seed = task.rsplit(" seed ", 1)
-        out.setdefault(variant, []).append(int(seed))
+        variant, seed = task_of(task)
+        out.setdefault(variant, []).append(seed)
     return out
 
 
