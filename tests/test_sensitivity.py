@@ -65,6 +65,27 @@ def test_the_baseline_flights_are_the_gap_stages_flights(smoke_data):
         np.testing.assert_array_equal(g.loc[common, col].to_numpy(), m.loc[common, col].to_numpy())
 
 
+def test_a_format_bump_makes_the_finished_stage_stale(smoke_data, monkeypatch):
+    """A cache format bump changes no config hash, so the provenance still matches; the
+    stage asks its tasks (``finished_tasks``) and is not current, nor is what reads it."""
+    from lander.pipeline.framework import status_once
+
+    cfg = smoke_data
+    monkeypatch.setattr(S, "OBJECTIVE_FORMAT", S.OBJECTIVE_FORMAT + 1)
+    with status_once():
+        st = stages.stage_status(cfg, "sensitivity")
+        assert not st["current"]
+        n = len(S.planned_tasks(cfg))
+        assert st["reason"].startswith(f"{n} of {n} tasks' caches are not current")
+        longer = load_config("smoke-long")  # the smoke preset whose protocol stage runs
+        assert not stages.stage_status(longer, "sensitivity")["current"]
+        down = stages.stage_status(longer, "protocol")
+        assert not down["current"] and "input 'sensitivity' is stale" in down["reason"]
+    monkeypatch.undo()
+    assert stages.stage_status(cfg, "sensitivity")["current"]
+    assert stages.stage_status(load_config("smoke-long"), "protocol")["current"]
+
+
 def test_a_second_run_finds_everything_cached(smoke_data):
     out = S.run_sensitivity(smoke_data)
     assert out["ran"] == [] and out["summary"]["missing"] == []

@@ -37,6 +37,9 @@ class Stage:
     inputs: tuple[str, ...]
     run: Callable[..., dict[str, Any]]
     description: str
+    #: ``stale(cfg, root)``: why the stage's artifacts are out of date although its
+    #: provenance matches (e.g. a cache format its tasks were written in), else None
+    stale: Callable[[Config, Path | None], str | None] | None = None
 
 
 #: The pipeline's stages, in order.
@@ -52,10 +55,13 @@ def register_stage(
     description: str,
     pipeline: bool = True,
     shared_lock: bool = False,
+    stale: Callable[[Config, Path | None], str | None] | None = None,
 ):
     """Register a stage function ``fn(cfg, root=None, **kw)``; what is registered (and
     returned) runs it holding the lock of the stage's folder. ``shared_lock``: runs of the
-    stage may overlap (pretraining, whose runs lock each seed they train instead)."""
+    stage may overlap (pretraining, whose runs lock each seed they train instead).
+    ``stale``: the stage's own check of what its provenance cannot show (see
+    :class:`Stage`)."""
 
     def deco(fn):
         @functools.wraps(fn)
@@ -63,7 +69,7 @@ def register_stage(
             with stage_lock(cfg, name, root, shared=shared_lock):
                 return fn(cfg, root, **kw)
 
-        stage = Stage(name, sections, inputs, run, description)
+        stage = Stage(name, sections, inputs, run, description, stale)
         ALL_STAGES[name] = stage
         if pipeline:
             STAGES[name] = stage
@@ -207,6 +213,16 @@ def _stage_status(cfg: Config, stage: str, root: Path | None = None) -> dict[str
             "modified": changed,
             "config_hash": want,
             "reason": f"modified: {shown}",
+        }
+    own = ALL_STAGES[stage].stale
+    why = own(cfg, root) if own is not None else None
+    if why is not None:
+        return {
+            "stage": stage,
+            "exists": True,
+            "current": False,
+            "config_hash": want,
+            "reason": why,
         }
     for name in ALL_STAGES[stage].inputs:
         ip = stage_path(cfg, name, root) / "provenance.json"

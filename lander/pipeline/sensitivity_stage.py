@@ -380,6 +380,21 @@ def _finished_tasks(cfg: Config, root: Path | None = None) -> list[tuple[str, in
     return done
 
 
+def _stale_tasks(cfg: Config, root: Path | None = None) -> str | None:
+    """Why a finished stage is stale although its provenance matches: a task whose cached
+    flights, objective test or first-decision map no longer match their keys (a format
+    bump such as ``OBJECTIVE_FORMAT`` changes no config hash), else None."""
+    done = set(finished_tasks(cfg, root))
+    stale = [f"{v} seed {s}" for v, s in planned_tasks(cfg) if (v, s) not in done]
+    if not stale:
+        return None
+    shown = ", ".join(stale[:3]) + (f" and {len(stale) - 3} more" if len(stale) > 3 else "")
+    return (
+        f"{len(stale)} of {len(planned_tasks(cfg))} tasks' caches are not current "
+        f"(their format or keys changed): {shown}"
+    )
+
+
 @register_stage(
     "sensitivity",
     ("env", "demos", "dqn", "evaluate", "gap", "sensitivity"),
@@ -389,6 +404,7 @@ def _finished_tasks(cfg: Config, root: Path | None = None) -> list[tuple[str, in
     # variants; chapter 10 reads what has finished, `lander status` lists it apart
     pipeline=False,
     shared_lock=True,  # runs may overlap; each (variant, seed) is locked on its own
+    stale=_stale_tasks,
 )
 def run_sensitivity(
     cfg: Config,
