@@ -156,10 +156,17 @@ display(Markdown(report.supports_markdown(rep, cfg)))
 # pretraining variants (beyond the paper; not graded here).
 
 # %%
-display(
-    Markdown(
-        sensitivity_findings.findings_markdown(sensitivity_findings.findings(cfg), cfg.dqn.gamma)
-    )
+found = sensitivity_findings.findings(cfg)
+display(Markdown(sensitivity_findings.findings_markdown(found, cfg.dqn.gamma)))
+show(
+    sensitivity_findings.findings_table(found),
+    "What each variant moved, one row per variant and length after its baseline seeds: free "
+    "falls per seed of the same evaluation flights, the verdict on the free falls and the "
+    "bulk, the over-estimate of its free falls at their first state, and its own first "
+    "action's rank among the 147 by what they earn (chapter 10's rule against the same "
+    "length's baseline seeds; `lander.book.report.sensitivity_findings.findings_table`).",
+    cfg,
+    name="variant-findings",
 )
 
 # %% [markdown]

@@ -120,7 +120,31 @@ def test_the_findings_give_the_sd_with_and_without_the_free_falls(smoke_data):
             assert d["without"][0] <= d["with"][1]
     text = findings_markdown(found, smoke_data.dqn.gamma)
     has_without = any(d["without"] is not None for d in found["sd"])
-    assert ("Without their free falls" in text) == has_without
+    assert ("Without the free falls" in text) == has_without
+
+
+def test_the_findings_table_has_one_row_per_variant_with_its_own_free_falls(smoke_data):
+    """Chapter 11's table: each length's baseline row, then one row per judged variant, its
+    free falls per seed (from the objective test) equal to the agents' own count."""
+    from lander.book.chapters.ch10_leaves_open import all_agents
+    from lander.book.report.sensitivity_findings import findings, findings_table
+    from lander.book.report.variant_records import load_chapter
+
+    found = findings(smoke_data)
+    table = findings_table(found)
+    verdicts = found["variants"]
+    assert len(table) == len(verdicts) + verdicts["episodes"].nunique()
+    agents = all_agents(load_chapter(smoke_data))
+    for _, r in table.iterrows():
+        episodes = int(r["Length (episodes)"].replace(",", ""))
+        variant = r["Variant"].split(" (")[0]
+        mine = agents[(agents["episodes"] == episodes) & (agents["variant"] == variant)]
+        counts = [int(k) for k in mine["ff_all_k"]]
+        if variant == S.BASELINE:
+            assert r["Free falls, per seed"].startswith(f"{min(counts)}-{max(counts)} of ")
+        elif r["Free falls, per seed"] != "-":
+            assert r["Free falls, per seed"] == ", ".join(str(k) for k in counts)
+    assert findings_table(None).empty
 
 
 def test_a_variants_own_demonstrations_are_made_before_its_seeds_start(smoke_data, monkeypatch):

@@ -16,9 +16,9 @@ from lander import paper
 from lander.analysis import gap_stats, objective_stats, sensitivity_stats
 from lander.book.report import bellman_reading
 from lander.book.report.first_decision import (
-    first_decision_sentence,
     first_decision_table,
     ranked_better,
+    ranked_better_sentence,
 )
 from lander.book.report.variant_records import (
     BASELINE,
@@ -598,45 +598,36 @@ def headline_markdown(found: Mapping[str, Any] | None) -> str:
 
 
 def findings_markdown(found: Mapping[str, Any] | None, gamma: float) -> str:
-    """Chapter 10's findings in a paragraph (chapter 11 shows it)."""
+    """Chapter 10's findings as a short list (chapter 11 shows it, with
+    :func:`findings_table` for what each variant moved)."""
     if found is None:
         return "Chapter 10's sensitivity stage has not run for this preset."
-    parts = [f"From {{doc}}`chapter 10 <10_leaves_open>`: {found['status']}"]
+    items = [f"**Where the runs stand.** {found['status']}"]
     if found["objective"] is not None:
-        parts.append(objective_sentence(found["objective"], gamma))
+        items.append(f"**The objective test.** {objective_sentence(found['objective'], gamma)}")
+    if found.get("bellman") is not None:
+        items.append(f"**Eq 1's residual.** {bellman_reading.bellman_short(found['bellman'])}")
+    if found.get("first_map") is not None:
+        items.append(
+            "**The first decision, flown each way.** "
+            + bellman_reading.first_map_short(found["first_map"])
+        )
     v = found["variants"]
     if len(v):
-        parts.append(
-            "The variants measured: "
-            + "; ".join(
-                f"{r['variant']} ({r['episodes']:,} episodes, seeds {r['seeds']}): {r['verdict']}"
-                for _, r in v.iterrows()
+        items.append(
+            f"**The variants.** {len(v)} variant runs of the paper's silent choices, each "
+            "judged against its own length's baseline seeds (the table below; chapter 10 "
+            "gives each in full). "
+            + (
+                ranked_better_sentence(*better)
+                if (better := ranked_better(found.get("first_decision", pd.DataFrame()), v))
+                else ""
             )
-            + "."
         )
-    if found.get("bellman") is not None:
-        parts.append(bellman_reading.bellman_short(found["bellman"]))
-    if found.get("first_map") is not None:
-        parts.append(bellman_reading.first_map_short(found["first_map"]))
-    over = found.get("over_estimation", pd.DataFrame())
-    if len(over):
-        parts.append(
-            "What each variant does to the over-estimation of its free falls at their first "
-            "state: "
-            + "; ".join(
-                f"{r['variant']} ({r['episodes']:,} episodes): {r['over-estimation per seed']} "
-                f"against the baseline seeds' {r['baseline seeds']}, {r['verdict']}"
-                for _, r in over.iterrows()
-            )
-            + "."
-        )
-    first = found.get("first_decision", pd.DataFrame())
-    if len(first):
-        parts.append(first_decision_sentence(first, v))
     sds = [d for d in found.get("sd", []) if d["without"] is not None]
     if sds:
-        parts.append(
-            "Without their free falls, the baseline seeds' ij-position SD falls from "
+        items.append(
+            "**Without the free falls.** The baseline seeds' ij-position SD falls from "
             + "; ".join(
                 f"{d['with'][0]:.0f}-{d['with'][1]:.0f} m to {d['without'][0]:.1f}-"
                 f"{d['without'][1]:.1f} m at {d['episodes']:,} episodes"
@@ -649,19 +640,86 @@ def findings_markdown(found: Mapping[str, Any] | None, gamma: float) -> str:
         fits = b[b["Method"] == "logit-normal"]
         mixed = fits["Seeds"].str.contains(_EVERY_AGENT)
         fit = fits[~mixed].iloc[-1]
-        parts.append(
-            f"Keeping the best of 32 seeds by free-fall rate ({fit['Seeds']}, logit-normal "
-            f"spread) gives a median best of {fit['Best of 32: median (5-95 %)']}, and reaches "
-            f"the paper's bound of 1 in 500 with probability "
-            f"{fit[P_COLUMN]}."
+        text = (
+            f"**The best of 32.** Keeping the best of 32 seeds by free-fall rate "
+            f"({fit['Seeds']}, logit-normal spread) gives a median best of "
+            f"{fit['Best of 32: median (5-95 %)']}, and reaches the paper's bound of 1 in 500 "
+            f"with probability {fit[P_COLUMN]}."
         )
         for _, m in fits[mixed].iterrows():
-            parts.append(
-                f"Drawn from every agent ({m['Seeds']}), as if the authors' silent choices "
+            text += (
+                f" Drawn from every agent ({m['Seeds']}), as if the authors' silent choices "
                 f"were drawn from ours too: a median best of "
                 f"{m['Best of 32: median (5-95 %)']}, the bound with probability {m[P_COLUMN]}."
             )
-    return " ".join(parts)
+        items.append(text)
+    return "\n".join(f"- {item}" for item in items)
+
+
+def findings_table(found: Mapping[str, Any] | None) -> pd.DataFrame:
+    """One row per variant and length, after each length's baseline row (the ranges it is
+    judged against): its free falls of the evaluation flights per seed (the objective
+    test's count of them), its verdict on the free falls and the bulk (:func:`variant_verdicts`),
+    the over-estimation of its free falls at the first state per seed with its verdict
+    (:func:`over_estimation_table`), and its own first action's rank among the 147 per seed
+    with the first-decision verdict (:func:`first_decision_table`); '-' where a measure has
+    no record."""
+    if found is None or not len(found.get("variants", pd.DataFrame())):
+        return pd.DataFrame()
+    over = found.get("over_estimation", pd.DataFrame())
+    first = found.get("first_decision", pd.DataFrame())
+    over = over.set_index(["episodes", "variant"]) if len(over) else None
+    first = first.set_index(["episodes", "variant"]) if len(first) else None
+    rank = "own first action's rank of 147 (median)"
+
+    def cell(table: pd.DataFrame | None, key: tuple[int, str], value: str) -> str:
+        if table is None or key not in table.index:
+            return "-"
+        r = table.loc[key]
+        return f"{r[value]}: {r['verdict']}"
+
+    rows = []
+    verdicts = found["variants"]
+    for episodes, g in verdicts.groupby("episodes", sort=True):
+        base = next(d for d in found["baseline_free_falls"] if d["episodes"] == episodes)
+        some = over.loc[episodes] if over is not None and episodes in over.index else None
+        base_first = (episodes, BASELINE)
+        rows.append(
+            {
+                "Length (episodes)": f"{episodes:,}",
+                "Variant": f"{BASELINE} ({base['seeds']} seeds)",
+                "Free falls, per seed": f"{base['low']}-{base['high']} of {base['n']:,}",
+                "Verdict: free falls and the bulk": "the range a variant is judged against; "
+                f"changes of {g['smallest shown change'].iloc[0]} can show",
+                "Over-estimate at the first state, per seed": (
+                    f"{some['baseline seeds'].iloc[0]}" if some is not None else "-"
+                ),
+                "Own first action's rank of 147, per seed": (
+                    first.loc[base_first][rank]
+                    if first is not None and base_first in first.index
+                    else "-"
+                ),
+            }
+        )
+        for _, r in g.iterrows():
+            key = (episodes, r["variant"])
+            rows.append(
+                {
+                    "Length (episodes)": f"{episodes:,}",
+                    "Variant": f"{r['variant']} (seeds {r['seeds']})",
+                    "Free falls, per seed": (
+                        over.loc[key]["free falls"]
+                        if over is not None and key in over.index
+                        else "-"
+                    ),
+                    "Verdict: free falls and the bulk": r["verdict"],
+                    "Over-estimate at the first state, per seed": cell(
+                        over, key, "over-estimation per seed"
+                    ),
+                    "Own first action's rank of 147, per seed": cell(first, key, rank),
+                }
+            )
+    return pd.DataFrame(rows)
 
 
 def closing_row(found: Mapping[str, Any] | None) -> dict[str, str] | None:
