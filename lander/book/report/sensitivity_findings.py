@@ -688,11 +688,11 @@ def findings_table(found: Mapping[str, Any] | None) -> pd.DataFrame:
             {
                 "Length (episodes)": f"{episodes:,}",
                 "Variant": f"{BASELINE} ({base['seeds']} seeds)",
-                "Free falls, per seed": f"{base['low']}-{base['high']} of {base['n']:,}",
+                "Free falls, per seed": f"{base['low']}-{base['high']} of {base['n']:,} (range)",
                 "Verdict: free falls and the bulk": "the range a variant is judged against; "
                 f"changes of {g['smallest shown change'].iloc[0]} can show",
                 "Over-estimate at the first state, per seed": (
-                    f"{some['baseline seeds'].iloc[0]}" if some is not None else "-"
+                    f"{some['baseline seeds'].iloc[0]} (range)" if some is not None else "-"
                 ),
                 "Own first action's rank of 147, per seed": (
                     first.loc[base_first][rank]
