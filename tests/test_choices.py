@@ -749,3 +749,44 @@ def test_the_headline_states_the_rates_the_test_the_variants_and_what_is_open():
     assert "Still running: late at 2,500 episodes" in text
     assert "remains unexplained" in text
     assert "has not run" in headline_markdown(None)
+
+
+def test_the_headline_gives_the_shown_change_of_the_lengths_its_other_variants_ran_at():
+    from lander.book.report.sensitivity_findings import headline_markdown, variant_verdicts
+
+    frames = []
+    for episodes, base, variant in (
+        (2500, (30, 45, 50, 140), ("inside", (40, 60))),
+        (10000, (21, 30, 40, 51), ("worse", (300, 320))),
+    ):
+        agents = pd.DataFrame(
+            [_agent_row("baseline", s, k) for s, k in enumerate(base)]
+            + [_agent_row(variant[0], s, k) for s, k in enumerate(variant[1])]
+        )
+        v = variant_verdicts(agents)
+        v.insert(0, "episodes", episodes)
+        frames.append(v)
+    v = pd.concat(frames, ignore_index=True)
+    shown = dict(zip(v["episodes"], v["smallest shown change"], strict=True))
+    assert shown[2500] != shown[10000]
+    found = {
+        "baseline_free_falls": [
+            {"episodes": 2500, "seeds": 4, "n": 1000, "low": 30, "high": 140},
+            {"episodes": 10000, "seeds": 4, "n": 1000, "low": 21, "high": 51},
+        ],
+        "variants": v,
+        "pending": {},
+    }
+    text = headline_markdown(found)
+    assert "worse (10,000) raise it" in text and "Of 2 variants" in text
+    assert "variant-length runs" not in text
+    # the one variant without a verdict ran at 2,500: only that length's shown change
+    assert f"the other 1 move it by no change as large as {shown[2500]} at 2,500 episodes." in text
+    assert shown[10000] not in text
+    everything_moved = v[v["variant"] == "worse"]
+    text = headline_markdown({**found, "variants": everything_moved})
+    assert "the other" not in text and "worse (10,000) raise it." in text
+    twice = pd.concat([v, v.assign(episodes=5000)], ignore_index=True)
+    assert "Of 2 variants of the paper's silent choices judged so far (4 variant-length runs)" in (
+        headline_markdown({**found, "variants": twice})
+    )

@@ -499,6 +499,11 @@ def findings(cfg: Config, root: Path | None = None) -> dict[str, Any] | None:
 PAPER_FREE_FALL_BOUND = 1 / 500
 
 
+def _named(row: pd.Series) -> str:
+    """A verdict row's variant with its pretraining length: 'variant (2,500)'."""
+    return f"{row['variant']} ({row['episodes']:,})"
+
+
 def headline_markdown(found: Mapping[str, Any] | None) -> str:
     """The findings of chapters 9 and 10 in a few generated sentences, for the intro and
     chapter 11: how often ours free-fall and the paper's, what the objective test says,
@@ -535,34 +540,34 @@ def headline_markdown(found: Mapping[str, Any] | None) -> str:
         still = [r["variant"] in pending.get(r["episodes"], {}) for _, r in v.iterrows()]
         judged = v[~pd.Series(still, index=v.index, dtype=bool)]
         moved = {
-            side: [
-                f"{r['variant']} ({r['episodes']:,})"
-                for _, r in judged.iterrows()
-                if f"free fall {side}" in r["verdict"]
-            ]
+            side: [i for i, r in judged.iterrows() if f"free fall {side}" in r["verdict"]]
             for side in ("down", "up")
         }
-        split = [
-            f"{r['variant']} ({r['episodes']:,})"
-            for _, r in judged.iterrows()
-            if "seeds disagree" in r["verdict"]
-        ]
-        rest = len(judged) - len(moved["down"]) - len(moved["up"]) - len(split)
-        shown = ", ".join(sorted(set(judged["smallest shown change"])))
-        text = f"Of {len(judged)} variants of the paper's silent choices judged so far, "
-        text += (
-            f"{', '.join(moved['down'])} lower the free-fall rate; "
+        split = [i for i, r in judged.iterrows() if "seeds disagree" in r["verdict"]]
+        rest = judged.drop(index=moved["down"] + moved["up"] + split)
+        clauses = [
+            f"{', '.join(_named(judged.loc[i]) for i in moved['down'])} lower the free-fall rate"
             if moved["down"]
-            else "none lowers the free-fall rate; "
-        )
+            else "none lowers the free-fall rate"
+        ]
         if moved["up"]:
-            text += f"{', '.join(moved['up'])} raise it; "
+            clauses.append(f"{', '.join(_named(judged.loc[i]) for i in moved['up'])} raise it")
         if split:
-            text += (
-                f"the seeds of {', '.join(split)} disagree (one outside the baseline "
-                "seeds' range, the other within it or on its other side); "
+            clauses.append(
+                f"the seeds of {', '.join(_named(judged.loc[i]) for i in split)} disagree (one "
+                "outside the baseline seeds' range, the other within it or on its other side)"
             )
-        text += f"the other {rest} move it by no change as large as {shown}."
+        if len(rest):
+            # each length's own baseline seeds set what two seeds could show at that length
+            shown = ", ".join(
+                f"{change} at {e:,} episodes"
+                for e, change in rest.groupby("episodes")["smallest shown change"].first().items()
+            )
+            clauses.append(f"the other {len(rest)} move it by no change as large as {shown}")
+        n_variants = judged["variant"].nunique()
+        runs = f" ({len(judged)} variant-length runs)" if n_variants < len(judged) else ""
+        text = f"Of {n_variants} variants of the paper's silent choices judged so far{runs}, "
+        text += "; ".join(clauses) + "."
         parts.append(text)
     better = ranked_better(found.get("first_decision", pd.DataFrame()), v)
     if better is not None:
