@@ -499,9 +499,9 @@ def findings(cfg: Config, root: Path | None = None) -> dict[str, Any] | None:
 PAPER_FREE_FALL_BOUND = 1 / 500
 
 
-def _named(row: pd.Series) -> str:
-    """A verdict row's variant with its pretraining length: 'variant (2,500)'."""
-    return f"{row['variant']} ({row['episodes']:,})"
+def _named(rows: pd.DataFrame) -> str:
+    """Verdict rows' variants with their pretraining lengths: 'a (2,500), b (10,000)'."""
+    return ", ".join(f"{r['variant']} ({r['episodes']:,})" for _, r in rows.iterrows())
 
 
 def headline_markdown(found: Mapping[str, Any] | None) -> str:
@@ -546,15 +546,15 @@ def headline_markdown(found: Mapping[str, Any] | None) -> str:
         split = [i for i, r in judged.iterrows() if "seeds disagree" in r["verdict"]]
         rest = judged.drop(index=moved["down"] + moved["up"] + split)
         clauses = [
-            f"{', '.join(_named(judged.loc[i]) for i in moved['down'])} lower the free-fall rate"
+            f"{_named(judged.loc[moved['down']])} lower the free-fall rate"
             if moved["down"]
             else "none lowers the free-fall rate"
         ]
         if moved["up"]:
-            clauses.append(f"{', '.join(_named(judged.loc[i]) for i in moved['up'])} raise it")
+            clauses.append(f"{_named(judged.loc[moved['up']])} raise it")
         if split:
             clauses.append(
-                f"the seeds of {', '.join(_named(judged.loc[i]) for i in split)} disagree (one "
+                f"the seeds of {_named(judged.loc[split])} disagree (one "
                 "outside the baseline seeds' range, the other within it or on its other side)"
             )
         if len(rest):
