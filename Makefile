@@ -39,10 +39,12 @@ format: $(STAMP)
 
 # The Ray tests start real Ray instances; run them in their own processes after the rest
 # (the two-node cluster's teardown is `ray stop --force`: every Ray process of the machine).
+# A driver whose raylet dies is ended by Ray with no failure printed: lander.ray_test_runner
+# then shows Ray's logs and runs the file once more (a failing test is never rerun).
 unit: $(STAMP)
 	$(PY) -m pytest --ignore=tests/test_ray.py --ignore=tests/test_ray_cluster.py
-	$(PY) -m pytest tests/test_ray.py
-	$(PY) -m pytest tests/test_ray_cluster.py
+	$(PY) -m lander.ray_test_runner tests/test_ray.py
+	$(PY) -m lander.ray_test_runner tests/test_ray_cluster.py
 
 # Chromium for the browser check (Debian package); installed only when missing.
 browser-deps:

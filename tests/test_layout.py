@@ -15,7 +15,7 @@ LAYERS = (
     ("lander.learn",),
     ("lander.demos",),
     ("lander.analysis",),
-    ("lander.pipeline", "lander.testing"),
+    ("lander.pipeline", "lander.testing", "lander.ray_test_runner"),
     ("lander.book",),
     ("lander.cli", "lander.__main__"),
 )
